@@ -1,0 +1,71 @@
+"""The `legnav` command: parses arguments and delegates, nothing more.
+
+Each package contributes its sub-commands through `commands.register(sub)`;
+every LegnavError becomes one line on stderr and exit code 2, here and only here.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+from collections.abc import Sequence
+
+from . import __version__
+from .errors import LegnavError
+
+#: Modules with a `register(subparsers)` function, in `--help` order.
+COMMAND_MODULES = [
+    "legnav.replay.commands",
+]
+
+
+class _OneLine(logging.Formatter):
+    def format(self, record: logging.LogRecord) -> str:
+        return f"legnav: {record.levelname.lower()}: {record.getMessage()}"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="legnav",
+        description=(
+            "Legged-robot visual navigation from human demonstrations: record, replay, "
+            "simulate, train, evaluate and drive. Everything is an MCAP log."
+        ),
+        epilog="Run `legnav COMMAND --help` for one command's options and an example.",
+    )
+    parser.add_argument("--version", action="version", version=f"legnav {__version__}")
+    parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in COMMAND_MODULES:
+        importlib.import_module(name).register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(_OneLine())
+    root = logging.getLogger("legnav")
+    root.handlers[:] = [handler]
+    root.setLevel(logging.DEBUG if args.verbose else logging.INFO)
+    root.propagate = False
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except LegnavError as e:
+        print(f"legnav: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("legnav: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,164 @@
+"""LogWriter: the one way legnav writes a log.
+
+ros2-profile MCAP (`ros2msg` schemas from `legnav.schemas`, `cdr` messages), zstd
+chunks closed at `chunk_size_bytes` or after `flush_period_s`, whichever comes
+first, and pushed to the OS at once: a killed process loses at most the open
+chunk, and `legnav recover` rewrites the rest. Safe to call from several threads.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+from pathlib import Path
+from typing import Any, BinaryIO, Callable
+
+from mcap.writer import CompressionType, Writer
+
+from ..errors import LogError
+from ..schemas import RECORD_NAME, LogMetadata, schema_text, serialize, topics
+
+PROFILE = "ros2"
+LIBRARY = "legnav"
+
+
+class LogWriter:
+    """Write one MCAP log. Use as a context manager, or call `close()`.
+
+    >>> with LogWriter("walk.mcap", LogMetadata(kind="human")) as log:
+    ...     log.write("/step", messages.step(t_ns, 0), log_time_ns=t_ns)
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        metadata: LogMetadata,
+        *,
+        chunk_size_bytes: int = 256 * 1024,
+        flush_period_s: float = 1.0,
+        overwrite: bool = False,
+        on_flush: Callable[[int], None] | None = None,
+    ) -> None:
+        self.path = Path(path)
+        if self.path.exists() and not overwrite:
+            raise LogError(self.path, "already exists (refusing to overwrite a recording)")
+        if chunk_size_bytes <= 0 or flush_period_s <= 0:
+            raise ValueError("chunk_size_bytes and flush_period_s must be positive")
+        self.metadata = metadata
+        self._chunk_size = chunk_size_bytes
+        self._flush_period_s = flush_period_s
+        self._on_flush = on_flush
+        self._lock = threading.Lock()
+        self._closed = False
+        self._channels: dict[str, int] = {}
+        self._schemas: dict[str, int] = {}
+        self._sequence: dict[int, int] = {}
+        self._open_bytes = 0
+        self._open_since = 0.0
+        self.messages_written = 0
+        self.messages_flushed = 0
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._file: BinaryIO = open(self.path, "wb")
+        except OSError as e:
+            raise LogError(self.path, f"cannot create: {e.strerror}") from None
+        # We close chunks ourselves (size or age), so the library never does.
+        self._mcap = Writer(self._file, chunk_size=1 << 62, compression=CompressionType.ZSTD)
+        self._mcap.start(profile=PROFILE, library=f"{LIBRARY} {metadata.software_version}")
+        self._mcap.add_metadata(RECORD_NAME, metadata.to_record())
+        self._file.flush()
+        self._stop = threading.Event()
+        self._flusher = threading.Thread(target=self._flush_loop, name="legnav-log-flush", daemon=True)
+        self._flusher.start()
+
+    # -- writing -------------------------------------------------------------
+
+    def write(self, topic: str, msg: Any, *, log_time_ns: int | None = None, typename: str | None = None) -> None:
+        """Serialise `msg` (a legnav.schemas message) and append it on `topic`."""
+        typename = typename or topics.topic_type(topic)
+        self.write_raw(topic, serialize(msg, typename), log_time_ns=log_time_ns, typename=typename)
+
+    def write_raw(
+        self, topic: str, data: bytes, *, log_time_ns: int | None = None, typename: str | None = None
+    ) -> None:
+        """Append pre-serialised CDR bytes on `topic`."""
+        t_ns = time.time_ns() if log_time_ns is None else int(log_time_ns)
+        with self._lock:
+            if self._closed:
+                raise LogError(self.path, "write after close")
+            channel_id = self._channels.get(topic)
+            if channel_id is None:
+                channel_id = self._register(topic, typename or topics.topic_type(topic))
+            seq = self._sequence[channel_id]
+            self._sequence[channel_id] = seq + 1
+            self._mcap.add_message(channel_id, log_time=t_ns, data=data, publish_time=t_ns, sequence=seq)
+            if self._open_bytes == 0:
+                self._open_since = time.monotonic()
+            self._open_bytes += len(data) + 31  # message record overhead
+            self.messages_written += 1
+            if self._open_bytes >= self._chunk_size:
+                self._flush_locked()
+
+    def _register(self, topic: str, typename: str) -> int:
+        schema_id = self._schemas.get(typename)
+        if schema_id is None:
+            schema_id = self._mcap.register_schema(typename, "ros2msg", schema_text(typename))
+            self._schemas[typename] = schema_id
+        channel_id = self._mcap.register_channel(topic, "cdr", schema_id)
+        self._channels[topic] = channel_id
+        self._sequence[channel_id] = 0
+        return channel_id
+
+    # -- durability ----------------------------------------------------------
+
+    def flush(self) -> None:
+        """Close the open chunk and hand it to the OS now."""
+        with self._lock:
+            if not self._closed:
+                self._flush_locked()
+
+    def _flush_locked(self) -> None:
+        if self._open_bytes == 0:
+            return
+        self._mcap.flush()  # finalises the chunk and flushes the file
+        self._open_bytes = 0
+        self.messages_flushed = self.messages_written
+        if self._on_flush is not None:
+            self._on_flush(self.messages_flushed)
+
+    def _flush_loop(self) -> None:
+        tick = min(0.25, self._flush_period_s / 4)
+        while not self._stop.wait(tick):
+            with self._lock:
+                if self._closed:
+                    return
+                if self._open_bytes and time.monotonic() - self._open_since >= self._flush_period_s:
+                    self._flush_locked()
+
+    # -- closing -------------------------------------------------------------
+
+    def close(self) -> None:
+        """Write the summary and index; the log is then complete. Idempotent."""
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            self._mcap.finish()
+            self.messages_flushed = self.messages_written
+            self._file.flush()
+            os.fsync(self._file.fileno())
+            self._file.close()
+        self._stop.set()
+        if threading.current_thread() is not self._flusher:
+            self._flusher.join(timeout=2.0)
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def __enter__(self) -> "LogWriter":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

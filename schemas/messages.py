@@ -1,0 +1,106 @@
+"""Constructors for the messages legnav writes, with units in their names."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from . import topics
+from .enums import Action, Outcome, Source
+from .typestore import msg_class
+
+NS_PER_S = 1_000_000_000
+
+
+def _time(stamp_ns: int) -> Any:
+    return msg_class("builtin_interfaces/msg/Time")(
+        sec=int(stamp_ns // NS_PER_S), nanosec=int(stamp_ns % NS_PER_S)
+    )
+
+
+def header(stamp_ns: int, frame_id: str = "") -> Any:
+    return msg_class("std_msgs/msg/Header")(stamp=_time(stamp_ns), frame_id=frame_id)
+
+
+def stamp_ns(msg: Any) -> int:
+    """header.stamp of any stamped message, in nanoseconds."""
+    return int(msg.header.stamp.sec) * NS_PER_S + int(msg.header.stamp.nanosec)
+
+
+def compressed_image(stamp_ns: int, jpeg: bytes, frame_id: str = "", fmt: str = "jpeg") -> Any:
+    import numpy as np
+
+    return msg_class(topics.IMAGE_TYPE)(
+        header=header(stamp_ns, frame_id), format=fmt, data=np.frombuffer(jpeg, dtype=np.uint8)
+    )
+
+
+def step(stamp_ns: int, index: int) -> Any:
+    return msg_class(topics.STEP_TYPE)(header=header(stamp_ns), index=index)
+
+
+def nav_action(
+    stamp_ns: int,
+    step_index: int,
+    action: Action | int,
+    source: Source,
+    *,
+    confidence: float = 1.0,
+    blocked: bool = False,
+) -> Any:
+    return msg_class(topics.ACTION_TYPE)(
+        header=header(stamp_ns),
+        step=step_index,
+        action=int(action),
+        source=int(source),
+        confidence=float(confidence),
+        blocked=bool(blocked),
+    )
+
+
+def pose2d(x_m: float, y_m: float, yaw_rad: float) -> Any:
+    return msg_class("geometry_msgs/msg/Pose2D")(x=float(x_m), y=float(y_m), theta=float(yaw_rad))
+
+
+def pose_stamped(stamp_ns: int, x_m: float, y_m: float, yaw_rad: float, frame_id: str = "world") -> Any:
+    """A planar pose as geometry_msgs/PoseStamped (yaw about +z)."""
+    geo = "geometry_msgs/msg/"
+    q = msg_class(geo + "Quaternion")(
+        x=0.0, y=0.0, z=math.sin(yaw_rad / 2.0), w=math.cos(yaw_rad / 2.0)
+    )
+    p = msg_class(geo + "Point")(x=float(x_m), y=float(y_m), z=0.0)
+    return msg_class(topics.POSE_TYPE)(
+        header=header(stamp_ns, frame_id), pose=msg_class(geo + "Pose")(position=p, orientation=q)
+    )
+
+
+def yaw_of(pose_msg: Any) -> float:
+    """Yaw (rad) of a geometry_msgs Pose or PoseStamped."""
+    pose = getattr(pose_msg, "pose", pose_msg)
+    q = pose.orientation
+    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+
+
+def episode(
+    stamp_ns: int,
+    index: int,
+    *,
+    start: tuple[float, float, float],
+    goal: tuple[float, float, float],
+    goal_camera: str = "",
+    optimal_distance: int = 0,
+    step_limit: int = 0,
+    steps_taken: int = 0,
+    outcome: Outcome = Outcome.RUNNING,
+) -> Any:
+    return msg_class(topics.EPISODE_TYPE)(
+        header=header(stamp_ns),
+        index=index,
+        start=pose2d(*start),
+        goal=pose2d(*goal),
+        goal_camera=goal_camera,
+        optimal_distance=optimal_distance,
+        step_limit=step_limit,
+        steps_taken=steps_taken,
+        outcome=int(outcome),
+    )

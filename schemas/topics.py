@@ -1,0 +1,61 @@
+"""Topic names and their message types: the single place they are spelled."""
+
+from __future__ import annotations
+
+import re
+
+STEP = "/step"
+ACTION = "/action"
+POSE = "/pose"
+EPISODE = "/episode"
+
+STEP_TYPE = "legnav_msgs/msg/Step"
+ACTION_TYPE = "legnav_msgs/msg/NavAction"
+EPISODE_TYPE = "legnav_msgs/msg/Episode"
+IMAGE_TYPE = "sensor_msgs/msg/CompressedImage"
+CAMERA_INFO_TYPE = "sensor_msgs/msg/CameraInfo"
+POSE_TYPE = "geometry_msgs/msg/PoseStamped"
+
+_CAMERA_NAME = re.compile(r"^[A-Za-z0-9_]+$")
+_IMAGE_TOPIC = re.compile(r"^/camera/([A-Za-z0-9_]+)/image/compressed$")
+
+
+def check_camera_name(name: str) -> str:
+    """Camera names become topic and zenoh key segments: letters, digits, `_`."""
+    if not _CAMERA_NAME.match(name):
+        raise ValueError(f"camera name {name!r} must be letters, digits or '_'")
+    return name
+
+
+def image_topic(camera: str) -> str:
+    return f"/camera/{check_camera_name(camera)}/image/compressed"
+
+
+def camera_info_topic(camera: str) -> str:
+    return f"/camera/{check_camera_name(camera)}/camera_info"
+
+
+def camera_of(topic: str) -> str | None:
+    """The camera name of an image topic, or None for any other topic."""
+    m = _IMAGE_TOPIC.match(topic)
+    return m.group(1) if m else None
+
+
+#: The message type of each fixed topic.
+FIXED_TOPIC_TYPES: dict[str, str] = {
+    STEP: STEP_TYPE,
+    ACTION: ACTION_TYPE,
+    POSE: POSE_TYPE,
+    EPISODE: EPISODE_TYPE,
+}
+
+
+def topic_type(topic: str) -> str:
+    """The message type legnav writes on `topic`."""
+    if topic in FIXED_TOPIC_TYPES:
+        return FIXED_TOPIC_TYPES[topic]
+    if camera_of(topic) is not None:
+        return IMAGE_TYPE
+    if topic.startswith("/camera/") and topic.endswith("/camera_info"):
+        return CAMERA_INFO_TYPE
+    raise KeyError(f"no legnav message type for topic {topic!r}")
