@@ -11,6 +11,7 @@ import importlib
 import logging
 import sys
 from collections.abc import Sequence
+from typing import Any
 
 from . import __version__
 from .errors import LegnavError
@@ -19,6 +20,21 @@ from .errors import LegnavError
 COMMAND_MODULES = [
     "legnav.replay.commands",
 ]
+
+
+def command_group(sub: Any, name: str, help: str) -> tuple[argparse.ArgumentParser, Any]:
+    """`legnav NAME SUBCOMMAND ...`, shared by packages: the first caller creates the
+    group, later callers get the same (parser, subparsers) to add their own to.
+
+    >>> parser, group = command_group(sub, "train", "train models from log folders")
+    >>> group.add_parser("fdn", help=...)
+    """
+    groups = sub.__dict__.setdefault("_legnav_groups", {})
+    if name not in groups:
+        parser = sub.add_parser(name, help=help, description=help)
+        groups[name] = (parser, parser.add_subparsers(dest=f"{name}_command", metavar="SUBCOMMAND"))
+        parser.set_defaults(func=lambda args, p=parser: (p.print_help(), 2)[1])
+    return groups[name]
 
 
 class _OneLine(logging.Formatter):
