@@ -103,6 +103,7 @@ class _ForeignTypes:
                     raise ValueError(f"dependency section starts with {first!r}")
                 types.update(get_types_from_msg(body, first[5:].strip()))
             self._store.register(types)
+            self._store.get_msgdef(typename)  # fails if a field type does not resolve
             return True
         except Exception as e:  # rosbags raises several types for bad definitions
             self.failed[typename] = f"cannot parse its ros2msg schema: {e}"
@@ -235,12 +236,10 @@ class LogReader:
             try:
                 for schema, channel, msg in reader.iter_messages(
                     topics=None if wanted is None else sorted(wanted),
-                    start_time=start_ns,
-                    end_time=None if end_ns is None else end_ns,
+                    starting_at=start_ns,
+                    ending_before=end_ns,
                     log_time_order=True,
                 ):
-                    if end_ns is not None and msg.log_time >= end_ns:
-                        continue
                     yield self._wrap(schema, channel, msg)
             except (McapError, EOFError, ValueError) as e:
                 raise LogError(self.path, f"corrupt chunk: {e}") from None

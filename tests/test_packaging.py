@@ -1,0 +1,45 @@
+"""The repo root is the `legnav` package: a wheel installs it with every sub-package."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_wheel_holds_the_package_and_imports(tmp_path: Path) -> None:
+    out = subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w", str(tmp_path), str(ROOT)],
+        capture_output=True, text=True, timeout=300,
+    )
+    assert out.returncode == 0, out.stderr
+    (wheel,) = tmp_path.glob("legnav-*.whl")
+    names = set(zipfile.ZipFile(wheel).namelist())
+    for must in ("legnav/__init__.py", "legnav/cli.py", "legnav/recorder/writer.py", "legnav/replay/reader.py",
+                 "legnav/schemas/msg/NavAction.msg", "legnav/sim/__init__.py", "legnav/learning/__init__.py",
+                 "legnav/robot_link/__init__.py"):
+        assert must in names, must
+    assert not any(n.startswith("legnav/tests/") for n in names)
+    site = tmp_path / "site"
+    subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "-q", "--target", str(site), str(wheel)], check=True, timeout=300)
+    probe = (
+        "import legnav, legnav.recorder, legnav.replay, legnav.schemas; "
+        "from legnav.schemas import typestore; typestore(); print(legnav.__file__)"
+    )
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, cwd=tmp_path,
+                         env={"PYTHONPATH": str(site), "PATH": "/usr/bin:/bin"}, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip().startswith(str(site))
+
+
+def test_editable_install_resolves_to_this_checkout() -> None:
+    import legnav
+    import legnav.recorder
+
+    assert Path(legnav.__file__).resolve().parent == ROOT
+    assert Path(legnav.recorder.__file__).resolve().parent == ROOT / "recorder"
