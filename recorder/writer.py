@@ -18,6 +18,7 @@ from mcap.writer import CompressionType, Writer
 
 from ..errors import LogError
 from ..schemas import RECORD_NAME, LogMetadata, schema_text, serialize, topics
+from ..schemas.fast_cdr import encode_compressed_image
 
 PROFILE = "ros2"
 LIBRARY = "legnav"
@@ -54,6 +55,7 @@ class LogWriter:
         self._channels: dict[str, int] = {}
         self._schemas: dict[str, int] = {}
         self._sequence: dict[int, int] = {}
+        self._image_topics: dict[str, str] = {}
         self._open_bytes = 0
         self._open_since = 0.0
         self.messages_written = 0
@@ -79,6 +81,16 @@ class LogWriter:
         typename = typename or topics.topic_type(topic)
         self.write_raw(topic, serialize(msg, typename), log_time_ns=log_time_ns, typename=typename)
 
+    def write_image(
+        self, camera: str, stamp_ns: int, jpeg: bytes, *, frame_id: str = "", fmt: str = "jpeg",
+        log_time_ns: int | None = None,
+    ) -> None:
+        """Append one camera frame (CompressedImage) on the camera's topic; the fast
+        path every camera source uses (no message object is built)."""
+        topic = self._image_topics.get(camera) or self._image_topics.setdefault(camera, topics.image_topic(camera))
+        data = encode_compressed_image(int(stamp_ns), jpeg, frame_id or camera, fmt)
+        self.write_raw(topic, data, log_time_ns=stamp_ns if log_time_ns is None else log_time_ns, typename=topics.IMAGE_TYPE)
+
     def write_raw(
         self, topic: str, data: bytes, *, log_time_ns: int | None = None, typename: str | None = None
     ) -> None:
@@ -92,8 +104,8 @@ class LogWriter:
                 channel_id = self._register(topic, typename or topics.topic_type(topic))
             seq = self._sequence[channel_id]
             self._sequence[channel_id] = seq + 1
-            self._mcap.add_message(channel_id, log_time=t_ns, data=data, publish_time=t_ns, sequence=seq)
-            if self._open_bytes == 0:
+            self._mcap.add_message(channel_id, t_ns, data, t_ns, seq)
+            if not self._open_bytes:
                 self._open_since = time.monotonic()
             self._open_bytes += len(data) + 31  # message record overhead
             self.messages_written += 1

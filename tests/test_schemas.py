@@ -96,3 +96,13 @@ def test_topic_helpers() -> None:
     assert Action.parse("Forward") is Action.FORWARD
     with pytest.raises(ValueError, match="unknown action"):
         Action.parse("jump")
+
+
+@pytest.mark.parametrize("frame_id,fmt,n", [("", "jpeg", 0), ("head", "jpeg", 5000), ("abc", "png", 7), ("robot_cam", "jpeg", 1)])
+def test_fast_image_cdr_equals_rosbags(frame_id: str, fmt: str, n: int) -> None:
+    from legnav.schemas.fast_cdr import encode_compressed_image
+
+    data = bytes(range(256)) * (n // 256) + bytes(n % 256)
+    stamp = 1_700_000_123_456_789_012
+    expected = serialize(messages.compressed_image(stamp, data, frame_id, fmt), topics.IMAGE_TYPE)
+    assert encode_compressed_image(stamp, data, frame_id, fmt) == expected
