@@ -19,6 +19,8 @@ from .errors import LegnavError
 #: Modules with a `register(subparsers)` function, in `--help` order.
 COMMAND_MODULES = [
     "legnav.replay.commands",
+    "legnav.recorder.commands",
+    "legnav.learning.gui_commands",
 ]
 
 

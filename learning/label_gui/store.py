@@ -1,0 +1,225 @@
+"""The labels behind the GUI: steps of one log, and its `<log>.labels.mcap`.
+
+Every label is a NavAction (source GUI) appended to the sidecar and flushed
+before the GUI is told it is saved, so a killed server loses nothing; undo
+appends NO_ACTION for the step (readers treat it as a retraction). The log
+itself is only read. On open, an existing sidecar (complete, or cut short by
+a crash) is read whole, rewritten complete with every message of every source
+(IDM and FLOW labels from other labellers included), and appended to from
+there on; its GUI history gives back the labels and the undo order.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from ...errors import LogError
+from ...recorder import LogWriter
+from ...replay import LogReader, check_log_file, labels_path, read_steps
+from ...replay.steps import StepView
+from ...schemas import NO_ACTION, RECORD_NAME, Action, LogKind, LogMetadata, Source, messages, topics
+
+log = logging.getLogger("legnav")
+
+#: Sources shown as pre-fill, in the order one is picked.
+AUTO_SOURCES = (Source.IDM, Source.FLOW)
+#: The log's own action, shown for reference (sim and robot logs have one).
+OWN_SOURCES = (Source.EXPERT, Source.TELEOP, Source.POLICY)
+
+
+@dataclass(frozen=True)
+class Resumed:
+    """What was found in the sidecar on open."""
+
+    messages: int
+    gui_labels: int
+    was_truncated: bool
+
+
+class LabelStore:
+    """Steps, current labels and the append-only sidecar of one log. Thread-safe."""
+
+    def __init__(self, log_path: str | Path, *, tolerance_s: float = 0.1) -> None:
+        self.log = check_log_file(log_path)
+        self.sidecar = labels_path(self.log)
+        if self.sidecar.resolve() == self.log.resolve():
+            raise LogError(self.log, "is a label sidecar itself; open the log it labels")
+        with LogReader(self.log) as reader:
+            meta = reader.metadata
+        self.steps: list[StepView] = read_steps(self.log, tolerance_s=tolerance_s)
+        if not self.steps:
+            raise LogError(self.log, "has no /step messages: nothing to label")
+        seen = [s.index for s in self.steps]
+        if len(set(seen)) != len(seen):
+            raise LogError(self.log, "repeats /step indices; labels could not tell those steps apart")
+        found = sorted({c for s in self.steps for c in s.frames})
+        rig = meta.cameras() if meta else []
+        self.cameras: list[str] = [c for c in rig if c in found] + [c for c in found if c not in rig]
+        self._pos = {s.index: i for i, s in enumerate(self.steps)}
+        self._lock = threading.Lock()
+        self._gui: dict[int, Action] = {}
+        self._order: list[int] = []  # steps by their latest GUI label: the undo stack
+        self._last_ns = 0
+        self.resumed = Resumed(0, 0, False)
+        self._writer = self._open_sidecar()
+
+    # -- the sidecar -----------------------------------------------------------
+
+    def _open_sidecar(self) -> LogWriter:
+        kept: list[Any] = []
+        meta = LogMetadata(kind=LogKind.LABELS, extra={"labels_for": self.log.name})
+        truncated = False
+        if self.sidecar.exists():
+            with LogReader(self.sidecar) as reader:
+                rec = reader.metadata_records.get(RECORD_NAME)
+                if rec is not None:
+                    meta = LogMetadata.from_record(rec)
+                others = sorted(set(reader.metadata_records) - {RECORD_NAME})
+                if others:
+                    log.warning("%s: metadata records %s are not carried over", self.sidecar, ", ".join(others))
+                kept = list(reader.messages())
+                truncated = reader.truncated
+                events = [
+                    (m.log_time_ns, m.sequence, reader.decode(m))
+                    for m in kept
+                    if m.topic == topics.ACTION and m.typename == topics.ACTION_TYPE
+                ]
+            for _, _, msg in sorted(events, key=lambda e: (e[0], e[1])):
+                if msg.source == Source.GUI and int(msg.step) in self._pos:
+                    self._apply(int(msg.step), int(msg.action))
+            self._last_ns = max((m.log_time_ns for m in kept), default=0)
+        # Rewrite complete beside it, then swap it in: a crash here leaves the old one.
+        tmp = self.sidecar.with_name(self.sidecar.name + ".rewrite")
+        writer = LogWriter(tmp, meta, overwrite=True, flush_period_s=0.2)
+        try:
+            for m in kept:
+                writer.write_raw(m.topic, m.data, log_time_ns=m.log_time_ns, typename=m.typename)
+            writer.flush()
+            os.replace(tmp, self.sidecar)
+        except BaseException:
+            writer.close()
+            tmp.unlink(missing_ok=True)
+            raise
+        writer.path = self.sidecar
+        self.resumed = Resumed(len(kept), len(self._gui), truncated)
+        if kept:
+            log.info(
+                "%s: resumed %d GUI label(s) from %d message(s)%s",
+                self.sidecar, len(self._gui), len(kept), " (it was cut short; rewritten complete)" if truncated else "",
+            )
+        return writer
+
+    def _apply(self, step: int, action: int) -> None:
+        if step in self._order:
+            self._order.remove(step)
+        if action == NO_ACTION:
+            self._gui.pop(step, None)
+        else:
+            self._gui[step] = Action(action)
+            self._order.append(step)
+
+    def _append(self, step: int, action: int) -> None:
+        """Write one GUI event and hand it to the OS before returning."""
+        now = max(time.time_ns(), self._last_ns + 1)
+        self._last_ns = now
+        stamp = self.steps[self._pos[step]].stamp_ns
+        self._writer.write(
+            topics.ACTION, messages.nav_action(stamp, step, action, Source.GUI), log_time_ns=now
+        )
+        self._writer.flush()
+        self._apply(step, action)
+
+    # -- what the GUI does --------------------------------------------------------
+
+    def label(self, pos: int, action: Action) -> dict[str, Any]:
+        """Label the step at position `pos` with `action` (saved on return)."""
+        with self._lock:
+            step = self._step_at(pos)
+            self._append(step.index, int(action))
+            return self._view(pos)
+
+    def undo(self) -> int | None:
+        """Retract the most recent GUI label still standing; its position, or None."""
+        with self._lock:
+            if not self._order:
+                return None
+            step = self._order[-1]
+            self._append(step, NO_ACTION)
+            return self._pos[step]
+
+    def frame(self, pos: int, camera: str) -> bytes | None:
+        step = self._step_at(pos)
+        f = step.frames.get(camera)
+        return f.data if f else None
+
+    def state(self) -> dict[str, Any]:
+        with self._lock:
+            views = [self._view(i) for i in range(len(self.steps))]
+        labelable = len(self.steps) - 1
+        return {
+            "log": self.log.name,
+            "sidecar": self.sidecar.name,
+            "cameras": self.cameras,
+            "actions": [a.name.lower() for a in Action],
+            "steps": views,
+            "progress": self._progress(views, labelable),
+        }
+
+    def progress(self) -> dict[str, Any]:
+        with self._lock:
+            views = [self._view(i) for i in range(len(self.steps))]
+        return self._progress(views, len(self.steps) - 1)
+
+    @staticmethod
+    def _progress(views: list[dict[str, Any]], labelable: int) -> dict[str, Any]:
+        todo = views[:labelable]
+        return {
+            "labelable": labelable,
+            "labelled": sum(1 for v in todo if v["gui"]),
+            "prefilled": sum(1 for v in todo if not v["gui"] and v["auto"]),
+            "disagreements": sum(1 for v in todo if v["disagree"]),
+        }
+
+    def _step_at(self, pos: int) -> StepView:
+        if not 0 <= pos < len(self.steps):
+            raise IndexError(pos)
+        return self.steps[pos]
+
+    def _view(self, pos: int) -> dict[str, Any]:
+        s = self.steps[pos]
+        gui = self._gui.get(s.index)
+        auto = {src.name.lower(): s.actions[src] for src in AUTO_SOURCES if src in s.actions}
+        own = next((s.actions[src] for src in OWN_SOURCES if src in s.actions), None)
+        first_auto = next(iter(auto.values()), None)
+        prefill = gui if gui is not None else (first_auto.action if first_auto else None)
+        auto_actions = {r.action for r in auto.values()}
+        disagree = (gui is not None and any(a != gui for a in auto_actions)) or (gui is None and len(auto_actions) > 1)
+        return {
+            "pos": pos,
+            "index": s.index,
+            "stamp_ns": s.stamp_ns,
+            "last": pos == len(self.steps) - 1,
+            "cameras": sorted(s.frames),
+            "gui": gui.name.lower() if gui is not None else None,
+            "auto": {k: {"action": r.action.name.lower(), "confidence": round(r.confidence, 3)} for k, r in auto.items()},
+            "own": None if own is None else {"action": own.action.name.lower(), "source": own.source.name.lower()},
+            "prefill": prefill.name.lower() if prefill is not None else None,
+            "disagree": disagree,
+        }
+
+    def close(self) -> None:
+        """Finalise the sidecar (index and footer). Idempotent."""
+        with self._lock:
+            self._writer.close()
+
+    def __enter__(self) -> "LabelStore":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -1,0 +1,237 @@
+"""Time alignment of videos filmed on one body.
+
+Cameras strapped to one walker see the same motion at the same instants: the
+same turns (global horizontal image shift), the same gait bounce (vertical
+shift) and the same bursts of change (frame-difference energy). Each video's
+motion signal is turned into a rate on a common uniform grid, and each file's
+offset to the reference (the first file) is the lag that maximises the
+normalised cross-correlation over the overlap. When the peak is weak or
+ambiguous, the files' creation timestamps decide instead.
+
+Offsets are in seconds on the reference's clock: a frame at time `t` into
+file `i` happened at `t + offset_s[i]`; the reference has offset 0.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+#: Width of the grayscale thumbnail the motion signal is measured on.
+THUMB_WIDTH = 64
+THUMB_HEIGHT = 48
+
+
+@dataclass(frozen=True)
+class MotionSignal:
+    """Per-frame motion of one video: `values[k]` is the motion between frame
+    k-1 and frame k (columns: horizontal shift, vertical shift in image widths,
+    and mean absolute difference), `times_s[k]` the time of frame k."""
+
+    times_s: np.ndarray  # (K,)
+    values: np.ndarray  # (K, 3); row 0 is zero (no previous frame)
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.times_s[-1] - self.times_s[0]) if len(self.times_s) > 1 else 0.0
+
+
+class MotionMeter:
+    """Feed a video's frames in order; `signal()` returns its MotionSignal."""
+
+    def __init__(self) -> None:
+        self._prev: np.ndarray | None = None
+        self._window = cv2.createHanningWindow((THUMB_WIDTH, THUMB_HEIGHT), cv2.CV_32F)
+        self._times: list[float] = []
+        self._values: list[tuple[float, float, float]] = []
+
+    def add(self, frame_bgr: np.ndarray, time_s: float) -> None:
+        small = cv2.resize(frame_bgr, (THUMB_WIDTH, THUMB_HEIGHT), interpolation=cv2.INTER_AREA)
+        gray = cv2.cvtColor(small, cv2.COLOR_BGR2GRAY).astype(np.float32) / 255.0
+        if self._prev is None:
+            row = (0.0, 0.0, 0.0)
+        else:
+            (dx, dy), _ = cv2.phaseCorrelate(self._prev, gray, self._window)
+            energy = float(np.mean(np.abs(gray - self._prev)))
+            row = (dx / THUMB_WIDTH, dy / THUMB_WIDTH, energy)
+        self._prev = gray
+        self._times.append(float(time_s))
+        self._values.append(row)
+
+    def signal(self) -> MotionSignal:
+        return MotionSignal(np.asarray(self._times, dtype=np.float64), np.asarray(self._values, dtype=np.float64))
+
+
+@dataclass(frozen=True)
+class AlignConfig:
+    """How offsets are estimated."""
+
+    rate_hz: float = 200.0
+    """Grid the motion rates are binned on before correlating."""
+    highpass_s: float = 1.0
+    """Slow trends longer than this are removed (scene content, lighting)."""
+    min_overlap_s: float = 3.0
+    """Lags whose overlap is shorter than this (or a quarter of the shorter file) are not considered."""
+    max_lag_s: float | None = None
+    """Search window around zero; None searches every lag with enough overlap."""
+    min_confidence: float = 0.3
+    """Below this peak correlation the signal is called weak."""
+    min_margin: float = 0.05
+    """The peak must beat the best peak further than `exclusion_s` away by this much."""
+    exclusion_s: float = 0.25
+
+
+@dataclass(frozen=True)
+class OffsetEstimate:
+    """One file's offset to the reference and how it was found."""
+
+    offset_s: float
+    method: str
+    """"reference", "motion", "creation_time" or "manual"."""
+    confidence: float
+    """Peak normalised correlation (1.0 for the reference and manual offsets)."""
+    margin: float = 0.0
+    """Peak minus the best competing peak."""
+    motion_offset_s: float | None = None
+    """What the motion signal said, also when it was overruled."""
+
+
+def rate_grid(sig: MotionSignal, rate_hz: float, highpass_s: float) -> np.ndarray:
+    """Motion rates binned on a uniform grid from the video's first frame, (N, C).
+
+    Each frame's motion is spread evenly over the interval since the previous
+    frame, so videos at 30, 29.97 and 60 fps give comparable rates."""
+    t = sig.times_s
+    if len(t) < 3:
+        return np.zeros((0, sig.values.shape[1]))
+    rel = t - t[0]
+    n = int(np.floor(rel[-1] * rate_hz))
+    edges = np.arange(n + 1) / rate_hz
+    out = np.empty((n, sig.values.shape[1]))
+    for c in range(sig.values.shape[1]):
+        cum = np.cumsum(sig.values[:, c])  # cumulative motion at each frame time
+        at_edges = np.interp(edges, rel, cum)
+        out[:, c] = np.diff(at_edges) * rate_hz
+    # Smooth over about a frame, then remove slow trends.
+    out = _box(out, max(1, int(round(rate_hz / 60.0))))
+    k = max(3, int(round(highpass_s * rate_hz)) | 1)
+    return out - _box(out, k)
+
+
+def _box(x: np.ndarray, k: int) -> np.ndarray:
+    """Centred moving average along axis 0 (edges use the available samples)."""
+    if k <= 1 or len(x) == 0:
+        return x
+    kernel = np.ones(k)
+    num = np.stack([np.convolve(x[:, c], kernel, mode="same") for c in range(x.shape[1])], axis=1)
+    den = np.convolve(np.ones(len(x)), kernel, mode="same")[:, None]
+    return num / den
+
+
+def _xcorr(a: np.ndarray, b: np.ndarray, nfft: int) -> np.ndarray:
+    """c[k] = sum_m a[m + k] * b[m] for k in (-len(b), len(a)), index k + len(b) - 1."""
+    fa = np.fft.rfft(a, nfft)
+    fb = np.fft.rfft(b, nfft)
+    c = np.fft.irfft(fa * np.conj(fb), nfft)
+    return np.concatenate([c[nfft - (len(b) - 1):], c[: len(a)]])
+
+
+def correlation_by_lag(ref: np.ndarray, other: np.ndarray, min_overlap: int) -> tuple[np.ndarray, np.ndarray]:
+    """Pearson correlation of `ref[m + k]` with `other[m]` over each lag's overlap,
+    averaged over channels; lags with too little overlap are -inf.
+    Returns (lags in samples, correlation)."""
+    la, lb = len(ref), len(other)
+    nfft = 1 << int(np.ceil(np.log2(la + lb)))
+    ones_a, ones_b = np.ones(la), np.ones(lb)
+    n = np.rint(_xcorr(ones_a, ones_b, nfft))
+    lags = np.arange(-(lb - 1), la)
+    total = np.zeros(len(lags))
+    used = 0
+    valid = n >= max(min_overlap, 2)
+    nn = np.where(valid, n, 1.0)
+    for c in range(ref.shape[1]):
+        a, b = ref[:, c], other[:, c]
+        if np.std(a) < 1e-12 or np.std(b) < 1e-12:
+            continue
+        cross = _xcorr(a, b, nfft)
+        sa, saa = _xcorr(a, ones_b, nfft), _xcorr(a * a, ones_b, nfft)
+        sb, sbb = _xcorr(ones_a, b, nfft), _xcorr(ones_a, b * b, nfft)
+        var = np.maximum(saa - sa * sa / nn, 0.0) * np.maximum(sbb - sb * sb / nn, 0.0)
+        # Near-silent overlaps (a still camera) must not look perfectly correlated.
+        floor = 1e-9 * max(float(np.sum(a * a)), 1e-30) * max(float(np.sum(b * b)), 1e-30)
+        r = (cross - sa * sb / nn) / np.sqrt(np.maximum(var, floor))
+        total += np.clip(r, -1.0, 1.0)
+        used += 1
+    if used == 0:
+        return lags, np.full(len(lags), -np.inf)
+    corr = total / used
+    corr[~valid] = -np.inf
+    return lags, corr
+
+
+def estimate_offset(ref: MotionSignal, other: MotionSignal, cfg: AlignConfig = AlignConfig()) -> OffsetEstimate:
+    """Offset of `other` relative to `ref` from their motion signals alone."""
+    a = rate_grid(ref, cfg.rate_hz, cfg.highpass_s)
+    b = rate_grid(other, cfg.rate_hz, cfg.highpass_s)
+    if len(a) < 4 or len(b) < 4:
+        return OffsetEstimate(0.0, "motion", 0.0)
+    min_overlap = int(max(cfg.min_overlap_s * cfg.rate_hz, 0.25 * min(len(a), len(b))))
+    min_overlap = min(min_overlap, min(len(a), len(b)))
+    lags, corr = correlation_by_lag(a, b, min_overlap)
+    if cfg.max_lag_s is not None:
+        corr = np.where(np.abs(lags) <= cfg.max_lag_s * cfg.rate_hz, corr, -np.inf)
+    i = int(np.argmax(corr))
+    peak = float(corr[i])
+    if not np.isfinite(peak):
+        return OffsetEstimate(0.0, "motion", 0.0)
+    # Sub-sample peak by a parabola through the neighbours.
+    frac = 0.0
+    if 0 < i < len(corr) - 1 and np.isfinite(corr[i - 1]) and np.isfinite(corr[i + 1]):
+        y0, y1, y2 = corr[i - 1], corr[i], corr[i + 1]
+        den = y0 - 2 * y1 + y2
+        if den < 0:
+            frac = float(np.clip(0.5 * (y0 - y2) / den, -0.5, 0.5))
+    away = np.abs(lags - lags[i]) > cfg.exclusion_s * cfg.rate_hz
+    rival = float(np.max(corr[away])) if np.any(away & np.isfinite(corr)) else -1.0
+    rival = max(rival, -1.0)
+    lag_s = (lags[i] + frac) / cfg.rate_hz
+    # Grids start at each file's first frame; offsets are between file clocks.
+    offset = lag_s + float(ref.times_s[0]) - float(other.times_s[0])
+    return OffsetEstimate(offset, "motion", peak, margin=peak - rival, motion_offset_s=offset)
+
+
+def align(
+    signals: Sequence[MotionSignal],
+    *,
+    creation_times_s: Sequence[float | None] | None = None,
+    cfg: AlignConfig = AlignConfig(),
+) -> list[OffsetEstimate]:
+    """Offsets of every video to the first; weak motion evidence falls back to
+    the difference of creation timestamps (when known)."""
+    if not signals:
+        return []
+    created = list(creation_times_s) if creation_times_s is not None else [None] * len(signals)
+    out = [OffsetEstimate(0.0, "reference", 1.0)]
+    for k in range(1, len(signals)):
+        est = estimate_offset(signals[0], signals[k], cfg)
+        weak = est.confidence < cfg.min_confidence or est.margin < cfg.min_margin
+        if weak and created[0] is not None and created[k] is not None:
+            est = OffsetEstimate(
+                float(created[k] - created[0]),  # type: ignore[operator]
+                "creation_time",
+                est.confidence,
+                est.margin,
+                motion_offset_s=est.offset_s,
+            )
+        out.append(est)
+    return out
+
+
+def is_weak(est: OffsetEstimate, cfg: AlignConfig = AlignConfig()) -> bool:
+    """True when the motion evidence for this estimate was below the thresholds."""
+    return est.method == "creation_time" or (
+        est.method == "motion" and (est.confidence < cfg.min_confidence or est.margin < cfg.min_margin)
+    )
