@@ -1,4 +1,4 @@
-"""Sub-commands of the replay package: info, recover."""
+"""Sub-commands of the replay package: info, recover, replay, convert."""
 
 from __future__ import annotations
 
@@ -27,6 +27,8 @@ def register(sub: Any) -> None:
     p.add_argument("-o", "--output", required=True, metavar="FIXED.mcap")
     p.add_argument("--force", action="store_true", help="overwrite the output if it exists")
     p.set_defaults(func=_recover)
+    _register_replay(sub)
+    _register_convert(sub)
 
 
 def _info(args: argparse.Namespace) -> int:
@@ -48,4 +50,96 @@ def _recover(args: argparse.Namespace) -> int:
     result = recover(args.log, args.output, overwrite=args.force)
     state = "input was complete" if result.complete else f"input broke off: {result.reason}"
     print(f"kept {result.kept} messages in {args.output} ({state})")
+    return 0
+
+
+def _register_replay(sub: Any) -> None:
+    p = sub.add_parser(
+        "replay",
+        help="open logs in rerun: cameras, top-down map, actions with their source, outcomes",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description=(
+            "Stream logs into rerun, one recording per log (a folder replays all its logs).\n"
+            "Default: spawn a native viewer; --save writes an .rrd; --web serves the web viewer\n"
+            "on 127.0.0.1 and prints its URL. Timelines: log_time, step, episode.\n\n"
+            "Example: legnav replay logs/navworld/human/ep_000000.mcap --save ep0.rrd"
+        ),
+    )
+    p.add_argument("logs", nargs="+", metavar="LOG", help="log files or folders (searched recursively)")
+    mode = p.add_mutually_exclusive_group()
+    mode.add_argument("--save", metavar="OUT.rrd", help="write a recording file; no viewer")
+    mode.add_argument("--web", action="store_true", help="serve the web viewer and print its URL (Ctrl-C stops)")
+    p.add_argument("--topics", action="append", metavar="T1,T2", help="only these topics (names or globs like '/camera/*'; repeatable)")
+    p.add_argument("--from", dest="from_s", type=float, metavar="SECONDS", help="start of the window, seconds after each log's first message")
+    p.add_argument("--to", dest="to_s", type=float, metavar="SECONDS", help="end of the window (exclusive), seconds after each log's first message")
+    p.add_argument("--bind", default="127.0.0.1", help="--web: address to listen on (default 127.0.0.1)")
+    p.add_argument("--web-port", type=int, default=9090, help="--web: HTTP port of the viewer (0: any free port)")
+    p.add_argument("--grpc-port", type=int, default=9876, help="gRPC port of the viewer (--web, or the spawned viewer; 0: any free port with --web)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_replay)
+
+
+def _replay(args: argparse.Namespace) -> int:
+    from .rerun_replay import ReplayOptions, WebViewer, replay_save, replay_spawn, replay_web
+
+    topics = tuple(t.strip() for arg in (args.topics or []) for t in arg.split(",") if t.strip())
+    options = ReplayOptions(topics=topics, from_s=args.from_s, to_s=args.to_s, progress=not args.no_progress)
+    if args.save:
+        stats = replay_save(args.logs, args.save, options)
+        print(f"saved {args.save}: {stats.summary()}")
+        return 0
+    if not args.web:
+        stats = replay_spawn(args.logs, options, port=args.grpc_port)
+        print(f"sent to the viewer: {stats.summary()}")
+        return 0
+    with WebViewer(bind=args.bind, web_port=args.web_port, grpc_port=args.grpc_port) as viewer:
+        print(f"web viewer: {viewer.url}", flush=True)
+        stats = replay_web(args.logs, options, viewer)
+        print(f"sent: {stats.summary()}", flush=True)
+        print("serving; press Ctrl-C to stop", flush=True)
+        viewer.wait()
+    return 0
+
+
+def _register_convert(sub: Any) -> None:
+    p = sub.add_parser(
+        "convert",
+        help="ROS 1/2 bags to legnav logs (-o x.mcap), and logs to ROS 2 bags (-o DIR)",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description=(
+            "A ROS 1 .bag or ROS 2 bag folder (sqlite3 or mcap) becomes a legnav log when -o ends\n"
+            "in .mcap: image topics become cameras (JPEG bytes unchanged), PoseStamped or Odometry\n"
+            "becomes /pose, detected by type unless --map decides. A legnav log with -o DIR becomes\n"
+            "a ROS 2 bag that rosbags and ROS 2 tools read.\n\n"
+            "Example: legnav convert run.bag -o run.mcap --map /usb_cam/image_raw/compressed=camera:front\n"
+            "         legnav convert run.mcap -o run_bag"
+        ),
+    )
+    p.add_argument("input", metavar="IN", help="a ROS 1 .bag, a ROS 2 bag folder, or a legnav .mcap log")
+    p.add_argument("-o", "--output", required=True, metavar="OUT", help="OUT.mcap (from a bag) or a bag folder (from a log)")
+    p.add_argument("--map", action="append", default=[], metavar="TOPIC=TARGET",
+                   help="TOPIC=camera:NAME[:human|robot], TOPIC=pose or TOPIC=skip (repeatable)")
+    p.add_argument("--no-auto", action="store_true", help="convert only the --map topics (and legnav's own)")
+    p.add_argument("--kind", choices=["robot", "human", "sim", "eval"],
+                   help="kind of the log written from a bag (default: what a legnav-written bag recorded, else robot)")
+    p.add_argument("--jpeg-quality", type=int, default=90, help="JPEG quality for raw Image topics")
+    p.add_argument("--storage", default="mcap", choices=["mcap", "sqlite3"], help="storage of a bag written from a log")
+    p.add_argument("--force", action="store_true", help="overwrite the output if it exists")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_convert)
+
+
+def _convert(args: argparse.Namespace) -> int:
+    from .convert import ConvertOptions, convert, parse_map
+
+    options = ConvertOptions(
+        maps=tuple(parse_map(m) for m in args.map),
+        auto=not args.no_auto,
+        kind=args.kind,
+        jpeg_quality=args.jpeg_quality,
+        storage=args.storage,
+        overwrite=args.force,
+        progress=not args.no_progress,
+    )
+    print(convert(args.input, args.output, options).summary())
     return 0
