@@ -1,0 +1,292 @@
+"""The robot side: an agent around a RobotAdapter.
+
+It publishes frames at a set rate, pose and status, holds the robot's
+liveliness token, answers the `info` query, and executes commands that pass
+the safety gate. Zenoh callbacks only enqueue (no zenoh calls inside them);
+one control thread does all the deciding, so the adapter sees one command at
+a time and a slow camera never delays a command.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import queue
+import threading
+import time
+from typing import Any, Callable
+
+import zenoh
+
+from ..schemas import Action
+from . import keys, qos
+from .adapter import RobotAdapter
+from .codec import Command, MalformedPayload, Status, StopReason, decode_command, encode_frame, encode_pose, encode_status
+from .safety import CommandGate, SafetyConfig, Verdict, Watchdog
+from .session import DEFAULT_LISTEN, SessionConfig, open_session
+
+log = logging.getLogger(__name__)
+
+
+@dataclasses.dataclass(frozen=True)
+class AgentConfig:
+    robot_id: str = "laikago"
+    session: SessionConfig = SessionConfig(listen=(DEFAULT_LISTEN,))
+    safety: SafetyConfig = SafetyConfig()
+    frame_rate_hz: float = 10.0
+    """Frames per second per camera; 0: only when `publish_frames()` is called."""
+    status_rate_hz: float = 2.0
+    tick_s: float = 0.02
+    """Control-loop tick: the watchdog's resolution."""
+
+    def __post_init__(self) -> None:
+        from ..errors import UsageError
+
+        keys.check_id("robot", self.robot_id)
+        if self.frame_rate_hz < 0 or self.frame_rate_hz > 240:
+            raise UsageError(f"--frame-rate must be in [0, 240], got {self.frame_rate_hz}")
+
+
+class Agent:
+    """Serve one robot on the link. `start()`, then `close()` (or use `with`)."""
+
+    def __init__(
+        self, adapter: RobotAdapter, config: AgentConfig = AgentConfig(), *,
+        on_command: Callable[[Command, int], None] | None = None,
+    ) -> None:
+        self.adapter = adapter
+        self.config = config
+        self.on_command = on_command
+        """Called in the control thread after each executed command (cmd, receive ns)."""
+        self.gate = CommandGate(config.safety)
+        self.watchdog = Watchdog(
+            action_period_s=adapter.action_period_s, command_timeout_s=config.safety.command_timeout_s
+        )
+        self.status = Status()
+        self.frames_published = 0
+        self._events: queue.SimpleQueue[tuple[str, Any, int]] = queue.SimpleQueue()
+        self._stop = threading.Event()
+        self._threads: list[threading.Thread] = []
+        self._status_lock = threading.Lock()
+        self._session: zenoh.Session | None = None
+        self._declared: list[Any] = []
+
+    # -- lifecycle -----------------------------------------------------------
+
+    def start(self) -> "Agent":
+        rid = self.config.robot_id
+        s = self._session = open_session(self.config.session)
+        self._frame_pubs = {
+            c.name: s.declare_publisher(keys.camera(rid, c.name), **qos.frame_publisher()) for c in self.adapter.rig()
+        }
+        self._pose_pub = s.declare_publisher(keys.pose(rid), **qos.telemetry_publisher())
+        self._status_pub = s.declare_publisher(keys.status(rid), **qos.telemetry_publisher())
+        self._declared += [*self._frame_pubs.values(), self._pose_pub, self._status_pub]
+        q = self._events
+        self._declared.append(
+            s.declare_subscriber(keys.cmd(rid), lambda smp: q.put(("cmd", smp.payload.to_bytes(), time.time_ns())))
+        )
+        self._declared.append(
+            s.liveliness().declare_subscriber(
+                keys.controllers(rid),
+                lambda smp: q.put(("live", (str(smp.key_expr), smp.kind == zenoh.SampleKind.PUT), 0)),
+                history=True,
+            )
+        )
+        self._queryable = s.declare_queryable(keys.info(rid), zenoh.handlers.FifoChannel(16))
+        self._declared.append(self._queryable)
+        self._token = s.liveliness().declare_token(keys.alive(rid))
+        self._declared.append(self._token)
+        self._spawn(self._control_loop, "legnav-agent-control")
+        if self.config.frame_rate_hz > 0:
+            self._spawn(self._frame_loop, "legnav-agent-frames")
+        log.info("robot %s serving on %s", rid, ", ".join(self.config.session.listen) or "config endpoints")
+        return self
+
+    def _spawn(self, target: Callable[[], None], name: str) -> None:
+        t = threading.Thread(target=target, name=name, daemon=True)
+        t.start()
+        self._threads.append(t)
+
+    def close(self) -> None:
+        """Stop the robot, say so, and leave the link. Idempotent."""
+        if self._session is None:
+            return
+        self._stop.set()
+        for t in self._threads:
+            t.join(timeout=5.0)
+        self._threads.clear()
+        self._halt(StopReason.SHUTDOWN)
+        self._publish_status()
+        for d in reversed(self._declared):
+            try:
+                d.undeclare()
+            except Exception:  # already gone with the session
+                pass
+        self._declared.clear()
+        self._session.close()
+        self._session = None
+        self.adapter.close()
+
+    def __enter__(self) -> "Agent":
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- info ----------------------------------------------------------------
+
+    def info(self) -> dict[str, Any]:
+        """What a controller needs to record a proper log (the `info` reply)."""
+        return {
+            "protocol": keys.PROTOCOL_VERSION,
+            "robot": self.config.robot_id,
+            "rig": [c.to_json() for c in self.adapter.rig()],
+            "action_period_s": self.adapter.action_period_s,
+            "frame_rate_hz": self.config.frame_rate_hz,
+            "max_command_age_s": self.config.safety.max_age_s,
+            "command_timeout_s": self.config.safety.command_timeout_s,
+            **self.adapter.describe(),
+        }
+
+    # -- frames --------------------------------------------------------------
+
+    def publish_frames(self) -> int:
+        """Capture and publish one frame per camera, then the pose; returns frames sent."""
+        frames = self.adapter.capture()
+        for f in frames:
+            self._frame_pubs[f.camera].put(encode_frame(f.camera, f.stamp_ns, f.jpeg))
+        stamp = frames[0].stamp_ns if frames else time.time_ns()
+        self._pose_pub.put(encode_pose(stamp, self.adapter.pose()))
+        self.frames_published += len(frames)
+        return len(frames)
+
+    def _frame_loop(self) -> None:
+        period = 1.0 / self.config.frame_rate_hz
+        next_t = time.monotonic()
+        while not self._stop.is_set():
+            try:
+                self.publish_frames()
+            except Exception:  # a camera hiccup must not take the link down
+                log.exception("frame capture failed")
+            next_t += period
+            delay = next_t - time.monotonic()
+            if delay < -period:  # fell behind: do not burst to catch up
+                next_t, delay = time.monotonic(), 0.0
+            self._stop.wait(max(0.0, delay))
+
+    # -- control -------------------------------------------------------------
+
+    def _control_loop(self) -> None:
+        status_period = 1.0 / self.config.status_rate_hz if self.config.status_rate_hz > 0 else float("inf")
+        next_status = time.monotonic()
+        while not self._stop.is_set():
+            try:
+                kind, payload, rx_ns = self._events.get(timeout=self.config.tick_s)
+            except queue.Empty:
+                kind = ""
+            try:
+                if kind == "cmd":
+                    self._on_command(payload, rx_ns)
+                elif kind == "live":
+                    self._on_liveliness(*payload)
+                reason = self.watchdog.due(time.monotonic())
+                if reason is not None:
+                    self._halt(reason)
+                    self._publish_status()
+                self._serve_queries()
+                if time.monotonic() >= next_status:
+                    next_status = time.monotonic() + status_period
+                    self._publish_status()
+            except Exception:  # never let one bad event end the agent
+                log.exception("agent control loop error; stopping the robot")
+                self._halt(StopReason.SHUTDOWN)
+
+    def _on_command(self, payload: bytes, rx_ns: int) -> None:
+        st = self.status
+        try:
+            cmd = decode_command(payload)
+        except MalformedPayload as e:
+            st.malformed += 1
+            if st.malformed <= 10 or st.malformed % 100 == 0:
+                log.warning("malformed command #%d (%d bytes): %s", st.malformed, len(payload), e)
+            if self.watchdog.moving:
+                self._halt(StopReason.MALFORMED)
+            self._publish_status()
+            return
+        verdict = self.gate.check(cmd, rx_ns)
+        if verdict is not Verdict.ACCEPT:
+            if verdict is Verdict.STALE:
+                st.rejected_stale += 1
+            elif verdict is Verdict.SEQUENCE:
+                st.rejected_sequence += 1
+            else:
+                st.rejected_controller += 1
+            log.debug("rejected %s command seq %d from %s", verdict.value, cmd.sequence, cmd.controller)
+            self._publish_status()
+            return
+        try:
+            if cmd.action == Action.STAY:
+                self.adapter.stop()
+                blocked = False
+            else:
+                blocked = self.adapter.execute(cmd.action)
+        except Exception:
+            log.exception("adapter failed to execute %s; stopping", cmd.action.name)
+            self._halt(StopReason.SHUTDOWN)
+            return
+        self.watchdog.commanded(cmd.action, cmd.controller, time.monotonic())
+        with self._status_lock:
+            st.controller = cmd.controller
+            st.last_sequence = cmd.sequence
+            st.last_action = cmd.action
+            st.last_source = cmd.source
+            st.blocked = blocked
+            st.moving = self.watchdog.moving
+            st.stop_reason = StopReason.COMMANDED if cmd.action == Action.STAY else StopReason.NONE
+            st.executed += 1
+        if self.on_command is not None:
+            self.on_command(cmd, rx_ns)
+        self._pose_pub.put(encode_pose(time.time_ns(), self.adapter.pose()))
+        self._publish_status()
+
+    def _on_liveliness(self, key: str, alive: bool) -> None:
+        controller = keys.controller_of(self.config.robot_id, key)
+        if controller is None:
+            return
+        if alive:
+            self.gate.live.add(controller)
+            log.info("controller %s connected", controller)
+            return
+        self.gate.live.discard(controller)
+        log.info("controller %s went away", controller)
+        if self.watchdog.controller_lost(controller):
+            self._halt(StopReason.CONTROLLER_LOST)
+            self._publish_status()
+
+    def _halt(self, reason: StopReason) -> None:
+        try:
+            self.adapter.stop()
+        finally:
+            was_moving = self.watchdog.moving
+            self.watchdog.stopped()
+            with self._status_lock:
+                if was_moving or reason in (StopReason.SHUTDOWN, StopReason.MALFORMED):
+                    self.status.stop_reason = reason
+                if was_moving:
+                    self.status.last_action = Action.STAY
+                self.status.moving = False
+            if was_moving:
+                log.info("robot stopped: %s", reason.name.lower())
+
+    def _publish_status(self) -> None:
+        with self._status_lock:
+            self.status.stamp_ns = time.time_ns()
+            data = encode_status(self.status)
+        self._status_pub.put(data)
+
+    def _serve_queries(self) -> None:
+        while (query := self._queryable.try_recv()) is not None:
+            with query:
+                query.reply(keys.info(self.config.robot_id), json.dumps(self.info()).encode())

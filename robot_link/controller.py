@@ -1,0 +1,339 @@
+"""The controller side: teleop plus autonomy, a live view, and a recording.
+
+Teleop always overrides: a key press is sent at once and holds autonomy off
+for one action period. Autonomy runs the policy on the newest robot-camera
+frame captured after the previous action ended, and sends its first action
+(source POLICY). Every frame, pose and status received and every command sent
+goes to the tap (a log of kind `robot`) when recording.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import secrets
+import threading
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import zenoh
+
+from ..errors import LinkError
+from ..schemas import Action, CameraSpec, LogKind, LogMetadata, Outcome, Role, Source
+from . import keys, qos, teleop
+from .autonomy import Policy, decode_rgb
+from .codec import Status, decode_frame, decode_pose, decode_status, encode_command
+from .session import DEFAULT_CONNECT, SessionConfig, open_session
+
+log = logging.getLogger(__name__)
+
+
+@dataclasses.dataclass(frozen=True)
+class DriveConfig:
+    robot_id: str = "laikago"
+    controller_id: str = "drive"
+    session: SessionConfig = SessionConfig(connect=(DEFAULT_CONNECT,))
+    record: Path | None = None
+    """Record the run (kind `robot`) to this MCAP file."""
+    overwrite: bool = False
+    decide_every_s: float | None = None
+    """Autonomy cadence; None: the robot's action period; 0: every new frame."""
+    connect_timeout_s: float = 5.0
+    view_spawn: bool = False
+    view_save: Path | None = None
+    goal_pose: tuple[float, float, float] | None = None
+    """Written into the episode record when known (sim runs)."""
+
+    def __post_init__(self) -> None:
+        keys.check_id("robot", self.robot_id)
+        keys.check_id("controller", self.controller_id)
+
+
+class Controller:
+    """Drive one robot. `start()` connects (or raises LinkError), `close()` ends."""
+
+    def __init__(self, config: DriveConfig = DriveConfig(), *, policy: Policy | None = None,
+                 goal_rgb: np.ndarray | None = None, goal_jpeg: bytes | None = None) -> None:
+        self.config = config
+        self.policy = policy
+        self.goal_rgb = goal_rgb
+        self.goal_jpeg = goal_jpeg
+        self.session_id = secrets.token_hex(4)
+        self.robot_info: dict[str, Any] = {}
+        self.autonomy = False
+        self.status: Status | None = None
+        self.pose: tuple[float, float, float] | None = None
+        self.robot_alive = threading.Event()
+        self.robot_lost = threading.Event()
+        self.frames_received = 0
+        self.sent: list[tuple[int, Action, Source]] = []
+        self.decisions = 0
+        self.on_status: Callable[[Status], None] | None = None
+        self._latest: dict[str, bytes] = {}
+        self._new_frame = threading.Event()
+        self._changed = threading.Condition()
+        self._send_lock = threading.Lock()
+        self._seq = 0
+        self._teleop_until = 0.0
+        self._next_decision_ns = 0
+        self._stop = threading.Event()
+        self._threads: list[threading.Thread] = []
+        self._declared: list[Any] = []
+        self._session: zenoh.Session | None = None
+        self.tap: Any = None
+        self.view: Any = None
+
+    # -- lifecycle -----------------------------------------------------------
+
+    def start(self) -> "Controller":
+        cfg, rid = self.config, self.config.robot_id
+        s = self._session = open_session(cfg.session)
+        try:
+            self._connect(s, rid)
+        except BaseException:
+            self.close()
+            raise
+        return self
+
+    def _connect(self, s: zenoh.Session, rid: str) -> None:
+        cfg = self.config
+        # Our token first: the robot only obeys controllers whose liveliness it sees.
+        self._declared.append(s.liveliness().declare_token(keys.controller_alive(rid, cfg.controller_id)))
+        self._declared.append(s.liveliness().declare_subscriber(keys.alive(rid), self._on_robot_alive, history=True))
+        where = ", ".join(cfg.session.connect) or "the --zenoh-config endpoints"
+        if not self.robot_alive.wait(cfg.connect_timeout_s):
+            raise LinkError(
+                f"no robot {rid!r} at {where} within {cfg.connect_timeout_s:g} s "
+                "(check --connect, --robot-id, and the credentials in --zenoh-config)"
+            )
+        self.robot_info = self._query_info(s, rid)
+        self.period_s = float(self.robot_info.get("action_period_s", 1.0))
+        self._cmd_pub = s.declare_publisher(keys.cmd(rid), **qos.command_publisher())
+        self._declared.append(self._cmd_pub)
+        rig = tuple(CameraSpec(**c) for c in self.robot_info.get("rig", []))
+        self.robot_camera = next((c.name for c in rig if c.role == Role.ROBOT), rig[0].name if rig else "robot")
+        if cfg.record is not None:
+            from .tap import LinkTap
+
+            extra = {"robot_id": rid, "controller_id": cfg.controller_id, "link": where,
+                     "robot_info": json.dumps(self.robot_info)}
+            goal_spec = (CameraSpec("goal", Role.HUMAN),) if self.goal_jpeg else ()
+            meta = LogMetadata(
+                kind=LogKind.ROBOT, rig=rig + goal_spec, world=str(self.robot_info.get("world", "")),
+                seed=int(self.robot_info["seed"]) if str(self.robot_info.get("seed", "")).isdigit() else None,
+                extra=extra,
+            )
+            self.tap = LinkTap(cfg.record, meta, overwrite=cfg.overwrite)
+        if cfg.view_spawn or cfg.view_save is not None:
+            from .view import LiveView
+
+            self.view = LiveView(robot_id=rid, spawn=cfg.view_spawn, save=cfg.view_save)
+            if self.goal_rgb is not None:
+                self.view.goal(self.goal_rgb, time.time_ns())
+        self._declared.append(s.declare_subscriber(keys.cameras(rid), self._on_frame))
+        self._declared.append(s.declare_subscriber(keys.pose(rid), self._on_pose))
+        self._declared.append(s.declare_subscriber(keys.status(rid), self._on_status))
+        if self.policy is not None and self.goal_rgb is not None:
+            self.policy.set_goal(self.goal_rgb)
+        self._wait(lambda: self.pose is not None, min(2.0, cfg.connect_timeout_s))
+        if self.tap is not None:
+            if self.goal_jpeg:
+                self.tap.image("goal", time.time_ns(), self.goal_jpeg)
+            self.tap.episode(start=self.pose or (0.0, 0.0, 0.0), goal=cfg.goal_pose or (0.0, 0.0, 0.0),
+                             goal_camera="goal" if self.goal_jpeg else "")
+        t = threading.Thread(target=self._decide_loop, name="legnav-drive-decide", daemon=True)
+        t.start()
+        self._threads.append(t)
+        log.info("driving %s via %s as %s", rid, where, cfg.controller_id)
+
+    def _query_info(self, s: zenoh.Session, rid: str) -> dict[str, Any]:
+        for reply in s.get(keys.info(rid), timeout=self.config.connect_timeout_s):
+            if reply.ok is not None:
+                try:
+                    return dict(json.loads(reply.ok.payload.to_bytes()))
+                except ValueError:
+                    break
+        raise LinkError(f"robot {rid!r} is alive but did not answer {keys.info(rid)} (an ACL may deny queries)")
+
+    def close(self, outcome: Outcome = Outcome.ABORTED) -> None:
+        """Leave the link (the robot stops at once: our liveliness goes), finish the log."""
+        self._stop.set()
+        for t in self._threads:
+            t.join(timeout=5.0)
+        self._threads.clear()
+        for d in reversed(self._declared):
+            try:
+                d.undeclare()
+            except Exception:
+                pass
+        self._declared.clear()
+        if self._session is not None:
+            self._session.close()
+            self._session = None
+        if self.tap is not None:
+            self.tap.episode(start=self._start_pose(), goal=self.config.goal_pose or (0.0, 0.0, 0.0),
+                             goal_camera="goal" if self.goal_jpeg else "", steps_taken=len(self.sent), outcome=outcome)
+            self.tap.close()
+        if self.view is not None:
+            self.view.close()
+            self.view = None
+
+    def _start_pose(self) -> tuple[float, float, float]:
+        return self._first_pose if hasattr(self, "_first_pose") else (self.pose or (0.0, 0.0, 0.0))
+
+    def __enter__(self) -> "Controller":
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- commands ------------------------------------------------------------
+
+    def send(self, action: Action, source: Source = Source.TELEOP, *, confidence: float = 1.0,
+             observed_ns: int | None = None) -> int:
+        """Send one command now; returns its sequence number."""
+        with self._send_lock:
+            seq = self._seq
+            self._seq += 1
+            now = time.time_ns()
+            data = encode_command(action=Action(action), source=source, sequence=seq, stamp_ns=now,
+                                  controller=self.config.controller_id, session=self.session_id, confidence=confidence)
+            self._cmd_pub.put(data)
+            self.sent.append((seq, Action(action), source))
+        if self.tap is not None:
+            self.tap.command(data, sequence=seq, observed_ns=observed_ns or self._latest_stamp() or now, sent_ns=now)
+        return seq
+
+    def press(self, key: str) -> bool:
+        """Handle one teleop key; False means quit."""
+        if key in teleop.QUIT:
+            return False
+        if key == teleop.TOGGLE_AUTONOMY:
+            self.set_autonomy(not self.autonomy)
+        elif key in teleop.KEYMAP:
+            self._teleop_until = time.monotonic() + self.period_s
+            self.send(teleop.KEYMAP[key], Source.TELEOP)
+        return True
+
+    def set_autonomy(self, on: bool) -> None:
+        if on and self.policy is None:
+            log.warning("autonomy needs --goal, --fdn and --policy")
+            return
+        self.autonomy = on
+        self._next_decision_ns = 0
+
+    # -- receiving (zenoh threads: no zenoh calls here) ----------------------
+
+    def _on_robot_alive(self, smp: zenoh.Sample) -> None:
+        if smp.kind == zenoh.SampleKind.PUT:
+            self.robot_lost.clear()
+            self.robot_alive.set()
+        else:
+            self.robot_lost.set()
+
+    def _on_frame(self, smp: zenoh.Sample) -> None:
+        camera = keys.camera_name(self.config.robot_id, str(smp.key_expr))
+        if camera is None:
+            return
+        data = smp.payload.to_bytes()
+        self.frames_received += 1
+        if self.tap is not None:
+            self.tap.frame(camera, data, time.time_ns())
+        self._latest[camera] = data
+        if camera == self.robot_camera:
+            self._new_frame.set()
+
+    def _on_pose(self, smp: zenoh.Sample) -> None:
+        data = smp.payload.to_bytes()
+        if self.tap is not None:
+            self.tap.pose(data, time.time_ns())
+        try:
+            _, pose = decode_pose(data)
+        except ValueError:
+            return
+        if self.pose is None:
+            self._first_pose = pose
+        self.pose = pose
+        with self._changed:
+            self._changed.notify_all()
+
+    def _on_status(self, smp: zenoh.Sample) -> None:
+        data = smp.payload.to_bytes()
+        if self.tap is not None:
+            self.tap.status(data, time.time_ns())
+        try:
+            self.status = decode_status(data)
+        except ValueError:
+            return
+        with self._changed:
+            self._changed.notify_all()
+
+    def _latest_stamp(self) -> int:
+        data = self._latest.get(getattr(self, "robot_camera", ""))
+        return decode_frame(data).stamp_ns if data else 0
+
+    def latest_frame(self, camera: str | None = None) -> tuple[int, bytes] | None:
+        """(stamp_ns, jpeg) of the newest frame of a camera (default the robot's)."""
+        data = self._latest.get(camera or self.robot_camera)
+        if data is None:
+            return None
+        f = decode_frame(data)
+        return f.stamp_ns, f.jpeg
+
+    def _wait(self, predicate: Callable[[], bool], timeout_s: float) -> bool:
+        deadline = time.monotonic() + timeout_s
+        with self._changed:
+            while not predicate():
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return False
+                self._changed.wait(min(left, 0.05))
+        return True
+
+    def wait_status(self, predicate: Callable[[Status], bool], timeout_s: float) -> Status | None:
+        """Block until a received status satisfies `predicate` (bounded)."""
+        ok = self._wait(lambda: self.status is not None and predicate(self.status), timeout_s)
+        return self.status if ok else None
+
+    # -- autonomy ------------------------------------------------------------
+
+    def _decide_loop(self) -> None:
+        every = self.config.decide_every_s
+        period_ns = int((self.period_s if every is None else every) * 1e9)
+        last_view = 0
+        while not self._stop.is_set():
+            if not self._new_frame.wait(0.05):
+                continue
+            self._new_frame.clear()
+            data = self._latest.get(self.robot_camera)
+            if data is None:
+                continue
+            try:
+                frame = decode_frame(data)
+            except ValueError:
+                continue
+            if self.view is not None and frame.stamp_ns != last_view:
+                last_view = frame.stamp_ns
+                self.view.frame(self.robot_camera, frame.stamp_ns, frame.jpeg)
+                if self.status is not None:
+                    self.view.status(frame.stamp_ns, self.status.line())
+            if (not self.autonomy or self.policy is None or time.monotonic() < self._teleop_until
+                    or frame.stamp_ns < self._next_decision_ns):
+                continue
+            try:
+                decision = self.policy.act(decode_rgb(frame.jpeg))
+            except Exception:
+                log.exception("policy failed; autonomy off")
+                self.autonomy = False
+                continue
+            if not self.autonomy or time.monotonic() < self._teleop_until:
+                continue  # a key press came while planning: teleop wins
+            sent_ns = time.time_ns()
+            self.send(decision.action, Source.POLICY, confidence=float(decision.confidence), observed_ns=frame.stamp_ns)
+            self.decisions += 1
+            self._next_decision_ns = sent_ns + period_ns
+            if self.view is not None:
+                self.view.plan(frame.stamp_ns, list(decision.plan), "POLICY", float(decision.confidence))

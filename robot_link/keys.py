@@ -1,0 +1,82 @@
+"""Zenoh key expressions of the robot link: the single place they are spelled.
+
+Every key lives under `legnav/<robot>/`, so one ACL rule or one bridge prefix
+covers a robot. Topics map onto ROS 2 names for zenoh-bridge-ros2dds by
+dropping the `legnav/<robot>/` prefix (see PROTOCOL.md).
+"""
+
+from __future__ import annotations
+
+import re
+
+PREFIX = "legnav"
+PROTOCOL_VERSION = 1
+
+_SEGMENT = re.compile(r"^[A-Za-z0-9_-]+$")
+
+
+def check_id(kind: str, value: str) -> str:
+    """Robot and controller ids become key segments: letters, digits, `_`, `-`."""
+    if not _SEGMENT.match(value):
+        raise ValueError(f"{kind} id {value!r} must be letters, digits, '_' or '-'")
+    return value
+
+
+def root(robot: str) -> str:
+    return f"{PREFIX}/{check_id('robot', robot)}"
+
+
+def camera(robot: str, name: str) -> str:
+    """sensor_msgs/msg/CompressedImage frames of one camera."""
+    return f"{root(robot)}/camera/{name}"
+
+
+def cameras(robot: str) -> str:
+    """Every camera of a robot (subscription key)."""
+    return f"{root(robot)}/camera/*"
+
+
+def camera_name(robot: str, key: str) -> str | None:
+    """The camera name of a frame key of `robot`, or None."""
+    head = f"{root(robot)}/camera/"
+    return key[len(head):] if key.startswith(head) and "/" not in key[len(head):] else None
+
+
+def pose(robot: str) -> str:
+    """geometry_msgs/msg/PoseStamped in the robot's odometry/world frame."""
+    return f"{root(robot)}/pose"
+
+
+def cmd(robot: str) -> str:
+    """legnav_msgs/msg/NavAction commands, controller -> robot."""
+    return f"{root(robot)}/cmd"
+
+
+def status(robot: str) -> str:
+    """legnav_msgs/msg/RobotStatus, robot -> controllers."""
+    return f"{root(robot)}/status"
+
+
+def info(robot: str) -> str:
+    """Queryable: the robot's rig and timing as JSON."""
+    return f"{root(robot)}/info"
+
+
+def alive(robot: str) -> str:
+    """Liveliness token the robot agent holds while it serves."""
+    return f"{root(robot)}/alive"
+
+
+def controller_alive(robot: str, controller: str) -> str:
+    """Liveliness token a controller holds while it drives `robot`."""
+    return f"{root(robot)}/controller/{check_id('controller', controller)}"
+
+
+def controllers(robot: str) -> str:
+    """Every controller token of a robot (liveliness subscription key)."""
+    return f"{root(robot)}/controller/*"
+
+
+def controller_of(robot: str, key: str) -> str | None:
+    head = f"{root(robot)}/controller/"
+    return key[len(head):] if key.startswith(head) else None

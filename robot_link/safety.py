@@ -1,0 +1,107 @@
+"""When the robot may move: command freshness, allowed controllers, a watchdog.
+
+Pure logic with explicit clocks, so every rule is testable without a network.
+The agent feeds it commands and liveliness changes and asks it, every tick,
+whether the robot must stop.
+
+Rules (PROTOCOL.md "Safety"):
+* a command is executed only if its controller is allowed and alive (holds its
+  liveliness token), its sequence is above the last one accepted from the same
+  controller session, and its age (receive time - header.stamp) is within
+  `max_age_s` (and it is not from further than that in the future);
+* a moving robot stops (STAY) when its action period ends, when no command has
+  come for `command_timeout_s`, when the commanding controller's liveliness
+  goes, or when a malformed payload arrives on the command key.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+
+from ..schemas import Action
+from .codec import Command, StopReason
+
+
+class Verdict(enum.Enum):
+    ACCEPT = "accept"
+    STALE = "stale"
+    SEQUENCE = "sequence"
+    CONTROLLER = "controller"
+
+
+@dataclasses.dataclass(frozen=True)
+class SafetyConfig:
+    max_age_s: float = 0.5
+    """Oldest command (by header.stamp) the robot still executes."""
+    command_timeout_s: float = 1.0
+    """A moving robot stops when no command has come for this long (<= 1 s)."""
+    allowed_controllers: frozenset[str] = frozenset()
+    """Controller ids allowed to command; empty: any live controller."""
+    require_liveliness: bool = True
+    """Reject commands from controllers whose liveliness token the robot cannot see."""
+
+    def __post_init__(self) -> None:
+        from ..errors import UsageError
+
+        if self.max_age_s <= 0:
+            raise UsageError(f"--max-command-age-s must be positive, got {self.max_age_s}")
+        if not 0 < self.command_timeout_s <= 1.0:
+            raise UsageError(f"--command-timeout-s must be in (0, 1] (stop within 1 s), got {self.command_timeout_s}")
+
+
+class CommandGate:
+    """Freshness and permission of each command."""
+
+    def __init__(self, config: SafetyConfig) -> None:
+        self.config = config
+        self._max_age_ns = int(config.max_age_s * 1e9)
+        self._last_seq: dict[tuple[str, str], int] = {}
+        self.live: set[str] = set()
+
+    def check(self, cmd: Command, now_ns: int) -> Verdict:
+        allowed = self.config.allowed_controllers
+        if (allowed and cmd.controller not in allowed) or (
+            self.config.require_liveliness and cmd.controller not in self.live
+        ):
+            return Verdict.CONTROLLER
+        if abs(now_ns - cmd.stamp_ns) > self._max_age_ns:
+            return Verdict.STALE
+        key = (cmd.controller, cmd.session)
+        if cmd.sequence <= self._last_seq.get(key, -1):
+            return Verdict.SEQUENCE
+        self._last_seq[key] = cmd.sequence
+        return Verdict.ACCEPT
+
+
+class Watchdog:
+    """Tracks the running action and says when it must end."""
+
+    def __init__(self, *, action_period_s: float, command_timeout_s: float) -> None:
+        self.action_period_s = action_period_s
+        self.command_timeout_s = command_timeout_s
+        self.moving = False
+        self.controller = ""
+        self._last_cmd = 0.0
+
+    def commanded(self, action: Action, controller: str, now_s: float) -> None:
+        self.controller = controller
+        self._last_cmd = now_s
+        self.moving = action != Action.STAY
+
+    def due(self, now_s: float) -> StopReason | None:
+        """The reason the robot must stop now, or None."""
+        if not self.moving:
+            return None
+        if now_s >= self._last_cmd + self.action_period_s:
+            return StopReason.DONE
+        if now_s >= self._last_cmd + self.command_timeout_s:
+            return StopReason.TIMEOUT
+        return None
+
+    def controller_lost(self, controller: str) -> bool:
+        """True when the robot must stop because `controller` went away."""
+        return self.moving and controller == self.controller
+
+    def stopped(self) -> None:
+        self.moving = False
