@@ -1,0 +1,229 @@
+"""`legnav replay`: logs go to rerun recordings that read back, with `rerun.chunk.RrdReader`,
+as one image stream per camera, the trajectory, the actions with their source, the
+labellers' agreement and the episode outcomes."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+import pytest
+from logfactory import T0_NS, jpeg_of
+from rerun.chunk import RrdReader
+
+from legnav.cli import main
+from legnav.errors import UsageError
+from legnav.recorder import LogWriter
+from legnav.replay import labels_path
+from legnav.replay.rerun_replay import ReplayOptions, replay_save
+from legnav.schemas import Action, CameraSpec, LogKind, LogMetadata, Outcome, Role, Source, messages, topics
+
+CAMERAS = ("robot", "head", "chest", "waist")
+S = 1_000_000_000
+
+
+def write_sim_log(path: Path, *, steps: int = 4, episodes: int = 2, lead_ns: int = 20_000_000, labels: bool = True) -> Path:
+    """A sim-like log: robot + 3 human cameras whose frames arrive `lead_ns` before
+    their /step, /pose, /action (EXPERT, step 1 of each episode blocked), /episode
+    start and end; and a labels sidecar where IDM disagrees at step 2."""
+    rig = (CameraSpec("robot", Role.ROBOT, 0.3, 0.0, 32, 32),) + tuple(
+        CameraSpec(c, Role.HUMAN, 0.6 + 0.3 * i, 5.0 * i, 32, 32) for i, c in enumerate(CAMERAS[1:])
+    )
+    k = 0
+    with LogWriter(path, LogMetadata(kind=LogKind.SIM, rig=rig, world="test", seed=0)) as log:
+        for e in range(episodes):
+            t = T0_NS + k * S
+            goal = (0.2 * steps, 0.1 * e, 0.0)
+            log.write(topics.EPISODE, messages.episode(t, e, start=(0, 0, 0), goal=goal, goal_camera="chest", optimal_distance=steps), log_time_ns=t)
+            for i in range(steps):
+                t = T0_NS + k * S
+                for j, cam in enumerate(CAMERAS):
+                    log.write_image(cam, t - lead_ns, jpeg_of(k * 10 + j))
+                log.write(topics.STEP, messages.step(t, k), log_time_ns=t)
+                log.write(topics.POSE, messages.pose_stamped(t, 0.2 * i, 0.1 * e, 0.3 * i), log_time_ns=t)
+                action = Action.FORWARD if i % 2 == 0 else Action.LEFT
+                log.write(topics.ACTION, messages.nav_action(t, k, action, Source.EXPERT, blocked=i == 1), log_time_ns=t)
+                k += 1
+            t = T0_NS + k * S - S // 2
+            outcome = Outcome.SUCCESS if e == 0 else Outcome.FAILURE
+            log.write(topics.EPISODE, messages.episode(t, e, start=(0, 0, 0), goal=goal, steps_taken=steps, outcome=outcome), log_time_ns=t)
+    if labels:
+        with LogWriter(labels_path(path), LogMetadata(kind=LogKind.LABELS)) as lab:
+            for s in range(k):
+                a = Action.RIGHT if s == 2 else (Action.FORWARD if (s % steps) % 2 == 0 else Action.LEFT)
+                t = T0_NS + 10**12 + s
+                lab.write(topics.ACTION, messages.nav_action(t, s, a, Source.IDM, confidence=0.8), log_time_ns=t)
+    return path
+
+
+class Rrd:
+    """Column access to one recording of an .rrd, by entity path."""
+
+    def __init__(self, path: Path, store: Any = None) -> None:
+        self.reader = RrdReader(path)
+        self.timelines: set[str] = set()
+        rows: dict[str, list[dict[str, Any]]] = defaultdict(list)
+        for chunk in self.reader.stream(store=store).to_chunks():
+            batch = chunk.to_record_batch()
+            self.timelines.update(chunk.timeline_names)
+            names = [n for n in batch.schema.names if not n.startswith("rerun.")]
+            for r in range(batch.num_rows):
+                rows[chunk.entity_path].append(
+                    {n: batch.column(n)[r].value if n == "log_time" else batch.column(n)[r].as_py() for n in names}
+                )
+        # rows of one entity in log-time order, whichever chunk holds them
+        self.cols: dict[str, dict[str, list[Any]]] = defaultdict(lambda: defaultdict(list))
+        for entity, entity_rows in rows.items():
+            entity_rows.sort(key=lambda row: row.get("log_time") or 0)
+            for row in entity_rows:
+                for n, v in row.items():
+                    self.cols[entity][n].append(v)
+
+    def col(self, entity: str, name: str) -> list[Any]:
+        return self.cols["/" + entity.strip("/")][name]
+
+
+def test_sim_log_replays_to_rrd(tmp_path: Path) -> None:
+    log = write_sim_log(tmp_path / "sim.mcap")
+    out = tmp_path / "sim.rrd"
+    stats = replay_save([log], out, ReplayOptions(progress=False))
+    assert stats.frames == {c: 8 for c in CAMERAS} and stats.steps == 8 and stats.disagreements == 1
+    rrd = Rrd(out)
+    assert len(rrd.reader.recordings()) == 1 and len(rrd.reader.blueprints()) == 1
+    assert {"log_time", "step", "episode"} <= rrd.timelines
+
+    # one image stream per camera, human and robot apart, the right count, the JPEG bytes unchanged,
+    # each frame on its own step although it arrived before the /step message
+    for j, cam in enumerate(CAMERAS):
+        entity = f"cameras/{'robot' if cam == 'robot' else 'human'}/{cam}"
+        blobs = rrd.col(entity, "EncodedImage:blob")
+        assert len(blobs) == 8
+        assert [bytes(b[0]) for b in blobs] == [jpeg_of(k * 10 + j) for k in range(8)]
+        assert rrd.col(entity, "step") == list(range(8))
+        assert rrd.col(entity, "EncodedImage:media_type") == [["image/jpeg"]] * 8
+
+    # the trajectory: cleared at each episode start, then the path so far (+y drawn up)
+    strips = {e: c["LineStrips2D:strips"] for e, c in rrd.cols.items() if e.startswith("/map/trajectory/")}
+    assert len(strips) == 2
+    last = [strip[-1][0] for strip in strips.values()]
+    assert sorted(pt[1] for path in last for pt in path[:1]) == pytest.approx([-0.1, 0.0])
+    assert all([p[0] for p in path] == pytest.approx([0.0, 0.2, 0.4, 0.6]) for path in last)
+    assert rrd.col("map/trajectory", "Clear:is_recursive") == [[True], [True]] or rrd.col("map/trajectory", "Clear:is_recursive") == [True, True]
+    assert len(rrd.col("map/robot", "Arrows2D:vectors")) == 8
+    goals = rrd.col("map/goal", "Points2D:positions")
+    assert goals[0][0] == pytest.approx([0.8, 0.0]) and goals[-1][0] == pytest.approx([0.8, -0.1])
+
+    # actions with their source, labels beside them, and where they disagree
+    expert = [s[0] for s in rrd.col("actions/expert", "StateChange:state")]
+    assert expert == ["FORWARD", "LEFT (blocked)", "FORWARD", "LEFT"] * 2
+    assert rrd.col("actions/expert", "step") == list(range(8))
+    idm = [s[0] for s in rrd.col("actions/idm", "StateChange:state")]
+    assert idm[2] == "RIGHT" and idm.count("LEFT") == 4
+    agreement = dict(zip(rrd.col("actions/agreement", "step"), (s[0] for s in rrd.col("actions/agreement", "StateChange:state"))))
+    assert agreement[2] == "disagree: EXPERT=FORWARD IDM=RIGHT" and all(v == "agree" for k, v in agreement.items() if k != 2)
+
+    # episode outcomes, each episode findable in the event log and on the episode timeline
+    assert [s[0] for s in rrd.col("episode/outcome", "StateChange:state")] == ["RUNNING", "SUCCESS", "RUNNING", "FAILURE"]
+    assert rrd.col("episode/outcome", "episode") == [0, 0, 1, 1]
+    texts = [t[0] if isinstance(t, list) else t for t in rrd.col("events", "TextLog:text")]
+    assert any(t.startswith("episode 1 starts") for t in texts) and "episode 1 FAILURE after 4 steps" in texts
+
+
+def test_folder_replays_every_log_as_its_own_recording(tmp_path: Path) -> None:
+    logs = tmp_path / "logs"
+    (logs / "a").mkdir(parents=True)
+    write_sim_log(logs / "a" / "one.mcap", episodes=1, labels=False)
+    write_sim_log(logs / "two.mcap", episodes=1, steps=3, labels=False)
+    out = tmp_path / "all.rrd"
+    assert main(["replay", str(logs), "--save", str(out), "--no-progress"]) == 0
+    reader = RrdReader(out)
+    recordings = reader.recordings()
+    assert len(recordings) == 2 and {r.application_id for r in recordings} == {"legnav"}
+    counts, names = [], []
+    for store in recordings:
+        rrd = Rrd(out, store)
+        counts.append(len(rrd.col("cameras/robot/robot", "EncodedImage:blob")))
+        names.append(rrd.col("__properties", "RecordingInfo:name")[0][0])
+    assert sorted(counts) == [3, 4]
+    assert sorted(names) == ["a/one.mcap", "two.mcap"]
+
+
+def test_topics_and_time_window(tmp_path: Path) -> None:
+    log = write_sim_log(tmp_path / "sim.mcap", labels=False)
+    out = tmp_path / "w.rrd"
+    # the log's first message is step 0's frames at -20 ms: steps 2..4 start 2..4 s after it
+    opts = ReplayOptions(topics=("/camera/robot/*", topics.ACTION), from_s=1.5, to_s=4.5, progress=False)
+    stats = replay_save([log], out, opts)
+    assert stats.frames == {"robot": 3}
+    rrd = Rrd(out)
+    assert rrd.col("cameras/robot/robot", "step") == [2, 3, 4]
+    assert not any(e.startswith("/cameras/human") or e.startswith("/map") for e in rrd.cols)
+    assert rrd.col("actions/expert", "step") == [2, 3, 4]
+
+
+def test_a_converted_bag_log_without_steps_replays_on_log_time(tmp_path: Path) -> None:
+    path = tmp_path / "plain.mcap"
+    with LogWriter(path, LogMetadata(kind=LogKind.ROBOT, rig=(CameraSpec("front", Role.ROBOT),))) as log:
+        for i in range(5):
+            log.write_image("front", T0_NS + i * S // 10, jpeg_of(i))
+    out = tmp_path / "plain.rrd"
+    stats = replay_save([path], out, ReplayOptions(progress=False))
+    assert stats.frames == {"front": 5} and stats.steps == 0
+    rrd = Rrd(out)
+    assert rrd.col("cameras/robot/front", "log_time") == [T0_NS + i * S // 10 for i in range(5)]
+    assert "step" not in rrd.cols["/cameras/robot/front"]
+
+
+def test_bad_input_fails_with_one_line(tmp_path: Path, capsys, monkeypatch) -> None:
+    log = write_sim_log(tmp_path / "sim.mcap", episodes=1, labels=False)
+    cases = [
+        (["replay", str(log), "--save", str(tmp_path / "x.rrd"), "--topics", "/nope"], "--topics /nope: no such topic"),
+        (["replay", str(tmp_path / "missing.mcap"), "--save", str(tmp_path / "x.rrd")], "missing.mcap: no such file"),
+        (["replay", str(log), "--save", str(tmp_path / "x.txt")], "must end in .rrd"),
+        (["replay", str(log), "--save", str(tmp_path / "x.rrd"), "--from", "3", "--to", "2"], "--to (2.0) must be after --from"),
+    ]
+    notes = tmp_path / "notes.mcap"
+    notes.write_text("not a log")
+    cases.append((["replay", str(notes), "--save", str(tmp_path / "x.rrd")], "not an MCAP file"))
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    if sys.platform.startswith("linux"):
+        cases.append((["replay", str(log)], "no display for a viewer window"))
+    for argv, expected in cases:
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err.strip()
+        assert expected in err and err.count("\n") == 0 and err.startswith("legnav: error:"), (argv, err)
+    assert not (tmp_path / "x.rrd").exists()
+    with pytest.raises(UsageError):
+        ReplayOptions(from_s=-1)
+
+
+def test_replay_help_shows_an_example() -> None:
+    out = subprocess.run([sys.executable, "-m", "legnav", "replay", "--help"], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0 and "Example: legnav replay" in out.stdout and "--save" in out.stdout
+
+
+def test_real_sim_log_replays(tmp_path: Path) -> None:
+    """A log the simulation collected (`legnav sim demos`), once legnav.sim exists."""
+    sim = pytest.importorskip("legnav.sim")
+    if not hasattr(sim, "make_world"):
+        pytest.skip("legnav.sim has no make_world yet")
+    out_dir = tmp_path / "demos"
+    argv = ["sim", "demos", "--world", "navworld", "-n", "2", "--steps", "3", "--image-size", "64", "-o", str(out_dir)]
+    try:
+        rc = main(argv)
+    except SystemExit:  # argparse: no `sim demos` sub-command yet
+        rc = -1
+    if rc != 0:
+        pytest.skip(f"`legnav {' '.join(argv)}` is not available yet")
+    rrd_path = tmp_path / "demos.rrd"
+    stats = replay_save([out_dir], rrd_path, ReplayOptions(progress=False))
+    assert stats.steps > 0 and stats.actions > 0 and stats.episodes > 0
+    assert set(stats.frames) >= {"robot", "head", "chest", "waist"}
+    for store in RrdReader(rrd_path).recordings():
+        rrd = Rrd(rrd_path, store)
+        assert rrd.col("cameras/robot/robot", "EncodedImage:blob")
+        assert any(e.startswith("/map/trajectory/") for e in rrd.cols)
