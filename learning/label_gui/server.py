@@ -8,8 +8,12 @@ is true even if the server is killed the next instant.
 
 from __future__ import annotations
 
+import contextlib
 import logging
+import signal
 import socket
+import threading
+from collections.abc import Iterator
 from contextlib import asynccontextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -136,7 +140,22 @@ def serve(cfg: GuiConfig) -> int:
         f"{prog['labelled']}/{prog['labelable']} labelled; labels go to {store.sidecar}; Ctrl-C stops)",
         flush=True,
     )
-    server = uvicorn.Server(uvicorn.Config(create_app(store), log_level="warning", access_log=False))
+    class _Server(uvicorn.Server):
+        @contextlib.contextmanager
+        def capture_signals(self) -> Iterator[None]:
+            """Ctrl-C and SIGTERM shut down gracefully and the command exits 0
+            (uvicorn would re-raise the signal after its shutdown)."""
+            if threading.current_thread() is not threading.main_thread():
+                yield
+                return
+            previous = {s: signal.signal(s, self.handle_exit) for s in (signal.SIGINT, signal.SIGTERM)}
+            try:
+                yield
+            finally:
+                for s, handler in previous.items():
+                    signal.signal(s, handler)
+
+    server = _Server(uvicorn.Config(create_app(store), log_level="warning", access_log=False))
     try:
         server.run(sockets=[sock])
     finally:

@@ -1,0 +1,281 @@
+"""The labelling GUI: its store (sidecar appends, undo, resume, pre-fill), the real
+server killed and restarted, and the page driven by keyboard in headless Chromium."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import select
+import shutil
+import signal
+import subprocess
+import sys
+import time
+import urllib.request
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from legnav.learning.label_gui.store import LabelStore
+from legnav.recorder import LogWriter
+from legnav.replay import LogReader, labels_path, read_steps
+from legnav.replay.steps import read_labels
+from legnav.schemas import Action, LogKind, LogMetadata, Source, messages, topics
+from logfactory import T0_NS, write_walk_log
+
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+
+
+def _write_idm_flow(log: Path, idm: dict[int, Action], flow: dict[int, Action]) -> None:
+    """A sidecar as another labeller writes it: IDM and FLOW labels."""
+    with LogWriter(labels_path(log), LogMetadata(kind=LogKind.LABELS, extra={"labeller": "test"})) as w:
+        t = T0_NS
+        for src, labels in ((Source.IDM, idm), (Source.FLOW, flow)):
+            for step, a in labels.items():
+                t += 1000
+                w.write(topics.ACTION, messages.nav_action(T0_NS + step * 10**9, step, a, src, confidence=0.7), log_time_ns=t)
+
+
+# -- the store --------------------------------------------------------------------
+
+
+def test_store_labels_undo_and_resume(tmp_path: Path) -> None:
+    log = write_walk_log(tmp_path / "walk.mcap", steps=5)
+    original = log.read_bytes()
+    with LabelStore(log) as store:
+        assert store.cameras == ["head", "chest", "waist"]  # rig order
+        assert store.progress() == {"labelable": 5, "labelled": 0, "prefilled": 0, "disagreements": 0}
+        store.label(0, Action.LEFT)
+        store.label(1, Action.FORWARD)
+        store.label(0, Action.RIGHT)  # relabel: step 0 is now the most recent
+        store.label(2, Action.STAY)
+        assert store.undo() == 2  # retracts step 2
+        assert store.undo() == 0  # then step 0 (its latest label)
+        # Saved at once: the sidecar already holds every event while the store is open.
+        live = read_labels(labels_path(log))
+        assert {i: r[Source.GUI].action for i, r in live.items() if Source.GUI in r} == {1: Action.FORWARD}
+    assert log.read_bytes() == original  # the log itself is never touched
+    with LabelStore(log) as store:
+        assert store.resumed.gui_labels == 1 and store.resumed.messages == 6
+        assert store.progress()["labelled"] == 1
+        assert store.undo() == 1  # the undo order survives a reopen
+        assert store.undo() is None
+    steps = read_steps(log)
+    assert all(s.label() is None for s in steps)
+    with LogReader(labels_path(log)) as r:
+        assert not r.truncated and r.metadata is not None and r.metadata.kind == LogKind.LABELS
+
+
+def test_store_prefills_from_idm_flow_and_keeps_them(tmp_path: Path) -> None:
+    log = write_walk_log(tmp_path / "walk.mcap", steps=4)
+    _write_idm_flow(log, idm={0: Action.FORWARD, 1: Action.LEFT, 2: Action.RIGHT}, flow={1: Action.LEFT, 2: Action.STAY})
+    with LabelStore(log) as store:
+        views = store.state()["steps"]
+        assert views[0]["prefill"] == "forward" and views[0]["gui"] is None
+        assert views[1]["auto"] == {"idm": {"action": "left", "confidence": 0.7}, "flow": {"action": "left", "confidence": 0.7}}
+        assert not views[1]["disagree"]
+        assert views[2]["disagree"]  # IDM and FLOW differ
+        assert store.progress()["prefilled"] == 3
+        assert store.label(0, Action.BACKWARD)["disagree"]  # GUI differs from IDM
+        assert not store.label(1, Action.LEFT)["disagree"]
+    labels = read_labels(labels_path(log))
+    assert labels[2][Source.IDM].action == Action.RIGHT and labels[2][Source.FLOW].action == Action.STAY
+    assert labels[0][Source.GUI].action == Action.BACKWARD and labels[0][Source.IDM].action == Action.FORWARD
+    with LogReader(labels_path(log)) as r:
+        assert r.metadata is not None and r.metadata.extra.get("labeller") == "test"  # metadata kept
+    assert read_steps(log)[0].label().source == Source.GUI  # type: ignore[union-attr]
+
+
+def test_store_rejects_a_log_without_steps(tmp_path: Path) -> None:
+    from legnav.errors import LogError
+
+    path = tmp_path / "empty.mcap"
+    with LogWriter(path, LogMetadata(kind=LogKind.HUMAN)) as w:
+        w.write(topics.POSE, messages.pose_stamped(T0_NS, 0, 0, 0), log_time_ns=T0_NS)
+    with pytest.raises(LogError, match="no /step"):
+        LabelStore(path)
+
+
+# -- the real server ------------------------------------------------------------------
+
+
+class Server:
+    """`legnav label gui` in a subprocess on a free 127.0.0.1 port."""
+
+    def __init__(self, log: Path) -> None:
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "legnav", "label", "gui", str(log), "--port", "0"],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, text=True,
+        )
+        deadline = time.monotonic() + 30
+        line = ""
+        while time.monotonic() < deadline and self.proc.poll() is None:
+            ready, _, _ = select.select([self.proc.stdout], [], [], 0.5)
+            if ready:
+                line = self.proc.stdout.readline()  # type: ignore[union-attr]
+                if "http://" in line:
+                    break
+        m = re.search(r"http://127\.0\.0\.1:(\d+)/", line)
+        if not m:
+            self.proc.kill()
+            raise AssertionError(f"server did not start: {line!r} {self.proc.stderr.read()}")  # type: ignore[union-attr]
+        self.url = f"http://127.0.0.1:{m.group(1)}"
+        for _ in range(100):  # the URL is printed just before uvicorn accepts
+            try:
+                self.get("/api/state")
+                break
+            except OSError:
+                time.sleep(0.05)
+
+    def get(self, path: str) -> dict:
+        with urllib.request.urlopen(self.url + path, timeout=5) as r:
+            return json.loads(r.read())
+
+    def post(self, path: str, body: dict) -> dict:
+        req = urllib.request.Request(
+            self.url + path, data=json.dumps(body).encode(), headers={"Content-Type": "application/json"}
+        )
+        with urllib.request.urlopen(req, timeout=5) as r:
+            return json.loads(r.read())
+
+    def kill(self) -> None:
+        self.proc.send_signal(signal.SIGKILL)
+        self.proc.wait(timeout=10)
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(timeout=5)
+        for f in (self.proc.stdout, self.proc.stderr):
+            if f:
+                f.close()
+
+
+@pytest.fixture
+def server_factory() -> Iterator:
+    started: list[Server] = []
+
+    def start(log: Path) -> Server:
+        s = Server(log)
+        started.append(s)
+        return s
+
+    yield start
+    for s in started:
+        s.stop()
+
+
+def test_server_killed_loses_nothing(tmp_path: Path, server_factory) -> None:
+    log = write_walk_log(tmp_path / "walk.mcap", steps=6)
+    srv = server_factory(log)
+    state = srv.get("/api/state")
+    assert len(state["steps"]) == 7 and state["cameras"] == ["head", "chest", "waist"]
+    with urllib.request.urlopen(srv.url + "/api/frame/0/head", timeout=5) as r:
+        assert r.headers["content-type"] == "image/jpeg" and r.read()[:3] == b"\xff\xd8\xff"
+    want = {0: "forward", 1: "left", 2: "right", 3: "stay"}
+    for pos, a in want.items():
+        assert srv.post("/api/label", {"pos": pos, "action": a})["step"]["gui"] == a
+    assert srv.post("/api/undo", {})["pos"] == 3
+    srv.kill()  # no shutdown, no footer
+    with LogReader(labels_path(log)) as r:
+        assert r.truncated  # really cut short...
+    got = {i: r[Source.GUI].action.name.lower() for i, r in read_labels(labels_path(log)).items() if Source.GUI in r}
+    assert got == {0: "forward", 1: "left", 2: "right"}  # ...and nothing lost
+    srv2 = server_factory(log)
+    steps = srv2.get("/api/state")["steps"]
+    assert {s["pos"]: s["gui"] for s in steps if s["gui"]} == {0: "forward", 1: "left", 2: "right"}
+    srv2.post("/api/label", {"pos": 5, "action": "backward"})
+    srv2.stop()  # SIGTERM: a clean shutdown finalises the sidecar
+    assert srv2.proc.returncode == 0
+    with LogReader(labels_path(log)) as r:
+        assert not r.truncated
+    got = {i: r[Source.GUI].action.name.lower() for i, r in read_labels(labels_path(log)).items() if Source.GUI in r}
+    assert got == {0: "forward", 1: "left", 2: "right", 5: "backward"}
+
+
+def test_bad_label_is_rejected(tmp_path: Path, server_factory) -> None:
+    log = write_walk_log(tmp_path / "walk.mcap", steps=2)
+    srv = server_factory(log)
+    with pytest.raises(urllib.error.HTTPError) as e:
+        srv.post("/api/label", {"pos": 0, "action": "jump"})
+    assert e.value.code == 422
+    with pytest.raises(urllib.error.HTTPError) as e:
+        srv.post("/api/label", {"pos": 99, "action": "left"})
+    assert e.value.code == 404
+
+
+def test_cli_reports_bad_log(tmp_path: Path) -> None:
+    bad = tmp_path / "x.mcap"
+    bad.write_text("hello")
+    r = subprocess.run(
+        [sys.executable, "-m", "legnav", "label", "gui", str(bad), "--port", "0"], capture_output=True, text=True, timeout=60
+    )
+    assert r.returncode == 2 and "not an MCAP file" in r.stderr and "Traceback" not in r.stderr
+
+
+# -- the page, in a real browser ------------------------------------------------------------
+
+
+@pytest.mark.skipif(CHROMIUM is None, reason="chromium not installed (apt-get install -y chromium)")
+def test_browser_keyboard_labelling_survives_a_kill(tmp_path: Path, server_factory) -> None:
+    sync_api = pytest.importorskip("playwright.sync_api")
+    log = write_walk_log(tmp_path / "walk.mcap", steps=6)
+    _write_idm_flow(log, idm={4: Action.LEFT}, flow={})
+    srv = server_factory(log)
+    args = ["--no-sandbox", "--disable-gpu", "--disable-background-networking"]
+    with sync_api.sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=args, headless=True)
+        try:
+            page = browser.new_page()
+            page.goto(srv.url + "/")
+            page.wait_for_selector("body[data-ready='1']", timeout=15000)
+            # Both steps' frames from every camera are shown and really load.
+            page.wait_for_function("document.querySelectorAll('#now img, #next img').length === 6")
+            page.wait_for_function("[...document.images].every(i => i.complete && i.naturalWidth > 0)")
+
+            def saved(n: int) -> None:
+                page.wait_for_function(f"document.getElementById('saved').dataset.saved === '{n}'", timeout=10000)
+
+            page.keyboard.press("w")          # step 0 forward
+            page.keyboard.press("ArrowLeft")  # step 1 left
+            page.keyboard.press("d")          # step 2 right
+            page.keyboard.press("x")          # step 3 stay
+            saved(4)
+            assert page.get_attribute("body", "data-pos") == "4"
+            assert "IDM left" in page.inner_text("#current")  # pre-filled from IDM
+            page.keyboard.press("s")          # step 4 backward: disagrees with IDM
+            saved(5)
+            page.keyboard.press("z")          # undo step 4
+            saved(6)
+            assert page.get_attribute("body", "data-pos") == "4"
+            page.keyboard.press("Enter")      # accept the IDM pre-fill for step 4
+            saved(7)
+            cells = page.eval_on_selector_all("#timeline .cell", "cs => cs.map(c => c.dataset.gui)")
+            assert cells[:5] == ["forward", "left", "right", "stay", "left"]
+            assert "5 / 6 labelled" in page.inner_text("#counts")
+            page.keyboard.press("k")          # back to step 4 (no label)
+            page.keyboard.press("s")          # and relabel it backward: a disagreement
+            saved(8)
+            page.keyboard.press("n")          # next unlabelled: step 5
+            assert page.get_attribute("body", "data-pos") == "5"
+
+            srv.kill()                        # the server dies without warning
+            srv2 = server_factory(log)
+            page.goto(srv2.url + "/")
+            page.wait_for_selector("body[data-ready='1']", timeout=15000)
+            cells = page.eval_on_selector_all("#timeline .cell", "cs => cs.map(c => c.dataset.gui)")
+            assert cells[:6] == ["forward", "left", "right", "stay", "backward", ""]
+            assert page.get_attribute("body", "data-pos") == "5"  # resumes at the first unlabelled
+            assert "1 disagreement" in page.inner_text("#counts")
+            page.screenshot(path=str(tmp_path / "gui.png"))
+        finally:
+            browser.close()
+    got = {i: r[Source.GUI].action for i, r in read_labels(labels_path(log)).items() if Source.GUI in r}
+    assert got == {0: Action.FORWARD, 1: Action.LEFT, 2: Action.RIGHT, 3: Action.STAY, 4: Action.BACKWARD}
