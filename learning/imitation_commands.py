@@ -1,0 +1,190 @@
+"""`legnav train imitation`, `legnav eval` (policies in the sim), `legnav experiment paper`
+and `legnav demo`: argument parsing only; the work is in the modules they import."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from ..cli import command_group
+from ..errors import UsageError
+
+WORLDS = ("navworld", "officeworld")
+
+
+def _distances(text: str) -> tuple[int, ...]:
+    try:
+        ds = tuple(int(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated step counts like 2,5,10, got {text!r}") from None
+    if not ds or min(ds) < 1:
+        raise argparse.ArgumentTypeError(f"distances must be positive, got {text!r}")
+    return ds
+
+
+def register(sub: Any) -> None:
+    _, train = command_group(sub, "train", "train models from log folders")
+    p = train.add_parser(
+        "imitation",
+        help="train the UPN imitation model on labelled demonstrations",
+        description=(
+            "Train the UPN-style imitation model (latent dynamics + gradient-descent planner, "
+            "paper Section IV-B) on demonstration logs. With --fdn it plans in the FDN's "
+            "perspective-invariant state features (the paper's method); without it, in its own "
+            "pixel latents (the UPN baselines).\n\nexample:\n  legnav train imitation --fdn fdn.pt "
+            "logs/navworld/human -o upn.pt --labels idm --steps 3000"
+        ),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("logs", nargs="+", metavar="LOG_OR_DIR", help="demonstration logs or folders of them")
+    p.add_argument("-o", "--output", required=True, help="the UPN checkpoint to write")
+    p.add_argument("--fdn", help="FDN checkpoint whose state features the model plans in (omit: pixel UPN)")
+    p.add_argument("--labels", default="expert", help="action source: expert, idm, gui or flow (default expert)")
+    p.add_argument("--steps", type=int, default=3000, help="training steps (default 3000)")
+    p.add_argument("--batch-size", type=int, default=32)
+    p.add_argument("--lr", type=float, default=1e-3)
+    p.add_argument("--horizon", type=int, default=10, help="longest plan H (default 10)")
+    p.add_argument("--cameras", default="", help="comma-separated training cameras (default: the human ones)")
+    p.add_argument("--image-size", type=int, default=64, help="image size without --fdn (default 64)")
+    p.add_argument("--no-reverse", action="store_true", help="no time-reversed demonstrations")
+    p.add_argument("--no-stay", action="store_true", help="no stay-in-place sequences")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--device", choices=("auto", "cpu", "cuda"), help="default: CUDA when present")
+    p.add_argument("--cache-dir", help="decoded-frame cache (default ~/.cache/legnav/frames)")
+    p.set_defaults(func=_train_imitation)
+
+    eval_parser, _ = command_group(sub, "eval", "evaluate models and policies")
+    _add_eval_options(eval_parser)
+
+    exp = sub.add_parser(
+        "experiment",
+        help="run a whole experiment of the paper",
+        description=(
+            "Run the paper's whole chain in simulation: demonstrations and robot walks, the FDN "
+            "(cycle, cycle+triplet, triplet), the IDM and its labels, UPN imitation, the baselines "
+            "(same-perspective UPN, UPN-PerspChange), 100/300/500 demonstrations, and every "
+            "evaluation, within a CPU-time budget; writes Tables I-IV beside the paper's numbers."
+            "\n\nexample:\n  legnav experiment paper --world navworld -o results/ --budget 2h"
+        ),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    exp.add_argument("name", choices=("paper",), help="the experiment (paper: Tables I-IV)")
+    exp.add_argument("--world", default="navworld", choices=(*WORLDS, "both"))
+    exp.add_argument("-o", "--output", required=True, help="results folder")
+    exp.add_argument("--budget", default="2h", help="CPU time for the whole run per world, e.g. 90m, 2h (default 2h)")
+    exp.add_argument("--episodes", type=int, help="evaluation episodes per distance (default: from the budget)")
+    exp.add_argument("--seed", type=int, default=0)
+    exp.add_argument("--device", choices=("auto", "cpu", "cuda"))
+    exp.set_defaults(func=_experiment)
+
+    demo = sub.add_parser(
+        "demo",
+        help="the whole pipeline at small scale on NavWorld (about 10 minutes on a CPU)",
+        description=(
+            "Collect demonstrations and robot walks in NavWorld, train the FDN and the IDM, label "
+            "the demonstrations, train the imitation model, and evaluate it against the oracle and "
+            "a random policy; ends with a success-rate table, DIR/report.md and DIR/eval.rrd."
+            "\n\nexample:\n  legnav demo -o demo/"
+        ),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    demo.add_argument("-o", "--output", required=True, help="folder for logs, models, report and .rrd")
+    demo.add_argument("--minutes", type=float, default=9.0, help="time budget (default 9)")
+    demo.add_argument("--seed", type=int, default=0)
+    demo.set_defaults(func=_demo)
+
+
+def _add_eval_options(p: argparse.ArgumentParser) -> None:
+    p.description = (
+        (p.description or "") + "\n\nWithout a sub-command, evaluate a navigation policy in the sim: start and goal "
+        "at exactly optimal distance d, the goal image from a human camera, robot-camera observations, "
+        "ceil(1.5 d) steps, success when the state equals the goal. Every episode is recorded as an "
+        "eval log (`legnav replay DIR`); DIR/report.md and report.json give success rates with 95 % "
+        "intervals, DIR/strips/ the Figure-7 strips.\n\nexample:\n  legnav eval --world navworld --fdn fdn.pt "
+        "--policy upn.pt --distance 2,5,10 --episodes 100 --seed 1000 -o eval/"
+    )
+    p.formatter_class = argparse.RawDescriptionHelpFormatter
+    p.add_argument("--world", choices=WORLDS, help="the sim world to evaluate in")
+    p.add_argument("--policy", help="UPN checkpoint, or `oracle` / `random` (scripted)")
+    p.add_argument("--fdn", help="the FDN the UPN plans in (default: the one it was trained with)")
+    p.add_argument("--distance", type=_distances, default=(2, 5, 10), help="optimal distances (default 2,5,10)")
+    p.add_argument("--episodes", type=int, default=100, help="episodes per distance (default 100)")
+    p.add_argument("--seed", type=int, default=1000, help="task seed (default 1000)")
+    p.add_argument("--world-seed", type=int, default=0, help="world layout seed (default 0: the canonical world)")
+    p.add_argument("--image-size", type=int, default=64, choices=(64, 128), help="render size (default 64)")
+    p.add_argument("--goal-camera", default="", help="comma-separated human cameras for goals (default all)")
+    p.add_argument("--name", help="policy name in the report (default: the checkpoint's stem)")
+    p.add_argument("--no-record", action="store_true", help="do not write eval logs")
+    p.add_argument("--device", choices=("auto", "cpu", "cuda"))
+    p.add_argument("-o", "--output", help="output folder (logs, strips, report.md, report.json)")
+    p.set_defaults(func=_eval_policy)
+
+
+# -- handlers (heavy imports inside) -------------------------------------------------------
+
+
+def _train_imitation(args: argparse.Namespace) -> int:
+    from .imitation import UPNConfig
+    from .train_imitation import ImitationTrainConfig, train_imitation
+
+    cams = tuple(c for c in args.cameras.split(",") if c)
+    cfg = ImitationTrainConfig(steps=args.steps, batch_size=args.batch_size, lr=args.lr, labels=args.labels.lower(),
+                               cameras=cams, reverse=not args.no_reverse, stay=not args.no_stay, seed=args.seed)
+    if args.horizon < 1:
+        raise UsageError(f"--horizon must be >= 1, got {args.horizon}")
+    mcfg = UPNConfig(horizon=args.horizon, image_size=args.image_size)
+    result = train_imitation(args.logs, args.output, fdn_path=args.fdn, model_cfg=mcfg, cfg=cfg,
+                             device=args.device, cache_dir=args.cache_dir)
+    print(f"wrote {args.output}: " + ", ".join(f"{k}={v}" for k, v in result.items()))
+    return 0
+
+
+def make_policy(spec: str, *, world: Any, fdn: str | None, device: str | None, seed: int) -> tuple[Any, str]:
+    """`oracle`, `random` or a UPN checkpoint -> (policy, default name)."""
+    from pathlib import Path
+
+    from .policy import OraclePolicy, RandomPolicy, load_policy
+
+    if spec == "oracle":
+        return OraclePolicy(world), "oracle"
+    if spec == "random":
+        return RandomPolicy(seed), "random"
+    return load_policy(fdn_path=fdn, upn_path=spec, device=device), Path(spec).stem
+
+
+def _eval_policy(args: argparse.Namespace) -> int:
+    if not args.world or not args.policy or not args.output:
+        raise UsageError("`legnav eval` needs --world, --policy and -o (or a sub-command: `legnav eval --help`)")
+    from ..sim import make_world
+    from .evaluate import EvalConfig, evaluate_policy, write_reports
+
+    world = make_world(args.world, seed=args.world_seed, image_size=args.image_size)
+    cams = tuple(c for c in args.goal_camera.split(",") if c)
+    cfg = EvalConfig(distances=args.distance, episodes=args.episodes, seed=args.seed, goal_cameras=cams,
+                     record=not args.no_record)
+    policy, name = make_policy(args.policy, world=world, fdn=args.fdn, device=args.device, seed=args.seed)
+    report = evaluate_policy(world, policy, cfg, args.output, name=args.name or name)
+    md = write_reports(args.output, [report], cfg=cfg, title=f"Evaluation of {report.name} in {world.name}")
+    print(md.read_text().split("\n\nSuccess rate")[0])
+    print(f"\nwrote {md} and {md.with_suffix('.json')}")
+    return 0
+
+
+def _experiment(args: argparse.Namespace) -> int:
+    from .experiment import ExperimentConfig, parse_budget, run_paper
+
+    worlds = WORLDS if args.world == "both" else (args.world,)
+    cfg = ExperimentConfig(budget_cpu_s=parse_budget(args.budget), episodes=args.episodes, seed=args.seed,
+                           device=args.device)
+    for w in worlds:
+        md = run_paper(w, args.output, cfg)
+        print(f"wrote {md}")
+    return 0
+
+
+def _demo(args: argparse.Namespace) -> int:
+    from .demo import run_demo
+
+    md = run_demo(args.output, minutes=args.minutes, seed=args.seed)
+    print(md.read_text())
+    return 0
