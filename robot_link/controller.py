@@ -64,6 +64,8 @@ class Controller:
         self.session_id = secrets.token_hex(4)
         self.robot_info: dict[str, Any] = {}
         self.autonomy = False
+        self.outcome = Outcome.ABORTED
+        """Written in the closing episode record; `y` (goal reached) sets SUCCESS."""
         self.status: Status | None = None
         self.pose: tuple[float, float, float] | None = None
         self.robot_alive = threading.Event()
@@ -158,8 +160,11 @@ class Controller:
                     break
         raise LinkError(f"robot {rid!r} is alive but did not answer {keys.info(rid)} (an ACL may deny queries)")
 
-    def close(self, outcome: Outcome = Outcome.ABORTED) -> None:
+    def close(self, outcome: Outcome | None = None) -> None:
         """Leave the link (the robot stops at once: our liveliness goes), finish the log."""
+        outcome = self.outcome if outcome is None else outcome
+        if self._stop.is_set() and self._session is None and (self.tap is None or self.tap.writer.closed):
+            return
         self._stop.set()
         for t in self._threads:
             t.join(timeout=5.0)
@@ -210,6 +215,9 @@ class Controller:
     def press(self, key: str) -> bool:
         """Handle one teleop key; False means quit."""
         if key in teleop.QUIT:
+            return False
+        if key == teleop.SUCCESS:
+            self.outcome = Outcome.SUCCESS
             return False
         if key == teleop.TOGGLE_AUTONOMY:
             self.set_autonomy(not self.autonomy)

@@ -37,11 +37,13 @@ class SessionConfig:
     """JSON5 zenoh config file loaded first (TLS, usrpwd, ACL)."""
     lease_s: float = 1.0
     """transport/link/tx/lease: a silent peer is declared gone after this."""
+    default_listen: tuple[str, ...] = ()
+    """Listen here when neither `listen` nor the config file names endpoints."""
 
     def __post_init__(self) -> None:
         if self.lease_s <= 0:
             raise UsageError(f"--lease-s must be positive, got {self.lease_s}")
-        for ep in (*self.listen, *self.connect):
+        for ep in (*self.listen, *self.connect, *self.default_listen):
             if "/" not in ep:
                 raise UsageError(f"endpoint {ep!r} must look like tcp/127.0.0.1:7447 (or tls/HOST:PORT)")
 
@@ -80,8 +82,8 @@ def build_config(sc: SessionConfig) -> zenoh.Config:
     cfg.insert_json5("transport/link/tx/keep_alive", json.dumps(4))
     if sc.listen:
         cfg.insert_json5("listen/endpoints", json.dumps(list(sc.listen)))
-    else:
-        default("listen/endpoints", [])
+    elif _unset(cfg, "listen/endpoints"):
+        cfg.insert_json5("listen/endpoints", json.dumps(list(sc.default_listen)))
     if sc.connect:
         cfg.insert_json5("connect/endpoints", json.dumps(list(sc.connect)))
     return cfg

@@ -23,9 +23,10 @@ KEYMAP: dict[str, Action] = {
     " ": Action.STAY,
 }
 TOGGLE_AUTONOMY = "p"
+SUCCESS = "y"
 QUIT = ("q", "\x03", "\x1b")
 
-HELP = "keys: w/s/a/d move, space stay, p autonomy on/off, q quit"
+HELP = "keys: w/s/a/d move, space stay, p autonomy on/off, y goal reached (quit), q quit"
 
 
 class KeyReader:
