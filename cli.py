@@ -20,6 +20,7 @@ from .errors import LegnavError
 COMMAND_MODULES = [
     "legnav.replay.commands",
     "legnav.recorder.commands",
+    "legnav.sim.commands",
     "legnav.learning.gui_commands",
     "legnav.learning.imitation_commands",
     "legnav.robot_link.commands",
