@@ -22,6 +22,15 @@ class CapturedFrame:
     jpeg: bytes
 
 
+@dataclasses.dataclass(frozen=True)
+class Observation:
+    """Frames of every camera and the pose, taken together (one robot state)."""
+
+    stamp_ns: int
+    frames: list[CapturedFrame]
+    pose: tuple[float, float, float]
+
+
 class RobotAdapter(abc.ABC):
     """One robot (simulated or real) behind the agent."""
 
@@ -33,8 +42,8 @@ class RobotAdapter(abc.ABC):
         """The cameras the agent publishes, with their mounting."""
 
     @abc.abstractmethod
-    def capture(self) -> list[CapturedFrame]:
-        """One frame per camera of `rig()`, now."""
+    def capture(self) -> Observation:
+        """One frame per camera of `rig()` and the pose they were taken at, now."""
 
     @abc.abstractmethod
     def execute(self, action: Action) -> bool:

@@ -154,13 +154,12 @@ class Agent:
 
     def publish_frames(self) -> int:
         """Capture and publish one frame per camera, then the pose; returns frames sent."""
-        frames = self.adapter.capture()
-        for f in frames:
+        obs = self.adapter.capture()
+        for f in obs.frames:
             self._frame_pubs[f.camera].put(encode_frame(f.camera, f.stamp_ns, f.jpeg))
-        stamp = frames[0].stamp_ns if frames else time.time_ns()
-        self._pose_pub.put(encode_pose(stamp, self.adapter.pose()))
-        self.frames_published += len(frames)
-        return len(frames)
+        self._pose_pub.put(encode_pose(obs.stamp_ns, obs.pose))
+        self.frames_published += len(obs.frames)
+        return len(obs.frames)
 
     def _frame_loop(self) -> None:
         period = 1.0 / self.config.frame_rate_hz
@@ -182,8 +181,12 @@ class Agent:
         status_period = 1.0 / self.config.status_rate_hz if self.config.status_rate_hz > 0 else float("inf")
         next_status = time.monotonic()
         while not self._stop.is_set():
+            timeout = self.config.tick_s
+            deadline = self.watchdog.next_deadline()
+            if deadline is not None:  # wake exactly when the running action must end
+                timeout = max(0.0, min(timeout, deadline - time.monotonic()))
             try:
-                kind, payload, rx_ns = self._events.get(timeout=self.config.tick_s)
+                kind, payload, rx_ns = self._events.get(timeout=timeout)
             except queue.Empty:
                 kind = ""
             try:

@@ -18,7 +18,7 @@ import cv2
 
 from ..errors import UsageError
 from ..schemas import Action, CameraSpec, Role
-from .adapter import CapturedFrame, RobotAdapter
+from .adapter import CapturedFrame, Observation, RobotAdapter
 
 VelocityCommand = Callable[[float, float], None]
 
@@ -51,7 +51,8 @@ class CameraAdapter(RobotAdapter):
         self._angular = math.radians(turn_deg) / action_period_s
         self._rig = (CameraSpec(camera, Role.ROBOT, height_m=height_m, pitch_deg=pitch_deg,
                                 width=image_size, height=image_size),)
-        self._lock = threading.Lock()
+        self._lock = threading.Lock()  # velocity and pose
+        self._cap_lock = threading.Lock()  # the capture device (a slow read never delays a command)
         self._cmd = (0.0, 0.0)
         self._since = time.monotonic()
         self._pose = (0.0, 0.0, 0.0)
@@ -59,18 +60,19 @@ class CameraAdapter(RobotAdapter):
     def rig(self) -> tuple[CameraSpec, ...]:
         return self._rig
 
-    def capture(self) -> list[CapturedFrame]:
-        with self._lock:
+    def capture(self) -> Observation:
+        with self._cap_lock:
             ok, bgr = self._cap.read()
             if not ok and self._is_file:  # loop a video file
                 self._cap.set(cv2.CAP_PROP_POS_FRAMES, 0)
                 ok, bgr = self._cap.read()
-        if not ok:
-            return []
         t = time.time_ns()
+        pose = self.pose()
+        if not ok:
+            return Observation(t, [], pose)
         bgr = cv2.resize(bgr, (self._size, self._size), interpolation=cv2.INTER_AREA)
         ok, buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, self._quality])
-        return [CapturedFrame(self._rig[0].name, t, buf.tobytes())] if ok else []
+        return Observation(t, [CapturedFrame(self._rig[0].name, t, buf.tobytes())] if ok else [], pose)
 
     def velocity_for(self, action: Action) -> tuple[float, float]:
         """(linear m/s, angular rad/s) of one action; LEFT turns counter-clockwise."""
@@ -112,5 +114,5 @@ class CameraAdapter(RobotAdapter):
 
     def close(self) -> None:
         self.stop()
-        with self._lock:
+        with self._cap_lock:
             self._cap.release()

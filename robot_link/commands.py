@@ -77,6 +77,8 @@ def register(sub: Any) -> None:
                    help="scripted keys instead of the keyboard, one per action period (e.g. 'wwad q')")
     p.add_argument("--duration-s", type=float, help="stop after this long")
     p.add_argument("--connect-timeout-s", type=float, default=5.0, help="wait this long for the robot")
+    p.add_argument("--lease-s", type=float, default=0.5,
+                   help="zenoh transport lease: the robot notices this controller died after this")
     p.set_defaults(func=_drive)
 
 
@@ -173,7 +175,7 @@ def _drive(args: argparse.Namespace) -> int:
         connect = (DEFAULT_CONNECT,)
     config = DriveConfig(
         robot_id=args.robot_id, controller_id=args.controller_id,
-        session=SessionConfig(connect=connect, zenoh_config=args.zenoh_config),
+        session=SessionConfig(connect=connect, zenoh_config=args.zenoh_config, lease_s=args.lease_s),
         record=args.record, overwrite=args.force, connect_timeout_s=args.connect_timeout_s,
         view_spawn=args.view == "spawn", view_save=args.view_save,
     )

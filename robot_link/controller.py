@@ -35,7 +35,8 @@ log = logging.getLogger(__name__)
 class DriveConfig:
     robot_id: str = "laikago"
     controller_id: str = "drive"
-    session: SessionConfig = SessionConfig(connect=(DEFAULT_CONNECT,))
+    session: SessionConfig = SessionConfig(connect=(DEFAULT_CONNECT,), lease_s=0.5)
+    """A short lease: a killed controller's liveliness goes within ~0.5 s and the robot stops."""
     record: Path | None = None
     """Record the run (kind `robot`) to this MCAP file."""
     overwrite: bool = False
@@ -253,6 +254,8 @@ class Controller:
         self._latest[camera] = data
         if camera == self.robot_camera:
             self._new_frame.set()
+            with self._changed:
+                self._changed.notify_all()
 
     def _on_pose(self, smp: zenoh.Sample) -> None:
         data = smp.payload.to_bytes()
@@ -300,6 +303,10 @@ class Controller:
                     return False
                 self._changed.wait(min(left, 0.05))
         return True
+
+    def wait_frame(self, after_ns: int, timeout_s: float, camera: str | None = None) -> bool:
+        """Block until a frame captured after `after_ns` has arrived (bounded)."""
+        return self._wait(lambda: (f := self.latest_frame(camera)) is not None and f[0] > after_ns, timeout_s)
 
     def wait_status(self, predicate: Callable[[Status], bool], timeout_s: float) -> Status | None:
         """Block until a received status satisfies `predicate` (bounded)."""

@@ -99,6 +99,12 @@ class Watchdog:
             return StopReason.TIMEOUT
         return None
 
+    def next_deadline(self) -> float | None:
+        """When `due` will next say stop (monotonic s), or None while still."""
+        if not self.moving:
+            return None
+        return self._last_cmd + min(self.action_period_s, self.command_timeout_s)
+
     def controller_lost(self, controller: str) -> bool:
         """True when the robot must stop because `controller` went away."""
         return self.moving and controller == self.controller

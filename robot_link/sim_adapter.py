@@ -12,7 +12,7 @@ import time
 from typing import Any
 
 from ..schemas import Action, CameraSpec, Role
-from .adapter import CapturedFrame, RobotAdapter
+from .adapter import CapturedFrame, Observation, RobotAdapter
 
 
 class SimAdapter(RobotAdapter):
@@ -37,11 +37,13 @@ class SimAdapter(RobotAdapter):
     def rig(self) -> tuple[CameraSpec, ...]:
         return self._rig
 
-    def capture(self) -> list[CapturedFrame]:
+    def capture(self) -> Observation:
         with self._lock:
             state = self.state
         t = time.time_ns()
-        return [CapturedFrame(c.name, t, self.world.jpeg(state, c.name)) for c in self._rig]
+        frames = [CapturedFrame(c.name, t, self.world.jpeg(state, c.name)) for c in self._rig]
+        x, y, yaw = self.world.pose(state)
+        return Observation(t, frames, (float(x), float(y), float(yaw)))
 
     def execute(self, action: Action) -> bool:
         with self._lock:
