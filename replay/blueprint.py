@@ -22,6 +22,7 @@ TRAJECTORY = "map/trajectory"
 ROBOT = "map/robot"
 GOAL = "map/goal"
 START = "map/start"
+MAP_EXTENT = "map/extent"
 ACTIONS = "actions"
 AGREEMENT = "actions/agreement"
 OUTCOME = "episode/outcome"
@@ -69,5 +70,7 @@ def build_blueprint(cameras: dict[str, Sequence[str]]) -> rrb.Blueprint:
     return rrb.Blueprint(
         rrb.Vertical(upper, lower, row_shares=[3, 1]),
         rrb.TimePanel(timeline=STEP),
-        collapse_panels=False,
+        # the views need the room; both panels open with one click
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
     )

@@ -16,6 +16,7 @@ from __future__ import annotations
 import fnmatch
 import math
 import os
+import shutil
 import socket
 import subprocess
 import sys
@@ -206,7 +207,7 @@ def replay_save(paths: Sequence[str | Path], out: str | Path, options: ReplayOpt
 
         stats = stream_plan(plan, save_part)
         merge = subprocess.run(
-            [sys.executable, "-m", "rerun", "rrd", "merge", "-o", str(out), *map(str, parts)],
+            [rerun_cli(), "rrd", "merge", "-o", str(out), *map(str, parts)],
             capture_output=True,
             text=True,
         )
@@ -241,7 +242,7 @@ class WebViewer:
 
     def start(self, timeout_s: float = 30.0) -> "WebViewer":
         cmd = [
-            sys.executable, "-m", "rerun", "--serve-web", "--bind", self.bind,
+            rerun_cli(), "--serve-web", "--bind", self.bind,
             "--web-viewer-port", str(self.web_port), "--port", str(self.grpc_port),
         ]
         self._proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=self._log, stderr=subprocess.STDOUT)
@@ -349,6 +350,7 @@ class _LogStreamer:
         self.trajectory: list[tuple[float, float]] = []
         self.piece = 0
         self.entities: dict[str, str] = {}
+        self.extent: list[float] | None = None  # [min x, min y, max x, max y] drawn so far
 
     # -- pipeline ------------------------------------------------------------
 
@@ -369,6 +371,15 @@ class _LogStreamer:
         while self.pending:
             self._emit(*self.pending.popleft())
         self._close_step()
+        if self.extent is not None:
+            # a static frame around everything the map shows: frames the view at any time
+            x0, y0, x1, y1 = self.extent
+            pad = 0.3
+            self.rec.log(
+                bp.MAP_EXTENT,
+                rr.Boxes2D(mins=[[x0 - pad, -y1 - pad]], sizes=[[x1 - x0 + 2 * pad, y1 - y0 + 2 * pad]], colors=[(90, 90, 90)], radii=0.01),
+                static=True,
+            )
 
     def _emit(self, log_time_ns: int, topic: str, typename: str, msg: Any) -> None:
         self.stats.messages += 1
@@ -458,7 +469,7 @@ class _LogStreamer:
         x, y, yaw = float(p.position.x), float(p.position.y), yaw_of(p)
         self._at(log_time_ns, self._nearest_step(stamp_ns(msg)))
         point = (x, -y)  # rerun's 2D views grow y downwards; the map shows +y up
-        self.rec.log(bp.ROBOT, *_pose_marker(x, y, yaw, "robot", radius=0.06))
+        self.rec.log(bp.ROBOT, *_pose_marker(x, y, yaw, "robot", radius=0.05))
         if len(self.trajectory) >= TRAJECTORY_PIECE:
             self.trajectory = self.trajectory[-1:]
             self.piece += 1
@@ -467,7 +478,15 @@ class _LogStreamer:
             f"{bp.TRAJECTORY}/{self.piece}",
             rr.LineStrips2D([self.trajectory], colors=[_COLORS["path"]], radii=0.02),
         )
+        self._grow_extent(x, y)
         self.stats.poses += 1
+
+    def _grow_extent(self, x: float, y: float) -> None:
+        if self.extent is None:
+            self.extent = [x, y, x, y]
+        else:
+            e = self.extent
+            e[0], e[1], e[2], e[3] = min(e[0], x), min(e[1], y), max(e[2], x), max(e[3], y)
 
     def _on_action(self, log_time_ns: int, msg: Any) -> None:
         step = int(msg.step)
@@ -514,8 +533,10 @@ class _LogStreamer:
                 f" (optimal {msg.optimal_distance})" if msg.optimal_distance else ""
             )
             level = "INFO" if outcome == Outcome.SUCCESS else "WARN"
-        self.rec.log(bp.GOAL, *_pose_marker(*goal, "goal", radius=0.1))
-        self.rec.log(bp.START, *_pose_marker(*start, "start", radius=0.07))
+        self._grow_extent(goal[0], goal[1])
+        self._grow_extent(start[0], start[1])
+        self.rec.log(bp.GOAL, *_pose_marker(*goal, "goal", radius=0.06))
+        self.rec.log(bp.START, *_pose_marker(*start, "start", radius=0.04))
         self.rec.log(bp.OUTCOME, rr.StateChange(state=outcome.name))
         self.rec.log(bp.EVENTS, rr.TextLog(text, level=level))
         self.stats.episodes += 1
@@ -526,11 +547,11 @@ class _LogStreamer:
 
 def _pose_marker(x: float, y: float, yaw: float, what: str, *, radius: float) -> tuple[Any, Any]:
     """A dot and a heading arrow at (x, y, yaw), drawn with +y up."""
-    length = 3 * radius + 0.1
+    length = 2.5 * radius
     color = [_COLORS[what]]
     return (
         rr.Points2D([[x, -y]], radii=radius, colors=color, labels=[what]),
-        rr.Arrows2D(origins=[[x, -y]], vectors=[[length * math.cos(yaw), -length * math.sin(yaw)]], colors=color, radii=radius / 3),
+        rr.Arrows2D(origins=[[x, -y]], vectors=[[length * math.cos(yaw), -length * math.sin(yaw)]], colors=color, radii=radius / 5),
     )
 
 
@@ -559,6 +580,20 @@ def _match(topic: str, pattern: str) -> bool:
 
 def _selected(topic: str, patterns: Sequence[str]) -> bool:
     return not patterns or any(_match(topic, p) for p in patterns)
+
+
+def rerun_cli() -> str:
+    """The `rerun` binary shipped in the rerun-sdk wheel (run directly, not through
+    `python -m rerun`, whose wrapper would outlive a terminate())."""
+    if os.environ.get("RERUN_CLI_PATH"):
+        return os.environ["RERUN_CLI_PATH"]
+    import rerun_cli as pkg
+
+    exe = Path(pkg.__file__).with_name("rerun.exe" if sys.platform.startswith("win") else "rerun")
+    found = str(exe) if exe.exists() else shutil.which("rerun")
+    if not found:
+        raise LegnavError("the `rerun` binary of rerun-sdk was not found; reinstall rerun-sdk")
+    return found
 
 
 def _free_port(bind: str) -> int:

@@ -212,7 +212,7 @@ def test_real_sim_log_replays(tmp_path: Path) -> None:
     if not hasattr(sim, "make_world"):
         pytest.skip("legnav.sim has no make_world yet")
     out_dir = tmp_path / "demos"
-    argv = ["sim", "demos", "--world", "navworld", "-n", "2", "--steps", "3", "--image-size", "64", "-o", str(out_dir)]
+    argv = ["sim", "demos", "--world", "navworld", "-n", "2", "--steps", "3", "--image-size", "64", "--rig", "all", "--quiet", "-o", str(out_dir)]
     try:
         rc = main(argv)
     except SystemExit:  # argparse: no `sim demos` sub-command yet

@@ -1,0 +1,144 @@
+"""`legnav replay --web`: the rerun web viewer served on 127.0.0.1, and (slow) a
+headless-Chromium screenshot of it showing a simulated log.
+
+`LEGNAV_UPDATE_SCREENSHOT=1 python -m pytest -m slow tests/test_web_viewer.py`
+also copies the screenshot to docs/replay_web.png.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+import urllib.request
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_replay_rerun import write_sim_log
+
+from legnav.recorder import LogWriter
+from legnav.replay import labels_path, read_steps
+from legnav.schemas import Action, LogKind, LogMetadata, Source, messages, topics
+
+DOCS = Path(__file__).resolve().parents[1] / "docs"
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+
+
+class Served:
+    """A running `legnav replay --web` process and the URL it printed."""
+
+    def __init__(self, log: Path) -> None:
+        cmd = [sys.executable, "-m", "legnav", "replay", str(log), "--web", "--web-port", "0", "--grpc-port", "0", "--no-progress"]
+        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        self.url = ""
+        self.lines: list[str] = []
+        deadline = time.monotonic() + 90
+        assert self.proc.stdout is not None
+        while time.monotonic() < deadline:
+            line = self.proc.stdout.readline()
+            if not line:
+                break
+            self.lines.append(line.strip())
+            if line.startswith("web viewer: "):
+                self.url = line.split(": ", 1)[1].strip()
+            if line.startswith("serving"):
+                return
+        self.stop()
+        raise AssertionError(f"replay --web did not come up: {self.lines} {self.proc.stderr.read() if self.proc.stderr else ''}")
+
+    def stop(self) -> int:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        return self.proc.returncode
+
+
+@pytest.fixture
+def served(tmp_path: Path) -> Iterator[Served]:
+    s = Served(write_sim_log(tmp_path / "sim.mcap", episodes=1))
+    yield s
+    s.stop()
+
+
+def test_web_viewer_serves_on_localhost_and_stops_on_ctrl_c(served: Served) -> None:
+    import psutil
+
+    assert served.url.startswith("http://127.0.0.1:") and "rerun%2Bhttp%3A%2F%2F127.0.0.1%3A" in served.url
+    assert any(line.startswith("sent: 1 log(s)") for line in served.lines)
+    with urllib.request.urlopen(served.url, timeout=10) as page:
+        assert page.status == 200 and b"<html" in page.read(4096).lower()
+    children = psutil.Process(served.proc.pid).children(recursive=True)
+    listening = [c.laddr for ch in children for c in ch.net_connections(kind="tcp") if c.status == psutil.CONN_LISTEN]
+    assert len(listening) >= 2 and {a.ip for a in listening} == {"127.0.0.1"}
+    assert served.stop() in (0, 130)
+    assert not any(ch.is_running() and ch.status() != psutil.STATUS_ZOMBIE for ch in children)
+
+
+def collect_sim_log(out_dir: Path, *, steps: int = 12) -> Path:
+    """One expert demo from the real simulation (`legnav sim demos`, all four cameras), with
+    a stand-in labeller's sidecar (the expert's actions, 1 in 5 replaced) so the
+    agreement lane has something to show."""
+    from legnav.cli import main
+
+    argv = ["sim", "demos", "--world", "navworld", "-n", "1", "--steps", str(steps), "--rig", "all", "--image-size", "128", "--quiet", "-o", str(out_dir)]
+    try:
+        rc = main(argv)
+    except SystemExit:
+        rc = -1
+    if rc != 0:
+        raise ImportError("`legnav sim demos` is not available")
+    log = sorted(out_dir.glob("*.mcap"))[0]
+    rng = np.random.default_rng(0)
+    t = 2_000_000_000 * 10**9
+    with LogWriter(labels_path(log), LogMetadata(kind=LogKind.LABELS)) as lab:
+        for step in read_steps(log, with_frames=False):
+            own = step.action()
+            if own is None:
+                continue
+            label = Action(int(rng.integers(5))) if rng.random() < 0.2 else own.action
+            lab.write(topics.ACTION, messages.nav_action(t + step.index, step.index, label, Source.IDM, confidence=0.6), log_time_ns=t + step.index)
+    return log
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(CHROMIUM is None, reason="chromium is not installed (apt-get install -y chromium)")
+def test_screenshot_of_a_sim_log_in_headless_chromium(tmp_path: Path) -> None:
+    playwright = pytest.importorskip("playwright.sync_api")
+    try:
+        log = collect_sim_log(tmp_path / "demos")
+    except ImportError:
+        log = write_sim_log(tmp_path / "sim.mcap")
+    served = Served(log)
+    shot = tmp_path / "replay_web.png"
+    try:
+        with playwright.sync_playwright() as p:
+            browser = p.chromium.launch(
+                executable_path=CHROMIUM,
+                args=["--no-sandbox", "--use-gl=angle", "--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--disable-background-networking"],
+            )
+            page = browser.new_page(viewport={"width": 1600, "height": 1000})
+            page.goto(served.url + "&renderer=webgl", timeout=60_000)
+            page.wait_for_timeout(45_000)  # wasm start, then the whole log streams in under the software rasteriser
+            page.screenshot(path=str(shot))
+            browser.close()
+    finally:
+        served.stop()
+    import cv2
+
+    img = cv2.imread(str(shot))
+    assert img is not None and img.shape[:2] == (1000, 1600)
+    # not a blank or loading page: many distinct colours (camera images, map, lanes)
+    colors = np.unique((img[::4, ::4] // 16).reshape(-1, 3), axis=0)
+    assert len(colors) > 200, f"only {len(colors)} colours: the viewer shows no data"
+    if os.environ.get("LEGNAV_UPDATE_SCREENSHOT"):
+        DOCS.mkdir(exist_ok=True)
+        shutil.copy(shot, DOCS / "replay_web.png")
