@@ -49,11 +49,12 @@ class SessionConfig:
 
 
 def _unset(cfg: zenoh.Config, key: str) -> bool:
+    """True when `key` still holds zenoh's own default (the file did not set it).
+    zenoh's default listen endpoints are `tcp/[::]:0`, every interface: never kept."""
     try:
-        value = json.loads(cfg.get_json(key))
+        return bool(cfg.get_json(key) == zenoh.Config().get_json(key))
     except Exception:
         return True
-    return value is None or value == [] or value == {}
 
 
 def build_config(sc: SessionConfig) -> zenoh.Config:
@@ -66,13 +67,11 @@ def build_config(sc: SessionConfig) -> zenoh.Config:
             cfg = zenoh.Config.from_file(str(path))
         except Exception as e:
             raise UsageError(f"--zenoh-config {path}: not a valid zenoh config: {e}") from None
-        from_file = True
     else:
         cfg = zenoh.Config()
-        from_file = False
 
     def default(key: str, value: Any) -> None:
-        if not from_file or _unset(cfg, key):
+        if _unset(cfg, key):
             cfg.insert_json5(key, json.dumps(value))
 
     default("mode", "peer")
