@@ -134,6 +134,10 @@ def collect_demos(world: World, out_dir: str | Path, *, n: int, steps: int = 20,
     if not 1 <= steps <= MAX_EPISODE_STEPS:
         raise UsageError(f"--steps must be in 1..{MAX_EPISODE_STEPS}, got {steps}")
 
+    if n:
+        _check_output(Path(out_dir), first_episode, n, force)
+        world.sample_task(episode_rng(seed, "demos", first_episode), steps)  # fail before the progress bar
+
     def episode(rec: EpisodeRecorder, index: int) -> tuple[int, bool]:
         rng = episode_rng(seed, "demos", index)
         start, goal = world.sample_task(rng, steps)
