@@ -106,6 +106,14 @@ def _serve(args: argparse.Namespace) -> int:
 
     if args.action_period_s <= 0:
         raise UsageError(f"--action-period-s must be positive, got {args.action_period_s}")
+    config = AgentConfig(
+        robot_id=args.robot_id,
+        session=SessionConfig(listen=tuple(args.listen or ()), default_listen=(DEFAULT_LISTEN,),
+                              zenoh_config=args.zenoh_config, lease_s=args.lease_s),
+        safety=SafetyConfig(max_age_s=args.max_command_age_s, command_timeout_s=args.command_timeout_s,
+                            allowed_controllers=frozenset(args.allow_controller)),
+        frame_rate_hz=args.frame_rate,
+    )
     if args.sim:
         from .sim_adapter import make_sim_adapter
 
@@ -117,14 +125,6 @@ def _serve(args: argparse.Namespace) -> int:
         source: str | int = int(args.camera) if args.camera.isdigit() else args.camera
         adapter = CameraAdapter(source, _print_velocity, image_size=args.image_size,
                                 action_period_s=args.action_period_s)
-    config = AgentConfig(
-        robot_id=args.robot_id,
-        session=SessionConfig(listen=tuple(args.listen or ()), default_listen=(DEFAULT_LISTEN,),
-                              zenoh_config=args.zenoh_config, lease_s=args.lease_s),
-        safety=SafetyConfig(max_age_s=args.max_command_age_s, command_timeout_s=args.command_timeout_s,
-                            allowed_controllers=frozenset(args.allow_controller)),
-        frame_rate_hz=args.frame_rate,
-    )
     stop = threading.Event()
     _on_signals(stop)
     with Agent(adapter, config) as agent:

@@ -265,3 +265,33 @@ def test_status_and_frames_cross_the_link_as_log_schemas(world: Any) -> None:
     finally:
         client.close()
         agent.close()
+
+
+def test_camera_robot_turns_commands_into_1s_velocities(tmp_path: Path) -> None:
+    """The real-robot seam: a video-file camera, and each command a constant
+    velocity for one action period, then (0, 0) from the agent's watchdog."""
+    import cv2
+
+    from legnav.robot_link.camera_adapter import CameraAdapter
+
+    video = tmp_path / "cam.avi"
+    out = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 10, (64, 48))
+    for i in range(10):
+        out.write(np.full((48, 64, 3), 20 * i, np.uint8))
+    out.release()
+    calls: list[tuple[float, float, float]] = []
+    adapter = CameraAdapter(str(video), lambda v, w: calls.append((time.monotonic(), v, w)), image_size=32,
+                            action_period_s=0.4)
+    ep = free_endpoint()
+    agent = Agent(adapter, AgentConfig(session=SessionConfig(listen=(ep,)), frame_rate_hz=20)).start()
+    try:
+        with Controller(drive_config(ep)) as ctl:
+            assert ctl.wait_frame(0, 3.0)
+            t0 = time.monotonic()
+            ctl.press("w")
+            assert until(lambda: len(calls) >= 2, 2.0)
+    finally:
+        agent.close()
+    (t_go, v, w), (t_stop, v0, w0) = calls[0], calls[1]
+    assert v == pytest.approx(0.2 / 0.4) and w == 0.0 and (v0, w0) == (0.0, 0.0)
+    assert 0.35 <= t_stop - t_go <= 0.55 and t_go - t0 < 0.2
