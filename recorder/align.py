@@ -1,12 +1,16 @@
 """Time alignment of videos filmed on one body.
 
 Cameras strapped to one walker see the same motion at the same instants: the
-same turns (global horizontal image shift), the same gait bounce (vertical
-shift) and the same bursts of change (frame-difference energy). Each video's
-motion signal is turned into a rate on a common uniform grid, and each file's
-offset to the reference (the first file) is the lag that maximises the
-normalised cross-correlation over the overlap. When the peak is weak or
+same turns (global horizontal image shift, by phase correlation) and the same
+bursts of change (frame-difference energy). Each video's motion signal is
+turned into a rate on a common uniform grid, and each file's offset to the
+reference (the first file) is the lag whose normalised cross-correlation over
+the overlap is most significant (Fisher z times the square root of the
+overlap, so a short chance overlap does not win). When the peak is weak or
 ambiguous, the files' creation timestamps decide instead.
+
+The vertical shift is left out on purpose: the gait bounce is periodic, so it
+correlates equally well one stride off, and on lattice jumps it is noise.
 
 Offsets are in seconds on the reference's clock: a frame at time `t` into
 file `i` happened at `t + offset_s[i]`; the reference has offset 0.
@@ -28,11 +32,11 @@ THUMB_HEIGHT = 48
 @dataclass(frozen=True)
 class MotionSignal:
     """Per-frame motion of one video: `values[k]` is the motion between frame
-    k-1 and frame k (columns: horizontal shift, vertical shift in image widths,
-    and mean absolute difference), `times_s[k]` the time of frame k."""
+    k-1 and frame k (columns: horizontal shift in image widths, and mean
+    absolute difference of the grey thumbnails), `times_s[k]` the time of frame k."""
 
     times_s: np.ndarray  # (K,)
-    values: np.ndarray  # (K, 3); row 0 is zero (no previous frame)
+    values: np.ndarray  # (K, 2); row 0 is zero (no previous frame)
 
     @property
     def duration_s(self) -> float:
@@ -46,17 +50,17 @@ class MotionMeter:
         self._prev: np.ndarray | None = None
         self._window = cv2.createHanningWindow((THUMB_WIDTH, THUMB_HEIGHT), cv2.CV_32F)
         self._times: list[float] = []
-        self._values: list[tuple[float, float, float]] = []
+        self._values: list[tuple[float, float]] = []
 
     def add(self, frame_bgr: np.ndarray, time_s: float) -> None:
         small = cv2.resize(frame_bgr, (THUMB_WIDTH, THUMB_HEIGHT), interpolation=cv2.INTER_AREA)
         gray = cv2.cvtColor(small, cv2.COLOR_BGR2GRAY).astype(np.float32) / 255.0
         if self._prev is None:
-            row = (0.0, 0.0, 0.0)
+            row = (0.0, 0.0)
         else:
-            (dx, dy), _ = cv2.phaseCorrelate(self._prev, gray, self._window)
+            (dx, _dy), _ = cv2.phaseCorrelate(self._prev, gray, self._window)
             energy = float(np.mean(np.abs(gray - self._prev)))
-            row = (dx / THUMB_WIDTH, dy / THUMB_WIDTH, energy)
+            row = (dx / THUMB_WIDTH, energy)
         self._prev = gray
         self._times.append(float(time_s))
         self._values.append(row)
@@ -79,8 +83,9 @@ class AlignConfig:
     """Search window around zero; None searches every lag with enough overlap."""
     min_confidence: float = 0.3
     """Below this peak correlation the signal is called weak."""
-    min_margin: float = 0.05
-    """The peak must beat the best peak further than `exclusion_s` away by this much."""
+    min_margin: float = 0.15
+    """The peak's significance must beat the best peak further than `exclusion_s`
+    away by this fraction (1 - rival / peak)."""
     exclusion_s: float = 0.25
 
 
@@ -94,9 +99,11 @@ class OffsetEstimate:
     confidence: float
     """Peak normalised correlation (1.0 for the reference and manual offsets)."""
     margin: float = 0.0
-    """Peak minus the best competing peak."""
+    """1 - (significance of the best competing peak) / (significance of the peak)."""
     motion_offset_s: float | None = None
-    """What the motion signal said, also when it was overruled."""
+    """What the file's own correlation with the reference said, also when overruled."""
+    via: tuple[int, ...] = ()
+    """Files (by position) the offset was chained through, after the reference."""
 
 
 def rate_grid(sig: MotionSignal, rate_hz: float, highpass_s: float) -> np.ndarray:
@@ -139,10 +146,12 @@ def _xcorr(a: np.ndarray, b: np.ndarray, nfft: int) -> np.ndarray:
     return np.concatenate([c[nfft - (len(b) - 1):], c[: len(a)]])
 
 
-def correlation_by_lag(ref: np.ndarray, other: np.ndarray, min_overlap: int) -> tuple[np.ndarray, np.ndarray]:
+def correlation_by_lag(
+    ref: np.ndarray, other: np.ndarray, min_overlap: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Pearson correlation of `ref[m + k]` with `other[m]` over each lag's overlap,
     averaged over channels; lags with too little overlap are -inf.
-    Returns (lags in samples, correlation)."""
+    Returns (lags in samples, correlation, overlap in samples)."""
     la, lb = len(ref), len(other)
     nfft = 1 << int(np.ceil(np.log2(la + lb)))
     ones_a, ones_b = np.ones(la), np.ones(lb)
@@ -166,10 +175,10 @@ def correlation_by_lag(ref: np.ndarray, other: np.ndarray, min_overlap: int) -> 
         total += np.clip(r, -1.0, 1.0)
         used += 1
     if used == 0:
-        return lags, np.full(len(lags), -np.inf)
+        return lags, np.full(len(lags), -np.inf), n
     corr = total / used
     corr[~valid] = -np.inf
-    return lags, corr
+    return lags, corr, n
 
 
 def estimate_offset(ref: MotionSignal, other: MotionSignal, cfg: AlignConfig = AlignConfig()) -> OffsetEstimate:
@@ -180,10 +189,13 @@ def estimate_offset(ref: MotionSignal, other: MotionSignal, cfg: AlignConfig = A
         return OffsetEstimate(0.0, "motion", 0.0)
     min_overlap = int(max(cfg.min_overlap_s * cfg.rate_hz, 0.25 * min(len(a), len(b))))
     min_overlap = min(min_overlap, min(len(a), len(b)))
-    lags, corr = correlation_by_lag(a, b, min_overlap)
+    lags, corr, overlap = correlation_by_lag(a, b, min_overlap)
     if cfg.max_lag_s is not None:
         corr = np.where(np.abs(lags) <= cfg.max_lag_s * cfg.rate_hz, corr, -np.inf)
-    i = int(np.argmax(corr))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        score = np.arctanh(np.clip(corr, -0.999, 0.999)) * np.sqrt(overlap)
+    score[~np.isfinite(corr)] = -np.inf
+    i = int(np.argmax(score))
     peak = float(corr[i])
     if not np.isfinite(peak):
         return OffsetEstimate(0.0, "motion", 0.0)
@@ -194,13 +206,13 @@ def estimate_offset(ref: MotionSignal, other: MotionSignal, cfg: AlignConfig = A
         den = y0 - 2 * y1 + y2
         if den < 0:
             frac = float(np.clip(0.5 * (y0 - y2) / den, -0.5, 0.5))
-    away = np.abs(lags - lags[i]) > cfg.exclusion_s * cfg.rate_hz
-    rival = float(np.max(corr[away])) if np.any(away & np.isfinite(corr)) else -1.0
-    rival = max(rival, -1.0)
+    away = (np.abs(lags - lags[i]) > cfg.exclusion_s * cfg.rate_hz) & np.isfinite(score)
+    rival = float(np.max(score[away])) if np.any(away) else 0.0
+    margin = float(1.0 - max(rival, 0.0) / score[i]) if score[i] > 0 else 0.0
     lag_s = (lags[i] + frac) / cfg.rate_hz
     # Grids start at each file's first frame; offsets are between file clocks.
-    offset = lag_s + float(ref.times_s[0]) - float(other.times_s[0])
-    return OffsetEstimate(offset, "motion", peak, margin=peak - rival, motion_offset_s=offset)
+    offset = float(lag_s + ref.times_s[0] - other.times_s[0])
+    return OffsetEstimate(offset, "motion", peak, margin=margin, motion_offset_s=offset)
 
 
 def align(
@@ -209,25 +221,69 @@ def align(
     creation_times_s: Sequence[float | None] | None = None,
     cfg: AlignConfig = AlignConfig(),
 ) -> list[OffsetEstimate]:
-    """Offsets of every video to the first; weak motion evidence falls back to
+    """Offsets of every video to the first.
+
+    Every pair of files is correlated; a file's offset follows the chain of
+    confident pairs from the reference whose weakest link is strongest (a
+    maximum-bottleneck tree, grown as Prim's algorithm grows one), so a file
+    whose own correlation with the reference is ambiguous can still be placed
+    through a third camera. A file no confident chain reaches falls back to
     the difference of creation timestamps (when known)."""
-    if not signals:
+    n = len(signals)
+    if n == 0:
         return []
-    created = list(creation_times_s) if creation_times_s is not None else [None] * len(signals)
-    out = [OffsetEstimate(0.0, "reference", 1.0)]
-    for k in range(1, len(signals)):
-        est = estimate_offset(signals[0], signals[k], cfg)
-        weak = est.confidence < cfg.min_confidence or est.margin < cfg.min_margin
-        if weak and created[0] is not None and created[k] is not None:
-            est = OffsetEstimate(
+    created = list(creation_times_s) if creation_times_s is not None else [None] * n
+    pair: dict[tuple[int, int], OffsetEstimate] = {}
+    for i in range(n):
+        for j in range(i + 1, n):
+            pair[(i, j)] = estimate_offset(signals[i], signals[j], cfg)
+
+    def edge(u: int, v: int) -> tuple[float, OffsetEstimate]:
+        """(offset of v relative to u, the pair's estimate)."""
+        est = pair[(min(u, v), max(u, v))]
+        return (est.offset_s if u < v else -est.offset_s), est
+
+    out: dict[int, OffsetEstimate] = {0: OffsetEstimate(0.0, "reference", 1.0)}
+    while True:
+        best: tuple[float, int, int] | None = None  # (bottleneck margin, from, to)
+        for u in out:
+            for v in range(n):
+                if v in out:
+                    continue
+                _, est = edge(u, v)
+                if is_weak(est, cfg):
+                    continue
+                width = min(est.margin, out[u].margin if u else 1.0)
+                if best is None or width > best[0]:
+                    best = (width, u, v)
+        if best is None:
+            break
+        _, u, v = best
+        off, est = edge(u, v)
+        base = out[u]
+        out[v] = OffsetEstimate(
+            base.offset_s + off,
+            "motion",
+            min(est.confidence, base.confidence),
+            min(est.margin, base.margin) if u else est.margin,
+            motion_offset_s=edge(0, v)[0],
+            via=(*base.via, u) if u else (),
+        )
+    for k in range(1, n):
+        if k in out:
+            continue
+        direct = edge(0, k)[1]
+        if created[0] is not None and created[k] is not None:
+            out[k] = OffsetEstimate(
                 float(created[k] - created[0]),  # type: ignore[operator]
                 "creation_time",
-                est.confidence,
-                est.margin,
-                motion_offset_s=est.offset_s,
+                direct.confidence,
+                direct.margin,
+                motion_offset_s=direct.offset_s,
             )
-        out.append(est)
-    return out
+        else:
+            out[k] = direct  # weak, and nothing better: the caller warns
+    return [out[k] for k in range(n)]
 
 
 def is_weak(est: OffsetEstimate, cfg: AlignConfig = AlignConfig()) -> bool:

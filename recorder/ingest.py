@@ -325,8 +325,6 @@ def ingest(cfg: IngestConfig) -> IngestResult:
                 raise errors[0]
         bar.close()
         offsets = _offsets(cfg, tracks)
-        for tr, est in zip(tracks, offsets):
-            _report(tr, est, cfg)
         starts = [est.offset_s + tr.times_s[0] for tr, est in zip(tracks, offsets)]
         ends = [est.offset_s + tr.times_s[-1] for tr, est in zip(tracks, offsets)]
         window = (max(starts), min(ends))
@@ -336,6 +334,8 @@ def ingest(cfg: IngestConfig) -> IngestResult:
                 f"--offsets: after alignment the videos share {max(0.0, window[1] - window[0]):.2f} s "
                 f"(less than one step): {spans}"
             )
+        for tr, est in zip(tracks, offsets):
+            _report(tr, est, cfg)
         ref_created = tracks[0].creation_time_s
         base_ns = int(round(ref_created * 1e9)) if ref_created and ref_created > 0 else 0
         steps, frames = _write(cfg, tracks, offsets, window, base_ns)
@@ -346,7 +346,7 @@ def ingest(cfg: IngestConfig) -> IngestResult:
     return IngestResult(
         path=cfg.output,
         offsets=offsets,
-        tracks=[_track_json(tr, est) for tr, est in zip(tracks, offsets)],
+        tracks=[_track_json(tr, est, cfg.names) for tr, est in zip(tracks, offsets)],
         window_s=window,
         steps=steps,
         frames=frames,
@@ -389,13 +389,14 @@ def _report(tr: VideoTrack, est: OffsetEstimate, cfg: IngestConfig) -> None:
             "check it or pass --offsets", tr.path, tr.name, est.confidence, est.offset_s,
         )
     else:
+        via = f" via {', '.join(cfg.names[i] for i in est.via)}" if est.via else ""
         log.info(
-            "%s (%s): offset %+.3f s (%s, confidence %.2f, margin %.2f)",
-            tr.path, tr.name, est.offset_s, est.method, est.confidence, est.margin,
+            "%s (%s): offset %+.3f s (%s%s, confidence %.2f, margin %.2f)",
+            tr.path, tr.name, est.offset_s, est.method, via, est.confidence, est.margin,
         )
 
 
-def _track_json(tr: VideoTrack, est: OffsetEstimate) -> dict[str, Any]:
+def _track_json(tr: VideoTrack, est: OffsetEstimate, names: Sequence[str]) -> dict[str, Any]:
     return {
         "name": tr.name,
         "file": str(tr.path),
@@ -408,6 +409,7 @@ def _track_json(tr: VideoTrack, est: OffsetEstimate) -> dict[str, Any]:
         "confidence": round(est.confidence, 4),
         "margin": round(est.margin, 4),
         "motion_offset_s": None if est.motion_offset_s is None else round(est.motion_offset_s, 4),
+        "via": [names[i] for i in est.via],
         "creation_time_s": tr.creation_time_s,
         "creation_source": tr.creation_source,
     }
@@ -431,13 +433,14 @@ def _write(
         rig=rig,
         extra={
             "recorder": "legnav ingest",
-            "alignment": json.dumps([_track_json(tr, est) for tr, est in zip(tracks, offsets)]),
+            "alignment": json.dumps([_track_json(tr, est, cfg.names) for tr, est in zip(tracks, offsets)]),
             "step_period_s": str(cfg.step_period_s),
         },
     )
 
     def ns(t_common: float) -> int:
-        return base_ns + int(round((t_common - lo) * 1e9))
+        # The reference file's start is base_ns (its creation time, when known).
+        return base_ns + int(round(t_common * 1e9))
 
     def frames_of(i: int) -> Iterator[tuple[float, int, int]]:
         tr, off = tracks[i], offsets[i].offset_s
