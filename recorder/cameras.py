@@ -86,6 +86,11 @@ class CameraStats:
 
     frames: int = 0
     dropped: int = 0
+    """Frames lost in all (the next two, plus frames that failed to encode)."""
+    dropped_source: int = 0
+    """Lost before the grab: the camera's buffer overran (capture thread too late)."""
+    dropped_queue: int = 0
+    """Grabbed but thrown away: the encoder was `queue_frames` behind."""
     bytes: int = 0
     last_frame_monotonic: float = 0.0
     ended: str = ""
@@ -265,22 +270,29 @@ class Camera:
         last_grab = 0.0
         try:
             while not self._stop.is_set():
+                if self.paced and k == 0:
+                    # The source streams from its first frame: opening a codec can be slow.
+                    if not cap.grab():  # type: ignore[attr-defined]
+                        self.stats.ended = "end of stream" if self.is_file else "stopped delivering (grab failed)"
+                        return
+                    t0, t0_ns = time.monotonic(), self._clock()
                 if self.paced:
                     # A paced source is a camera that exposes frame k at t0 + k * period
                     # and holds the last few in its buffer, as a V4L2 driver does.
                     due = t0 + k * period
                     now = time.monotonic()
-                    if now < due:
+                    if k and now < due:
                         self._stop.wait(due - now)
                         continue
                     behind = int((now - due) / period) - DEVICE_BUFFER_FRAMES
-                    for _ in range(max(0, behind)):
+                    for _ in range(max(0, behind) if k else 0):
                         if not cap.grab():  # type: ignore[attr-defined]
                             self.stats.ended = "end of stream"
                             return
                         k += 1
                         self.stats.dropped += 1
-                    if not cap.grab():  # type: ignore[attr-defined]
+                        self.stats.dropped_source += 1
+                    if k and not cap.grab():  # type: ignore[attr-defined]
                         self.stats.ended = "end of stream" if self.is_file else "stopped delivering (grab failed)"
                         return
                     stamp = t0_ns + int(round(k * period * 1e9))
@@ -293,7 +305,9 @@ class Camera:
                     stamp = self._clock()
                     mono = time.monotonic()
                     if last_grab and (mono - last_grab) > 1.5 * period:
-                        self.stats.dropped += max(0, int(round((mono - last_grab) / period)) - 1)
+                        missed = max(0, int(round((mono - last_grab) / period)) - 1)
+                        self.stats.dropped += missed
+                        self.stats.dropped_source += missed
                     last_grab = mono
                 ok, frame = cap.retrieve()  # type: ignore[attr-defined]
                 if not ok or frame is None:
@@ -303,6 +317,7 @@ class Camera:
                     self._queue.put_nowait((stamp, mono, frame))
                 except queue.Full:
                     self.stats.dropped += 1
+                    self.stats.dropped_queue += 1
         except cv2.error as e:
             self.stats.ended = f"stopped delivering ({e})"
         finally:

@@ -464,11 +464,7 @@ def _write(
                 writer.write(topics.STEP, messages.step(t_ns, k), log_time_ns=t_ns)
                 continue
             tr = tracks[i]
-            writer.write(
-                topics.image_topic(tr.name),
-                messages.compressed_image(t_ns, tr.jpeg(k), tr.name),
-                log_time_ns=t_ns,
-            )
+            writer.write_image(tr.name, t_ns, tr.jpeg(k), log_time_ns=t_ns)
             frames += 1
             bar.update(1)
     return n_steps, frames

@@ -171,7 +171,7 @@ def record(cfg: RecordConfig) -> RecordSummary:
         with exit_on_signals(), LogWriter(cfg.output, meta, overwrite=cfg.overwrite) as writer:
 
             def sink(name: str, stamp_ns: int, jpeg: bytes, _size: tuple[int, int]) -> None:
-                writer.write(topics.image_topic(name), messages.compressed_image(stamp_ns, jpeg, name))
+                writer.write_image(name, stamp_ns, jpeg, log_time_ns=time.time_ns())  # log time: when written
                 if view is not None:
                     view.frame(name, stamp_ns, jpeg)
 
@@ -250,6 +250,8 @@ def _stats_json(st: CameraStats, cam: Camera, duration_s: float) -> dict[str, An
         "source": cam.cfg.source,
         "frames": st.frames,
         "dropped": st.dropped,
+        "dropped_source": st.dropped_source,
+        "dropped_queue": st.dropped_queue,
         "fps": round(st.frames / duration_s, 2) if duration_s > 0 else 0.0,
         "size": f"{cam.size[0]}x{cam.size[1]}",
         "bytes": st.bytes,

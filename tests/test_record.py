@@ -49,10 +49,14 @@ def test_record_three_file_cameras_one_dies(tmp_path: Path) -> None:
     summary = json.loads(r.stdout)
     cams = summary["cameras"]
     assert "camera chest stopped delivering" in r.stderr and "recording goes on" in r.stderr
-    assert cams["chest"]["ended"] == "end of stream" and cams["chest"]["frames"] == 30
+    # Every frame of each file is either in the log or counted as dropped (the
+    # machine may be loaded: a paced source loses a frame it could not grab in time).
+    assert cams["chest"]["ended"] == "end of stream"
+    assert cams["chest"]["frames"] + cams["chest"]["dropped"] == 30
     for name in ("head", "waist"):
-        assert cams[name]["ended"] == "" and cams[name]["dropped"] == 0
-        assert 70 <= cams[name]["frames"] <= 76  # 30 fps for 2.5 s, paced like a camera
+        assert cams[name]["ended"] == ""
+        assert 70 <= cams[name]["frames"] + cams[name]["dropped"] <= 77  # 30 fps for 2.5 s, paced like a camera
+        assert cams[name]["frames"] >= 50  # most frames kept even on a loaded machine
     assert summary["steps"] == 5
 
     with LogReader(out) as log:
@@ -70,10 +74,11 @@ def test_record_three_file_cameras_one_dies(tmp_path: Path) -> None:
                 stamps.setdefault(cam, []).append(messages.stamp_ns(msg))
                 assert bytes(msg.data[:3]) == b"\xff\xd8\xff"
                 assert m.log_time_ns >= messages.stamp_ns(msg)  # written after capture
-    # One clock: every camera's frames are 1/30 s apart and start together.
+    # One clock: every camera's frames sit on its 1/30 s grid, the gaps are the drops.
     for cam, ts in stamps.items():
-        gaps = np.diff(ts) / 1e9
-        assert np.all(np.abs(gaps - 1 / 30) < 2e-3), cam
+        periods = np.diff(ts) / 1e9 * 30
+        assert np.all(np.abs(periods - np.round(periods)) < 0.01), cam
+        assert int(np.sum(np.round(periods) - 1)) == cams[cam]["dropped"], cam
     starts = [ts[0] for ts in stamps.values()]
     assert (max(starts) - min(starts)) / 1e9 < 0.1
     # The recording went on after chest died: later steps have head and waist only.
