@@ -38,6 +38,8 @@ def _collect_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--first-episode", type=int, default=0, metavar="K",
                    help="number the episodes K, K+1, ... (extend a set, or split one over processes)")
     p.add_argument("--force", action="store_true", help="overwrite episodes that already exist")
+    p.add_argument("--workers", type=int, default=1, metavar="W",
+                   help="collector processes (default 1); episodes and their bytes are the same for any W")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON line")
 
@@ -109,6 +111,7 @@ def _summary(kind: str, args: argparse.Namespace, result: Any) -> int:
         "episodes": result.episodes, "steps": result.steps, "frames": result.frames,
         "seconds": round(result.seconds, 3), "episodes_per_s": round(result.episodes / max(result.seconds, 1e-9), 3),
         "frames_per_s": round(result.frames / max(result.seconds, 1e-9), 1), "cache": result.cache,
+        "workers": result.workers,
     }
     if kind == "walks":
         info["ended_by_collision"] = result.blocked_endings
@@ -127,7 +130,7 @@ def _demos(args: argparse.Namespace) -> int:
     with _make_world(args) as world:
         result = collect_demos(world, args.output, n=args.episodes, steps=args.steps, seed=args.seed,
                                rig=args.rig, first_episode=args.first_episode, force=args.force,
-                               progress=not args.quiet)
+                               workers=args.workers, progress=not args.quiet)
         return _summary("demos", args, result)
 
 
@@ -137,7 +140,7 @@ def _walks(args: argparse.Namespace) -> int:
     with _make_world(args) as world:
         result = collect_walks(world, args.output, n=args.episodes, max_steps=args.max_steps, seed=args.seed,
                                rig=args.rig, first_episode=args.first_episode, force=args.force,
-                               progress=not args.quiet)
+                               workers=args.workers, progress=not args.quiet)
         return _summary("walks", args, result)
 
 

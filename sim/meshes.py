@@ -79,3 +79,19 @@ def cylinder_mesh(radius: float, half_height: float, tile_m: float | None, segme
             p, q = centre + 1 + k, centre + 1 + (k + 1) % segments
             idx += [centre, p, q] if nz > 0 else [centre, q, p]
     return verts, idx, uvs, normals
+
+
+def mesh_obj(mesh: Mesh) -> str:
+    """Wavefront OBJ text of a mesh (positions, texture coordinates, normals).
+
+    Both renderers load meshes from OBJ files; the EGL plugin cannot draw
+    meshes passed as vertex lists (it crashes), TinyRenderer draws both alike.
+    """
+    verts, idx, uvs, normals = mesh
+    lines = [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in verts]
+    lines += [f"vt {u:.6f} {v:.6f}" for u, v in uvs]
+    lines += [f"vn {x:.6f} {y:.6f} {z:.6f}" for x, y, z in normals]
+    for k in range(0, len(idx), 3):
+        a, b, c = (i + 1 for i in idx[k:k + 3])
+        lines.append(f"f {a}/{a}/{a} {b}/{b}/{b} {c}/{c}/{c}")
+    return "\n".join(lines) + "\n"

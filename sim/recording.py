@@ -74,9 +74,8 @@ class EpisodeRecorder:
         """`/step`, each camera's frame and `/pose` of step `step_index` at `state`."""
         t = self.stamp_ns(step_index)
         self._write(topics.STEP, messages.step(t, step_index), t)
-        for cam in self.cameras:
-            self._write(topics.image_topic(cam), messages.compressed_image(t, self.world.jpeg(state, cam),
-                                                                           frame_id=cam), t)
+        for cam in self.cameras:  # the writer's fast CompressedImage path (same CDR bytes)
+            self.log.write_image(cam, t, self.world.jpeg(state, cam), frame_id=cam, log_time_ns=t)
             self.frames += 1
         self._write(topics.POSE, messages.pose_stamped(t, *self.world.pose(state)), t)
         self.last_step = step_index

@@ -12,6 +12,7 @@ the hardware renderer through pybullet's EGL plugin where a driver exists.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import tempfile
 from pathlib import Path
@@ -21,11 +22,11 @@ import cv2
 import numpy as np
 
 from ..errors import UsageError
-from .meshes import box_mesh, cylinder_mesh
-from .pybullet_session import connect, load_egl, pybullet
+from .meshes import box_mesh, cylinder_mesh, mesh_obj
+from .pybullet_session import connect, load_egl, pybullet, quiet_stdout
 from .rig import View
 from .robot import Laikago
-from .scene import Layout
+from .scene import Layout, Solid
 from .textures import texture_image
 
 RENDERERS = ("tiny", "egl")
@@ -54,23 +55,13 @@ class SceneRenderer:
             if renderer == "egl":
                 load_egl(self.client)
             self._bodies: list[int] = []
-            with tempfile.TemporaryDirectory(prefix="legnav-textures-") as tmp:
-                textures = {name: self._load_texture(Path(tmp), name, spec) for name, spec in layout.textures}
-            for solid in layout.solids:
-                if solid.overhead and not overhead:
-                    continue
-                if solid.shape == "box":
-                    verts, idx, uvs, normals = box_mesh(solid.half, solid.tile_m)
-                else:
-                    verts, idx, uvs, normals = cylinder_mesh(solid.half[0], solid.half[2], solid.tile_m)
-                vs = p.createVisualShape(p.GEOM_MESH, vertices=verts, indices=idx, uvs=uvs, normals=normals,
-                                         rgbaColor=[*solid.tint, 1.0], physicsClientId=self.client)
-                q = p.getQuaternionFromEuler([0.0, 0.0, solid.yaw_rad])
-                body = p.createMultiBody(0, -1, vs, basePosition=list(solid.center), baseOrientation=q,
-                                         physicsClientId=self.client)
-                p.changeVisualShape(body, -1, textureUniqueId=textures[solid.texture],
-                                    physicsClientId=self.client)
-                self._bodies.append(body)
+            with tempfile.TemporaryDirectory(prefix="legnav-scene-") as tmp:
+                folder = Path(tmp)
+                textures = {name: self._load_texture(folder, name, spec) for name, spec in layout.textures}
+                for k, solid in enumerate(layout.solids):
+                    if solid.overhead and not overhead:
+                        continue
+                    self._bodies.append(self._add_solid(folder / f"solid{k}.obj", solid, textures[solid.texture]))
             self.robot = Laikago(self.client, camera_height_m) if with_robot else None
             if self.robot is not None:
                 self.hide_robot()
@@ -78,6 +69,20 @@ class SceneRenderer:
             self.close()
             raise
         self.renders = 0
+
+    def _add_solid(self, path: Path, solid: Solid, texture: int) -> int:
+        p, c = self._p, self.client
+        if solid.shape == "box":
+            mesh = box_mesh(solid.half, solid.tile_m)
+        else:
+            mesh = cylinder_mesh(solid.half[0], solid.half[2], solid.tile_m)
+        path.write_text(mesh_obj(mesh))
+        vs = p.createVisualShape(p.GEOM_MESH, fileName=str(path), meshScale=[1, 1, 1],
+                                 rgbaColor=[*solid.tint, 1.0], physicsClientId=c)
+        q = p.getQuaternionFromEuler([0.0, 0.0, solid.yaw_rad])
+        body = p.createMultiBody(0, -1, vs, basePosition=list(solid.center), baseOrientation=q, physicsClientId=c)
+        p.changeVisualShape(body, -1, textureUniqueId=texture, physicsClientId=c)
+        return int(body)
 
     def _load_texture(self, folder: Path, name: str, spec: Any) -> int:
         path = folder / f"{name}.png"
@@ -105,10 +110,11 @@ class SceneRenderer:
         pm = p.computeProjectionMatrixFOV(view.fov_deg, width / height, view.near_m, view.far_m,
                                           physicsClientId=self.client)
         kind = p.ER_TINY_RENDERER if self.renderer == "tiny" else p.ER_BULLET_HARDWARE_OPENGL
-        _, _, rgba, _, _ = p.getCameraImage(
-            width, height, vm, pm, renderer=kind, flags=p.ER_NO_SEGMENTATION_MASK,
-            lightDirection=list(self.layout.light_direction), physicsClientId=self.client, **LIGHT,
-        )
+        with contextlib.nullcontext() if self.renderer == "tiny" else quiet_stdout():  # EGL prints its driver
+            _, _, rgba, _, _ = p.getCameraImage(
+                width, height, vm, pm, renderer=kind, flags=p.ER_NO_SEGMENTATION_MASK,
+                lightDirection=list(self.layout.light_direction), physicsClientId=self.client, **LIGHT,
+            )
         self.renders += 1
         return np.ascontiguousarray(np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)[:, :, :3])
 
@@ -128,7 +134,8 @@ class SceneRenderer:
     def close(self) -> None:
         if getattr(self, "client", None) is not None:
             try:
-                self._p.disconnect(physicsClientId=self.client)
+                with quiet_stdout():  # the EGL plugin says goodbye on stdout
+                    self._p.disconnect(physicsClientId=self.client)
             except Exception:  # already gone (interpreter shutdown)
                 pass
             self.client = None  # type: ignore[assignment]

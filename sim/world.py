@@ -17,6 +17,7 @@ from __future__ import annotations
 import hashlib
 import json
 from collections import OrderedDict
+from dataclasses import dataclass
 from collections.abc import Callable, Iterable
 from pathlib import Path
 
@@ -40,6 +41,22 @@ WORLDS: dict[str, Callable[[int], Layout]] = {"navworld": navworld_layout, "offi
 RENDER_VERSION = 1
 _DRAWING_SOURCES = ("rig.py", "meshes.py", "textures.py", "render.py", "scene.py")
 _DECODED_BUDGET_BYTES = 256 << 20
+
+
+@dataclass(frozen=True)
+class WorldSpec:
+    """The arguments of `make_world`: enough to build the same world in another process."""
+
+    name: str
+    seed: int = 0
+    image_size: int = 128
+    renderer: str = "tiny"
+    disk_cache: bool = True
+    cache_dir: str | None = None
+
+    def build(self) -> "World":
+        return make_world(self.name, self.seed, self.image_size, renderer=self.renderer,
+                          disk_cache=self.disk_cache, cache_dir=self.cache_dir)
 
 
 class World:
@@ -68,6 +85,8 @@ class World:
         self._decoded_max = max(256, _DECODED_BUDGET_BYTES // (3 * image_size * image_size))
         self._ego: SceneRenderer | None = None
         self._overview: SceneRenderer | None = None
+        self.spec: WorldSpec | None = None
+        """Set by make_world; None for a world built from a custom layout."""
 
     # -- geometry ------------------------------------------------------------
 
@@ -243,5 +262,8 @@ def make_world(name: str, seed: int = 0, image_size: int = 128, *, renderer: str
         raise UsageError(f"--world must be one of {', '.join(WORLDS)}, got {name!r}")
     if not isinstance(seed, int) or seed < 0:
         raise UsageError(f"--world-seed must be a non-negative integer, got {seed!r}")
-    return World(builder(seed), image_size=image_size, renderer=renderer, disk_cache=disk_cache,
-                 cache_dir=cache_dir)
+    world = World(builder(seed), image_size=image_size, renderer=renderer, disk_cache=disk_cache,
+                  cache_dir=cache_dir)
+    world.spec = WorldSpec(name, seed, image_size, renderer, disk_cache,
+                           None if cache_dir is None else str(cache_dir))
+    return world

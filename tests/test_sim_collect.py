@@ -104,6 +104,19 @@ def test_same_arguments_give_byte_identical_payloads(tmp_path) -> None:
     assert _payloads(tmp_path / "d" / "ep_000000.mcap") != _payloads(tmp_path / "a" / "ep_000000.mcap")
 
 
+def test_workers_write_the_same_bytes(tmp_path) -> None:
+    world = make_world("navworld", image_size=64)
+    try:
+        one = collect_walks(world, tmp_path / "one", n=4, max_steps=5, seed=2, progress=False)
+        two = collect_walks(world, tmp_path / "two", n=4, max_steps=5, seed=2, workers=2, progress=False)
+    finally:
+        world.close()
+    assert two.workers == 2 and one.episodes == two.episodes == 4 and one.steps == two.steps
+    for a, b in zip(one.paths, two.paths):
+        assert a.name == b.name and _payloads(a) == _payloads(b)
+    assert not list((tmp_path / "two").glob("*.partial"))
+
+
 def test_robot_rig_gives_the_same_demonstrations_from_the_robot_camera(tmp_path) -> None:
     world = make_world("navworld", image_size=64)
     try:

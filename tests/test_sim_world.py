@@ -188,3 +188,38 @@ def test_bad_arguments_raise_usage_errors() -> None:
         make_world("navworld", renderer="raytrace")
     with pytest.raises(UsageError, match="--world-seed"):
         make_world("navworld", seed=-1)
+
+
+@pytest.mark.slow
+def test_egl_renderer_draws_the_same_world(tmp_path) -> None:
+    """The EGL (hardware GL) path, in a subprocess since a GL driver can crash the process."""
+    import json
+    import subprocess
+    import sys
+
+    from legnav.sim.pybullet_session import egl_available
+
+    if not egl_available():
+        pytest.skip("this pybullet build has no EGL plugin")
+    code = (
+        "import json, numpy as np\n"
+        "from legnav.sim import make_world\n"
+        "t = make_world('navworld', image_size=64, disk_cache=False)\n"
+        "e = make_world('navworld', image_size=64, disk_cache=False, renderer='egl')\n"
+        "s = t.states()[::900]\n"
+        "a = [t.render_raw(x, 'chest').astype(int) for x in s]\n"
+        "b = [e.render_raw(x, 'chest').astype(int) for x in s]\n"
+        "same = [float(np.abs(x - y).mean()) for x, y in zip(a, b)]\n"
+        "other = [float(np.abs(a[0] - y).mean()) for y in b[1:]]\n"
+        "print(json.dumps({'same': same, 'other': other, 'fp': t.fingerprint != e.fingerprint}))\n"
+        "t.close(); e.close()\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    if out.returncode != 0 and ("EGL" in out.stderr or out.returncode < 0):
+        pytest.skip(f"no usable EGL driver here (exit {out.returncode})")
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.count("\n") == 1, out.stdout  # the plugin's chatter stays off stdout
+    r = json.loads(out.stdout)
+    assert r["fp"]  # cached apart from TinyRenderer's views
+    # Different shading, same world: each EGL view is closer to its TinyRenderer twin than to other views.
+    assert max(r["same"]) < min(r["other"])
