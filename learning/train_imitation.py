@@ -63,6 +63,8 @@ class ImitationTrainConfig:
     """Add stay-in-place windows (paper's augmentation)."""
     val_fraction: float = 0.1
     seed: int = 0
+    time_limit_s: float | None = None
+    """Stop early (and save) after this much CPU time in the loop; for budgeted runs."""
 
     def __post_init__(self) -> None:
         if self.labels not in LABEL_SOURCES:
@@ -215,7 +217,12 @@ def train_imitation(
     model.train()
     bar = tqdm(range(cfg.steps), desc=f"train imitation ({mcfg.encoder})", unit="step", disable=not progress)
     ema: dict[str, float] = {}
+    loop_t0 = time.process_time()
+    steps_done = 0
     for step in bar:
+        if cfg.time_limit_s is not None and step > 0 and time.process_time() - loop_t0 > cfg.time_limit_s:
+            break
+        steps_done = step + 1
         ks = rng.integers(len(train_w), size=min(cfg.batch_size, len(train_w)))
         loss, metrics = model.imitation_loss(*batches.draw(ks, rng, dev))
         opt.zero_grad(set_to_none=True)
@@ -232,7 +239,7 @@ def train_imitation(
     result: dict[str, Any] = {f"train_{k}": round(v, 4) for k, v in ema.items()}
     if val_batches is not None:
         result["val_acc"] = round(evaluate_windows(model, val_batches, dev, seed=cfg.seed), 4)
-    result.update(windows=len(train_w), val_windows=len(val_w), cpu_s=round(time.process_time() - t0, 1))
+    result.update(steps=steps_done, windows=len(train_w), val_windows=len(val_w), cpu_s=round(time.process_time() - t0, 1))
     save_upn(out, model, cfg, split=split.to_dict(), fdn_path=fdn_path, cameras=cameras, metrics=result)
     return result
 
