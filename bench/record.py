@@ -30,6 +30,8 @@ import cv2
 from legnav.recorder.cameras import CameraConfig, SyntheticWalk
 from legnav.recorder.ingest import IngestConfig, ingest
 from legnav.recorder.record import RecordConfig, record
+from legnav.replay import LogReader
+from legnav.schemas import messages, topics
 
 NAMES = ("head", "chest", "waist")
 SIZE = (640, 480)
@@ -62,6 +64,18 @@ def decode_cpu_s(paths: list[Path], frames: int) -> float:
     return time.process_time() - c0
 
 
+def missing_in_log(path: Path) -> dict[str, int]:
+    """Per camera, frames absent between its first and last stamp in the log (a
+    paced source stamps frame k at t0 + k/fps, so every gap is a lost frame)."""
+    out = {}
+    with LogReader(path) as log:
+        for name in NAMES:
+            stamps = [messages.stamp_ns(msg) for _, msg in log.decoded([topics.image_topic(name)])]
+            span = round((stamps[-1] - stamps[0]) / 1e9 * FPS) + 1
+            out[name] = span - len(stamps)
+    return out
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seconds", type=float, default=60.0)
@@ -75,6 +89,7 @@ def main() -> int:
         cams = tuple(CameraConfig(n, str(p), fps=FPS, size=SIZE) for n, p in zip(NAMES, videos))
         rec = record(RecordConfig(folder / "rec.mcap", cams, step_period_s=1.0, duration_s=args.seconds, status=False))
         frames = {n: c["frames"] for n, c in rec.cameras.items()}
+        missing = missing_in_log(folder / "rec.mcap")
         decode = decode_cpu_s(videos, int(max(frames.values())))
 
         ing = ingest(IngestConfig(tuple(videos), NAMES, folder / "ing.mcap", size=(128, 128), progress=False))
@@ -89,6 +104,7 @@ def main() -> int:
             "frames": frames,
             "expected_frames_per_camera": int(args.seconds * FPS),
             "dropped": rec.dropped,
+            "missing_in_log": missing,
             "recorder_cpu_share_one_core": round(rec.cpu_s / rec.duration_s, 3),
             "recorder_cpu_share_machine": round(rec.cpu_s / rec.duration_s / cores, 3),
             "decode_only_cpu_share_one_core": round(decode / rec.duration_s, 3),
@@ -101,7 +117,7 @@ def main() -> int:
             "load_avg_1min_at_end": round(os.getloadavg()[0], 2),
         }
     print(json.dumps(out))
-    return 0 if rec.dropped == 0 else 1
+    return 0 if rec.dropped == 0 and not any(missing.values()) else 1
 
 
 if __name__ == "__main__":

@@ -18,11 +18,17 @@ file `i` happened at `t + offset_s[i]`; the reference has offset 0.
 
 from __future__ import annotations
 
+import os
+import struct
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
+from typing import IO
 
 import cv2
 import numpy as np
+
+MP4_EPOCH_TO_UNIX_S = 2_082_844_800  # 1904-01-01 to 1970-01-01
 
 #: Width of the grayscale thumbnail the motion signal is measured on.
 THUMB_WIDTH = 64
@@ -291,3 +297,62 @@ def is_weak(est: OffsetEstimate, cfg: AlignConfig = AlignConfig()) -> bool:
     return est.method == "creation_time" or (
         est.method == "motion" and (est.confidence < cfg.min_confidence or est.margin < cfg.min_margin)
     )
+
+
+# -- creation timestamps -------------------------------------------------------
+
+
+def mp4_creation_time(path: Path) -> float | None:
+    """Unix time from the MP4/MOV `moov/mvhd` box (GoPro writes it), or None."""
+    try:
+        with open(path, "rb") as f:
+            end = os.fstat(f.fileno()).st_size
+            box = _find_box(f, 0, end, b"moov")
+            if box is None:
+                return None
+            mvhd = _find_box(f, box[0], box[1], b"mvhd")
+            if mvhd is None:
+                return None
+            f.seek(mvhd[0])
+            head = f.read(12)
+            if len(head) < 8:
+                return None
+            created = struct.unpack(">Q", head[4:12])[0] if head[0] == 1 else struct.unpack(">I", head[4:8])[0]
+    except OSError:
+        return None
+    return float(created - MP4_EPOCH_TO_UNIX_S) if created else None
+
+
+def _find_box(f: IO[bytes], start: int, end: int, kind: bytes) -> tuple[int, int] | None:
+    """(payload start, payload end) of the first box `kind` in [start, end)."""
+    pos = start
+    while pos + 8 <= end:
+        f.seek(pos)
+        head = f.read(8)
+        if len(head) < 8:
+            return None
+        size, typ = struct.unpack(">I", head[:4])[0], head[4:]
+        header = 8
+        if size == 1:
+            size = struct.unpack(">Q", f.read(8))[0]
+            header = 16
+        elif size == 0:
+            size = end - pos
+        if size < header:
+            return None
+        if typ == kind:
+            return pos + header, min(pos + size, end)
+        pos += size
+    return None
+
+
+def creation_time(path: Path, duration_s: float) -> tuple[float | None, str]:
+    """When recording started: the MP4 header's creation time, else the file's
+    modification time less its duration (a camera closes the file at the end)."""
+    t = mp4_creation_time(path)
+    if t is not None:
+        return t, "mp4 creation_time"
+    try:
+        return path.stat().st_mtime - duration_s, "file mtime - duration"
+    except OSError:
+        return None, "unknown"

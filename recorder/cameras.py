@@ -304,7 +304,8 @@ class Camera:
                         return
                     stamp = self._clock()
                     mono = time.monotonic()
-                    if last_grab and (mono - last_grab) > 1.5 * period:
+                    # Devices report their real rate; streams often do not, so only devices count gaps.
+                    if self.is_device and last_grab and (mono - last_grab) > 1.5 * period:
                         missed = max(0, int(round((mono - last_grab) / period)) - 1)
                         self.stats.dropped += missed
                         self.stats.dropped_source += missed

@@ -15,7 +15,6 @@ import heapq
 import json
 import logging
 import os
-import struct
 import sys
 import tempfile
 import threading
@@ -32,13 +31,10 @@ from tqdm import tqdm
 
 from ..errors import LogError, UsageError
 from ..schemas import CameraSpec, LogKind, LogMetadata, Role, messages, topics
-from .align import AlignConfig, MotionMeter, MotionSignal, OffsetEstimate, align
+from .align import AlignConfig, MotionMeter, MotionSignal, OffsetEstimate, align, creation_time
 from .writer import LogWriter
 
 log = logging.getLogger("legnav")
-
-MP4_EPOCH_TO_UNIX_S = 2_082_844_800  # 1904-01-01 to 1970-01-01
-
 
 @dataclass(frozen=True)
 class IngestConfig:
@@ -147,65 +143,6 @@ class IngestResult:
             "video_s": round(self.video_s, 3),
             "video_s_per_s": round(self.speed, 2),
         }
-
-
-# -- creation timestamps -------------------------------------------------------
-
-
-def mp4_creation_time(path: Path) -> float | None:
-    """Unix time from the MP4/MOV `moov/mvhd` box (GoPro writes it), or None."""
-    try:
-        with open(path, "rb") as f:
-            end = os.fstat(f.fileno()).st_size
-            box = _find_box(f, 0, end, b"moov")
-            if box is None:
-                return None
-            mvhd = _find_box(f, box[0], box[1], b"mvhd")
-            if mvhd is None:
-                return None
-            f.seek(mvhd[0])
-            head = f.read(12)
-            if len(head) < 8:
-                return None
-            created = struct.unpack(">Q", head[4:12])[0] if head[0] == 1 else struct.unpack(">I", head[4:8])[0]
-    except OSError:
-        return None
-    return float(created - MP4_EPOCH_TO_UNIX_S) if created else None
-
-
-def _find_box(f: IO[bytes], start: int, end: int, kind: bytes) -> tuple[int, int] | None:
-    """(payload start, payload end) of the first box `kind` in [start, end)."""
-    pos = start
-    while pos + 8 <= end:
-        f.seek(pos)
-        head = f.read(8)
-        if len(head) < 8:
-            return None
-        size, typ = struct.unpack(">I", head[:4])[0], head[4:]
-        header = 8
-        if size == 1:
-            size = struct.unpack(">Q", f.read(8))[0]
-            header = 16
-        elif size == 0:
-            size = end - pos
-        if size < header:
-            return None
-        if typ == kind:
-            return pos + header, min(pos + size, end)
-        pos += size
-    return None
-
-
-def creation_time(path: Path, duration_s: float) -> tuple[float | None, str]:
-    """When recording started: the MP4 header's creation time, else the file's
-    modification time less its duration (a camera closes the file at the end)."""
-    t = mp4_creation_time(path)
-    if t is not None:
-        return t, "mp4 creation_time"
-    try:
-        return path.stat().st_mtime - duration_s, "file mtime - duration"
-    except OSError:
-        return None, "unknown"
 
 
 # -- decoding -----------------------------------------------------------------

@@ -142,6 +142,69 @@ def test_live_view_streams_into_rerun(tmp_path: Path) -> None:
     assert counts is not None and counts[topics.image_topic("head")] >= 28
 
 
+class _MjpegCamera:
+    """An IP camera on 127.0.0.1: MJPEG over HTTP at 30 fps for `live_s`, then silent
+    for `stall_s` with the connection open, then it hangs up."""
+
+    def __init__(self, live_s: float, stall_s: float) -> None:
+        import threading
+        from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+
+        walk = SyntheticWalk(9)
+
+        class Handler(BaseHTTPRequestHandler):
+            def do_GET(self) -> None:  # noqa: N802 - http.server's spelling
+                self.send_response(200)
+                self.send_header("Content-Type", "multipart/x-mixed-replace; boundary=frame")
+                self.end_headers()
+                t0 = time.monotonic()
+                k = 0
+                while time.monotonic() - t0 < live_s:
+                    ok, buf = cv2.imencode(".jpg", walk.render(k / 30, size=(64, 48)))
+                    head = b"--frame\r\nContent-Type: image/jpeg\r\nContent-Length: %d\r\n\r\n" % len(buf)
+                    self.wfile.write(head + buf.tobytes() + b"\r\n")
+                    k += 1
+                    time.sleep(max(0.0, t0 + k / 30 - time.monotonic()))
+                time.sleep(stall_s)  # the camera freezes, the socket stays open
+
+            def log_message(self, *args: object) -> None:
+                pass
+
+        self.server = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
+        self.url = f"http://127.0.0.1:{self.server.server_address[1]}/video.mjpg"
+        self.thread = threading.Thread(target=self.server.serve_forever, daemon=True)
+        self.thread.start()
+
+    def close(self) -> None:
+        self.server.shutdown()
+        self.server.server_close()
+
+
+def test_stream_camera_that_stalls_is_reported(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    from legnav.recorder.cameras import CameraConfig
+    from legnav.recorder.record import RecordConfig, record
+
+    ip = _MjpegCamera(live_s=1.0, stall_s=1.5)
+    try:
+        head = _video(tmp_path / "head.mp4", 5.0)
+        cams = (CameraConfig("head", str(head), size=(64, 48)), CameraConfig("ip", ip.url, size=(64, 48)))
+        out = tmp_path / "walk.mcap"
+        summary = record(RecordConfig(out, cams, step_period_s=0.5, duration_s=3.5, stall_timeout_s=0.6, status=False))
+    finally:
+        ip.close()
+    assert "camera ip: no frame for" in caplog.text  # reported while it hangs...
+    assert "camera ip stopped delivering" in caplog.text  # ...and when it hangs up
+    assert "camera head" not in caplog.text
+    assert summary.cameras["ip"]["ended"].startswith("stopped delivering")
+    assert 20 <= summary.cameras["ip"]["frames"] <= 34
+    assert summary.cameras["head"]["frames"] + summary.cameras["head"]["dropped"] >= 100  # went on
+    assert summary.steps == 7
+    with LogReader(out) as log:
+        ip_stamps = [messages.stamp_ns(msg) for _, msg in log.decoded([topics.image_topic("ip")])]
+        head_stamps = [messages.stamp_ns(msg) for _, msg in log.decoded([topics.image_topic("head")])]
+    assert (head_stamps[-1] - ip_stamps[-1]) / 1e9 > 1.5  # head kept recording after ip froze
+
+
 def test_bad_input_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     from legnav.cli import main
 
