@@ -80,7 +80,8 @@ def _register_replay(sub: Any) -> None:
 
 
 def _replay(args: argparse.Namespace) -> int:
-    from .rerun_replay import ReplayOptions, WebViewer, replay_save, replay_spawn, replay_web
+    from .rerun_replay import ReplayOptions
+    from .rerun_sinks import WebViewer, replay_save, replay_spawn, replay_web
 
     topics = tuple(t.strip() for arg in (args.topics or []) for t in arg.split(",") if t.strip())
     options = ReplayOptions(topics=topics, from_s=args.from_s, to_s=args.to_s, progress=not args.no_progress)

@@ -15,14 +15,7 @@ from __future__ import annotations
 
 import fnmatch
 import math
-import os
-import shutil
-import socket
-import subprocess
 import sys
-import tempfile
-import time
-import urllib.parse
 import uuid
 from collections import deque
 from collections.abc import Callable, Iterator, Sequence
@@ -34,22 +27,23 @@ import numpy as np
 import rerun as rr
 from tqdm import tqdm
 
-from ..errors import LegnavError, UsageError
+from ..errors import UsageError
 from ..schemas import NO_ACTION, Action, Outcome, Source, topics
 from ..schemas.messages import NS_PER_S, stamp_ns, yaw_of
 from . import blueprint as bp
 from .logset import expand_logs, labels_path
 from .reader import LogMessage, LogReader
+from . import cdr_peek
+from .rerun_columns import ColumnBatcher, Times
 from .steps import DEFAULT_TOLERANCE_S, ActionRecord, read_labels
 
 #: Points per trajectory line strip; a new strip starts when one is full, so a
 #: pose costs O(1) however long the episode (the strips stay visible together).
-TRAJECTORY_PIECE = 100
+TRAJECTORY_PIECE = 50
 #: Recent steps kept to place frames and poses on the step timeline.
 RECENT_STEPS = 256
 
 _COLORS = {"robot": (255, 140, 0), "goal": (40, 200, 80), "start": (150, 150, 150), "path": (255, 200, 60)}
-_MEDIA = {"jpeg": "image/jpeg", "jpg": "image/jpeg", "png": "image/png"}
 
 
 @dataclass(frozen=True)
@@ -180,116 +174,6 @@ def stream_plan(plan: ReplayPlan, connect: Callable[[rr.RecordingStream], None])
     return stats
 
 
-# -- sinks ---------------------------------------------------------------------
-
-
-def replay_save(paths: Sequence[str | Path], out: str | Path, options: ReplayOptions) -> ReplayStats:
-    """Write an `.rrd` (no viewer). Several logs: one recording each, merged into one file."""
-    out = Path(out)
-    if out.suffix != ".rrd":
-        raise UsageError(f"--save {out}: the recording file must end in .rrd")
-    if out.is_dir():
-        raise UsageError(f"--save {out}: is a directory")
-    plan = plan_replay(paths, options)
-    blueprint = plan.blueprint()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    if len(plan.logs) == 1:
-        tmp = out.with_name(out.name + ".partial")
-        stats = stream_plan(plan, lambda rec: rec.save(tmp, default_blueprint=blueprint))
-        tmp.replace(out)
-        return stats
-    with tempfile.TemporaryDirectory(prefix=".legnav-replay-", dir=out.parent) as tmpdir:
-        parts: list[Path] = []
-
-        def save_part(rec: rr.RecordingStream) -> None:
-            parts.append(Path(tmpdir) / f"{len(parts):06d}.rrd")
-            rec.save(parts[-1], default_blueprint=blueprint)
-
-        stats = stream_plan(plan, save_part)
-        merge = subprocess.run(
-            [rerun_cli(), "rrd", "merge", "-o", str(out), *map(str, parts)],
-            capture_output=True,
-            text=True,
-        )
-        if merge.returncode != 0:
-            raise LegnavError(f"--save {out}: `rerun rrd merge` failed: {merge.stderr.strip()[-500:]}")
-    return stats
-
-
-def replay_spawn(paths: Sequence[str | Path], options: ReplayOptions, *, port: int = 9876) -> ReplayStats:
-    """Stream to a native viewer, started unless one already listens on `port`."""
-    if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
-        raise UsageError("no display for a viewer window (DISPLAY is not set): use --save out.rrd or --web")
-    plan = plan_replay(paths, options)
-    blueprint = plan.blueprint()
-    return stream_plan(plan, lambda rec: rec.spawn(port=port, connect=True, default_blueprint=blueprint))
-
-
-class WebViewer:
-    """The rerun web viewer and its gRPC proxy, in a `rerun --serve-web` child
-    process bound to `bind` (127.0.0.1 by default; the SDK cannot choose a bind
-    address itself). Port 0 picks a free port."""
-
-    def __init__(self, *, bind: str = "127.0.0.1", web_port: int = 9090, grpc_port: int = 9876) -> None:
-        self.bind = bind
-        self.web_port = web_port or _free_port(bind)
-        self.grpc_port = grpc_port or _free_port(bind)
-        host = "127.0.0.1" if bind in ("0.0.0.0", "::", "") else bind
-        self.grpc_url = f"rerun+http://{host}:{self.grpc_port}/proxy"
-        self.url = f"http://{host}:{self.web_port}/?url={urllib.parse.quote(self.grpc_url, safe='')}"
-        self._proc: subprocess.Popen[bytes] | None = None
-        self._log = tempfile.TemporaryFile()
-
-    def start(self, timeout_s: float = 30.0) -> "WebViewer":
-        cmd = [
-            rerun_cli(), "--serve-web", "--bind", self.bind,
-            "--web-viewer-port", str(self.web_port), "--port", str(self.grpc_port),
-        ]
-        self._proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=self._log, stderr=subprocess.STDOUT)
-        deadline = time.monotonic() + timeout_s
-        host = self.grpc_url.split("//")[1].split(":")[0]
-        while time.monotonic() < deadline:
-            if self._proc.poll() is not None:
-                break
-            if all(_listening(host, p) for p in (self.grpc_port, self.web_port)):
-                return self
-            time.sleep(0.1)
-        self._log.seek(0)
-        tail = self._log.read().decode(errors="replace").strip()[-400:]
-        self.close()
-        raise LegnavError(f"--web: the rerun web viewer did not start on {self.bind}:{self.web_port}/{self.grpc_port}: {tail}")
-
-    def connect(self, rec: rr.RecordingStream, blueprint: Any) -> None:
-        rec.connect_grpc(self.grpc_url, default_blueprint=blueprint)
-
-    def wait(self) -> int:
-        assert self._proc is not None
-        return self._proc.wait()
-
-    def close(self) -> None:
-        if self._proc is not None and self._proc.poll() is None:
-            self._proc.terminate()
-            try:
-                self._proc.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                self._proc.kill()
-                self._proc.wait()
-        self._log.close()
-
-    def __enter__(self) -> "WebViewer":
-        return self.start()
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-
-def replay_web(paths: Sequence[str | Path], options: ReplayOptions, viewer: WebViewer) -> ReplayStats:
-    """Stream every log to a started WebViewer (it keeps the data for late browsers)."""
-    plan = plan_replay(paths, options)
-    blueprint = plan.blueprint()
-    return stream_plan(plan, lambda rec: viewer.connect(rec, blueprint))
-
-
 def stream_log(
     rec: rr.RecordingStream,
     log: Path,
@@ -325,7 +209,7 @@ def stream_log(
 
 
 class _LogStreamer:
-    """Maps one log's messages to rerun entities, through a short delay buffer."""
+    """Maps one log's messages to rerun rows, through a short delay buffer."""
 
     def __init__(
         self,
@@ -337,6 +221,7 @@ class _LogStreamer:
         shown: set[str],
     ) -> None:
         self.rec = rec
+        self.out = ColumnBatcher(rec)
         self.roles = roles
         self.labels = labels
         self.stats = stats
@@ -345,10 +230,12 @@ class _LogStreamer:
         self.delay_ns = 2 * self.tol_ns
         self.pending: deque[tuple[int, str, str, Any]] = deque()
         self.recent_steps: deque[tuple[int, int]] = deque(maxlen=RECENT_STEPS)  # (stamp, index)
-        self.step: tuple[int, int, int] | None = None  # (index, stamp, log time) of the open step
+        self.step: tuple[int, int] | None = None  # (index, log time) of the open step
+        self.episode: int | None = None
         self.own: dict[int, dict[Source, Action]] = {}
         self.trajectory: list[tuple[float, float]] = []
         self.piece = 0
+        self.pieces: list[str] = []  # trajectory entities of the current episode
         self.entities: dict[str, str] = {}
         self.extent: list[float] | None = None  # [min x, min y, max x, max y] drawn so far
 
@@ -358,42 +245,41 @@ class _LogStreamer:
         for m in messages:
             if bar is not None:
                 bar.update(1)
-            if not reader.can_decode(m.typename):
+            payload = _peek(reader, m)
+            if payload is None:
                 self._skip(m.topic)
                 continue
-            msg = reader.decode(m)
-            if m.topic == topics.STEP and m.typename == topics.STEP_TYPE:
-                self.recent_steps.append((stamp_ns(msg), int(msg.index)))
-            self.pending.append((m.log_time_ns, m.topic, m.typename, msg))
+            if m.topic == topics.STEP and type(payload) is cdr_peek.StepPeek:
+                self.recent_steps.append((payload.stamp_ns, payload.index))
+            self.pending.append((m.log_time_ns, m.topic, m.typename, payload))
             horizon = m.log_time_ns - self.delay_ns
             while self.pending and self.pending[0][0] < horizon:
                 self._emit(*self.pending.popleft())
         while self.pending:
             self._emit(*self.pending.popleft())
         self._close_step()
+        self.out.flush()
         if self.extent is not None:
             # a static frame around everything the map shows: frames the view at any time
             x0, y0, x1, y1 = self.extent
             pad = 0.3
-            self.rec.log(
-                bp.MAP_EXTENT,
-                rr.Boxes2D(mins=[[x0 - pad, -y1 - pad]], sizes=[[x1 - x0 + 2 * pad, y1 - y0 + 2 * pad]], colors=[(90, 90, 90)], radii=0.01),
-                static=True,
-            )
+            box = rr.Boxes2D(mins=[[x0 - pad, -y1 - pad]], sizes=[[x1 - x0 + 2 * pad, y1 - y0 + 2 * pad]], colors=[(90, 90, 90)], radii=0.01)
+            self.rec.log(bp.MAP_EXTENT, box, static=True)
 
     def _emit(self, log_time_ns: int, topic: str, typename: str, msg: Any) -> None:
         self.stats.messages += 1
-        if topic == topics.STEP and typename == topics.STEP_TYPE:
-            self._on_step(log_time_ns, msg)
+        kind = type(msg)
+        if kind is cdr_peek.StepPeek:
+            if topic == topics.STEP:
+                self._on_step(log_time_ns, msg)
             return
         if topic not in self.shown:
             return
-        camera = topics.camera_of(topic)
-        if camera is not None and typename == topics.IMAGE_TYPE:
+        if kind is cdr_peek.ImageView and (camera := topics.camera_of(topic)) is not None:
             self._on_frame(log_time_ns, camera, msg)
-        elif topic == topics.POSE and hasattr(msg, "pose"):
+        elif kind is cdr_peek.PosePeek and topic == topics.POSE:
             self._on_pose(log_time_ns, msg)
-        elif topic == topics.ACTION and typename == topics.ACTION_TYPE:
+        elif kind is cdr_peek.ActionPeek and topic == topics.ACTION:
             self._on_action(log_time_ns, msg)
         elif topic == topics.EPISODE and typename == topics.EPISODE_TYPE:
             self._on_episode(log_time_ns, msg)
@@ -405,19 +291,27 @@ class _LogStreamer:
 
     # -- time ----------------------------------------------------------------
 
-    def _at(self, log_time_ns: int, step: int | None) -> None:
-        self.rec.set_time(bp.LOG_TIME, timestamp=np.datetime64(log_time_ns, "ns"))
-        if step is None:
-            self.rec.disable_timeline(bp.STEP)
-        else:
-            self.rec.set_time(bp.STEP, sequence=step)
+    def _times(self, log_time_ns: int, step: int | None) -> Times:
+        return Times(log_time_ns, step, self.episode)
+
+    def _log_now(self, entity: str, archetype: Any, times: Times) -> None:
+        """The rare rows that do not go through the batcher (clears, retractions)."""
+        self.rec.set_time(bp.LOG_TIME, timestamp=np.datetime64(times.log_time_ns, "ns"))
+        for name, value in ((bp.STEP, times.step), (bp.EPISODE, times.episode)):
+            if value is None:
+                self.rec.disable_timeline(name)
+            else:
+                self.rec.set_time(name, sequence=value)
+        self.rec.log(entity, archetype)
 
     def _nearest_step(self, t_ns: int) -> int | None:
         best, best_err = None, self.tol_ns + 1
-        for s_ns, index in self.recent_steps:
+        for s_ns, index in reversed(self.recent_steps):
             err = abs(s_ns - t_ns)
             if err < best_err:
                 best, best_err = index, err
+            elif s_ns < t_ns - self.tol_ns:
+                break  # older steps are further still
         return best
 
     # -- messages --------------------------------------------------------------
@@ -425,19 +319,19 @@ class _LogStreamer:
     def _on_step(self, log_time_ns: int, msg: Any) -> None:
         self._close_step()
         index = int(msg.index)
-        self.step = (index, stamp_ns(msg), log_time_ns)
+        self.step = (index, log_time_ns)
         self.stats.steps += 1
+        times = self._times(log_time_ns, index)
         for source, label in sorted(self.labels.get(index, {}).items()):
-            self._at(log_time_ns, index)
-            self.rec.log(bp.action_entity(source.name), rr.StateChange(state=_action_text(label.action, label.blocked)))
-            self.rec.log(bp.EVENTS, rr.TextLog(f"step {index}: label {source.name} {label.action.name} ({label.confidence:.2f})", level="DEBUG"))
+            # lanes only: the event log names labels where sources disagree (_close_step)
+            self.out.add(bp.action_entity(source.name), "state", times, state=_action_text(label.action, label.blocked))
             self.stats.labels += 1
 
     def _close_step(self) -> None:
         """Once a step is over: did the log's action and the labels agree?"""
         if self.step is None:
             return
-        index, _, log_time_ns = self.step
+        index, log_time_ns = self.step
         said: dict[Source, Action] = dict(self.own.pop(index, {}))
         said.update({s: r.action for s, r in self.labels.get(index, {}).items()})
         for k in [k for k in self.own if k < index]:
@@ -445,41 +339,48 @@ class _LogStreamer:
         self.step = None
         if len(said) < 2:
             return
-        self._at(log_time_ns, index)
+        times = self._times(log_time_ns, index)
         if len(set(said.values())) == 1:
-            self.rec.log(bp.AGREEMENT, rr.StateChange(state="agree"))
+            self.out.add(bp.AGREEMENT, "state", times, state="agree")
             return
         detail = " ".join(f"{s.name}={a.name}" for s, a in sorted(said.items()))
-        self.rec.log(bp.AGREEMENT, rr.StateChange(state=f"disagree: {detail}"))
-        self.rec.log(bp.EVENTS, rr.TextLog(f"step {index}: sources disagree: {detail}", level="WARN"))
+        self.out.add(bp.AGREEMENT, "state", times, state=f"disagree: {detail}")
+        self._text(times, f"step {index}: sources disagree: {detail}", "WARN")
         self.stats.disagreements += 1
+
+    def _text(self, times: Times, text: str, level: str) -> None:
+        self.out.add(bp.EVENTS, "text", times, text=text, level=level)
 
     def _on_frame(self, log_time_ns: int, camera: str, msg: Any) -> None:
         entity = self.entities.get(camera)
         if entity is None:
             entity = self.entities[camera] = bp.camera_entity(self.roles.get(camera, bp.OTHER), camera)
-        fmt = str(msg.format).lower()
-        media = next((v for k, v in _MEDIA.items() if k in fmt), "image/jpeg")
-        self._at(log_time_ns, self._nearest_step(stamp_ns(msg)))
-        self.rec.log(entity, rr.EncodedImage(contents=msg.data.tobytes(), media_type=media))
+        media = "image/png" if "png" in msg.format.lower() else "image/jpeg"
+        blob = bytes(msg.data)
+        self.out.add(entity, "image", self._times(log_time_ns, self._nearest_step(msg.stamp_ns)), nbytes=len(blob), blob=blob, media_type=media)
         self.stats.frames[camera] = self.stats.frames.get(camera, 0) + 1
 
     def _on_pose(self, log_time_ns: int, msg: Any) -> None:
-        p = msg.pose
-        x, y, yaw = float(p.position.x), float(p.position.y), yaw_of(p)
-        self._at(log_time_ns, self._nearest_step(stamp_ns(msg)))
-        point = (x, -y)  # rerun's 2D views grow y downwards; the map shows +y up
-        self.rec.log(bp.ROBOT, *_pose_marker(x, y, yaw, "robot", radius=0.05))
+        x, y, yaw = msg.x, msg.y, msg.yaw
+        times = self._times(log_time_ns, self._nearest_step(msg.stamp_ns))
+        self._marker(bp.ROBOT, times, x, y, yaw, "robot", 0.05)
         if len(self.trajectory) >= TRAJECTORY_PIECE:
             self.trajectory = self.trajectory[-1:]
             self.piece += 1
-        self.trajectory.append(point)
-        self.rec.log(
-            f"{bp.TRAJECTORY}/{self.piece}",
-            rr.LineStrips2D([self.trajectory], colors=[_COLORS["path"]], radii=0.02),
-        )
+            self.pieces.append(f"{bp.TRAJECTORY}/{self.piece}")
+        self.trajectory.append((x, -y))  # rerun's 2D views grow y downwards; the map shows +y up
+        strip = np.asarray(self.trajectory, dtype=np.float32)
+        self.out.add(f"{bp.TRAJECTORY}/{self.piece}", "strip", times, strip=strip, color=_COLORS["path"], radius=0.02)
         self._grow_extent(x, y)
         self.stats.poses += 1
+
+    def _marker(self, entity: str, times: Times, x: float, y: float, yaw: float, what: str, radius: float) -> None:
+        """A dot and a heading arrow at (x, y, yaw), drawn with +y up."""
+        length = 2.5 * radius
+        self.out.add(
+            entity, "marker", times, position=(x, -y), vector=(length * math.cos(yaw), -length * math.sin(yaw)),
+            color=_COLORS[what], radius=radius, label=what,
+        )
 
     def _grow_extent(self, x: float, y: float) -> None:
         if self.extent is None:
@@ -495,32 +396,34 @@ class _LogStreamer:
         except ValueError:
             self._skip(topics.ACTION)
             return
-        self._at(log_time_ns, step)
+        times = self._times(log_time_ns, step)
         if msg.action == NO_ACTION:
-            self.rec.log(bp.action_entity(source.name), rr.StateChange(state=None))
-            self.rec.log(bp.EVENTS, rr.TextLog(f"step {step}: {source.name} retracted", level="DEBUG"))
+            self._log_now(bp.action_entity(source.name), rr.StateChange.cleared(), times)
+            self._text(times, f"step {step}: {source.name} retracted", "DEBUG")
             self.own.get(step, {}).pop(source, None)
             return
         action = Action(msg.action)
         self.own.setdefault(step, {})[source] = action
-        self.rec.log(bp.action_entity(source.name), rr.StateChange(state=_action_text(action, bool(msg.blocked))))
+        self.out.add(bp.action_entity(source.name), "state", times, state=_action_text(action, bool(msg.blocked)))
         extra = (" (blocked)" if msg.blocked else "") + (f" p={msg.confidence:.2f}" if msg.confidence < 1.0 else "")
-        self.rec.log(bp.EVENTS, rr.TextLog(f"step {step}: {source.name} {action.name}{extra}", level="INFO"))
+        self._text(times, f"step {step}: {source.name} {action.name}{extra}", "INFO")
         self.stats.actions += 1
 
     def _on_episode(self, log_time_ns: int, msg: Any) -> None:
         index = int(msg.index)
         outcome = Outcome(msg.outcome) if msg.outcome in Outcome._value2member_map_ else Outcome.RUNNING
-        self.rec.set_time(bp.EPISODE, sequence=index)
-        step = self._nearest_step(stamp_ns(msg))
+        self.episode = index
+        step = self._nearest_step(_stamp(msg))
         if step is None and self.step is not None:
             step = self.step[0]
-        self._at(log_time_ns, step)
+        times = self._times(log_time_ns, step)
         start = (msg.start.x, msg.start.y, msg.start.theta)
         goal = (msg.goal.x, msg.goal.y, msg.goal.theta)
         if outcome == Outcome.RUNNING:
-            self.rec.log(bp.TRAJECTORY, rr.Clear(recursive=True))
+            for entity in self.pieces:  # hide the last episode's path (new entities draw this one's)
+                self.out.add(entity, "clear", times, recursive=False)
             self.trajectory, self.piece = [], self.piece + 1
+            self.pieces = [f"{bp.TRAJECTORY}/{self.piece}"]
             text = (
                 f"episode {index} starts: start ({_xyyaw(start)}) -> goal ({_xyyaw(goal)})"
                 + (f", goal image from '{msg.goal_camera}'" if msg.goal_camera else "")
@@ -535,24 +438,46 @@ class _LogStreamer:
             level = "INFO" if outcome == Outcome.SUCCESS else "WARN"
         self._grow_extent(goal[0], goal[1])
         self._grow_extent(start[0], start[1])
-        self.rec.log(bp.GOAL, *_pose_marker(*goal, "goal", radius=0.06))
-        self.rec.log(bp.START, *_pose_marker(*start, "start", radius=0.04))
-        self.rec.log(bp.OUTCOME, rr.StateChange(state=outcome.name))
-        self.rec.log(bp.EVENTS, rr.TextLog(text, level=level))
+        self._marker(bp.GOAL, times, *goal, "goal", 0.06)
+        self._marker(bp.START, times, *start, "start", 0.04)
+        self.out.add(bp.OUTCOME, "state", times, state=outcome.name)
+        self._text(times, text, level)
         self.stats.episodes += 1
 
 
 # -- helpers ------------------------------------------------------------------
 
+_PEEKS = {
+    topics.IMAGE_TYPE: cdr_peek.compressed_image,
+    topics.STEP_TYPE: cdr_peek.step,
+    topics.ACTION_TYPE: cdr_peek.nav_action,
+    topics.POSE_TYPE: cdr_peek.pose_stamped,
+}
 
-def _pose_marker(x: float, y: float, yaw: float, what: str, *, radius: float) -> tuple[Any, Any]:
-    """A dot and a heading arrow at (x, y, yaw), drawn with +y up."""
-    length = 2.5 * radius
-    color = [_COLORS[what]]
-    return (
-        rr.Points2D([[x, -y]], radii=radius, colors=color, labels=[what]),
-        rr.Arrows2D(origins=[[x, -y]], vectors=[[length * math.cos(yaw), -length * math.sin(yaw)]], colors=color, radii=radius / 5),
-    )
+
+def _peek(reader: LogReader, m: LogMessage) -> Any:
+    """The message as a cdr_peek view (in place when possible), an Episode as
+    decoded by the typestore, or None when it cannot be decoded."""
+    peek = _PEEKS.get(m.typename)
+    if peek is not None and (view := peek(m.data)) is not None:
+        return view
+    if not reader.can_decode(m.typename):
+        return None
+    msg = reader.decode(m)
+    if m.typename == topics.IMAGE_TYPE:
+        return cdr_peek.ImageView(stamp_ns(msg), str(msg.format), memoryview(msg.data.tobytes()))
+    if m.typename == topics.STEP_TYPE:
+        return cdr_peek.StepPeek(stamp_ns(msg), int(msg.index))
+    if m.typename == topics.ACTION_TYPE:
+        return cdr_peek.ActionPeek(stamp_ns(msg), int(msg.step), int(msg.action), int(msg.source), float(msg.confidence), bool(msg.blocked))
+    if hasattr(msg, "pose") and hasattr(getattr(msg, "pose"), "position"):  # PoseStamped by another definition
+        p = msg.pose
+        return cdr_peek.PosePeek(stamp_ns(msg), float(p.position.x), float(p.position.y), yaw_of(p))
+    return msg
+
+
+def _stamp(msg: Any) -> int:
+    return stamp_ns(msg)
 
 
 def _action_text(action: Action, blocked: bool) -> str:
@@ -582,32 +507,6 @@ def _selected(topic: str, patterns: Sequence[str]) -> bool:
     return not patterns or any(_match(topic, p) for p in patterns)
 
 
-def rerun_cli() -> str:
-    """The `rerun` binary shipped in the rerun-sdk wheel (run directly, not through
-    `python -m rerun`, whose wrapper would outlive a terminate())."""
-    if os.environ.get("RERUN_CLI_PATH"):
-        return os.environ["RERUN_CLI_PATH"]
-    import rerun_cli as pkg
-
-    exe = Path(pkg.__file__).with_name("rerun.exe" if sys.platform.startswith("win") else "rerun")
-    found = str(exe) if exe.exists() else shutil.which("rerun")
-    if not found:
-        raise LegnavError("the `rerun` binary of rerun-sdk was not found; reinstall rerun-sdk")
-    return found
-
-
-def _free_port(bind: str) -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind((bind if bind not in ("", "::") else "127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def _listening(host: str, port: int) -> bool:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.settimeout(0.2)
-        return s.connect_ex((host, port)) == 0
-
-
 def _topics_of(log: Path) -> list[str]:
     with LogReader(log) as reader:
         return list(reader.topics())
@@ -624,7 +523,14 @@ def _display_name(log: Path, roots: list[Path]) -> str:
     return log.name
 
 
-__all__ = [
-    "ReplayOptions", "ReplayPlan", "ReplayStats", "WebViewer", "plan_replay", "replay_save",
-    "replay_spawn", "replay_web", "stream_log", "stream_plan",
-]
+__all__ = ["ReplayOptions", "ReplayPlan", "ReplayStats", "plan_replay", "stream_log", "stream_plan"]
+
+
+def __getattr__(name: str) -> Any:
+    """The sinks live in `rerun_sinks` (which imports this module); keep
+    `from legnav.replay.rerun_replay import replay_save` working."""
+    if name in ("WebViewer", "replay_save", "replay_spawn", "replay_web", "rerun_cli"):
+        from . import rerun_sinks
+
+        return getattr(rerun_sinks, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -18,7 +18,8 @@ from legnav.cli import main
 from legnav.errors import UsageError
 from legnav.recorder import LogWriter
 from legnav.replay import labels_path
-from legnav.replay.rerun_replay import ReplayOptions, replay_save
+from legnav.replay.rerun_replay import ReplayOptions
+from legnav.replay.rerun_sinks import replay_save
 from legnav.schemas import Action, CameraSpec, LogKind, LogMetadata, Outcome, Role, Source, messages, topics
 
 CAMERAS = ("robot", "head", "chest", "waist")
@@ -105,13 +106,15 @@ def test_sim_log_replays_to_rrd(tmp_path: Path) -> None:
         assert rrd.col(entity, "step") == list(range(8))
         assert rrd.col(entity, "EncodedImage:media_type") == [["image/jpeg"]] * 8
 
-    # the trajectory: cleared at each episode start, then the path so far (+y drawn up)
+    # the trajectory: the path so far (+y drawn up), one entity per episode; the last
+    # episode's path is cleared when the next starts
     strips = {e: c["LineStrips2D:strips"] for e, c in rrd.cols.items() if e.startswith("/map/trajectory/")}
     assert len(strips) == 2
     last = [strip[-1][0] for strip in strips.values()]
     assert sorted(pt[1] for path in last for pt in path[:1]) == pytest.approx([-0.1, 0.0])
     assert all([p[0] for p in path] == pytest.approx([0.0, 0.2, 0.4, 0.6]) for path in last)
-    assert rrd.col("map/trajectory", "Clear:is_recursive") == [[True], [True]] or rrd.col("map/trajectory", "Clear:is_recursive") == [True, True]
+    assert len(rrd.col("map/trajectory/1", "Clear:is_recursive")) == 1
+    assert rrd.col("map/trajectory/2", "Clear:is_recursive") == []
     assert len(rrd.col("map/robot", "Arrows2D:vectors")) == 8
     goals = rrd.col("map/goal", "Points2D:positions")
     assert goals[0][0] == pytest.approx([0.8, 0.0]) and goals[-1][0] == pytest.approx([0.8, -0.1])
@@ -227,3 +230,30 @@ def test_real_sim_log_replays(tmp_path: Path) -> None:
         rrd = Rrd(rrd_path, store)
         assert rrd.col("cameras/robot/robot", "EncodedImage:blob")
         assert any(e.startswith("/map/trajectory/") for e in rrd.cols)
+
+
+def test_cdr_peek_reads_what_rosbags_decodes() -> None:
+    """The in-place readers replay uses agree with the typestore on real serialised messages."""
+    import math
+
+    from legnav.replay import cdr_peek
+    from legnav.schemas import deserialize, serialize
+    from legnav.schemas.fast_cdr import encode_compressed_image
+
+    for frame in ("", "a", "robot", "chest_cam"):
+        for fmt in ("jpeg", "png", "rgb8; jpeg compressed bgr8"):
+            data = encode_compressed_image(T0_NS + 123, jpeg_of(3), frame, fmt)
+            view = cdr_peek.compressed_image(data)
+            msg = deserialize(data, topics.IMAGE_TYPE)
+            assert view is not None and (view.stamp_ns, view.format, bytes(view.data)) == (T0_NS + 123, fmt, bytes(msg.data))
+        step = serialize(messages.step(T0_NS + 7, 42), topics.STEP_TYPE)
+        assert cdr_peek.step(step) == (T0_NS + 7, 42)
+        act = messages.nav_action(T0_NS + 9, 17, Action.RIGHT, Source.IDM, confidence=0.25, blocked=True)
+        act.header.frame_id = frame
+        peek = cdr_peek.nav_action(serialize(act, topics.ACTION_TYPE))
+        assert peek == (T0_NS + 9, 17, int(Action.RIGHT), int(Source.IDM), 0.25, True)
+        pose = messages.pose_stamped(T0_NS + 11, 1.5, -2.25, 2.0, frame_id=frame)
+        peek_pose = cdr_peek.pose_stamped(serialize(pose, topics.POSE_TYPE))
+        assert peek_pose is not None and peek_pose[:3] == (T0_NS + 11, 1.5, -2.25) and math.isclose(peek_pose.yaw, 2.0)
+    assert cdr_peek.step(b"\x00\x00\x00\x00" + bytes(20)) is None  # big-endian: leave it to the typestore
+    assert cdr_peek.compressed_image(b"short") is None

@@ -1,0 +1,129 @@
+"""Rows for rerun, sent in columns: the replay's fast path.
+
+One `rec.log` call costs ~100 µs of Python and binding work; `send_columns` with
+a few hundred rows costs about the same as one. The replayer adds rows here
+(entity, kind, times, fields) and they leave as one `send_columns` per entity
+and kind every `max_rows` rows, or sooner when the buffered bytes pass
+`max_bytes` (so memory stays bounded whatever the log length).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, NamedTuple
+
+import numpy as np
+import rerun as rr
+
+from . import blueprint as bp
+
+
+class Times(NamedTuple):
+    """When a row happened: MCAP log time, and step and episode when known."""
+
+    log_time_ns: int
+    step: int | None = None
+    episode: int | None = None
+
+
+@dataclass
+class _Rows:
+    log_time_ns: list[int] = field(default_factory=list)
+    step: list[int] = field(default_factory=list)
+    episode: list[int] = field(default_factory=list)
+    fields: dict[str, list[Any]] = field(default_factory=dict)
+
+
+def _image(f: dict[str, list[Any]]) -> Any:
+    return rr.EncodedImage.columns(blob=f["blob"], media_type=f["media_type"])
+
+
+def _state(f: dict[str, list[Any]]) -> Any:
+    return rr.StateChange.columns(state=f["state"])
+
+
+def _text(f: dict[str, list[Any]]) -> Any:
+    return rr.TextLog.columns(text=f["text"], level=f["level"])
+
+
+def _marker(f: dict[str, list[Any]]) -> Any:
+    """A dot with a label and a heading arrow per row (pose, goal, start)."""
+    pos = np.asarray(f["position"], dtype=np.float32)
+    colors = np.asarray(f["color"], dtype=np.uint8)
+    radii = np.asarray(f["radius"], dtype=np.float32)
+    return [
+        *rr.Points2D.columns(positions=pos, radii=radii, colors=colors, labels=f["label"]),
+        *rr.Arrows2D.columns(origins=pos, vectors=np.asarray(f["vector"], dtype=np.float32), colors=colors, radii=radii / 5),
+    ]
+
+
+def _strip(f: dict[str, list[Any]]) -> Any:
+    return rr.LineStrips2D.columns(strips=f["strip"], colors=np.asarray(f["color"], dtype=np.uint8), radii=np.asarray(f["radius"], dtype=np.float32))
+
+
+def _clear(f: dict[str, list[Any]]) -> Any:
+    return rr.Clear.columns(is_recursive=f["recursive"])
+
+
+BUILDERS: dict[str, Callable[[dict[str, list[Any]]], Any]] = {
+    "clear": _clear,
+    "image": _image,
+    "state": _state,
+    "text": _text,
+    "marker": _marker,
+    "strip": _strip,
+}
+
+
+class ColumnBatcher:
+    """Buffer rows per (entity, kind, which timelines) and send them as columns."""
+
+    def __init__(self, rec: rr.RecordingStream, *, max_rows: int = 512, max_bytes: int = 4 << 20) -> None:
+        self.rec = rec
+        self.max_rows = max_rows
+        self.max_bytes = max_bytes
+        self._rows: dict[tuple[str, str, bool, bool], _Rows] = {}
+        self._bytes = 0
+        self.sent_rows = 0
+
+    def add(self, entity: str, kind: str, times: Times, *, nbytes: int = 0, **fields: Any) -> None:
+        log_time_ns, step, episode = times
+        key = (entity, kind, step is not None, episode is not None)
+        rows = self._rows.get(key)
+        if rows is None:
+            rows = self._rows[key] = _Rows(fields={k: [] for k in fields})
+        rows.log_time_ns.append(log_time_ns)
+        if step is not None:
+            rows.step.append(step)
+        if episode is not None:
+            rows.episode.append(episode)
+        columns = rows.fields
+        for k, v in fields.items():
+            columns[k].append(v)
+        if nbytes:
+            self._bytes += nbytes
+        if len(rows.log_time_ns) >= self.max_rows:
+            self._send(key)
+        elif self._bytes >= self.max_bytes:
+            self.flush()
+
+    def flush(self) -> None:
+        for key in list(self._rows):
+            self._send(key)
+        self._bytes = 0
+
+    def _send(self, key: tuple[str, str, bool, bool]) -> None:
+        rows = self._rows.pop(key, None)
+        if rows is None or not rows.log_time_ns:
+            return
+        entity, kind, _, _ = key
+        indexes = [rr.TimeColumn(bp.LOG_TIME, timestamp=np.asarray(rows.log_time_ns, dtype=np.int64).astype("datetime64[ns]"))]
+        if rows.step:
+            indexes.append(rr.TimeColumn(bp.STEP, sequence=np.asarray(rows.step, dtype=np.int64)))
+        if rows.episode:
+            indexes.append(rr.TimeColumn(bp.EPISODE, sequence=np.asarray(rows.episode, dtype=np.int64)))
+        self.rec.send_columns(entity, indexes=indexes, columns=BUILDERS[kind](rows.fields))
+        self.sent_rows += len(rows.log_time_ns)
+        if kind == "image":
+            self._bytes = max(0, self._bytes - sum(len(b) for b in rows.fields["blob"]))
