@@ -3,8 +3,9 @@
 It publishes frames at a set rate, pose and status, holds the robot's
 liveliness token, answers the `info` query, and executes commands that pass
 the safety gate. Zenoh callbacks only enqueue (no zenoh calls inside them);
-one control thread does all the deciding, so the adapter sees one command at
-a time and a slow camera never delays a command.
+a command thread (blocked on the command FIFO) and a control thread (watchdog,
+liveliness, queries, status) decide under one lock, so the adapter sees one
+command at a time, and a slow camera never delays a command.
 """
 
 from __future__ import annotations
@@ -69,6 +70,8 @@ class Agent:
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
         self._status_lock = threading.Lock()
+        self._control = threading.Lock()
+        """Held while deciding: commands, liveliness, the watchdog and the adapter."""
         self._session: zenoh.Session | None = None
         self._declared: list[Any] = []
 
@@ -84,9 +87,9 @@ class Agent:
         self._status_pub = s.declare_publisher(keys.status(rid), **qos.telemetry_publisher())
         self._declared += [*self._frame_pubs.values(), self._pose_pub, self._status_pub]
         q = self._events
-        self._declared.append(
-            s.declare_subscriber(keys.cmd(rid), lambda smp: q.put(("cmd", smp.payload.to_bytes(), time.time_ns())))
-        )
+        # Commands: a FIFO drained by their own thread (one wake-up, no queue hop); not
+        # in _declared: close() undeclares it first, which ends that thread's recv().
+        self._cmd_sub = s.declare_subscriber(keys.cmd(rid), zenoh.handlers.FifoChannel(256))
         self._declared.append(
             s.liveliness().declare_subscriber(
                 keys.controllers(rid),
@@ -99,6 +102,7 @@ class Agent:
         self._token = s.liveliness().declare_token(keys.alive(rid))
         self._declared.append(self._token)
         self._spawn(self._control_loop, "legnav-agent-control")
+        self._spawn(self._command_loop, "legnav-agent-commands")
         if self.config.frame_rate_hz > 0:
             self._spawn(self._frame_loop, "legnav-agent-frames")
         log.info("robot %s serving on %s", rid, ", ".join(self.config.session.listen) or "config endpoints")
@@ -114,6 +118,7 @@ class Agent:
         if self._session is None:
             return
         self._stop.set()
+        self._cmd_sub.undeclare()
         for t in self._threads:
             t.join(timeout=5.0)
         self._threads.clear()
@@ -153,11 +158,12 @@ class Agent:
     # -- frames --------------------------------------------------------------
 
     def publish_frames(self) -> int:
-        """Capture and publish one frame per camera, then the pose; returns frames sent."""
+        """Capture, publish the pose, then one frame per camera; returns frames sent.
+        The pose goes first so a controller has it when the frame it belongs to arrives."""
         obs = self.adapter.capture()
+        self._pose_pub.put(encode_pose(obs.stamp_ns, obs.pose))
         for f in obs.frames:
             self._frame_pubs[f.camera].put(encode_frame(f.camera, f.stamp_ns, f.jpeg))
-        self._pose_pub.put(encode_pose(obs.stamp_ns, obs.pose))
         self.frames_published += len(obs.frames)
         return len(obs.frames)
 
@@ -190,14 +196,13 @@ class Agent:
             except queue.Empty:
                 kind = ""
             try:
-                if kind == "cmd":
-                    self._on_command(payload, rx_ns)
-                elif kind == "live":
-                    self._on_liveliness(*payload)
-                reason = self.watchdog.due(time.monotonic())
-                if reason is not None:
-                    self._halt(reason)
-                    self._publish_status()
+                with self._control:
+                    if kind == "live":
+                        self._on_liveliness(*payload)
+                    reason = self.watchdog.due(time.monotonic())
+                    if reason is not None:
+                        self._halt(reason)
+                        self._publish_status()
                 self._serve_queries()
                 if time.monotonic() >= next_status:
                     next_status = time.monotonic() + status_period
@@ -205,6 +210,22 @@ class Agent:
             except Exception:  # never let one bad event end the agent
                 log.exception("agent control loop error; stopping the robot")
                 self._halt(StopReason.SHUTDOWN)
+
+    def _command_loop(self) -> None:
+        handler = self._cmd_sub.handler
+        while not self._stop.is_set():
+            try:
+                sample = handler.recv()
+            except zenoh.ZError:  # undeclared: the agent is closing
+                return
+            rx_ns = time.time_ns()
+            try:
+                with self._control:
+                    self._on_command(sample.payload.to_bytes(), rx_ns)
+            except Exception:  # never let one bad command end the agent
+                log.exception("agent command error; stopping the robot")
+                with self._control:
+                    self._halt(StopReason.SHUTDOWN)
 
     def _on_command(self, payload: bytes, rx_ns: int) -> None:
         st = self.status

@@ -2,18 +2,20 @@
 
 A frame on the wire is byte-for-byte the CompressedImage a log stores, and a
 command is the NavAction a log stores, so the tap writes what it receives
-unchanged and zenoh-bridge-ros2dds can forward both to ROS 2.
+unchanged and zenoh-bridge-ros2dds can forward both to ROS 2. The hot-path
+layouts are hand-rolled (cdr.py) and tested byte-equal to rosbags.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import enum
-from typing import Any
+import math
+import struct
 
-from ..schemas import Action, Source, deserialize, messages, serialize, topics
+from ..schemas import Action, Source, topics
 from ..schemas.fast_cdr import encode_compressed_image
-from ..schemas.messages import stamp_ns
+from .cdr import Reader, Writer
 
 STATUS_TYPE = "legnav_msgs/msg/RobotStatus"
 #: Sources a robot accepts commands from.
@@ -52,8 +54,15 @@ class FrameMsg:
 
 
 def decode_frame(data: bytes) -> FrameMsg:
-    msg = _decode(data, topics.IMAGE_TYPE)
-    return FrameMsg(str(msg.header.frame_id), stamp_ns(msg), bytes(msg.data))
+    """sensor_msgs/CompressedImage: header, format, data."""
+    try:
+        r = Reader(data)
+        stamp, frame_id = r.header()
+        r.string()  # format
+        jpeg = r.blob()
+    except (ValueError, struct.error) as e:
+        raise MalformedPayload(f"not a {topics.IMAGE_TYPE}: {e}") from None
+    return FrameMsg(frame_id, stamp, jpeg)
 
 
 # -- commands ----------------------------------------------------------------
@@ -77,38 +86,53 @@ def encode_command(
     *, action: Action, source: Source, sequence: int, stamp_ns: int, controller: str, session: str,
     confidence: float = 1.0,
 ) -> bytes:
-    msg = messages.nav_action(stamp_ns, sequence, action, source, confidence=confidence)
-    msg.header.frame_id = f"{controller}/{session}"
-    return serialize(msg, topics.ACTION_TYPE)
+    """legnav_msgs/NavAction: header, step, action, source, confidence, blocked."""
+    w = Writer().header(stamp_ns, f"{controller}/{session}").u32(sequence)
+    return w.u8(int(action)).u8(int(source)).f32(confidence).u8(0).bytes()
 
 
 def decode_command(data: bytes) -> Command:
     """Decode and range-check a command; raises MalformedPayload."""
-    msg = _decode(data, topics.ACTION_TYPE)
     try:
-        action = Action(msg.action)
-        source = Source(msg.source)
+        r = Reader(data)
+        stamp, frame_id = r.header()
+        step, action_v, source_v, confidence = r.u32(), r.u8(), r.u8(), r.f32()
+        r.u8()  # blocked: meaningless in a command
+        r.end()
+    except (ValueError, struct.error) as e:
+        raise MalformedPayload(f"not a {topics.ACTION_TYPE}: {e}") from None
+    try:
+        action = Action(action_v)
+        source = Source(source_v)
     except ValueError:
-        raise MalformedPayload(f"action {msg.action} / source {msg.source} out of range") from None
+        raise MalformedPayload(f"action {action_v} / source {source_v} out of range") from None
     if source not in COMMAND_SOURCES:
         raise MalformedPayload(f"source {source.name} is not a command source")
-    controller, sep, session = str(msg.header.frame_id).partition("/")
+    controller, sep, session = frame_id.partition("/")
     if not sep or not controller:
-        raise MalformedPayload(f"header.frame_id {msg.header.frame_id!r} is not '<controller>/<session>'")
-    return Command(action, source, int(msg.step), stamp_ns(msg), controller, session, float(msg.confidence))
+        raise MalformedPayload(f"header.frame_id {frame_id!r} is not '<controller>/<session>'")
+    return Command(action, source, step, stamp, controller, session, confidence)
 
 
 # -- pose and status ---------------------------------------------------------
 
 
-def encode_pose(stamp_ns: int, pose: tuple[float, float, float]) -> bytes:
-    return serialize(messages.pose_stamped(stamp_ns, *pose), topics.POSE_TYPE)
+def encode_pose(stamp_ns: int, pose: tuple[float, float, float], frame_id: str = "world") -> bytes:
+    """geometry_msgs/PoseStamped of a planar pose (yaw about +z), as messages.pose_stamped."""
+    x, y, yaw = pose
+    return Writer().header(stamp_ns, frame_id).f64s(
+        float(x), float(y), 0.0, 0.0, 0.0, math.sin(yaw / 2.0), math.cos(yaw / 2.0)).bytes()
 
 
 def decode_pose(data: bytes) -> tuple[int, tuple[float, float, float]]:
-    msg = _decode(data, topics.POSE_TYPE)
-    p = msg.pose.position
-    return stamp_ns(msg), (float(p.x), float(p.y), messages.yaw_of(msg))
+    try:
+        r = Reader(data)
+        stamp, _ = r.header()
+        x, y, _z, qx, qy, qz, qw = r.f64s(7)
+    except (ValueError, struct.error) as e:
+        raise MalformedPayload(f"not a {topics.POSE_TYPE}: {e}") from None
+    yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+    return stamp, (x, y, yaw)
 
 
 @dataclasses.dataclass
@@ -140,40 +164,22 @@ class Status:
 
 
 def encode_status(s: Status) -> bytes:
-    from ..schemas import msg_class
-
-    msg = msg_class(STATUS_TYPE)(
-        header=messages.header(s.stamp_ns),
-        controller=s.controller,
-        last_sequence=s.last_sequence,
-        last_action=int(s.last_action),
-        last_source=int(s.last_source),
-        moving=s.moving,
-        blocked=s.blocked,
-        stop_reason=int(s.stop_reason),
-        executed=s.executed,
-        rejected_stale=s.rejected_stale,
-        rejected_sequence=s.rejected_sequence,
-        rejected_controller=s.rejected_controller,
-        malformed=s.malformed,
-    )
-    return serialize(msg, STATUS_TYPE)
+    """legnav_msgs/RobotStatus (msg/RobotStatus.msg), field by field."""
+    w = Writer().header(s.stamp_ns, "").string(s.controller).u32(s.last_sequence)
+    w.u8(int(s.last_action)).u8(int(s.last_source)).u8(int(s.moving)).u8(int(s.blocked)).u8(int(s.stop_reason))
+    for v in (s.executed, s.rejected_stale, s.rejected_sequence, s.rejected_controller, s.malformed):
+        w.u32(v)
+    return w.bytes()
 
 
 def decode_status(data: bytes) -> Status:
-    m = _decode(data, STATUS_TYPE)
     try:
-        return Status(
-            stamp_ns(m), str(m.controller), int(m.last_sequence), Action(m.last_action), Source(m.last_source),
-            bool(m.moving), bool(m.blocked), StopReason(m.stop_reason), int(m.executed), int(m.rejected_stale),
-            int(m.rejected_sequence), int(m.rejected_controller), int(m.malformed),
-        )
-    except ValueError as e:
-        raise MalformedPayload(f"status out of range: {e}") from None
-
-
-def _decode(data: bytes, typename: str) -> Any:
-    try:
-        return deserialize(data, typename)
-    except Exception as e:  # rosbags raises assorted errors on short or garbage input
-        raise MalformedPayload(f"not a {typename}: {type(e).__name__}: {e}") from None
+        r = Reader(data)
+        stamp, _ = r.header()
+        controller, seq = r.string(), r.u32()
+        action, source, moving, blocked, reason = (r.u8() for _ in range(5))
+        counters = [r.u32() for _ in range(5)]
+        return Status(stamp, controller, seq, Action(action), Source(source), bool(moving), bool(blocked),
+                      StopReason(reason), *counters)
+    except (ValueError, struct.error) as e:
+        raise MalformedPayload(f"not a {STATUS_TYPE}: {e}") from None

@@ -76,7 +76,6 @@ class Controller:
         self.decisions = 0
         self.on_status: Callable[[Status], None] | None = None
         self._latest: dict[str, bytes] = {}
-        self._new_frame = threading.Event()
         self._changed = threading.Condition()
         self._send_lock = threading.Lock()
         self._seq = 0
@@ -136,7 +135,14 @@ class Controller:
             self.view = LiveView(robot_id=rid, spawn=cfg.view_spawn, save=cfg.view_save)
             if self.goal_rgb is not None:
                 self.view.goal(self.goal_rgb, time.time_ns())
-        self._declared.append(s.declare_subscriber(keys.cameras(rid), self._on_frame))
+        # The robot camera feeds the decision thread through a FIFO (one wake-up per
+        # frame, nothing dropped for the tap); other cameras go straight to the tap.
+        self._robot_frames = s.declare_subscriber(keys.camera(rid, self.robot_camera), zenoh.handlers.FifoChannel(512))
+        for cam in rig:
+            if cam.name != self.robot_camera:
+                self._declared.append(
+                    s.declare_subscriber(keys.camera(rid, cam.name), lambda smp, c=cam.name: self._take_frame(c, smp))
+                )
         self._declared.append(s.declare_subscriber(keys.pose(rid), self._on_pose))
         self._declared.append(s.declare_subscriber(keys.status(rid), self._on_status))
         if self.policy is not None and self.goal_rgb is not None:
@@ -167,6 +173,9 @@ class Controller:
         if self._stop.is_set() and self._session is None and (self.tap is None or self.tap.writer.closed):
             return
         self._stop.set()
+        if getattr(self, "_robot_frames", None) is not None:
+            self._robot_frames.undeclare()  # ends the decision thread's recv()
+            self._robot_frames = None
         for t in self._threads:
             t.join(timeout=5.0)
         self._threads.clear()
@@ -243,19 +252,15 @@ class Controller:
         else:
             self.robot_lost.set()
 
-    def _on_frame(self, smp: zenoh.Sample) -> None:
-        camera = keys.camera_name(self.config.robot_id, str(smp.key_expr))
-        if camera is None:
-            return
+    def _take_frame(self, camera: str, smp: zenoh.Sample) -> bytes:
         data = smp.payload.to_bytes()
         self.frames_received += 1
         if self.tap is not None:
             self.tap.frame(camera, data, time.time_ns())
         self._latest[camera] = data
-        if camera == self.robot_camera:
-            self._new_frame.set()
-            with self._changed:
-                self._changed.notify_all()
+        with self._changed:
+            self._changed.notify_all()
+        return data
 
     def _on_pose(self, smp: zenoh.Sample) -> None:
         data = smp.payload.to_bytes()
@@ -318,37 +323,39 @@ class Controller:
     def _decide_loop(self) -> None:
         every = self.config.decide_every_s
         period_ns = int((self.period_s if every is None else every) * 1e9)
-        last_view = 0
+        handler = self._robot_frames.handler
         while not self._stop.is_set():
-            if not self._new_frame.wait(0.05):
-                continue
-            self._new_frame.clear()
-            data = self._latest.get(self.robot_camera)
-            if data is None:
-                continue
+            try:
+                data = self._take_frame(self.robot_camera, handler.recv())
+            except zenoh.ZError:  # undeclared: closing
+                return
+            while (more := handler.try_recv()) is not None:  # catch up: decide on the newest only
+                data = self._take_frame(self.robot_camera, more)
             try:
                 frame = decode_frame(data)
             except ValueError:
                 continue
-            if self.view is not None and frame.stamp_ns != last_view:
-                last_view = frame.stamp_ns
-                self.view.frame(self.robot_camera, frame.stamp_ns, frame.jpeg)
-                if self.status is not None:
-                    self.view.status(frame.stamp_ns, self.status.line())
-            if (not self.autonomy or self.policy is None or time.monotonic() < self._teleop_until
-                    or frame.stamp_ns < self._next_decision_ns):
-                continue
-            try:
-                decision = self.policy.act(decode_rgb(frame.jpeg))
-            except Exception:
-                log.exception("policy failed; autonomy off")
-                self.autonomy = False
-                continue
-            if not self.autonomy or time.monotonic() < self._teleop_until:
-                continue  # a key press came while planning: teleop wins
-            sent_ns = time.time_ns()
-            self.send(decision.action, Source.POLICY, confidence=float(decision.confidence), observed_ns=frame.stamp_ns)
-            self.decisions += 1
-            self._next_decision_ns = sent_ns + period_ns
-            if self.view is not None:
-                self.view.plan(frame.stamp_ns, list(decision.plan), "POLICY", float(decision.confidence))
+            self._decide(frame, period_ns)
+
+    def _decide(self, frame: Any, period_ns: int) -> None:
+        if self.view is not None:
+            self.view.frame(self.robot_camera, frame.stamp_ns, frame.jpeg)
+            if self.status is not None:
+                self.view.status(frame.stamp_ns, self.status.line())
+        if (not self.autonomy or self.policy is None or time.monotonic() < self._teleop_until
+                or frame.stamp_ns < self._next_decision_ns):
+            return
+        try:
+            decision = self.policy.act(decode_rgb(frame.jpeg))
+        except Exception:
+            log.exception("policy failed; autonomy off")
+            self.autonomy = False
+            return
+        if not self.autonomy or time.monotonic() < self._teleop_until:
+            return  # a key press came while planning: teleop wins
+        sent_ns = time.time_ns()
+        self.send(decision.action, Source.POLICY, confidence=float(decision.confidence), observed_ns=frame.stamp_ns)
+        self.decisions += 1
+        self._next_decision_ns = sent_ns + period_ns
+        if self.view is not None:
+            self.view.plan(frame.stamp_ns, list(decision.plan), "POLICY", float(decision.confidence))

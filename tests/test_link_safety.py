@@ -90,6 +90,37 @@ def test_command_codec_round_trip_and_rejects_bad_payloads() -> None:
             codec.decode_command(bad)
 
 
+def test_hand_rolled_cdr_equals_rosbags() -> None:
+    """The link's payloads are the log schemas' CDR bytes, exactly."""
+    from legnav.schemas import deserialize, msg_class
+
+    stamp = 1_700_000_123 * S + 456_789
+    for seq, action, source, conf, ctl in ((0, Action.FORWARD, Source.TELEOP, 1.0, "drive"),
+                                           (2**31, Action.STAY, Source.POLICY, 0.3, "a-much-longer_id")):
+        ours = codec.encode_command(action=action, source=source, sequence=seq, stamp_ns=stamp, controller=ctl,
+                                    session="0f0f", confidence=conf)
+        ref = messages.nav_action(stamp, seq, action, source, confidence=conf)
+        ref.header.frame_id = f"{ctl}/0f0f"
+        assert ours == serialize(ref, topics.ACTION_TYPE)
+    for pose in ((0.0, 0.0, 0.0), (1.25, -3.5, 2.6), (-0.2, 7.0, -3.1)):
+        ours = codec.encode_pose(stamp, pose)
+        assert ours == serialize(messages.pose_stamped(stamp, *pose), topics.POSE_TYPE)
+        t, back = codec.decode_pose(ours)
+        assert t == stamp and back == pytest.approx(pose)
+    st = codec.Status(stamp_ns=stamp, controller="x1", last_sequence=77, last_action=Action.RIGHT,
+                      last_source=Source.POLICY, moving=True, blocked=True, stop_reason=StopReason.MALFORMED,
+                      executed=9, rejected_stale=1, rejected_sequence=2, rejected_controller=3, malformed=4)
+    ref = msg_class(codec.STATUS_TYPE)(
+        header=messages.header(stamp), controller="x1", last_sequence=77, last_action=3, last_source=2, moving=True,
+        blocked=True, stop_reason=4, executed=9, rejected_stale=1, rejected_sequence=2, rejected_controller=3,
+        malformed=4)
+    assert codec.encode_status(st) == serialize(ref, codec.STATUS_TYPE)
+    frame = codec.encode_frame("robot", stamp, b"\xff\xd8" + bytes(range(200)))
+    via_rosbags = deserialize(frame, topics.IMAGE_TYPE)
+    f = codec.decode_frame(frame)
+    assert (f.camera, f.stamp_ns, f.jpeg) == (via_rosbags.header.frame_id, stamp, bytes(via_rosbags.data))
+
+
 def test_frame_and_status_codecs() -> None:
     f = codec.decode_frame(codec.encode_frame("robot", 3 * S + 9, b"\xff\xd8jpeg"))
     assert (f.camera, f.stamp_ns, f.jpeg) == ("robot", 3 * S + 9, b"\xff\xd8jpeg")

@@ -1,0 +1,273 @@
+"""Robot link: frame-to-command round trip beside a raw zenoh ping-pong, and
+frame loss to the recorder at 3 cameras x 30 fps.
+
+    python bench/link.py [--trips 3000] [--record-s 60]
+
+Round trip (loopback, one process, two zenoh sessions each side): the robot
+agent publishes a 128x128 JPEG frame, the controller (autonomy, a fixed-action
+policy, decision on every frame) decodes it, decides and sends a command, the
+agent's control thread receives and passes it through the safety gate and the
+adapter. Raw: the same frame payload put by one session, a thread on the other
+blocking on a FIFO channel answers with the same command payload, the first
+side's thread blocks on its channel for it. Both are interleaved in blocks, so
+machine load hits both alike. Policy compute is excluded (the fixed policy
+takes ~1 us); JPEG decode, CDR decode and the safety gate are included.
+
+Recording: an agent with 3 cameras at 30 fps (distinct 128x128 JPEGs) and a
+recording controller for `--record-s` seconds; every frame the agent published
+must be in the log.
+
+Prints one JSON line. Targets (issue 7): p99 (ours) - p99 (raw) <= 2 ms; frames_lost == 0.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import socket
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+import zenoh
+
+from legnav.replay import LogReader
+from legnav.robot_link import codec, qos
+from legnav.robot_link.adapter import CapturedFrame, Observation, RobotAdapter
+from legnav.robot_link.agent import Agent, AgentConfig
+from legnav.robot_link.autonomy import FixedPolicy
+from legnav.robot_link.controller import Controller, DriveConfig
+from legnav.robot_link.session import SessionConfig, open_session
+from legnav.schemas import Action, CameraSpec, Role, Source, topics
+
+
+def free_endpoint() -> str:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+
+
+def jpegs(n: int, size: int = 128, seed: int = 0) -> list[bytes]:
+    """Distinct, camera-like 128x128 JPEGs (smooth gradients plus noise)."""
+    rng = np.random.default_rng(seed)
+    yy, xx = np.mgrid[0:size, 0:size]
+    out = []
+    for i in range(n):
+        base = (np.stack([xx * 2 + i * 7, yy * 2 + i * 3, (xx + yy) + i * 11], -1) % 256).astype(np.float32)
+        img = np.clip(base + rng.normal(0, 12, base.shape), 0, 255).astype(np.uint8)
+        out.append(cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 90])[1].tobytes())
+    return out
+
+
+class BenchAdapter(RobotAdapter):
+    """Cameras cycling through pre-encoded JPEGs; moves do nothing."""
+
+    def __init__(self, cameras: tuple[str, ...], frames: list[bytes]) -> None:
+        self._rig = tuple(CameraSpec(c, Role.ROBOT if i == 0 else Role.HUMAN, 0.9) for i, c in enumerate(cameras))
+        self.frames = frames
+        self.i = 0
+        self.action_period_s = 1.0
+
+    def rig(self) -> tuple[CameraSpec, ...]:
+        return self._rig
+
+    def capture(self) -> Observation:
+        t = time.time_ns()
+        self.i += 1
+        fs = [CapturedFrame(c.name, t, self.frames[(self.i + k) % len(self.frames)]) for k, c in enumerate(self._rig)]
+        return Observation(t, fs, (0.0, 0.0, 0.0))
+
+    def execute(self, action: Action) -> bool:
+        return False
+
+    def stop(self) -> None:
+        pass
+
+    def pose(self) -> tuple[float, float, float]:
+        return (0.0, 0.0, 0.0)
+
+
+def pct(xs: list[float], q: float) -> float:
+    return float(np.percentile(np.asarray(xs), q))
+
+
+# -- round trip --------------------------------------------------------------
+
+
+class Ours:
+    def __init__(self, frames: list[bytes]) -> None:
+        ep = free_endpoint()
+        self.got = threading.Event()
+        self.t_rx = 0.0
+
+        def received(cmd: codec.Command, rx_ns: int) -> None:  # the robot has the command: stop the clock
+            self.t_rx = time.perf_counter()
+            self.got.set()
+
+        self.agent = Agent(BenchAdapter(("robot",), frames),
+                           AgentConfig(session=SessionConfig(listen=(ep,)), frame_rate_hz=0, status_rate_hz=0.5),
+                           on_command=received).start()
+        self.ctl = Controller(DriveConfig(session=SessionConfig(connect=(ep,)), decide_every_s=0.0),
+                              policy=FixedPolicy(Action.FORWARD), goal_rgb=np.zeros((8, 8, 3), np.uint8)).start()
+        self.ctl.set_autonomy(True)
+
+    def trip(self, timeout_s: float = 2.0) -> float:
+        self.got.clear()
+        t = time.perf_counter()
+        self.agent.publish_frames()
+        if not self.got.wait(timeout_s):
+            raise RuntimeError("no command came back")
+        return self.t_rx - t
+
+    def close(self) -> None:
+        self.ctl.close()
+        self.agent.close()
+
+
+class Raw:
+    def __init__(self, frame: bytes, command: bytes) -> None:
+        ep = free_endpoint()
+        self.frame = frame
+        self.a = open_session(SessionConfig(listen=(ep,)))
+        self.b = open_session(SessionConfig(connect=(ep,)))
+        self.pub_frame = self.a.declare_publisher("bench/raw/frame", **qos.frame_publisher())
+        self.replies = self.a.declare_subscriber("bench/raw/cmd", zenoh.handlers.FifoChannel(16))
+        frames_b = self.b.declare_subscriber("bench/raw/frame", zenoh.handlers.FifoChannel(16))
+        pub_cmd = self.b.declare_publisher("bench/raw/cmd", **qos.command_publisher())
+        self._stop = False
+
+        def pong() -> None:
+            while not self._stop:
+                s = frames_b.try_recv() if self._stop else frames_b.recv()
+                if s is None:
+                    continue
+                s.payload.to_bytes()
+                pub_cmd.put(command)
+
+        self.frames_b, self.pub_cmd = frames_b, pub_cmd
+        self.thread = threading.Thread(target=pong, daemon=True)
+        self.thread.start()
+        time.sleep(0.5)
+
+    def trip(self) -> float:
+        t = time.perf_counter()
+        self.pub_frame.put(self.frame)
+        self.replies.recv().payload.to_bytes()
+        return time.perf_counter() - t
+
+    def close(self) -> None:
+        self._stop = True
+        self.pub_frame.put(self.frame)  # wake the pong thread
+        self.thread.join(2.0)
+        for d in (self.replies, self.frames_b, self.pub_cmd, self.pub_frame):
+            d.undeclare()
+        self.b.close()
+        self.a.close()
+
+
+def round_trip(trips: int, block: int, gap_s: float) -> dict[str, float]:
+    frames = jpegs(16)
+    frame_payload = codec.encode_frame("robot", time.time_ns(), frames[0])
+    command = codec.encode_command(action=Action.FORWARD, source=Source.POLICY, sequence=1, stamp_ns=time.time_ns(),
+                                   controller="drive", session="bench")
+    ours, raw = Ours(frames), Raw(frame_payload, command)
+    try:
+        for _ in range(50):  # warm up both paths
+            ours.trip()
+            raw.trip()
+        t_ours: list[float] = []
+        t_raw: list[float] = []
+        while len(t_ours) < trips:
+            for path, times in ((ours, t_ours), (raw, t_raw)):
+                for _ in range(block):
+                    times.append(path.trip())
+                    time.sleep(gap_s)  # trips apart, as frames are (30 fps: 33 ms); same for both
+        rejected = ours.agent.status.rejected_stale + ours.agent.status.rejected_sequence
+    finally:
+        ours.close()
+        raw.close()
+    us = 1e6
+    r = {
+        "trips": len(t_ours),
+        "frame_bytes": len(frame_payload),
+        "ours_p50_us": round(pct(t_ours, 50) * us, 1),
+        "ours_p99_us": round(pct(t_ours, 99) * us, 1),
+        "raw_p50_us": round(pct(t_raw, 50) * us, 1),
+        "raw_p99_us": round(pct(t_raw, 99) * us, 1),
+        "rejected": rejected,
+        "gap_ms": gap_s * 1000,
+    }
+    r["p99_minus_raw_ms"] = round((r["ours_p99_us"] - r["raw_p99_us"]) / 1000, 3)
+    r["p50_ratio"] = round(r["ours_p50_us"] / r["raw_p50_us"], 2)
+    r["p99_ratio"] = round(r["ours_p99_us"] / r["raw_p99_us"], 2)
+    return r
+
+
+# -- recording ---------------------------------------------------------------
+
+
+def record(seconds: float, cameras: int, fps: float) -> dict[str, float]:
+    ep = free_endpoint()
+    names = tuple(f"cam{i}" for i in range(cameras))
+    agent = Agent(BenchAdapter(names, jpegs(60, seed=1)),
+                  AgentConfig(session=SessionConfig(listen=(ep,)), frame_rate_hz=fps)).start()
+    with tempfile.TemporaryDirectory() as tmp:
+        log = Path(tmp) / "run.mcap"
+        ctl = Controller(DriveConfig(session=SessionConfig(connect=(ep,)), record=log)).start()
+        time.sleep(0.5)  # subscriptions in place before the count starts
+        published0 = agent.frames_published
+        received0 = ctl.frames_received
+        t0 = time.monotonic()
+        try:
+            from tqdm import tqdm
+
+            for _ in tqdm(range(int(seconds)), desc="recording", unit="s", leave=False):
+                time.sleep(1.0)
+            published = agent.frames_published - published0
+        finally:
+            agent.close()  # stop publishing first, then let the last frames arrive
+            time.sleep(0.5)
+            received = ctl.frames_received - received0
+            wall = time.monotonic() - t0
+            ctl.close()
+        with LogReader(log) as r:
+            counts = r.message_counts() or {}
+        in_log = sum(v for t, v in counts.items() if topics.camera_of(t))
+        # frames before the count started are in the log too: compare with everything received
+        lost_link = published - received
+        lost_recorder = ctl.frames_received - in_log
+    return {
+        "cameras": cameras,
+        "fps": fps,
+        "record_s": round(wall, 1),
+        "frames_published": published,
+        "frames_received": received,
+        "frames_received_total": ctl.frames_received,
+        "frames_in_log": in_log,
+        "frames_lost_link": lost_link,
+        "frames_lost_recorder": lost_recorder,
+        "achieved_fps_per_camera": round(published / cameras / seconds, 1),
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--trips", type=int, default=3000)
+    ap.add_argument("--block", type=int, default=100, help="trips per interleaved block")
+    ap.add_argument("--gap-ms", type=float, default=5.0, help="pause between trips (both paths)")
+    ap.add_argument("--record-s", type=float, default=60.0)
+    ap.add_argument("--cameras", type=int, default=3)
+    ap.add_argument("--fps", type=float, default=30.0)
+    args = ap.parse_args()
+    out = {"bench": "link", **round_trip(args.trips, args.block, args.gap_ms / 1000)}
+    if args.record_s > 0:
+        out.update(record(args.record_s, args.cameras, args.fps))
+        out["frames_lost"] = out["frames_lost_link"] + out["frames_lost_recorder"]
+    print(json.dumps(out))
+
+
+if __name__ == "__main__":
+    main()
