@@ -201,6 +201,15 @@ def round_trip(trips: int, block: int, gap_s: float) -> dict[str, float]:
         "gap_ms": gap_s * 1000,
     }
     r["p99_minus_raw_ms"] = round((r["ours_p99_us"] - r["raw_p99_us"]) / 1000, 3)
+    # the share of ours that is the policy's input: JPEG -> RGB (the fixed policy itself ~1 us)
+    from legnav.robot_link.autonomy import decode_rgb
+
+    dec = []
+    for _ in range(500):
+        t = time.perf_counter()
+        decode_rgb(frames[0])
+        dec.append(time.perf_counter() - t)
+    r["jpeg_decode_p50_us"] = round(pct(dec, 50) * us, 1)
     r["p50_ratio"] = round(r["ours_p50_us"] / r["raw_p50_us"], 2)
     r["p99_ratio"] = round(r["ours_p99_us"] / r["raw_p99_us"], 2)
     return r

@@ -1,9 +1,10 @@
 """The policy seam of the controller.
 
-`legnav.learning.policy` (Learning II) provides `MPCPolicy`, `PolicyDecision`
-and `load_policy`; any object with `set_goal(rgb)` and `act(rgb)` is a Policy.
-Until that module is importable, the same Protocol and decision type are
-defined here so scripted policies plug in unchanged.
+`legnav.learning.policy` provides `Policy` (any object with `set_goal(rgb)` and
+`act(rgb) -> PolicyDecision`), `MPCPolicy` and `load_policy`. Importing it pulls
+in torch, so the controller imports it only when a policy is loaded; teleop-only
+drives and the benchmark's fixed policy stay light. `PolicyDecision` here is the
+same shape (action, plan, latency_s, confidence).
 """
 
 from __future__ import annotations
@@ -11,30 +12,29 @@ from __future__ import annotations
 import dataclasses
 import time
 from pathlib import Path
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
 from ..errors import UsageError
 from ..schemas import Action
 
-try:  # the real policy API, when Learning II has landed
-    from ..learning.policy import PolicyDecision  # type: ignore[import-not-found]
-except ImportError:  # pragma: no cover - depends on the other package
-
-    @dataclasses.dataclass(frozen=True)
-    class PolicyDecision:  # type: ignore[no-redef]
-        """The API contract's decision: first action, whole plan, timing, confidence."""
-
-        action: Action
-        plan: list[Action]
-        latency_s: float
-        confidence: float
+if TYPE_CHECKING:
+    from ..learning.policy import Policy
+else:
+    class Policy(Protocol):
+        def set_goal(self, goal_rgb: np.ndarray) -> None: ...
+        def act(self, obs_rgb: np.ndarray) -> Any: ...
 
 
-class Policy(Protocol):
-    def set_goal(self, goal_rgb: np.ndarray) -> None: ...
-    def act(self, obs_rgb: np.ndarray) -> Any: ...
+@dataclasses.dataclass(frozen=True)
+class PolicyDecision:
+    """learning.policy.PolicyDecision's fields, without importing torch."""
+
+    action: Action
+    plan: list[Action]
+    latency_s: float
+    confidence: float
 
 
 class FixedPolicy:
@@ -55,16 +55,14 @@ class FixedPolicy:
         return PolicyDecision(self.action, [self.action] * self.horizon, time.perf_counter() - t, 1.0)
 
 
-def load_policy(fdn_path: str | Path, upn_path: str | Path, device: str | None = None) -> Policy:
-    """The MPC policy from checkpoints (flags named in the errors)."""
-    for flag, path in (("--fdn", fdn_path), ("--policy", upn_path)):
-        if not Path(path).is_file():
+def load_policy(upn_path: str | Path, fdn_path: str | Path | None = None, device: str | None = None) -> Policy:
+    """The MPC policy from checkpoints (errors name the flags)."""
+    for flag, path in (("--policy", upn_path), ("--fdn", fdn_path)):
+        if path is not None and not Path(path).is_file():
             raise UsageError(f"{flag} {path}: no such checkpoint file")
-    try:
-        from ..learning.policy import load_policy as real_load  # type: ignore[import-not-found]
-    except ImportError as e:
-        raise UsageError(f"--policy {upn_path}: the MPC policy module is not available ({e})") from None
-    return real_load(fdn_path=str(fdn_path), upn_path=str(upn_path), device=device)
+    from ..learning.policy import load_policy as real_load
+
+    return real_load(fdn_path=fdn_path, upn_path=upn_path, device=device)
 
 
 def read_goal(path: str | Path) -> np.ndarray:

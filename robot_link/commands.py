@@ -157,19 +157,19 @@ def _drive(args: argparse.Namespace) -> int:
     from .session import DEFAULT_CONNECT, SessionConfig
 
     policy = goal_rgb = goal_jpeg = None
-    if any((args.fdn, args.policy)) and not all((args.fdn, args.policy, args.goal)):
-        raise UsageError("autonomy needs all of --goal, --fdn and --policy")
+    if (args.fdn or args.policy) and not (args.policy and args.goal):
+        raise UsageError("autonomy needs --goal and --policy (and --fdn for a policy that plans in FDN features)")
     if args.goal is not None:
         from .autonomy import read_goal
 
         goal_rgb = read_goal(args.goal)
         goal_jpeg = args.goal.read_bytes()
-    if args.fdn is not None:
+    if args.policy is not None:
         from .autonomy import load_policy
 
-        policy = load_policy(args.fdn, args.policy)
+        policy = load_policy(args.policy, args.fdn)
     if args.autonomy and policy is None:
-        raise UsageError("--autonomy needs --goal, --fdn and --policy")
+        raise UsageError("--autonomy needs --goal and --policy")
     connect = tuple(args.connect or ())
     if not connect and args.zenoh_config is None:
         connect = (DEFAULT_CONNECT,)

@@ -295,3 +295,31 @@ def test_camera_robot_turns_commands_into_1s_velocities(tmp_path: Path) -> None:
     (t_go, v, w), (t_stop, v0, w0) = calls[0], calls[1]
     assert v == pytest.approx(0.2 / 0.4) and w == 0.0 and (v0, w0) == (0.0, 0.0)
     assert 0.35 <= t_stop - t_go <= 0.55 and t_go - t0 < 0.2
+
+
+def test_autonomy_with_a_small_untrained_mpc_policy_records_policy_actions(world: Any, tmp_path: Path) -> None:
+    import torch
+
+    from legnav.learning.imitation import UPN, UPNConfig
+    from legnav.learning.policy import MPCPolicy
+
+    torch.manual_seed(0)
+    upn = UPN(UPNConfig(encoder="pixels", feature_dim=32, image_size=32, latent_dim=8, hidden_dim=16, horizon=3,
+                        mpc_inner_steps=4))
+    policy = MPCPolicy(upn, threads=1)
+    ep, log = free_endpoint(), tmp_path / "auto.mcap"
+    start, goal = world.sample_task(np.random.default_rng(1), 3)
+    agent = serve(world, start, ep, period_s=0.15)
+    try:
+        with Controller(drive_config(ep, record=log), policy=policy, goal_rgb=world.render(goal, "chest")) as ctl:
+            ctl.set_autonomy(True)
+            assert ctl.wait_status(lambda s: s.executed >= 3, 10.0) is not None
+            ctl.set_autonomy(False)
+    finally:
+        agent.close()
+    assert len(policy.latencies_s) >= 3
+    steps = read_steps(log)
+    recs = [s.action() for s in steps]
+    assert len(steps) >= 3 and all(r is not None and r.source == Source.POLICY for r in recs)
+    assert all(0.0 < r.confidence <= 1.0 for r in recs if r is not None)
+    assert all("robot" in s.frames for s in steps)

@@ -34,7 +34,9 @@ def test_help_shows_an_example(capsys: pytest.CaptureFixture[str]) -> None:
          "no robot 'laikago' at tcp/127.0.0.1:{port}"),
         (["drive", "--connect", "nonsense", "--keys", "w"], "endpoint 'nonsense' must look like"),
         (["drive", "--goal", "missing.jpg", "--fdn", "f.pt", "--policy", "u.pt"], "--goal missing.jpg: not a readable"),
-        (["drive", "--fdn", "f.pt"], "autonomy needs all of --goal, --fdn and --policy"),
+        (["drive", "--goal", "{video}", "--policy", "u.pt"], "--policy u.pt: no such checkpoint file"),
+        (["drive", "--fdn", "f.pt"], "autonomy needs --goal and --policy"),
+        (["drive", "--autonomy"], "--autonomy needs --goal and --policy"),
         (["robot", "serve", "--camera", "missing.avi"], "--camera missing.avi: cannot open"),
         (["robot", "serve", "--sim", "navworld", "--command-timeout-s", "3"], "--command-timeout-s must be in (0, 1]"),
         (["robot", "serve", "--camera", "0", "--zenoh-config", "nope.json5"], "--zenoh-config nope.json5: no such file"),
@@ -44,12 +46,21 @@ def test_bad_input_is_one_line_and_exit_2(argv: list[str], message: str, capsys:
                                           tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.chdir(tmp_path)
     port = free_port()
-    argv = [a.format(port=port) for a in argv]
+    argv = [a.format(port=port, video=_jpeg(tmp_path)) for a in argv]
     if argv[:2] == ["robot", "serve"] and "--zenoh-config" in argv:
         argv[argv.index("--camera") + 1] = str(_video(tmp_path))
     assert main(argv) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and message.format(port=port) in err, err
+
+
+def _jpeg(tmp_path: Path) -> Path:
+    import cv2
+    import numpy as np
+
+    path = tmp_path / "goal.jpg"
+    cv2.imwrite(str(path), np.zeros((32, 32, 3), np.uint8))
+    return path
 
 
 def _video(tmp_path: Path) -> Path:
@@ -82,11 +93,31 @@ def test_serve_and_drive_from_the_command_line(tmp_path: Path) -> None:
                 break
         assert drive is not None and drive.returncode == 0, drive.stderr if drive else ""
         assert "sent 4 commands (0 by the policy); robot executed 4" in drive.stdout
+        # autonomy from the command line: a small untrained pixel UPN checkpoint and a goal image
+        import cv2
+        import numpy as np
+        import torch
+
+        from legnav.learning.imitation import UPN, UPNConfig
+        from legnav.learning.train_imitation import ImitationTrainConfig, save_upn
+
+        torch.manual_seed(0)
+        save_upn(tmp_path / "upn.pt", UPN(UPNConfig(encoder="pixels", feature_dim=32, image_size=32, latent_dim=8,
+                                                    hidden_dim=16, horizon=3, mpc_inner_steps=4)),
+                 ImitationTrainConfig())
+        cv2.imwrite(str(tmp_path / "goal.jpg"), np.full((64, 64, 3), 90, np.uint8))
+        auto = subprocess.run(
+            [sys.executable, "-m", "legnav", "drive", "--connect", ep, "--goal", str(tmp_path / "goal.jpg"),
+             "--policy", str(tmp_path / "upn.pt"), "--autonomy", "--duration-s", "3", "--keys", "",
+             "--record", str(tmp_path / "auto.mcap")], capture_output=True, text=True, timeout=120)
+        assert auto.returncode == 0, auto.stderr
+        n_policy = int(auto.stdout.split("commands (")[1].split(" by the policy")[0])
+        assert n_policy >= 2, auto.stdout
     finally:
         serve.terminate()
         out, err = serve.communicate(timeout=30)
     assert serve.returncode == 0, err
-    assert "executed 4" in out
+    assert "executed" in out
     info = subprocess.run([sys.executable, "-m", "legnav", "info", "--json", str(run)], capture_output=True,
                           text=True, timeout=60)
     import json

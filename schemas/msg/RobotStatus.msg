@@ -11,8 +11,8 @@ uint8 REASON_SHUTDOWN=6       # the agent is closing
 std_msgs/Header header
 string controller             # id of the controller whose command ran last
 uint32 last_sequence          # sequence (NavAction.step) of the last executed command
-uint8 last_action
-uint8 last_source
+uint8 last_action           # the action now running (STAY once stopped)
+uint8 last_source           # TELEOP or POLICY: who sent the last executed command
 bool moving
 bool blocked                  # the last move was blocked (collision)
 uint8 stop_reason
