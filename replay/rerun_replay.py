@@ -236,15 +236,18 @@ class _LogStreamer:
         self.trajectory: list[tuple[float, float]] = []
         self.piece = 0
         self.pieces: list[str] = []  # trajectory entities of the current episode
-        self.entities: dict[str, str] = {}
+        self.entities: dict[str, tuple[str, str] | None] = {}
         self.extent: list[float] | None = None  # [min x, min y, max x, max y] drawn so far
 
     # -- pipeline ------------------------------------------------------------
 
     def run(self, reader: LogReader, messages: Iterator[LogMessage], bar: Any) -> None:
+        unreported = 0
         for m in messages:
-            if bar is not None:
-                bar.update(1)
+            unreported += 1
+            if unreported == 256 and bar is not None:
+                bar.update(unreported)
+                unreported = 0
             payload = _peek(reader, m)
             if payload is None:
                 self._skip(m.topic)
@@ -257,6 +260,8 @@ class _LogStreamer:
                 self._emit(*self.pending.popleft())
         while self.pending:
             self._emit(*self.pending.popleft())
+        if bar is not None:
+            bar.update(unreported)
         self._close_step()
         self.out.flush()
         if self.extent is not None:
@@ -275,8 +280,8 @@ class _LogStreamer:
             return
         if topic not in self.shown:
             return
-        if kind is cdr_peek.ImageView and (camera := topics.camera_of(topic)) is not None:
-            self._on_frame(log_time_ns, camera, msg)
+        if kind is cdr_peek.ImageView and (entity := self._camera_entity(topic)) is not None:
+            self._on_frame(log_time_ns, entity, msg)
         elif kind is cdr_peek.PosePeek and topic == topics.POSE:
             self._on_pose(log_time_ns, msg)
         elif kind is cdr_peek.ActionPeek and topic == topics.ACTION:
@@ -351,10 +356,15 @@ class _LogStreamer:
     def _text(self, times: Times, text: str, level: str) -> None:
         self.out.add(bp.EVENTS, "text", times, text=text, level=level)
 
-    def _on_frame(self, log_time_ns: int, camera: str, msg: Any) -> None:
-        entity = self.entities.get(camera)
-        if entity is None:
-            entity = self.entities[camera] = bp.camera_entity(self.roles.get(camera, bp.OTHER), camera)
+    def _camera_entity(self, topic: str) -> tuple[str, str] | None:
+        """(camera, entity path) of an image topic, None for other topics; cached per topic."""
+        if topic not in self.entities:
+            camera = topics.camera_of(topic)
+            self.entities[topic] = None if camera is None else (camera, bp.camera_entity(self.roles.get(camera, bp.OTHER), camera))
+        return self.entities[topic]
+
+    def _on_frame(self, log_time_ns: int, camera_entity: tuple[str, str], msg: Any) -> None:
+        camera, entity = camera_entity
         media = "image/png" if "png" in msg.format.lower() else "image/jpeg"
         blob = bytes(msg.data)
         self.out.add(entity, "image", self._times(log_time_ns, self._nearest_step(msg.stamp_ns)), nbytes=len(blob), blob=blob, media_type=media)
