@@ -124,3 +124,50 @@ def test_serve_and_drive_from_the_command_line(tmp_path: Path) -> None:
 
     rec = json.loads(info.stdout)
     assert rec["kind"] == "robot", rec
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(__import__("shutil").which("tmux") is None, reason="needs tmux for a real terminal")
+def test_keyboard_teleop_in_a_real_terminal(tmp_path: Path) -> None:
+    """`legnav drive` in a tmux pane reads raw keys: w, a, then q."""
+    import os
+
+    from legnav.replay.steps import read_steps
+    from legnav.robot_link.agent import Agent, AgentConfig
+    from legnav.robot_link.session import SessionConfig
+    from legnav.robot_link.sim_adapter import SimAdapter
+    from legnav.schemas import Action, Source
+    from legnav.sim import make_world
+
+    world = make_world("navworld", seed=0, image_size=64)
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    log = tmp_path / "keys.mcap"
+    sock = f"legnav-test-{os.getpid()}"
+    agent = Agent(SimAdapter(world, world.states()[0], action_period_s=0.3),
+                  AgentConfig(session=SessionConfig(listen=(ep,)), frame_rate_hz=10)).start()
+    tmux = ["tmux", "-L", sock]
+    try:
+        cmd = f"{sys.executable} -m legnav drive --connect {ep} --record {log} --duration-s 60"
+        subprocess.run([*tmux, "new-session", "-d", "-s", "drive", "-x", "160", "-y", "20", cmd], check=True, timeout=10)
+        deadline = time.monotonic() + 60
+        while "drive" not in agent.gate.live and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert "drive" in agent.gate.live
+        time.sleep(1.0)  # the key loop starts right after connecting
+        for key, n in (("w", 1), ("a", 2)):
+            subprocess.run([*tmux, "send-keys", "-t", "drive", key], check=True, timeout=10)
+            t = time.monotonic()
+            while agent.status.executed < n and time.monotonic() - t < 5:
+                time.sleep(0.05)
+            assert agent.status.executed == n
+        subprocess.run([*tmux, "send-keys", "-t", "drive", "q"], check=True, timeout=10)
+        t = time.monotonic()
+        while subprocess.run([*tmux, "has-session", "-t", "drive"], capture_output=True).returncode == 0:
+            assert time.monotonic() - t < 20, "drive did not quit on q"
+            time.sleep(0.2)
+    finally:
+        subprocess.run([*tmux, "kill-server"], capture_output=True, timeout=10)
+        agent.close()
+    steps = read_steps(log)
+    assert [(s.action().action, s.action().source) for s in steps] == [  # type: ignore[union-attr]
+        (Action.FORWARD, Source.TELEOP), (Action.LEFT, Source.TELEOP)]
