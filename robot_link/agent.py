@@ -78,8 +78,16 @@ class Agent:
     # -- lifecycle -----------------------------------------------------------
 
     def start(self) -> "Agent":
+        self._session = open_session(self.config.session)
+        try:
+            self._declare(self._session)
+        except BaseException:
+            self.close()
+            raise
+        return self
+
+    def _declare(self, s: zenoh.Session) -> None:
         rid = self.config.robot_id
-        s = self._session = open_session(self.config.session)
         self._frame_pubs = {
             c.name: s.declare_publisher(keys.camera(rid, c.name), **qos.frame_publisher()) for c in self.adapter.rig()
         }
@@ -106,7 +114,6 @@ class Agent:
         if self.config.frame_rate_hz > 0:
             self._spawn(self._frame_loop, "legnav-agent-frames")
         log.info("robot %s serving on %s", rid, ", ".join(self.config.session.listen) or "config endpoints")
-        return self
 
     def _spawn(self, target: Callable[[], None], name: str) -> None:
         t = threading.Thread(target=target, name=name, daemon=True)
@@ -118,12 +125,15 @@ class Agent:
         if self._session is None:
             return
         self._stop.set()
-        self._cmd_sub.undeclare()
+        if getattr(self, "_cmd_sub", None) is not None:
+            self._cmd_sub.undeclare()  # ends the command thread's recv()
+            self._cmd_sub = None
         for t in self._threads:
             t.join(timeout=5.0)
         self._threads.clear()
         self._halt(StopReason.SHUTDOWN)
-        self._publish_status()
+        if getattr(self, "_status_pub", None) is not None:
+            self._publish_status()
         for d in reversed(self._declared):
             try:
                 d.undeclare()

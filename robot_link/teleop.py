@@ -41,7 +41,10 @@ class KeyReader:
         if not os.isatty(self.fd):
             from ..errors import UsageError
 
-            raise UsageError("legnav drive: teleop needs a terminal (stdin is not a TTY); use --no-keys to watch only")
+            raise UsageError(
+                "legnav drive: keyboard teleop needs a terminal (stdin is not a TTY); "
+                "use --keys SCRIPT, or --keys '' --duration-s N to watch (and run autonomy)"
+            )
         self._saved = termios.tcgetattr(self.fd)
         tty.setcbreak(self.fd)
         return self
