@@ -1,0 +1,323 @@
+"""How one log's messages become rerun rows (the replay's semantic view).
+
+Memory stays flat in log length: messages arrive streamed from the log's index
+and wait only in a short delay window (twice the step tolerance, in log time),
+so a frame that arrives just before its `/step` still lands on that step; rows
+leave in columns through `ColumnBatcher`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Iterator
+from typing import Any
+
+import numpy as np
+import rerun as rr
+
+from ..schemas import NO_ACTION, Action, Outcome, Source, topics
+from ..schemas.messages import NS_PER_S, stamp_ns, yaw_of
+from . import blueprint as bp
+from . import cdr_peek
+from .reader import LogMessage, LogReader
+from .rerun_columns import ColumnBatcher, Times
+from .steps import ActionRecord
+
+#: Points per trajectory line strip; a new strip starts when one is full, so a
+#: pose costs O(1) however long the episode (the strips stay visible together).
+TRAJECTORY_PIECE = 50
+#: Recent steps kept to place frames and poses on the step timeline.
+RECENT_STEPS = 256
+
+_COLORS = {"robot": (255, 140, 0), "goal": (40, 200, 80), "start": (150, 150, 150), "path": (255, 200, 60)}
+
+
+class LogStreamer:
+    """Maps one log's messages to rerun rows, through a short delay buffer."""
+
+    def __init__(
+        self,
+        rec: rr.RecordingStream,
+        roles: dict[str, str],
+        labels: dict[int, dict[Source, ActionRecord]],
+        tolerance_s: float,
+        stats: Any,
+        shown: set[str],
+    ) -> None:
+        self.rec = rec
+        self.out = ColumnBatcher(rec)
+        self.roles = roles
+        self.labels = labels
+        self.stats = stats
+        self.shown = shown
+        self.tol_ns = int(tolerance_s * NS_PER_S)
+        self.delay_ns = 2 * self.tol_ns
+        self.pending: deque[tuple[int, str, str, Any]] = deque()
+        self.recent_steps: deque[tuple[int, int]] = deque(maxlen=RECENT_STEPS)  # (stamp, index)
+        self.step: tuple[int, int] | None = None  # (index, log time) of the open step
+        self.episode: int | None = None
+        self.own: dict[int, dict[Source, Action]] = {}
+        self.trajectory: list[tuple[float, float]] = []
+        self.piece = 0
+        self.pieces: list[str] = []  # trajectory entities of the current episode
+        self.entities: dict[str, tuple[str, str] | None] = {}
+        self.extent: list[float] | None = None  # [min x, min y, max x, max y] drawn so far
+
+    # -- pipeline ------------------------------------------------------------
+
+    def run(self, reader: LogReader, messages: Iterator[LogMessage], bar: Any) -> None:
+        unreported = 0
+        for m in messages:
+            unreported += 1
+            if unreported == 256 and bar is not None:
+                bar.update(unreported)
+                unreported = 0
+            payload = _peek(reader, m)
+            if payload is None:
+                self._skip(m.topic)
+                continue
+            if m.topic == topics.STEP and type(payload) is cdr_peek.StepPeek:
+                self.recent_steps.append((payload.stamp_ns, payload.index))
+            self.pending.append((m.log_time_ns, m.topic, m.typename, payload))
+            horizon = m.log_time_ns - self.delay_ns
+            while self.pending and self.pending[0][0] < horizon:
+                self._emit(*self.pending.popleft())
+        while self.pending:
+            self._emit(*self.pending.popleft())
+        if bar is not None:
+            bar.update(unreported)
+        self._close_step()
+        self.out.flush()
+        if self.extent is not None:
+            # a static frame around everything the map shows: frames the view at any time
+            x0, y0, x1, y1 = self.extent
+            pad = 0.3
+            box = rr.Boxes2D(mins=[[x0 - pad, -y1 - pad]], sizes=[[x1 - x0 + 2 * pad, y1 - y0 + 2 * pad]], colors=[(90, 90, 90)], radii=0.01)
+            self.rec.log(bp.MAP_EXTENT, box, static=True)
+
+    def _emit(self, log_time_ns: int, topic: str, typename: str, msg: Any) -> None:
+        self.stats.messages += 1
+        kind = type(msg)
+        if kind is cdr_peek.StepPeek:
+            if topic == topics.STEP:
+                self._on_step(log_time_ns, msg)
+            return
+        if topic not in self.shown:
+            return
+        if kind is cdr_peek.ImageView and (entity := self._camera_entity(topic)) is not None:
+            self._on_frame(log_time_ns, entity, msg)
+        elif kind is cdr_peek.PosePeek and topic == topics.POSE:
+            self._on_pose(log_time_ns, msg)
+        elif kind is cdr_peek.ActionPeek and topic == topics.ACTION:
+            self._on_action(log_time_ns, msg)
+        elif topic == topics.EPISODE and typename == topics.EPISODE_TYPE:
+            self._on_episode(log_time_ns, msg)
+        else:
+            self._skip(topic)
+
+    def _skip(self, topic: str) -> None:
+        self.stats.skipped[topic] = self.stats.skipped.get(topic, 0) + 1
+
+    # -- time ----------------------------------------------------------------
+
+    def _times(self, log_time_ns: int, step: int | None) -> Times:
+        return Times(log_time_ns, step, self.episode)
+
+    def _log_now(self, entity: str, archetype: Any, times: Times) -> None:
+        """The rare rows that do not go through the batcher (clears, retractions)."""
+        self.rec.set_time(bp.LOG_TIME, timestamp=np.datetime64(times.log_time_ns, "ns"))
+        for name, value in ((bp.STEP, times.step), (bp.EPISODE, times.episode)):
+            if value is None:
+                self.rec.disable_timeline(name)
+            else:
+                self.rec.set_time(name, sequence=value)
+        self.rec.log(entity, archetype)
+
+    def _nearest_step(self, t_ns: int) -> int | None:
+        best, best_err = None, self.tol_ns + 1
+        for s_ns, index in reversed(self.recent_steps):
+            err = abs(s_ns - t_ns)
+            if err < best_err:
+                best, best_err = index, err
+            elif s_ns < t_ns - self.tol_ns:
+                break  # older steps are further still
+        return best
+
+    # -- messages --------------------------------------------------------------
+
+    def _on_step(self, log_time_ns: int, msg: Any) -> None:
+        self._close_step()
+        index = int(msg.index)
+        self.step = (index, log_time_ns)
+        self.stats.steps += 1
+        times = self._times(log_time_ns, index)
+        for source, label in sorted(self.labels.get(index, {}).items()):
+            # lanes only: the event log names labels where sources disagree (_close_step)
+            self.out.add(bp.action_entity(source.name), "state", times, state=_action_text(label.action, label.blocked))
+            self.stats.labels += 1
+
+    def _close_step(self) -> None:
+        """Once a step is over: did the log's action and the labels agree?"""
+        if self.step is None:
+            return
+        index, log_time_ns = self.step
+        said: dict[Source, Action] = dict(self.own.pop(index, {}))
+        said.update({s: r.action for s, r in self.labels.get(index, {}).items()})
+        for k in [k for k in self.own if k < index]:
+            del self.own[k]
+        self.step = None
+        if len(said) < 2:
+            return
+        times = self._times(log_time_ns, index)
+        if len(set(said.values())) == 1:
+            self.out.add(bp.AGREEMENT, "state", times, state="agree")
+            return
+        detail = " ".join(f"{s.name}={a.name}" for s, a in sorted(said.items()))
+        self.out.add(bp.AGREEMENT, "state", times, state=f"disagree: {detail}")
+        self._text(times, f"step {index}: sources disagree: {detail}", "WARN")
+        self.stats.disagreements += 1
+
+    def _text(self, times: Times, text: str, level: str) -> None:
+        self.out.add(bp.EVENTS, "text", times, text=text, level=level)
+
+    def _camera_entity(self, topic: str) -> tuple[str, str] | None:
+        """(camera, entity path) of an image topic, None for other topics; cached per topic."""
+        if topic not in self.entities:
+            camera = topics.camera_of(topic)
+            self.entities[topic] = None if camera is None else (camera, bp.camera_entity(self.roles.get(camera, bp.OTHER), camera))
+        return self.entities[topic]
+
+    def _on_frame(self, log_time_ns: int, camera_entity: tuple[str, str], msg: Any) -> None:
+        camera, entity = camera_entity
+        media = "image/png" if "png" in msg.format.lower() else "image/jpeg"
+        blob = bytes(msg.data)
+        self.out.add(entity, "image", self._times(log_time_ns, self._nearest_step(msg.stamp_ns)), nbytes=len(blob), blob=blob, media_type=media)
+        self.stats.frames[camera] = self.stats.frames.get(camera, 0) + 1
+
+    def _on_pose(self, log_time_ns: int, msg: Any) -> None:
+        x, y, yaw = msg.x, msg.y, msg.yaw
+        times = self._times(log_time_ns, self._nearest_step(msg.stamp_ns))
+        self._marker(bp.ROBOT, times, x, y, yaw, "robot", 0.05)
+        if len(self.trajectory) >= TRAJECTORY_PIECE:
+            self.trajectory = self.trajectory[-1:]
+            self.piece += 1
+            self.pieces.append(f"{bp.TRAJECTORY}/{self.piece}")
+        self.trajectory.append((x, -y))  # rerun's 2D views grow y downwards; the map shows +y up
+        strip = np.asarray(self.trajectory, dtype=np.float32)
+        self.out.add(f"{bp.TRAJECTORY}/{self.piece}", "strip", times, strip=strip, color=_COLORS["path"], radius=0.02)
+        self._grow_extent(x, y)
+        self.stats.poses += 1
+
+    def _marker(self, entity: str, times: Times, x: float, y: float, yaw: float, what: str, radius: float) -> None:
+        """A dot and a heading arrow at (x, y, yaw), drawn with +y up."""
+        length = 2.5 * radius
+        self.out.add(
+            entity, "marker", times, position=(x, -y), vector=(length * math.cos(yaw), -length * math.sin(yaw)),
+            color=_COLORS[what], radius=radius, label=what,
+        )
+
+    def _grow_extent(self, x: float, y: float) -> None:
+        if self.extent is None:
+            self.extent = [x, y, x, y]
+        else:
+            e = self.extent
+            e[0], e[1], e[2], e[3] = min(e[0], x), min(e[1], y), max(e[2], x), max(e[3], y)
+
+    def _on_action(self, log_time_ns: int, msg: Any) -> None:
+        step = int(msg.step)
+        try:
+            source = Source(msg.source)
+        except ValueError:
+            self._skip(topics.ACTION)
+            return
+        times = self._times(log_time_ns, step)
+        if msg.action == NO_ACTION:
+            self._log_now(bp.action_entity(source.name), rr.StateChange.cleared(), times)
+            self._text(times, f"step {step}: {source.name} retracted", "DEBUG")
+            self.own.get(step, {}).pop(source, None)
+            return
+        action = Action(msg.action)
+        self.own.setdefault(step, {})[source] = action
+        self.out.add(bp.action_entity(source.name), "state", times, state=_action_text(action, bool(msg.blocked)))
+        extra = (" (blocked)" if msg.blocked else "") + (f" p={msg.confidence:.2f}" if msg.confidence < 1.0 else "")
+        self._text(times, f"step {step}: {source.name} {action.name}{extra}", "INFO")
+        self.stats.actions += 1
+
+    def _on_episode(self, log_time_ns: int, msg: Any) -> None:
+        index = int(msg.index)
+        outcome = Outcome(msg.outcome) if msg.outcome in Outcome._value2member_map_ else Outcome.RUNNING
+        self.episode = index
+        step = self._nearest_step(_stamp(msg))
+        if step is None and self.step is not None:
+            step = self.step[0]
+        times = self._times(log_time_ns, step)
+        start = (msg.start.x, msg.start.y, msg.start.theta)
+        goal = (msg.goal.x, msg.goal.y, msg.goal.theta)
+        if outcome == Outcome.RUNNING:
+            for entity in self.pieces:  # hide the last episode's path (new entities draw this one's)
+                self.out.add(entity, "clear", times, recursive=False)
+            self.trajectory, self.piece = [], self.piece + 1
+            self.pieces = [f"{bp.TRAJECTORY}/{self.piece}"]
+            text = (
+                f"episode {index} starts: start ({_xyyaw(start)}) -> goal ({_xyyaw(goal)})"
+                + (f", goal image from '{msg.goal_camera}'" if msg.goal_camera else "")
+                + (f", optimal {msg.optimal_distance} steps" if msg.optimal_distance else "")
+                + (f", limit {msg.step_limit}" if msg.step_limit else "")
+            )
+            level = "INFO"
+        else:
+            text = f"episode {index} {outcome.name} after {msg.steps_taken} steps" + (
+                f" (optimal {msg.optimal_distance})" if msg.optimal_distance else ""
+            )
+            level = "INFO" if outcome == Outcome.SUCCESS else "WARN"
+        self._grow_extent(goal[0], goal[1])
+        self._grow_extent(start[0], start[1])
+        self._marker(bp.GOAL, times, *goal, "goal", 0.06)
+        self._marker(bp.START, times, *start, "start", 0.04)
+        self.out.add(bp.OUTCOME, "state", times, state=outcome.name)
+        self._text(times, text, level)
+        self.stats.episodes += 1
+
+
+# -- helpers ------------------------------------------------------------------
+
+_PEEKS = {
+    topics.IMAGE_TYPE: cdr_peek.compressed_image,
+    topics.STEP_TYPE: cdr_peek.step,
+    topics.ACTION_TYPE: cdr_peek.nav_action,
+    topics.POSE_TYPE: cdr_peek.pose_stamped,
+}
+
+
+def _peek(reader: LogReader, m: LogMessage) -> Any:
+    """The message as a cdr_peek view (in place when possible), an Episode as
+    decoded by the typestore, or None when it cannot be decoded."""
+    peek = _PEEKS.get(m.typename)
+    if peek is not None and (view := peek(m.data)) is not None:
+        return view
+    if not reader.can_decode(m.typename):
+        return None
+    msg = reader.decode(m)
+    if m.typename == topics.IMAGE_TYPE:
+        return cdr_peek.ImageView(stamp_ns(msg), str(msg.format), memoryview(msg.data.tobytes()))
+    if m.typename == topics.STEP_TYPE:
+        return cdr_peek.StepPeek(stamp_ns(msg), int(msg.index))
+    if m.typename == topics.ACTION_TYPE:
+        return cdr_peek.ActionPeek(stamp_ns(msg), int(msg.step), int(msg.action), int(msg.source), float(msg.confidence), bool(msg.blocked))
+    if hasattr(msg, "pose") and hasattr(getattr(msg, "pose"), "position"):  # PoseStamped by another definition
+        p = msg.pose
+        return cdr_peek.PosePeek(stamp_ns(msg), float(p.position.x), float(p.position.y), yaw_of(p))
+    return msg
+
+
+def _stamp(msg: Any) -> int:
+    return stamp_ns(msg)
+
+
+def _action_text(action: Action, blocked: bool) -> str:
+    return action.name + (" (blocked)" if blocked else "")
+
+
+def _xyyaw(p: tuple[float, float, float]) -> str:
+    return f"{p[0]:.2f}, {p[1]:.2f}, {math.degrees(p[2]):.0f} deg"
