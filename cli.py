@@ -21,6 +21,7 @@ COMMAND_MODULES = [
     "legnav.replay.commands",
     "legnav.recorder.commands",
     "legnav.sim.commands",
+    "legnav.learning.commands",
     "legnav.learning.gui_commands",
     "legnav.learning.imitation_commands",
     "legnav.robot_link.commands",

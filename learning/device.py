@@ -50,3 +50,12 @@ def autocast(device: torch.device, precision: str) -> Iterator[None]:
     """Mixed precision for the forward pass; weights and optimiser stay fp32."""
     with torch.autocast(device.type, dtype=torch.bfloat16, enabled=precision == "bf16"):
         yield
+
+
+def set_threads(threads: int | None) -> None:
+    """torch's CPU threads (None leaves torch's default, one per core)."""
+    if threads is None:
+        return
+    if threads < 1:
+        raise UsageError(f"--threads must be at least 1, got {threads}")
+    torch.set_num_threads(threads)

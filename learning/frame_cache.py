@@ -3,8 +3,9 @@
 Training revisits every frame many times; decoding JPEG each time would cost more
 than the model on small images. The cache is keyed by the log's content hash and
 the size, so a re-recorded log never reuses stale frames and the same log at two
-sizes gets two entries. Layout under the cache dir (default ~/.cache/legnav/frames,
-or $LEGNAV_CACHE_DIR, or a --cache-dir flag):
+sizes gets two entries. Layout under the cache dir ($LEGNAV_CACHE_DIR/frames,
+default ~/.cache/legnav/frames, beside the sim's render cache; or a --cache-dir
+flag, used as is):
 
     <sha256[:32]>-<size>.u8     raw uint8, shape (N, size, size, 3), RGB
     <sha256[:32]>-<size>.json   which (step index, camera) each row holds
@@ -33,7 +34,7 @@ CACHE_VERSION = 1
 
 def default_cache_dir() -> Path:
     env = os.environ.get(CACHE_ENV)
-    return Path(env) if env else Path.home() / ".cache" / "legnav" / "frames"
+    return (Path(env) if env else Path.home() / ".cache" / "legnav") / "frames"
 
 
 def file_sha256(path: str | Path) -> str:

@@ -22,7 +22,7 @@ from ..errors import LegnavError, UsageError
 from ..schemas import Role
 from .checkpoint import load_checkpoint, save_checkpoint
 from .datasets import AlignedPairs, Split, StepTable, split_episodes
-from .device import autocast, pick_device, resolve_precision
+from .device import autocast, pick_device, resolve_precision, set_threads
 from .distributed import DistInfo, StepBatches, barrier, current, init_distributed
 from .fdn import FDN, FDNConfig, preset, to_input, to_uint8
 from .losses import fdn_loss
@@ -60,6 +60,8 @@ class TrainFDNOptions:
     """Stop early (and save) once training has run this long; for fixed-budget benchmarks."""
     device: str = "auto"
     precision: str = "auto"
+    threads: int | None = None
+    """CPU threads for torch (default: torch's, one per core); 1 is faster on a busy machine."""
     progress: bool = True
 
 
@@ -110,6 +112,7 @@ def _config_and_state(opts: TrainFDNOptions) -> tuple[FDNConfig, dict[str, Any] 
 def train_fdn(opts: TrainFDNOptions) -> TrainResult:
     """Train (or continue) an FDN and write its checkpoint to `opts.output` (rank 0)."""
     info = current() if current().enabled else init_distributed()
+    set_threads(opts.threads)
     cfg, resumed = _config_and_state(opts)
     preset_name = (opts.preset or "cpu") if resumed is None else resumed.get("preset")
     device = pick_device(info.local_rank, prefer=opts.device)

@@ -22,7 +22,7 @@ from ..errors import LegnavError, UsageError
 from ..schemas import Role
 from .checkpoint import load_checkpoint, save_checkpoint
 from .datasets import Split, StepTable, Transition, split_episodes, transitions
-from .device import autocast, pick_device, resolve_precision
+from .device import autocast, pick_device, resolve_precision, set_threads
 from .distributed import StepBatches, barrier, current, init_distributed
 from .fdn import FDN
 from .frame_cache import file_sha256
@@ -54,6 +54,7 @@ class TrainIDMOptions:
     time_limit_s: float | None = None
     device: str = "auto"
     precision: str = "auto"
+    threads: int | None = None
     progress: bool = True
 
 
@@ -96,6 +97,7 @@ def encode_transitions(
 
 def train_idm(opts: TrainIDMOptions) -> IDMTrainResult:
     info = current() if current().enabled else init_distributed()
+    set_threads(opts.threads)
     device = pick_device(info.local_rank, prefer=opts.device)
     precision = resolve_precision(opts.precision, device)
     out = Path(opts.output)
