@@ -93,6 +93,9 @@ def _replay(args: argparse.Namespace) -> int:
         stats = replay_spawn(args.logs, options, port=args.grpc_port)
         print(f"sent to the viewer: {stats.summary()}")
         return 0
+    from .rerun_replay import plan_replay
+
+    plan_replay(args.logs, options)  # bad logs or --topics fail before a server starts
     with WebViewer(bind=args.bind, web_port=args.web_port, grpc_port=args.grpc_port) as viewer:
         print(f"web viewer: {viewer.url}", flush=True)
         stats = replay_web(args.logs, options, viewer)

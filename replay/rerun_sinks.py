@@ -9,6 +9,7 @@ for browsers that connect later.
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import socket
 import subprocess
@@ -24,6 +25,9 @@ import rerun as rr
 
 from ..errors import LegnavError, UsageError
 from .rerun_replay import ReplayOptions, ReplayStats, plan_replay, stream_plan
+
+
+_ANSI = re.compile(r"\x1b\[[0-9;]*m")
 
 
 def replay_save(paths: Sequence[str | Path], out: str | Path, options: ReplayOptions) -> ReplayStats:
@@ -89,6 +93,9 @@ class WebViewer:
         self._log = tempfile.TemporaryFile()
 
     def start(self, timeout_s: float = 30.0) -> "WebViewer":
+        for flag, port in (("--web-port", self.web_port), ("--grpc-port", self.grpc_port)):
+            if _listening(self.host, port):
+                raise UsageError(f"{flag} {port}: already in use on {self.host} (0 picks a free port)")
         cmd = [rerun_cli(), "--serve-web", "--bind", self.bind, "--web-viewer-port", str(self.web_port), "--port", str(self.grpc_port)]
         self._proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=self._log, stderr=subprocess.STDOUT)
         deadline = time.monotonic() + timeout_s
@@ -97,7 +104,8 @@ class WebViewer:
                 return self
             time.sleep(0.1)
         self._log.seek(0)
-        tail = self._log.read().decode(errors="replace").strip()[-400:]
+        lines = [_ANSI.sub("", line).strip() for line in self._log.read().decode(errors="replace").splitlines()]
+        tail = next((line for line in reversed(lines) if line), "no output")[-300:]
         self.close()
         raise LegnavError(f"--web: the rerun web viewer did not start on {self.bind} ports {self.web_port}/{self.grpc_port}: {tail}")
 

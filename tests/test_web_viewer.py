@@ -142,3 +142,18 @@ def test_screenshot_of_a_sim_log_in_headless_chromium(tmp_path: Path) -> None:
     if os.environ.get("LEGNAV_UPDATE_SCREENSHOT"):
         DOCS.mkdir(exist_ok=True)
         shutil.copy(shot, DOCS / "replay_web.png")
+
+
+def test_a_busy_port_fails_with_one_line(tmp_path: Path, capsys) -> None:
+    import socket
+
+    from legnav.cli import main
+
+    log = write_sim_log(tmp_path / "sim.mcap", episodes=1, labels=False)
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        assert main(["replay", str(log), "--web", "--web-port", str(port), "--grpc-port", "0"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == f"legnav: error: --web-port {port}: already in use on 127.0.0.1 (0 picks a free port)"
