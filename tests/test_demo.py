@@ -1,0 +1,72 @@
+"""`legnav demo`, `legnav experiment paper`: help, flag errors, the tables, and (slow)
+the whole demo pipeline end to end at a tiny scale."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from legnav.cli import main
+from legnav.errors import UsageError
+from legnav.learning.experiment import PAPER, ExperimentConfig, Stages, parse_budget, write_tables
+
+
+@pytest.mark.parametrize(
+    "argv, example",
+    [
+        (["demo", "--help"], "legnav demo -o demo/"),
+        (["experiment", "--help"], "legnav experiment paper --world navworld -o results/"),
+        (["train", "imitation", "--help"], "legnav train imitation --fdn fdn.pt"),
+        (["eval", "--help"], "legnav eval --world navworld --fdn fdn.pt --policy upn.pt"),
+    ],
+)
+def test_help_shows_a_real_example(argv: list[str], example: str, capsys: pytest.CaptureFixture) -> None:
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    assert e.value.code == 0
+    assert example in capsys.readouterr().out
+
+
+def test_budget_parsing() -> None:
+    assert parse_budget("2h") == 7200 and parse_budget("90m") == 5400 and parse_budget("45") == 45
+    with pytest.raises(UsageError, match="--budget"):
+        parse_budget("two hours")
+    assert main(["experiment", "paper", "--world", "navworld", "-o", "/tmp/x", "--budget", "soon"]) == 2
+
+
+def test_tables_put_the_papers_numbers_beside_ours(tmp_path: Path) -> None:
+    cfg = ExperimentConfig(budget_cpu_s=600, episodes=10)
+    stages = Stages(tmp_path)
+    stages.run("fdn_cycle", tmp_path, lambda: {"step": 3})
+
+    def s(rate: float) -> dict:
+        return {"success_rate": rate, "ci95": [max(0, rate - 0.2), min(1, rate + 0.2)]}
+
+    reports = {"ours_500": {"2": s(0.9), "4": s(0.6), "5": s(0.5), "10": s(0.3)}, "UPN": {"4": s(0.65)},
+               "UPN-PerspChange": {"4": s(0.1)}, "ours_100": {"10": s(0.2)}}
+    md = write_tables(tmp_path, "navworld", reports, stages, cfg).read_text()
+    for title in ("Table I", "Table II", "Table III", "Table IV"):
+        assert f"## {title}" in md
+    assert f"{PAPER['I']['navworld'][2]:.2f} % / 90.0 % [70–100]" in md
+    assert "58.00 % / 65.0 %" in md and "7.88 % / 10.0 %" in md
+    assert "| fdn_cycle |" in md
+    data = json.loads((tmp_path / "tables.json").read_text())
+    assert data["ours"]["UPN"]["4"]["success_rate"] == 0.65
+
+
+@pytest.mark.slow
+def test_demo_runs_end_to_end_at_tiny_scale(tmp_path: Path) -> None:
+    from rerun.chunk import RrdReader  # noqa: F401 - read the .rrd back below
+
+    from legnav.learning.demo import DemoScale, run_demo
+
+    scale = DemoScale(demos=6, demo_steps=4, walks=6, distances=(1, 2), episodes=3)
+    md = run_demo(tmp_path / "demo", minutes=0.5, scale=scale).read_text()
+    assert "| upn |" in md and "| oracle | 100.0 %" in md and "| random |" in md
+    out = tmp_path / "demo"
+    assert (out / "eval.rrd").stat().st_size > 1000
+    assert len(list((out / "eval" / "logs" / "upn").rglob("*.mcap"))) == 6
+    assert list((out / "logs" / "human").glob("*.labels.mcap"))  # IDM labels beside the demos
+    assert "IDM labels agree with the expert actions" in md
