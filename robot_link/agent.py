@@ -95,9 +95,9 @@ class Agent:
         self._status_pub = s.declare_publisher(keys.status(rid), **qos.telemetry_publisher())
         self._declared += [*self._frame_pubs.values(), self._pose_pub, self._status_pub]
         q = self._events
-        # Commands: a FIFO drained by their own thread (one wake-up, no queue hop); not
-        # in _declared: close() undeclares it first, which ends that thread's recv().
-        self._cmd_sub = s.declare_subscriber(keys.cmd(rid), zenoh.handlers.FifoChannel(256))
+        # Commands: a ring (never blocks zenoh) drained by their own thread: one wake-up,
+        # no queue hop. Not in _declared: close() undeclares it first, ending that recv().
+        self._cmd_sub = s.declare_subscriber(keys.cmd(rid), zenoh.handlers.RingChannel(256))
         self._declared.append(
             s.liveliness().declare_subscriber(
                 keys.controllers(rid),

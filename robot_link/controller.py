@@ -135,9 +135,10 @@ class Controller:
             self.view = LiveView(robot_id=rid, spawn=cfg.view_spawn, save=cfg.view_save)
             if self.goal_rgb is not None:
                 self.view.goal(self.goal_rgb, time.time_ns())
-        # The robot camera feeds the decision thread through a FIFO (one wake-up per
-        # frame, nothing dropped for the tap); other cameras go straight to the tap.
-        self._robot_frames = s.declare_subscriber(keys.camera(rid, self.robot_camera), zenoh.handlers.FifoChannel(512))
+        # The robot camera feeds the decision thread through a ring: one wake-up per
+        # frame, never blocking zenoh, 17 s of 30 fps of slack for the tap. Other
+        # cameras go straight to the tap.
+        self._robot_frames = s.declare_subscriber(keys.camera(rid, self.robot_camera), zenoh.handlers.RingChannel(512))
         for cam in rig:
             if cam.name != self.robot_camera:
                 self._declared.append(
