@@ -59,7 +59,7 @@ class Agent:
         self.adapter = adapter
         self.config = config
         self.on_command = on_command
-        """Called in the control thread after each executed command (cmd, receive ns)."""
+        """Called in the command thread after each executed command (cmd, receive ns)."""
         self.gate = CommandGate(config.safety)
         self.watchdog = Watchdog(
             action_period_s=adapter.action_period_s, command_timeout_s=config.safety.command_timeout_s
