@@ -33,9 +33,6 @@ from ..schemas import topics
 log = logging.getLogger("legnav")
 
 #: sink(camera, stamp_ns, jpeg, (width, height)) receives every encoded frame.
-#: Frames a late paced source may fall behind before it loses one (V4L2 keeps 4).
-DEVICE_BUFFER_FRAMES = 4
-
 FrameSink = Callable[[str, int, bytes, tuple[int, int]], None]
 
 
@@ -53,6 +50,10 @@ class CameraConfig:
     jpeg_quality: int = 90
     queue_frames: int = 8
     """Frames the encoder may fall behind before frames are dropped."""
+    buffer_frames: int = 4
+    """Frames the source holds while the capture thread is late (a V4L2 driver's
+    ring, CAP_PROP_BUFFERSIZE; OpenCV asks for 4). More rides out a loaded
+    machine at the cost of latency."""
 
 
 def parse_camera(text: str) -> tuple[str, str]:
@@ -228,6 +229,7 @@ class Camera:
                     cap.set(cv2.CAP_PROP_FRAME_WIDTH, cfg.size[0])
                     cap.set(cv2.CAP_PROP_FRAME_HEIGHT, cfg.size[1])
                 cap.set(cv2.CAP_PROP_FPS, cfg.fps)
+                cap.set(cv2.CAP_PROP_BUFFERSIZE, cfg.buffer_frames)
             self._cap = cap
             self.paced = self.is_file
         get = self._cap.get  # type: ignore[attr-defined]
@@ -284,7 +286,7 @@ class Camera:
                     if k and now < due:
                         self._stop.wait(due - now)
                         continue
-                    behind = int((now - due) / period) - DEVICE_BUFFER_FRAMES
+                    behind = int((now - due) / period) - self.cfg.buffer_frames
                     for _ in range(max(0, behind) if k else 0):
                         if not cap.grab():  # type: ignore[attr-defined]
                             self.stats.ended = "end of stream"

@@ -41,6 +41,8 @@ def register(sub: Any) -> None:
         help="mounting of a camera for the rig metadata, e.g. head=1.65:10 (pitch: positive looks down)",
     )
     p.add_argument("--quality", type=int, default=90, help="JPEG quality 1..100 (default 90)")
+    p.add_argument("--buffer-frames", type=int, default=4, metavar="N",
+                   help="frames a camera holds while the recorder is late (default 4; more rides out a busy machine)")
     p.add_argument("--view", default=None, metavar="spawn|FILE.rrd", help="live rerun view: spawn a viewer, or stream into an .rrd file")
     p.add_argument("--stall-timeout", type=float, default=2.0, metavar="S", help="report a camera silent this long (default 2)")
     p.add_argument("--force", action="store_true", help="overwrite the output if it exists")
@@ -108,8 +110,11 @@ def _record(args: argparse.Namespace) -> int:
     size = None if args.size == "source" else parse_size(args.size)
     if args.fps <= 0:
         raise UsageError(f"--fps {args.fps}: must be positive")
+    if not 1 <= args.buffer_frames <= 64:
+        raise UsageError(f"--buffer-frames {args.buffer_frames}: must be 1..64")
     cams = tuple(
-        CameraConfig(name, source, fps=args.fps, size=size, jpeg_quality=_quality(args.quality))
+        CameraConfig(name, source, fps=args.fps, size=size, jpeg_quality=_quality(args.quality),
+                     buffer_frames=args.buffer_frames)
         for name, source in map(parse_camera, args.camera)
     )
     cfg = RecordConfig(

@@ -88,7 +88,7 @@ def test_store_prefills_from_idm_flow_and_keeps_them(tmp_path: Path) -> None:
     assert read_steps(log)[0].label().source == Source.GUI  # type: ignore[union-attr]
 
 
-def test_store_rejects_a_log_without_steps(tmp_path: Path) -> None:
+def test_store_rejects_bad_logs_and_a_second_gui(tmp_path: Path) -> None:
     from legnav.errors import LogError
 
     path = tmp_path / "empty.mcap"
@@ -96,6 +96,15 @@ def test_store_rejects_a_log_without_steps(tmp_path: Path) -> None:
         w.write(topics.POSE, messages.pose_stamped(T0_NS, 0, 0, 0), log_time_ns=T0_NS)
     with pytest.raises(LogError, match="no /step"):
         LabelStore(path)
+    log = write_walk_log(tmp_path / "walk.mcap", steps=2)
+    with LabelStore(log) as first:
+        first.label(0, Action.LEFT)
+        with pytest.raises(LogError, match="open in another"):
+            LabelStore(log)  # it would rewrite the sidecar under the first
+        with pytest.raises(LogError, match="is a label sidecar"):
+            LabelStore(labels_path(log))
+    with LabelStore(log) as again:  # released on close
+        assert again.progress()["labelled"] == 1
 
 
 # -- the real server ------------------------------------------------------------------

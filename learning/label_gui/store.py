@@ -11,6 +11,8 @@ there on; its GUI history gives back the labels and the undo order.
 
 from __future__ import annotations
 
+import fcntl
+import hashlib
 import logging
 import os
 import threading
@@ -22,6 +24,7 @@ from typing import Any
 from ...errors import LogError
 from ...recorder import LogWriter
 from ...replay import LogReader, check_log_file, labels_path, read_steps
+from ...replay.logset import is_labels_file
 from ...replay.steps import StepView
 from ...schemas import NO_ACTION, RECORD_NAME, Action, LogKind, LogMetadata, Source, messages, topics
 
@@ -48,8 +51,22 @@ class LabelStore:
     def __init__(self, log_path: str | Path, *, tolerance_s: float = 0.1) -> None:
         self.log = check_log_file(log_path)
         self.sidecar = labels_path(self.log)
-        if self.sidecar.resolve() == self.log.resolve():
-            raise LogError(self.log, "is a label sidecar itself; open the log it labels")
+        if is_labels_file(self.log):
+            raise LogError(self.log, "is a label sidecar; open the log it labels")
+        # One GUI per log: a second one would rewrite the sidecar under the first.
+        self._lock_fd = os.open(self.log, os.O_RDONLY)
+        try:
+            fcntl.flock(self._lock_fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(self._lock_fd)
+            raise LogError(self.log, "is open in another `legnav label gui`; close that one first") from None
+        try:
+            self._load(tolerance_s)
+        except BaseException:
+            os.close(self._lock_fd)
+            raise
+
+    def _load(self, tolerance_s: float) -> None:
         with LogReader(self.log) as reader:
             meta = reader.metadata
         self.steps: list[StepView] = read_steps(self.log, tolerance_s=tolerance_s)
@@ -61,6 +78,9 @@ class LabelStore:
         found = sorted({c for s in self.steps for c in s.frames})
         rig = meta.cameras() if meta else []
         self.cameras: list[str] = [c for c in rig if c in found] + [c for c in found if c not in rig]
+        st = self.log.stat()
+        #: Changes with the log, so a browser never shows another log's cached frames.
+        self.token = hashlib.sha1(f"{self.log.resolve()}:{st.st_size}:{st.st_mtime_ns}".encode()).hexdigest()[:12]
         self._pos = {s.index: i for i, s in enumerate(self.steps)}
         self._lock = threading.Lock()
         self._gui: dict[int, Action] = {}
@@ -164,6 +184,7 @@ class LabelStore:
         labelable = len(self.steps) - 1
         return {
             "log": self.log.name,
+            "token": self.token,
             "sidecar": self.sidecar.name,
             "cameras": self.cameras,
             "actions": [a.name.lower() for a in Action],
@@ -214,9 +235,12 @@ class LabelStore:
         }
 
     def close(self) -> None:
-        """Finalise the sidecar (index and footer). Idempotent."""
+        """Finalise the sidecar (index and footer) and let the log go. Idempotent."""
         with self._lock:
             self._writer.close()
+            if self._lock_fd >= 0:
+                os.close(self._lock_fd)  # releases the flock
+                self._lock_fd = -1
 
     def __enter__(self) -> "LabelStore":
         return self

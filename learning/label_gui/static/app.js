@@ -42,7 +42,7 @@ function frames(el, p) {
     const fig = document.createElement("figure");
     if (state.steps[p].cameras.includes(cam)) {
       const img = document.createElement("img");
-      img.src = `/api/frame/${p}/${cam}`;
+      img.src = `/api/frame/${p}/${cam}?v=${state.token}`;
       img.alt = `${cam} at step ${state.steps[p].index}`;
       fig.appendChild(img);
     } else {
@@ -120,7 +120,7 @@ function render() {
   renderProgress();
   renderTimeline();
   // Warm the cache for the step after next.
-  if (pos + 2 < state.steps.length) for (const cam of state.steps[pos + 2].cameras) new Image().src = `/api/frame/${pos + 2}/${cam}`;
+  if (pos + 2 < state.steps.length) for (const cam of state.steps[pos + 2].cameras) new Image().src = `/api/frame/${pos + 2}/${cam}?v=${state.token}`;
 }
 
 function go(p) {
