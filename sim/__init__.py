@@ -6,15 +6,8 @@ demonstrations and random walks as logs.
     >>> world = make_world("navworld", seed=0, image_size=128)
 """
 
+from .env import NavEnv, StepResult
 from .lattice import State
-from .world import WORLDS, World, make_world
+from .world import WORLDS, World, WorldSpec, make_world
 
-__all__ = ["WORLDS", "State", "World", "make_world", "NavEnv", "StepResult"]
-
-
-def __getattr__(name: str):  # NavEnv lives in env.py, imported on first use
-    if name in ("NavEnv", "StepResult"):
-        from . import env
-
-        return getattr(env, name)
-    raise AttributeError(name)
+__all__ = ["WORLDS", "NavEnv", "State", "StepResult", "World", "WorldSpec", "make_world"]

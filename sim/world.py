@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import threading
 from collections import OrderedDict
 from dataclasses import dataclass
 from collections.abc import Callable, Iterable
@@ -85,6 +86,7 @@ class World:
         self._decoded_max = max(256, _DECODED_BUDGET_BYTES // (3 * image_size * image_size))
         self._ego: SceneRenderer | None = None
         self._overview: SceneRenderer | None = None
+        self._lock = threading.RLock()  # one PyBullet client and one SQLite handle: one caller at a time
         self.spec: WorldSpec | None = None
         """Set by make_world; None for a world built from a custom layout."""
 
@@ -152,31 +154,34 @@ class World:
         """The JPEG of `camera`'s view at `state`, rendered once then cached."""
         self.camera(camera)
         self.lattice.check(state)
-        data = self.cache.get(camera, state)
-        if data is None:
-            data = encode_jpeg(self.render_raw(state, camera))
-            self.cache.put(camera, state, data)
+        with self._lock:
+            data = self.cache.get(camera, state)
+            if data is None:
+                data = encode_jpeg(self.render_raw(state, camera))
+                self.cache.put(camera, state, data)
         return data
 
     def render(self, state: State, camera: str) -> np.ndarray:
         """(H, W, 3) uint8 RGB, read-only: the decoded cached JPEG of the view."""
         key = (camera, state)
-        img = self._decoded.get(key)
-        if img is not None:
-            self._decoded.move_to_end(key)
+        with self._lock:
+            img = self._decoded.get(key)
+            if img is not None:
+                self._decoded.move_to_end(key)
+                return img
+            img = decode_jpeg(self.jpeg(state, camera))
+            img.setflags(write=False)
+            self._decoded[key] = img
+            if len(self._decoded) > self._decoded_max:
+                self._decoded.popitem(last=False)
             return img
-        img = decode_jpeg(self.jpeg(state, camera))
-        img.setflags(write=False)
-        self._decoded[key] = img
-        if len(self._decoded) > self._decoded_max:
-            self._decoded.popitem(last=False)
-        return img
 
     def render_raw(self, state: State, camera: str) -> np.ndarray:
         """The exact rendered pixels (no JPEG, no cache): what `jpeg` encodes."""
-        if self._ego is None:
-            self._ego = SceneRenderer(self.layout, renderer=self.renderer)
-        return self._ego.render(self.view(state, camera), self.image_size)
+        with self._lock:
+            if self._ego is None:
+                self._ego = SceneRenderer(self.layout, renderer=self.renderer)
+            return self._ego.render(self.view(state, camera), self.image_size)
 
     def prefetch(self, states: Iterable[State], cameras: Iterable[str]) -> None:
         """Fill the cache for these views (e.g. before timing a run)."""
@@ -197,12 +202,13 @@ class World:
     def render_external(self, view: View, width: int, height: int | None = None,
                         robot: State | None = None) -> np.ndarray:
         """Any camera's picture of the world, with the Laikago standing at `robot` (hidden if None)."""
-        scene = self.overview_scene()
-        if robot is None:
-            scene.hide_robot()
-        else:
-            scene.place_robot(*self.pose(robot))
-        return scene.render(view, width, height)
+        with self._lock:
+            scene = self.overview_scene()
+            if robot is None:
+                scene.hide_robot()
+            else:
+                scene.place_robot(*self.pose(robot))
+            return scene.render(view, width, height)
 
     def top_down(self, size: int, robot: State | None = None) -> tuple[np.ndarray, Callable[[float, float], tuple[int, int]]]:
         """A straight-down picture of the whole world and a (x_m, y_m) -> (col, row) map."""
@@ -237,11 +243,12 @@ class World:
         return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
 
     def close(self) -> None:
-        self.cache.close()
-        for scene in (self._ego, self._overview):
-            if scene is not None:
-                scene.close()
-        self._ego = self._overview = None
+        with self._lock:
+            self.cache.close()
+            for scene in (self._ego, self._overview):
+                if scene is not None:
+                    scene.close()
+            self._ego = self._overview = None
 
     def __enter__(self) -> "World":
         return self
