@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import textwrap
 from typing import Any
 
 GUI_EXAMPLE = "legnav label gui logs/real/walk_003.mcap --port 8000"
@@ -15,15 +16,14 @@ def register(sub: Any) -> None:
     p = group.add_parser(
         "gui",
         help="label steps by hand in a local web app; every keypress is saved at once",
-        description=(
+        description=textwrap.fill(
             "Open http://127.0.0.1:PORT in a browser: each step's frames from every camera beside the "
             "next step's; keys W/A/S/D or arrows = forward/left/backward/right, Space or X = stay, "
             "Enter = accept the IDM/FLOW pre-fill, Z or Backspace = undo, N = next unlabelled, "
             "J/K or PageDown/PageUp = move without labelling. Each label is appended to "
             "<log>.labels.mcap (source GUI) and flushed at once; the log itself is never touched. "
-            "Reopening resumes where you left off; IDM/FLOW labels pre-fill and disagreements show."
-            f"\n\nExample:\n  {GUI_EXAMPLE}"
-        ),
+            "Reopening resumes where you left off; IDM/FLOW labels pre-fill and disagreements show.", 88)
+        + f"\n\nExample:\n  {GUI_EXAMPLE}",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("log", metavar="LOG.mcap")

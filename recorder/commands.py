@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import textwrap
 from pathlib import Path
 from typing import Any
 
@@ -17,14 +18,14 @@ def register(sub: Any) -> None:
     p = sub.add_parser(
         "record",
         help="record a human demonstration from live cameras (device, file or URL) into one log",
-        description=(
+        description=textwrap.fill(
             "Capture several cameras at once, one thread each, every frame stamped at capture on one "
             "clock and written as it comes; /step marks an observation every --step-period. A status "
             "line shows fps, drops and file size per camera; a camera that stops delivering is "
             "reported and the others go on. Ctrl-C (or SIGTERM) ends the recording and finalises "
-            f"the log.\n\nExample:\n  {RECORD_EXAMPLE}\n"
-            "  legnav record --camera head=head.mp4 --camera chest=synth:1 -o try.mcap --duration 10"
-        ),
+            "the log.", 88)
+        + f"\n\nExample:\n  {RECORD_EXAMPLE}\n"
+        "  legnav record --camera head=head.mp4 --camera chest=synth:1 -o try.mcap --duration 10",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument(
@@ -53,15 +54,14 @@ def register(sub: Any) -> None:
     p = sub.add_parser(
         "ingest",
         help="video files (GoPro or any) into one time-aligned human-demonstration log",
-        description=(
+        description=textwrap.fill(
             "Decode each video once, estimate each file's time offset to the first by cross-correlating "
             "their motion signals (the cameras ride on one body), fall back to the files' creation "
             "times when that signal is weak, and write the frames every camera covers, resized, on "
             "/camera/<name>/image/compressed with /step at the step period. --offsets overrides the "
-            "estimate (seconds on the first file's clock at which each file starts)."
-            f"\n\nExample:\n  {INGEST_EXAMPLE}\n"
-            "  legnav ingest a.mp4 b.mp4 --names head,chest -o walk.mcap --offsets 0,1.25"
-        ),
+            "estimate (seconds on the first file's clock at which each file starts).", 88)
+        + f"\n\nExample:\n  {INGEST_EXAMPLE}\n"
+        "  legnav ingest a.mp4 b.mp4 --names head,chest -o walk.mcap --offsets 0,1.25",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("videos", nargs="+", metavar="VIDEO")
