@@ -1,6 +1,7 @@
 """Recorder: the crash-safe LogWriter and the sources that feed it."""
 
-from .signals import exit_on_signals
-from .writer import LogWriter
+from ..lazy import lazy_exports
 
-__all__ = ["LogWriter", "exit_on_signals"]
+_EXPORTS = {"LogWriter": ".writer", "exit_on_signals": ".signals"}
+__all__ = sorted(_EXPORTS)
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

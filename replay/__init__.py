@@ -1,19 +1,19 @@
 """Replay: read logs (one, several, folders), per-step views, info, recover,
 rerun replay and bag conversion."""
 
-from .logset import LogSet, expand_logs, labels_path
-from .reader import LogMessage, LogReader, check_log_file
-from .steps import Frame, StepView, iter_steps, read_steps
+from ..lazy import lazy_exports
 
-__all__ = [
-    "Frame",
-    "LogMessage",
-    "LogReader",
-    "LogSet",
-    "StepView",
-    "check_log_file",
-    "expand_logs",
-    "iter_steps",
-    "labels_path",
-    "read_steps",
-]
+_EXPORTS = {
+    "LogSet": ".logset",
+    "expand_logs": ".logset",
+    "labels_path": ".logset",
+    "LogMessage": ".reader",
+    "LogReader": ".reader",
+    "check_log_file": ".reader",
+    "Frame": ".steps",
+    "StepView": ".steps",
+    "iter_steps": ".steps",
+    "read_steps": ".steps",
+}
+__all__ = sorted(_EXPORTS)
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

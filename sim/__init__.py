@@ -6,8 +6,16 @@ demonstrations and random walks as logs.
     >>> world = make_world("navworld", seed=0, image_size=128)
 """
 
-from .env import NavEnv, StepResult
-from .lattice import State
-from .world import WORLDS, World, WorldSpec, make_world
+from ..lazy import lazy_exports
 
-__all__ = ["WORLDS", "NavEnv", "State", "StepResult", "World", "WorldSpec", "make_world"]
+_EXPORTS = {
+    "NavEnv": ".env",
+    "StepResult": ".env",
+    "State": ".lattice",
+    "WORLDS": ".world",
+    "World": ".world",
+    "WorldSpec": ".world",
+    "make_world": ".world",
+}
+__all__ = sorted(_EXPORTS)
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
