@@ -206,3 +206,31 @@ def test_every_sim_command_has_help_with_an_example() -> None:
         out = subprocess.run([sys.executable, "-m", "legnav", "sim", cmd, "--help"], capture_output=True,
                              text=True, timeout=60)
         assert out.returncode == 0 and "Example:" in out.stdout and f"legnav sim {cmd}" in out.stdout
+
+
+def test_a_terminated_collector_leaves_only_whole_episodes(tmp_path) -> None:
+    import os
+    import signal
+    import time
+
+    out = tmp_path / "demos"
+    proc = subprocess.Popen([sys.executable, "-m", "legnav", "sim", "demos", "-n", "200", "--steps", "10",
+                             "--image-size", "64", "--no-disk-cache", "--quiet", "-o", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        deadline = time.monotonic() + 60
+        while not (out / "ep_000002.mcap").exists():
+            assert proc.poll() is None and time.monotonic() < deadline, proc.stderr.read() if proc.stderr else ""
+            time.sleep(0.05)
+        os.kill(proc.pid, signal.SIGTERM)
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode != 0
+    logs = sorted(out.glob("*.mcap"))
+    assert 3 <= len(logs) < 200 and not list(out.glob("*.partial"))
+    assert [p.name for p in logs] == [f"ep_{k:06d}.mcap" for k in range(len(logs))]
+    for path in logs:
+        with LogReader(path) as r:
+            assert not r.truncated and r.message_counts()["/step"] == 11
