@@ -38,8 +38,8 @@ class AgentConfig:
     frame_rate_hz: float = 10.0
     """Frames per second per camera; 0: only when `publish_frames()` is called."""
     status_rate_hz: float = 2.0
-    tick_s: float = 0.02
-    """Control-loop tick: the watchdog's resolution."""
+    tick_s: float = 0.05
+    """Control-loop tick when still (queries, status); a moving robot's stop is timed exactly."""
 
     def __post_init__(self) -> None:
         from ..errors import UsageError

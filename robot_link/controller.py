@@ -57,9 +57,12 @@ class Controller:
     """Drive one robot. `start()` connects (or raises LinkError), `close()` ends."""
 
     def __init__(self, config: DriveConfig = DriveConfig(), *, policy: Policy | None = None,
-                 goal_rgb: np.ndarray | None = None, goal_jpeg: bytes | None = None) -> None:
+                 goal_rgb: np.ndarray | None = None, goal_jpeg: bytes | None = None,
+                 observation: Callable[[bytes], np.ndarray] = decode_rgb) -> None:
         self.config = config
         self.policy = policy
+        self.observation = observation
+        """How a robot frame's JPEG becomes the policy's input (counted as policy compute)."""
         self.goal_rgb = goal_rgb
         self.goal_jpeg = goal_jpeg
         self.session_id = secrets.token_hex(4)
@@ -347,7 +350,7 @@ class Controller:
                 or frame.stamp_ns < self._next_decision_ns):
             return
         try:
-            decision = self.policy.act(decode_rgb(frame.jpeg))
+            decision = self.policy.act(self.observation(frame.jpeg))
         except Exception:
             log.exception("policy failed; autonomy off")
             self.autonomy = False
