@@ -118,7 +118,10 @@ class Controller:
         self.period_s = float(self.robot_info.get("action_period_s", 1.0))
         self._cmd_pub = s.declare_publisher(keys.cmd(rid), **qos.command_publisher())
         self._declared.append(self._cmd_pub)
-        rig = tuple(CameraSpec(**c) for c in self.robot_info.get("rig", []))
+        try:
+            rig = tuple(CameraSpec(**c) for c in self.robot_info.get("rig", []))
+        except (TypeError, ValueError) as e:
+            raise LinkError(f"robot {rid!r} sent an invalid rig in {keys.info(rid)}: {e}") from None
         self.robot_camera = next((c.name for c in rig if c.role == Role.ROBOT), rig[0].name if rig else "robot")
         if cfg.record is not None:
             from .tap import LinkTap
