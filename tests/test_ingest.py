@@ -6,7 +6,9 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import struct
+import subprocess
 from collections.abc import Callable
 from pathlib import Path
 
@@ -256,3 +258,26 @@ def test_bad_input_is_one_line(tmp_path: Path, capsys) -> None:
         assert needle in err and err.startswith("legnav: error:"), (args, err)
         assert len(err.strip().splitlines()) == 1, err
     assert not Path(o).exists()
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(shutil.which("ffmpeg") is None, reason="ffmpeg not installed (apt-get install -y ffmpeg)")
+def test_gopro_like_h264_and_hevc_with_creation_time(tmp_path: Path) -> None:
+    """What GoPros write: H.264 or HEVC in MP4 with `creation_time` in the header."""
+    walk = SyntheticWalk(4)
+    made = []
+    for v, (name, codec, start, created) in enumerate(
+        [("head", "libx264", 0.0, "2024-05-01T10:00:00Z"), ("chest", "libx265", 1.23, "2024-05-01T10:00:01Z")]
+    ):
+        src = _write_video(tmp_path / f"{name}.avi", 60.0, (320, 180), start, 8.0,
+                           lambda t, v=v: walk.render(t, view=v, size=(320, 180)))
+        dst = tmp_path / f"{name}.MP4"
+        subprocess.run(["ffmpeg", "-loglevel", "error", "-y", "-i", str(src), "-c:v", codec, "-pix_fmt", "yuv420p",
+                        "-metadata", f"creation_time={created}", str(dst)], check=True, timeout=300)
+        made.append(dst)
+    assert mp4_creation_time(made[0]) == 1714557600.0 and mp4_creation_time(made[1]) == 1714557601.0
+    r = ingest(IngestConfig(tuple(made), ("head", "chest"), tmp_path / "gp.mcap", progress=False))
+    assert r.offsets[1].method == "motion" and abs(r.offsets[1].offset_s - 1.23) < 1 / 60
+    with LogReader(tmp_path / "gp.mcap") as log:
+        first = min(m.log_time_ns for m in log.messages())
+    assert abs(first / 1e9 - (1714557600.0 + r.window_s[0])) < 1e-3  # stamps on the head camera's clock
