@@ -37,6 +37,7 @@ function firstUnlabelled(from) {
 
 function frames(el, p) {
   el.innerHTML = "";
+  el.style.setProperty("--cams", Math.max(1, state.cameras.length));
   if (p >= state.steps.length) { el.innerHTML = '<div class="missing">last step: no next</div>'; return; }
   for (const cam of state.cameras) {
     const fig = document.createElement("figure");
