@@ -74,12 +74,16 @@ class BenchAdapter(RobotAdapter):
         self.frames = frames
         self.i = 0
         self.action_period_s = 1.0
+        self.armed = True
+        """False: capture returns no frames (the recording bench arms it once subscribed)."""
 
     def rig(self) -> tuple[CameraSpec, ...]:
         return self._rig
 
     def capture(self) -> Observation:
         t = time.time_ns()
+        if not self.armed:
+            return Observation(t, [], (0.0, 0.0, 0.0))
         self.i += 1
         fs = [CapturedFrame(c.name, t, self.frames[(self.i + k) % len(self.frames)]) for k, c in enumerate(self._rig)]
         return Observation(t, fs, (0.0, 0.0, 0.0))
@@ -229,44 +233,39 @@ def round_trip(trips: int, block: int, gap_s: float) -> dict[str, float]:
 def record(seconds: float, cameras: int, fps: float) -> dict[str, float]:
     ep = free_endpoint()
     names = tuple(f"cam{i}" for i in range(cameras))
-    agent = Agent(BenchAdapter(names, jpegs(60, seed=1)),
-                  AgentConfig(session=SessionConfig(listen=(ep,)), frame_rate_hz=fps)).start()
+    adapter = BenchAdapter(names, jpegs(60, seed=1))
+    adapter.armed = False  # no frames until the recording controller is subscribed
+    agent = Agent(adapter, AgentConfig(session=SessionConfig(listen=(ep,)), frame_rate_hz=fps)).start()
     with tempfile.TemporaryDirectory() as tmp:
         log = Path(tmp) / "run.mcap"
         ctl = Controller(DriveConfig(session=SessionConfig(connect=(ep,)), record=log)).start()
-        time.sleep(0.5)  # subscriptions in place before the count starts
-        published0 = agent.frames_published
-        received0 = ctl.frames_received
+        time.sleep(0.5)
+        adapter.armed = True
         t0 = time.monotonic()
         try:
             from tqdm import tqdm
 
             for _ in tqdm(range(int(seconds)), desc="recording", unit="s", leave=False):
                 time.sleep(1.0)
-            published = agent.frames_published - published0
         finally:
             agent.close()  # stop publishing first, then let the last frames arrive
-            time.sleep(0.5)
-            received = ctl.frames_received - received0
             wall = time.monotonic() - t0
+            time.sleep(0.5)
             ctl.close()
         with LogReader(log) as r:
             counts = r.message_counts() or {}
         in_log = sum(v for t, v in counts.items() if topics.camera_of(t))
-        # frames before the count started are in the log too: compare with everything received
-        lost_link = published - received
-        lost_recorder = ctl.frames_received - in_log
+    published = agent.frames_published
     return {
         "cameras": cameras,
         "fps": fps,
         "record_s": round(wall, 1),
         "frames_published": published,
-        "frames_received": received,
-        "frames_received_total": ctl.frames_received,
+        "frames_received": ctl.frames_received,
         "frames_in_log": in_log,
-        "frames_lost_link": lost_link,
-        "frames_lost_recorder": lost_recorder,
-        "achieved_fps_per_camera": round(published / cameras / seconds, 1),
+        "frames_lost_link": published - ctl.frames_received,
+        "frames_lost_recorder": ctl.frames_received - in_log,
+        "achieved_fps_per_camera": round(published / cameras / wall, 1),
     }
 
 
