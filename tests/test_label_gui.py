@@ -288,3 +288,19 @@ def test_browser_keyboard_labelling_survives_a_kill(tmp_path: Path, server_facto
             browser.close()
     got = {i: r[Source.GUI].action for i, r in read_labels(labels_path(log)).items() if Source.GUI in r}
     assert got == {0: Action.FORWARD, 1: Action.LEFT, 2: Action.RIGHT, 3: Action.STAY, 4: Action.BACKWARD}
+
+
+def test_port_in_use_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    import socket
+
+    from legnav.cli import main
+
+    log = write_walk_log(tmp_path / "walk.mcap", steps=2)
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen(1)
+        code = main(["label", "gui", str(log), "--port", str(busy.getsockname()[1])])
+    err = capsys.readouterr().err
+    assert code == 2 and "cannot listen there" in err and len(err.strip().splitlines()) == 1, err
+    with LabelStore(log) as store:  # the failed start let go of the log
+        assert store.progress()["labelled"] == 0
