@@ -55,6 +55,8 @@ def _training(p: argparse.ArgumentParser, *, steps: int) -> None:
     p.add_argument("--rerun", type=Path, metavar="OUT.rrd", help="save loss curves (and FDN Figure 6 grids) to OUT.rrd")
     p.add_argument("--time-limit", type=_duration_s, metavar="T",
                    help="stop and save after this much training time (1800, 30m, 1.5h)")
+    p.add_argument("--cpu-time-limit", type=_duration_s, metavar="T",
+                   help="stop and save once training has used this much CPU time (all threads)")
 
 
 def register(sub: Any) -> None:
@@ -182,7 +184,7 @@ def _train_fdn(args: argparse.Namespace) -> int:
         cameras=args.cameras, val_fraction=args.val_fraction, seed=args.seed, batch_size=args.batch_size,
         lr=args.lr, cache_dir=args.cache_dir, rerun=args.rerun, figure_every=args.figure_every,
         checkpoint_every=args.checkpoint_every, resume=args.resume, force=args.force,
-        time_limit_s=args.time_limit, device=args.device, precision=args.precision, threads=args.threads,
+        time_limit_s=args.time_limit, cpu_time_limit_s=args.cpu_time_limit, device=args.device, precision=args.precision, threads=args.threads,
         progress=not args.quiet,
     ))  # fmt: skip
     return 0
@@ -195,7 +197,7 @@ def _train_idm(args: argparse.Namespace) -> int:
         logs=args.logs, fdn=args.fdn, output=args.output, steps=args.steps, cameras=args.cameras,
         val_fraction=args.val_fraction, seed=args.seed, batch_size=args.batch_size, lr=args.lr,
         hidden=args.hidden, cache_dir=args.cache_dir, rerun=args.rerun, resume=args.resume, force=args.force,
-        time_limit_s=args.time_limit, device=args.device, precision=args.precision, threads=args.threads,
+        time_limit_s=args.time_limit, cpu_time_limit_s=args.cpu_time_limit, device=args.device, precision=args.precision, threads=args.threads,
         progress=not args.quiet,
     ))  # fmt: skip
     last = result.history[-1] if result.history else {}

@@ -57,7 +57,10 @@ class TrainFDNOptions:
     resume: bool = False
     force: bool = False
     time_limit_s: float | None = None
-    """Stop early (and save) once training has run this long; for fixed-budget benchmarks."""
+    """Stop early (and save) once training has run this long (wall clock)."""
+    cpu_time_limit_s: float | None = None
+    """Stop early once this process has used this much CPU time (all threads): a
+    budget that means the same on a busy machine; for fixed-budget benchmarks."""
     device: str = "auto"
     precision: str = "auto"
     threads: int | None = None
@@ -151,7 +154,11 @@ def train_fdn(opts: TrainFDNOptions) -> TrainResult:
     optimiser = torch.optim.Adam(fdn.parameters(), lr=cfg.lr)
     history: list[dict[str, float]] = []
     start = 0
+    prior_cpu_s = prior_wall_s = 0.0
+    t0, c0 = time.perf_counter(), time.process_time()
     if resumed is not None:
+        prior_cpu_s = float(resumed.get("train_cpu_s", 0.0))
+        prior_wall_s = float(resumed.get("train_wall_s", 0.0))
         fdn.load_state_dict(resumed["model"])
         optimiser.load_state_dict(resumed["optimizer"])
         history = list(resumed.get("history", []))
@@ -176,6 +183,8 @@ def train_fdn(opts: TrainFDNOptions) -> TrainResult:
             "history": history,
             "seed": opts.seed,
             "world_size": info.world_size,
+            "train_cpu_s": prior_cpu_s + time.process_time() - c0,
+            "train_wall_s": prior_wall_s + time.perf_counter() - t0,
         }
 
     view = None
@@ -191,7 +200,7 @@ def train_fdn(opts: TrainFDNOptions) -> TrainResult:
         preset_name, cfg.loss, len(train_set), len(cameras), len(split.train),
         len(split.val), device, precision, info.world_size,
     )  # fmt: skip
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()  # the loop's clock, not data loading
     rate = 0.0
     step = start
     bar = tqdm(
@@ -229,7 +238,7 @@ def train_fdn(opts: TrainFDNOptions) -> TrainResult:
                 if done % opts.checkpoint_every == 0 and done != opts.steps:
                     save_checkpoint(opts.output, "fdn", payload(done))
             step = done
-            if opts.time_limit_s is not None and _agree_to_stop(time.perf_counter() - t0 > opts.time_limit_s, info):
+            if _out_of_time(opts, t0, c0, info):
                 break
     finally:
         bar.close()
@@ -238,7 +247,10 @@ def train_fdn(opts: TrainFDNOptions) -> TrainResult:
     seconds = time.perf_counter() - t0
     if info.is_main:
         save_checkpoint(opts.output, "fdn", payload(step))
-        log.info("saved %s at step %d (%.0f s, %.1f img/s)", opts.output, step, seconds, rate)
+        log.info(
+            "saved %s at step %d (%.0f s, %.0f CPU s, %.1f img/s)",
+            opts.output, step, seconds, time.process_time() - c0, rate,
+        )  # fmt: skip
     barrier(info)
     return TrainResult(fdn, step, history, seconds, rate)
 
@@ -251,6 +263,15 @@ def _load_table(opts: TrainFDNOptions, size: int, info: DistInfo) -> StepTable:
     if info.enabled and info.is_main:
         barrier(info)
     return table
+
+
+def _out_of_time(opts: Any, t0: float, c0: float, info: DistInfo) -> bool:
+    """Past the wall-clock or CPU-time limit (all ranks stop together)?"""
+    if opts.time_limit_s is None and opts.cpu_time_limit_s is None:
+        return False
+    late = opts.time_limit_s is not None and time.perf_counter() - t0 > opts.time_limit_s
+    late |= opts.cpu_time_limit_s is not None and time.process_time() - c0 > opts.cpu_time_limit_s
+    return _agree_to_stop(late, info)
 
 
 def _agree_to_stop(stop: bool, info: DistInfo) -> bool:

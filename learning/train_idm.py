@@ -27,7 +27,7 @@ from .distributed import StepBatches, barrier, current, init_distributed
 from .fdn import FDN
 from .frame_cache import file_sha256
 from .idm import IDM, IDMConfig, encode_frames
-from .train_fdn import _agree_to_stop, load_fdn
+from .train_fdn import _out_of_time, load_fdn
 
 log = logging.getLogger("legnav")
 
@@ -52,6 +52,7 @@ class TrainIDMOptions:
     resume: bool = False
     force: bool = False
     time_limit_s: float | None = None
+    cpu_time_limit_s: float | None = None
     device: str = "auto"
     precision: str = "auto"
     threads: int | None = None
@@ -191,7 +192,7 @@ def train_idm(opts: TrainIDMOptions) -> IDMTrainResult:
         "training IDM on %d transitions (%d val) from %s, %s, %d rank(s)",
         len(train_items), len(val_items), ", ".join(cameras), device, info.world_size,
     )  # fmt: skip
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     step = start
     bar = tqdm(total=opts.steps, initial=start, desc="IDM", unit="step", disable=not show)
     try:
@@ -222,7 +223,7 @@ def train_idm(opts: TrainIDMOptions) -> IDMTrainResult:
             if info.is_main and done % opts.checkpoint_every == 0 and done != opts.steps:
                 save_checkpoint(out, "idm", payload(done))
             step = done
-            if opts.time_limit_s is not None and _agree_to_stop(time.perf_counter() - t0 > opts.time_limit_s, info):
+            if _out_of_time(opts, t0, c0, info):
                 break
     finally:
         bar.close()

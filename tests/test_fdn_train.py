@@ -120,3 +120,34 @@ def test_help_shows_an_example(capsys: pytest.CaptureFixture[str]) -> None:
         assert e.value.code == 0
         out = capsys.readouterr().out
         assert f"legnav {' '.join(cmd)} " in out.split("Example:")[1], cmd
+
+
+def test_eval_fdn_reports_retrieval_and_reconstruction(demos: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    import json
+
+    from legnav.learning.datasets import Split, StepTable
+    from legnav.learning.metrics import fdn_retrieval
+    from legnav.learning.train_fdn import load_fdn
+
+    out = tmp_path / "m.pt"
+    assert main(["train", "fdn", str(demos), "-o", str(out), "--steps", "2", "--val-fraction", "0.5", *TINY]) == 0
+    capsys.readouterr()
+    assert main(["eval", "fdn", "--fdn", str(out), str(demos), "--k", "5", "--samples", "16", "--json", "--threads", "1", "--quiet"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    # The robot camera (never trained on) queries each training camera.
+    assert [(r["query"], r["gallery"]) for r in result["retrieval"]] == [("robot", c) for c in ("head", "chest", "waist")]
+    for r in result["retrieval"]:
+        assert 0.0 <= r["top1"] <= 1.0 and r["chance"] == 0.2 and r["states"] >= 5
+    rec = result["reconstruction"]
+    assert rec["samples"] == 16 and 0 < rec["l1"] < 1 and 0 < rec["copy_state_image_l1"] < 1
+
+    fdn, payload = load_fdn(out)
+    table = StepTable.load([demos], size=32, progress=False)
+    held = Split.from_dict(payload["split"]).held_out(table.episodes())
+    assert set(held) == set(payload["split"]["val"])
+    # A camera against itself finds every state (identical features); across cameras an
+    # untrained F does worse.
+    same = fdn_retrieval(fdn, table, episodes=held, query_camera="head", gallery_camera="head", k=5, device=torch.device("cpu"))
+    assert same.top1 == 1.0
+    assert main(["eval", "fdn", "--fdn", str(out), str(demos), "--k", "100000", "--quiet", "--threads", "1"]) == 2
+    assert "distinct held-out states" in capsys.readouterr().err
