@@ -255,9 +255,9 @@ def _label_idm(demos: Path, fdn_path: Path, idm_path: Path, marker: Path, cfg: E
     for log_id, labels in by_log.items():
         write_labels(table.logs[log_id], labels, Source.IDM)
         for lab in labels:
-            if (log_id, lab.step) in expert:
+            if (log_id, lab.step_index) in expert:
                 total += 1
-                right += int(lab.action == expert[(log_id, lab.step)])
+                right += int(lab.action == expert[(log_id, lab.step_index)])
     result = {"labels": total, "accuracy_vs_expert": round(right / max(1, total), 4)}
     marker.write_text(json.dumps(result))
     return result
