@@ -63,6 +63,10 @@ class LogStreamer:
         self.pieces: list[str] = []  # trajectory entities of the current episode
         self.entities: dict[str, tuple[str, str] | None] = {}
         self.extent: list[float] | None = None  # [min x, min y, max x, max y] drawn so far
+        # every step (stamp, index) and episode record (log time, index) seen: the frames
+        # that rerun's reader sends (rerun_cameras) are placed on them afterwards
+        self.all_steps: list[tuple[int, int]] = []
+        self.all_episodes: list[tuple[int, int]] = []
 
     # -- pipeline ------------------------------------------------------------
 
@@ -79,6 +83,7 @@ class LogStreamer:
                 continue
             if m.topic == topics.STEP and type(payload) is cdr_peek.StepPeek:
                 self.recent_steps.append((payload.stamp_ns, payload.index))
+                self.all_steps.append((payload.stamp_ns, payload.index))
             self.pending.append((m.log_time_ns, m.topic, m.typename, payload))
             horizon = m.log_time_ns - self.delay_ns
             while self.pending and self.pending[0][0] < horizon:
@@ -105,7 +110,7 @@ class LogStreamer:
             return
         if topic not in self.shown:
             return
-        if kind is cdr_peek.ImageView and (entity := self._camera_entity(topic)) is not None:
+        if kind is cdr_peek.ImageView and (entity := self.camera_entity(topic)) is not None:
             self._on_frame(log_time_ns, entity, msg)
         elif kind is cdr_peek.PosePeek and topic == topics.POSE:
             self._on_pose(log_time_ns, msg)
@@ -181,7 +186,7 @@ class LogStreamer:
     def _text(self, times: Times, text: str, level: str) -> None:
         self.out.add(bp.EVENTS, "text", times, text=text, level=level)
 
-    def _camera_entity(self, topic: str) -> tuple[str, str] | None:
+    def camera_entity(self, topic: str) -> tuple[str, str] | None:
         """(camera, entity path) of an image topic, None for other topics; cached per topic."""
         if topic not in self.entities:
             camera = topics.camera_of(topic)
@@ -248,6 +253,7 @@ class LogStreamer:
         index = int(msg.index)
         outcome = Outcome(msg.outcome) if msg.outcome in Outcome._value2member_map_ else Outcome.RUNNING
         self.episode = index
+        self.all_episodes.append((log_time_ns, index))
         step = self._nearest_step(_stamp(msg))
         if step is None and self.step is not None:
             step = self.step[0]

@@ -28,6 +28,7 @@ from ..errors import UsageError
 from ..schemas import topics
 from ..schemas.messages import NS_PER_S
 from . import blueprint as bp
+from . import rerun_cameras
 from .logset import expand_logs, labels_path
 from .reader import LogReader
 from .rerun_mapping import LogStreamer
@@ -191,8 +192,30 @@ def stream_log(
                 window["end_ns"] = start_ns + int(options.to_s * NS_PER_S)
         sidecar = labels_path(log)
         labels = read_labels(sidecar) if sidecar.exists() and (not options.topics or _selected(topics.ACTION, options.topics)) else {}
+        log_topics = reader.topics()
         streamer = LogStreamer(rec, _camera_roles(reader), labels, options.tolerance_s, stats, set(shown))
-        streamer.run(reader, reader.messages(sorted(set(shown) | {topics.STEP}), **window), bar)
+        # compressed frames go through rerun's own MCAP reader, on a thread beside ours
+        bulk = [t for t in shown if log_topics.get(t) == topics.IMAGE_TYPE and streamer.camera_entity(t) is not None]
+        frames = rerun_cameras.open_frames(log, bulk, with_episodes=topics.EPISODE in shown, recover=reader.truncated)
+        worker = None
+        if frames is not None:
+            entities = {t: ce for t in bulk if (ce := streamer.camera_entity(t)) is not None}
+            worker = rerun_cameras.FrameWorker(rec, frames, entities, window, tol_ns=streamer.tol_ns, bar=bar)
+        else:
+            bulk = []
+        python_topics = sorted((set(shown) - set(bulk)) | {topics.STEP})
+        switch = sys.getswitchinterval()
+        try:
+            if worker is not None:
+                sys.setswitchinterval(0.001)  # the frames thread needs the GIL briefly, often
+                worker.start()
+            streamer.run(reader, reader.messages(python_topics, **window), bar)
+        finally:
+            if worker is not None:
+                worker.join()
+            sys.setswitchinterval(switch)
+        if worker is not None:
+            worker.finish(stats)
     stats.logs += 1
 
 

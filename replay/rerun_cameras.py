@@ -1,0 +1,329 @@
+"""Camera frames straight from rerun's own MCAP reader: the replay's bulk path.
+
+Frames are most of a log's bytes. Reading, peeking and re-sending each JPEG
+from Python cost ~4x what `rerun mcap convert` spends on the whole log, so the
+camera topics never reach Python as messages: rerun's Rust reader decodes them
+into chunks of `EncodedImage` blobs, and per chunk (a dozen rows or more) we
+only compute our timelines with numpy (`step` by nearest header stamp within
+the tolerance, `episode` by log time), add the media type, move the chunk to
+the camera's entity path and send it on. The JPEG bytes stay in Arrow buffers.
+"""
+
+from __future__ import annotations
+
+import re
+import threading
+from collections.abc import Iterable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import rerun as rr
+from rerun.chunk import Chunk, McapReader
+
+from ..schemas import topics
+from ..schemas.messages import NS_PER_S
+from . import blueprint as bp
+
+BLOB = "EncodedImage:blob"
+MEDIA_TYPE = "EncodedImage:media_type"
+#: rerun's ROS 2 image decoder needs its reflection layer to read the schema.
+DECODERS = ("ros2_reflection", "ros2msg")
+#: File bytes per scan of rerun's reader (see `FrameSource.slices`).
+SLICE_BYTES = 4 << 20
+
+
+@dataclass
+class StepClock:
+    """The log's steps (header stamp -> index) and episode starts (log time ->
+    index), as read by the Python pass, for placing frames on our timelines."""
+
+    step_stamps: np.ndarray
+    step_indexes: np.ndarray
+    episode_times: np.ndarray
+    episode_indexes: np.ndarray
+    tol_ns: int
+
+    @classmethod
+    def from_arrays(cls, steps: list[tuple[np.ndarray, np.ndarray]], episodes: list[tuple[np.ndarray, np.ndarray]], tol_ns: int) -> "StepClock":
+        def cat(parts: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
+            if not parts:
+                return np.zeros(0, np.int64), np.zeros(0, np.int64)
+            a, b = np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
+            order = np.argsort(a, kind="stable")
+            return a[order], b[order]
+
+        (ss, si), (et, ei) = cat(steps), cat(episodes)
+        return cls(ss, si, et, ei, tol_ns)
+
+    @classmethod
+    def build(cls, steps: Iterable[tuple[int, int]], episodes: Iterable[tuple[int, int]], tol_ns: int) -> "StepClock":
+        s = np.asarray(list(steps), dtype=np.int64).reshape(-1, 2)
+        e = np.asarray(list(episodes), dtype=np.int64).reshape(-1, 2)
+        so = np.argsort(s[:, 0], kind="stable")
+        eo = np.argsort(e[:, 0], kind="stable")
+        return cls(s[so, 0], s[so, 1], e[eo, 0], e[eo, 1], tol_ns)
+
+    def steps(self, stamps_ns: np.ndarray) -> np.ndarray:
+        """Index of the step nearest each stamp within the tolerance, else -1
+        (on a tie the later step, as the streaming path chooses)."""
+        n = len(self.step_stamps)
+        if n == 0:
+            return np.full(len(stamps_ns), -1, dtype=np.int64)
+        right = np.searchsorted(self.step_stamps, stamps_ns, side="left")
+        hi = np.minimum(right, n - 1)
+        lo = np.maximum(right - 1, 0)
+        err_hi = np.abs(self.step_stamps[hi] - stamps_ns)
+        err_lo = np.abs(stamps_ns - self.step_stamps[lo])
+        # equal stamps: searchsorted(left) lands on the first; prefer the last of a run
+        pick = np.where(err_hi <= err_lo, hi, lo)
+        last = np.searchsorted(self.step_stamps, self.step_stamps[pick], side="right") - 1
+        err = np.minimum(err_hi, err_lo)
+        return np.where(err <= self.tol_ns, self.step_indexes[last], -1)
+
+    def episodes(self, log_ns: np.ndarray) -> np.ndarray:
+        """Index of the episode whose record came last at or before each log time, else -1."""
+        if len(self.episode_times) == 0:
+            return np.full(len(log_ns), -1, dtype=np.int64)
+        at = np.searchsorted(self.episode_times, log_ns, side="right") - 1
+        return np.where(at >= 0, self.episode_indexes[np.maximum(at, 0)], -1)
+
+
+def _ns(col: pa.Array) -> np.ndarray:
+    """A timestamp[ns] column as int64 nanoseconds (no copy, no pyarrow.compute)."""
+    return np.asarray(col.to_numpy(zero_copy_only=False)).view(np.int64)
+
+
+def _field(component: str, component_type: str) -> dict[bytes, bytes]:
+    return {
+        b"rerun:kind": b"data",
+        b"rerun:archetype": b"rerun.archetypes.EncodedImage",
+        b"rerun:component": component.encode(),
+        b"rerun:component_type": component_type.encode(),
+    }
+
+
+_MEDIA_FIELD = pa.field(MEDIA_TYPE, pa.list_(pa.string()), metadata=_field(MEDIA_TYPE, "rerun.components.MediaType"))
+_PNG = 0x89
+_JPEG_ROWS: dict[int, pa.Array] = {}
+
+
+def _media_types(blob: pa.ListArray) -> pa.Array:
+    """`image/png` or `image/jpeg` per row, from each blob's first byte."""
+    blobs = blob.flatten()  # one blob per row
+    n = len(blobs)
+    offsets = np.asarray(blobs.offsets)[:-1]
+    values = np.asarray(blobs.values)
+    png = values[offsets] == _PNG if len(values) else np.zeros(n, dtype=bool)
+    if not png.any():
+        if n not in _JPEG_ROWS:  # the common case: a cached column of n x ["image/jpeg"]
+            _JPEG_ROWS[n] = pa.array([["image/jpeg"]] * n, type=pa.list_(pa.string()))
+        return _JPEG_ROWS[n]
+    return pa.array([["image/png" if p else "image/jpeg"] for p in png.tolist()], type=pa.list_(pa.string()))
+
+
+def _rebuilt(log_ns: np.ndarray, stamps: np.ndarray, blob: pa.Array, blob_field: pa.Field, clock: StepClock, entity: str) -> list[Chunk]:
+    """Chunks on our entity path and timelines, split where a row has no step or episode."""
+    steps = clock.steps(stamps)
+    episodes = clock.episodes(log_ns)
+    base = {bp.LOG_TIME: pa.array(log_ns.astype("datetime64[ns]")), BLOB: blob, MEDIA_TYPE: _media_types(blob)}
+    fields = {bp.LOG_TIME: pa.field(bp.LOG_TIME, pa.timestamp("ns")), BLOB: blob_field, MEDIA_TYPE: _MEDIA_FIELD}
+    has_step, has_episode = steps >= 0, episodes >= 0
+    out: list[Chunk] = []
+    for want_step in (True, False):
+        for want_episode in (True, False):
+            rows = (has_step == want_step) & (has_episode == want_episode)
+            if not rows.any():
+                continue
+            cols, flds, index = dict(base), dict(fields), [bp.LOG_TIME]
+            if want_step:
+                cols[bp.STEP], flds[bp.STEP] = pa.array(steps), pa.field(bp.STEP, pa.int64())
+                index.append(bp.STEP)
+            if want_episode:
+                cols[bp.EPISODE], flds[bp.EPISODE] = pa.array(episodes), pa.field(bp.EPISODE, pa.int64())
+                index.append(bp.EPISODE)
+            names = list(cols)
+            rb = pa.RecordBatch.from_arrays([cols[n] for n in names], schema=pa.schema([flds[n] for n in names]))
+            if not rows.all():
+                rb = rb.filter(pa.array(rows))
+            out.extend(Chunk.from_record_batch(rb, index=index, entity_path=entity))
+    return out
+
+
+@dataclass(frozen=True)
+class FrameSource:
+    """The image topics of one log that rerun's reader decodes, the log-time
+    span they cover and whether episodes count (the `episode` timeline)."""
+
+    log: Path
+    topics: tuple[str, ...]
+    first_ns: int
+    last_ns: int
+    with_episodes: bool = True
+    recover: bool = False
+
+    def reader(self, start_ns: int, end_ns: int) -> McapReader:
+        """Frames, `/step` and `/episode` of [start_ns, end_ns) in one scan."""
+        wanted = [*self.topics, topics.STEP, *([topics.EPISODE] if self.with_episodes else [])]
+        return McapReader(
+            self.log,
+            decoders=list(DECODERS),
+            include_topic_regex=[f"^{re.escape(t)}$" for t in wanted],
+            start_time_ns=start_ns,
+            end_time_ns=end_ns,
+            recover=self.recover,
+        )
+
+    def slices(self, window: dict[str, int]) -> list[tuple[int, int]]:
+        """[start, end) log-time spans of about SLICE_BYTES of the file each.
+        rerun's reader maps the file and decodes a scan ahead of its consumer;
+        a fresh reader per span keeps memory flat in log length."""
+        start = max(self.first_ns, window.get("start_ns", self.first_ns))
+        end = min(self.last_ns + 1, window.get("end_ns", self.last_ns + 1))
+        if end <= start:
+            return []
+        n = max(1, -(-self.log.stat().st_size // SLICE_BYTES))
+        edges = [start + (end - start) * i // n for i in range(n)] + [end]
+        return [(a, b) for a, b in zip(edges, edges[1:]) if b > a]
+
+
+def open_frames(log: Path, image_topics: Iterable[str], *, with_episodes: bool = True, recover: bool = False) -> FrameSource | None:
+    """These image topics for rerun's reader; None when it cannot open the log
+    (the caller then peeks the frames in Python, as before)."""
+    wanted = tuple(image_topics)
+    if not wanted:
+        return None
+    try:
+        first, last = McapReader(log, decoders=list(DECODERS), include_topic_regex=["^$"], recover=recover).time_bounds()
+    except Exception:  # noqa: BLE001 - whatever rerun's reader refuses, the Python path reads
+        return None
+    return FrameSource(log, wanted, int(first), int(last), with_episodes, recover)
+
+
+def _message_struct(batch: pa.RecordBatch, typename: str) -> pa.StructArray | None:
+    """The reflection decoder's `<pkg>.msg.<Type>:message` column, one struct per row."""
+    name = typename.replace("/", ".") + ":message"
+    if name not in batch.schema.names:
+        return None
+    return batch.column(name).flatten()
+
+
+class _Clock:
+    """The steps and episode records read so far (the small per-log table)."""
+
+    def __init__(self, tol_ns: int) -> None:
+        self.tol_ns = tol_ns
+        self.steps: list[tuple[np.ndarray, np.ndarray]] = []
+        self.episodes: list[tuple[np.ndarray, np.ndarray]] = []
+
+    def add(self, topic: str, batch: pa.RecordBatch) -> None:
+        if topic == topics.STEP and (msgs := _message_struct(batch, topics.STEP_TYPE)) is not None:
+            stamp = msgs.field("header").field("stamp")
+            ns = stamp.field("sec").to_numpy().astype(np.int64) * NS_PER_S + stamp.field("nanosec").to_numpy().astype(np.int64)
+            self.steps.append((ns, msgs.field("index").to_numpy().astype(np.int64)))
+        elif topic == topics.EPISODE and (msgs := _message_struct(batch, topics.EPISODE_TYPE)) is not None:
+            self.episodes.append((_ns(batch.column("message_log_time")), msgs.field("index").to_numpy().astype(np.int64)))
+
+    def snapshot(self) -> StepClock:
+        clock = StepClock.from_arrays(self.steps, self.episodes, self.tol_ns)
+        self.steps = [(clock.step_stamps, clock.step_indexes)] if len(clock.step_stamps) else []
+        self.episodes = [(clock.episode_times, clock.episode_indexes)] if len(clock.episode_times) else []
+        return clock
+
+
+def stream_frames(
+    rec: rr.RecordingStream,
+    source: FrameSource,
+    entities: dict[str, tuple[str, str]],
+    window: dict[str, int],
+    tol_ns: int,
+    stats: Any,
+    bar: Any = None,
+) -> None:
+    """Send the frames of `source` in `window` to our entities (topic -> (camera, entity path)).
+
+    A frame waits for the steps up to twice the tolerance after it in log
+    time (the delay the Python path allows), so frames near the end of a span
+    go out with the next one.
+    """
+    by_path = {"/" + t.strip("/"): ce for t, ce in entities.items()}
+    clock = _Clock(tol_ns)
+    delay_ns = 2 * tol_ns
+    carry: list[tuple[str, pa.RecordBatch]] = []
+    spans = source.slices(window)
+    for k, (start, end) in enumerate(spans):
+        # one call into rerun per span: it reads, decodes and compacts the
+        # dozen-frame chunks of the MCAP file into bigger ones, without the GIL
+        store = source.reader(start, end).stream().collect()
+        images: list[tuple[str, pa.RecordBatch]] = []
+        for chunk in store.stream():
+            if chunk.is_static:
+                continue
+            path = chunk.entity_path
+            if path in (topics.STEP, topics.EPISODE):
+                clock.add(path, chunk.to_record_batch())
+            elif path in by_path:
+                batch = chunk.to_record_batch()
+                if BLOB in batch.schema.names and "message_log_time" in batch.schema.names:
+                    images.append((path, batch))
+        del store
+        now = clock.snapshot()
+        ready_before = end - delay_ns if k + 1 < len(spans) else None
+        next_carry: list[tuple[str, pa.RecordBatch]] = []
+        for path, batch in carry + images:
+            log_ns = _ns(batch.column("message_log_time"))
+            order = np.argsort(log_ns, kind="stable")  # a compacted chunk may hold rows out of order
+            if (np.diff(order) != 1).any():
+                batch, log_ns = batch.take(pa.array(order)), log_ns[order]
+            if ready_before is not None:
+                cut = int(np.searchsorted(log_ns, ready_before, side="left"))
+                if cut < len(log_ns):
+                    next_carry.append((path, batch.slice(cut)))
+                    batch, log_ns = batch.slice(0, cut), log_ns[:cut]
+                if cut == 0:
+                    continue
+            _send(rec, batch, log_ns, by_path[path], now, stats, bar)
+        carry = next_carry
+        rec.flush()  # the file sink's queue is unbounded: let it catch up, span by span
+
+
+def _send(rec: rr.RecordingStream, batch: pa.RecordBatch, log_ns: np.ndarray, target: tuple[str, str], clock: StepClock, stats: Any, bar: Any) -> None:
+    camera, entity = target
+    stamp_col = "ros2_timestamp" if "ros2_timestamp" in batch.schema.names else "message_log_time"
+    blob_i = batch.schema.get_field_index(BLOB)
+    rec.send_chunks(_rebuilt(log_ns, _ns(batch.column(stamp_col)), batch.column(blob_i), batch.schema.field(blob_i), clock, entity))
+    n = batch.num_rows
+    stats.frames[camera] = stats.frames.get(camera, 0) + n
+    stats.messages += n
+    if bar is not None:
+        bar.update(n)
+
+
+class FrameWorker(threading.Thread):
+    """Sends the frames on its own thread: rerun's reader and encoder do the
+    work in Rust with the GIL released, beside the Python pass over the small
+    topics. Counts its own stats; `finish` merges them into the replay's."""
+
+    def __init__(self, rec: rr.RecordingStream, source: FrameSource, entities: dict[str, tuple[str, str]], window: dict[str, int], *, tol_ns: int, bar: Any = None) -> None:
+        super().__init__(name="legnav-replay-frames", daemon=True)
+        self.args = (rec, source, entities, window, tol_ns)
+        self.bar = bar
+        self.frames: dict[str, int] = {}
+        self.messages = 0
+        self.error: BaseException | None = None
+
+    def run(self) -> None:
+        try:
+            stream_frames(*self.args, self, self.bar)
+        except BaseException as e:  # noqa: BLE001 - re-raised on the caller's thread
+            self.error = e
+
+    def finish(self, stats: Any) -> None:
+        self.join()
+        if self.error is not None:
+            raise self.error
+        for camera, n in self.frames.items():
+            stats.frames[camera] = stats.frames.get(camera, 0) + n
+        stats.messages += self.messages
