@@ -7,7 +7,7 @@ from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 
 from ..errors import LegnavError, NotALogError
-from .reader import LogMessage, LogReader
+from .reader import LogMessage, LogReader, check_log_file
 
 LABELS_SUFFIX = ".labels.mcap"
 
@@ -25,7 +25,9 @@ def labels_path(log: str | Path) -> Path:
 
 def expand_logs(paths: Iterable[str | Path]) -> list[Path]:
     """Files as given, folders searched recursively for `*.mcap` (label sidecars
-    excluded: readers merge them). Raises LegnavError if nothing is found."""
+    excluded: readers merge them). Every file is checked to start like an MCAP log
+    here, so a command fails on bad input before it starts any work.
+    Raises LegnavError if nothing is found."""
     out: list[Path] = []
     given = [Path(p) for p in paths]
     for p in given:
@@ -34,10 +36,8 @@ def expand_logs(paths: Iterable[str | Path]) -> list[Path]:
             if not found:
                 raise NotALogError(p, "folder holds no .mcap logs")
             out.extend(found)
-        elif not p.exists():
-            raise NotALogError(p, "no such file or directory")
         else:
-            out.append(p)
+            out.append(check_log_file(p))
     if not given:
         raise LegnavError("no logs given")
     seen: set[Path] = set()

@@ -92,10 +92,16 @@ EXPECTED = {
 LOG_COMMANDS = [
     ["info", "{log}"],
     ["recover", "{log}", "-o", "{out}"],
+    ["replay", "{log}", "--save", "{out}.rrd"],
+    ["convert", "{log}", "-o", "{out}"],
+    ["label", "flow", "{log}"],
+    ["label", "gui", "{log}", "--port", "0"],
+    ["train", "fdn", "{log}", "-o", "{out}.pt", "--steps", "1"],
+    ["eval", "labels", "{log}"],
 ]
 
 
-@pytest.mark.parametrize("command", LOG_COMMANDS, ids=lambda c: c[0])
+@pytest.mark.parametrize("command", LOG_COMMANDS, ids=lambda c: "-".join(c[:2]).replace("-{log}", ""))
 def test_bad_input_is_one_line_and_exit_2(command: list[str], tmp_path: Path, walk_log) -> None:
     for kind, path in _bad_inputs(tmp_path, walk_log).items():
         argv = [a.format(log=path, out=tmp_path / f"out_{kind}.mcap") for a in command]
@@ -103,7 +109,10 @@ def test_bad_input_is_one_line_and_exit_2(command: list[str], tmp_path: Path, wa
         assert out.returncode == 2, (kind, out.stdout, out.stderr)
         lines = out.stderr.strip().splitlines()
         assert len(lines) == 1, (kind, out.stderr)
-        assert lines[0].startswith("legnav: error: ") and str(path) in lines[0] and EXPECTED[kind] in lines[0], lines
+        expected = EXPECTED[kind]
+        if command[0] == "convert" and kind != "missing":  # convert also accepts bags, and says so
+            expected = "not a ROS 1 bag, ROS 2 bag or MCAP log"
+        assert lines[0].startswith("legnav: error: ") and str(path) in lines[0] and expected in lines[0], lines
         assert "Traceback" not in out.stderr
 
 
