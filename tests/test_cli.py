@@ -102,18 +102,21 @@ LOG_COMMANDS = [
 
 
 @pytest.mark.parametrize("command", LOG_COMMANDS, ids=lambda c: "-".join(c[:2]).replace("-{log}", ""))
-def test_bad_input_is_one_line_and_exit_2(command: list[str], tmp_path: Path, walk_log) -> None:
+def test_bad_input_is_one_line_and_exit_2(command: list[str], tmp_path: Path, walk_log, capsys) -> None:
+    from legnav.cli import main
+
     for kind, path in _bad_inputs(tmp_path, walk_log).items():
         argv = [a.format(log=path, out=tmp_path / f"out_{kind}.mcap") for a in command]
-        out = legnav(*argv)
-        assert out.returncode == 2, (kind, out.stdout, out.stderr)
-        lines = out.stderr.strip().splitlines()
-        assert len(lines) == 1, (kind, out.stderr)
+        rc = main(argv)  # in-process: the same code path as the console script, without start-up cost
+        out = capsys.readouterr()
+        assert rc == 2, (kind, out.out, out.err)
+        lines = out.err.strip().splitlines()
+        assert len(lines) == 1, (kind, out.err)
         expected = EXPECTED[kind]
         if command[0] == "convert" and kind != "missing":  # convert also accepts bags, and says so
             expected = "not a ROS 1 bag, ROS 2 bag or MCAP log"
         assert lines[0].startswith("legnav: error: ") and str(path) in lines[0] and expected in lines[0], lines
-        assert "Traceback" not in out.stderr
+        assert "Traceback" not in out.err
 
 
 def test_truncated_log_is_a_warning_for_info(walk_log, tmp_path: Path) -> None:
