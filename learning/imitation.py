@@ -60,10 +60,14 @@ class UPNConfig:
     """Plan step size for the first and the second half of the updates."""
     grad_clip: float = 25.0
     huber_delta: float = 1.0
-    mpc_inner_steps: int = 20
-    """Plan updates per MPC replan."""
+    mpc_inner_steps: int = 8
+    """Plan updates per MPC replan (default: as many as in training, the planner it was trained as)."""
     dynamics_weight: float = 0.5
     """Weight of the auxiliary latent-prediction loss (0 = pure UPN); `features` only."""
+    predict_horizon: bool = True
+    """Learn the plan horizon h(z0, z_goal) (a head trained on the windows' lengths)
+    and plan for it at MPC time; False searches every horizon instead."""
+    horizon_weight: float = 0.5
 
     def __post_init__(self) -> None:
         if self.encoder not in ENCODERS:
@@ -136,6 +140,10 @@ class UPN(nn.Module):
         self.register_buffer("feature_mean", torch.zeros(config.feature_dim))
         self.register_buffer("feature_std", torch.ones(config.feature_dim))
         self.dynamics = LatentDynamics(self.latent_dim, config.hidden_dim)
+        # Horizon head: how many steps separate z0 from z_goal (0..H; H = "H or more").
+        self.horizon_head = nn.Sequential(
+            nn.Linear(2 * self.latent_dim, config.hidden_dim), nn.SiLU(), nn.Linear(config.hidden_dim, config.horizon + 1)
+        )
 
     @property
     def latent_dim(self) -> int:
@@ -217,11 +225,18 @@ class UPN(nn.Module):
 
     # -- the training objective ---------------------------------------------------
 
+    def horizon_logits(self, z0: Tensor, z_goal: Tensor) -> Tensor:
+        """(B, H+1) logits of the number of steps from z0 to z_goal."""
+        return self.horizon_head(torch.cat([z0, z_goal], dim=-1))
+
     def imitation_loss(
-        self, start: Tensor, goal: Tensor, actions: Tensor, horizon: Tensor
+        self, start: Tensor, goal: Tensor, actions: Tensor, horizon: Tensor, distance: Tensor | None = None
     ) -> tuple[Tensor, dict[str, float]]:
         """Outer loss on a batch of windows: start/goal inputs (B, ...), expert actions
-        (B, H) long (anything past the horizon is ignored), horizon (B,) in 1..H.
+        (B, H) long (anything past the horizon is ignored), horizon (B,) in 1..H, and
+        the steps that really separate start and goal (B,) for the horizon head
+        (default: the non-STAY actions of the window; sub-paths of shortest paths
+        are shortest paths, so for expert demos this is the optimal distance).
 
         Returns the loss and metrics (masked CE, plan-action accuracy, dynamics loss).
         """
@@ -237,12 +252,20 @@ class UPN(nn.Module):
             b = torch.arange(z0.shape[0], device=z0.device)
             dyn = self._horizon_loss(self.rollout(z0, onehot), zg, horizon, b).mean()
             loss = loss + cfg.dynamics_weight * dyn
+        h_acc = torch.zeros(())
+        if cfg.predict_horizon:
+            if distance is None:
+                distance = ((actions != int(Action.STAY)) & mask).sum(-1)
+            h_logits = self.horizon_logits(z0, zg)
+            loss = loss + cfg.horizon_weight * F.cross_entropy(h_logits, distance.clamp(0, cfg.horizon))
+            h_acc = (h_logits.argmax(-1) == distance.clamp(0, cfg.horizon)).float().mean().detach()
         with torch.no_grad():
             correct = (logits.argmax(-1) == actions) & mask
             acc = correct.sum().float() / mask.sum().clamp(min=1)
         return loss, {
             "ce": float(ce.detach()),
             "acc": float(acc),
+            "h_acc": float(h_acc),
             "dyn": float(dyn.detach()),
             "plan_loss_first": float(plan_losses[0]),
             "plan_loss_last": float(plan_losses[-1]),
@@ -254,14 +277,22 @@ class UPN(nn.Module):
     def replan(self, z0: Tensor, z_goal: Tensor, *, steps: int | None = None) -> tuple[list[Action], float, int]:
         """One MPC replan from latent z0 (1, D) to z_goal (1, D).
 
-        Plans for every horizon 1..H at once (one batch), scores each plan by rolling
-        out its *discrete* actions, and keeps the horizon whose final latent is
+        With the horizon head: plan for the predicted horizon h (0: STAY). Without:
+        plan for every horizon 1..H at once (one batch), score each plan by rolling
+        out its *discrete* actions, and keep the horizon whose final latent is
         closest to the goal (shorter wins ties); if staying put is closer than any
         plan, the plan is STAY. Returns (plan, confidence of its first action, h).
         """
         cfg = self.config
         H = cfg.horizon
         steps = cfg.mpc_inner_steps if steps is None else steps
+        if cfg.predict_horizon:
+            h = int(self.horizon_logits(z0, z_goal).argmax(-1)[0])
+            if h == 0:
+                return [Action.STAY] * H, 1.0, 0
+            logits, _ = self.plan(z0, z_goal, torch.tensor([h], device=z0.device), steps=steps)
+            plan = [Action(int(a)) for a in logits[0].argmax(-1)]
+            return plan, float(logits[0, 0].softmax(-1).max()), h
         z0b, zgb = z0.expand(H, -1), z_goal.expand(H, -1)
         horizon = torch.arange(1, H + 1, device=z0.device)
         logits, _ = self.plan(z0b, zgb, horizon, steps=steps)

@@ -73,6 +73,10 @@ def register(sub: Any) -> None:
     exp.add_argument("-o", "--output", required=True, help="results folder")
     exp.add_argument("--budget", default="2h", help="CPU time for the whole run per world, e.g. 90m, 2h (default 2h)")
     exp.add_argument("--episodes", type=int, help="evaluation episodes per distance (default: from the budget)")
+    exp.add_argument("--preset", default="cpu", help="FDN preset: cpu (default), paper, or tiny for smoke runs")
+    exp.add_argument("--demos", default="100,300,500", type=_distances,
+                     help="demonstration counts of Table II; the largest trains the main model (default 100,300,500)")
+    exp.add_argument("--labels", default="idm", choices=("idm", "expert"), help="demonstration labels (default idm)")
     exp.add_argument("--seed", type=int, default=0)
     exp.add_argument("--device", choices=("auto", "cpu", "cuda"))
     exp.set_defaults(func=_experiment)
@@ -175,7 +179,7 @@ def _experiment(args: argparse.Namespace) -> int:
 
     worlds = WORLDS if args.world == "both" else (args.world,)
     cfg = ExperimentConfig(budget_cpu_s=parse_budget(args.budget), episodes=args.episodes, seed=args.seed,
-                           device=args.device)
+                           device=args.device, preset=args.preset, demos=args.demos, labels=args.labels)
     for w in worlds:
         md = run_paper(w, args.output, cfg)
         print(f"wrote {md}")

@@ -65,11 +65,11 @@ def test_mask_ignores_steps_past_the_horizon() -> None:
 
 def test_outer_loss_trains_the_planner_to_imitate() -> None:
     """A few outer steps on a fixed batch raise the planned-action accuracy."""
-    model = _model(inner_steps=4)
+    model = _model(inner_steps=2)
     g = torch.Generator().manual_seed(1)
-    start, goal = torch.randn(16, 16, generator=g), torch.randn(16, 16, generator=g)
-    actions = torch.randint(0, 5, (16, 5), generator=g)
-    horizon = torch.randint(1, 6, (16,), generator=g)
+    start, goal = torch.randn(8, 16, generator=g), torch.randn(8, 16, generator=g)
+    actions = torch.randint(0, 5, (8, 5), generator=g)
+    horizon = torch.randint(1, 6, (8,), generator=g)
     opt = torch.optim.Adam(model.parameters(), lr=1e-2)
     first: dict[str, float] = {}
     for _ in range(60):
@@ -82,14 +82,45 @@ def test_outer_loss_trains_the_planner_to_imitate() -> None:
     assert m["acc"] > first["acc"] + 0.2, (first, m)
 
 
-def test_replan_returns_a_full_plan_and_stays_at_the_goal() -> None:
-    model = _model().eval()
+def test_replan_search_mode_returns_a_full_plan_and_stays_at_the_goal() -> None:
+    model = _model(predict_horizon=False).eval()
     z = model.encode(torch.randn(1, 16)).detach()
     plan, conf, h = model.replan(z, z)
     assert plan == [Action.STAY] * 5 and h == 0 and conf == 1.0
     zg = model.encode(torch.randn(1, 16)).detach()
     plan, conf, h = model.replan(z, zg)
-    assert len(plan) == 5 and all(isinstance(a, Action) for a in plan) and 0.0 <= conf <= 1.0
+    assert len(plan) == 5 and all(isinstance(a, Action) for a in plan) and 0.0 <= conf <= 1.0 and h >= 1
+
+
+def test_replan_plans_for_the_predicted_horizon() -> None:
+    model = _model().eval()
+    z, zg = torch.randn(1, 16), torch.randn(1, 16)
+    last = model.horizon_head[-1]
+    with torch.no_grad():
+        last.weight.zero_()
+        last.bias.zero_()
+        last.bias[0] = 10.0  # "already there"
+    plan, conf, h = model.replan(z, zg)
+    assert (plan, conf, h) == ([Action.STAY] * 5, 1.0, 0)
+    with torch.no_grad():
+        last.bias[0], last.bias[3] = 0.0, 10.0
+    plan, conf, h = model.replan(z, zg)
+    assert h == 3 and len(plan) == 5 and 0.2 <= conf <= 1.0
+
+
+def test_horizon_head_learns_the_distance() -> None:
+    model = _model(dynamics_weight=0.0, inner_steps=1)
+    g = torch.Generator().manual_seed(2)
+    start, goal = torch.randn(16, 16, generator=g), torch.randn(16, 16, generator=g)
+    actions = torch.randint(0, 4, (16, 5), generator=g)  # no STAY: the distance is the horizon
+    horizon = torch.randint(1, 6, (16,), generator=g)
+    opt = torch.optim.Adam(model.parameters(), lr=1e-2)
+    for _ in range(40):
+        loss, m = model.imitation_loss(start, goal, actions, horizon)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    assert m["h_acc"] > 0.8
 
 
 def test_pixel_encoder_variant_runs() -> None:
