@@ -11,9 +11,10 @@ the camera's entity path and send it on. The JPEG bytes stay in Arrow buffers.
 
 from __future__ import annotations
 
+import queue
 import re
 import threading
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -163,10 +164,12 @@ class FrameSource:
     last_ns: int
     with_episodes: bool = True
     recover: bool = False
+    small: tuple[str, ...] = ()
+    """Small topics whose chunks go to `FrameWorker.small` for the Python mapping."""
 
     def reader(self, start_ns: int, end_ns: int) -> McapReader:
-        """Frames, `/step` and `/episode` of [start_ns, end_ns) in one scan."""
-        wanted = [*self.topics, topics.STEP, *([topics.EPISODE] if self.with_episodes else [])]
+        """Frames, `/step`, `/episode` and the small topics of [start_ns, end_ns) in one scan."""
+        wanted = sorted({*self.topics, topics.STEP, *([topics.EPISODE] if self.with_episodes else []), *self.small})
         return McapReader(
             self.log,
             decoders=list(DECODERS),
@@ -189,17 +192,20 @@ class FrameSource:
         return [(a, b) for a, b in zip(edges, edges[1:]) if b > a]
 
 
-def open_frames(log: Path, image_topics: Iterable[str], *, with_episodes: bool = True, recover: bool = False) -> FrameSource | None:
-    """These image topics for rerun's reader; None when it cannot open the log
-    (the caller then peeks the frames in Python, as before)."""
+def open_frames(
+    log: Path, image_topics: Iterable[str], *, small: Iterable[str] = (), with_episodes: bool = True, recover: bool = False
+) -> FrameSource | None:
+    """These image (and small) topics for rerun's reader; None when there are
+    none or it cannot open the log (the caller then reads them in Python)."""
     wanted = tuple(image_topics)
-    if not wanted:
+    small = tuple(small)
+    if not wanted and not small:
         return None
     try:
         first, last = McapReader(log, decoders=list(DECODERS), include_topic_regex=["^$"], recover=recover).time_bounds()
     except Exception:  # noqa: BLE001 - whatever rerun's reader refuses, the Python path reads
         return None
-    return FrameSource(log, wanted, int(first), int(last), with_episodes, recover)
+    return FrameSource(log, wanted, int(first), int(last), with_episodes, recover, small)
 
 
 def _message_struct(batch: pa.RecordBatch, typename: str) -> pa.StructArray | None:
@@ -241,6 +247,7 @@ def stream_frames(
     tol_ns: int,
     stats: Any,
     bar: Any = None,
+    small: Callable[[list[tuple[str, pa.RecordBatch]]], None] | None = None,
 ) -> None:
     """Send the frames of `source` in `window` to our entities (topic -> (camera, entity path)).
 
@@ -250,6 +257,7 @@ def stream_frames(
     """
     by_path = {"/" + t.strip("/"): ce for t, ce in entities.items()}
     clock = _Clock(tol_ns)
+    small_topics = set(source.small) if small is not None else set()
     delay_ns = 2 * tol_ns
     carry: list[tuple[str, pa.RecordBatch]] = []
     spans = source.slices(window)
@@ -258,17 +266,25 @@ def stream_frames(
         # dozen-frame chunks of the MCAP file into bigger ones, without the GIL
         store = source.reader(start, end).stream().collect()
         images: list[tuple[str, pa.RecordBatch]] = []
+        smalls: list[tuple[str, pa.RecordBatch]] = []
         for chunk in store.stream():
             if chunk.is_static:
                 continue
             path = chunk.entity_path
-            if path in (topics.STEP, topics.EPISODE):
+            if path in small_topics:
+                batch = chunk.to_record_batch()
+                smalls.append((path, batch))
+                if path in (topics.STEP, topics.EPISODE):
+                    clock.add(path, batch)
+            elif path in (topics.STEP, topics.EPISODE):
                 clock.add(path, chunk.to_record_batch())
             elif path in by_path:
                 batch = chunk.to_record_batch()
                 if BLOB in batch.schema.names and "message_log_time" in batch.schema.names:
                     images.append((path, batch))
         del store
+        if small is not None:
+            small(smalls)
         now = clock.snapshot()
         ready_before = end - delay_ns if k + 1 < len(spans) else None
         next_carry: list[tuple[str, pa.RecordBatch]] = []
@@ -303,8 +319,9 @@ def _send(rec: rr.RecordingStream, batch: pa.RecordBatch, log_ns: np.ndarray, ta
 
 class FrameWorker(threading.Thread):
     """Sends the frames on its own thread: rerun's reader and encoder do the
-    work in Rust with the GIL released, beside the Python pass over the small
-    topics. Counts its own stats; `finish` merges them into the replay's."""
+    work in Rust with the GIL released, beside the Python mapping of the
+    small topics, whose chunks (when the source has any) it hands over span by
+    span through `spans()`. Counts its own stats; `finish` merges them."""
 
     def __init__(self, rec: rr.RecordingStream, source: FrameSource, entities: dict[str, tuple[str, str]], window: dict[str, int], *, tol_ns: int, bar: Any = None) -> None:
         super().__init__(name="legnav-replay-frames", daemon=True)
@@ -313,12 +330,34 @@ class FrameWorker(threading.Thread):
         self.frames: dict[str, int] = {}
         self.messages = 0
         self.error: BaseException | None = None
+        self.fused = bool(source.small)
+        self._queue: queue.Queue[list[tuple[str, pa.RecordBatch]] | None] = queue.Queue(maxsize=3)
+        self._cancelled = threading.Event()
 
     def run(self) -> None:
         try:
-            stream_frames(*self.args, self, self.bar)
+            stream_frames(*self.args, self, self.bar, self._put if self.fused else None)
         except BaseException as e:  # noqa: BLE001 - re-raised on the caller's thread
             self.error = e
+        finally:
+            if self.fused:
+                self._put(None)
+
+    def _put(self, item: list[tuple[str, pa.RecordBatch]] | None) -> None:
+        while not self._cancelled.is_set():
+            try:
+                self._queue.put(item, timeout=0.1)
+                return
+            except queue.Full:
+                continue
+
+    def spans(self) -> Iterator[list[tuple[str, pa.RecordBatch]]]:
+        """The small topics' chunks, one list per span, in log-time order of spans."""
+        while (item := self._queue.get()) is not None:
+            yield item
+
+    def cancel(self) -> None:
+        self._cancelled.set()
 
     def finish(self, stats: Any) -> None:
         self.join()

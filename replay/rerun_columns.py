@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
 import numpy as np
+import pyarrow as pa
 import rerun as rr
 
 from . import blueprint as bp
@@ -59,7 +60,16 @@ def _marker(f: dict[str, list[Any]]) -> Any:
 
 
 def _strip(f: dict[str, list[Any]]) -> Any:
-    return rr.LineStrips2D.columns(strips=f["strip"], colors=np.asarray(f["color"], dtype=np.uint8), radii=np.asarray(f["radius"], dtype=np.float32))
+    """One strip per row, built as one Arrow array (rerun's converter takes
+    ~1 ms per batch of strips given as a list of arrays)."""
+    strips = f["strip"]
+    offsets = np.zeros(len(strips) + 1, dtype=np.int32)
+    np.cumsum([len(s) for s in strips], out=offsets[1:])
+    dtype = rr.components.LineStrip2DBatch._ARROW_DATATYPE
+    flat = pa.array(np.concatenate(strips).astype(np.float32, copy=False).reshape(-1))
+    points = pa.FixedSizeListArray.from_arrays(flat, type=dtype.value_type)
+    batch = pa.ListArray.from_arrays(pa.array(offsets), points, type=dtype)
+    return rr.LineStrips2D.columns(strips=batch, colors=np.asarray(f["color"], dtype=np.uint8), radii=np.asarray(f["radius"], dtype=np.float32))
 
 
 def _clear(f: dict[str, list[Any]]) -> Any:

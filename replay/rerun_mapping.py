@@ -63,14 +63,11 @@ class LogStreamer:
         self.pieces: list[str] = []  # trajectory entities of the current episode
         self.entities: dict[str, tuple[str, str] | None] = {}
         self.extent: list[float] | None = None  # [min x, min y, max x, max y] drawn so far
-        # every step (stamp, index) and episode record (log time, index) seen: the frames
-        # that rerun's reader sends (rerun_cameras) are placed on them afterwards
-        self.all_steps: list[tuple[int, int]] = []
-        self.all_episodes: list[tuple[int, int]] = []
 
     # -- pipeline ------------------------------------------------------------
 
     def run(self, reader: LogReader, messages: Iterator[LogMessage], bar: Any) -> None:
+        """Map messages read by our reader (peeked in place where possible)."""
         unreported = 0
         for m in messages:
             unreported += 1
@@ -81,17 +78,24 @@ class LogStreamer:
             if payload is None:
                 self._skip(m.topic)
                 continue
-            if m.topic == topics.STEP and type(payload) is cdr_peek.StepPeek:
-                self.recent_steps.append((payload.stamp_ns, payload.index))
-                self.all_steps.append((payload.stamp_ns, payload.index))
-            self.pending.append((m.log_time_ns, m.topic, m.typename, payload))
-            horizon = m.log_time_ns - self.delay_ns
-            while self.pending and self.pending[0][0] < horizon:
-                self._emit(*self.pending.popleft())
-        while self.pending:
-            self._emit(*self.pending.popleft())
+            self.feed(m.log_time_ns, m.topic, m.typename, payload)
         if bar is not None:
             bar.update(unreported)
+        self.close()
+
+    def feed(self, log_time_ns: int, topic: str, typename: str, payload: Any) -> None:
+        """One message, already peeked, in log-time order."""
+        if topic == topics.STEP and type(payload) is cdr_peek.StepPeek:
+            self.recent_steps.append((payload.stamp_ns, payload.index))
+        self.pending.append((log_time_ns, topic, typename, payload))
+        horizon = log_time_ns - self.delay_ns
+        while self.pending and self.pending[0][0] < horizon:
+            self._emit(*self.pending.popleft())
+
+    def close(self) -> None:
+        """The log is over: emit what waits, close the last step, frame the map."""
+        while self.pending:
+            self._emit(*self.pending.popleft())
         self._close_step()
         self.out.flush()
         if self.extent is not None:
@@ -253,7 +257,6 @@ class LogStreamer:
         index = int(msg.index)
         outcome = Outcome(msg.outcome) if msg.outcome in Outcome._value2member_map_ else Outcome.RUNNING
         self.episode = index
-        self.all_episodes.append((log_time_ns, index))
         step = self._nearest_step(_stamp(msg))
         if step is None and self.step is not None:
             step = self.step[0]

@@ -28,11 +28,11 @@ from ..errors import UsageError
 from ..schemas import topics
 from ..schemas.messages import NS_PER_S
 from . import blueprint as bp
-from . import rerun_cameras
+from . import rerun_cameras, rerun_rows
 from .logset import expand_logs, labels_path
 from .reader import LogReader
 from .rerun_mapping import LogStreamer
-from .steps import DEFAULT_TOLERANCE_S, read_labels
+from .steps import DEFAULT_TOLERANCE_S
 
 
 @dataclass(frozen=True)
@@ -191,32 +191,72 @@ def stream_log(
             if options.to_s is not None:
                 window["end_ns"] = start_ns + int(options.to_s * NS_PER_S)
         sidecar = labels_path(log)
-        labels = read_labels(sidecar) if sidecar.exists() and (not options.topics or _selected(topics.ACTION, options.topics)) else {}
+        labels = rerun_rows.read_labels(sidecar) if sidecar.exists() and (not options.topics or _selected(topics.ACTION, options.topics)) else {}
         log_topics = reader.topics()
         streamer = LogStreamer(rec, _camera_roles(reader), labels, options.tolerance_s, stats, set(shown))
-        # compressed frames go through rerun's own MCAP reader, on a thread beside ours
+        # compressed frames go through rerun's own MCAP reader, on a thread beside
+        # ours; so do the small topics when all of them are ones it reads for us
         bulk = [t for t in shown if log_topics.get(t) == topics.IMAGE_TYPE and streamer.camera_entity(t) is not None]
-        frames = rerun_cameras.open_frames(log, bulk, with_episodes=topics.EPISODE in shown, recover=reader.truncated)
-        worker = None
-        if frames is not None:
-            entities = {t: ce for t in bulk if (ce := streamer.camera_entity(t)) is not None}
-            worker = rerun_cameras.FrameWorker(rec, frames, entities, window, tol_ns=streamer.tol_ns, bar=bar)
+        rest = sorted((set(shown) - set(bulk)) | {topics.STEP})
+        fused = all(t not in log_topics or log_topics[t] == rerun_rows.TYPES.get(t) for t in rest)
+        frames = rerun_cameras.open_frames(
+            log, bulk, small=rest if fused else (), with_episodes=topics.EPISODE in shown, recover=reader.truncated
+        )
+        if frames is None:
+            _stream_python(streamer, reader, sorted(set(shown) | {topics.STEP}), window, bar)
         else:
-            bulk = []
-        python_topics = sorted((set(shown) - set(bulk)) | {topics.STEP})
-        switch = sys.getswitchinterval()
-        try:
-            if worker is not None:
-                sys.setswitchinterval(0.001)  # the frames thread needs the GIL briefly, often
-                worker.start()
-            streamer.run(reader, reader.messages(python_topics, **window), bar)
-        finally:
-            if worker is not None:
-                worker.join()
-            sys.setswitchinterval(switch)
-        if worker is not None:
-            worker.finish(stats)
+            _stream_with_rerun(rec, streamer, reader, frames, rest, window, stats, bar)
     stats.logs += 1
+
+
+def _stream_python(streamer: LogStreamer, reader: LogReader, wanted: list[str], window: dict[str, int], bar: Any) -> None:
+    """Every message through our reader: logs rerun's reader cannot open."""
+    streamer.run(reader, reader.messages(wanted, **window), bar)
+
+
+def _stream_with_rerun(
+    rec: rr.RecordingStream,
+    streamer: LogStreamer,
+    reader: LogReader,
+    frames: rerun_cameras.FrameSource,
+    rest: list[str],
+    window: dict[str, int],
+    stats: ReplayStats,
+    bar: Any,
+) -> None:
+    """Frames (and the small topics, when `frames.small` has them) from rerun's
+    reader on a worker thread; the mapping of the small topics here."""
+    entities = {t: ce for t in frames.topics if (ce := streamer.camera_entity(t)) is not None}
+    worker = rerun_cameras.FrameWorker(rec, frames, entities, window, tol_ns=streamer.tol_ns, bar=bar)
+    switch = sys.getswitchinterval()
+    sys.setswitchinterval(0.001)  # the worker needs the GIL briefly and often
+    done = False
+    try:
+        worker.start()
+        if worker.fused:
+            for span in worker.spans():
+                parts = []
+                for topic, batch in span:
+                    rows = rerun_rows.rows(topic, batch)
+                    if rows is None:
+                        stats.skipped[topic] = stats.skipped.get(topic, 0) + batch.num_rows
+                    else:
+                        parts.append(rows)
+                ordered = rerun_rows.in_log_order(parts)
+                for log_time_ns, _, topic, typename, payload in ordered:
+                    streamer.feed(log_time_ns, topic, typename, payload)
+                if bar is not None:
+                    bar.update(len(ordered))
+            streamer.close()
+        else:
+            streamer.run(reader, reader.messages(rest, **window), bar)
+        done = True
+    finally:
+        if not done:  # our side failed: let the worker stop waiting on us
+            worker.cancel()
+            worker.join(timeout=5)
+        sys.setswitchinterval(switch)
+    worker.finish(stats)
 
 
 def _camera_roles(reader: LogReader) -> dict[str, str]:
