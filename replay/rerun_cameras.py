@@ -14,6 +14,7 @@ from __future__ import annotations
 import queue
 import re
 import threading
+from concurrent.futures import ThreadPoolExecutor
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,6 +35,8 @@ MEDIA_TYPE = "EncodedImage:media_type"
 DECODERS = ("ros2_reflection", "ros2msg")
 #: File bytes per scan of rerun's reader (see `FrameSource.slices`).
 SLICE_BYTES = 4 << 20
+#: Spans read ahead, each by its own thread (rerun's reader runs without the GIL).
+PREFETCH = 1
 
 
 @dataclass
@@ -192,6 +195,15 @@ class FrameSource:
         return [(a, b) for a, b in zip(edges, edges[1:]) if b > a]
 
 
+def first_log_time(log: Path) -> int | None:
+    """The log's first message log time by rerun's reader, None if it cannot tell."""
+    try:
+        first, _ = McapReader(log, decoders=list(DECODERS), include_topic_regex=["^$"]).time_bounds()
+    except Exception:  # noqa: BLE001 - the caller reads the first message instead
+        return None
+    return int(first)
+
+
 def open_frames(
     log: Path, image_topics: Iterable[str], *, small: Iterable[str] = (), with_episodes: bool = True, recover: bool = False
 ) -> FrameSource | None:
@@ -261,48 +273,75 @@ def stream_frames(
     delay_ns = 2 * tol_ns
     carry: list[tuple[str, pa.RecordBatch]] = []
     spans = source.slices(window)
-    for k, (start, end) in enumerate(spans):
-        # one call into rerun per span: it reads, decodes and compacts the
-        # dozen-frame chunks of the MCAP file into bigger ones, without the GIL
-        store = source.reader(start, end).stream().collect()
-        images: list[tuple[str, pa.RecordBatch]] = []
-        smalls: list[tuple[str, pa.RecordBatch]] = []
-        for chunk in store.stream():
-            if chunk.is_static:
+    # one call into rerun per span: it reads, decodes and compacts the dozen-frame
+    # chunks of the MCAP file into bigger ones without the GIL, PREFETCH spans ahead
+    with ThreadPoolExecutor(max_workers=PREFETCH, thread_name_prefix="legnav-replay-read") as pool:
+        ahead = [pool.submit(_collect, source, a, b) for a, b in spans[:PREFETCH]]
+        for k, (start, end) in enumerate(spans):
+            done = ahead.pop(0)
+            if k + PREFETCH < len(spans):
+                ahead.append(pool.submit(_collect, source, *spans[k + PREFETCH]))
+            carry = _span(rec, done.result(), k + 1 == len(spans), end, carry, by_path, clock, small_topics, delay_ns, stats, bar, small)
+            del done
+
+
+def _collect(source: FrameSource, start: int, end: int) -> Any:
+    return source.reader(start, end).stream().collect()
+
+
+def _span(
+    rec: rr.RecordingStream,
+    store: Any,
+    last: bool,
+    end: int,
+    carry: list[tuple[str, pa.RecordBatch]],
+    by_path: dict[str, tuple[str, str]],
+    clock: "_Clock",
+    small_topics: set[str],
+    delay_ns: int,
+    stats: Any,
+    bar: Any,
+    small: Callable[[list[tuple[str, pa.RecordBatch]]], None] | None,
+) -> list[tuple[str, pa.RecordBatch]]:
+    """One span: hand over the small topics, send the frames whose steps are known;
+    returns the frames that wait for the next span."""
+    images: list[tuple[str, pa.RecordBatch]] = []
+    smalls: list[tuple[str, pa.RecordBatch]] = []
+    for chunk in store.stream():
+        if chunk.is_static:
+            continue
+        path = chunk.entity_path
+        if path in small_topics:
+            batch = chunk.to_record_batch()
+            smalls.append((path, batch))
+            if path in (topics.STEP, topics.EPISODE):
+                clock.add(path, batch)
+        elif path in (topics.STEP, topics.EPISODE):
+            clock.add(path, chunk.to_record_batch())
+        elif path in by_path:
+            batch = chunk.to_record_batch()
+            if BLOB in batch.schema.names and "message_log_time" in batch.schema.names:
+                images.append((path, batch))
+    del store  # the span's decoded data goes as soon as it is sent
+    if small is not None:
+        small(smalls)
+    now = clock.snapshot()
+    ready_before = None if last else end - delay_ns
+    next_carry: list[tuple[str, pa.RecordBatch]] = []
+    for path, batch in carry + images:
+        log_ns = _ns(batch.column("message_log_time"))
+        order = np.argsort(log_ns, kind="stable")  # a compacted chunk may hold rows out of order
+        if (np.diff(order) != 1).any():
+            batch, log_ns = batch.take(pa.array(order)), log_ns[order]
+        if ready_before is not None:
+            cut = int(np.searchsorted(log_ns, ready_before, side="left"))
+            if cut < len(log_ns):
+                next_carry.append((path, batch.slice(cut)))
+                batch, log_ns = batch.slice(0, cut), log_ns[:cut]
+            if cut == 0:
                 continue
-            path = chunk.entity_path
-            if path in small_topics:
-                batch = chunk.to_record_batch()
-                smalls.append((path, batch))
-                if path in (topics.STEP, topics.EPISODE):
-                    clock.add(path, batch)
-            elif path in (topics.STEP, topics.EPISODE):
-                clock.add(path, chunk.to_record_batch())
-            elif path in by_path:
-                batch = chunk.to_record_batch()
-                if BLOB in batch.schema.names and "message_log_time" in batch.schema.names:
-                    images.append((path, batch))
-        del store
-        if small is not None:
-            small(smalls)
-        now = clock.snapshot()
-        ready_before = end - delay_ns if k + 1 < len(spans) else None
-        next_carry: list[tuple[str, pa.RecordBatch]] = []
-        for path, batch in carry + images:
-            log_ns = _ns(batch.column("message_log_time"))
-            order = np.argsort(log_ns, kind="stable")  # a compacted chunk may hold rows out of order
-            if (np.diff(order) != 1).any():
-                batch, log_ns = batch.take(pa.array(order)), log_ns[order]
-            if ready_before is not None:
-                cut = int(np.searchsorted(log_ns, ready_before, side="left"))
-                if cut < len(log_ns):
-                    next_carry.append((path, batch.slice(cut)))
-                    batch, log_ns = batch.slice(0, cut), log_ns[:cut]
-                if cut == 0:
-                    continue
-            _send(rec, batch, log_ns, by_path[path], now, stats, bar)
-        carry = next_carry
-        rec.flush()  # the file sink's queue is unbounded: let it catch up, span by span
+        _send(rec, batch, log_ns, by_path[path], now, stats, bar)
+    return next_carry
 
 
 def _send(rec: rr.RecordingStream, batch: pa.RecordBatch, log_ns: np.ndarray, target: tuple[str, str], clock: StepClock, stats: Any, bar: Any) -> None:

@@ -265,6 +265,10 @@ def _camera_roles(reader: LogReader) -> dict[str, str]:
 
 
 def _first_log_time(reader: LogReader) -> int | None:
+    if not reader.truncated:
+        first = rerun_cameras.first_log_time(reader.path)  # from the summary: no chunk to read
+        if first is not None:
+            return first
     for m in reader.messages():
         return m.log_time_ns
     return None

@@ -257,3 +257,72 @@ def test_cdr_peek_reads_what_rosbags_decodes() -> None:
         assert peek_pose is not None and peek_pose[:3] == (T0_NS + 11, 1.5, -2.25) and math.isclose(peek_pose.yaw, 2.0)
     assert cdr_peek.step(b"\x00\x00\x00\x00" + bytes(20)) is None  # big-endian: leave it to the typestore
     assert cdr_peek.compressed_image(b"short") is None
+
+
+def _semantic(rrd: Rrd) -> dict[str, dict[str, list[Any]]]:
+    """Every entity's columns, with rerun's row ids left out and floats rounded
+    (the two readers give the pose in float64 and float32)."""
+
+    def norm(v: Any) -> Any:
+        if isinstance(v, float):
+            return round(v, 4)
+        if isinstance(v, list):
+            return [norm(x) for x in v]
+        return v
+
+    return {e: {n: norm(v) for n, v in cols.items()} for e, cols in rrd.cols.items() if e != "/__properties"}  # (wall-clock start)
+
+
+def test_rerun_reader_path_equals_the_python_path(tmp_path: Path, monkeypatch) -> None:
+    """Frames and small topics read by rerun's reader (in spans small enough that
+    frames wait for the next span's /step) give the recording the Python path gives."""
+    from legnav.replay import rerun_cameras
+
+    log = write_sim_log(tmp_path / "sim.mcap", steps=5, episodes=3)
+    fast = tmp_path / "fast.rrd"
+    monkeypatch.setattr(rerun_cameras, "SLICE_BYTES", 4096)  # a span per few frames
+    assert len(rerun_cameras.open_frames(log, ["/camera/robot/image/compressed"]).slices({})) > 5
+    fast_stats = replay_save([log], fast, ReplayOptions(progress=False))
+    monkeypatch.setattr(rerun_cameras, "open_frames", lambda *a, **k: None)  # the Python path, as before
+    slow = tmp_path / "slow.rrd"
+    slow_stats = replay_save([log], slow, ReplayOptions(progress=False))
+    assert fast_stats == slow_stats and fast_stats.frames == {c: 15 for c in CAMERAS}
+    a, b = _semantic(Rrd(fast)), _semantic(Rrd(slow))
+    assert a.keys() == b.keys() and a == b
+    head = a["/cameras/human/head"]
+    # frames come 20 ms before their step (and an episode's record): step 0's has no episode yet,
+    # an episode's first frame still shows the episode before
+    assert head["step"] == list(range(15)) and head["episode"] == [0] * 5 + [1] * 5 + [2] * 4
+
+
+def test_rerun_labels_reader_equals_read_labels(tmp_path: Path) -> None:
+    from legnav.replay import rerun_rows
+    from legnav.replay.steps import read_labels
+    from legnav.schemas import NO_ACTION
+
+    sidecar = tmp_path / "x.labels.mcap"
+    with LogWriter(sidecar, LogMetadata(kind=LogKind.LABELS)) as lab:
+        for s in range(6):
+            lab.write(topics.ACTION, messages.nav_action(T0_NS + s, s, Action.LEFT, Source.IDM, confidence=0.6), log_time_ns=T0_NS + 100 + s)
+        # a newer label overrides, an older one does not, NO_ACTION retracts, a GUI label joins
+        lab.write(topics.ACTION, messages.nav_action(T0_NS, 1, Action.RIGHT, Source.IDM, blocked=True), log_time_ns=T0_NS + 500)
+        lab.write(topics.ACTION, messages.nav_action(T0_NS, 2, Action.RIGHT, Source.IDM), log_time_ns=T0_NS + 1)
+        lab.write(topics.ACTION, messages.nav_action(T0_NS, 3, NO_ACTION, Source.IDM), log_time_ns=T0_NS + 600)
+        lab.write(topics.ACTION, messages.nav_action(T0_NS, 4, Action.FORWARD, Source.GUI), log_time_ns=T0_NS + 700)
+    got, want = rerun_rows.read_labels(sidecar), read_labels(sidecar)
+    assert got == want and got[1][Source.IDM].action == Action.RIGHT and got[1][Source.IDM].blocked
+    assert Source.IDM not in got.get(3, {})
+    assert got[2][Source.IDM].action == Action.LEFT and set(got[4]) == {Source.IDM, Source.GUI}
+
+
+def test_step_clock_nearest_step_within_tolerance() -> None:
+    import numpy as np
+
+    from legnav.replay.rerun_cameras import StepClock
+
+    clock = StepClock.build([(1000, 0), (2000, 1), (3000, 2)], [(900, 7), (2500, 8)], tol_ns=300)
+    got = clock.steps(np.array([1000, 1299, 1301, 1500, 2700, 3300, 3301, 500], dtype=np.int64))
+    assert got.tolist() == [0, 0, -1, -1, 2, 2, -1, -1]
+    tie = StepClock.build([(1000, 0), (1600, 1)], [], tol_ns=300).steps(np.array([1300], dtype=np.int64))
+    assert tie.tolist() == [1]  # equally near: the later step, as the streaming path picks
+    assert clock.episodes(np.array([800, 900, 2499, 2500, 9999], dtype=np.int64)).tolist() == [-1, 7, 7, 8, 8]
