@@ -37,6 +37,8 @@ DECODERS = ("ros2_reflection", "ros2msg")
 SLICE_BYTES = 4 << 20
 #: Spans read ahead, each by its own thread (rerun's reader runs without the GIL).
 PREFETCH = 1
+#: Spans between waits for the file sink (bounds what waits to be written).
+FLUSH_SPANS = 8
 
 
 @dataclass
@@ -283,6 +285,8 @@ def stream_frames(
                 ahead.append(pool.submit(_collect, source, *spans[k + PREFETCH]))
             carry = _span(rec, done.result(), k + 1 == len(spans), end, carry, by_path, clock, small_topics, delay_ns, stats, bar, small)
             del done
+            if k % FLUSH_SPANS == FLUSH_SPANS - 1:
+                rec.flush()  # the file sink's queue is unbounded: let it catch up now and then
 
 
 def _collect(source: FrameSource, start: int, end: int) -> Any:

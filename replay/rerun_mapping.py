@@ -161,20 +161,25 @@ class LogStreamer:
         self.step = (index, log_time_ns)
         self.stats.steps += 1
         times = self._times(log_time_ns, index)
-        for source, label in sorted(self.labels.get(index, {}).items()):
-            # lanes only: the event log names labels where sources disagree (_close_step)
-            self.out.add(bp.action_entity(source.name), "state", times, state=_action_text(label.action, label.blocked))
-            self.stats.labels += 1
+        labels = self.labels.get(index)
+        if labels:
+            for source, label in sorted(labels.items()):
+                # lanes only: the event log names labels where sources disagree (_close_step)
+                self.out.add(_LANE[source], "state", times, state=_action_text(label.action, label.blocked))
+            self.stats.labels += len(labels)
 
     def _close_step(self) -> None:
         """Once a step is over: did the log's action and the labels agree?"""
         if self.step is None:
             return
         index, log_time_ns = self.step
-        said: dict[Source, Action] = dict(self.own.pop(index, {}))
-        said.update({s: r.action for s, r in self.labels.get(index, {}).items()})
-        for k in [k for k in self.own if k < index]:
-            del self.own[k]
+        said: dict[Source, Action] = self.own.pop(index, {})
+        labels = self.labels.get(index)
+        if labels:
+            said.update({s: r.action for s, r in labels.items()})
+        if self.own:
+            for k in [k for k in self.own if k < index]:
+                del self.own[k]
         self.step = None
         if len(said) < 2:
             return
@@ -182,7 +187,7 @@ class LogStreamer:
         if len(set(said.values())) == 1:
             self.out.add(bp.AGREEMENT, "state", times, state="agree")
             return
-        detail = " ".join(f"{s.name}={a.name}" for s, a in sorted(said.items()))
+        detail = " ".join(f"{_SOURCE_NAME[s]}={_ACTION_NAME[a]}" for s, a in sorted(said.items()))
         self.out.add(bp.AGREEMENT, "state", times, state=f"disagree: {detail}")
         self._text(times, f"step {index}: sources disagree: {detail}", "WARN")
         self.stats.disagreements += 1
@@ -235,9 +240,8 @@ class LogStreamer:
 
     def _on_action(self, log_time_ns: int, msg: Any) -> None:
         step = int(msg.step)
-        try:
-            source = Source(msg.source)
-        except ValueError:
+        source = _SOURCES.get(msg.source)
+        if source is None:
             self._skip(topics.ACTION)
             return
         times = self._times(log_time_ns, step)
@@ -248,9 +252,9 @@ class LogStreamer:
             return
         action = Action(msg.action)
         self.own.setdefault(step, {})[source] = action
-        self.out.add(bp.action_entity(source.name), "state", times, state=_action_text(action, bool(msg.blocked)))
+        self.out.add(_LANE[source], "state", times, state=_action_text(action, bool(msg.blocked)))
         extra = (" (blocked)" if msg.blocked else "") + (f" p={msg.confidence:.2f}" if msg.confidence < 1.0 else "")
-        self._text(times, f"step {step}: {source.name} {action.name}{extra}", "INFO")
+        self._text(times, f"step {step}: {_SOURCE_NAME[source]} {_ACTION_NAME[action]}{extra}", "INFO")
         self.stats.actions += 1
 
     def _on_episode(self, log_time_ns: int, msg: Any) -> None:
@@ -324,8 +328,15 @@ def _stamp(msg: Any) -> int:
     return stamp_ns(msg)
 
 
+_SOURCES = {int(s): s for s in Source}
+_SOURCE_NAME = {s: s.name for s in Source}
+_ACTION_NAME = {a: a.name for a in Action}
+_LANE = {s: bp.action_entity(s.name) for s in Source}  # the lane entity of each source
+_ACTION_TEXT = {(a, b): a.name + (" (blocked)" if b else "") for a in Action for b in (False, True)}
+
+
 def _action_text(action: Action, blocked: bool) -> str:
-    return action.name + (" (blocked)" if blocked else "")
+    return _ACTION_TEXT[action, bool(blocked)]
 
 
 def _xyyaw(p: tuple[float, float, float]) -> str:
