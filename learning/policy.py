@@ -172,8 +172,11 @@ def load_fdn(path: str | Path, device: torch.device | str = "cpu") -> torch.nn.M
 
 
 def load_policy(*, fdn_path: str | Path | None = None, upn_path: str | Path, device: str | None = None,
-                inner_steps: int | None = None, threads: int | None = None) -> MPCPolicy:
-    """The MPC policy of a trained UPN (and the FDN it plans in), on the auto-picked device."""
+                inner_steps: int | None = None, threads: int | None = 1) -> MPCPolicy:
+    """The MPC policy of a trained UPN (and the FDN it plans in), on the auto-picked device.
+
+    `threads`: torch intra-op threads on the CPU (default 1: the replan's ops are
+    small, and on a shared CPU one thread beats two, see bench/mpc.py)."""
     from .device import pick_device
     from .train_imitation import load_upn
 
@@ -188,4 +191,4 @@ def load_policy(*, fdn_path: str | Path | None = None, upn_path: str | Path, dev
         raise CheckpointError(
             f"{fdn_path}: FDN features are {fdn.cfg.feature_dim}-d but {upn_path} was trained on {upn.config.feature_dim}-d"
         )
-    return MPCPolicy(upn, fdn, device=dev, inner_steps=inner_steps, threads=threads)
+    return MPCPolicy(upn, fdn, device=dev, inner_steps=inner_steps, threads=threads if dev.type == "cpu" else None)

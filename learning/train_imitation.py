@@ -65,6 +65,9 @@ class ImitationTrainConfig:
     seed: int = 0
     time_limit_s: float | None = None
     """Stop early (and save) after this much CPU time in the loop; for budgeted runs."""
+    threads: int | None = 1
+    """Torch intra-op threads while training (None: leave as is). The model's ops are
+    small: on a shared CPU one thread is several times faster than two (bench/mpc.py)."""
 
     def __post_init__(self) -> None:
         if self.labels not in LABEL_SOURCES:
@@ -172,12 +175,25 @@ def train_imitation(
     With `fdn_path` the model plans in FDN features (`encoder="features"`); without
     it, in its own pixel latents (`encoder="pixels"`). Returns the final metrics.
     """
-    from .datasets import StepTable, split_episodes
     from .device import pick_device
-    from .policy import load_fdn
 
     cfg = cfg or ImitationTrainConfig()
     dev = pick_device(prefer=device or "auto")
+    threads_before = torch.get_num_threads()
+    if cfg.threads is not None and dev.type == "cpu":
+        torch.set_num_threads(cfg.threads)
+    try:
+        return _train(paths, out, fdn_path=fdn_path, model_cfg=model_cfg, cfg=cfg, dev=dev, cache_dir=cache_dir,
+                      progress=progress)
+    finally:
+        torch.set_num_threads(threads_before)
+
+
+def _train(paths: Sequence[str | Path], out: str | Path, *, fdn_path: str | Path | None, model_cfg: UPNConfig | None,
+           cfg: ImitationTrainConfig, dev: torch.device, cache_dir: str | Path | None, progress: bool) -> dict[str, Any]:
+    from .datasets import StepTable, split_episodes
+    from .policy import load_fdn
+
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
     t0 = time.process_time()
