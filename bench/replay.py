@@ -10,7 +10,10 @@ the short one, then runs each command as its own process, interleaved, best of
 * memory ratio = our peak RSS on the long log / on the short one (target <= 1.5:
   replay streams, so memory must not grow with log length);
 * for scale: the CPU ratio, and a process that only reads the log through
-  LogReader (no rerun at all), timed the same way.
+  LogReader (no rerun at all), timed the same way;
+* with `--before DIR` (a folder holding an older checkout as DIR/legnav, e.g. a
+  `git worktree` linked there), that version's `legnav replay` on the long log,
+  interleaved with the others: before/after on the same machine at the same load.
 
 Prints one JSON line.  Example: python bench/replay.py --steps 300 --repeats 3
 """
@@ -74,11 +77,11 @@ def write_log(path: Path, steps: int, jpegs: list[bytes]) -> Path:
     return path
 
 
-def run(cmd: list[str]) -> tuple[float, float, int]:
+def run(cmd: list[str], env: dict[str, str] | None = None) -> tuple[float, float, int]:
     """(wall seconds, CPU seconds (user + system), peak RSS in KiB) of one child process."""
     t = time.perf_counter()
     with tempfile.TemporaryFile() as err:
-        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err)
+        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err, env=env)
         _, status, usage = os.wait4(proc.pid, 0)
         wall = time.perf_counter() - t
         code = os.waitstatus_to_exitcode(status)
@@ -93,7 +96,10 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--steps", type=int, default=300, help="steps of the short log (the long one has 10x)")
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--before", type=Path, help="folder with an older checkout as <folder>/legnav, run side by side")
     args = ap.parse_args()
+    if args.before is not None and not (args.before / "legnav" / "cli.py").exists():
+        raise SystemExit(f"--before {args.before}: no legnav checkout at {args.before / 'legnav'}")
     with tempfile.TemporaryDirectory(prefix="legnav-bench-replay-") as tmp:
         d = Path(tmp)
         jpegs = frames(64)
@@ -106,10 +112,13 @@ def main() -> None:
         best: dict[str, float] = {}
         cpu: dict[str, float] = {}
         rss: dict[str, int] = {}
-        runs = (("ours_long", ours(long)), ("rerun_long", theirs(long)), ("read_long", read_only(long)), ("ours_short", ours(short)), ("rerun_short", theirs(short)))
+        plain = dict(os.environ)
+        runs = [("ours_long", ours(long), plain), ("rerun_long", theirs(long), plain), ("read_long", read_only(long), plain), ("ours_short", ours(short), plain), ("rerun_short", theirs(short), plain)]
+        if args.before is not None:
+            runs.insert(2, ("before_long", ours(long), {**plain, "PYTHONPATH": str(args.before.resolve())}))
         for _ in range(args.repeats):
-            for name, cmd in runs:
-                wall, cpu_s, peak = run(cmd)
+            for name, cmd, env in runs:
+                wall, cpu_s, peak = run(cmd, env)
                 best[name] = min(best.get(name, float("inf")), wall)
                 cpu[name] = min(cpu.get(name, float("inf")), cpu_s)
                 rss[name] = max(rss.get(name, 0), peak)
@@ -137,11 +146,28 @@ def main() -> None:
             "memory_ratio_long_over_short": round(rss["ours_long"] / rss["ours_short"], 3),
             "rerun_peak_rss_short_mib": round(rss["rerun_short"] / 1024, 1),
             "rerun_peak_rss_long_mib": round(rss["rerun_long"] / 1024, 1),
+            **(
+                {
+                    "before_long_s": round(best["before_long"], 2),
+                    "before_throughput_ratio": round(best["rerun_long"] / best["before_long"], 3),
+                    "before_long_cpu_s": round(cpu["before_long"], 2),
+                    "before_peak_rss_long_mib": round(rss["before_long"] / 1024, 1),
+                }
+                if args.before is not None
+                else {}
+            ),
+            "rerun_sdk": _rerun_version(),
             "repeats": args.repeats,
             "load_avg_1min": round(load, 1),
             "cpus": os.cpu_count(),
         }
         print(json.dumps(result))
+
+
+def _rerun_version() -> str:
+    from importlib.metadata import version
+
+    return version("rerun-sdk")
 
 
 def _messages(log: Path):
