@@ -10,6 +10,7 @@ mean and std (saved with the model) since F's output has no fixed scale.
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -26,11 +27,19 @@ from .fdn import FDN, to_input
 N_ACTIONS = len(Action)
 
 
+def cosine_lr(base: float, step: int, total: int, final_fraction: float) -> float:
+    """The learning rate at `step` of `total` (a pure function: resume-safe)."""
+    t = min(max(step / max(total, 1), 0.0), 1.0)
+    return base * (final_fraction + (1 - final_fraction) * 0.5 * (1 + math.cos(math.pi * t)))
+
+
 @dataclass(frozen=True)
 class IDMConfig:
     feature_dim: int = 256
     hidden: int = 256
     lr: float = 0.0035
+    """The paper's rate, decayed along a cosine to `final_lr_fraction` of it by the last step."""
+    final_lr_fraction: float = 0.05
     batch_size: int = 32
 
     def to_dict(self) -> dict[str, Any]:

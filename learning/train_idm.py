@@ -26,7 +26,7 @@ from .device import autocast, pick_device, resolve_precision, set_threads
 from .distributed import StepBatches, barrier, current, init_distributed
 from .fdn import FDN
 from .frame_cache import file_sha256
-from .idm import IDM, IDMConfig, encode_frames
+from .idm import IDM, IDMConfig, cosine_lr, encode_frames
 from .train_fdn import _out_of_time, load_fdn
 
 log = logging.getLogger("legnav")
@@ -207,6 +207,8 @@ def train_idm(opts: TrainIDMOptions) -> IDMTrainResult:
             loss = F.cross_entropy(logits.float(), y)
             optimiser.zero_grad(set_to_none=True)
             loss.backward()
+            for group in optimiser.param_groups:
+                group["lr"] = cosine_lr(cfg.lr, step, opts.steps, cfg.final_lr_fraction)
             optimiser.step()
             done = step + 1
             if show:
