@@ -8,7 +8,7 @@
     python bench/learning.py throughput --logs DIR [--steps 8 --repeats 3]
 
 (b) navworld: the cpu preset within a CPU-time budget per model on NavWorld sim
-    logs (500 demos x 20 steps with every camera, 400 robot random walks; made
+    logs (500 demos x 20 steps with every camera, 2000 robot random walks; made
     with `legnav sim` if --data is empty): FDN top-1 retrieval among K=50 held-out
     states, robot camera (never trained on) against each human camera, for the
     cycle, triplet and cycle+triplet losses; IDM held-out accuracy; IDM and flow
@@ -131,12 +131,11 @@ def _ensure_data(data: Path) -> tuple[Path, Path]:
             if not any(demos.glob("*.mcap")):
                 collect_demos(world, demos, n=500, steps=20, seed=0, rig="all", progress=False)
             if not any(walks.glob("*.mcap")):
-                collect_walks(world, walks, n=400, max_steps=30, seed=0, progress=False)
+                collect_walks(world, walks, n=2000, max_steps=30, seed=0, progress=False)
     return demos, walks
 
 
 def navworld(args: argparse.Namespace) -> dict[str, Any]:
-    from legnav.learning.frame_cache import file_sha256
     from legnav.learning.idm_labels import idm_labels
     from legnav.learning.label_writer import write_labels
     from legnav.learning.flow_labels import flow_labels
@@ -144,7 +143,7 @@ def navworld(args: argparse.Namespace) -> dict[str, Any]:
     from legnav.learning.train_fdn import TrainFDNOptions, load_fdn, train_fdn
     from legnav.learning.train_idm import TrainIDMOptions, load_idm, train_idm
     from legnav.learning.datasets import Split
-    from legnav.replay import expand_logs, labels_path
+    from legnav.replay import expand_logs
     from legnav.schemas import Source
 
     torch.set_num_threads(args.threads)
@@ -251,7 +250,7 @@ def main() -> None:
     b.add_argument("--budget", type=_duration_s, default=1800.0, help="CPU time per model (default 30m)")
     b.add_argument("--losses", default="cycle,triplet,cycle+triplet")
     b.add_argument("--k", type=int, default=50)
-    b.add_argument("--idm-steps", type=int, default=4000)
+    b.add_argument("--idm-steps", type=int, default=6000)
     b.add_argument("--threads", type=int, default=1)
     b.add_argument("--reuse", action="store_true", help="keep checkpoints already in --work")
     b.add_argument("--cache-dir", type=Path)

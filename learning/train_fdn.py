@@ -6,7 +6,6 @@ Read top to bottom: options, data, model, loop, checkpoint. Runs unchanged under
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import time
 from dataclasses import dataclass, field
@@ -303,7 +302,3 @@ def load_fdn(path: str | Path, device: torch.device | str = "cpu") -> tuple[FDN,
     fdn.load_state_dict(payload["model"])
     return fdn.to(device).eval(), payload
 
-
-def options_from(**kwargs: Any) -> TrainFDNOptions:
-    names = {f.name for f in dataclasses.fields(TrainFDNOptions)}
-    return TrainFDNOptions(**{k: v for k, v in kwargs.items() if k in names})
