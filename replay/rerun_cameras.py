@@ -28,6 +28,7 @@ from rerun.chunk import Chunk, McapReader
 from ..schemas import topics
 from ..schemas.messages import NS_PER_S
 from . import blueprint as bp
+from . import rerun_rows
 
 BLOB = "EncodedImage:blob"
 MEDIA_TYPE = "EncodedImage:media_type"
@@ -37,6 +38,9 @@ DECODERS = ("ros2_reflection", "ros2msg")
 SLICE_BYTES = 4 << 20
 #: Spans read ahead, each by its own thread (rerun's reader runs without the GIL).
 PREFETCH = 1
+#: Steps and episode records kept from earlier spans (the Python path keeps 256 steps).
+KEEP_STEPS = 4096
+KEEP_EPISODES = 16
 #: Spans between waits for the file sink (bounds what waits to be written).
 FLUSH_SPANS = 8
 
@@ -222,34 +226,32 @@ def open_frames(
     return FrameSource(log, wanted, int(first), int(last), with_episodes, recover, small)
 
 
-def _message_struct(batch: pa.RecordBatch, typename: str) -> pa.StructArray | None:
-    """The reflection decoder's `<pkg>.msg.<Type>:message` column, one struct per row."""
-    name = typename.replace("/", ".") + ":message"
-    if name not in batch.schema.names:
-        return None
-    return batch.column(name).flatten()
-
-
 class _Clock:
-    """The steps and episode records read so far (the small per-log table)."""
+    """The recent steps and episode records: what frames of this and later
+    spans can still land on (the Python path keeps RECENT_STEPS steps)."""
 
     def __init__(self, tol_ns: int) -> None:
         self.tol_ns = tol_ns
         self.steps: list[tuple[np.ndarray, np.ndarray]] = []
         self.episodes: list[tuple[np.ndarray, np.ndarray]] = []
+        self.added = 0  # steps since the last snapshot
 
     def add(self, topic: str, batch: pa.RecordBatch) -> None:
-        if topic == topics.STEP and (msgs := _message_struct(batch, topics.STEP_TYPE)) is not None:
+        if topic == topics.STEP and (msgs := rerun_rows.message_struct(batch, topics.STEP_TYPE)) is not None:
             stamp = msgs.field("header").field("stamp")
             ns = stamp.field("sec").to_numpy().astype(np.int64) * NS_PER_S + stamp.field("nanosec").to_numpy().astype(np.int64)
             self.steps.append((ns, msgs.field("index").to_numpy().astype(np.int64)))
-        elif topic == topics.EPISODE and (msgs := _message_struct(batch, topics.EPISODE_TYPE)) is not None:
+            self.added += len(ns)
+        elif topic == topics.EPISODE and (msgs := rerun_rows.message_struct(batch, topics.EPISODE_TYPE)) is not None:
             self.episodes.append((_ns(batch.column("message_log_time")), msgs.field("index").to_numpy().astype(np.int64)))
 
     def snapshot(self) -> StepClock:
+        """Everything read so far, as a clock; then forget all but the newest
+        (so a span costs the same however long the log)."""
         clock = StepClock.from_arrays(self.steps, self.episodes, self.tol_ns)
-        self.steps = [(clock.step_stamps, clock.step_indexes)] if len(clock.step_stamps) else []
-        self.episodes = [(clock.episode_times, clock.episode_indexes)] if len(clock.episode_times) else []
+        keep, self.added = max(KEEP_STEPS, self.added), 0
+        self.steps = [(clock.step_stamps[-keep:], clock.step_indexes[-keep:])] if len(clock.step_stamps) else []
+        self.episodes = [(clock.episode_times[-KEEP_EPISODES:], clock.episode_indexes[-KEEP_EPISODES:])] if len(clock.episode_times) else []
         return clock
 
 

@@ -47,7 +47,8 @@ class Fields:
             setattr(self, k, Fields(v) if isinstance(v, dict) else v)
 
 
-def _struct(batch: pa.RecordBatch, typename: str) -> pa.StructArray | None:
+def message_struct(batch: pa.RecordBatch, typename: str) -> pa.StructArray | None:
+    """The reflection decoder's `<pkg>.msg.<Type>:message` column, one struct per row."""
     name = typename.replace("/", ".") + ":message"
     if name not in batch.schema.names:
         return None
@@ -70,7 +71,7 @@ def rows(topic: str, batch: pa.RecordBatch) -> list[Row] | None:
     log_ns = _log_ns(batch).tolist()
     if topic == topics.POSE and _POSES in batch.schema.names:
         return _poses(batch, log_ns, typename)
-    msgs = _struct(batch, typename)
+    msgs = message_struct(batch, typename)
     if msgs is None or msgs.null_count:
         return None
     if topic == topics.STEP:
@@ -141,7 +142,7 @@ def read_labels(sidecar: Path) -> dict[int, dict[Source, ActionRecord]]:
         if chunk.is_static or chunk.entity_path != topics.ACTION:
             continue
         batch = chunk.to_record_batch()
-        msgs = _struct(batch, topics.ACTION_TYPE)
+        msgs = message_struct(batch, topics.ACTION_TYPE)
         if msgs is None or msgs.null_count:
             return steps.read_labels(sidecar)
         found.extend(zip(_log_ns(batch).tolist(), msgs.to_pylist()))
