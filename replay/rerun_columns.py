@@ -118,6 +118,20 @@ class ColumnBatcher:
         elif self._bytes >= self.max_bytes:
             self.flush()
 
+    def rows_for(self, entity: str, kind: str, has_step: bool, has_episode: bool, names: tuple[str, ...]) -> _Rows:
+        """The open rows of one key, for callers that append whole spans of rows
+        at once (`rerun_spans`); `settle` then sends the keys that are full."""
+        key = (entity, kind, has_step, has_episode)
+        rows = self._rows.get(key)
+        if rows is None:
+            rows = self._rows[key] = _Rows(fields={k: [] for k in names})
+        return rows
+
+    def settle(self) -> None:
+        """Send every key holding `max_rows` rows or more."""
+        for key in [k for k, r in self._rows.items() if len(r.log_time_ns) >= self.max_rows]:
+            self._send(key)
+
     def flush(self) -> None:
         for key in list(self._rows):
             self._send(key)

@@ -272,18 +272,7 @@ class LogStreamer:
                 self.out.add(entity, "clear", times, recursive=False)
             self.trajectory, self.piece = [], self.piece + 1
             self.pieces = [f"{bp.TRAJECTORY}/{self.piece}"]
-            text = (
-                f"episode {index} starts: start ({_xyyaw(start)}) -> goal ({_xyyaw(goal)})"
-                + (f", goal image from '{msg.goal_camera}'" if msg.goal_camera else "")
-                + (f", optimal {msg.optimal_distance} steps" if msg.optimal_distance else "")
-                + (f", limit {msg.step_limit}" if msg.step_limit else "")
-            )
-            level = "INFO"
-        else:
-            text = f"episode {index} {outcome.name} after {msg.steps_taken} steps" + (
-                f" (optimal {msg.optimal_distance})" if msg.optimal_distance else ""
-            )
-            level = "INFO" if outcome == Outcome.SUCCESS else "WARN"
+        text, level = episode_text(index, outcome, msg, start, goal)
         self._grow_extent(goal[0], goal[1])
         self._grow_extent(start[0], start[1])
         self._marker(bp.GOAL, times, *goal, "goal", 0.06)
@@ -322,6 +311,20 @@ def _peek(reader: LogReader, m: LogMessage) -> Any:
         p = msg.pose
         return cdr_peek.PosePeek(stamp_ns(msg), float(p.position.x), float(p.position.y), yaw_of(p))
     return msg
+
+
+def episode_text(index: int, outcome: Outcome, msg: Any, start: tuple[float, float, float], goal: tuple[float, float, float]) -> tuple[str, str]:
+    """The event log's line (and level) for an episode record."""
+    if outcome == Outcome.RUNNING:
+        text = (
+            f"episode {index} starts: start ({_xyyaw(start)}) -> goal ({_xyyaw(goal)})"
+            + (f", goal image from '{msg.goal_camera}'" if msg.goal_camera else "")
+            + (f", optimal {msg.optimal_distance} steps" if msg.optimal_distance else "")
+            + (f", limit {msg.step_limit}" if msg.step_limit else "")
+        )
+        return text, "INFO"
+    text = f"episode {index} {outcome.name} after {msg.steps_taken} steps" + (f" (optimal {msg.optimal_distance})" if msg.optimal_distance else "")
+    return text, "INFO" if outcome == Outcome.SUCCESS else "WARN"
 
 
 def _stamp(msg: Any) -> int:

@@ -32,6 +32,7 @@ from . import rerun_cameras, rerun_rows
 from .logset import expand_logs, labels_path
 from .reader import LogReader
 from .rerun_mapping import LogStreamer
+from .rerun_spans import SpanMapper
 from .steps import DEFAULT_TOLERANCE_S
 
 
@@ -234,20 +235,12 @@ def _stream_with_rerun(
     try:
         worker.start()
         if worker.fused:
+            mapper = SpanMapper(streamer)  # a span's small topics at once, in numpy columns
             for span in worker.spans():
-                parts = []
-                for topic, batch in span:
-                    rows = rerun_rows.rows(topic, batch)
-                    if rows is None:
-                        stats.skipped[topic] = stats.skipped.get(topic, 0) + batch.num_rows
-                    else:
-                        parts.append(rows)
-                ordered = rerun_rows.in_log_order(parts)
-                for log_time_ns, _, topic, typename, payload in ordered:
-                    streamer.feed(log_time_ns, topic, typename, payload)
+                read = mapper.feed(span)
                 if bar is not None:
-                    bar.update(len(ordered))
-            streamer.close()
+                    bar.update(read)
+            mapper.close()
         else:
             streamer.run(reader, reader.messages(rest, **window), bar)
         done = True

@@ -64,44 +64,97 @@ def _log_ns(batch: pa.RecordBatch) -> np.ndarray:
     return np.asarray(batch.column("message_log_time").to_numpy(zero_copy_only=False)).view(np.int64)
 
 
-def rows(topic: str, batch: pa.RecordBatch) -> list[Row] | None:
-    """The rows of one chunk of a small topic; None when the reflection
-    decoder could not read its messages (the caller counts them as skipped)."""
+#: Kind codes of `SpanTable` rows.
+STEP, POSE, ACTION, EPISODE = 0, 1, 2, 3
+COLUMNS = ("t", "rank", "kind", "stamp", "a", "b", "c", "x", "y", "yaw", "conf", "blocked", "obj")
+_DTYPES = {"t": np.int64, "rank": np.int8, "kind": np.int8, "stamp": np.int64, "a": np.int64, "b": np.int64, "c": np.int64,
+           "x": np.float64, "y": np.float64, "yaw": np.float64, "conf": np.float64, "blocked": np.bool_, "obj": object}
+
+
+def table(topic: str, batch: pa.RecordBatch) -> dict[str, np.ndarray] | None:
+    """One chunk of a small topic as columns (`COLUMNS`): log time, tie rank,
+    kind, header stamp, then per kind: step `a`=index; pose `x`, `y`, `yaw`;
+    action `a`=step, `b`=action, `c`=source, `conf`, `blocked`; episode `obj`
+    (the record as `Fields`). None when the reflection decoder could not read
+    the chunk's messages (the caller counts them as skipped)."""
     typename = TYPES[topic]
-    log_ns = _log_ns(batch).tolist()
+    log_ns = _log_ns(batch)
+    n = len(log_ns)
+    cols: dict[str, Any] = {"t": log_ns}
     if topic == topics.POSE and _POSES in batch.schema.names:
-        return _poses(batch, log_ns, typename)
-    msgs = message_struct(batch, typename)
-    if msgs is None or msgs.null_count:
-        return None
-    if topic == topics.STEP:
-        rank = _RANK[topic]
-        payloads: list[Any] = list(map(cdr_peek.StepPeek, _stamps(msgs).tolist(), msgs.field("index").to_numpy().tolist()))
-        return [(t, rank, topic, typename, p) for t, p in zip(log_ns, payloads)]
-    if topic == topics.POSE:
-        pose = msgs.field("pose")
-        pos, q = pose.field("position"), pose.field("orientation")
-        qx, qy, qz, qw = (q.field(c).to_numpy() for c in "xyzw")
-        yaw = np.arctan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
-        payloads = list(map(cdr_peek.PosePeek, _stamps(msgs).tolist(), pos.field("x").to_numpy().tolist(), pos.field("y").to_numpy().tolist(), yaw.tolist()))
-        rank = _RANK[topic]
-        return [(t, rank, topic, typename, p) for t, p in zip(log_ns, payloads)]
-    if topic == topics.ACTION:
-        cols = [msgs.field(f).to_numpy(zero_copy_only=False).tolist() for f in ("step", "action", "source", "confidence", "blocked")]
-        payloads = list(map(cdr_peek.ActionPeek, _stamps(msgs).tolist(), *cols))
-        rank = _RANK[topic]
-        return [(t, rank, topic, typename, p) for t, p in zip(log_ns, payloads)]
+        got = _poses(batch)
+        if got is None:
+            return None
+        cols["stamp"], cols["x"], cols["y"], cols["yaw"] = got
+    else:
+        msgs = message_struct(batch, typename)
+        if msgs is None or msgs.null_count:
+            return None
+        if topic == topics.EPISODE:
+            obj = np.empty(n, dtype=object)
+            obj[:] = [Fields(v) for v in msgs.to_pylist()]
+            cols["obj"] = obj
+            cols["rank"] = np.array([_EPISODE_START if m.outcome == Outcome.RUNNING.value else _EPISODE_END for m in obj], dtype=np.int8)
+        cols["stamp"] = _stamps(msgs)
+        if topic == topics.STEP:
+            cols["a"] = msgs.field("index").to_numpy()
+        elif topic == topics.POSE:
+            pose = msgs.field("pose")
+            pos, q = pose.field("position"), pose.field("orientation")
+            qx, qy, qz, qw = (q.field(c).to_numpy() for c in "xyzw")
+            cols["yaw"] = np.arctan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+            cols["x"], cols["y"] = pos.field("x").to_numpy(), pos.field("y").to_numpy()
+        elif topic == topics.ACTION:
+            for name, f in (("a", "step"), ("b", "action"), ("c", "source"), ("conf", "confidence"), ("blocked", "blocked")):
+                cols[name] = msgs.field(f).to_numpy(zero_copy_only=False)
+    kind = {topics.STEP: STEP, topics.POSE: POSE, topics.ACTION: ACTION, topics.EPISODE: EPISODE}[topic]
+    cols["kind"] = np.full(n, kind, dtype=np.int8)
+    if "rank" not in cols:
+        cols["rank"] = np.full(n, _RANK[topic], dtype=np.int8)
+    return {c: np.asarray(cols[c], dtype=_DTYPES[c]) if c in cols else np.zeros(n, dtype=_DTYPES[c]) for c in COLUMNS}
+
+
+def concat(tables: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    """Tables one after the other, then in log-time order, ties in the writers'
+    order (a stable sort: a topic's own order stays)."""
+    if not tables:
+        return {c: np.zeros(0, dtype=_DTYPES[c]) for c in COLUMNS}
+    cat = {c: np.concatenate([t[c] for t in tables]) if len(tables) > 1 else tables[0][c] for c in COLUMNS}
+    order = np.lexsort((cat["rank"], cat["t"]))
+    if len(order) and (np.diff(order) != 1).any():
+        cat = {c: v[order] for c, v in cat.items()}
+    return cat
+
+
+def peeks(tab: dict[str, np.ndarray]) -> list[Row]:
+    """A table's rows as the `cdr_peek` rows `LogStreamer.feed` takes."""
     out: list[Row] = []
-    for t, values in zip(log_ns, msgs.to_pylist()):
-        msg = Fields(values)
-        out.append((t, _EPISODE_START if msg.outcome == Outcome.RUNNING.value else _EPISODE_END, topic, typename, msg))
+    names = {STEP: topics.STEP, POSE: topics.POSE, ACTION: topics.ACTION, EPISODE: topics.EPISODE}
+    cols = [tab[c].tolist() for c in COLUMNS]
+    for t, rank, kind, stamp, a, b, c, x, y, yaw, conf, blocked, obj in zip(*cols):
+        if kind == STEP:
+            p: Any = cdr_peek.StepPeek(stamp, a)
+        elif kind == POSE:
+            p = cdr_peek.PosePeek(stamp, x, y, yaw)
+        elif kind == ACTION:
+            p = cdr_peek.ActionPeek(stamp, a, b, c, conf, blocked)
+        else:
+            p = obj
+        topic = names[kind]
+        out.append((t, rank, topic, TYPES[topic], p))
     return out
+
+
+def rows(topic: str, batch: pa.RecordBatch) -> list[Row] | None:
+    """The rows of one chunk of a small topic (`peeks` of its `table`)."""
+    tab = table(topic, batch)
+    return None if tab is None else peeks(tab)
 
 
 _POSES = "InstancePoses3D:translations"
 
 
-def _poses(batch: pa.RecordBatch, log_ns: list[int], typename: str) -> list[Row] | None:
+def _poses(batch: pa.RecordBatch) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
     """PoseStamped as rerun's ROS 2 decoder gives it: a pose per row (float32,
     which is what the map is drawn in anyway), the header stamp as a timeline."""
     if "ros2_timestamp" not in batch.schema.names or "InstancePoses3D:quaternions" not in batch.schema.names:
@@ -114,9 +167,7 @@ def _poses(batch: pa.RecordBatch, log_ns: list[int], typename: str) -> list[Row]
     qx, qy, qz, qw = q.T
     yaw = np.arctan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
     stamps = np.asarray(batch.column("ros2_timestamp").to_numpy(zero_copy_only=False)).view(np.int64)
-    payloads = map(cdr_peek.PosePeek, stamps.tolist(), p[:, 0].tolist(), p[:, 1].tolist(), yaw.tolist())
-    rank = _RANK[topics.POSE]
-    return [(t, rank, topics.POSE, typename, v) for t, v in zip(log_ns, payloads)]
+    return stamps, p[:, 0].copy(), p[:, 1].copy(), yaw
 
 
 def in_log_order(chunks: list[list[Row]]) -> list[Row]:
