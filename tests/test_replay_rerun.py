@@ -282,7 +282,9 @@ def test_rerun_reader_path_equals_the_python_path(tmp_path: Path, monkeypatch) -
     fast = tmp_path / "fast.rrd"
     monkeypatch.setattr(rerun_cameras, "SLICE_BYTES", 4096)  # a span per few frames
     assert len(rerun_cameras.open_frames(log, ["/camera/robot/image/compressed"]).slices({})) > 5
+    handed = _count_hand_overs(monkeypatch)
     fast_stats = replay_save([log], fast, ReplayOptions(progress=False))
+    assert handed == []  # the small topics went the span-at-a-time way throughout
     monkeypatch.setattr(rerun_cameras, "open_frames", lambda *a, **k: None)  # the Python path, as before
     slow = tmp_path / "slow.rrd"
     slow_stats = replay_save([log], slow, ReplayOptions(progress=False))
@@ -293,6 +295,80 @@ def test_rerun_reader_path_equals_the_python_path(tmp_path: Path, monkeypatch) -
     # frames come 20 ms before their step (and an episode's record): step 0's has no episode yet,
     # an episode's first frame still shows the episode before
     assert head["step"] == list(range(15)) and head["episode"] == [0] * 5 + [1] * 5 + [2] * 4
+
+
+def _count_hand_overs(monkeypatch) -> list[int]:
+    """Records each switch of `SpanMapper` to the message-by-message path."""
+    from legnav.replay import rerun_spans
+
+    handed: list[int] = []
+    real = rerun_spans.SpanMapper._hand_over
+
+    def hand_over(self: Any) -> None:
+        handed.append(len(self.held["t"]))
+        real(self)
+
+    monkeypatch.setattr(rerun_spans.SpanMapper, "_hand_over", hand_over)
+    return handed
+
+
+def test_span_mapping_hands_over_to_the_message_path_exactly(tmp_path: Path, monkeypatch) -> None:
+    """A retraction mid-log (which the span mapping leaves to `LogStreamer`) switches
+    the rest of the log over with rows still waiting, and the recording stays the
+    Python path's; so do a second source (GUI, unsure) and an episode of 60 poses
+    (the trajectory in pieces)."""
+    from legnav.replay import rerun_cameras
+    from legnav.schemas import NO_ACTION
+
+    log = tmp_path / "retract.mcap"
+    rig = (CameraSpec("robot", Role.ROBOT, 0.3, 0.0, 32, 32),)
+    with LogWriter(log, LogMetadata(kind=LogKind.SIM, rig=rig, world="test", seed=0)) as w:
+        w.write(topics.EPISODE, messages.episode(T0_NS, 0, start=(0, 0, 0), goal=(3, 1, 0)), log_time_ns=T0_NS)
+        for k in range(70):
+            t = T0_NS + k * S // 10
+            w.write_image("robot", t - 5_000_000, jpeg_of(k))
+            w.write(topics.STEP, messages.step(t, k), log_time_ns=t)
+            w.write(topics.POSE, messages.pose_stamped(t + 1_000_000, 0.05 * k, 0.01 * k, 0.1 * k), log_time_ns=t)
+            w.write(topics.ACTION, messages.nav_action(t, k, Action(k % 4), Source.EXPERT), log_time_ns=t)
+            if k % 3 == 0:
+                w.write(topics.ACTION, messages.nav_action(t, k, Action.LEFT, Source.GUI, confidence=0.4), log_time_ns=t + 1)
+            if k == 61:
+                w.write(topics.ACTION, messages.nav_action(t, k - 1, NO_ACTION, Source.EXPERT), log_time_ns=t + 2)
+    fast, slow = tmp_path / "fast.rrd", tmp_path / "slow.rrd"
+    monkeypatch.setattr(rerun_cameras, "SLICE_BYTES", 4096)
+    handed = _count_hand_overs(monkeypatch)
+    fast_stats = replay_save([log], fast, ReplayOptions(progress=False))
+    assert len(handed) == 1 and handed[0] > 0  # once, with rows inside the delay window
+    monkeypatch.setattr(rerun_cameras, "open_frames", lambda *a, **k: None)
+    slow_stats = replay_save([log], slow, ReplayOptions(progress=False))
+    assert fast_stats == slow_stats and fast_stats.actions == 70 + 24
+    a, b = _semantic(Rrd(fast)), _semantic(Rrd(slow))
+    assert a.keys() == b.keys() and a == b
+    assert {"/map/trajectory/1", "/map/trajectory/2"} <= a.keys()  # 70 poses: more than one piece
+
+
+def test_span_nearest_step_is_the_streamers() -> None:
+    """`nearest_known` over a span equals `LogStreamer._nearest_step` over the
+    recent steps it would hold (ties, repeated stamps, the 256-step memory)."""
+    import types
+    from collections import deque
+
+    import numpy as np
+
+    from legnav.replay.rerun_mapping import RECENT_STEPS, LogStreamer
+    from legnav.replay.rerun_spans import nearest_known
+
+    rng = np.random.default_rng(3)
+    stamps = np.cumsum(rng.choice([0, 50, 100, 100, 150], size=600)).astype(np.int64)
+    indexes = np.arange(600, dtype=np.int64) * 2
+    known = rng.integers(0, 601, size=400)
+    query = rng.integers(-200, int(stamps[-1]) + 200, size=400)
+    query[:50] = stamps[rng.integers(0, 600, size=50)] + 75  # equally near two steps
+    got = nearest_known(stamps, indexes, known, query, tol_ns=120)
+    for k, q, g in zip(known.tolist(), query.tolist(), got.tolist()):
+        fake = types.SimpleNamespace(recent_steps=deque(zip(stamps[:k].tolist(), indexes[:k].tolist()), maxlen=RECENT_STEPS), tol_ns=120)
+        want = LogStreamer._nearest_step(fake, q)
+        assert g == (-1 if want is None else want), (k, q)
 
 
 def test_rerun_labels_reader_equals_read_labels(tmp_path: Path) -> None:
