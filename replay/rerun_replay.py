@@ -14,6 +14,7 @@ the recording goes (file, native viewer, web viewer).
 from __future__ import annotations
 
 import fnmatch
+import gc
 import sys
 import uuid
 from collections.abc import Callable, Sequence
@@ -145,6 +146,20 @@ def stream_plan(plan: ReplayPlan, connect: Callable[[rr.RecordingStream], None])
     blueprint and each log is its own entry in the viewer's recording list.
     """
     stats = ReplayStats()
+    # the replay allocates many short-lived containers and no cycles of note: with the
+    # modules imported so far (rerun's are many) out of the collector's sight and a
+    # larger first generation, collections stop rescanning them (~5 % of the CPU)
+    thresholds = gc.get_threshold()
+    gc.freeze()
+    gc.set_threshold(max(thresholds[0], 20_000), *thresholds[1:])
+    try:
+        return _stream_plan(plan, connect, stats)
+    finally:
+        gc.set_threshold(*thresholds)
+        gc.unfreeze()
+
+
+def _stream_plan(plan: ReplayPlan, connect: Callable[[rr.RecordingStream], None], stats: ReplayStats) -> ReplayStats:
     with tqdm(
         total=plan.total_messages or None,
         unit="msg",
