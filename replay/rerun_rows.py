@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import re
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import pyarrow as pa
@@ -188,17 +188,38 @@ def read_labels(sidecar: Path) -> dict[int, dict[Source, ActionRecord]]:
         chunks = list(McapReader(sidecar, decoders=["ros2_reflection"], include_topic_regex=[f"^{re.escape(topics.ACTION)}$"]).stream())
     except Exception:  # noqa: BLE001 - a sidecar rerun cannot read: ours can
         return steps.read_labels(sidecar)
-    found: list[tuple[int, dict[str, Any]]] = []
+    tables = []
     for chunk in chunks:
         if chunk.is_static or chunk.entity_path != topics.ACTION:
             continue
-        batch = chunk.to_record_batch()
-        msgs = message_struct(batch, topics.ACTION_TYPE)
-        if msgs is None or msgs.null_count:
+        tab = table(topics.ACTION, chunk.to_record_batch())
+        if tab is None:
             return steps.read_labels(sidecar)
-        found.extend(zip(_log_ns(batch).tolist(), msgs.to_pylist()))
-    found.sort(key=lambda r: r[0])
+        tables.append(tab)
+    found = concat(tables)  # in log-time order
     labels: dict[int, dict[Source, ActionRecord]] = {}
-    for log_time_ns, values in found:
-        steps._add_action(labels, log_time_ns, Fields(values))
+    sec, nsec = np.divmod(found["stamp"], NS_PER_S)
+    cols = [found[c].tolist() for c in ("t", "a", "b", "c", "conf", "blocked")]
+    for log_time_ns, step, action, source, conf, blocked, s, ns in zip(*cols, sec.tolist(), nsec.tolist()):
+        steps._add_action(labels, log_time_ns, _Label(step, action, source, conf, blocked, _Header(_Stamp(s, ns))))
     return labels
+
+
+class _Stamp(NamedTuple):
+    sec: int
+    nanosec: int
+
+
+class _Header(NamedTuple):
+    stamp: _Stamp
+
+
+class _Label(NamedTuple):
+    """A NavAction's fields as `steps._add_action` reads them."""
+
+    step: int
+    action: int
+    source: int
+    confidence: float
+    blocked: bool
+    header: _Header
