@@ -189,6 +189,24 @@ class SpanMapper:
             for name, v in zip(names, values):
                 f[name].append(v)
 
+        def extend(entity: str, kind: str, names: tuple[str, ...], rows: list[tuple[Any, ...]]) -> None:
+            """Rows of one entity that only poses write (so nothing else comes between)."""
+            if not rows:
+                return
+            if any(r[1] is None or r[2] is None for r in rows):
+                for tt, st, ep, *values in rows:
+                    put(entity, kind, names, tt, st, ep, tuple(values))
+                return
+            cols = list(zip(*rows))
+            r = cache.get((entity, kind, True, True)) or out.rows_for(entity, kind, True, True, names)
+            r.log_time_ns.extend(cols[0])
+            r.step.extend(cols[1])
+            r.episode.extend(cols[2])
+            for name, values in zip(names, cols[3:]):
+                r.fields[name].extend(values)
+
+        robot: list[tuple[Any, ...]] = []  # the robot's markers, sent after the loop
+        strips: list[tuple[str, list[tuple[Any, ...]]]] = []  # (piece, its strips), in order
         episode, open_step, piece, pieces = s.episode, s.step, s.piece, s.pieces
         piece_entity = f"{bp.TRAJECTORY}/{piece}"
         start, end = 0, len(carried)  # the trajectory so far: seq[start:end]
@@ -234,14 +252,16 @@ class SpanMapper:
                     n_labels += len(lab)
             elif kind == POSE:
                 step = None if st < 0 else st
-                put(bp.ROBOT, "marker", _MARKER, tt, step, episode, ((x, -y), (ux, uy), robot_color, _ROBOT_RADIUS, "robot"))
+                robot.append((tt, step, episode, (x, -y), (ux, uy), robot_color, _ROBOT_RADIUS, "robot"))
                 if end - start >= TRAJECTORY_PIECE:
                     start = end - 1
                     piece += 1
                     piece_entity = f"{bp.TRAJECTORY}/{piece}"
                     pieces.append(piece_entity)
                 end += 1
-                put(piece_entity, "strip", _STRIP, tt, step, episode, (seq[start:end], path_color, 0.02))
+                if not strips or strips[-1][0] != piece_entity:
+                    strips.append((piece_entity, []))
+                strips[-1][1].append((tt, step, episode, seq[start:end], path_color, 0.02))
                 n_poses += 1
             elif kind == ACTION:
                 source, action = _SOURCES[c], _ACTIONS[b]
@@ -275,6 +295,9 @@ class SpanMapper:
                 put(bp.OUTCOME, "state", _STATE, tt, step, episode, (outcome.name,))
                 put(bp.EVENTS, "text", _TEXT, tt, step, episode, (text, level))
                 n_episodes += 1
+        extend(bp.ROBOT, "marker", _MARKER, robot)
+        for entity, rows in strips:
+            extend(entity, "strip", _STRIP, rows)
         s.episode, s.step, s.piece, s.pieces = episode, open_step, piece, pieces
         s.trajectory = [tuple(p) for p in seq[start:end].tolist()]
         stats.messages += len(cols[0])
