@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from legnav.errors import LegnavError
-from legnav.learning.fdn import FDN, PRESETS, preset, to_input, to_uint8
+from legnav.learning.fdn import FDN, PRESETS, FDNConfig, preset, to_input, to_uint8
 from legnav.learning.losses import cycle_loss, fdn_loss, semihard_triplet_loss
 
 
@@ -97,6 +97,14 @@ def test_presets_build_with_the_right_shapes(name: str) -> None:
     assert f.shape == g.shape == (2, cfg.feature_dim)
     out = model.decode(f, g)
     assert out.shape == x.shape and out.abs().max() <= 1
+
+
+def test_unpooled_encoder_flattens_the_whole_map_like_the_paper_preset() -> None:
+    cfg = FDNConfig(image_size=32, ngf=4, n_blocks=1, feature_dim=16, pool=None)
+    model = FDN(cfg)
+    assert model.F.fc.in_features == 4 * 4 * 8 * 8  # 4 ngf channels x (32 / 4)^2, no pooling
+    x = torch.rand(2, 3, 32, 32) * 2 - 1
+    assert model.decode(model.state(x), model.perspective(x)).shape == x.shape
 
 
 def test_unknown_preset_and_loss_are_errors() -> None:
