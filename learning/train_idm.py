@@ -179,6 +179,7 @@ def train_idm(opts: TrainIDMOptions) -> IDMTrainResult:
             "image_size": fdn.cfg.image_size,
             "history": history,
             "seed": opts.seed,
+            "world_size": info.world_size,
         }
 
     view = None

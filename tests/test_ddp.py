@@ -80,3 +80,23 @@ def test_the_cli_runs_unchanged_under_torchrun(demos: Path, tmp_path: Path) -> N
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert load_checkpoint(out, "fdn")["world_size"] == 2
     assert proc.stderr.count("saved ") == 1, "only rank 0 reports and writes"
+
+
+@pytest.mark.slow
+def test_train_idm_runs_under_torchrun(demos: Path, tmp_path: Path) -> None:
+    from legnav.cli import main
+
+    world = ToyWorld(n=4, image_size=32)
+    walks = world.write_walks(tmp_path / "walks" / "w.mcap", episodes=20, seed=1, max_steps=10)
+    fdn, idm = tmp_path / "fdn.pt", tmp_path / "idm.pt"
+    os.environ["LEGNAV_CACHE_DIR"] = str(tmp_path / "cache")
+    try:
+        assert main(["train", "fdn", str(demos), "-o", str(fdn), "--preset", "tiny", "--steps", "1", "--batch-size", "8", "--threads", "1", "--quiet"]) == 0
+    finally:
+        del os.environ["LEGNAV_CACHE_DIR"]
+    cmd = _torchrun("-m", "legnav", "train", "idm", "--fdn", str(fdn), str(walks), "-o", str(idm), "--steps", "20",
+                    "--threads", "1", "--quiet")  # fmt: skip
+    proc = subprocess.run(cmd, env=_env(tmp_path), capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    ckpt = load_checkpoint(idm, "idm")
+    assert ckpt["world_size"] == 2 and ckpt["step"] == 20
