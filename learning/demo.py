@@ -32,8 +32,8 @@ class DemoScale:
     fdn_preset: str = "tiny"
     distances: tuple[int, ...] = (2, 5)
     episodes: int = 20
-    shares: tuple[float, float, float] = (0.30, 0.06, 0.14)
-    """Shares of the time budget for FDN, IDM and UPN training."""
+    shares: tuple[float, float, float] = (0.25, 0.05, 0.20)
+    """Shares of the (wall-clock) time budget for FDN, IDM and UPN training."""
 
 
 def run_demo(out_dir: str | Path, *, minutes: float = 9.0, seed: int = 0, scale: DemoScale | None = None) -> Path:
@@ -53,7 +53,7 @@ def run_demo(out_dir: str | Path, *, minutes: float = 9.0, seed: int = 0, scale:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(max(1, min(2, torch.get_num_threads())))
-    budget_s = minutes * 60 * max(1, min(2, torch.get_num_threads()))  # CPU seconds
+    budget_s = minutes * 60  # wall seconds: the demo promises minutes on the clock
     t_wall = time.perf_counter()
     stages = Stages(out)
     cfg = ExperimentConfig(budget_cpu_s=budget_s, preset=sc.fdn_preset, seed=seed)
@@ -74,11 +74,11 @@ def run_demo(out_dir: str | Path, *, minutes: float = 9.0, seed: int = 0, scale:
     overall.update()
     stage(2)
     fdn = models / "fdn.pt"
-    stages.run("fdn", fdn, lambda: _train_fdn([human], fdn, cfg, loss="cycle", limit_s=sc.shares[0] * budget_s))
+    stages.run("fdn", fdn, lambda: _train_fdn([human], fdn, cfg, loss="cycle", wall_s=sc.shares[0] * budget_s))
     overall.update()
     stage(3)
     idm = models / "idm.pt"
-    stages.run("idm", idm, lambda: _train_idm([walks], fdn, idm, cfg, limit_s=sc.shares[1] * budget_s))
+    stages.run("idm", idm, lambda: _train_idm([walks], fdn, idm, cfg, wall_s=sc.shares[1] * budget_s))
     overall.update()
     stage(4)
     marker = out / "labels.done"
@@ -86,7 +86,7 @@ def run_demo(out_dir: str | Path, *, minutes: float = 9.0, seed: int = 0, scale:
     overall.update()
     stage(5)
     upn = models / "upn.pt"
-    tcfg = ImitationTrainConfig(steps=1_000_000, labels="idm", seed=seed, time_limit_s=sc.shares[2] * budget_s)
+    tcfg = ImitationTrainConfig(steps=1_000_000, labels="idm", seed=seed, wall_limit_s=sc.shares[2] * budget_s)
     stages.run("upn", upn, lambda: train_imitation([human], upn, fdn_path=fdn, model_cfg=UPNConfig(), cfg=tcfg))
     overall.update()
     stage(6)

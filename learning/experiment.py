@@ -214,22 +214,25 @@ def _collect_result(r: Any) -> dict[str, Any]:
     return {k: v for k, v in dataclasses.asdict(r).items() if isinstance(v, (int, float, str))} if dataclasses.is_dataclass(r) else {}
 
 
-def _train_fdn(logs: list[Path], out: Path, cfg: ExperimentConfig, *, loss: str, limit_s: float) -> dict[str, Any]:
+def _train_fdn(logs: list[Path], out: Path, cfg: ExperimentConfig, *, loss: str, limit_s: float | None = None,
+               wall_s: float | None = None) -> dict[str, Any]:
+    """`limit_s` CPU seconds (train_fdn's limit is wall time: on the CPU, wall ~ CPU / threads), or `wall_s`."""
     from .train_fdn import options_from, train_fdn
 
-    # train_fdn's limit is wall time; on the CPU, wall ~ CPU / threads.
-    threads = max(1, _threads())
+    wall = wall_s if wall_s is not None else (limit_s or 0.0) / max(1, _threads())
     r = train_fdn(options_from(logs=[str(p) for p in logs], output=out, preset=cfg.preset, loss=loss, steps=1_000_000,
-                               seed=cfg.seed, time_limit_s=limit_s / threads, device=cfg.device or "auto",
+                               seed=cfg.seed, time_limit_s=wall, device=cfg.device or "auto",
                                checkpoint_every=10**9))
     return {"step": r.step, "images_per_s": r.images_per_s, "seconds": r.seconds}
 
 
-def _train_idm(logs: list[Path], fdn: Path, out: Path, cfg: ExperimentConfig, *, limit_s: float) -> dict[str, Any]:
+def _train_idm(logs: list[Path], fdn: Path, out: Path, cfg: ExperimentConfig, *, limit_s: float | None = None,
+               wall_s: float | None = None) -> dict[str, Any]:
     from .train_idm import TrainIDMOptions, train_idm
 
+    wall = wall_s if wall_s is not None else (limit_s or 0.0) / max(1, _threads())
     r = train_idm(TrainIDMOptions(logs=[str(p) for p in logs], fdn=fdn, output=out, steps=1_000_000, seed=cfg.seed,
-                                  time_limit_s=limit_s / max(1, _threads()), device=cfg.device or "auto",
+                                  time_limit_s=wall, device=cfg.device or "auto",
                                   checkpoint_every=10**9))
     return {"step": r.step, "last": r.history[-1] if r.history else None}
 

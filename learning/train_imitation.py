@@ -65,6 +65,8 @@ class ImitationTrainConfig:
     seed: int = 0
     time_limit_s: float | None = None
     """Stop early (and save) after this much CPU time in the loop; for budgeted runs."""
+    wall_limit_s: float | None = None
+    """Stop early (and save) after this much wall time in the loop (`legnav demo`)."""
     threads: int | None = 1
     """Torch intra-op threads while training (None: leave as is). The model's ops are
     small: on a shared CPU one thread is several times faster than two (bench/mpc.py)."""
@@ -233,10 +235,12 @@ def _train(paths: Sequence[str | Path], out: str | Path, *, fdn_path: str | Path
     model.train()
     bar = tqdm(range(cfg.steps), desc=f"train imitation ({mcfg.encoder})", unit="step", disable=not progress)
     ema: dict[str, float] = {}
-    loop_t0 = time.process_time()
+    loop_t0, loop_w0 = time.process_time(), time.perf_counter()
     steps_done = 0
     for step in bar:
-        if cfg.time_limit_s is not None and step > 0 and time.process_time() - loop_t0 > cfg.time_limit_s:
+        if step > 0 and cfg.time_limit_s is not None and time.process_time() - loop_t0 > cfg.time_limit_s:
+            break
+        if step > 0 and cfg.wall_limit_s is not None and time.perf_counter() - loop_w0 > cfg.wall_limit_s:
             break
         steps_done = step + 1
         ks = rng.integers(len(train_w), size=min(cfg.batch_size, len(train_w)))
