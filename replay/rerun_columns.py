@@ -132,6 +132,12 @@ class ColumnBatcher:
         for key in [k for k, r in self._rows.items() if len(r.log_time_ns) >= self.max_rows]:
             self._send(key)
 
+    def send_done(self, done: Callable[[str], bool]) -> None:
+        """Send the rows of every entity that `done` says gets no more rows
+        (a finished trajectory piece): sent now, not held to the end."""
+        for key in [k for k in self._rows if done(k[0])]:
+            self._send(key)
+
     def flush(self) -> None:
         for key in list(self._rows):
             self._send(key)

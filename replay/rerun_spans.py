@@ -308,3 +308,7 @@ class SpanMapper:
         stats.episodes += n_episodes
         stats.disagreements += n_disagree
         out.settle()
+        # a trajectory piece that is not the one being drawn gets no more rows: send it
+        # now, not at the end (one entity each: ~2 per episode, each its own chunk)
+        prefix = bp.TRAJECTORY + "/"
+        out.send_done(lambda entity: entity.startswith(prefix) and entity != piece_entity)
