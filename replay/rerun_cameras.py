@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 import pyarrow as pa
 import rerun as rr
-from rerun.chunk import Chunk, McapReader
+from rerun.chunk import Chunk, McapReader, OptimizationProfile
 
 from ..schemas import topics
 from ..schemas.messages import NS_PER_S
@@ -292,7 +292,12 @@ def stream_frames(
 
 
 def _collect(source: FrameSource, start: int, end: int) -> Any:
-    return source.reader(start, end).stream().collect()
+    return source.reader(start, end).stream().collect(optimize=_SPAN_CHUNKS)
+
+
+#: One chunk per topic and span where it fits (rerun's default compacts to
+#: ~50 frames, and each chunk costs ~1 ms of Python and binding work here).
+_SPAN_CHUNKS = OptimizationProfile(max_bytes=4 * SLICE_BYTES, max_rows=4096, max_rows_if_unsorted=1024, extra_passes=1, gop_batching=False)
 
 
 def _span(
