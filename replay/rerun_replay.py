@@ -207,9 +207,14 @@ def stream_log(
             if options.to_s is not None:
                 window["end_ns"] = start_ns + int(options.to_s * NS_PER_S)
         sidecar = labels_path(log)
-        labels = rerun_rows.read_labels(sidecar) if sidecar.exists() and (not options.topics or _selected(topics.ACTION, options.topics)) else {}
+        with_labels = sidecar.exists() and (not options.topics or _selected(topics.ACTION, options.topics))
         log_topics = reader.topics()
-        streamer = LogStreamer(rec, _camera_roles(reader), labels, options.tolerance_s, stats, set(shown))
+        # the labels are read once rerun's reader is under way (frames need none of them)
+        streamer = LogStreamer(rec, _camera_roles(reader), {}, options.tolerance_s, stats, set(shown))
+
+        def load_labels() -> None:
+            streamer.labels = rerun_rows.read_labels(sidecar) if with_labels else {}
+
         # compressed frames go through rerun's own MCAP reader, on a thread beside
         # ours; so do the small topics when all of them are ones it reads for us
         bulk = [t for t in shown if log_topics.get(t) == topics.IMAGE_TYPE and streamer.camera_entity(t) is not None]
@@ -219,9 +224,10 @@ def stream_log(
             log, bulk, small=rest if fused else (), with_episodes=topics.EPISODE in shown, recover=reader.truncated
         )
         if frames is None:
+            load_labels()
             _stream_python(streamer, reader, sorted(set(shown) | {topics.STEP}), window, bar)
         else:
-            _stream_with_rerun(rec, streamer, reader, frames, rest, window, stats, bar)
+            _stream_with_rerun(rec, streamer, reader, frames, rest, window, stats, bar, load_labels)
     stats.logs += 1
 
 
@@ -239,9 +245,11 @@ def _stream_with_rerun(
     window: dict[str, int],
     stats: ReplayStats,
     bar: Any,
+    load_labels: Callable[[], None],
 ) -> None:
     """Frames (and the small topics, when `frames.small` has them) from rerun's
-    reader on a worker thread; the mapping of the small topics here."""
+    reader on a worker thread; the mapping of the small topics here, once
+    `load_labels` has given the streamer its labels."""
     entities = {t: ce for t in frames.topics if (ce := streamer.camera_entity(t)) is not None}
     worker = rerun_cameras.FrameWorker(rec, frames, entities, window, tol_ns=streamer.tol_ns, bar=bar)
     switch = sys.getswitchinterval()
@@ -249,6 +257,7 @@ def _stream_with_rerun(
     done = False
     try:
         worker.start()
+        load_labels()
         if worker.fused:
             mapper = SpanMapper(streamer)  # a span's small topics at once, in numpy columns
             for span in worker.spans():
