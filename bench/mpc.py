@@ -3,7 +3,7 @@
     python bench/mpc.py --replans 200
 
 Measures, side by side in one run, for 1 and 2 torch threads, with the cpu-preset FDN (64x64, ngf 32, 3 blocks,
-d=256) and the default UPN (H=10, 20 inner plan updates): the full `act` latency
+d=256) and the default UPN (H=10, 8 inner plan updates as in training, or --inner-steps): the full `act` latency
 (p50/p99), the replan alone, and the FDN encode alone; prints one JSON line with
 the ratios. Weights are random: latency depends on the architecture, not the values.
 Target (issue 6): p99 <= 50 ms.
@@ -60,14 +60,17 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--replans", type=int, default=200)
     ap.add_argument("--preset", default="cpu")
-    ap.add_argument("--inner-steps", type=int, default=20)
+    ap.add_argument("--inner-steps", type=int, default=UPNConfig().mpc_inner_steps)
+    ap.add_argument("--threads", default="1,2", help="thread counts to compare (default 1,2)")
     args = ap.parse_args()
-    res = {t: measure(t, args.replans, args.preset, args.inner_steps) for t in (1, 2)}
+    counts = [int(t) for t in args.threads.split(",")]
+    res = {t: measure(t, args.replans, args.preset, args.inner_steps) for t in counts}
     out = {"bench": "mpc", "preset": args.preset, "horizon": UPNConfig().horizon, "inner_steps": args.inner_steps,
-           "replans": args.replans, "threads_1": res[1], "threads_2": res[2],
-           "act_p50_ratio_2_over_1_threads": round(res[2]["act"]["p50_ms"] / res[1]["act"]["p50_ms"], 3),
-           "replan_share_of_act_p50_1_thread": round(res[1]["replan"]["p50_ms"] / res[1]["act"]["p50_ms"], 3),
+           "replans": args.replans, **{f"threads_{t}": r for t, r in res.items()},
+           "replan_share_of_act_p50": {t: round(r["replan"]["p50_ms"] / r["act"]["p50_ms"], 3) for t, r in res.items()},
            "best_act_p99_over_target_50ms": round(min(r["act"]["p99_ms"] for r in res.values()) / 50.0, 3)}
+    if 1 in res and 2 in res:
+        out["act_p50_ratio_2_over_1_threads"] = round(res[2]["act"]["p50_ms"] / res[1]["act"]["p50_ms"], 3)
     print(json.dumps(out))
 
 
