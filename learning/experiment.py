@@ -217,12 +217,12 @@ def _collect_result(r: Any) -> dict[str, Any]:
 def _train_fdn(logs: list[Path], out: Path, cfg: ExperimentConfig, *, loss: str, limit_s: float | None = None,
                wall_s: float | None = None) -> dict[str, Any]:
     """`limit_s` CPU seconds (train_fdn's limit is wall time: on the CPU, wall ~ CPU / threads), or `wall_s`."""
-    from .train_fdn import options_from, train_fdn
+    from .train_fdn import TrainFDNOptions, train_fdn
 
     wall = wall_s if wall_s is not None else (limit_s or 0.0) / max(1, _threads())
-    r = train_fdn(options_from(logs=[str(p) for p in logs], output=out, preset=cfg.preset, loss=loss, steps=1_000_000,
-                               seed=cfg.seed, time_limit_s=wall, device=cfg.device or "auto",
-                               checkpoint_every=10**9))
+    r = train_fdn(TrainFDNOptions(logs=[str(p) for p in logs], output=out, preset=cfg.preset, loss=loss, steps=1_000_000,
+                                  seed=cfg.seed, time_limit_s=wall, device=cfg.device or "auto",
+                                  checkpoint_every=10**9))
     return {"step": r.step, "images_per_s": r.images_per_s, "seconds": r.seconds}
 
 
