@@ -220,24 +220,26 @@ def train_fdn(opts: TrainFDNOptions) -> TrainResult:
             images = x.shape[0] * 4 * info.world_size
             rate = images / dt if rate == 0 else 0.9 * rate + 0.1 * images / dt
             done = step + 1
+            stop = _out_of_time(opts, t0, c0, info)
+            last = stop or done == opts.steps
             if info.is_main:
                 bar.update(1)
                 bar.set_postfix(loss=f"{loss.item():.4f}", img_s=f"{rate:.1f}")
-                if done % opts.log_every == 0 or done == opts.steps:
+                if done % opts.log_every == 0 or last:
                     row = {"step": done, "loss": loss.item(), "cycle": cycle.item(), "triplet": triplet.item(), "img_s": rate}
-                    if val_batch is not None and (done % (opts.log_every * 10) == 0 or done == opts.steps):
+                    if val_batch is not None and (done % (opts.log_every * 10) == 0 or last):
                         row["val_loss"] = validation_loss(fdn, val_batch, device, precision)
                     history.append(row)
                     if view is not None:
                         view.scalars(done, {k: v for k, v in row.items() if k != "step"})
-                if view is not None and cfg.loss != "triplet" and (done % opts.figure_every == 0 or done == opts.steps):
+                if view is not None and cfg.loss != "triplet" and (done % opts.figure_every == 0 or last):
                     k = min(4, x.shape[0])
                     cols = [to_uint8(x[:k, 0]), to_uint8(x[:k, 1]), to_uint8(x[:k, 2]), to_uint8(pred[:k].float())]
                     view.figure6(done, [c.numpy() for c in cols])
-                if done % opts.checkpoint_every == 0 and done != opts.steps:
+                if done % opts.checkpoint_every == 0 and not last:
                     save_checkpoint(opts.output, "fdn", payload(done))
             step = done
-            if _out_of_time(opts, t0, c0, info):
+            if stop:
                 break
     finally:
         bar.close()

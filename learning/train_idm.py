@@ -212,21 +212,23 @@ def train_idm(opts: TrainIDMOptions) -> IDMTrainResult:
                 group["lr"] = cosine_lr(cfg.lr, step, opts.steps, cfg.final_lr_fraction)
             optimiser.step()
             done = step + 1
+            stop = _out_of_time(opts, t0, c0, info)
+            last = stop or done == opts.steps
             if show:
                 bar.update(1)
                 rate = 2 * len(idx) * info.world_size / max(time.perf_counter() - t_step, 1e-9)
                 bar.set_postfix(loss=f"{loss.item():.4f}", img_s=f"{rate:.0f}")
-            if info.is_main and (done % opts.log_every == 0 or done == opts.steps):
+            if info.is_main and (done % opts.log_every == 0 or last):
                 row = {"step": done, "loss": loss.item(), "train_acc": float((logits.argmax(1) == y).float().mean())}
                 if val_enc is not None:
                     row["val_acc"] = accuracy(idm, val_enc, device)
                 history.append(row)
                 if view is not None:
                     view.scalars(done, {k: v for k, v in row.items() if k != "step"})
-            if info.is_main and done % opts.checkpoint_every == 0 and done != opts.steps:
+            if info.is_main and done % opts.checkpoint_every == 0 and not last:
                 save_checkpoint(out, "idm", payload(done))
             step = done
-            if _out_of_time(opts, t0, c0, info):
+            if stop:
                 break
     finally:
         bar.close()

@@ -151,3 +151,12 @@ def test_eval_fdn_reports_retrieval_and_reconstruction(demos: Path, tmp_path: Pa
     assert same.top1 == 1.0
     assert main(["eval", "fdn", "--fdn", str(out), str(demos), "--k", "100000", "--quiet", "--threads", "1"]) == 2
     assert "distinct held-out states" in capsys.readouterr().err
+
+
+def test_a_time_budget_stops_and_saves_the_last_step(demos: Path, tmp_path: Path) -> None:
+    out = tmp_path / "budget.pt"
+    assert main(["train", "fdn", str(demos), "-o", str(out), "--steps", "100000", "--cpu-time-limit", "0.5", *TINY]) == 0
+    ckpt = load_checkpoint(out, "fdn")
+    assert 1 <= ckpt["step"] < 100000
+    assert ckpt["history"][-1]["step"] == ckpt["step"] and "val_loss" in ckpt["history"][-1]
+    assert ckpt["train_cpu_s"] >= 0.5
