@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 import pyarrow as pa
 import rerun as rr
-from rerun.chunk import Chunk, McapReader, OptimizationProfile
+from rerun.chunk import Chunk, McapReader
 
 from ..schemas import topics
 from ..schemas.messages import NS_PER_S
@@ -277,8 +277,8 @@ def stream_frames(
     delay_ns = 2 * tol_ns
     carry: list[tuple[str, pa.RecordBatch]] = []
     spans = source.slices(window)
-    # one call into rerun per span: it reads, decodes and compacts the dozen-frame
-    # chunks of the MCAP file into bigger ones without the GIL, PREFETCH spans ahead
+    # a reader per span, PREFETCH spans ahead: rerun decodes the MCAP chunks
+    # without the GIL; the pool thread merges each topic's pieces (`_collect`)
     with ThreadPoolExecutor(max_workers=PREFETCH, thread_name_prefix="legnav-replay-read") as pool:
         ahead = [pool.submit(_collect, source, a, b) for a, b in spans[:PREFETCH]]
         for k, (start, end) in enumerate(spans):
@@ -291,18 +291,40 @@ def stream_frames(
                 rec.flush()  # the file sink's queue is unbounded: let it catch up now and then
 
 
-def _collect(source: FrameSource, start: int, end: int) -> Any:
-    return source.reader(start, end).stream().collect(optimize=_SPAN_CHUNKS)
+def _collect(source: FrameSource, start: int, end: int) -> list[tuple[str, pa.RecordBatch]]:
+    """The span's chunks as record batches, those of one entity merged into one.
+
+    rerun's reader yields a chunk per topic per MCAP chunk (~12 frames); its own
+    compaction (`collect(optimize=...)`) re-concatenates the growing chunk on each
+    insert, copying a span's frames ~10 times over (~1 s of CPU on a 10 000-step
+    log). One `concat_batches` per entity copies them once.
+    """
+    parts: dict[str, list[pa.RecordBatch]] = {}
+    # `to_chunks` reads the whole span in one call without the GIL (iterating the
+    # stream would take the GIL back for each of its ~150 chunks)
+    for chunk in source.reader(start, end).stream().to_chunks():
+        if not chunk.is_static:
+            parts.setdefault(chunk.entity_path, []).append(chunk.to_record_batch())
+    return [(path, batch) for path, batches in parts.items() for batch in _merged(batches)]
 
 
-#: One chunk per topic and span where it fits (rerun's default compacts to
-#: ~50 frames, and each chunk costs ~1 ms of Python and binding work here).
-_SPAN_CHUNKS = OptimizationProfile(max_bytes=4 * SLICE_BYTES, max_rows=4096, max_rows_if_unsorted=1024, extra_passes=1, gop_batching=False)
+def _merged(batches: list[pa.RecordBatch]) -> list[pa.RecordBatch]:
+    """Consecutive batches of the same schema as one (their order kept)."""
+    out: list[pa.RecordBatch] = []
+    run: list[pa.RecordBatch] = []
+    for batch in batches:
+        if run and batch.schema != run[0].schema:
+            out.append(run[0] if len(run) == 1 else pa.concat_batches(run))
+            run = []
+        run.append(batch)
+    if run:
+        out.append(run[0] if len(run) == 1 else pa.concat_batches(run))
+    return out
 
 
 def _span(
     rec: rr.RecordingStream,
-    store: Any,
+    store: list[tuple[str, pa.RecordBatch]],
     last: bool,
     end: int,
     carry: list[tuple[str, pa.RecordBatch]],
@@ -318,19 +340,14 @@ def _span(
     returns the frames that wait for the next span."""
     images: list[tuple[str, pa.RecordBatch]] = []
     smalls: list[tuple[str, pa.RecordBatch]] = []
-    for chunk in store.stream():
-        if chunk.is_static:
-            continue
-        path = chunk.entity_path
+    for path, batch in store:
         if path in small_topics:
-            batch = chunk.to_record_batch()
             smalls.append((path, batch))
             if path in (topics.STEP, topics.EPISODE):
                 clock.add(path, batch)
         elif path in (topics.STEP, topics.EPISODE):
-            clock.add(path, chunk.to_record_batch())
+            clock.add(path, batch)
         elif path in by_path:
-            batch = chunk.to_record_batch()
             if BLOB in batch.schema.names and "message_log_time" in batch.schema.names:
                 images.append((path, batch))
     del store  # the span's decoded data goes as soon as it is sent
