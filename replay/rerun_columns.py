@@ -18,6 +18,7 @@ import pyarrow as pa
 import rerun as rr
 
 from . import blueprint as bp
+from . import rerun_arrow
 
 
 class Times(NamedTuple):
@@ -148,12 +149,20 @@ class ColumnBatcher:
         if rows is None or not rows.log_time_ns:
             return
         entity, kind, _, _ = key
-        indexes = [rr.TimeColumn(bp.LOG_TIME, timestamp=np.asarray(rows.log_time_ns, dtype=np.int64).astype("datetime64[ns]"))]
-        if rows.step:
-            indexes.append(rr.TimeColumn(bp.STEP, sequence=np.asarray(rows.step, dtype=np.int64)))
-        if rows.episode:
-            indexes.append(rr.TimeColumn(bp.EPISODE, sequence=np.asarray(rows.episode, dtype=np.int64)))
-        self.rec.send_columns(entity, indexes=indexes, columns=BUILDERS[kind](rows.fields))
+        if kind in rerun_arrow.KINDS:  # the same columns, built in Arrow (see rerun_arrow)
+            timelines = {bp.LOG_TIME: pa.array(np.asarray(rows.log_time_ns, dtype=np.int64).astype("datetime64[ns]"), pa.timestamp("ns"))}
+            if rows.step:
+                timelines[bp.STEP] = pa.array(np.asarray(rows.step, dtype=np.int64), pa.int64())
+            if rows.episode:
+                timelines[bp.EPISODE] = pa.array(np.asarray(rows.episode, dtype=np.int64), pa.int64())
+            rerun_arrow.send(self.rec, entity, timelines, rerun_arrow.columns(kind, rows.fields, BUILDERS[kind]))
+        else:
+            indexes = [rr.TimeColumn(bp.LOG_TIME, timestamp=np.asarray(rows.log_time_ns, dtype=np.int64).astype("datetime64[ns]"))]
+            if rows.step:
+                indexes.append(rr.TimeColumn(bp.STEP, sequence=np.asarray(rows.step, dtype=np.int64)))
+            if rows.episode:
+                indexes.append(rr.TimeColumn(bp.EPISODE, sequence=np.asarray(rows.episode, dtype=np.int64)))
+            self.rec.send_columns(entity, indexes=indexes, columns=BUILDERS[kind](rows.fields))
         self.sent_rows += len(rows.log_time_ns)
         if kind == "image":
             self._bytes = max(0, self._bytes - sum(len(b) for b in rows.fields["blob"]))

@@ -1,0 +1,57 @@
+"""The replay's Arrow column builders (`rerun_arrow`) give exactly what rerun's own
+archetype builders give for the same rows: the same component descriptors, types
+and values, so sending them straight to the bindings changes nothing in a recording."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+import rerun as rr
+from rerun._send_columns import build_column_args
+
+from legnav.replay import rerun_arrow
+from legnav.replay.rerun_columns import BUILDERS
+
+_RNG = np.random.default_rng(7)
+_ROWS = {
+    "clear": {"recursive": [False, True, False]},
+    "state": {"state": ["FORWARD", "LEFT (blocked)", "disagree: EXPERT=FORWARD IDM=RIGHT", "", "STAY"]},
+    "text": {"text": ["step 0: EXPERT FORWARD p=0.70", "episode 1 FAILURE after 4 steps", "é ✓"], "level": ["INFO", "WARN", "DEBUG"]},
+    "marker": {
+        "position": [(0.2, -0.1), (-3.5, 7.25), (1e-3, 0.0), (0.0, 0.0)],
+        "vector": [(0.125, 0.0), (0.0, -0.125), (-0.1, 0.05), (0.15, 0.0)],
+        "color": [(255, 140, 0), (40, 200, 80), (150, 150, 150), (0, 0, 255)],
+        "radius": [0.05, 0.06, 0.04, 0.05],
+        "label": ["robot", "goal", "start", "robot"],
+    },
+    "strip": {
+        "strip": [_RNG.normal(size=(n, 2)).astype(np.float32) for n in (1, 2, 7, 50, 3)],
+        "color": [(255, 200, 60)] * 5,
+        "radius": [0.02, 0.02, 0.03, 0.02, 0.02],
+    },
+}
+
+
+def _key(descriptor: Any) -> tuple[Any, ...]:
+    return (descriptor.component, descriptor.archetype, descriptor.component_type)
+
+
+@pytest.mark.parametrize("kind", sorted(rerun_arrow.KINDS))
+def test_arrow_columns_equal_reruns_builders(kind: str) -> None:
+    rows = _ROWS[kind]
+    n = len(next(iter(rows.values())))
+    index = [rr.TimeColumn("step", sequence=np.arange(n))]
+    _, want = build_column_args(index, BUILDERS[kind](rows))
+    got = rerun_arrow.columns(kind, rows, BUILDERS[kind])
+    assert [_key(d) for d in got] == [_key(d) for d in want]
+    for (d, a), b in zip(got.items(), want.values()):
+        assert a.type == b.type, d.component
+        assert a.equals(b), (d.component, a.to_pylist()[:3], b.to_pylist()[:3])
+        assert len(a) == n
+
+
+def test_every_sent_kind_but_frames_has_an_arrow_builder() -> None:
+    # the frames of the Python path (a rare fallback) keep rerun's builder
+    assert set(BUILDERS) - rerun_arrow.KINDS == {"image"}
