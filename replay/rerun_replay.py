@@ -13,6 +13,7 @@ the recording goes (file, native viewer, web viewer).
 
 from __future__ import annotations
 
+import atexit
 import fnmatch
 import gc
 import sys
@@ -151,12 +152,25 @@ def stream_plan(plan: ReplayPlan, connect: Callable[[rr.RecordingStream], None])
     # larger first generation, collections stop rescanning them (~5 % of the CPU)
     thresholds = gc.get_threshold()
     gc.freeze()
+    _skip_collection_at_exit()
     gc.set_threshold(max(thresholds[0], 20_000), *thresholds[1:])
     try:
         return _stream_plan(plan, connect, stats)
     finally:
         gc.set_threshold(*thresholds)
         gc.unfreeze()
+
+
+_EXIT_FREEZE: list[bool] = []
+
+
+def _skip_collection_at_exit() -> None:
+    """At exit Python's collector scans every object once more (rerun's modules:
+    ~0.15-0.3 s, as long as a tenth of the replay); frozen objects it leaves alone.
+    Registered once per process that replays; by then nothing is left to collect."""
+    if not _EXIT_FREEZE:
+        atexit.register(gc.freeze)
+        _EXIT_FREEZE.append(True)
 
 
 def _stream_plan(plan: ReplayPlan, connect: Callable[[rr.RecordingStream], None], stats: ReplayStats) -> ReplayStats:
