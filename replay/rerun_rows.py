@@ -17,7 +17,7 @@ from typing import Any, NamedTuple
 import numpy as np
 import pyarrow as pa
 
-from ..schemas import Outcome, Source, topics
+from ..schemas import Action, Outcome, Source, topics
 from ..schemas.messages import NS_PER_S
 from . import cdr_peek, steps
 from .steps import ActionRecord
@@ -198,11 +198,31 @@ def read_labels(sidecar: Path) -> dict[int, dict[Source, ActionRecord]]:
         tables.append(tab)
     found = concat(tables)  # in log-time order
     labels: dict[int, dict[Source, ActionRecord]] = {}
+    if _plain_labels(found):
+        # no retraction, every source and action known: the newest label per step and
+        # source is the last in log-time order (ties: the later), as `_add_action` keeps
+        cols = [found[c].tolist() for c in ("t", "a", "b", "c", "conf", "blocked", "stamp")]
+        for log_time_ns, step, action, source, conf, blocked, stamp in zip(*cols):
+            per_step = labels.get(step)
+            if per_step is None:
+                per_step = labels[step] = {}
+            src = _SOURCE_OF[source]
+            per_step[src] = ActionRecord(_ACTION_OF[action], src, conf, blocked, stamp, log_time_ns)
+        return labels
     sec, nsec = np.divmod(found["stamp"], NS_PER_S)
     cols = [found[c].tolist() for c in ("t", "a", "b", "c", "conf", "blocked")]
     for log_time_ns, step, action, source, conf, blocked, s, ns in zip(*cols, sec.tolist(), nsec.tolist()):
         steps._add_action(labels, log_time_ns, _Label(step, action, source, conf, blocked, _Header(_Stamp(s, ns))))
     return labels
+
+
+_SOURCE_OF = {int(s): s for s in Source}
+_ACTION_OF = {int(a): a for a in Action}
+
+
+def _plain_labels(found: dict[str, np.ndarray]) -> bool:
+    """Labels `read_labels` can take as they come: known sources and actions, no NO_ACTION."""
+    return bool(np.isin(found["c"], list(_SOURCE_OF)).all() and np.isin(found["b"], list(_ACTION_OF)).all())
 
 
 class _Stamp(NamedTuple):

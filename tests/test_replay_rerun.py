@@ -402,3 +402,23 @@ def test_step_clock_nearest_step_within_tolerance() -> None:
     tie = StepClock.build([(1000, 0), (1600, 1)], [], tol_ns=300).steps(np.array([1300], dtype=np.int64))
     assert tie.tolist() == [1]  # equally near: the later step, as the streaming path picks
     assert clock.episodes(np.array([800, 900, 2499, 2500, 9999], dtype=np.int64)).tolist() == [-1, 7, 7, 8, 8]
+
+
+def test_rerun_labels_reader_without_retractions_equals_read_labels(tmp_path: Path) -> None:
+    """The quick path of `rerun_rows.read_labels` (no NO_ACTION in the sidecar): the
+    newest label per step and source wins, written in or out of log-time order."""
+    from legnav.replay import rerun_rows
+    from legnav.replay.steps import read_labels
+
+    sidecar = tmp_path / "y.labels.mcap"
+    with LogWriter(sidecar, LogMetadata(kind=LogKind.LABELS)) as lab:
+        for s in range(8):
+            lab.write(topics.ACTION, messages.nav_action(T0_NS + s, s, Action(s % 5), Source.IDM, confidence=0.25 + s / 10), log_time_ns=T0_NS + 100 + s)
+        lab.write(topics.ACTION, messages.nav_action(T0_NS, 1, Action.RIGHT, Source.IDM, blocked=True), log_time_ns=T0_NS + 500)  # newer
+        lab.write(topics.ACTION, messages.nav_action(T0_NS, 2, Action.STAY, Source.IDM), log_time_ns=T0_NS + 1)  # older: loses
+        lab.write(topics.ACTION, messages.nav_action(T0_NS, 4, Action.FORWARD, Source.GUI), log_time_ns=T0_NS + 700)
+        lab.write(topics.ACTION, messages.nav_action(T0_NS, 4, Action.BACKWARD, Source.FLOW, confidence=0.5), log_time_ns=T0_NS + 700)
+    got, want = rerun_rows.read_labels(sidecar), read_labels(sidecar)
+    assert got == want
+    assert got[1][Source.IDM].action == Action.RIGHT and got[1][Source.IDM].blocked and got[2][Source.IDM].action == Action.LEFT
+    assert set(got[4]) == {Source.IDM, Source.GUI, Source.FLOW} and got[7][Source.IDM].confidence == pytest.approx(0.95)
