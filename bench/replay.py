@@ -9,8 +9,12 @@ the short one, then runs each command as its own process, interleaved, best of
   adds steps, the map, action lanes, labels and outcomes; rerun only decodes);
 * memory ratio = our peak RSS on the long log / on the short one (target <= 1.5:
   replay streams, so memory must not grow with log length);
-* for scale: the CPU ratio, and a process that only reads the log through
-  LogReader (no rerun at all), timed the same way;
+* for scale: the CPU ratio, a process that only reads the log through
+  LogReader (no rerun at all), and the SDK floor: a process that imports rerun,
+  reads the log with rerun's own MCAP reader and sends every chunk unchanged to
+  a recording saved as .rrd (what any replay through the rerun SDK costs at
+  least; `sdk_floor_ratio` bounds the throughput ratio a replay can reach),
+  timed the same way;
 * with `--before DIR` (a folder holding an older checkout as DIR/legnav, e.g. a
   `git worktree` linked there), that version's `legnav replay` on the long log,
   interleaved with the others: before/after on the same machine at the same load.
@@ -109,11 +113,13 @@ def main() -> None:
         theirs = lambda log: [rerun_cli(), "mcap", "convert", str(log), "-o", str(d / "rerun.rrd")]  # noqa: E731
         # the floor: a process that only reads every message through LogReader (no rerun at all)
         read_only = lambda log: [sys.executable, "-c", f"from legnav.replay import LogReader\nwith LogReader({str(log)!r}) as r:\n    sum(1 for _ in r.messages())"]  # noqa: E731
+        # the SDK floor: rerun's reader straight into a saved recording, nothing else
+        sdk_floor = lambda log: [sys.executable, "-c", _SDK_FLOOR, str(log), str(d / "floor.rrd")]  # noqa: E731
         best: dict[str, float] = {}
         cpu: dict[str, float] = {}
         rss: dict[str, int] = {}
         plain = dict(os.environ)
-        runs = [("ours_long", ours(long), plain), ("rerun_long", theirs(long), plain), ("read_long", read_only(long), plain), ("ours_short", ours(short), plain), ("rerun_short", theirs(short), plain)]
+        runs = [("ours_long", ours(long), plain), ("rerun_long", theirs(long), plain), ("read_long", read_only(long), plain), ("floor_long", sdk_floor(long), plain), ("ours_short", ours(short), plain), ("rerun_short", theirs(short), plain)]
         if args.before is not None:
             runs.insert(2, ("before_long", ours(long), {**plain, "PYTHONPATH": str(args.before.resolve())}))
         for _ in range(args.repeats):
@@ -139,6 +145,8 @@ def main() -> None:
             "cpu_ratio": round(cpu["rerun_long"] / cpu["ours_long"], 3),
             "read_only_long_s": round(best["read_long"], 2),
             "read_only_ratio": round(best["rerun_long"] / best["read_long"], 3),
+            "sdk_floor_long_s": round(best["floor_long"], 2),
+            "sdk_floor_ratio": round(best["rerun_long"] / best["floor_long"], 3),
             "ours_short_s": round(best["ours_short"], 2),
             "rerun_short_s": round(best["rerun_short"], 2),
             "ours_peak_rss_short_mib": round(rss["ours_short"] / 1024, 1),
@@ -162,6 +170,18 @@ def main() -> None:
             "cpus": os.cpu_count(),
         }
         print(json.dumps(result))
+
+
+_SDK_FLOOR = """
+import sys
+import rerun as rr
+from rerun.chunk import McapReader
+rec = rr.RecordingStream("legnav-floor")
+rec.set_log_time_enabled(False)
+rec.save(sys.argv[2])
+rec.send_chunks(McapReader(sys.argv[1], decoders=["ros2_reflection", "ros2msg"]).stream())
+rec.flush()
+"""
 
 
 def _rerun_version() -> str:
