@@ -43,10 +43,32 @@ def layout(kind: str, reference: Callable[[dict[str, list[Any]]], Any]) -> Layou
     return got
 
 
+_OFFSETS: dict[int, pa.Array] = {}
+_CONSTANT: dict[tuple[Any, ...], pa.Array] = {}
+_CACHE_ROWS = 4096  # batches are at most the batcher's max_rows (512): the caches stay small
+
+
 def _one_per_row(values: pa.Array, list_type: pa.ListType) -> pa.Array:
     """Each value as its own one-element list (how rerun batches one instance per row)."""
-    offsets = pa.array(np.arange(len(values) + 1, dtype=np.int32))
+    n = len(values)
+    offsets = _OFFSETS.get(n)
+    if offsets is None:
+        offsets = pa.array(np.arange(n + 1, dtype=np.int32))
+        if n <= _CACHE_ROWS:
+            _OFFSETS[n] = offsets
     return pa.ListArray.from_arrays(offsets, values, type=list_type)
+
+
+def _constant(name: str, values: list[Any], list_type: pa.ListType, build: Callable[[list[Any]], pa.Array]) -> pa.Array:
+    """A column whose rows all hold one value (a trajectory's colour and radius), built once per length."""
+    n = len(values)
+    if n == 0 or n > _CACHE_ROWS or values.count(values[0]) != n:
+        return _one_per_row(build(values), list_type)
+    key = (name, values[0], n)  # (a pyarrow type hashes slowly: the name stands for it)
+    got = _CONSTANT.get(key)
+    if got is None:
+        got = _CONSTANT[key] = _one_per_row(build(values), list_type)
+    return got
 
 
 def _f32(values: Sequence[Any]) -> np.ndarray:
@@ -78,7 +100,7 @@ def _strips(strips: Sequence[np.ndarray], list_type: pa.ListType) -> pa.Array:
 def _values(kind: str, f: dict[str, list[Any]]) -> dict[str, Callable[[pa.ListType], pa.Array]]:
     """Per component identifier, how to build its column from the rows' fields."""
     if kind == "clear":
-        return {"Clear:is_recursive": lambda t: _one_per_row(pa.array(f["recursive"], pa.bool_()), t)}
+        return {"Clear:is_recursive": lambda t: _constant("recursive", f["recursive"], t, lambda v: pa.array(v, pa.bool_()))}
     if kind == "state":
         return {"StateChange:state": lambda t: _one_per_row(pa.array(f["state"], pa.string()), t)}
     if kind == "text":
@@ -102,8 +124,8 @@ def _values(kind: str, f: dict[str, list[Any]]) -> dict[str, Callable[[pa.ListTy
     if kind == "strip":
         return {
             "LineStrips2D:strips": lambda t: _strips(f["strip"], t),
-            "LineStrips2D:radii": lambda t: _one_per_row(pa.array(_f32(f["radius"])), t),
-            "LineStrips2D:colors": lambda t: _one_per_row(pa.array(_rgba(f["color"])), t),
+            "LineStrips2D:radii": lambda t: _constant("strip radius", f["radius"], t, lambda v: pa.array(_f32(v))),
+            "LineStrips2D:colors": lambda t: _constant("strip color", f["color"], t, lambda v: pa.array(_rgba(v))),
         }
     raise KeyError(kind)
 

@@ -150,11 +150,11 @@ class ColumnBatcher:
             return
         entity, kind, _, _ = key
         if kind in rerun_arrow.KINDS:  # the same columns, built in Arrow (see rerun_arrow)
-            timelines = {bp.LOG_TIME: pa.array(np.asarray(rows.log_time_ns, dtype=np.int64).astype("datetime64[ns]"), pa.timestamp("ns"))}
+            timelines = {bp.LOG_TIME: pa.array(rows.log_time_ns, pa.timestamp("ns"))}
             if rows.step:
-                timelines[bp.STEP] = pa.array(np.asarray(rows.step, dtype=np.int64), pa.int64())
+                timelines[bp.STEP] = pa.array(rows.step, pa.int64())
             if rows.episode:
-                timelines[bp.EPISODE] = pa.array(np.asarray(rows.episode, dtype=np.int64), pa.int64())
+                timelines[bp.EPISODE] = pa.array(rows.episode, pa.int64())
             rerun_arrow.send(self.rec, entity, timelines, rerun_arrow.columns(kind, rows.fields, BUILDERS[kind]))
         else:
             indexes = [rr.TimeColumn(bp.LOG_TIME, timestamp=np.asarray(rows.log_time_ns, dtype=np.int64).astype("datetime64[ns]"))]
