@@ -117,12 +117,17 @@ def _pick_cameras(table: Any, wanted: Sequence[str]) -> list[str]:
     return table.cameras(Role.HUMAN) or have
 
 
+def table_keys(table: Any, cameras: Sequence[str]) -> list[tuple[int, str]]:
+    """Every (step id, camera) of `cameras` that has a frame, in table order."""
+    return [(sid, cam) for sid, s in enumerate(table.steps) for cam in cameras if cam in s.rows]
+
+
 @torch.no_grad()
 def encode_table(fdn: torch.nn.Module, table: Any, cameras: Sequence[str], device: torch.device, *, batch: int = 64, progress: bool = True) -> tuple[torch.Tensor, dict[tuple[int, str], int]]:
     """F(I) of every (step, camera) frame of `cameras`: (N, d) features and the index."""
     from .fdn import to_input
 
-    keys = [(sid, cam) for sid, s in enumerate(table.steps) for cam in cameras if cam in s.rows]
+    keys = table_keys(table, cameras)
     index = {k: i for i, k in enumerate(keys)}
     feats = []
     fdn.eval()
@@ -219,8 +224,15 @@ def _train(paths: Sequence[str | Path], out: str | Path, *, fdn_path: str | Path
             + (" (label the demonstrations first: `legnav label idm ...`)" if cfg.labels != "expert" else "")
         )
     feats = index = None
-    if fdn is not None:
-        feats, index = encode_table(fdn, table, cameras, dev, progress=progress)
+    if fdn is not None and fdn_path is not None:
+        from .feature_cache import cached_features, feature_key
+
+        keys = table_keys(table, cameras)
+        index = {k: i for i, k in enumerate(keys)}
+        key = feature_key(fdn_path, [st.sha256 for st in table.stores], cameras, mcfg.image_size)
+        feats = torch.from_numpy(cached_features(
+            key, len(keys), lambda: encode_table(fdn, table, cameras, dev, progress=progress)[0].numpy(),
+            cache_dir=cache_dir))
         del fdn
 
     # -- model -------------------------------------------------------------------
