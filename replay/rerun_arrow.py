@@ -7,8 +7,8 @@ they cost about half a second. Here the same arrays are built with pyarrow
 from the batcher's lists, with the component descriptors and Arrow types that
 rerun's own builders give (taken from them once per kind, so a rerun upgrade
 that changes a type changes ours too; `tests/test_replay_rerun_arrow.py`
-checks the arrays are equal), and go to rerun in one `send_arrow_chunk`: what
-`rr.send_columns` does after its builders.
+checks the arrays are equal), become the chunks `rr.send_columns` would make,
+and go to rerun a span's worth at a time.
 """
 
 from __future__ import annotations
@@ -140,6 +140,13 @@ def columns(kind: str, f: dict[str, list[Any]], reference: Callable[[dict[str, l
     return {descriptor: build[descriptor.component](list_type) for descriptor, list_type in layout(kind, reference)}
 
 
-def send(rec: Any, entity: str, timelines: dict[str, pa.Array], components: dict[Any, pa.Array]) -> None:
-    """One chunk to `rec`: what `rr.send_columns` hands the bindings after its builders."""
-    rerun_bindings.send_arrow_chunk(entity, timelines=timelines, components=components, recording=rec.to_native())
+def chunk(entity: str, timelines: dict[str, pa.Array], components: dict[Any, pa.Array]) -> Any:
+    """The chunk `rr.send_columns` would send for these columns (as `rr.Chunk.from_columns` makes it)."""
+    return rerun_bindings.ChunkInternal.from_columns(entity, timelines, components)
+
+
+def send(rec: Any, chunks: list[Any]) -> None:
+    """Chunks to `rec` in one call: one release of the GIL for all, where a
+    `send_arrow_chunk` each waited to take it back ~1 100 times a long log."""
+    if chunks:
+        rerun_bindings.send_chunks(chunks, recording=rec.to_native())

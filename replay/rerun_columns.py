@@ -97,6 +97,7 @@ class ColumnBatcher:
         self._rows: dict[tuple[str, str, bool, bool], _Rows] = {}
         self._bytes = 0
         self.sent_rows = 0
+        self._ready: list[Any] = []  # chunks built by `_send`, sent together by `_drain`
 
     def add(self, entity: str, kind: str, times: Times, *, nbytes: int = 0, **fields: Any) -> None:
         log_time_ns, step, episode = times
@@ -116,6 +117,7 @@ class ColumnBatcher:
             self._bytes += nbytes
         if len(rows.log_time_ns) >= self.max_rows:
             self._send(key)
+            self._drain()
         elif self._bytes >= self.max_bytes:
             self.flush()
 
@@ -132,17 +134,24 @@ class ColumnBatcher:
         """Send every key holding `max_rows` rows or more."""
         for key in [k for k, r in self._rows.items() if len(r.log_time_ns) >= self.max_rows]:
             self._send(key)
+        self._drain()
 
     def send_done(self, done: Callable[[str], bool]) -> None:
         """Send the rows of every entity that `done` says gets no more rows
         (a finished trajectory piece): sent now, not held to the end."""
         for key in [k for k in self._rows if done(k[0])]:
             self._send(key)
+        self._drain()
 
     def flush(self) -> None:
         for key in list(self._rows):
             self._send(key)
+        self._drain()
         self._bytes = 0
+
+    def _drain(self) -> None:
+        rerun_arrow.send(self.rec, self._ready)
+        self._ready = []
 
     def _send(self, key: tuple[str, str, bool, bool]) -> None:
         rows = self._rows.pop(key, None)
@@ -155,7 +164,7 @@ class ColumnBatcher:
                 timelines[bp.STEP] = pa.array(rows.step, pa.int64())
             if rows.episode:
                 timelines[bp.EPISODE] = pa.array(rows.episode, pa.int64())
-            rerun_arrow.send(self.rec, entity, timelines, rerun_arrow.columns(kind, rows.fields, BUILDERS[kind]))
+            self._ready.append(rerun_arrow.chunk(entity, timelines, rerun_arrow.columns(kind, rows.fields, BUILDERS[kind])))
         else:
             indexes = [rr.TimeColumn(bp.LOG_TIME, timestamp=np.asarray(rows.log_time_ns, dtype=np.int64).astype("datetime64[ns]"))]
             if rows.step:
