@@ -356,6 +356,7 @@ def _span(
     now = clock.snapshot()
     ready_before = None if last else end - delay_ns
     next_carry: list[tuple[str, pa.RecordBatch]] = []
+    chunks: list[Chunk] = []
     for path, batch in carry + images:
         log_ns = _ns(batch.column("message_log_time"))
         order = np.argsort(log_ns, kind="stable")  # a compacted chunk may hold rows out of order
@@ -368,20 +369,24 @@ def _span(
                 batch, log_ns = batch.slice(0, cut), log_ns[:cut]
             if cut == 0:
                 continue
-        _send(rec, batch, log_ns, by_path[path], now, stats, bar)
+        chunks.extend(_frames(batch, log_ns, by_path[path], now, stats, bar))
+    if chunks:
+        rec.send_chunks(chunks)  # the span's frames in one call (one GIL release)
     return next_carry
 
 
-def _send(rec: rr.RecordingStream, batch: pa.RecordBatch, log_ns: np.ndarray, target: tuple[str, str], clock: StepClock, stats: Any, bar: Any) -> None:
+def _frames(batch: pa.RecordBatch, log_ns: np.ndarray, target: tuple[str, str], clock: StepClock, stats: Any, bar: Any) -> list[Chunk]:
+    """One camera's frames as chunks on its entity and our timelines (counted as sent)."""
     camera, entity = target
     stamp_col = "ros2_timestamp" if "ros2_timestamp" in batch.schema.names else "message_log_time"
     blob_i = batch.schema.get_field_index(BLOB)
-    rec.send_chunks(_rebuilt(log_ns, _ns(batch.column(stamp_col)), batch.column(blob_i), batch.schema.field(blob_i), clock, entity))
+    out = _rebuilt(log_ns, _ns(batch.column(stamp_col)), batch.column(blob_i), batch.schema.field(blob_i), clock, entity)
     n = batch.num_rows
     stats.frames[camera] = stats.frames.get(camera, 0) + n
     stats.messages += n
     if bar is not None:
         bar.update(n)
+    return out
 
 
 class FrameWorker(threading.Thread):
