@@ -359,7 +359,7 @@ def _span(
     chunks: list[Chunk] = []
     for path, batch in carry + images:
         log_ns = _ns(batch.column("message_log_time"))
-        order = np.argsort(log_ns, kind="stable")  # a compacted chunk may hold rows out of order
+        order = np.argsort(log_ns, kind="stable")  # merged pieces of a topic may hold rows out of order
         if (np.diff(order) != 1).any():
             batch, log_ns = batch.take(pa.array(order)), log_ns[order]
         if ready_before is not None:

@@ -1,10 +1,12 @@
 """Rows for rerun, sent in columns: the replay's fast path.
 
-One `rec.log` call costs ~100 µs of Python and binding work; `send_columns` with
-a few hundred rows costs about the same as one. The replayer adds rows here
-(entity, kind, times, fields) and they leave as one `send_columns` per entity
-and kind every `max_rows` rows, or sooner when the buffered bytes pass
-`max_bytes` (so memory stays bounded whatever the log length).
+One `rec.log` call costs ~100 µs of Python and binding work; a chunk of a few
+hundred rows costs about the same as one. The replayer adds rows here (entity,
+kind, times, fields) and they leave as one chunk per entity and kind every
+`max_rows` rows, or sooner when the buffered bytes pass `max_bytes` (so memory
+stays bounded whatever the log length). The chunks are built in Arrow
+(`rerun_arrow`, equal to what `send_columns` makes) and each call that sends
+hands rerun all of its chunks at once.
 """
 
 from __future__ import annotations
