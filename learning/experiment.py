@@ -216,13 +216,13 @@ def _collect_result(r: Any) -> dict[str, Any]:
 
 def _train_fdn(logs: list[Path], out: Path, cfg: ExperimentConfig, *, loss: str, limit_s: float | None = None,
                wall_s: float | None = None) -> dict[str, Any]:
-    """`limit_s` CPU seconds (train_fdn's limit is wall time: on the CPU, wall ~ CPU / threads), or `wall_s`."""
+    """Stop after `limit_s` CPU seconds of training (the budget's unit: on a shared
+    machine wall time overstates what the stage got), or after `wall_s` wall seconds."""
     from .train_fdn import TrainFDNOptions, train_fdn
 
-    wall = wall_s if wall_s is not None else (limit_s or 0.0) / max(1, _threads())
     r = train_fdn(TrainFDNOptions(logs=[str(p) for p in logs], output=out, preset=cfg.preset, loss=loss, steps=1_000_000,
-                                  seed=cfg.seed, time_limit_s=wall, device=cfg.device or "auto",
-                                  checkpoint_every=10**9))
+                                  seed=cfg.seed, time_limit_s=wall_s, cpu_time_limit_s=limit_s if wall_s is None else None,
+                                  device=cfg.device or "auto", checkpoint_every=10**9))
     return {"step": r.step, "images_per_s": r.images_per_s, "seconds": r.seconds}
 
 
@@ -230,10 +230,9 @@ def _train_idm(logs: list[Path], fdn: Path, out: Path, cfg: ExperimentConfig, *,
                wall_s: float | None = None) -> dict[str, Any]:
     from .train_idm import TrainIDMOptions, train_idm
 
-    wall = wall_s if wall_s is not None else (limit_s or 0.0) / max(1, _threads())
     r = train_idm(TrainIDMOptions(logs=[str(p) for p in logs], fdn=fdn, output=out, steps=1_000_000, seed=cfg.seed,
-                                  time_limit_s=wall, device=cfg.device or "auto",
-                                  checkpoint_every=10**9))
+                                  time_limit_s=wall_s, cpu_time_limit_s=limit_s if wall_s is None else None,
+                                  device=cfg.device or "auto", checkpoint_every=10**9))
     return {"step": r.step, "last": r.history[-1] if r.history else None}
 
 
@@ -264,12 +263,6 @@ def _label_idm(demos: Path, fdn_path: Path, idm_path: Path, marker: Path, cfg: E
     result = {"labels": total, "accuracy_vs_expert": round(right / max(1, total), 4)}
     marker.write_text(json.dumps(result))
     return result
-
-
-def _threads() -> int:
-    import torch
-
-    return torch.get_num_threads()
 
 
 # -- tables -------------------------------------------------------------------------------------
