@@ -1,14 +1,15 @@
 """Keep the FDN features of a log set's frames on disk, keyed by what made them.
 
 Every UPN trained on FDN features starts by encoding each training frame with
-the frozen state encoder F; `legnav experiment paper` trains five such models on
-the same frames with the same FDN, and at the cpu preset the encoding alone is
-~4 CPU-minutes per 30 000 frames. The key is the FDN file's content hash, the
-frames' (each log's content hash, in order), the cameras and the image size, so
-a retrained FDN or a re-recorded log never reuses stale features. Layout, beside
-the frame cache (see frame_cache):
+the frozen state encoder F: at the cpu preset ~4 CPU-minutes per 30 000 frames,
+as much as a short training run. `legnav experiment paper` trains on 100, 300 and
+500 of the same demonstrations with the same FDN, and a rerun or a second
+`legnav train imitation` repeats it all, so features are kept per log. The key is
+the FDN file's content hash, the log's content hash, the cameras and the image
+size, so a retrained FDN or a re-recorded log never reuses stale features.
+Layout, beside the frame cache (see frame_cache):
 
-    <frame cache dir>/features/<key[:32]>.npy    float32 (N, d), one row per (step, camera)
+    <frame cache dir>/features/<key[:32]>.npy    float32 (N, d), one row per (step, camera) of the log
 
 Written to a temporary name and renamed, so a reader sees a whole file or none.
 """
@@ -22,13 +23,13 @@ from pathlib import Path
 
 import numpy as np
 
-from .frame_cache import default_cache_dir, file_sha256
+from .frame_cache import default_cache_dir
 
 
-def feature_key(fdn_path: str | Path, frame_shas: Sequence[str], cameras: Sequence[str], size: int) -> str:
-    """The cache key of F(frames): FDN weights, frames, cameras, size."""
+def feature_key(fdn_sha256: str, log_sha256: str, cameras: Sequence[str], size: int) -> str:
+    """The cache key of F(a log's frames): FDN weights, the log, cameras, size."""
     h = hashlib.sha256()
-    for part in (file_sha256(fdn_path), *frame_shas, "|", *cameras, "|", str(size)):
+    for part in (fdn_sha256, log_sha256, "|", *cameras, "|", str(size)):
         h.update(part.encode() + b"\0")
     return h.hexdigest()
 

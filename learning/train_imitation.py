@@ -123,19 +123,45 @@ def table_keys(table: Any, cameras: Sequence[str]) -> list[tuple[int, str]]:
 
 
 @torch.no_grad()
-def encode_table(fdn: torch.nn.Module, table: Any, cameras: Sequence[str], device: torch.device, *, batch: int = 64, progress: bool = True) -> tuple[torch.Tensor, dict[tuple[int, str], int]]:
-    """F(I) of every (step, camera) frame of `cameras`: (N, d) features and the index."""
+def encode_frames(fdn: torch.nn.Module, table: Any, keys: Sequence[tuple[int, str]], device: torch.device, *,
+                  batch: int = 64) -> torch.Tensor:
+    """F(I) of the frames `keys` ((step id, camera) pairs): (N, d) float32 on the CPU."""
     from .fdn import to_input
+
+    fdn.eval()
+    feats = [fdn.state(to_input(torch.from_numpy(table.gather(keys[i : i + batch])), device)).float().cpu()
+             for i in range(0, len(keys), batch)]
+    return torch.cat(feats) if feats else torch.zeros(0, int(fdn.cfg.feature_dim))
+
+
+def encode_table(fdn: torch.nn.Module, table: Any, cameras: Sequence[str], device: torch.device, *,
+                 fdn_path: str | Path | None = None, cache_dir: str | Path | None = None,
+                 progress: bool = True) -> tuple[torch.Tensor, dict[tuple[int, str], int]]:
+    """F(I) of every (step, camera) frame of `cameras`: (N, d) features and the index.
+
+    With `fdn_path` each log's features are kept on disk (feature_cache), so models
+    trained with the same FDN on the same logs, or on subsets of them (Table II's
+    100 / 300 / 500 demonstrations), encode each frame once.
+    """
+    from .feature_cache import cached_features, feature_key
+    from .frame_cache import file_sha256
 
     keys = table_keys(table, cameras)
     index = {k: i for i, k in enumerate(keys)}
-    feats = []
-    fdn.eval()
-    for i in tqdm(range(0, len(keys), batch), desc="FDN features", unit="batch", disable=not progress, leave=False):
-        imgs = torch.from_numpy(table.gather(keys[i : i + batch]))
-        feats.append(fdn.state(to_input(imgs, device)).float().cpu())
-    d = int(getattr(getattr(fdn, "cfg", None), "feature_dim", 0) or (feats[0].shape[1] if feats else 0))
-    return (torch.cat(feats) if feats else torch.zeros(0, d)), index
+    rows_by_log: dict[int, list[int]] = {}
+    for i, (sid, _) in enumerate(keys):
+        rows_by_log.setdefault(table.steps[sid].log_id, []).append(i)
+    feats = torch.zeros(len(keys), int(fdn.cfg.feature_dim))
+    fdn_sha = file_sha256(fdn_path) if fdn_path is not None else None
+    for log_id, rows in tqdm(rows_by_log.items(), desc="FDN features", unit="log", disable=not progress, leave=False):
+        log_keys = [keys[r] for r in rows]
+        if fdn_sha is None:
+            feats[rows] = encode_frames(fdn, table, log_keys, device)
+            continue
+        key = feature_key(fdn_sha, table.stores[log_id].sha256, cameras, table.size)
+        feats[rows] = torch.from_numpy(cached_features(
+            key, len(rows), lambda: encode_frames(fdn, table, log_keys, device).numpy(), cache_dir=cache_dir))
+    return feats, index
 
 
 class _Batches:
@@ -224,15 +250,8 @@ def _train(paths: Sequence[str | Path], out: str | Path, *, fdn_path: str | Path
             + (" (label the demonstrations first: `legnav label idm ...`)" if cfg.labels != "expert" else "")
         )
     feats = index = None
-    if fdn is not None and fdn_path is not None:
-        from .feature_cache import cached_features, feature_key
-
-        keys = table_keys(table, cameras)
-        index = {k: i for i, k in enumerate(keys)}
-        key = feature_key(fdn_path, [st.sha256 for st in table.stores], cameras, mcfg.image_size)
-        feats = torch.from_numpy(cached_features(
-            key, len(keys), lambda: encode_table(fdn, table, cameras, dev, progress=progress)[0].numpy(),
-            cache_dir=cache_dir))
+    if fdn is not None:
+        feats, index = encode_table(fdn, table, cameras, dev, fdn_path=fdn_path, cache_dir=cache_dir, progress=progress)
         del fdn
 
     # -- model -------------------------------------------------------------------

@@ -32,13 +32,46 @@ def test_features_are_computed_once_per_key_and_recomputed_when_unusable(tmp_pat
     assert not list((tmp_path / "features").glob("*.tmp"))
 
 
-def test_key_changes_with_the_fdn_file_frames_cameras_and_size(tmp_path: Path) -> None:
-    fdn = tmp_path / "fdn.pt"
-    fdn.write_bytes(b"weights one")
-    base = feature_key(fdn, ["s1", "s2"], ["head", "chest"], 64)
-    assert feature_key(fdn, ["s1", "s2"], ["head", "chest"], 64) == base
-    assert feature_key(fdn, ["s2", "s1"], ["head", "chest"], 64) != base
-    assert feature_key(fdn, ["s1", "s2"], ["head"], 64) != base
-    assert feature_key(fdn, ["s1", "s2"], ["head", "chest"], 32) != base
-    fdn.write_bytes(b"weights two")
-    assert feature_key(fdn, ["s1", "s2"], ["head", "chest"], 64) != base
+def test_key_changes_with_the_fdn_the_log_cameras_and_size() -> None:
+    base = feature_key("fdn1", "log1", ["head", "chest"], 64)
+    assert feature_key("fdn1", "log1", ["head", "chest"], 64) == base
+    assert feature_key("fdn2", "log1", ["head", "chest"], 64) != base
+    assert feature_key("fdn1", "log2", ["head", "chest"], 64) != base
+    assert feature_key("fdn1", "log1", ["chest", "head"], 64) != base
+    assert feature_key("fdn1", "log1", ["head"], 64) != base
+    assert feature_key("fdn1", "log1", ["head", "chest"], 32) != base
+
+
+def test_encode_table_reuses_each_logs_features_across_subsets(tmp_path: Path) -> None:
+    """A model trained on a subset of the logs (Table II's 100 of 500 demos) reads the
+    features the full set cached; the cached features equal a fresh encoding."""
+    import torch
+    from logfactory import write_walk_log
+
+    from legnav.learning.checkpoint import save_checkpoint
+    from legnav.learning.datasets import StepTable
+    from legnav.learning.fdn import FDN, preset
+    from legnav.learning.train_imitation import encode_table
+
+    torch.manual_seed(0)
+    fdn = FDN(preset("tiny")).eval()
+    fdn_path = save_checkpoint(tmp_path / "fdn.pt", "fdn", {"config": fdn.cfg.to_dict(), "model": fdn.state_dict()})
+    logs = [write_walk_log(tmp_path / f"ep{i}.mcap", steps=3 + i) for i in range(3)]
+    cache = tmp_path / "cache"
+    full = StepTable.load(logs, size=32, cache_dir=cache, progress=False)
+    cams = full.cameras()
+    plain, index = encode_table(fdn, full, cams, torch.device("cpu"), progress=False)
+    cached, index2 = encode_table(fdn, full, cams, torch.device("cpu"), fdn_path=fdn_path, cache_dir=cache,
+                                  progress=False)
+    assert index == index2 and torch.allclose(plain, cached, atol=1e-5)
+    assert len(list((cache / "features").glob("*.npy"))) == 3  # one entry per log
+
+    sub = StepTable.load(logs[1:], size=32, cache_dir=cache, progress=False)
+    entries = {p: p.stat().st_mtime_ns for p in (cache / "features").glob("*.npy")}
+    again, sub_index = encode_table(fdn, sub, cams, torch.device("cpu"), fdn_path=fdn_path, cache_dir=cache,
+                                    progress=False)
+    assert {p: p.stat().st_mtime_ns for p in (cache / "features").glob("*.npy")} == entries  # nothing re-encoded
+    offset = sum(1 for sid, _ in index if full.steps[sid].log_id == 0)
+    for (sid, cam), row in sub_index.items():
+        assert torch.equal(again[row], cached[index[(sid + len(full.steps) - len(sub.steps), cam)]])
+    assert again.shape[0] == cached.shape[0] - offset
