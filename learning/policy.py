@@ -90,7 +90,9 @@ class MPCPolicy:
         if rgb.shape[0] != self.size or rgb.shape[1] != self.size:
             interp = cv2.INTER_AREA if rgb.shape[0] > self.size else cv2.INTER_LINEAR
             rgb = cv2.resize(rgb, (self.size, self.size), interpolation=interp)
-        x = torch.from_numpy(np.ascontiguousarray(rgb))[None].to(self.device)
+        if not rgb.flags.writeable or not rgb.flags.c_contiguous:
+            rgb = np.array(rgb)  # a frame decoded from a log is read-only; torch wants its own copy
+        x = torch.from_numpy(rgb)[None].to(self.device)
         if self.fdn is not None:
             from .fdn import to_input
 
