@@ -1,4 +1,4 @@
-"""Keep the FDN features of a log set's frames on disk, keyed by what made them.
+"""Keep the FDN features of each log's frames on disk, keyed by what made them.
 
 Every UPN trained on FDN features starts by encoding each training frame with
 the frozen state encoder F: at the cpu preset ~4 CPU-minutes per 30 000 frames,
