@@ -68,6 +68,12 @@ class UPNConfig:
     """Learn the plan horizon h(z0, z_goal) (a head trained on the windows' lengths)
     and plan for it at MPC time; False searches every horizon instead."""
     horizon_weight: float = 0.5
+    learn_latent: bool = False
+    """`features` only: plan in a learnt `latent_dim` latent on top of the standardised
+    features (an MLP trained by the UPN objective alone, as UPN's own encoder), not in
+    the feature space itself. Turns the auxiliary goal-prediction loss off (it would
+    pull every latent to one point). On perfect pose features it raised d = 2 success
+    from 30 % to 78 % (bench/RESULTS.md, "Imitation bound")."""
 
     def __post_init__(self) -> None:
         if self.encoder not in ENCODERS:
@@ -131,6 +137,7 @@ class UPN(nn.Module):
         self.embed: nn.Module | None = None
         if config.encoder == "pixels":
             self.pixel_encoder = PixelEncoder(config.image_size, config.feature_dim)
+        if config.encoder == "pixels" or config.learn_latent:
             self.embed = nn.Sequential(
                 nn.Linear(config.feature_dim, config.hidden_dim),
                 nn.SiLU(),
@@ -148,7 +155,7 @@ class UPN(nn.Module):
     @property
     def latent_dim(self) -> int:
         c = self.config
-        return c.latent_dim if c.encoder == "pixels" else c.feature_dim
+        return c.latent_dim if c.encoder == "pixels" or c.learn_latent else c.feature_dim
 
     def set_feature_stats(self, features: Tensor) -> None:
         """Standardise FDN features with the mean and std of (N, d) training features."""
@@ -161,7 +168,8 @@ class UPN(nn.Module):
         """Features (B, feature_dim) or images (B, 3, S, S) in [0, 1] -> latents (B, D)."""
         if self.pixel_encoder is not None and self.embed is not None:
             return self.embed(self.pixel_encoder(x))
-        return (x - self.feature_mean) / self.feature_std
+        z = (x - self.feature_mean) / self.feature_std
+        return self.embed(z) if self.embed is not None else z
 
     def rollout(self, z0: Tensor, actions: Tensor) -> Tensor:
         """z0 (B, D), actions (B, T, A) relaxed one-hot -> latents (B, T+1, D), z0 first."""
@@ -247,7 +255,7 @@ class UPN(nn.Module):
         ce = masked_cross_entropy(logits, actions, mask)
         loss = ce
         dyn = torch.zeros((), device=z0.device)
-        if cfg.dynamics_weight > 0 and cfg.encoder == "features":
+        if cfg.dynamics_weight > 0 and cfg.encoder == "features" and not cfg.learn_latent:
             onehot = F.one_hot(actions.clamp(0, N_ACTIONS - 1), N_ACTIONS).float()
             b = torch.arange(z0.shape[0], device=z0.device)
             dyn = self._horizon_loss(self.rollout(z0, onehot), zg, horizon, b).mean()

@@ -51,6 +51,8 @@ def register(sub: Any) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", choices=("auto", "cpu", "cuda"), help="default: CUDA when present")
     p.add_argument("--cache-dir", help="decoded-frame cache (default ~/.cache/legnav/frames)")
+    p.add_argument("--learn-latent", action="store_true",
+                   help="with --fdn: plan in a learnt latent on top of the features, not in the feature space")
     p.set_defaults(func=_train_imitation)
 
     eval_parser, _ = command_group(sub, "eval", "evaluate models and policies")
@@ -136,7 +138,7 @@ def _train_imitation(args: argparse.Namespace) -> int:
                                cameras=cams, reverse=not args.no_reverse, stay=not args.no_stay, seed=args.seed)
     if args.horizon < 1:
         raise UsageError(f"--horizon must be >= 1, got {args.horizon}")
-    mcfg = UPNConfig(horizon=args.horizon, image_size=args.image_size)
+    mcfg = UPNConfig(horizon=args.horizon, image_size=args.image_size, learn_latent=args.learn_latent)
     result = train_imitation(args.logs, args.output, fdn_path=args.fdn, model_cfg=mcfg, cfg=cfg,
                              device=args.device, cache_dir=args.cache_dir)
     print(f"wrote {args.output}: " + ", ".join(f"{k}={v}" for k, v in result.items()))

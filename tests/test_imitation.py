@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import pytest
 import torch
 
 from legnav.learning.imitation import UPN, UPNConfig, horizon_mask, masked_cross_entropy
@@ -63,9 +64,12 @@ def test_mask_ignores_steps_past_the_horizon() -> None:
     assert not torch.allclose(ce_a, masked_cross_entropy(logits, c, mask))
 
 
-def test_outer_loss_trains_the_planner_to_imitate() -> None:
-    """A few outer steps on a fixed batch raise the planned-action accuracy."""
-    model = _model(inner_steps=2)
+@pytest.mark.parametrize("learn_latent", [False, True])
+def test_outer_loss_trains_the_planner_to_imitate(learn_latent: bool) -> None:
+    """A few outer steps on a fixed batch raise the planned-action accuracy, planning
+    in the feature space or in a learnt latent on top of it."""
+    model = _model(inner_steps=2, learn_latent=learn_latent, latent_dim=24)
+    assert model.encode(torch.randn(3, 16)).shape == (3, 24 if learn_latent else 16)
     g = torch.Generator().manual_seed(1)
     start, goal = torch.randn(8, 16, generator=g), torch.randn(8, 16, generator=g)
     actions = torch.randint(0, 5, (8, 5), generator=g)
@@ -80,6 +84,10 @@ def test_outer_loss_trains_the_planner_to_imitate() -> None:
         opt.step()
     assert m["ce"] < 0.8 * first["ce"], (first, m)
     assert m["acc"] > first["acc"] + 0.2, (first, m)
+    if learn_latent:  # the goal-prediction loss would collapse a learnt latent: it is off
+        assert m["dyn"] == 0.0
+    else:
+        assert m["dyn"] > 0.0
 
 
 def test_replan_search_mode_returns_a_full_plan_and_stays_at_the_goal() -> None:
