@@ -13,7 +13,8 @@ success = the goal state, heading included). A learner that plans on FDN feature
 of human views and acts on robot views starts from worse features than these, so
 these success rates bound what the chain can show on this world and data size.
 With `--upn-steps N` the repo's UPN (inner gradient-descent planner) trains on the
-same perfect features in the same run, for comparison. Prints one JSON line.
+same perfect features in the same run, for comparison (`--learn-latent`: in a
+learnt latent on top of them). Prints one JSON line.
 """
 
 from __future__ import annotations
@@ -94,6 +95,7 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=50)
     ap.add_argument("--bc-steps", type=int, default=4000)
     ap.add_argument("--upn-steps", type=int, default=0, help="also train the repo's UPN this many steps (0: skip)")
+    ap.add_argument("--learn-latent", action="store_true", help="the UPN plans in a learnt 64-d latent (UPNConfig.learn_latent)")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
     torch.set_num_threads(1)
@@ -119,7 +121,7 @@ def main() -> None:
         row = {"windows": len(K), "bc_success": bc_rates, "bc_cpu_s": round(time.process_time() - t0, 1)}
         if args.upn_steps:
             t0 = time.process_time()
-            upn = UPN(UPNConfig(feature_dim=D, horizon=H))
+            upn = UPN(UPNConfig(feature_dim=D, horizon=H, learn_latent=args.learn_latent, latent_dim=64))
             upn.set_feature_stats(feats[S])
             opt = torch.optim.Adam(upn.parameters(), 1e-3)
             for _ in range(args.upn_steps):

@@ -73,7 +73,7 @@ class UPNConfig:
     features (an MLP trained by the UPN objective alone, as UPN's own encoder), not in
     the feature space itself. Turns the auxiliary goal-prediction loss off (it would
     pull every latent to one point). On perfect 4-d pose features it raised d = 2
-    success from 30 % to 78 %; on the cpu-preset FDN's 256-d features it made no
+    success from 30 % to 80 %; on the cpu-preset FDN's 256-d features it made no
     difference (34 vs 36 %, bench/RESULTS.md, "Imitation bound"), hence off by default."""
 
     def __post_init__(self) -> None:
