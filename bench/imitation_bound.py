@@ -30,11 +30,9 @@ import torch.nn.functional as F
 from torch import nn
 
 from legnav.learning.imitation import UPN, UPNConfig
+from legnav.learning.train_imitation import REVERSE_ACTION
 from legnav.schemas import Action
 from legnav.sim import NavEnv, make_world
-
-REVERSE = {Action.FORWARD: Action.BACKWARD, Action.BACKWARD: Action.FORWARD, Action.LEFT: Action.RIGHT,
-           Action.RIGHT: Action.LEFT, Action.STAY: Action.STAY}
 
 
 def perfect_features(world) -> tuple[torch.Tensor, dict]:
@@ -62,7 +60,7 @@ def windows(world, index: dict, n: int, steps: int, H: int, seed: int) -> tuple[
         for i in range(len(path)):
             for h in range(1, min(H, len(path) - i) + 1):
                 add(states[i:i + h + 1], path[i:i + h])
-                add(states[i:i + h + 1][::-1], [REVERSE[a] for a in reversed(path[i:i + h])])
+                add(states[i:i + h + 1][::-1], [REVERSE_ACTION[a] for a in reversed(path[i:i + h])])
         for i in range(0, len(states), 5):
             k = int(rng.integers(1, H + 1))
             add([states[i]] * (k + 1), [Action.STAY] * k)

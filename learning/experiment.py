@@ -221,7 +221,7 @@ def _train_fdn(logs: list[Path], out: Path, cfg: ExperimentConfig, *, loss: str,
     from .train_fdn import TrainFDNOptions, train_fdn
 
     r = train_fdn(TrainFDNOptions(logs=[str(p) for p in logs], output=out, preset=cfg.preset, loss=loss, steps=1_000_000,
-                                  seed=cfg.seed, time_limit_s=wall_s, cpu_time_limit_s=limit_s if wall_s is None else None,
+                                  seed=cfg.seed, time_limit_s=wall_s, cpu_time_limit_s=limit_s,
                                   device=cfg.device or "auto", checkpoint_every=10**9))
     return {"step": r.step, "images_per_s": r.images_per_s, "seconds": r.seconds}
 
@@ -231,7 +231,7 @@ def _train_idm(logs: list[Path], fdn: Path, out: Path, cfg: ExperimentConfig, *,
     from .train_idm import TrainIDMOptions, train_idm
 
     r = train_idm(TrainIDMOptions(logs=[str(p) for p in logs], fdn=fdn, output=out, steps=1_000_000, seed=cfg.seed,
-                                  time_limit_s=wall_s, cpu_time_limit_s=limit_s if wall_s is None else None,
+                                  time_limit_s=wall_s, cpu_time_limit_s=limit_s,
                                   device=cfg.device or "auto", checkpoint_every=10**9))
     return {"step": r.step, "last": r.history[-1] if r.history else None}
 

@@ -42,10 +42,10 @@ def cached_features(key: str, rows: int, compute: Callable[[], np.ndarray],
     path = root / f"{key[:32]}.npy"
     if path.exists():
         try:
-            feats = np.load(path, mmap_mode="r")
+            feats = np.load(path)
             if feats.shape[0] == rows:
-                return np.array(feats)
-        except (OSError, ValueError):
+                return feats
+        except (OSError, ValueError, EOFError):
             pass  # unreadable entry: recompute and replace it
     feats = np.ascontiguousarray(compute(), dtype=np.float32)
     root.mkdir(parents=True, exist_ok=True)

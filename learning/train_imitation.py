@@ -37,7 +37,8 @@ LABEL_SOURCES: dict[str, tuple[Source, ...]] = {
     "gui": (Source.GUI,),
     "flow": (Source.FLOW,),
 }
-_REVERSE = {
+#: An action and the one that undoes it (the time-reversed augmentation).
+REVERSE_ACTION = {
     Action.FORWARD: Action.BACKWARD,
     Action.BACKWARD: Action.FORWARD,
     Action.LEFT: Action.RIGHT,
@@ -97,7 +98,7 @@ def build_windows(table: Any, episodes: Sequence[str], *, horizon: int, cfg: Imi
     )
     out = [TrainWindow(w.steps[0], w.steps[-1], tuple(w.actions)) for w in base.windows]
     if cfg.reverse:
-        out += [TrainWindow(w.goal, w.start, tuple(_REVERSE[a] for a in reversed(w.actions))) for w in list(out)]
+        out += [TrainWindow(w.goal, w.start, tuple(REVERSE_ACTION[a] for a in reversed(w.actions))) for w in list(out)]
     if cfg.stay:
         firsts = sorted({w.start for w in out})
         rng = np.random.default_rng(cfg.seed)
@@ -148,16 +149,15 @@ def encode_table(fdn: torch.nn.Module, table: Any, cameras: Sequence[str], devic
 
     keys = table_keys(table, cameras)
     index = {k: i for i, k in enumerate(keys)}
+    if fdn_path is None:
+        return encode_frames(fdn, table, keys, device), index
     rows_by_log: dict[int, list[int]] = {}
     for i, (sid, _) in enumerate(keys):
         rows_by_log.setdefault(table.steps[sid].log_id, []).append(i)
     feats = torch.zeros(len(keys), int(fdn.cfg.feature_dim))
-    fdn_sha = file_sha256(fdn_path) if fdn_path is not None else None
+    fdn_sha = file_sha256(fdn_path)
     for log_id, rows in tqdm(rows_by_log.items(), desc="FDN features", unit="log", disable=not progress, leave=False):
         log_keys = [keys[r] for r in rows]
-        if fdn_sha is None:
-            feats[rows] = encode_frames(fdn, table, log_keys, device)
-            continue
         key = feature_key(fdn_sha, table.stores[log_id].sha256, cameras, table.size)
         feats[rows] = torch.from_numpy(cached_features(
             key, len(rows), lambda: encode_frames(fdn, table, log_keys, device).numpy(), cache_dir=cache_dir))
