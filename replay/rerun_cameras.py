@@ -41,6 +41,9 @@ PREFETCH = 1
 #: Steps and episode records kept from earlier spans (the Python path keeps 256 steps).
 KEEP_STEPS = 4096
 KEEP_EPISODES = 16
+#: Bounds for rerun's compaction of a span's chunks (a span is ~4 MiB: one chunk per entity).
+COMPACT_BYTES = 64 << 20
+COMPACT_ROWS = 1 << 20
 #: Spans between waits for the file sink (bounds what waits to be written).
 FLUSH_SPANS = 8
 
@@ -292,34 +295,17 @@ def stream_frames(
 
 
 def _collect(source: FrameSource, start: int, end: int) -> list[tuple[str, pa.RecordBatch]]:
-    """The span's chunks as record batches, those of one entity merged into one.
+    """The span's chunks as record batches, about one per entity.
 
-    rerun's reader yields a chunk per topic per MCAP chunk (~12 frames); its own
-    compaction (`collect(optimize=...)`) re-concatenates the growing chunk on each
-    insert, copying a span's frames ~10 times over (~1 s of CPU on a 10 000-step
-    log). One `concat_batches` per entity copies them once.
+    rerun's reader yields a chunk per topic per MCAP chunk (~12 frames: ~6 600
+    on a 10 000-step log), and each `to_record_batch` costs ~40 µs of Python
+    whatever its size. Collected into a store first (rerun's insert-time
+    compaction, in Rust, no extra passes), a span comes out as a few large
+    chunks: half the CPU of converting every small one and concatenating the
+    batches here (0.57 vs 1.0-1.4 s on that log).
     """
-    parts: dict[str, list[pa.RecordBatch]] = {}
-    # `to_chunks` reads the whole span in one call without the GIL (iterating the
-    # stream would take the GIL back for each of its ~150 chunks)
-    for chunk in source.reader(start, end).stream().to_chunks():
-        if not chunk.is_static:
-            parts.setdefault(chunk.entity_path, []).append(chunk.to_record_batch())
-    return [(path, batch) for path, batches in parts.items() for batch in _merged(batches)]
-
-
-def _merged(batches: list[pa.RecordBatch]) -> list[pa.RecordBatch]:
-    """Consecutive batches of the same schema as one (their order kept)."""
-    out: list[pa.RecordBatch] = []
-    run: list[pa.RecordBatch] = []
-    for batch in batches:
-        if run and batch.schema != run[0].schema:
-            out.append(run[0] if len(run) == 1 else pa.concat_batches(run))
-            run = []
-        run.append(batch)
-    if run:
-        out.append(run[0] if len(run) == 1 else pa.concat_batches(run))
-    return out
+    store = source.reader(start, end).stream()._internal.collect(max_bytes=COMPACT_BYTES, max_rows=COMPACT_ROWS, max_rows_if_unsorted=COMPACT_ROWS)
+    return [(chunk.entity_path, chunk.to_record_batch()) for chunk in store.stream().to_chunks() if not chunk.is_static]
 
 
 def _span(
