@@ -3,12 +3,13 @@
 rerun's column builders (`rr.LineStrips2D.columns(...)` and the like) validate
 and convert their input in Python, ~150-400 µs a call; a 10 000-step log sends
 ~1 100 batches (one per trajectory piece and its clear, two per episode), so
-they cost about half a second. Here the same arrays are built with pyarrow
-from the batcher's lists, with the component descriptors and Arrow types that
-rerun's own builders give (taken from them once per kind, so a rerun upgrade
-that changes a type changes ours too; `tests/test_replay_rerun_arrow.py`
-checks the arrays are equal), become the chunks `rr.send_columns` would make,
-and go to rerun a span's worth at a time.
+they cost about half a second, and importing them costs another half (all of
+rerun's Python layer). Here the same arrays are built with pyarrow from the
+batcher's lists, with the component descriptors and Arrow types rerun's own
+builders give (`LAYOUTS`; `tests/test_replay_rerun_arrow.py` checks
+descriptors, types and values against them, so a rerun upgrade that changes
+one fails there), become the chunks `rr.send_columns` would make, and go to
+rerun a span's worth at a time.
 """
 
 from __future__ import annotations
@@ -18,29 +19,40 @@ from typing import Any
 
 import numpy as np
 import pyarrow as pa
-import rerun_bindings
+
+from .rerun_native import ChunkInternal, ComponentDescriptor
 
 #: (descriptor, Arrow list type) of each column of a kind, in rerun's order.
 Layout = list[tuple[Any, pa.ListType]]
 
-_LAYOUTS: dict[str, Layout] = {}
+_VEC2 = pa.list_(pa.field("item", pa.float32(), nullable=False), 2)
+_STRIP = pa.list_(pa.field("item", _VEC2, nullable=False))
+_COLOR, _RADIUS, _TEXT, _POS = (pa.uint32(), "Color"), (pa.float32(), "Radius"), (pa.string(), "Text"), (_VEC2, "Position2D")
 
-#: A small row of each kind, to ask rerun's builders for their columns.
-_EXAMPLES: dict[str, dict[str, list[Any]]] = {
-    "clear": {"recursive": [False]},
-    "state": {"state": ["FORWARD"]},
-    "text": {"text": ["step 0"], "level": ["INFO"]},
-    "marker": {"position": [(0.0, 0.0)], "vector": [(0.1, 0.0)], "color": [(1, 2, 3)], "radius": [0.05], "label": ["robot"]},
-    "strip": {"strip": [np.zeros((2, 2), dtype=np.float32)], "color": [(1, 2, 3)], "radius": [0.02]},
+_Components = list[tuple[str, tuple[pa.DataType, str]]]
+#: Per kind, its archetypes' components in rerun's order: (name, (Arrow value type, component type)).
+_SPEC: dict[str, list[tuple[str, _Components]]] = {
+    "clear": [("Clear", [("is_recursive", (pa.bool_(), "ClearIsRecursive"))])],
+    "state": [("StateChange", [("state", _TEXT)])],
+    "text": [("TextLog", [("text", _TEXT), ("level", (pa.string(), "TextLogLevel"))])],
+    "marker": [
+        ("Points2D", [("positions", _POS), ("radii", _RADIUS), ("colors", _COLOR), ("labels", _TEXT)]),
+        ("Arrows2D", [("vectors", (_VEC2, "Vector2D")), ("origins", _POS), ("radii", _RADIUS), ("colors", _COLOR)]),
+    ],
+    "strip": [("LineStrips2D", [("strips", (_STRIP, "LineStrip2D")), ("radii", _RADIUS), ("colors", _COLOR)])],
+    "box": [("Boxes2D", [("half_sizes", (_VEC2, "HalfSize2D")), ("centers", _POS), ("colors", _COLOR), ("radii", _RADIUS)])],
 }
 
 
-def layout(kind: str, reference: Callable[[dict[str, list[Any]]], Any]) -> Layout:
-    """The columns rerun's builder `reference` makes for `kind`, cached."""
-    got = _LAYOUTS.get(kind)
-    if got is None:
-        got = _LAYOUTS[kind] = [(c.component_descriptor(), c.as_arrow_array().type) for c in reference(_EXAMPLES[kind])]
-    return got
+def _layout(groups: list[tuple[str, _Components]]) -> Layout:
+    return [
+        (ComponentDescriptor(f"{arch}:{name}", archetype=f"rerun.archetypes.{arch}", component_type=f"rerun.components.{ctype}"), pa.list_(dtype))
+        for arch, components in groups
+        for name, (dtype, ctype) in components
+    ]
+
+
+LAYOUTS: dict[str, Layout] = {kind: _layout(spec) for kind, spec in _SPEC.items()}
 
 
 _OFFSETS: dict[int, pa.Array] = {}
@@ -127,26 +139,33 @@ def _values(kind: str, f: dict[str, list[Any]]) -> dict[str, Callable[[pa.ListTy
             "LineStrips2D:radii": lambda t: _constant("strip radius", f["radius"], t, lambda v: pa.array(_f32(v))),
             "LineStrips2D:colors": lambda t: _constant("strip color", f["color"], t, lambda v: pa.array(_rgba(v))),
         }
+    if kind == "box":
+        return {
+            "Boxes2D:half_sizes": lambda t: _vec2(f["half_size"], t),
+            "Boxes2D:centers": lambda t: _vec2(f["center"], t),
+            "Boxes2D:colors": lambda t: _one_per_row(pa.array(_rgba(f["color"])), t),
+            "Boxes2D:radii": lambda t: _one_per_row(pa.array(_f32(f["radius"])), t),
+        }
     raise KeyError(kind)
 
 
 #: The kinds built here; others (frames of the Python path) keep rerun's builders.
-KINDS = frozenset(_EXAMPLES)
+KINDS = frozenset(LAYOUTS)
 
 
-def columns(kind: str, f: dict[str, list[Any]], reference: Callable[[dict[str, list[Any]]], Any]) -> dict[Any, pa.Array]:
-    """descriptor -> Arrow column of `kind`'s rows, as rerun's builder `reference` makes them."""
+def columns(kind: str, f: dict[str, list[Any]]) -> dict[Any, pa.Array]:
+    """descriptor -> Arrow column of `kind`'s rows, as rerun's builder for the kind makes them."""
     build = _values(kind, f)
-    return {descriptor: build[descriptor.component](list_type) for descriptor, list_type in layout(kind, reference)}
+    return {descriptor: build[descriptor.component](list_type) for descriptor, list_type in LAYOUTS[kind]}
 
 
 def chunk(entity: str, timelines: dict[str, pa.Array], components: dict[Any, pa.Array]) -> Any:
-    """The chunk `rr.send_columns` would send for these columns (as `rr.Chunk.from_columns` makes it)."""
-    return rerun_bindings.ChunkInternal.from_columns(entity, timelines, components)
+    """The chunk `rr.send_columns` would send for these columns (as `rr.Chunk.from_columns`
+    makes it); no timelines: a static chunk (as `rr.log(..., static=True)`)."""
+    return ChunkInternal.from_columns(entity, timelines, components)
 
 
 def send(rec: Any, chunks: list[Any]) -> None:
-    """Chunks to `rec` in one call: one release of the GIL for all, where a
-    `send_arrow_chunk` each waited to take it back ~1 100 times a long log."""
-    if chunks:
-        rerun_bindings.send_chunks(chunks, recording=rec.to_native())
+    """Chunks to `rec` (a `rerun_native.Recording`) in one call: one release of the
+    GIL for all, where a `send_arrow_chunk` each waited to take it back ~1 100 times a long log."""
+    rec.send_chunks(chunks)

@@ -22,13 +22,12 @@ from typing import Any
 
 import numpy as np
 import pyarrow as pa
-import rerun as rr
-from rerun.chunk import Chunk, McapReader
 
 from ..schemas import topics
 from ..schemas.messages import NS_PER_S
 from . import blueprint as bp
 from . import rerun_rows
+from .rerun_native import Recording, chunks_from_record_batch, mcap_reader
 
 BLOB = "EncodedImage:blob"
 MEDIA_TYPE = "EncodedImage:media_type"
@@ -125,7 +124,7 @@ _JPEG_ROWS: dict[int, pa.Array] = {}
 
 def _media_types(blob: pa.ListArray) -> pa.Array:
     """`image/png` or `image/jpeg` per row, from each blob's first byte."""
-    blobs = blob.flatten()  # one blob per row
+    blobs = rerun_rows.flat(blob)  # one blob per row
     n = len(blobs)
     offsets = np.asarray(blobs.offsets)[:-1]
     values = np.asarray(blobs.values)
@@ -137,14 +136,14 @@ def _media_types(blob: pa.ListArray) -> pa.Array:
     return pa.array([["image/png" if p else "image/jpeg"] for p in png.tolist()], type=pa.list_(pa.string()))
 
 
-def _rebuilt(log_ns: np.ndarray, stamps: np.ndarray, blob: pa.Array, blob_field: pa.Field, clock: StepClock, entity: str) -> list[Chunk]:
+def _rebuilt(log_ns: np.ndarray, stamps: np.ndarray, blob: pa.Array, blob_field: pa.Field, clock: StepClock, entity: str) -> list[Any]:
     """Chunks on our entity path and timelines, split where a row has no step or episode."""
     steps = clock.steps(stamps)
     episodes = clock.episodes(log_ns)
     base = {bp.LOG_TIME: pa.array(log_ns.astype("datetime64[ns]")), BLOB: blob, MEDIA_TYPE: _media_types(blob)}
     fields = {bp.LOG_TIME: pa.field(bp.LOG_TIME, pa.timestamp("ns")), BLOB: blob_field, MEDIA_TYPE: _MEDIA_FIELD}
     has_step, has_episode = steps >= 0, episodes >= 0
-    out: list[Chunk] = []
+    out: list[Any] = []
     for want_step in (True, False):
         for want_episode in (True, False):
             rows = (has_step == want_step) & (has_episode == want_episode)
@@ -161,7 +160,7 @@ def _rebuilt(log_ns: np.ndarray, stamps: np.ndarray, blob: pa.Array, blob_field:
             rb = pa.RecordBatch.from_arrays([cols[n] for n in names], schema=pa.schema([flds[n] for n in names]))
             if not rows.all():
                 rb = rb.filter(pa.array(rows))
-            out.extend(Chunk.from_record_batch(rb, index=index, entity_path=entity))
+            out.extend(chunks_from_record_batch(rb, index, entity))
     return out
 
 
@@ -179,10 +178,10 @@ class FrameSource:
     small: tuple[str, ...] = ()
     """Small topics whose chunks go to `FrameWorker.small` for the Python mapping."""
 
-    def reader(self, start_ns: int, end_ns: int) -> McapReader:
+    def reader(self, start_ns: int, end_ns: int) -> Any:
         """Frames, `/step`, `/episode` and the small topics of [start_ns, end_ns) in one scan."""
         wanted = sorted({*self.topics, topics.STEP, *([topics.EPISODE] if self.with_episodes else []), *self.small})
-        return McapReader(
+        return mcap_reader(
             self.log,
             decoders=list(DECODERS),
             include_topic_regex=[f"^{re.escape(t)}$" for t in wanted],
@@ -207,7 +206,7 @@ class FrameSource:
 def first_log_time(log: Path) -> int | None:
     """The log's first message log time by rerun's reader, None if it cannot tell."""
     try:
-        first, _ = McapReader(log, decoders=list(DECODERS), include_topic_regex=["^$"]).time_bounds()
+        first, _ = mcap_reader(log, decoders=list(DECODERS), include_topic_regex=["^$"]).time_bounds()
     except Exception:  # noqa: BLE001 - the caller reads the first message instead
         return None
     return int(first)
@@ -223,7 +222,7 @@ def open_frames(
     if not wanted and not small:
         return None
     try:
-        first, last = McapReader(log, decoders=list(DECODERS), include_topic_regex=["^$"], recover=recover).time_bounds()
+        first, last = mcap_reader(log, decoders=list(DECODERS), include_topic_regex=["^$"], recover=recover).time_bounds()
     except Exception:  # noqa: BLE001 - whatever rerun's reader refuses, the Python path reads
         return None
     return FrameSource(log, wanted, int(first), int(last), with_episodes, recover, small)
@@ -259,7 +258,7 @@ class _Clock:
 
 
 def stream_frames(
-    rec: rr.RecordingStream,
+    rec: Recording,
     source: FrameSource,
     entities: dict[str, tuple[str, str]],
     window: dict[str, int],
@@ -304,12 +303,12 @@ def _collect(source: FrameSource, start: int, end: int) -> list[tuple[str, pa.Re
     chunks: half the CPU of converting every small one and concatenating the
     batches here (0.57 vs 1.0-1.4 s on that log).
     """
-    store = source.reader(start, end).stream()._internal.collect(max_bytes=COMPACT_BYTES, max_rows=COMPACT_ROWS, max_rows_if_unsorted=COMPACT_ROWS)
+    store = source.reader(start, end).stream(start_time_ns=None, end_time_ns=None).collect(max_bytes=COMPACT_BYTES, max_rows=COMPACT_ROWS, max_rows_if_unsorted=COMPACT_ROWS)
     return [(chunk.entity_path, chunk.to_record_batch()) for chunk in store.stream().to_chunks() if not chunk.is_static]
 
 
 def _span(
-    rec: rr.RecordingStream,
+    rec: Recording,
     store: list[tuple[str, pa.RecordBatch]],
     last: bool,
     end: int,
@@ -342,7 +341,7 @@ def _span(
     now = clock.snapshot()
     ready_before = None if last else end - delay_ns
     next_carry: list[tuple[str, pa.RecordBatch]] = []
-    chunks: list[Chunk] = []
+    chunks: list[Any] = []
     for path, batch in carry + images:
         log_ns = _ns(batch.column("message_log_time"))
         order = np.argsort(log_ns, kind="stable")  # merged pieces of a topic may hold rows out of order
@@ -361,7 +360,7 @@ def _span(
     return next_carry
 
 
-def _frames(batch: pa.RecordBatch, log_ns: np.ndarray, target: tuple[str, str], clock: StepClock, stats: Any, bar: Any) -> list[Chunk]:
+def _frames(batch: pa.RecordBatch, log_ns: np.ndarray, target: tuple[str, str], clock: StepClock, stats: Any, bar: Any) -> list[Any]:
     """One camera's frames as chunks on its entity and our timelines (counted as sent)."""
     camera, entity = target
     stamp_col = "ros2_timestamp" if "ros2_timestamp" in batch.schema.names else "message_log_time"
@@ -381,7 +380,7 @@ class FrameWorker(threading.Thread):
     small topics, whose chunks (when the source has any) it hands over span by
     span through `spans()`. Counts its own stats; `finish` merges them."""
 
-    def __init__(self, rec: rr.RecordingStream, source: FrameSource, entities: dict[str, tuple[str, str]], window: dict[str, int], *, tol_ns: int, bar: Any = None) -> None:
+    def __init__(self, rec: Recording, source: FrameSource, entities: dict[str, tuple[str, str]], window: dict[str, int], *, tol_ns: int, bar: Any = None) -> None:
         super().__init__(name="legnav-replay-frames", daemon=True)
         self.args = (rec, source, entities, window, tol_ns)
         self.bar = bar

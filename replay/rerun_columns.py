@@ -7,6 +7,10 @@ kind, times, fields) and they leave as one chunk per entity and kind every
 stays bounded whatever the log length). The chunks are built in Arrow
 (`rerun_arrow`, equal to what `send_columns` makes) and each call that sends
 hands rerun all of its chunks at once.
+
+`BUILDERS` are rerun's own archetype builders for the same rows: the Python
+path's frames go through them, and the tests hold `rerun_arrow` to them. They
+import the rerun SDK when first called, so the fast path never does.
 """
 
 from __future__ import annotations
@@ -17,10 +21,10 @@ from typing import Any, NamedTuple
 
 import numpy as np
 import pyarrow as pa
-import rerun as rr
 
 from . import blueprint as bp
 from . import rerun_arrow
+from .rerun_native import Recording
 
 
 class Times(NamedTuple):
@@ -39,16 +43,22 @@ class _Rows:
     fields: dict[str, list[Any]] = field(default_factory=dict)
 
 
+def _rr() -> Any:
+    import rerun as rr
+
+    return rr
+
+
 def _image(f: dict[str, list[Any]]) -> Any:
-    return rr.EncodedImage.columns(blob=f["blob"], media_type=f["media_type"])
+    return _rr().EncodedImage.columns(blob=f["blob"], media_type=f["media_type"])
 
 
 def _state(f: dict[str, list[Any]]) -> Any:
-    return rr.StateChange.columns(state=f["state"])
+    return _rr().StateChange.columns(state=f["state"])
 
 
 def _text(f: dict[str, list[Any]]) -> Any:
-    return rr.TextLog.columns(text=f["text"], level=f["level"])
+    return _rr().TextLog.columns(text=f["text"], level=f["level"])
 
 
 def _marker(f: dict[str, list[Any]]) -> Any:
@@ -56,6 +66,7 @@ def _marker(f: dict[str, list[Any]]) -> Any:
     pos = np.asarray(f["position"], dtype=np.float32)
     colors = np.asarray(f["color"], dtype=np.uint8)
     radii = np.asarray(f["radius"], dtype=np.float32)
+    rr = _rr()
     return [
         *rr.Points2D.columns(positions=pos, radii=radii, colors=colors, labels=f["label"]),
         *rr.Arrows2D.columns(origins=pos, vectors=np.asarray(f["vector"], dtype=np.float32), colors=colors, radii=radii / 5),
@@ -68,6 +79,7 @@ def _strip(f: dict[str, list[Any]]) -> Any:
     strips = f["strip"]
     offsets = np.zeros(len(strips) + 1, dtype=np.int32)
     np.cumsum([len(s) for s in strips], out=offsets[1:])
+    rr = _rr()
     dtype = rr.components.LineStrip2DBatch._ARROW_DATATYPE
     flat = pa.array(np.concatenate(strips).astype(np.float32, copy=False).reshape(-1))
     points = pa.FixedSizeListArray.from_arrays(flat, type=dtype.value_type)
@@ -76,10 +88,20 @@ def _strip(f: dict[str, list[Any]]) -> Any:
 
 
 def _clear(f: dict[str, list[Any]]) -> Any:
-    return rr.Clear.columns(is_recursive=f["recursive"])
+    return _rr().Clear.columns(is_recursive=f["recursive"])
+
+
+def _box(f: dict[str, list[Any]]) -> Any:
+    return _rr().Boxes2D.columns(
+        half_sizes=np.asarray(f["half_size"], dtype=np.float32),
+        centers=np.asarray(f["center"], dtype=np.float32),
+        colors=np.asarray(f["color"], dtype=np.uint8),
+        radii=np.asarray(f["radius"], dtype=np.float32),
+    )
 
 
 BUILDERS: dict[str, Callable[[dict[str, list[Any]]], Any]] = {
+    "box": _box,
     "clear": _clear,
     "image": _image,
     "state": _state,
@@ -92,7 +114,7 @@ BUILDERS: dict[str, Callable[[dict[str, list[Any]]], Any]] = {
 class ColumnBatcher:
     """Buffer rows per (entity, kind, which timelines) and send them as columns."""
 
-    def __init__(self, rec: rr.RecordingStream, *, max_rows: int = 512, max_bytes: int = 4 << 20) -> None:
+    def __init__(self, rec: Recording, *, max_rows: int = 512, max_bytes: int = 4 << 20) -> None:
         self.rec = rec
         self.max_rows = max_rows
         self.max_bytes = max_bytes
@@ -166,14 +188,15 @@ class ColumnBatcher:
                 timelines[bp.STEP] = pa.array(rows.step, pa.int64())
             if rows.episode:
                 timelines[bp.EPISODE] = pa.array(rows.episode, pa.int64())
-            self._ready.append(rerun_arrow.chunk(entity, timelines, rerun_arrow.columns(kind, rows.fields, BUILDERS[kind])))
+            self._ready.append(rerun_arrow.chunk(entity, timelines, rerun_arrow.columns(kind, rows.fields)))
         else:
+            rr = _rr()
             indexes = [rr.TimeColumn(bp.LOG_TIME, timestamp=np.asarray(rows.log_time_ns, dtype=np.int64).astype("datetime64[ns]"))]
             if rows.step:
                 indexes.append(rr.TimeColumn(bp.STEP, sequence=np.asarray(rows.step, dtype=np.int64)))
             if rows.episode:
                 indexes.append(rr.TimeColumn(bp.EPISODE, sequence=np.asarray(rows.episode, dtype=np.int64)))
-            self.rec.send_columns(entity, indexes=indexes, columns=BUILDERS[kind](rows.fields))
+            self.rec.sdk().send_columns(entity, indexes=indexes, columns=BUILDERS[kind](rows.fields))
         self.sent_rows += len(rows.log_time_ns)
         if kind == "image":
             self._bytes = max(0, self._bytes - sum(len(b) for b in rows.fields["blob"]))

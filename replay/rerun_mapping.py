@@ -14,14 +14,14 @@ from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
-import rerun as rr
 
 from ..schemas import NO_ACTION, Action, Outcome, Source, topics
 from ..schemas.messages import NS_PER_S, stamp_ns, yaw_of
 from . import blueprint as bp
-from . import cdr_peek
+from . import cdr_peek, rerun_arrow
 from .reader import LogMessage, LogReader
 from .rerun_columns import ColumnBatcher, Times
+from .rerun_native import Recording
 from .steps import ActionRecord
 
 #: Points per trajectory line strip; a new strip starts when one is full, so a
@@ -38,7 +38,7 @@ class LogStreamer:
 
     def __init__(
         self,
-        rec: rr.RecordingStream,
+        rec: Recording,
         roles: dict[str, str],
         labels: dict[int, dict[Source, ActionRecord]],
         tolerance_s: float,
@@ -102,8 +102,11 @@ class LogStreamer:
             # a static frame around everything the map shows: frames the view at any time
             x0, y0, x1, y1 = self.extent
             pad = 0.3
-            box = rr.Boxes2D(mins=[[x0 - pad, -y1 - pad]], sizes=[[x1 - x0 + 2 * pad, y1 - y0 + 2 * pad]], colors=[(90, 90, 90)], radii=0.01)
-            self.rec.log(bp.MAP_EXTENT, box, static=True)
+            # min corner and size, in float32 as `rr.Boxes2D(mins=..., sizes=...)` turns them into a box
+            mins = np.asarray([x0 - pad, -y1 - pad], dtype=np.float32)
+            half = np.asarray([x1 - x0 + 2 * pad, y1 - y0 + 2 * pad], dtype=np.float32) / 2.0
+            box = {"half_size": [half], "center": [mins + half], "color": [(90, 90, 90)], "radius": [0.01]}
+            self.rec.send_chunks([rerun_arrow.chunk(bp.MAP_EXTENT, {}, rerun_arrow.columns("box", box))])
 
     def _emit(self, log_time_ns: int, topic: str, typename: str, msg: Any) -> None:
         self.stats.messages += 1
@@ -134,14 +137,15 @@ class LogStreamer:
         return Times(log_time_ns, step, self.episode)
 
     def _log_now(self, entity: str, archetype: Any, times: Times) -> None:
-        """The rare rows that do not go through the batcher (clears, retractions)."""
-        self.rec.set_time(bp.LOG_TIME, timestamp=np.datetime64(times.log_time_ns, "ns"))
+        """The rare rows that do not go through the batcher (retractions), with the rerun SDK."""
+        rec = self.rec.sdk()
+        rec.set_time(bp.LOG_TIME, timestamp=np.datetime64(times.log_time_ns, "ns"))
         for name, value in ((bp.STEP, times.step), (bp.EPISODE, times.episode)):
             if value is None:
-                self.rec.disable_timeline(name)
+                rec.disable_timeline(name)
             else:
-                self.rec.set_time(name, sequence=value)
-        self.rec.log(entity, archetype)
+                rec.set_time(name, sequence=value)
+        rec.log(entity, archetype)
 
     def _nearest_step(self, t_ns: int) -> int | None:
         best, best_err = None, self.tol_ns + 1
@@ -246,6 +250,8 @@ class LogStreamer:
             return
         times = self._times(log_time_ns, step)
         if msg.action == NO_ACTION:
+            import rerun as rr  # a retraction: rare, so the SDK is imported only here
+
             self._log_now(bp.action_entity(source.name), rr.StateChange.cleared(), times)
             self._text(times, f"step {step}: {source.name} retracted", "DEBUG")
             self.own.get(step, {}).pop(source, None)

@@ -17,13 +17,11 @@ import atexit
 import fnmatch
 import gc
 import sys
-import uuid
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import rerun as rr
 from tqdm import tqdm
 
 from ..errors import UsageError
@@ -34,6 +32,7 @@ from . import rerun_cameras, rerun_rows
 from .logset import expand_logs, labels_path
 from .reader import LogReader
 from .rerun_mapping import LogStreamer
+from .rerun_native import Recording
 from .rerun_spans import SpanMapper
 from .steps import DEFAULT_TOLERANCE_S
 
@@ -100,7 +99,7 @@ class ReplayPlan:
     total_messages: int
     options: ReplayOptions
 
-    def blueprint(self) -> Any:
+    def blueprint(self) -> bp.Layout:
         return bp.build_blueprint(self.cameras)
 
 
@@ -140,7 +139,7 @@ def plan_replay(paths: Sequence[str | Path], options: ReplayOptions) -> ReplayPl
     return ReplayPlan(logs=logs, names=names, cameras=cameras, total_messages=total, options=options)
 
 
-def stream_plan(plan: ReplayPlan, connect: Callable[[rr.RecordingStream], None]) -> ReplayStats:
+def stream_plan(plan: ReplayPlan, connect: Callable[[Recording], None]) -> ReplayStats:
     """Stream each log of `plan` into a new recording that `connect` gives a sink.
 
     One recording per log, all in the `legnav` application, so they share the
@@ -173,7 +172,7 @@ def _skip_collection_at_exit() -> None:
         _EXIT_FREEZE.append(True)
 
 
-def _stream_plan(plan: ReplayPlan, connect: Callable[[rr.RecordingStream], None], stats: ReplayStats) -> ReplayStats:
+def _stream_plan(plan: ReplayPlan, connect: Callable[[Recording], None], stats: ReplayStats) -> ReplayStats:
     with tqdm(
         total=plan.total_messages or None,
         unit="msg",
@@ -184,7 +183,7 @@ def _stream_plan(plan: ReplayPlan, connect: Callable[[rr.RecordingStream], None]
         dynamic_ncols=True,
     ) as bar:
         for log, name in zip(plan.logs, plan.names):
-            rec = rr.RecordingStream(bp.APPLICATION_ID, recording_id=uuid.uuid4().hex)
+            rec = Recording(bp.APPLICATION_ID)
             rec.set_log_time_enabled(False)  # our `log_time` is the MCAP log time, not the wall clock
             connect(rec)
             stream_log(rec, log, name, plan.options, stats=stats, bar=bar)
@@ -194,7 +193,7 @@ def _stream_plan(plan: ReplayPlan, connect: Callable[[rr.RecordingStream], None]
 
 
 def stream_log(
-    rec: rr.RecordingStream,
+    rec: Recording,
     log: Path,
     name: str,
     options: ReplayOptions,
@@ -207,10 +206,7 @@ def stream_log(
         meta = reader.metadata
         rec.send_recording_name(name)
         if meta is not None:
-            rec.send_property(
-                "legnav",
-                rr.AnyValues(kind=meta.kind.value, world=meta.world, seed="" if meta.seed is None else str(meta.seed), log=str(log)),
-            )
+            rec.send_property("legnav", {"kind": meta.kind.value, "world": meta.world, "seed": "" if meta.seed is None else str(meta.seed), "log": str(log)})
         shown = [t for t in reader.topics() if _selected(t, options.topics)]
         start_ns = _first_log_time(reader)
         window: dict[str, int] = {}
@@ -251,7 +247,7 @@ def _stream_python(streamer: LogStreamer, reader: LogReader, wanted: list[str], 
 
 
 def _stream_with_rerun(
-    rec: rr.RecordingStream,
+    rec: Recording,
     streamer: LogStreamer,
     reader: LogReader,
     frames: rerun_cameras.FrameSource,

@@ -47,12 +47,24 @@ class Fields:
             setattr(self, k, Fields(v) if isinstance(v, dict) else v)
 
 
+def flat(arr: pa.Array) -> pa.Array:
+    """`arr.flatten()` of a list column, without pyarrow.compute (which
+    `flatten` imports: ~40 ms, a few % of a replay): the values its rows span."""
+    if arr.null_count:
+        return arr.flatten()
+    if isinstance(arr, pa.FixedSizeListArray):
+        size = arr.type.list_size
+        return arr.values.slice(arr.offset * size, len(arr) * size)
+    offsets = np.asarray(arr.offsets)  # of this (maybe sliced) array, into the whole `values`
+    return arr.values.slice(int(offsets[0]), int(offsets[-1] - offsets[0]))
+
+
 def message_struct(batch: pa.RecordBatch, typename: str) -> pa.StructArray | None:
     """The reflection decoder's `<pkg>.msg.<Type>:message` column, one struct per row."""
     name = typename.replace("/", ".") + ":message"
     if name not in batch.schema.names:
         return None
-    return batch.column(name).flatten()
+    return flat(batch.column(name))
 
 
 def _stamps(msgs: pa.StructArray) -> np.ndarray:
@@ -160,10 +172,10 @@ def _poses(batch: pa.RecordBatch) -> tuple[np.ndarray, np.ndarray, np.ndarray, n
     if "ros2_timestamp" not in batch.schema.names or "InstancePoses3D:quaternions" not in batch.schema.names:
         return None
     xyz, quat = batch.column(_POSES), batch.column("InstancePoses3D:quaternions")
-    if xyz.null_count or quat.null_count or len(xyz.flatten()) != len(xyz) or len(quat.flatten()) != len(quat):
+    if xyz.null_count or quat.null_count or len(flat(xyz)) != len(xyz) or len(flat(quat)) != len(quat):
         return None
-    p = np.asarray(xyz.flatten().flatten().to_numpy(), dtype=np.float64).reshape(-1, 3)
-    q = np.asarray(quat.flatten().flatten().to_numpy(), dtype=np.float64).reshape(-1, 4)
+    p = np.asarray(flat(flat(xyz)).to_numpy(), dtype=np.float64).reshape(-1, 3)
+    q = np.asarray(flat(flat(quat)).to_numpy(), dtype=np.float64).reshape(-1, 4)
     qx, qy, qz, qw = q.T
     yaw = np.arctan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
     stamps = np.asarray(batch.column("ros2_timestamp").to_numpy(zero_copy_only=False)).view(np.int64)
@@ -182,10 +194,11 @@ def read_labels(sidecar: Path) -> dict[int, dict[Source, ActionRecord]]:
     decoder (rosbags' decoder costs ~50 µs a label); the same rules apply
     (`steps._add_action`: newest label per step and source, NO_ACTION retracts).
     Falls back to `steps.read_labels` when rerun's reader cannot read the file."""
-    from rerun.chunk import McapReader
+    from .rerun_native import mcap_reader
 
     try:
-        chunks = list(McapReader(sidecar, decoders=["ros2_reflection"], include_topic_regex=[f"^{re.escape(topics.ACTION)}$"]).stream())
+        reader = mcap_reader(sidecar, decoders=["ros2_reflection"], include_topic_regex=[f"^{re.escape(topics.ACTION)}$"])
+        chunks = reader.stream(start_time_ns=None, end_time_ns=None).to_chunks()
     except Exception:  # noqa: BLE001 - a sidecar rerun cannot read: ours can
         return steps.read_labels(sidecar)
     tables = []

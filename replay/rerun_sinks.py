@@ -21,9 +21,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import rerun as rr
-
 from ..errors import LegnavError, UsageError
+from .rerun_native import Recording
 from .rerun_replay import ReplayOptions, ReplayStats, plan_replay, stream_plan
 
 
@@ -43,7 +42,7 @@ def replay_save(paths: Sequence[str | Path], out: str | Path, options: ReplayOpt
     if len(plan.logs) == 1:
         tmp = out.with_name(out.name + ".partial")
         try:
-            stats = stream_plan(plan, lambda rec: rec.save(tmp, default_blueprint=blueprint))
+            stats = stream_plan(plan, lambda rec: rec.save(tmp, blueprint))
             tmp.replace(out)
         finally:
             tmp.unlink(missing_ok=True)
@@ -51,9 +50,9 @@ def replay_save(paths: Sequence[str | Path], out: str | Path, options: ReplayOpt
     with tempfile.TemporaryDirectory(prefix=".legnav-replay-", dir=out.parent) as tmpdir:
         parts: list[Path] = []
 
-        def save_part(rec: rr.RecordingStream) -> None:
+        def save_part(rec: Recording) -> None:
             parts.append(Path(tmpdir) / f"{len(parts):06d}.rrd")
-            rec.save(parts[-1], default_blueprint=blueprint)
+            rec.save(parts[-1], blueprint)
 
         stats = stream_plan(plan, save_part)
         merge = subprocess.run([rerun_cli(), "rrd", "merge", "-o", str(out), *map(str, parts)], capture_output=True, text=True)
@@ -68,7 +67,10 @@ def replay_spawn(paths: Sequence[str | Path], options: ReplayOptions, *, port: i
         raise UsageError("no display for a viewer window (DISPLAY is not set): use --save out.rrd or --web")
     plan = plan_replay(paths, options)
     blueprint = plan.blueprint()
-    return stream_plan(plan, lambda rec: rec.spawn(port=port, connect=True, default_blueprint=blueprint))
+    import rerun as rr  # the SDK starts the viewer (when none listens on the port)
+
+    rr.spawn(port=port, connect=False)
+    return stream_plan(plan, lambda rec: rec.connect_grpc(f"rerun+http://127.0.0.1:{port}/proxy", blueprint))
 
 
 def replay_web(paths: Sequence[str | Path], options: ReplayOptions, viewer: "WebViewer") -> ReplayStats:
@@ -109,8 +111,8 @@ class WebViewer:
         self.close()
         raise LegnavError(f"--web: the rerun web viewer did not start on {self.bind} ports {self.web_port}/{self.grpc_port}: {tail}")
 
-    def connect(self, rec: rr.RecordingStream, blueprint: Any) -> None:
-        rec.connect_grpc(self.grpc_url, default_blueprint=blueprint)
+    def connect(self, rec: Recording, blueprint: Any) -> None:
+        rec.connect_grpc(self.grpc_url, blueprint)
 
     def wait(self) -> int:
         assert self._proc is not None

@@ -1,6 +1,7 @@
 """The replay's Arrow column builders (`rerun_arrow`) give exactly what rerun's own
 archetype builders give for the same rows: the same component descriptors, types
-and values, so sending them straight to the bindings changes nothing in a recording."""
+and values, so sending them straight to the bindings changes nothing in a recording.
+The same for the recording properties `rerun_native.Recording` sends."""
 
 from __future__ import annotations
 
@@ -31,6 +32,7 @@ _ROWS = {
         "color": [(255, 200, 60)] * 5,
         "radius": [0.02, 0.02, 0.03, 0.02, 0.02],
     },
+    "box": {"half_size": [(2.3, 0.3)], "center": [(2.0, -1.5)], "color": [(90, 90, 90)], "radius": [0.01]},
 }
 
 
@@ -44,7 +46,7 @@ def test_arrow_columns_equal_reruns_builders(kind: str) -> None:
     n = len(next(iter(rows.values())))
     index = [rr.TimeColumn("step", sequence=np.arange(n))]
     _, want = build_column_args(index, BUILDERS[kind](rows))
-    got = rerun_arrow.columns(kind, rows, BUILDERS[kind])
+    got = rerun_arrow.columns(kind, rows)
     assert [_key(d) for d in got] == [_key(d) for d in want]
     for (d, a), b in zip(got.items(), want.values()):
         assert a.type == b.type, d.component
@@ -55,3 +57,48 @@ def test_arrow_columns_equal_reruns_builders(kind: str) -> None:
 def test_every_sent_kind_but_frames_has_an_arrow_builder() -> None:
     # the frames of the Python path (a rare fallback) keep rerun's builder
     assert set(BUILDERS) - rerun_arrow.KINDS == {"image"}
+
+
+def test_properties_equal_reruns_any_values(tmp_path) -> None:
+    from rerun.chunk import RrdReader
+
+    from legnav.replay.rerun_native import Recording
+
+    values = {"kind": "sim", "world": "navworld", "seed": "", "log": "/x/é.mcap"}
+    ours = Recording("legnav-test")
+    ours.save(tmp_path / "ours.rrd")
+    ours.send_property("legnav", values)
+    ours.flush()
+    ours.disconnect()
+    theirs = rr.RecordingStream("legnav-test")
+    theirs.save(tmp_path / "theirs.rrd")
+    theirs.send_property("legnav", rr.AnyValues(**values))
+    theirs.flush()
+    theirs.disconnect()
+
+    def props(path) -> list[Any]:
+        out = []
+        for chunk in RrdReader(path).stream().to_chunks():
+            if chunk.entity_path == "/__properties/legnav":
+                assert chunk.is_static
+                batch = chunk.to_record_batch()
+                out += [(f.name, str(f.type), dict(f.metadata or {}), batch.column(f.name).to_pylist()) for f in batch.schema if not f.name.startswith("rerun.controls")]
+        return sorted(out, key=lambda x: x[0])
+
+    got = props(tmp_path / "ours.rrd")
+    assert [g[0] for g in got] == ["kind", "log", "world"]  # the empty seed is left out, as rerun does
+    assert got == props(tmp_path / "theirs.rrd")
+
+
+def test_flat_is_flatten() -> None:
+    import pyarrow as pa
+
+    from legnav.replay.rerun_rows import flat
+
+    lists = pa.array([[1, 2], [], [3, 4, 5], [6]], pa.list_(pa.int64()))
+    fixed = pa.array([[1.0, 2.0], [3.0, 4.0], [5.0, 6.0]], pa.list_(pa.float32(), 2))
+    nested = pa.array([[[1, 2]], [[3], [4]], []], pa.list_(pa.list_(pa.int8())))
+    with_null = pa.array([[1], None, [2, 3]], pa.list_(pa.int64()))
+    for arr in (lists, fixed, nested, with_null):
+        for part in (arr, arr.slice(1), arr.slice(1, 1), arr.slice(0, 0)):
+            assert flat(part).equals(part.flatten()), (arr.type, part.offset, len(part))
