@@ -160,13 +160,6 @@ class ColumnBatcher:
             self._send(key)
         self._drain()
 
-    def send_done(self, done: Callable[[str], bool]) -> None:
-        """Send the rows of every entity that `done` says gets no more rows
-        (a finished trajectory piece): sent now, not held to the end."""
-        for key in [k for k in self._rows if done(k[0])]:
-            self._send(key)
-        self._drain()
-
     def flush(self) -> None:
         for key in list(self._rows):
             self._send(key)

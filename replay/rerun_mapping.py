@@ -26,7 +26,14 @@ from .steps import ActionRecord
 
 #: Points per trajectory line strip; a new strip starts when one is full, so a
 #: pose costs O(1) however long the episode (the strips stay visible together).
+#: Piece k of every episode is the entity `map/trajectory/<k>`: an episode
+#: redraws the pieces of the one before (so a log of 1 000 short episodes has
+#: one trajectory entity, batched into a few chunks, not 1 000 of one chunk each).
 TRAJECTORY_PIECE = 50
+#: The row that hides a piece when a new episode starts: a strip of no points.
+#: (Not a Clear: a Clear of the entity at the new episode's index would tie
+#: with that episode's own strips on the `episode` timeline.)
+NO_STRIP = np.zeros((0, 2), dtype=np.float32)
 #: Recent steps kept to place frames and poses on the step timeline.
 RECENT_STEPS = 256
 
@@ -59,8 +66,8 @@ class LogStreamer:
         self.episode: int | None = None
         self.own: dict[int, dict[Source, Action]] = {}
         self.trajectory: list[tuple[float, float]] = []
-        self.piece = 0
-        self.pieces: list[str] = []  # trajectory entities of the current episode
+        self.piece = 0  # index of the piece being drawn, within the episode
+        self.pieces: list[str] = []  # trajectory entities drawn in the current episode
         self.entities: dict[str, tuple[str, str] | None] = {}
         self.extent: list[float] | None = None  # [min x, min y, max x, max y] drawn so far
 
@@ -220,10 +227,12 @@ class LogStreamer:
         if len(self.trajectory) >= TRAJECTORY_PIECE:
             self.trajectory = self.trajectory[-1:]
             self.piece += 1
-            self.pieces.append(f"{bp.TRAJECTORY}/{self.piece}")
+        entity = f"{bp.TRAJECTORY}/{self.piece}"
+        if entity not in self.pieces:
+            self.pieces.append(entity)
         self.trajectory.append((x, -y))  # rerun's 2D views grow y downwards; the map shows +y up
         strip = np.asarray(self.trajectory, dtype=np.float32)
-        self.out.add(f"{bp.TRAJECTORY}/{self.piece}", "strip", times, strip=strip, color=_COLORS["path"], radius=0.02)
+        self.out.add(entity, "strip", times, strip=strip, color=_COLORS["path"], radius=0.02)
         self._grow_extent(x, y)
         self.stats.poses += 1
 
@@ -274,10 +283,9 @@ class LogStreamer:
         start = (msg.start.x, msg.start.y, msg.start.theta)
         goal = (msg.goal.x, msg.goal.y, msg.goal.theta)
         if outcome == Outcome.RUNNING:
-            for entity in self.pieces:  # hide the last episode's path (new entities draw this one's)
-                self.out.add(entity, "clear", times, recursive=False)
-            self.trajectory, self.piece = [], self.piece + 1
-            self.pieces = [f"{bp.TRAJECTORY}/{self.piece}"]
+            for entity in self.pieces:  # hide the last episode's path; this one's redraws the pieces
+                self.out.add(entity, "strip", times, strip=NO_STRIP, color=_COLORS["path"], radius=0.02)
+            self.trajectory, self.piece, self.pieces = [], 0, []
         text, level = episode_text(index, outcome, msg, start, goal)
         self._grow_extent(goal[0], goal[1])
         self._grow_extent(start[0], start[1])

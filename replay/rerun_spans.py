@@ -29,14 +29,13 @@ import pyarrow as pa
 from ..schemas import NO_ACTION, Action, Outcome, topics
 from . import blueprint as bp
 from . import rerun_rows
-from .rerun_mapping import _ACTION_NAME, _ACTION_TEXT, _COLORS, _LANE, _SOURCE_NAME, _SOURCES, RECENT_STEPS, TRAJECTORY_PIECE, LogStreamer, episode_text
+from .rerun_mapping import _ACTION_NAME, _ACTION_TEXT, _COLORS, _LANE, _SOURCE_NAME, _SOURCES, NO_STRIP, RECENT_STEPS, TRAJECTORY_PIECE, LogStreamer, episode_text
 from .rerun_rows import ACTION, EPISODE, POSE, STEP
 
 _STATE = ("state",)
 _TEXT = ("text", "level")
 _MARKER = ("position", "vector", "color", "radius", "label")
 _STRIP = ("strip", "color", "radius")
-_CLEAR = ("recursive",)
 _ACTIONS = {int(a): a for a in Action}
 _ROBOT_RADIUS = 0.05
 
@@ -206,7 +205,7 @@ class SpanMapper:
                 r.fields[name].extend(values)
 
         robot: list[tuple[Any, ...]] = []  # the robot's markers, sent after the loop
-        strips: list[tuple[str, list[tuple[Any, ...]]]] = []  # (piece, its strips), in order
+        strips: list[tuple[str, list[tuple[Any, ...]]]] = []  # (piece, its rows), in order
         episode, open_step, piece, pieces = s.episode, s.step, s.piece, s.pieces
         piece_entity = f"{bp.TRAJECTORY}/{piece}"
         start, end = 0, len(carried)  # the trajectory so far: seq[start:end]
@@ -257,6 +256,7 @@ class SpanMapper:
                     start = end - 1
                     piece += 1
                     piece_entity = f"{bp.TRAJECTORY}/{piece}"
+                if piece_entity not in pieces:
                     pieces.append(piece_entity)
                 end += 1
                 if not strips or strips[-1][0] != piece_entity:
@@ -281,11 +281,10 @@ class SpanMapper:
                 begin = (msg.start.x, msg.start.y, msg.start.theta)
                 goal = (msg.goal.x, msg.goal.y, msg.goal.theta)
                 if outcome == Outcome.RUNNING:
-                    for entity in pieces:  # hide the last episode's path (new entities draw this one's)
-                        put(entity, "clear", _CLEAR, tt, step, episode, (False,))
-                    start, piece = end, piece + 1
-                    piece_entity = f"{bp.TRAJECTORY}/{piece}"
-                    pieces = [piece_entity]
+                    for entity in pieces:  # hide the last episode's path; this one's redraws the pieces
+                        strips.append((entity, [(tt, step, episode, NO_STRIP, path_color, 0.02)]))
+                    start, piece, pieces = end, 0, []
+                    piece_entity = f"{bp.TRAJECTORY}/0"
                 text, level = episode_text(index, outcome, msg, begin, goal)
                 s._grow_extent(goal[0], goal[1])
                 s._grow_extent(begin[0], begin[1])
@@ -308,7 +307,3 @@ class SpanMapper:
         stats.episodes += n_episodes
         stats.disagreements += n_disagree
         out.settle()
-        # a trajectory piece that is not the one being drawn gets no more rows: send it
-        # now, not at the end (one entity each: ~2 per episode, each its own chunk)
-        prefix = bp.TRAJECTORY + "/"
-        out.send_done(lambda entity: entity.startswith(prefix) and entity != piece_entity)

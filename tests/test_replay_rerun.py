@@ -106,15 +106,15 @@ def test_sim_log_replays_to_rrd(tmp_path: Path) -> None:
         assert rrd.col(entity, "step") == list(range(8))
         assert rrd.col(entity, "EncodedImage:media_type") == [["image/jpeg"]] * 8
 
-    # the trajectory: the path so far (+y drawn up), one entity per episode; the last
-    # episode's path is cleared when the next starts
-    strips = {e: c["LineStrips2D:strips"] for e, c in rrd.cols.items() if e.startswith("/map/trajectory/")}
-    assert len(strips) == 2
-    last = [strip[-1][0] for strip in strips.values()]
-    assert sorted(pt[1] for path in last for pt in path[:1]) == pytest.approx([-0.1, 0.0])
-    assert all([p[0] for p in path] == pytest.approx([0.0, 0.2, 0.4, 0.6]) for path in last)
-    assert len(rrd.col("map/trajectory/1", "Clear:is_recursive")) == 1
-    assert rrd.col("map/trajectory/2", "Clear:is_recursive") == []
+    # the trajectory: the path so far (+y drawn up); every episode draws the same
+    # entity, which an empty strip hides when the next episode starts
+    assert [e for e in rrd.cols if e.startswith("/map/trajectory")] == ["/map/trajectory/0"]
+    paths = [row[0] for row in rrd.col("map/trajectory/0", "LineStrips2D:strips")]
+    assert [len(p) for p in paths] == [1, 2, 3, 4, 0, 1, 2, 3, 4]
+    assert rrd.col("map/trajectory/0", "episode") == [0] * 4 + [1] * 5
+    for path in (paths[3], paths[-1]):
+        assert [p[0] for p in path] == pytest.approx([0.0, 0.2, 0.4, 0.6])
+    assert sorted(path[0][1] for path in (paths[3], paths[-1])) == pytest.approx([-0.1, 0.0])
     assert len(rrd.col("map/robot", "Arrows2D:vectors")) == 8
     goals = rrd.col("map/goal", "Points2D:positions")
     assert goals[0][0] == pytest.approx([0.8, 0.0]) and goals[-1][0] == pytest.approx([0.8, -0.1])
@@ -344,7 +344,7 @@ def test_span_mapping_hands_over_to_the_message_path_exactly(tmp_path: Path, mon
     assert fast_stats == slow_stats and fast_stats.actions == 70 + 24
     a, b = _semantic(Rrd(fast)), _semantic(Rrd(slow))
     assert a.keys() == b.keys() and a == b
-    assert {"/map/trajectory/1", "/map/trajectory/2"} <= a.keys()  # 70 poses: more than one piece
+    assert {"/map/trajectory/0", "/map/trajectory/1"} <= a.keys()  # 70 poses: more than one piece
 
 
 def test_span_nearest_step_is_the_streamers() -> None:
