@@ -132,9 +132,11 @@ class LogReader:
         self._foreign = _ForeignTypes()
         self._decodable: dict[str, bool] = {}
         self._summary: Any = None
+        self._seeking: SeekingReader | None = None  # parses the summary once for all reads
         self._stats: dict[int, int] | None = None
         try:
-            self._summary = SeekingReader(self._file).get_summary()
+            seeking = self._seeking = SeekingReader(self._file)
+            self._summary = seeking.get_summary()
         except (McapError, EOFError, OSError, ValueError, AssertionError) as e:
             self.truncated = True
             self.truncated_reason = "no valid footer: the writer did not finish"
@@ -144,7 +146,7 @@ class LogReader:
             if self._summary.statistics is not None:
                 self._stats = dict(self._summary.statistics.channel_message_counts)
             try:
-                for md in SeekingReader(self._file).iter_metadata():
+                for md in seeking.iter_metadata():  # the same reader: its summary is parsed once
                     self._metadata[md.name] = dict(md.metadata)
             except (McapError, EOFError, ValueError):
                 pass
@@ -232,7 +234,7 @@ class LogReader:
         wanted = None if topics is None else set(topics)
         if self._summary is not None and self._summary.chunk_indexes:
             self._file.seek(0)
-            reader = SeekingReader(self._file)
+            reader = self._seeking or SeekingReader(self._file)
             try:
                 for schema, channel, msg in reader.iter_messages(
                     topics=None if wanted is None else sorted(wanted),

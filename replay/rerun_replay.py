@@ -14,6 +14,7 @@ the recording goes (file, native viewer, web viewer).
 from __future__ import annotations
 
 import atexit
+import contextlib
 import fnmatch
 import gc
 import sys
@@ -22,7 +23,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from tqdm import tqdm
 
 from ..errors import UsageError
 from ..schemas import topics
@@ -173,15 +173,7 @@ def _skip_collection_at_exit() -> None:
 
 
 def _stream_plan(plan: ReplayPlan, connect: Callable[[Recording], None], stats: ReplayStats) -> ReplayStats:
-    with tqdm(
-        total=plan.total_messages or None,
-        unit="msg",
-        unit_scale=True,
-        desc="replay",
-        file=sys.stderr,
-        disable=None if plan.options.progress else True,
-        dynamic_ncols=True,
-    ) as bar:
+    with _progress(plan) as bar:
         for log, name in zip(plan.logs, plan.names):
             rec = Recording(bp.APPLICATION_ID)
             rec.set_log_time_enabled(False)  # our `log_time` is the MCAP log time, not the wall clock
@@ -190,6 +182,15 @@ def _stream_plan(plan: ReplayPlan, connect: Callable[[Recording], None], stats: 
             rec.flush()
             rec.disconnect()
     return stats
+
+
+def _progress(plan: ReplayPlan) -> Any:
+    """A tqdm bar over the plan's messages, or none (`bar` None) without `progress`."""
+    if not plan.options.progress:
+        return contextlib.nullcontext(None)
+    from tqdm import tqdm  # (its import is ~30 ms: not paid when nothing is shown)
+
+    return tqdm(total=plan.total_messages or None, unit="msg", unit_scale=True, desc="replay", file=sys.stderr, disable=None, dynamic_ncols=True)
 
 
 def stream_log(
