@@ -43,9 +43,10 @@ def replay_save(paths: Sequence[str | Path], out: str | Path, options: ReplayOpt
         tmp = out.with_name(out.name + ".partial")
         try:
             stats = stream_plan(plan, lambda rec: rec.save(tmp, blueprint))
-            tmp.replace(out)
-        finally:
+        except BaseException:
             tmp.unlink(missing_ok=True)
+            raise
+        _move_into_place(tmp, out)
         return stats
     with tempfile.TemporaryDirectory(prefix=".legnav-replay-", dir=out.parent) as tmpdir:
         parts: list[Path] = []
@@ -59,6 +60,15 @@ def replay_save(paths: Sequence[str | Path], out: str | Path, options: ReplayOpt
         if merge.returncode != 0:
             raise LegnavError(f"--save {out}: `rerun rrd merge` failed: {merge.stderr.strip()[-500:]}")
     return stats
+
+
+def _move_into_place(tmp: Path, out: Path) -> None:
+    """`tmp.replace(out)` as unlink + rename: on ext4 a rename over an existing
+    file first forces out the new file's pending writes (`auto_da_alloc`: ~0.1 s
+    for a 180 MiB recording, on top of freeing the old one); a rename to a free
+    name does not. A crash between the two leaves the complete recording at `tmp`."""
+    out.unlink(missing_ok=True)
+    tmp.rename(out)
 
 
 def replay_spawn(paths: Sequence[str | Path], options: ReplayOptions, *, port: int = 9876) -> ReplayStats:

@@ -422,3 +422,26 @@ def test_rerun_labels_reader_without_retractions_equals_read_labels(tmp_path: Pa
     assert got == want
     assert got[1][Source.IDM].action == Action.RIGHT and got[1][Source.IDM].blocked and got[2][Source.IDM].action == Action.LEFT
     assert set(got[4]) == {Source.IDM, Source.GUI, Source.FLOW} and got[7][Source.IDM].confidence == pytest.approx(0.95)
+
+
+def test_save_replaces_an_existing_recording_whole(tmp_path: Path, monkeypatch) -> None:
+    """`--save` over an existing .rrd: the new recording replaces it, no `.partial`
+    is left; a replay that fails midway leaves the old file as it was."""
+    from legnav.replay import rerun_replay
+
+    log = write_sim_log(tmp_path / "sim.mcap")
+    out = tmp_path / "out.rrd"
+    out.write_bytes(b"an older recording")
+    replay_save([log], out, ReplayOptions(progress=False))
+    assert len(Rrd(out).col("map/robot", "Arrows2D:vectors")) == 8
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith("out")] == ["out.rrd"]
+    before = out.read_bytes()
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("disk on fire")
+
+    monkeypatch.setattr(rerun_replay, "stream_log", broken)
+    with pytest.raises(RuntimeError):
+        replay_save([log], out, ReplayOptions(progress=False))
+    assert out.read_bytes() == before
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith("out")] == ["out.rrd"]
