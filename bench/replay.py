@@ -12,9 +12,9 @@ the short one, then runs each command as its own process, interleaved, best of
 * for scale: the CPU ratio, a process that only reads the log through
   LogReader (no rerun at all), and the SDK floor: a process that imports rerun,
   reads the log with rerun's own MCAP reader and sends every chunk unchanged to
-  a recording saved as .rrd (what any replay through the rerun SDK costs at
-  least; `sdk_floor_ratio` bounds the throughput ratio a replay can reach),
-  timed the same way;
+  a recording saved as .rrd (the least a replay through the rerun SDK's Python
+  layer costs; legnav's replay runs on rerun's native bindings instead, see
+  replay/rerun_native.py, so it is a reference, not a bound), timed the same way;
 * with `--before DIR` (a folder holding an older checkout as DIR/legnav, e.g. a
   `git worktree` linked there), that version's `legnav replay` on the long log,
   interleaved with the others: before/after on the same machine at the same load.
