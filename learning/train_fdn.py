@@ -15,10 +15,10 @@ from typing import Any
 import numpy as np
 import torch
 from torch import nn
-from tqdm import tqdm
 
 from ..errors import LegnavError, UsageError
 from ..schemas import Role
+from .budget import Budget, LoopBar
 from .checkpoint import load_checkpoint, save_checkpoint
 from .datasets import AlignedPairs, Split, StepTable, split_episodes
 from .device import autocast, pick_device, resolve_precision, set_threads
@@ -202,9 +202,8 @@ def train_fdn(opts: TrainFDNOptions) -> TrainResult:
     t0, c0 = time.perf_counter(), time.process_time()  # the loop's clock, not data loading
     rate = 0.0
     step = start
-    bar = tqdm(
-        total=opts.steps, initial=start, desc=f"FDN {cfg.loss}", unit="step", disable=not (opts.progress and info.is_main)
-    )
+    bar = LoopBar(Budget(opts.steps, opts.time_limit_s, opts.cpu_time_limit_s), desc=f"FDN {cfg.loss}", initial=start,
+                  disable=not (opts.progress and info.is_main))
     try:
         for step in range(start, opts.steps):
             t_step = time.perf_counter()

@@ -16,17 +16,17 @@ from typing import Any
 import torch
 import torch.nn.functional as F
 from torch import nn
-from tqdm import tqdm
 
 from ..errors import LegnavError, UsageError
 from ..schemas import Role
+from .budget import Budget, LoopBar
 from .checkpoint import load_checkpoint, save_checkpoint
 from .datasets import Split, StepTable, Transition, split_episodes, transitions
 from .device import autocast, pick_device, resolve_precision, set_threads
 from .distributed import StepBatches, barrier, current, init_distributed
 from .fdn import FDN
 from .frame_cache import file_sha256
-from .idm import IDM, IDMConfig, cosine_lr, encode_frames
+from .idm import IDM, IDMConfig, cosine_lr_at, encode_frames
 from .train_fdn import _out_of_time, load_fdn
 
 log = logging.getLogger("legnav")
@@ -195,7 +195,8 @@ def train_idm(opts: TrainIDMOptions) -> IDMTrainResult:
     )  # fmt: skip
     t0, c0 = time.perf_counter(), time.process_time()
     step = start
-    bar = tqdm(total=opts.steps, initial=start, desc="IDM", unit="step", disable=not show)
+    budget = Budget(opts.steps, opts.time_limit_s, opts.cpu_time_limit_s)
+    bar = LoopBar(budget, desc="IDM", initial=start, disable=not show)
     try:
         for step in range(start, opts.steps):
             t_step = time.perf_counter()
@@ -209,7 +210,8 @@ def train_idm(opts: TrainIDMOptions) -> IDMTrainResult:
             optimiser.zero_grad(set_to_none=True)
             loss.backward()
             for group in optimiser.param_groups:
-                group["lr"] = cosine_lr(cfg.lr, step, opts.steps, cfg.final_lr_fraction)
+                # over the steps, or over the time when a limit ends the run first
+                group["lr"] = cosine_lr_at(cfg.lr, budget.fraction(step), cfg.final_lr_fraction)
             optimiser.step()
             done = step + 1
             stop = _out_of_time(opts, t0, c0, info)

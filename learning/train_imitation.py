@@ -28,6 +28,7 @@ from tqdm import tqdm
 
 from ..errors import LegnavError
 from ..schemas import Action, Role, Source
+from .budget import Budget, LoopBar
 from .imitation import UPN, UPNConfig
 
 #: `--labels` values -> the action sources read, in order.
@@ -264,11 +265,11 @@ def _train(paths: Sequence[str | Path], out: str | Path, *, fdn_path: str | Path
 
     # -- loop --------------------------------------------------------------------
     model.train()
-    bar = tqdm(range(cfg.steps), desc=f"train imitation ({mcfg.encoder})", unit="step", disable=not progress)
+    bar = LoopBar(Budget(cfg.steps, cfg.wall_limit_s, cfg.time_limit_s), desc=f"train imitation ({mcfg.encoder})", disable=not progress)
     ema: dict[str, float] = {}
     loop_t0, loop_w0 = time.process_time(), time.perf_counter()
     steps_done = 0
-    for step in bar:
+    for step in range(cfg.steps):
         if step > 0 and cfg.time_limit_s is not None and time.process_time() - loop_t0 > cfg.time_limit_s:
             break
         if step > 0 and cfg.wall_limit_s is not None and time.perf_counter() - loop_w0 > cfg.wall_limit_s:
@@ -280,6 +281,7 @@ def _train(paths: Sequence[str | Path], out: str | Path, *, fdn_path: str | Path
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), 10.0)
         opt.step()
+        bar.update()
         for k, v in metrics.items():
             ema[k] = v if k not in ema else 0.95 * ema[k] + 0.05 * v
         if step % 20 == 0:
