@@ -121,9 +121,11 @@ def test_autonomy_sends_policy_commands_and_teleop_overrides(world: Any, tmp_pat
             ctl.set_autonomy(True)
             assert ctl.wait_status(lambda s: s.executed >= 3 and s.last_source == Source.POLICY, 5.0)
             ctl.press("w")  # teleop wins immediately and holds autonomy off for one period
-            assert ctl.wait_status(lambda s: s.last_source == Source.TELEOP and s.last_action == Action.FORWARD
-                                   or s.last_source == Source.TELEOP, 2.0)
-            assert ctl.wait_status(lambda s: s.last_source == Source.POLICY, 3.0)  # autonomy resumes
+            teleop = ctl.wait_status(lambda s: s.last_source == Source.TELEOP, 2.0)
+            assert teleop is not None and teleop.last_action == Action.FORWARD
+            # autonomy resumes: a POLICY command executed after the teleop one (not a late
+            # status of one before it, which a loaded machine can deliver after the key)
+            assert ctl.wait_status(lambda s: s.last_source == Source.POLICY and s.executed > teleop.executed, 3.0)
             ctl.set_autonomy(False)
             sent = list(ctl.sent)
     finally:
