@@ -30,7 +30,7 @@ from ..schemas import NO_ACTION, Action, Outcome, topics
 from . import blueprint as bp
 from . import rerun_rows
 from .rerun_mapping import _ACTION_NAME, _ACTION_TEXT, _COLORS, _LANE, _SOURCE_NAME, _SOURCES, NO_STRIP, RECENT_STEPS, TRAJECTORY_PIECE, LogStreamer, episode_text
-from .rerun_rows import ACTION, EPISODE, POSE, STEP
+from .rerun_rows import ACTION, POSE, STEP
 
 _STATE = ("state",)
 _TEXT = ("text", "level")
