@@ -163,9 +163,3 @@ def chunk(entity: str, timelines: dict[str, pa.Array], components: dict[Any, pa.
     """The chunk `rr.send_columns` would send for these columns (as `rr.Chunk.from_columns`
     makes it); no timelines: a static chunk (as `rr.log(..., static=True)`)."""
     return ChunkInternal.from_columns(entity, timelines, components)
-
-
-def send(rec: Any, chunks: list[Any]) -> None:
-    """Chunks to `rec` (a `rerun_native.Recording`) in one call: one release of the
-    GIL for all, where a `send_arrow_chunk` each waited to take it back ~1 100 times a long log."""
-    rec.send_chunks(chunks)

@@ -167,7 +167,7 @@ class ColumnBatcher:
         self._bytes = 0
 
     def _drain(self) -> None:
-        rerun_arrow.send(self.rec, self._ready)
+        self.rec.send_chunks(self._ready)  # all of them in one call: one release of the GIL
         self._ready = []
 
     def _send(self, key: tuple[str, str, bool, bool]) -> None:

@@ -41,9 +41,6 @@ class Recording:
         )
         self._sdk: Any = None
 
-    def to_native(self) -> Any:
-        return self.native
-
     def save(self, path: str | Path, blueprint: Any = None) -> None:
         """Stream everything to an `.rrd` file; `blueprint` is a `blueprint.Layout`."""
         rb.save(path=str(path), default_blueprint=self._storage(blueprint), recording=self.native, write_footer=True)

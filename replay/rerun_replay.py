@@ -23,7 +23,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-
 from ..errors import UsageError
 from ..schemas import topics
 from ..schemas.messages import NS_PER_S
