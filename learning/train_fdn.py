@@ -202,8 +202,8 @@ def train_fdn(opts: TrainFDNOptions) -> TrainResult:
     t0, c0 = time.perf_counter(), time.process_time()  # the loop's clock, not data loading
     rate = 0.0
     step = start
-    bar = LoopBar(Budget(opts.steps, opts.time_limit_s, opts.cpu_time_limit_s), desc=f"FDN {cfg.loss}", initial=start,
-                  disable=not (opts.progress and info.is_main))
+    budget = Budget(opts.steps, opts.time_limit_s, opts.cpu_time_limit_s)
+    bar = LoopBar(budget, desc=f"FDN {cfg.loss}", initial=start, disable=not (opts.progress and info.is_main))
     try:
         for step in range(start, opts.steps):
             t_step = time.perf_counter()
@@ -219,7 +219,7 @@ def train_fdn(opts: TrainFDNOptions) -> TrainResult:
             images = x.shape[0] * 4 * info.world_size
             rate = images / dt if rate == 0 else 0.9 * rate + 0.1 * images / dt
             done = step + 1
-            stop = _out_of_time(opts, t0, c0, info)
+            stop = _out_of_time(budget, info)
             last = stop or done == opts.steps
             if info.is_main:
                 bar.update(1)
@@ -265,13 +265,11 @@ def _load_table(opts: TrainFDNOptions, size: int, info: DistInfo) -> StepTable:
     return table
 
 
-def _out_of_time(opts: Any, t0: float, c0: float, info: DistInfo) -> bool:
+def _out_of_time(budget: Budget, info: DistInfo) -> bool:
     """Past the wall-clock or CPU-time limit (all ranks stop together)?"""
-    if opts.time_limit_s is None and opts.cpu_time_limit_s is None:
+    if not budget.timed:
         return False
-    late = opts.time_limit_s is not None and time.perf_counter() - t0 > opts.time_limit_s
-    late |= opts.cpu_time_limit_s is not None and time.process_time() - c0 > opts.cpu_time_limit_s
-    return _agree_to_stop(late, info)
+    return _agree_to_stop(budget.over(), info)
 
 
 def _agree_to_stop(stop: bool, info: DistInfo) -> bool:

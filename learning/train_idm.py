@@ -214,7 +214,7 @@ def train_idm(opts: TrainIDMOptions) -> IDMTrainResult:
                 group["lr"] = cosine_lr_at(cfg.lr, budget.fraction(step), cfg.final_lr_fraction)
             optimiser.step()
             done = step + 1
-            stop = _out_of_time(opts, t0, c0, info)
+            stop = _out_of_time(budget, info)
             last = stop or done == opts.steps
             if show:
                 bar.update(1)

@@ -265,14 +265,12 @@ def _train(paths: Sequence[str | Path], out: str | Path, *, fdn_path: str | Path
 
     # -- loop --------------------------------------------------------------------
     model.train()
-    bar = LoopBar(Budget(cfg.steps, cfg.wall_limit_s, cfg.time_limit_s), desc=f"train imitation ({mcfg.encoder})", disable=not progress)
+    budget = Budget(cfg.steps, cfg.wall_limit_s, cfg.time_limit_s)
+    bar = LoopBar(budget, desc=f"train imitation ({mcfg.encoder})", disable=not progress)
     ema: dict[str, float] = {}
-    loop_t0, loop_w0 = time.process_time(), time.perf_counter()
     steps_done = 0
     for step in range(cfg.steps):
-        if step > 0 and cfg.time_limit_s is not None and time.process_time() - loop_t0 > cfg.time_limit_s:
-            break
-        if step > 0 and cfg.wall_limit_s is not None and time.perf_counter() - loop_w0 > cfg.wall_limit_s:
+        if step > 0 and budget.over():
             break
         steps_done = step + 1
         ks = rng.integers(len(train_w), size=min(cfg.batch_size, len(train_w)))

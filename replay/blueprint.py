@@ -17,7 +17,7 @@ import time
 import uuid
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import pyarrow as pa
 
@@ -63,35 +63,39 @@ COLLAPSED = 2
 
 
 @dataclass
-class View:
+class _Part:
+    """A view or container: its blueprint entity is `<PREFIX>/<random id>`."""
+
+    PREFIX: ClassVar[str] = ""
+    id: uuid.UUID = field(default_factory=uuid.uuid4, kw_only=True)
+
+    @property
+    def path(self) -> str:
+        return f"{self.PREFIX}/{self.id}"
+
+
+@dataclass
+class View(_Part):
     """A view: its class (`2D`, `StateTimeline`, `TextLog`), origin, title and query."""
 
+    PREFIX: ClassVar[str] = "view"
     view_class: str
     origin: str
     name: str
     contents: tuple[str, ...] = ("$origin/**",)
-    id: uuid.UUID = field(default_factory=uuid.uuid4)
-
-    @property
-    def path(self) -> str:
-        return f"view/{self.id}"
 
 
 @dataclass
-class Container:
+class Container(_Part):
     """A container of views and containers (`HORIZONTAL`, `VERTICAL` or `GRID`)."""
 
+    PREFIX: ClassVar[str] = "container"
     kind: int
     items: Sequence["View | Container"]
     name: str | None = None
     row_shares: Sequence[float] | None = None
     column_shares: Sequence[float] | None = None
     grid_columns: int | None = None
-    id: uuid.UUID = field(default_factory=uuid.uuid4)
-
-    @property
-    def path(self) -> str:
-        return f"container/{self.id}"
 
 
 @dataclass
