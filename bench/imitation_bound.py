@@ -224,6 +224,7 @@ def main() -> None:
                          "(dx, dy in the start frame, cos/sin of the heading difference); pose+rel: both")
     ap.add_argument("--lookup", action="store_true", help="also the window-coverage / lookup-policy check")
     ap.add_argument("--upn-steps", type=int, default=0, help="also train the repo's UPN this many steps (0: skip)")
+    ap.add_argument("--plan-prior", action="store_true", help="the UPN starts its planner from a learnt plan prior")
     ap.add_argument("--learn-latent", action="store_true", help="the UPN plans in a learnt 64-d latent (UPNConfig.learn_latent)")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
@@ -273,7 +274,8 @@ def main() -> None:
             row["lookup"] = lookup_check(world, feats, index, S, G, A, distances, args.episodes, ES, EG)
         if args.upn_steps:
             t0 = time.process_time()
-            upn = UPN(UPNConfig(feature_dim=D, horizon=H, learn_latent=args.learn_latent, latent_dim=64))
+            upn = UPN(UPNConfig(feature_dim=D, horizon=H, learn_latent=args.learn_latent, latent_dim=64,
+                                plan_prior=args.plan_prior))
             upn.set_feature_stats(feats[S])
             opt = torch.optim.Adam(upn.parameters(), 1e-3)
             for _ in range(args.upn_steps):

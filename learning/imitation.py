@@ -75,6 +75,16 @@ class UPNConfig:
     pull every latent to one point). On perfect 4-d pose features it raised d = 2
     success from 30 % to 80 %; on the cpu-preset FDN's 256-d features it made no
     difference (34 vs 36 %, bench/RESULTS.md, "Imitation bound"), hence off by default."""
+    plan_prior: bool = False
+    """Start the inner planner from a learnt plan P(z0, z_goal) (an amortised
+    initialisation) instead of from zeros. P is trained through the planner by the
+    outer loss, and directly by its own masked cross-entropy to the demonstrated
+    actions (weight `prior_weight`); the gradient steps then refine its plan with M.
+    On perfect 4-d pose features it raised success from 30 / 4 / 0 % to 82 / 16 / 6 %
+    at d = 2 / 5 / 10; on FDN features only from 26 to 33 % at d = 2 (with inner_lr
+    (0.05, 0.025): UPN's 0.5 overwrites the prior's plan in one step on 256-d
+    features), within the noise, hence off by default (bench/RESULTS.md, "Plan prior")."""
+    prior_weight: float = 1.0
 
     def __post_init__(self) -> None:
         if self.encoder not in ENCODERS:
@@ -148,6 +158,16 @@ class UPN(nn.Module):
         self.register_buffer("feature_mean", torch.zeros(config.feature_dim))
         self.register_buffer("feature_std", torch.ones(config.feature_dim))
         self.dynamics = LatentDynamics(self.latent_dim, config.hidden_dim)
+        # Plan prior (plan_prior): (z0, z_goal, z_goal - z0) -> H x A initial plan logits.
+        self.prior: nn.Module | None = None
+        if config.plan_prior:
+            self.prior = nn.Sequential(
+                nn.Linear(3 * self.latent_dim, config.hidden_dim),
+                nn.SiLU(),
+                nn.Linear(config.hidden_dim, config.hidden_dim),
+                nn.SiLU(),
+                nn.Linear(config.hidden_dim, config.horizon * N_ACTIONS),
+            )
         # Horizon head: how many steps separate z0 from z_goal (0..H; H = "H or more").
         self.horizon_head = nn.Sequential(
             nn.Linear(2 * self.latent_dim, config.hidden_dim), nn.SiLU(), nn.Linear(config.hidden_dim, config.horizon + 1)
@@ -191,6 +211,13 @@ class UPN(nn.Module):
 
     # -- the planner ------------------------------------------------------------
 
+    def prior_logits(self, z0: Tensor, z_goal: Tensor) -> Tensor | None:
+        """The plan prior's initial logits (B, H, A), or None without a prior."""
+        if self.prior is None:
+            return None
+        out = self.prior(torch.cat([z0, z_goal, z_goal - z0], dim=-1))
+        return out.view(z0.shape[0], self.config.horizon, N_ACTIONS)
+
     def plan(
         self,
         z0: Tensor,
@@ -212,6 +239,8 @@ class UPN(nn.Module):
         cfg = self.config
         steps = cfg.inner_steps if steps is None else steps
         B, H = z0.shape[0], cfg.horizon
+        if init_logits is None:
+            init_logits = self.prior_logits(z0, z_goal)
         logits = (
             init_logits.clone() if init_logits is not None else torch.zeros(B, H, N_ACTIONS, device=z0.device)
         )
@@ -239,7 +268,8 @@ class UPN(nn.Module):
         return self.horizon_head(torch.cat([z0, z_goal], dim=-1))
 
     def imitation_loss(
-        self, start: Tensor, goal: Tensor, actions: Tensor, horizon: Tensor, distance: Tensor | None = None
+        self, start: Tensor, goal: Tensor, actions: Tensor, horizon: Tensor, distance: Tensor | None = None,
+        *, plan_samples: int | None = None,
     ) -> tuple[Tensor, dict[str, float]]:
         """Outer loss on a batch of windows: start/goal inputs (B, ...), expert actions
         (B, H) long (anything past the horizon is ignored), horizon (B,) in 1..H, and
@@ -247,14 +277,24 @@ class UPN(nn.Module):
         (default: the non-STAY actions of the window; sub-paths of shortest paths
         are shortest paths, so for expert demos this is the optimal distance).
 
+        `plan_samples`: run the (costly, differentiated) inner planner on the first n
+        samples only; the cheap heads (plan prior, horizon, dynamics) see all B.
+
         Returns the loss and metrics (masked CE, plan-action accuracy, dynamics loss).
         """
         cfg = self.config
         z0, zg = self.encode(start), self.encode(goal)
-        logits, plan_losses = self.plan(z0, zg, horizon, create_graph=True)
+        n = z0.shape[0] if plan_samples is None else max(1, min(plan_samples, z0.shape[0]))
         mask = horizon_mask(horizon, cfg.horizon)  # (B, H) bool
-        ce = masked_cross_entropy(logits, actions, mask)
+        prior = self.prior_logits(z0, zg)
+        logits, plan_losses = self.plan(z0[:n], zg[:n], horizon[:n], create_graph=True,
+                                        init_logits=None if prior is None else prior[:n])
+        ce = masked_cross_entropy(logits, actions[:n], mask[:n])
         loss = ce
+        prior_ce = torch.zeros((), device=z0.device)
+        if prior is not None:
+            prior_ce = masked_cross_entropy(prior, actions, mask)
+            loss = loss + cfg.prior_weight * prior_ce
         dyn = torch.zeros((), device=z0.device)
         if cfg.dynamics_weight > 0 and cfg.encoder == "features" and not cfg.learn_latent:
             onehot = F.one_hot(actions.clamp(0, N_ACTIONS - 1), N_ACTIONS).float()
@@ -269,13 +309,14 @@ class UPN(nn.Module):
             loss = loss + cfg.horizon_weight * F.cross_entropy(h_logits, distance.clamp(0, cfg.horizon))
             h_acc = (h_logits.argmax(-1) == distance.clamp(0, cfg.horizon)).float().mean().detach()
         with torch.no_grad():
-            correct = (logits.argmax(-1) == actions) & mask
-            acc = correct.sum().float() / mask.sum().clamp(min=1)
+            correct = (logits.argmax(-1) == actions[:n]) & mask[:n]
+            acc = correct.sum().float() / mask[:n].sum().clamp(min=1)
         return loss, {
             "ce": float(ce.detach()),
             "acc": float(acc),
             "h_acc": float(h_acc),
             "dyn": float(dyn.detach()),
+            "prior_ce": float(prior_ce.detach()),
             "plan_loss_first": float(plan_losses[0]),
             "plan_loss_last": float(plan_losses[-1]),
         }

@@ -41,7 +41,9 @@ def register(sub: Any) -> None:
     p.add_argument("--fdn", help="FDN checkpoint whose state features the model plans in (omit: pixel UPN)")
     p.add_argument("--labels", default="expert", help="action source: expert, idm, gui or flow (default expert)")
     p.add_argument("--steps", type=int, default=3000, help="training steps (default 3000)")
-    p.add_argument("--batch-size", type=int, default=32)
+    p.add_argument("--batch-size", type=int, default=32, help="windows per step through the planner (default 32)")
+    p.add_argument("--prior-batch-size", type=int, default=256,
+                   help="windows per step for the plan prior and the other cheap heads (default 256)")
     p.add_argument("--lr", type=float, default=1e-3)
     p.add_argument("--horizon", type=int, default=10, help="longest plan H (default 10)")
     p.add_argument("--cameras", default="", help="comma-separated training cameras (default: the human ones)")
@@ -53,6 +55,11 @@ def register(sub: Any) -> None:
     p.add_argument("--cache-dir", help="decoded-frame cache (default ~/.cache/legnav/frames)")
     p.add_argument("--learn-latent", action="store_true",
                    help="with --fdn: plan in a learnt latent on top of the features, not in the feature space")
+    p.add_argument("--plan-prior", action="store_true",
+                   help="start the planner from a learnt plan prior instead of zeros (UPNConfig.plan_prior; "
+                        "measured best with --inner-lr 0.05,0.025 on FDN features)")
+    p.add_argument("--inner-lr", default="0.5,0.25",
+                   help="plan step size for the first and second half of the inner updates (default 0.5,0.25: UPN's)")
     p.set_defaults(func=_train_imitation)
 
     eval_parser, _ = command_group(sub, "eval", "evaluate models and policies")
@@ -134,11 +141,17 @@ def _train_imitation(args: argparse.Namespace) -> int:
     from .train_imitation import ImitationTrainConfig, train_imitation
 
     cams = tuple(c for c in args.cameras.split(",") if c)
-    cfg = ImitationTrainConfig(steps=args.steps, batch_size=args.batch_size, lr=args.lr, labels=args.labels.lower(),
-                               cameras=cams, reverse=not args.no_reverse, stay=not args.no_stay, seed=args.seed)
+    cfg = ImitationTrainConfig(steps=args.steps, batch_size=args.batch_size, prior_batch_size=args.prior_batch_size,
+                               lr=args.lr, labels=args.labels.lower(), cameras=cams, reverse=not args.no_reverse,
+                               stay=not args.no_stay, seed=args.seed)
     if args.horizon < 1:
         raise UsageError(f"--horizon must be >= 1, got {args.horizon}")
-    mcfg = UPNConfig(horizon=args.horizon, image_size=args.image_size, learn_latent=args.learn_latent)
+    try:
+        first, second = (float(x) for x in args.inner_lr.split(","))
+    except ValueError:
+        raise UsageError(f"--inner-lr must be two step sizes like 0.5,0.25, got {args.inner_lr!r}") from None
+    mcfg = UPNConfig(horizon=args.horizon, image_size=args.image_size, learn_latent=args.learn_latent,
+                     plan_prior=args.plan_prior, inner_lr=(first, second))
     result = train_imitation(args.logs, args.output, fdn_path=args.fdn, model_cfg=mcfg, cfg=cfg,
                              device=args.device, cache_dir=args.cache_dir)
     print(f"wrote {args.output}: " + ", ".join(f"{k}={v}" for k, v in result.items()))

@@ -54,6 +54,11 @@ class ImitationTrainConfig:
 
     steps: int = 3000
     batch_size: int = 32
+    """Windows per step through the inner planner (the costly part)."""
+    prior_batch_size: int = 256
+    """Windows per step for the cheap heads (plan prior, horizon, dynamics) when the
+    model has a plan prior: the prior is a goal-conditioned policy and needs far more
+    samples than the planner can afford per step."""
     lr: float = 1e-3
     labels: str = "expert"
     """Action source of the demonstrations: expert, idm, gui or flow."""
@@ -76,7 +81,7 @@ class ImitationTrainConfig:
     def __post_init__(self) -> None:
         if self.labels not in LABEL_SOURCES:
             raise LegnavError(f"--labels must be one of {', '.join(LABEL_SOURCES)}; got {self.labels!r}")
-        if self.steps < 1 or self.batch_size < 1 or self.lr <= 0:
+        if self.steps < 1 or self.batch_size < 1 or self.prior_batch_size < 1 or self.lr <= 0:
             raise LegnavError("--steps and --batch-size must be >= 1 and --lr > 0")
         self.cameras = tuple(self.cameras)
 
@@ -273,8 +278,9 @@ def _train(paths: Sequence[str | Path], out: str | Path, *, fdn_path: str | Path
         if step > 0 and budget.over():
             break
         steps_done = step + 1
-        ks = rng.integers(len(train_w), size=min(cfg.batch_size, len(train_w)))
-        loss, metrics = model.imitation_loss(*batches.draw(ks, rng, dev))
+        wide = cfg.prior_batch_size if model.prior is not None else cfg.batch_size
+        ks = rng.integers(len(train_w), size=min(max(wide, cfg.batch_size), len(train_w)))
+        loss, metrics = model.imitation_loss(*batches.draw(ks, rng, dev), plan_samples=cfg.batch_size)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), 10.0)

@@ -14,6 +14,19 @@ def _model(**kw) -> UPN:
     return UPN(UPNConfig(feature_dim=16, hidden_dim=32, horizon=5, **kw))
 
 
+def _fit(model: UPN, start, goal, actions, horizon, steps: int = 60) -> tuple[dict[str, float], dict[str, float]]:
+    """Outer Adam steps on one fixed batch: the first and the last step's metrics."""
+    opt = torch.optim.Adam(model.parameters(), lr=1e-2)
+    first: dict[str, float] = {}
+    for _ in range(steps):
+        loss, m = model.imitation_loss(start, goal, actions, horizon)
+        first = first or m
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    return first, m
+
+
 def test_inner_planner_lowers_plan_loss_on_a_fixed_model() -> None:
     model = _model().eval()
     with torch.no_grad():  # a fixed model whose actions matter
@@ -74,20 +87,40 @@ def test_outer_loss_trains_the_planner_to_imitate(learn_latent: bool) -> None:
     start, goal = torch.randn(8, 16, generator=g), torch.randn(8, 16, generator=g)
     actions = torch.randint(0, 5, (8, 5), generator=g)
     horizon = torch.randint(1, 6, (8,), generator=g)
-    opt = torch.optim.Adam(model.parameters(), lr=1e-2)
-    first: dict[str, float] = {}
-    for _ in range(60):
-        loss, m = model.imitation_loss(start, goal, actions, horizon)
-        first = first or m
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
+    first, m = _fit(model, start, goal, actions, horizon)
     assert m["ce"] < 0.8 * first["ce"], (first, m)
     assert m["acc"] > first["acc"] + 0.2, (first, m)
     if learn_latent:  # the goal-prediction loss would collapse a learnt latent: it is off
         assert m["dyn"] == 0.0
     else:
         assert m["dyn"] > 0.0
+
+
+def test_plan_prior_is_the_planners_start_and_learns_from_both_losses() -> None:
+    """With a plan prior and no inner steps the plan *is* the prior's; with inner
+    steps it is refined away from it; training lowers the prior's own CE and the
+    outer loss reaches the prior through the planner."""
+    model = _model(inner_steps=2, plan_prior=True)
+    g = torch.Generator().manual_seed(2)
+    start, goal = torch.randn(8, 16, generator=g), torch.randn(8, 16, generator=g)
+    z0, zg = model.encode(start), model.encode(goal)
+    h = torch.full((8,), 5)
+    prior = model.prior_logits(z0, zg)
+    assert prior is not None and prior.shape == (8, 5, len(Action))
+    assert torch.equal(model.plan(z0, zg, h, steps=0)[0], prior.detach())
+    assert not torch.allclose(model.plan(z0, zg, h, steps=2)[0], prior.detach())
+    assert _model().prior_logits(z0, zg) is None  # off by default
+
+    actions = torch.randint(0, 5, (8, 5), generator=g)
+    # The outer CE alone (prior weight 0) gives the prior a gradient, through the plan.
+    only_outer = _model(inner_steps=2, plan_prior=True, prior_weight=0.0)
+    loss, _ = only_outer.imitation_loss(start, goal, actions, h)
+    loss.backward()
+    assert only_outer.prior is not None
+    assert sum(float(p.grad.abs().sum()) for p in only_outer.prior.parameters()) > 0
+    first, m = _fit(model, start, goal, actions, h)
+    assert m["prior_ce"] < 0.5 * first["prior_ce"], (first, m)
+    assert m["acc"] > first["acc"] + 0.3, (first, m)
 
 
 def test_replan_search_mode_returns_a_full_plan_and_stays_at_the_goal() -> None:

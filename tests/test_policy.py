@@ -91,10 +91,14 @@ def test_cli_train_imitation_errors_and_pixels(trained: dict, tmp_path: Path, ca
     assert "no imitation windows with idm actions" in capsys.readouterr().err
     assert main(["train", "imitation", str(tmp_path / "missing"), "-o", str(tmp_path / "u.pt")]) == 2
     assert "no such file" in capsys.readouterr().err
+    assert main(["train", "imitation", str(trained["demos"]), "-o", str(tmp_path / "u.pt"), "--inner-lr", "0.5"]) == 2
+    assert "--inner-lr must be two step sizes" in capsys.readouterr().err
     assert main(["train", "imitation", str(trained["demos"]), "-o", str(tmp_path / "px.pt"), "--steps", "3",
-                 "--image-size", "32", "--horizon", "3", "--cache-dir", str(trained["root"] / "cache")]) == 0
+                 "--image-size", "32", "--horizon", "3", "--cache-dir", str(trained["root"] / "cache"),
+                 "--plan-prior", "--inner-lr", "0.05,0.025", "--prior-batch-size", "16"]) == 0
     model, _ = load_upn(tmp_path / "px.pt")
     assert model.config.encoder == "pixels"
+    assert model.config.plan_prior and model.prior is not None and model.config.inner_lr == (0.05, 0.025)
     policy = load_policy(upn_path=tmp_path / "px.pt")
     policy.set_goal(np.zeros((32, 32, 3), np.uint8))
     assert len(policy.act(np.zeros((32, 32, 3), np.uint8)).plan) == 3
