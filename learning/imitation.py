@@ -85,6 +85,7 @@ class UPNConfig:
     (0.05, 0.025): UPN's 0.5 overwrites the prior's plan in one step on 256-d
     features), within the noise, hence off by default (bench/RESULTS.md, "Plan prior")."""
     prior_weight: float = 1.0
+    """Weight of the plan prior's own cross-entropy (0: trained through the planner only)."""
 
     def __post_init__(self) -> None:
         if self.encoder not in ENCODERS:
