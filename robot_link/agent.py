@@ -242,11 +242,12 @@ class Agent:
         try:
             cmd = decode_command(payload)
         except MalformedPayload as e:
+            # Stop first, then count: whoever sees the count (status, tests) sees the stop.
+            if self.watchdog.moving:
+                self._halt(StopReason.MALFORMED)
             st.malformed += 1
             if st.malformed <= 10 or st.malformed % 100 == 0:
                 log.warning("malformed command #%d (%d bytes): %s", st.malformed, len(payload), e)
-            if self.watchdog.moving:
-                self._halt(StopReason.MALFORMED)
             self._publish_status()
             return
         verdict = self.gate.check(cmd, rx_ns)
