@@ -82,7 +82,7 @@ class ImitationTrainConfig:
         if self.labels not in LABEL_SOURCES:
             raise LegnavError(f"--labels must be one of {', '.join(LABEL_SOURCES)}; got {self.labels!r}")
         if self.steps < 1 or self.batch_size < 1 or self.prior_batch_size < 1 or self.lr <= 0:
-            raise LegnavError("--steps and --batch-size must be >= 1 and --lr > 0")
+            raise LegnavError("--steps, --batch-size and --prior-batch-size must be >= 1 and --lr > 0")
         self.cameras = tuple(self.cameras)
 
 
@@ -278,8 +278,8 @@ def _train(paths: Sequence[str | Path], out: str | Path, *, fdn_path: str | Path
         if step > 0 and budget.over():
             break
         steps_done = step + 1
-        wide = cfg.prior_batch_size if model.prior is not None else cfg.batch_size
-        ks = rng.integers(len(train_w), size=min(max(wide, cfg.batch_size), len(train_w)))
+        wide = max(cfg.prior_batch_size, cfg.batch_size) if model.prior is not None else cfg.batch_size
+        ks = rng.integers(len(train_w), size=min(wide, len(train_w)))
         loss, metrics = model.imitation_loss(*batches.draw(ks, rng, dev), plan_samples=cfg.batch_size)
         opt.zero_grad(set_to_none=True)
         loss.backward()
