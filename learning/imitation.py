@@ -122,18 +122,20 @@ class PixelEncoder(nn.Module):
         return self.fc(self.conv(x).flatten(1))
 
 
+def mlp(*sizes: int) -> nn.Sequential:
+    """Linear layers of the given sizes with SiLU between them (none after the last)."""
+    layers: list[nn.Module] = []
+    for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:])):
+        layers += [nn.Linear(a, b)] + ([nn.SiLU()] if i < len(sizes) - 2 else [])
+    return nn.Sequential(*layers)
+
+
 class LatentDynamics(nn.Module):
     """M(z, a): residual next-latent from the latent and a (relaxed) one-hot action."""
 
     def __init__(self, latent_dim: int, hidden_dim: int) -> None:
         super().__init__()
-        self.net = nn.Sequential(
-            nn.Linear(latent_dim + N_ACTIONS, hidden_dim),
-            nn.SiLU(),
-            nn.Linear(hidden_dim, hidden_dim),
-            nn.SiLU(),
-            nn.Linear(hidden_dim, latent_dim),
-        )
+        self.net = mlp(latent_dim + N_ACTIONS, hidden_dim, hidden_dim, latent_dim)
 
     def forward(self, z: Tensor, a: Tensor) -> Tensor:
         return z + self.net(torch.cat([z, a], dim=-1))
@@ -150,11 +152,7 @@ class UPN(nn.Module):
         if config.encoder == "pixels":
             self.pixel_encoder = PixelEncoder(config.image_size, config.feature_dim)
         if config.encoder == "pixels" or config.learn_latent:
-            self.embed = nn.Sequential(
-                nn.Linear(config.feature_dim, config.hidden_dim),
-                nn.SiLU(),
-                nn.Linear(config.hidden_dim, config.latent_dim),
-            )
+            self.embed = mlp(config.feature_dim, config.hidden_dim, config.latent_dim)
         # Feature standardisation (features encoder): set from the training set.
         self.register_buffer("feature_mean", torch.zeros(config.feature_dim))
         self.register_buffer("feature_std", torch.ones(config.feature_dim))
@@ -162,17 +160,9 @@ class UPN(nn.Module):
         # Plan prior (plan_prior): (z0, z_goal, z_goal - z0) -> H x A initial plan logits.
         self.prior: nn.Module | None = None
         if config.plan_prior:
-            self.prior = nn.Sequential(
-                nn.Linear(3 * self.latent_dim, config.hidden_dim),
-                nn.SiLU(),
-                nn.Linear(config.hidden_dim, config.hidden_dim),
-                nn.SiLU(),
-                nn.Linear(config.hidden_dim, config.horizon * N_ACTIONS),
-            )
+            self.prior = mlp(3 * self.latent_dim, config.hidden_dim, config.hidden_dim, config.horizon * N_ACTIONS)
         # Horizon head: how many steps separate z0 from z_goal (0..H; H = "H or more").
-        self.horizon_head = nn.Sequential(
-            nn.Linear(2 * self.latent_dim, config.hidden_dim), nn.SiLU(), nn.Linear(config.hidden_dim, config.horizon + 1)
-        )
+        self.horizon_head = mlp(2 * self.latent_dim, config.hidden_dim, config.horizon + 1)
 
     @property
     def latent_dim(self) -> int:
