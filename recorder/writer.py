@@ -4,6 +4,10 @@ ros2-profile MCAP (`ros2msg` schemas from `legnav.schemas`, `cdr` messages), zst
 chunks closed at `chunk_size_bytes` or after `flush_period_s`, whichever comes
 first, and pushed to the OS at once: a killed process loses at most the open
 chunk, and `legnav recover` rewrites the rest. Safe to call from several threads.
+
+A write that fails (a full disk) stops the writer where it is: the file keeps
+every chunk handed over before, as a log cut short that `legnav recover` reads,
+and every later call raises the one LogError that names the file.
 """
 
 from __future__ import annotations
@@ -14,14 +18,18 @@ import time
 from pathlib import Path
 from typing import Any, BinaryIO, Callable
 
-from mcap.writer import CompressionType, Writer
+from mcap.writer import CompressionType, IndexType, Writer
 
 from ..errors import LogError
+from ..outputs import write_error
 from ..schemas import RECORD_NAME, LogMetadata, schema_text, serialize, topics
 from ..schemas.fast_cdr import encode_compressed_image
 
 PROFILE = "ros2"
 LIBRARY = "legnav"
+#: Summary groups legnav writes: no attachment index (legnav writes no attachments,
+#: and an empty group of it is flagged by mcap doctors as an offset without a group).
+INDEX_TYPES = IndexType.CHUNK | IndexType.METADATA
 
 
 class LogWriter:
@@ -52,6 +60,9 @@ class LogWriter:
         self._on_flush = on_flush
         self._lock = threading.Lock()
         self._closed = False
+        self._failed: LogError | None = None
+        self._unreported = False
+        self._stop = threading.Event()
         self._channels: dict[str, int] = {}
         self._schemas: dict[str, int] = {}
         self._sequence: dict[int, int] = {}
@@ -64,13 +75,15 @@ class LogWriter:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self._file: BinaryIO = open(self.path, "wb")
         except OSError as e:
-            raise LogError(self.path, f"cannot create: {e.strerror}") from None
+            raise write_error(self.path, e, "cannot create") from None
         # We close chunks ourselves (size or age), so the library never does.
-        self._mcap = Writer(self._file, chunk_size=1 << 62, compression=CompressionType.ZSTD)
-        self._mcap.start(profile=PROFILE, library=f"{LIBRARY} {metadata.software_version}")
-        self._mcap.add_metadata(RECORD_NAME, metadata.to_record())
-        self._file.flush()
-        self._stop = threading.Event()
+        self._mcap = Writer(self._file, chunk_size=1 << 62, compression=CompressionType.ZSTD, index_types=INDEX_TYPES)
+        try:
+            self._mcap.start(profile=PROFILE, library=f"{LIBRARY} {metadata.software_version}")
+            self._mcap.add_metadata(RECORD_NAME, metadata.to_record())
+            self._file.flush()
+        except OSError as e:
+            raise self._fail(e, reported=True) from None
         self._flusher = threading.Thread(target=self._flush_loop, name="legnav-log-flush", daemon=True)
         self._flusher.start()
 
@@ -97,20 +110,25 @@ class LogWriter:
         """Append pre-serialised CDR bytes on `topic`."""
         t_ns = time.time_ns() if log_time_ns is None else int(log_time_ns)
         with self._lock:
+            if self._failed is not None:
+                raise self._failed
             if self._closed:
                 raise LogError(self.path, "write after close")
-            channel_id = self._channels.get(topic)
-            if channel_id is None:
-                channel_id = self._register(topic, typename or topics.topic_type(topic))
-            seq = self._sequence[channel_id]
-            self._sequence[channel_id] = seq + 1
-            self._mcap.add_message(channel_id, t_ns, data, t_ns, seq)
-            if not self._open_bytes:
-                self._open_since = time.monotonic()
-            self._open_bytes += len(data) + 31  # message record overhead
-            self.messages_written += 1
-            if self._open_bytes >= self._chunk_size:
-                self._flush_locked()
+            try:
+                channel_id = self._channels.get(topic)
+                if channel_id is None:
+                    channel_id = self._register(topic, typename or topics.topic_type(topic))
+                seq = self._sequence[channel_id]
+                self._sequence[channel_id] = seq + 1
+                self._mcap.add_message(channel_id, t_ns, data, t_ns, seq)
+                if not self._open_bytes:
+                    self._open_since = time.monotonic()
+                self._open_bytes += len(data) + 31  # message record overhead
+                self.messages_written += 1
+                if self._open_bytes >= self._chunk_size:
+                    self._flush_locked()
+            except OSError as e:
+                raise self._fail(e, reported=True) from None
 
     def _register(self, topic: str, typename: str) -> int:
         schema_id = self._schemas.get(typename)
@@ -127,8 +145,13 @@ class LogWriter:
     def flush(self) -> None:
         """Close the open chunk and hand it to the OS now."""
         with self._lock:
+            if self._failed is not None:
+                raise self._failed
             if not self._closed:
-                self._flush_locked()
+                try:
+                    self._flush_locked()
+                except OSError as e:
+                    raise self._fail(e, reported=True) from None
 
     def _flush_locked(self) -> None:
         if self._open_bytes == 0:
@@ -143,24 +166,66 @@ class LogWriter:
         tick = min(0.25, self._flush_period_s / 4)
         while not self._stop.wait(tick):
             with self._lock:
-                if self._closed:
+                if self._closed or self._failed is not None:
                     return
                 if self._open_bytes and time.monotonic() - self._open_since >= self._flush_period_s:
-                    self._flush_locked()
+                    try:
+                        self._flush_locked()
+                    except OSError as e:  # the next write or close() reports it
+                        self._fail(e, reported=False)
+                        return
+
+    def _fail(self, e: OSError, *, reported: bool) -> LogError:
+        """Stop writing for good after a failed write; the file keeps what reached it.
+        Returns the error; close() raises it unless a write already did."""
+        kept = self.messages_flushed
+        self._failed = write_error(
+            self.path, e,
+            f"cannot write (after {kept} messages, which `legnav recover {self.path}` keeps)",
+        )
+        self._unreported = not reported
+        self._closed = True
+        try:
+            self._file.close()  # the buffer that did not fit is dropped with it
+        except OSError:
+            pass
+        self._stop.set()
+        return self._failed
 
     # -- closing -------------------------------------------------------------
 
     def close(self) -> None:
         """Write the summary and index; the log is then complete. Idempotent."""
+        failed = None
         with self._lock:
-            if self._closed:
-                return
-            self._closed = True
-            self._mcap.finish()
-            self.messages_flushed = self.messages_written
-            self._file.flush()
-            os.fsync(self._file.fileno())
-            self._file.close()
+            if self._failed is None and not self._closed:
+                self._closed = True
+                try:
+                    self._mcap.finish()
+                    self._file.flush()
+                    os.fsync(self._file.fileno())
+                    self._file.close()
+                    self.messages_flushed = self.messages_written
+                except OSError as e:
+                    self._fail(e, reported=False)
+            if self._unreported:
+                failed, self._unreported = self._failed, False
+        self._stop.set()
+        if threading.current_thread() is not self._flusher:
+            self._flusher.join(timeout=2.0)
+        if failed is not None:
+            raise failed
+
+    def abandon(self) -> None:
+        """Stop without finishing the file (its owner deletes it). Idempotent."""
+        with self._lock:
+            self._unreported = False
+            if not self._closed:
+                self._closed = True
+                try:
+                    self._file.close()
+                except OSError:
+                    pass
         self._stop.set()
         if threading.current_thread() is not self._flusher:
             self._flusher.join(timeout=2.0)
@@ -168,6 +233,11 @@ class LogWriter:
     @property
     def closed(self) -> bool:
         return self._closed
+
+    @property
+    def failed(self) -> LogError | None:
+        """The error that stopped the writer (a full disk), if one did."""
+        return self._failed
 
     def __enter__(self) -> "LogWriter":
         return self
