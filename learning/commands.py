@@ -228,11 +228,13 @@ def _models(args: argparse.Namespace) -> tuple[Any, Any, dict[str, Any], Any, st
 def _label_idm(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
+    from ..replay import expand_logs
     from ..schemas import Source
     from .datasets import StepTable
     from .idm_labels import idm_labels
-    from .label_writer import write_labels
+    from .label_writer import check_unlocked, write_labels
 
+    check_unlocked(expand_logs(args.logs))
     fdn, idm, _, device, precision = _models(args)
     table = StepTable.load(args.logs, size=fdn.cfg.image_size, cache_dir=args.cache_dir, progress=not args.quiet)
     labels = idm_labels(table, fdn, idm, cameras=args.cameras, device=device, precision=precision, progress=not args.quiet)
@@ -254,11 +256,12 @@ def _label_flow(args: argparse.Namespace) -> int:
     from ..replay import expand_logs
     from ..schemas import Source
     from .flow_labels import FlowConfig, flow_labels
-    from .label_writer import write_labels
+    from .label_writer import check_unlocked, write_labels
 
     overrides = {"max_side": args.max_side, "stay_fraction": args.stay_fraction, "turn_ratio": args.turn_ratio}
     cfg = dataclasses.replace(FlowConfig(), **{k: v for k, v in overrides.items() if v is not None})
     logs = expand_logs(args.logs)
+    check_unlocked(logs)
     total = 0
     for path in tqdm(logs, desc="flow labels", unit="log", disable=args.quiet):
         labs = flow_labels(path, cameras=args.cameras, cfg=cfg)

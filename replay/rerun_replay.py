@@ -217,7 +217,8 @@ def stream_log(
             if options.to_s is not None:
                 window["end_ns"] = start_ns + int(options.to_s * NS_PER_S)
         sidecar = labels_path(log)
-        with_labels = sidecar.exists() and (not options.topics or _selected(topics.ACTION, options.topics))
+        with_labels = sidecar.exists() and (
+            not options.topics or any(_selected(t, options.topics) for t in topics.LABEL_TOPICS))
         log_topics = reader.topics()
         # the labels are read once rerun's reader is under way (frames need none of them)
         streamer = LogStreamer(rec, _camera_roles(reader), {}, options.tolerance_s, stats, set(shown))

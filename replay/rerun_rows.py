@@ -197,13 +197,17 @@ def read_labels(sidecar: Path) -> dict[int, dict[Source, ActionRecord]]:
     from .rerun_native import mcap_reader
 
     try:
-        reader = mcap_reader(sidecar, decoders=["ros2_reflection"], include_topic_regex=[f"^{re.escape(topics.ACTION)}$"])
+        regex = [f"^{re.escape(t)}$" for t in topics.LABEL_TOPICS]
+        reader = mcap_reader(sidecar, decoders=["ros2_reflection"], include_topic_regex=regex)
         chunks = reader.stream(start_time_ns=None, end_time_ns=None).to_chunks()
     except Exception:  # noqa: BLE001 - a sidecar rerun cannot read: ours can
         return steps.read_labels(sidecar)
     tables = []
+    found_topics = {c.entity_path for c in chunks if not c.is_static and c.entity_path in topics.LABEL_TOPICS}
+    if len(found_topics) > 1:  # both: their orders interleave by log time only in our reader
+        return steps.read_labels(sidecar)
     for chunk in chunks:
-        if chunk.is_static or chunk.entity_path != topics.ACTION:
+        if chunk.is_static or chunk.entity_path not in topics.LABEL_TOPICS:
             continue
         tab = table(topics.ACTION, chunk.to_record_batch())
         if tab is None:

@@ -52,6 +52,8 @@ class StepView:
     index: int
     stamp_ns: int
     episode: int = 0
+    log_time_ns: int = 0
+    """The log time of the `/step` message (labels of this step are written at it)."""
     frames: dict[str, Frame] = field(default_factory=dict)
     pose: tuple[float, float, float] | None = None
     """(x_m, y_m, yaw_rad) nearest to the step, within the tolerance."""
@@ -99,7 +101,7 @@ def read_labels(sidecar: str | Path) -> dict[int, dict[Source, ActionRecord]]:
     """step index -> source -> newest label, from a `.labels.mcap` file."""
     labels: dict[int, dict[Source, ActionRecord]] = {}
     with LogReader(sidecar) as reader:
-        for m, msg in reader.decoded([topics.ACTION]):
+        for m, msg in reader.decoded(topics.LABEL_TOPICS):
             if m.typename == topics.ACTION_TYPE:
                 _add_action(labels, m.log_time_ns, msg)
     return labels
@@ -141,7 +143,7 @@ def read_steps(
             if m.topic == topics.ACTION and m.typename == topics.ACTION_TYPE:
                 _add_action(by_step, m.log_time_ns, msg)
             elif m.topic == topics.STEP and m.typename == topics.STEP_TYPE:
-                steps.append(StepView(log=log, index=int(msg.index), stamp_ns=stamp_ns(msg)))
+                steps.append(StepView(log=log, index=int(msg.index), stamp_ns=stamp_ns(msg), log_time_ns=m.log_time_ns))
             elif m.topic == topics.EPISODE and m.typename == topics.EPISODE_TYPE:
                 episodes.append((stamp_ns(msg), int(msg.index)))
             elif m.topic == topics.POSE and hasattr(msg, "pose"):

@@ -8,6 +8,11 @@ STEP = "/step"
 ACTION = "/action"
 POSE = "/pose"
 EPISODE = "/episode"
+#: Labels in a `<log>.labels.mcap` sidecar: not `/action`, so a sidecar opened beside
+#: its log (Foxglove merges files by topic) keeps the labels apart from the log's own actions.
+LABEL = "/labels/action"
+#: Topics a sidecar's labels are read from: LABEL, and `/action` of sidecars written before it.
+LABEL_TOPICS = (LABEL, ACTION)
 
 STEP_TYPE = "legnav_msgs/msg/Step"
 ACTION_TYPE = "legnav_msgs/msg/NavAction"
@@ -45,6 +50,7 @@ def camera_of(topic: str) -> str | None:
 FIXED_TOPIC_TYPES: dict[str, str] = {
     STEP: STEP_TYPE,
     ACTION: ACTION_TYPE,
+    LABEL: ACTION_TYPE,
     POSE: POSE_TYPE,
     EPISODE: EPISODE_TYPE,
 }

@@ -73,8 +73,12 @@ def test_flow_labels_leave_the_log_untouched(demos: Path, capsys: pytest.Capture
         meta = r.metadata
         assert meta.kind == LogKind.LABELS
         assert meta.extra["labels_for"] == demos.name and meta.extra["log_sha256"] == before[0]
-        n_messages = sum(1 for _ in r.messages([topics.ACTION]))
+        n_messages = sum(1 for _ in r.messages([topics.LABEL]))
+        assert not list(r.messages([topics.ACTION]))  # apart from the log's own actions
+        label_times = sorted({m.log_time_ns for m in r.messages([topics.LABEL])})
     steps = read_steps(demos, with_frames=False)
+    # each label sits at its step's log time, so opened beside the log it lines up with it
+    assert set(label_times) <= {s.log_time_ns for s in steps}
     with_expert = [s for s in steps if Source.EXPERT in s.actions]
     assert n_messages == len(with_expert)
     for s in steps:
@@ -95,7 +99,7 @@ def test_existing_gui_labels_survive_and_relabelling_replaces(demos: Path) -> No
     assert main(["label", "flow", str(demos), "--quiet"]) == 0
     assert main(["label", "flow", str(demos), "--quiet"]) == 0
     with LogReader(labels_path(demos)) as r:
-        sources = [msg.source for _, msg in r.decoded([topics.ACTION])]
+        sources = [msg.source for _, msg in r.decoded([topics.LABEL])]
     assert sources.count(int(Source.GUI)) == 1
     assert sources.count(int(Source.FLOW)) == sum(1 for s in steps if Source.EXPERT in s.actions)
     first = read_steps(demos, with_frames=False)[0]

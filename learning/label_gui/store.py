@@ -6,17 +6,17 @@ appends NO_ACTION for the step (readers treat it as a retraction). The log
 itself is only read. On open, an existing sidecar (complete, or cut short by
 a crash) is read whole, rewritten complete with every message of every source
 (IDM and FLOW labels from other labellers included), and appended to from
-there on; its GUI history gives back the labels and the undo order.
+there on; its GUI history gives back the labels and the undo order. While the
+store is open it holds the log's labelling lock (label_writer.py), so no other
+labeller can swap the sidecar from under it.
 """
 
 from __future__ import annotations
 
-import fcntl
 import hashlib
 import logging
 import os
 import threading
-import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -26,7 +26,8 @@ from ...recorder import LogWriter
 from ...replay import LogReader, check_log_file, labels_path, read_steps
 from ...replay.logset import is_labels_file
 from ...replay.steps import StepView
-from ...schemas import NO_ACTION, RECORD_NAME, Action, LogKind, LogMetadata, Source, messages, topics
+from ...schemas import NO_ACTION, Action, LogKind, LogMetadata, Source, messages, topics
+from ..label_writer import lock_labels, open_rewrite, read_sidecar
 
 log = logging.getLogger("legnav")
 
@@ -53,13 +54,8 @@ class LabelStore:
         self.sidecar = labels_path(self.log)
         if is_labels_file(self.log):
             raise LogError(self.log, "is a label sidecar; open the log it labels")
-        # One GUI per log: a second one would rewrite the sidecar under the first.
-        self._lock_fd = os.open(self.log, os.O_RDONLY)
-        try:
-            fcntl.flock(self._lock_fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            os.close(self._lock_fd)
-            raise LogError(self.log, "is open in another `legnav label gui`; close that one first") from None
+        # The only writer of the sidecar while open: other GUIs and `label idm/flow` wait or refuse.
+        self._lock_fd = lock_labels(self.log)
         try:
             self._load(tolerance_s)
         except BaseException:
@@ -85,53 +81,27 @@ class LabelStore:
         self._lock = threading.Lock()
         self._gui: dict[int, Action] = {}
         self._order: list[int] = []  # steps by their latest GUI label: the undo stack
-        self._last_ns = 0
         self.resumed = Resumed(0, 0, False)
         self._writer = self._open_sidecar()
 
     # -- the sidecar -----------------------------------------------------------
 
     def _open_sidecar(self) -> LogWriter:
-        kept: list[Any] = []
-        meta = LogMetadata(kind=LogKind.LABELS, extra={"labels_for": self.log.name})
-        truncated = False
-        if self.sidecar.exists():
-            with LogReader(self.sidecar) as reader:
-                rec = reader.metadata_records.get(RECORD_NAME)
-                if rec is not None:
-                    meta = LogMetadata.from_record(rec)
-                others = sorted(set(reader.metadata_records) - {RECORD_NAME})
-                if others:
-                    log.warning("%s: metadata records %s are not carried over", self.sidecar, ", ".join(others))
-                kept = list(reader.messages())
-                truncated = reader.truncated
-                events = [
-                    (m.log_time_ns, m.sequence, reader.decode(m))
-                    for m in kept
-                    if m.topic == topics.ACTION and m.typename == topics.ACTION_TYPE
-                ]
-            for _, _, msg in sorted(events, key=lambda e: (e[0], e[1])):
-                if msg.source == Source.GUI and int(msg.step) in self._pos:
-                    self._apply(int(msg.step), int(msg.action))
-            self._last_ns = max((m.log_time_ns for m in kept), default=0)
-        # Rewrite complete beside it, then swap it in: a crash here leaves the old one.
-        tmp = self.sidecar.with_name(self.sidecar.name + ".rewrite")
-        writer = LogWriter(tmp, meta, overwrite=True, flush_period_s=0.2)
-        try:
-            for m in kept:
-                writer.write_raw(m.topic, m.data, log_time_ns=m.log_time_ns, typename=m.typename)
-            writer.flush()
-            os.replace(tmp, self.sidecar)
-        except BaseException:
-            writer.close()
-            tmp.unlink(missing_ok=True)
-            raise
-        writer.path = self.sidecar
-        self.resumed = Resumed(len(kept), len(self._gui), truncated)
-        if kept:
+        old = read_sidecar(self.sidecar)
+        if old.other_records:
+            log.warning("%s: metadata records %s are not carried over", self.sidecar, ", ".join(old.other_records))
+        for e in old.events:
+            if e.source == Source.GUI and e.step in self._pos:
+                self._apply(e.step, e.action)
+        meta = old.metadata or LogMetadata(kind=LogKind.LABELS, extra={"labels_for": self.log.name})
+        # Rewritten complete beside it, then swapped in: a crash here leaves the old one.
+        times = {s.index: s.log_time_ns for s in self.steps}
+        writer = open_rewrite(self.sidecar, meta, old, old.events, times)
+        self.resumed = Resumed(old.count, len(self._gui), old.truncated)
+        if old.count:
             log.info(
-                "%s: resumed %d GUI label(s) from %d message(s)%s",
-                self.sidecar, len(self._gui), len(kept), " (it was cut short; rewritten complete)" if truncated else "",
+                "%s: resumed %d GUI label(s) from %d message(s)%s", self.sidecar, len(self._gui), old.count,
+                " (it was cut short; rewritten complete)" if old.truncated else "",
             )
         return writer
 
@@ -146,11 +116,9 @@ class LabelStore:
 
     def _append(self, step: int, action: int) -> None:
         """Write one GUI event and hand it to the OS before returning."""
-        now = max(time.time_ns(), self._last_ns + 1)
-        self._last_ns = now
-        stamp = self.steps[self._pos[step]].stamp_ns
+        view = self.steps[self._pos[step]]
         self._writer.write(
-            topics.ACTION, messages.nav_action(stamp, step, action, Source.GUI), log_time_ns=now
+            topics.LABEL, messages.nav_action(view.stamp_ns, step, action, Source.GUI), log_time_ns=view.log_time_ns
         )
         self._writer.flush()
         self._apply(step, action)
