@@ -57,7 +57,7 @@ class Policy(Protocol):
 # -- the learnt policy -------------------------------------------------------------------
 
 
-def _check_image(img: np.ndarray, what: str) -> None:
+def check_image(img: np.ndarray, what: str) -> None:
     if not isinstance(img, np.ndarray) or img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
         shape = getattr(img, "shape", None)
         raise UsageError(f"{what} must be an (H, W, 3) uint8 RGB image, got {shape} {getattr(img, 'dtype', type(img))}")
@@ -101,14 +101,14 @@ class MPCPolicy:
 
     def set_goal(self, goal_rgb: np.ndarray) -> None:
         """Encode the goal image (from a human camera) once for the episode."""
-        _check_image(goal_rgb, "the goal image")
+        check_image(goal_rgb, "the goal image")
         self._z_goal = self._encode(goal_rgb)
 
     def act(self, obs_rgb: np.ndarray) -> PolicyDecision:
         """Replan from the robot's current image; the decision's action is the plan's first."""
         if self._z_goal is None:
             raise UsageError("MPCPolicy.act called before set_goal")
-        _check_image(obs_rgb, "the observation")
+        check_image(obs_rgb, "the observation")
         t0 = time.perf_counter()
         z0 = self._encode(obs_rgb)
         plan, confidence, _ = self.upn.replan(z0, self._z_goal, steps=self.inner_steps)

@@ -1,0 +1,177 @@
+"""MapPolicy: localise on a place map with a Bayes filter, plan on its lattice, act.
+
+    >>> policy = MapPolicy(PlaceMap.load("navworld.map.npz"))
+    >>> policy.set_goal(goal_rgb)                # a human-view image of the goal
+    >>> decision = policy.act(obs_rgb)           # the robot's view; decision.action
+
+* The goal image is matched against the map's human views (the same kind of camera,
+  so it is found exactly where a demonstration passed, and approximately nearby).
+* The robot's pose is a belief over the map's lattice (localise.py), updated by the
+  executed action and the new view at every step.
+* The cost-to-go to the goal is computed over the whole lattice, mapped or not: a
+  step into a mapped pose costs 1 (a demonstration stood there, so it is free), a
+  step into an unmapped pose costs more (it may be a wall); a move found blocked
+  (the view did not change) is removed and the plan redone. So the plan can cut
+  through poses no demonstration visited, which a graph of logged places cannot.
+* The action minimises the expected cost-to-go under the belief (QMDP).
+
+It reads nothing from the simulator: the map file, the goal image and the robot's
+own images and actions are its whole input.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ...errors import UsageError
+from ...schemas import Action
+from ..policy import PolicyDecision, check_image
+from .features import features_from_spec
+from .localise import BeliefFilter, FilterConfig, MapGrid
+from .place_map import PlaceMap
+
+MOVES = (Action.FORWARD, Action.BACKWARD, Action.LEFT, Action.RIGHT)
+
+
+@dataclass
+class MapPolicyConfig:
+    """Planner and goal settings of the map policy (the filter's are in `filter`)."""
+
+    unmapped_cost: float = 0.5
+    """Extra cost of a step into a pose no demonstration visited."""
+    goal_candidates: int = 3
+    """Places the goal image may be when it matches no place exactly."""
+    goal_beta: float = 200.0
+    """Sharpness of the goal's match weights."""
+    exact: float = 0.9999
+    """A goal match this similar is the goal itself."""
+    filter: FilterConfig = field(default_factory=FilterConfig)
+
+
+class MapPolicy:
+    """A `Policy` (set_goal, act) that navigates on a PlaceMap."""
+
+    def __init__(self, pmap: PlaceMap, cfg: MapPolicyConfig | None = None) -> None:
+        self.map = pmap
+        self.cfg = cfg or MapPolicyConfig()
+        self.grid = MapGrid(pmap)
+        self.filter = BeliefFilter(self.grid, self.cfg.filter)
+        self.features = features_from_spec(pmap.feature_spec)
+        F, has = pmap.features, pmap.has_view
+        self._views = F[has]                      # (V, D) every human view of the map
+        self._view_place = np.nonzero(has)[0]     # its place
+        self._blocked = np.zeros((len(Action), self.grid.n), bool)
+        self._cost_to_go: np.ndarray | None = None
+        self._goal_states: list[tuple[int, float]] = []
+        self._last: tuple[Action, np.ndarray] | None = None
+        self.latencies_s: list[float] = []
+
+    # -- matching ------------------------------------------------------------------------
+
+    def place_similarity(self, rgb: np.ndarray) -> np.ndarray:
+        """(P,) best cosine similarity of the image to each place's views."""
+        f = self.features.encode(rgb)[0]
+        sim = self._views @ f
+        out = np.full(len(self.map), -1.0, dtype=np.float32)
+        np.maximum.at(out, self._view_place, sim)
+        return out
+
+    # -- Policy ----------------------------------------------------------------------------
+
+    def set_goal(self, goal_rgb: np.ndarray) -> None:
+        """Match the goal image to the map and plan to it; resets the belief (a new episode)."""
+        check_image(goal_rgb, "the goal image")
+        sim = self.place_similarity(goal_rgb)
+        order = np.argsort(-sim)
+        if sim[order[0]] >= self.cfg.exact:
+            picks = [(int(order[0]), 1.0)]
+        else:
+            top = order[: self.cfg.goal_candidates]
+            w = np.exp(self.cfg.goal_beta * (sim[top] - sim[top[0]]))
+            picks = [(int(p), float(x)) for p, x in zip(top, w / w.sum())]
+        self._goal_states = [(int(self.grid.place_state[p]), w) for p, w in picks]
+        self._blocked[:] = False
+        self.filter.reset()
+        self._last = None
+        self._plan()
+
+    def act(self, obs_rgb: np.ndarray) -> PolicyDecision:
+        if self._cost_to_go is None:
+            raise UsageError("MapPolicy.act called before set_goal")
+        check_image(obs_rgb, "the observation")
+        t0 = time.perf_counter()
+        f = self.features.encode(obs_rgb)[0]
+        if self._last is not None:
+            action, f_prev = self._last
+            blocked = action in (Action.FORWARD, Action.BACKWARD) and float(f @ f_prev) >= self.cfg.filter.blocked_same
+            if blocked:
+                self._learn_blocked(action)
+            self.filter.move(action, blocked=blocked)
+        sim = self._views @ f
+        place_sim = np.full(len(self.map), -1.0, dtype=np.float32)
+        np.maximum.at(place_sim, self._view_place, sim)
+        self.filter.observe(place_sim)
+        action, q = self._choose()
+        self._last = (action, f)
+        latency = time.perf_counter() - t0
+        self.latencies_s.append(latency)
+        b = self.filter.belief
+        return PolicyDecision(action=action, plan=[action], latency_s=latency, confidence=float(b.max()))
+
+    # -- planning ----------------------------------------------------------------------------
+
+    def _step_cost(self) -> np.ndarray:
+        return np.where(self.grid.mapped, 1.0, 1.0 + self.cfg.unmapped_cost)
+
+    def _plan(self) -> None:
+        """Expected cost-to-go over the goal candidates (value iteration, vectorised)."""
+        g = self.grid
+        cost = self._step_cost()
+        total = np.zeros(g.n)
+        for state, w in self._goal_states:
+            total += w * self._dist_to(state, cost)
+        self._cost_to_go = total
+
+    def _dist_to(self, goal: int, cost: np.ndarray) -> np.ndarray:
+        g = self.grid
+        big = 1e6
+        D = np.full(g.n, big)
+        D[goal] = 0.0
+        nxt = g.next[list(MOVES)]                       # (4, n)
+        valid = (nxt >= 0) & ~self._blocked[list(MOVES)]
+        step = np.where(valid, cost[np.where(nxt >= 0, nxt, 0)], big)
+        for _ in range(4 * (g.nx + g.ny) * g.nh):
+            cand = np.min(step + D[np.where(nxt >= 0, nxt, 0)], axis=0)
+            cand[goal] = 0.0
+            newD = np.minimum(D, cand)
+            if np.array_equal(newD, D):
+                break
+            D = newD
+        return np.minimum(D, big)
+
+    def _choose(self) -> tuple[Action, float]:
+        g, b, D = self.grid, self.filter.belief, self._cost_to_go
+        assert D is not None
+        cost = self._step_cost()
+        support = np.flatnonzero(b > 1e-6 * b.max())
+        w = b[support]
+        best, best_q = Action.STAY, np.inf
+        for a in MOVES:
+            nxt = g.next[int(a)][support]
+            ok = (nxt >= 0) & ~self._blocked[int(a)][support]
+            stay = D[support] + 1.0
+            moved = cost[np.where(ok, nxt, 0)] + D[np.where(ok, nxt, 0)]
+            q = float(np.sum(w * np.where(ok, moved, stay)) / w.sum())
+            if q < best_q:
+                best, best_q = a, q
+        return best, best_q
+
+    def _learn_blocked(self, action: Action) -> None:
+        """The move did not happen: block it from the poses the robot most likely was at."""
+        b = self.filter.belief
+        likely = np.flatnonzero(b >= 0.5 * b.max())
+        self._blocked[int(action), likely] = True
+        self._plan()

@@ -1,0 +1,74 @@
+"""The robot's own odometry: where an action takes a pose, with no map.
+
+The sim's Laikago moves `step_m` along its heading and turns by `turn_deg`,
+its controller snapping each move to a `cell_m` grid (sim/lattice.py): a
+FORWARD from heading h moves round(step/cell * (cos, sin)(h)) cells. That is
+the robot's kinematics, not knowledge of the world: it says nothing of walls
+(a blocked move is seen, not predicted). Maps and the localisation filter use
+it to dead-reckon labelled actions and executed ones.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ...errors import UsageError
+from ...schemas import Action
+
+#: (step_m, turn_deg, cell_m) of each world's robot, as sim/ builds them.
+KINEMATICS: dict[str, tuple[float, float, float]] = {
+    "navworld": (0.2, 30.0, 0.1),
+    "officeworld": (0.2, 90.0, 0.2),
+}
+
+REVERSE = {Action.FORWARD: Action.BACKWARD, Action.BACKWARD: Action.FORWARD, Action.LEFT: Action.RIGHT,
+           Action.RIGHT: Action.LEFT, Action.STAY: Action.STAY}
+
+
+@dataclass(frozen=True)
+class Odometry:
+    """Lattice dead reckoning: poses are integer (ix, iy, ih) in some map frame."""
+
+    step_m: float
+    turn_deg: float
+    cell_m: float
+
+    @classmethod
+    def for_world(cls, name: str) -> "Odometry":
+        if name not in KINEMATICS:
+            raise UsageError(f"no robot kinematics for world {name!r} (known: {', '.join(KINEMATICS)})")
+        return cls(*KINEMATICS[name])
+
+    @property
+    def n_headings(self) -> int:
+        return int(round(360.0 / self.turn_deg))
+
+    @property
+    def displacement(self) -> np.ndarray:
+        """(n_headings, 2) cells moved by FORWARD at each heading."""
+        k = self.step_m / self.cell_m
+        t = math.radians(self.turn_deg)
+        return np.array([(round(k * math.cos(h * t)), round(k * math.sin(h * t))) for h in range(self.n_headings)],
+                        dtype=np.int64)
+
+    def apply(self, poses: np.ndarray, action: Action | int) -> np.ndarray:
+        """(N, 3) poses after `action` (vectorised); STAY keeps them."""
+        p = np.array(poses, dtype=np.int64, copy=True).reshape(-1, 3)
+        a = Action(int(action))
+        d = self.displacement[p[:, 2] % self.n_headings]
+        if a == Action.FORWARD:
+            p[:, :2] += d
+        elif a == Action.BACKWARD:
+            p[:, :2] -= d
+        elif a == Action.LEFT:
+            p[:, 2] = (p[:, 2] + 1) % self.n_headings
+        elif a == Action.RIGHT:
+            p[:, 2] = (p[:, 2] - 1) % self.n_headings
+        return p
+
+    def invert(self, poses: np.ndarray, action: Action | int) -> np.ndarray:
+        """The poses from which `action` leads to `poses`."""
+        return self.apply(poses, REVERSE[Action(int(action))])  # moves keep the heading, so they reverse exactly
