@@ -6,22 +6,15 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import re
 from pathlib import Path
 from typing import Any
 
 from ..cli import command_group
 from ..errors import CheckpointError, UsageError
+from ..flags import COUNT, FRACTION, LEARNING_RATE, SEED, THREADS, Duration, Float, Int, output_file
 
 log = logging.getLogger("legnav")
 _FMT = argparse.RawDescriptionHelpFormatter
-
-
-def _duration_s(text: str) -> float:
-    m = re.fullmatch(r"\s*(\d+(?:\.\d+)?)\s*([smh]?)\s*", text)
-    if not m:
-        raise argparse.ArgumentTypeError(f"expected a duration like 1800, 30m or 1.5h, got {text!r}")
-    return float(m.group(1)) * {"": 1, "s": 1, "m": 60, "h": 3600}[m.group(2)]
 
 
 def _cameras(text: str) -> list[str]:
@@ -36,26 +29,26 @@ def _common(p: argparse.ArgumentParser, *, cameras_help: str) -> None:
     p.add_argument("--device", default="auto", help="auto (CUDA when present, default), cpu or cuda")
     p.add_argument("--precision", default="auto",
                    help="auto (bf16 autocast where the CPU/GPU has bf16 matrix units, else fp32), bf16 or fp32")
-    p.add_argument("--threads", type=int, metavar="N",
+    p.add_argument("--threads", type=THREADS, metavar="N",
                    help="CPU threads for torch (default: one per core; 1 is faster on a busy machine)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
 
 
 def _training(p: argparse.ArgumentParser, *, steps: int) -> None:
-    p.add_argument("-o", "--output", type=Path, required=True, metavar="MODEL.pt", help="checkpoint to write")
-    p.add_argument("--steps", type=int, default=steps, help=f"total optimisation steps (default {steps}); "
+    p.add_argument("-o", "--output", type=output_file, required=True, metavar="MODEL.pt", help="checkpoint to write")
+    p.add_argument("--steps", type=COUNT, default=steps, help=f"total optimisation steps (default {steps}); "
                    "with --resume, train until this many")
     p.add_argument("--resume", action="store_true", help="continue the checkpoint at -o from its saved step")
     p.add_argument("--force", action="store_true", help="overwrite -o and start again")
-    p.add_argument("--val-fraction", type=float, default=0.1, help="episodes held out (default 0.1), by a hash "
+    p.add_argument("--val-fraction", type=FRACTION, default=0.1, help="episodes held out (default 0.1), by a hash "
                    "of the episode, saved in the checkpoint")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--batch-size", type=int, help="global batch (default 32, split over torchrun ranks)")
-    p.add_argument("--lr", type=float, help="Adam learning rate (default 0.0035, the paper's)")
-    p.add_argument("--rerun", type=Path, metavar="OUT.rrd", help="save loss curves (and FDN Figure 6 grids) to OUT.rrd")
-    p.add_argument("--time-limit", type=_duration_s, metavar="T",
+    p.add_argument("--seed", type=SEED, default=0)
+    p.add_argument("--batch-size", type=Int(1, 65536), help="global batch (default 32, split over torchrun ranks)")
+    p.add_argument("--lr", type=LEARNING_RATE, help="Adam learning rate (default 0.0035, the paper's)")
+    p.add_argument("--rerun", type=output_file, metavar="OUT.rrd", help="save loss curves (and FDN Figure 6 grids) to OUT.rrd")
+    p.add_argument("--time-limit", type=Duration(), metavar="T",
                    help="stop and save after this much training time (1800, 30m, 1.5h)")
-    p.add_argument("--cpu-time-limit", type=_duration_s, metavar="T",
+    p.add_argument("--cpu-time-limit", type=Duration(), metavar="T",
                    help="stop and save once training has used this much CPU time (all threads)")
 
 
@@ -78,8 +71,8 @@ def register(sub: Any) -> None:
     _training(p, steps=1000)
     p.add_argument("--preset", help="cpu (default) or paper; tiny is for tests")
     p.add_argument("--loss", help="cycle (default), triplet or cycle+triplet")
-    p.add_argument("--figure-every", type=int, default=100, metavar="N", help="Figure 6 grid every N steps (default 100)")
-    p.add_argument("--checkpoint-every", type=int, default=200, metavar="N", help="save every N steps (default 200)")
+    p.add_argument("--figure-every", type=COUNT, default=100, metavar="N", help="Figure 6 grid every N steps (default 100)")
+    p.add_argument("--checkpoint-every", type=COUNT, default=200, metavar="N", help="save every N steps (default 200)")
     p.set_defaults(func=_train_fdn)
 
     p = train.add_parser(
@@ -94,7 +87,7 @@ def register(sub: Any) -> None:
     p.add_argument("--fdn", type=Path, required=True, metavar="FDN.pt", help="the trained FDN (frozen)")
     _common(p, cameras_help="comma-separated cameras (default: the rigs' robot cameras)")
     _training(p, steps=3000)
-    p.add_argument("--hidden", type=int, default=256, help="MLP width (default 256)")
+    p.add_argument("--hidden", type=Int(1, 65536), default=256, help="MLP width (default 256)")
     p.set_defaults(func=_train_idm)
 
     _, label = command_group(sub, "label", "label the actions of human demonstrations (GUI, IDM, optical flow)")
@@ -125,9 +118,9 @@ def register(sub: Any) -> None:
     )  # fmt: skip
     p.add_argument("logs", nargs="+", metavar="LOG_OR_DIR")
     p.add_argument("--cameras", type=_cameras, help="comma-separated cameras (default: the human cameras)")
-    p.add_argument("--max-side", type=int, default=128, help="downscale frames to this many pixels first (default 128)")
-    p.add_argument("--stay-fraction", type=float, default=None, help="median flow below this fraction of the width is STAY")
-    p.add_argument("--turn-ratio", type=float, default=None, help="a turn when shift > ratio x expansion")
+    p.add_argument("--max-side", type=Int(16, 4096), default=128, help="downscale frames to this many pixels first (default 128)")
+    p.add_argument("--stay-fraction", type=Float(0, 1, lo_open=True), default=None, help="median flow below this fraction of the width is STAY")
+    p.add_argument("--turn-ratio", type=Float(0, 1000, lo_open=True), default=None, help="a turn when shift > ratio x expansion")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_label_flow)
 
@@ -146,8 +139,8 @@ def register(sub: Any) -> None:
     _common(p, cameras_help="comma-separated gallery cameras (default: the training cameras)")
     p.add_argument("--query-camera", help="query camera (default: the robot camera if the logs have it, "
                    "else each gallery camera against the others)")
-    p.add_argument("--k", type=int, default=50, help="candidates per retrieval (default 50)")
-    p.add_argument("--samples", type=int, default=256, help="reconstruction samples (default 256)")
+    p.add_argument("--k", type=Int(2, 100_000), default=50, help="candidates per retrieval (default 50)")
+    p.add_argument("--samples", type=Int(1, 1_000_000), default=256, help="reconstruction samples (default 256)")
     p.add_argument("--json", action="store_true", help="one JSON object")
     p.set_defaults(func=_eval_fdn)
 

@@ -9,6 +9,18 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import UsageError
+from ..flags import HERTZ, JPEG_QUALITY, SECONDS, Float, Int, Numbers, output_file
+
+#: Where a camera is mounted: height above the floor and downward pitch.
+_HEIGHT_M = Float(0, 100)
+_PITCH_DEG = Float(-90, 90)
+#: Seconds on the first file's clock at which a video starts.
+_OFFSETS = Numbers(Float(-10**6, 10**6))
+
+
+def _offsets(text: str) -> tuple[float, ...] | None:
+    """`auto` (None: estimate them) or one offset in seconds per video."""
+    return None if text.strip().lower() == "auto" else _OFFSETS(text)
 
 RECORD_EXAMPLE = "legnav record --camera head=0 --camera chest=2 --camera waist=4 -o walk.mcap --fps 30 --size 640x480"
 INGEST_EXAMPLE = "legnav ingest head.MP4 chest.MP4 waist.MP4 --names head,chest,waist -o walk.mcap --size 128x128"
@@ -32,20 +44,20 @@ def register(sub: Any) -> None:
         "--camera", action="append", default=[], metavar="NAME=SOURCE", required=True,
         help="a camera: device index (0), video file (played at its own rate), URL, or synth:SEED; repeat per camera",
     )
-    p.add_argument("-o", "--output", required=True, metavar="LOG.mcap")
-    p.add_argument("--fps", type=float, default=30.0, help="frame rate asked of devices (default 30)")
+    p.add_argument("-o", "--output", required=True, metavar="LOG.mcap", type=output_file)
+    p.add_argument("--fps", type=HERTZ, default=30.0, help="frame rate asked of devices (default 30)")
     p.add_argument("--size", default="640x480", help="WIDTHxHEIGHT frames are stored at, or 'source' (default 640x480)")
-    p.add_argument("--step-period", type=float, default=1.0, metavar="S", help="seconds between /step marks (default 1.0)")
-    p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds (default: until Ctrl-C)")
+    p.add_argument("--step-period", type=SECONDS, default=1.0, metavar="S", help="seconds between /step marks (default 1.0)")
+    p.add_argument("--duration", type=SECONDS, default=None, metavar="S", help="stop after S seconds (default: until Ctrl-C)")
     p.add_argument(
         "--mount", action="append", default=[], metavar="NAME=HEIGHT_M[:PITCH_DEG]",
         help="mounting of a camera for the rig metadata, e.g. head=1.65:10 (pitch: positive looks down)",
     )
-    p.add_argument("--quality", type=int, default=90, help="JPEG quality 1..100 (default 90)")
-    p.add_argument("--buffer-frames", type=int, default=4, metavar="N",
+    p.add_argument("--quality", type=JPEG_QUALITY, default=90, help="JPEG quality 1..100 (default 90)")
+    p.add_argument("--buffer-frames", type=Int(1, 64), default=4, metavar="N",
                    help="frames a camera holds while the recorder is late (default 4; more rides out a busy machine)")
     p.add_argument("--view", default=None, metavar="spawn|FILE.rrd", help="live rerun view: spawn a viewer, or stream into an .rrd file")
-    p.add_argument("--stall-timeout", type=float, default=2.0, metavar="S", help="report a camera silent this long (default 2)")
+    p.add_argument("--stall-timeout", type=SECONDS, default=2.0, metavar="S", help="report a camera silent this long (default 2)")
     p.add_argument("--force", action="store_true", help="overwrite the output if it exists")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--quiet", action="store_true", help="no status line")
@@ -66,16 +78,17 @@ def register(sub: Any) -> None:
     )
     p.add_argument("videos", nargs="+", metavar="VIDEO")
     p.add_argument("--names", required=True, help="camera names, comma-separated, one per video")
-    p.add_argument("-o", "--output", required=True, metavar="LOG.mcap")
+    p.add_argument("-o", "--output", required=True, metavar="LOG.mcap", type=output_file,
+                   help="the log to write (never one of the videos)")
     p.add_argument("--size", default="128x128", help="WIDTHxHEIGHT of the stored frames (default 128x128)")
     p.add_argument("--fit", choices=("crop", "stretch"), default="crop", help="crop the centre to the aspect (default) or stretch")
-    p.add_argument("--offsets", default="auto", metavar="auto|A,B,C", help="auto (default) or seconds per video")
-    p.add_argument("--step-period", type=float, default=1.0, metavar="S", help="seconds between /step marks (default 1.0)")
-    p.add_argument("--fps", type=float, default=None, help="keep at most this many frames per second and camera (default: all)")
+    p.add_argument("--offsets", type=_offsets, default=None, metavar="auto|A,B,C", help="auto (default) or seconds per video")
+    p.add_argument("--step-period", type=SECONDS, default=1.0, metavar="S", help="seconds between /step marks (default 1.0)")
+    p.add_argument("--fps", type=HERTZ, default=None, help="keep at most this many frames per second and camera (default: all)")
     p.add_argument("--mount", action="append", default=[], metavar="NAME=HEIGHT_M[:PITCH_DEG]", help="camera mounting for the rig metadata")
-    p.add_argument("--min-confidence", type=float, default=0.3, help="below this correlation the motion signal counts as weak (default 0.3)")
-    p.add_argument("--max-lag", type=float, default=None, metavar="S", help="search offsets within ±S seconds only")
-    p.add_argument("--quality", type=int, default=90, help="JPEG quality 1..100 (default 90)")
+    p.add_argument("--min-confidence", type=Float(0, 1), default=0.3, help="below this correlation the motion signal counts as weak (default 0.3)")
+    p.add_argument("--max-lag", type=SECONDS, default=None, metavar="S", help="search offsets within ±S seconds only")
+    p.add_argument("--quality", type=JPEG_QUALITY, default=90, help="JPEG quality 1..100 (default 90)")
     p.add_argument("--force", action="store_true", help="overwrite the output if it exists")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
@@ -91,16 +104,10 @@ def parse_mounts(values: list[str]) -> dict[str, tuple[float, float]]:
         try:
             if not sep or not name:
                 raise ValueError
-            out[name.strip()] = (float(height), float(pitch or 0.0))
-        except ValueError:
+            out[name.strip()] = (_HEIGHT_M(height), _PITCH_DEG(pitch or "0"))
+        except (ValueError, argparse.ArgumentTypeError):
             raise UsageError(f"--mount {text!r}: expected NAME=HEIGHT_M[:PITCH_DEG], e.g. head=1.65:10") from None
     return out
-
-
-def _quality(q: int) -> int:
-    if not 1 <= q <= 100:
-        raise UsageError(f"--quality {q}: must be 1..100")
-    return q
 
 
 def _record(args: argparse.Namespace) -> int:
@@ -108,12 +115,8 @@ def _record(args: argparse.Namespace) -> int:
     from .record import RecordConfig, record
 
     size = None if args.size == "source" else parse_size(args.size)
-    if args.fps <= 0:
-        raise UsageError(f"--fps {args.fps}: must be positive")
-    if not 1 <= args.buffer_frames <= 64:
-        raise UsageError(f"--buffer-frames {args.buffer_frames}: must be 1..64")
     cams = tuple(
-        CameraConfig(name, source, fps=args.fps, size=size, jpeg_quality=_quality(args.quality),
+        CameraConfig(name, source, fps=args.fps, size=size, jpeg_quality=args.quality,
                      buffer_frames=args.buffer_frames)
         for name, source in map(parse_camera, args.camera)
     )
@@ -149,25 +152,17 @@ def _ingest(args: argparse.Namespace) -> int:
     from .ingest import IngestConfig, ingest
 
     names = tuple(n.strip() for n in args.names.split(",") if n.strip())
-    offsets = None
-    if args.offsets.strip().lower() != "auto":
-        try:
-            offsets = tuple(float(x) for x in args.offsets.split(","))
-        except ValueError:
-            raise UsageError(f"--offsets {args.offsets!r}: expected auto or comma-separated seconds, e.g. 0,1.25,-0.4") from None
-    if args.max_lag is not None and args.max_lag <= 0:
-        raise UsageError(f"--max-lag {args.max_lag}: must be positive")
     cfg = IngestConfig(
         videos=tuple(Path(v) for v in args.videos),
         names=names,
         output=Path(args.output),
         size=parse_size(args.size),
-        offsets_s=offsets,
+        offsets_s=args.offsets,
         step_period_s=args.step_period,
         max_fps=args.fps,
         fit=args.fit,
         mounts=parse_mounts(args.mount),
-        jpeg_quality=_quality(args.quality),
+        jpeg_quality=args.quality,
         overwrite=args.force,
         align=AlignConfig(min_confidence=args.min_confidence, max_lag_s=args.max_lag),
         progress=not args.quiet,

@@ -102,7 +102,10 @@ class LiveView:
         self._rr = rr
         self.rec = rr.RecordingStream("legnav_record")
         if target == "spawn":
-            self.rec.spawn()
+            from ..replay.rerun_sinks import NativeViewer
+
+            viewer = NativeViewer(instead="use --view FILE.rrd instead").open()
+            self.rec.connect_grpc(viewer.url)
         else:
             self.rec.save(target)
         self._min_gap_ns = int(1e9 / max_hz) if max_hz > 0 else 0
@@ -193,6 +196,8 @@ def record(cfg: RecordConfig) -> RecordSummary:
                         steps += 1
                         next_step = t_start + steps * cfg.step_period_s
                     _watch(cams, now, t_start, cfg.stall_timeout_s, reported)
+                    if writer.failed is not None:  # a camera's write hit a full disk: the log ends here
+                        raise writer.failed
                     if all(not c.alive for c in cams):
                         log.warning("every camera has stopped delivering; finishing the log")
                         break

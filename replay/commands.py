@@ -6,6 +6,11 @@ import argparse
 import json
 from typing import Any
 
+from ..flags import JPEG_QUALITY, PORT, Float, output_file, output_path
+
+#: A window edge in seconds after a log's first message.
+_OFFSET_S = Float(0, 10**9)
+
 
 def register(sub: Any) -> None:
     p = sub.add_parser(
@@ -24,7 +29,7 @@ def register(sub: Any) -> None:
         "Example: legnav recover walk.mcap -o walk.fixed.mcap",
     )
     p.add_argument("log", metavar="BROKEN.mcap")
-    p.add_argument("-o", "--output", required=True, metavar="FIXED.mcap")
+    p.add_argument("-o", "--output", required=True, metavar="FIXED.mcap", type=output_file)
     p.add_argument("--force", action="store_true", help="overwrite the output if it exists")
     p.set_defaults(func=_recover)
     _register_replay(sub)
@@ -60,28 +65,29 @@ def _register_replay(sub: Any) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
         description=(
             "Stream logs into rerun, one recording per log (a folder replays all its logs).\n"
-            "Default: spawn a native viewer; --save writes an .rrd; --web serves the web viewer\n"
+            "Default: the native viewer (the one open on --grpc-port, else a new one; needs a\n"
+            "display); --save writes an .rrd; --web serves the web viewer\n"
             "on 127.0.0.1 and prints its URL. Timelines: log_time, step, episode.\n\n"
             "Example: legnav replay logs/navworld/human/ep_000000.mcap --save ep0.rrd"
         ),
     )
     p.add_argument("logs", nargs="+", metavar="LOG", help="log files or folders (searched recursively)")
     mode = p.add_mutually_exclusive_group()
-    mode.add_argument("--save", metavar="OUT.rrd", help="write a recording file; no viewer")
+    mode.add_argument("--save", metavar="OUT.rrd", type=output_file, help="write a recording file; no viewer")
     mode.add_argument("--web", action="store_true", help="serve the web viewer and print its URL (Ctrl-C stops)")
     p.add_argument("--topics", action="append", metavar="T1,T2", help="only these topics (names or globs like '/camera/*'; repeatable)")
-    p.add_argument("--from", dest="from_s", type=float, metavar="SECONDS", help="start of the window, seconds after each log's first message")
-    p.add_argument("--to", dest="to_s", type=float, metavar="SECONDS", help="end of the window (exclusive), seconds after each log's first message")
+    p.add_argument("--from", dest="from_s", type=_OFFSET_S, metavar="SECONDS", help="start of the window, seconds after each log's first message")
+    p.add_argument("--to", dest="to_s", type=_OFFSET_S, metavar="SECONDS", help="end of the window (exclusive), seconds after each log's first message")
     p.add_argument("--bind", default="127.0.0.1", help="--web: address to listen on (default 127.0.0.1)")
-    p.add_argument("--web-port", type=int, default=9090, help="--web: HTTP port of the viewer (0: any free port)")
-    p.add_argument("--grpc-port", type=int, default=9876, help="gRPC port of the viewer (--web, or the spawned viewer; 0: any free port with --web)")
+    p.add_argument("--web-port", type=PORT, default=9090, help="--web: HTTP port of the viewer (0: any free port)")
+    p.add_argument("--grpc-port", type=PORT, default=9876, help="gRPC port of the viewer (--web, or the native viewer: one open there is used, else one is started; 0: any free port)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_replay)
 
 
 def _replay(args: argparse.Namespace) -> int:
     from .rerun_replay import ReplayOptions
-    from .rerun_sinks import WebViewer, replay_save, replay_spawn, replay_web
+    from .rerun_sinks import NativeViewer, WebViewer, replay_save, replay_spawn, replay_web
 
     topics = tuple(t.strip() for arg in (args.topics or []) for t in arg.split(",") if t.strip())
     options = ReplayOptions(topics=topics, from_s=args.from_s, to_s=args.to_s, progress=not args.no_progress)
@@ -90,8 +96,9 @@ def _replay(args: argparse.Namespace) -> int:
         print(f"saved {args.save}: {stats.summary()}")
         return 0
     if not args.web:
-        stats = replay_spawn(args.logs, options, port=args.grpc_port)
-        print(f"sent to the viewer: {stats.summary()}")
+        viewer = NativeViewer(args.grpc_port)
+        stats = replay_spawn(args.logs, options, viewer)
+        print(f"sent to the viewer ({viewer.describe()}): {stats.summary()}")
         return 0
     from .rerun_replay import plan_replay
 
@@ -120,13 +127,13 @@ def _register_convert(sub: Any) -> None:
         ),
     )
     p.add_argument("input", metavar="IN", help="a ROS 1 .bag, a ROS 2 bag folder, or a legnav .mcap log")
-    p.add_argument("-o", "--output", required=True, metavar="OUT", help="OUT.mcap (from a bag) or a bag folder (from a log)")
+    p.add_argument("-o", "--output", required=True, metavar="OUT", type=output_path, help="OUT.mcap (from a bag) or a bag folder (from a log)")
     p.add_argument("--map", action="append", default=[], metavar="TOPIC=TARGET",
                    help="TOPIC=camera:NAME[:human|robot], TOPIC=pose or TOPIC=skip (repeatable)")
     p.add_argument("--no-auto", action="store_true", help="convert only the --map topics (and legnav's own)")
     p.add_argument("--kind", choices=["robot", "human", "sim", "eval"],
                    help="kind of the log written from a bag (default: what a legnav-written bag recorded, else robot)")
-    p.add_argument("--jpeg-quality", type=int, default=90, help="JPEG quality for raw Image topics")
+    p.add_argument("--jpeg-quality", type=JPEG_QUALITY, default=90, help="JPEG quality 1..100 for raw Image topics (default 90)")
     p.add_argument("--storage", default="mcap", choices=["mcap", "sqlite3"], help="storage of a bag written from a log")
     p.add_argument("--force", action="store_true", help="overwrite the output if it exists")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")

@@ -1,9 +1,12 @@
 """Where a replay goes: an `.rrd` file, a spawned native viewer, or the web viewer.
 
-The rerun SDK's own web server cannot choose its bind address, so `--web` runs
-the `rerun` binary of the rerun-sdk wheel (`--serve-web --bind 127.0.0.1`) as a
+Both viewers are the `rerun` binary of the rerun-sdk wheel, found by its path in
+the wheel (not on PATH, which lacks it unless the venv is activated) and bound to
+127.0.0.1 (the binary's default is 0.0.0.0). The SDK's own web server cannot
+choose its bind address, so `--web` runs `rerun --serve-web --bind 127.0.0.1` as a
 child process and streams each recording to its gRPC proxy, which keeps the data
-for browsers that connect later.
+for browsers that connect later. The native viewer (`NativeViewer`) is started
+the way `rr.spawn` starts it, in its own session so that it outlives legnav.
 """
 
 from __future__ import annotations
@@ -19,14 +22,17 @@ import time
 import urllib.parse
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 from ..errors import LegnavError, UsageError
 from .rerun_native import Recording
 from .rerun_replay import ReplayOptions, ReplayStats, plan_replay, stream_plan
 
 
+VIEWER_PORT = 9876
+"""Where the native viewer listens unless told otherwise (rerun's own default)."""
 _ANSI = re.compile(r"\x1b\[[0-9;]*m")
+_SOURCE = re.compile(r" at \S+\.rs:\d+")  # where in rerun's Rust sources an error was raised
 
 
 def replay_save(paths: Sequence[str | Path], out: str | Path, options: ReplayOptions) -> ReplayStats:
@@ -71,16 +77,19 @@ def _move_into_place(tmp: Path, out: Path) -> None:
     tmp.rename(out)
 
 
-def replay_spawn(paths: Sequence[str | Path], options: ReplayOptions, *, port: int = 9876) -> ReplayStats:
-    """Stream to a native viewer, started unless one already listens on `port`."""
-    if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
-        raise UsageError("no display for a viewer window (DISPLAY is not set): use --save out.rrd or --web")
+def replay_spawn(paths: Sequence[str | Path], options: ReplayOptions, viewer: "NativeViewer") -> ReplayStats:
+    """Stream every log to a native viewer: the one listening on its port, else a
+    new one. Bad logs fail before a viewer starts."""
     plan = plan_replay(paths, options)
     blueprint = plan.blueprint()
-    import rerun as rr  # the SDK starts the viewer (when none listens on the port)
-
-    rr.spawn(port=port, connect=False)
-    return stream_plan(plan, lambda rec: rec.connect_grpc(f"rerun+http://127.0.0.1:{port}/proxy", blueprint))
+    viewer.open()
+    try:
+        stats = stream_plan(plan, lambda rec: rec.connect_grpc(viewer.url, blueprint))
+    except RuntimeError as e:  # the gRPC client gave up: say why the viewer went, when it did
+        viewer.check()
+        raise LegnavError(f"the rerun viewer at {viewer.url} stopped taking data ({e}): {viewer.instead}") from None
+    viewer.check()
+    return stats
 
 
 def replay_web(paths: Sequence[str | Path], options: ReplayOptions, viewer: "WebViewer") -> ReplayStats:
@@ -115,9 +124,7 @@ class WebViewer:
             if _listening(self.host, self.grpc_port) and _listening(self.host, self.web_port):
                 return self
             time.sleep(0.1)
-        self._log.seek(0)
-        lines = [_ANSI.sub("", line).strip() for line in self._log.read().decode(errors="replace").splitlines()]
-        tail = next((line for line in reversed(lines) if line), "no output")[-300:]
+        tail = _last_line(self._log)
         self.close()
         raise LegnavError(f"--web: the rerun web viewer did not start on {self.bind} ports {self.web_port}/{self.grpc_port}: {tail}")
 
@@ -143,6 +150,99 @@ class WebViewer:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+class NativeViewer:
+    """The native rerun viewer on 127.0.0.1:`port`: the one already listening
+    there, else the wheel's `rerun` binary started in its own session (as
+    `rr.spawn` does, so it stays open after legnav exits). Port 0 starts one on a
+    free port. `instead` says what to use when no window can open.
+
+    The viewer listens before it opens its window, so a missing display or GPU
+    driver shows only as its exit a moment later: `open` waits for the renderer
+    (the `READY` line of the viewer's log, which goes to a file) before anything
+    is sent, so that such a viewer is reported in one line."""
+
+    READY = "wgpu adapter backend"
+    """What the viewer logs once its window has a renderer."""
+
+    def __init__(self, port: int | None = None, *, instead: str = "use --save OUT.rrd or --web instead") -> None:
+        self.port = VIEWER_PORT if port is None else port
+        self.instead = instead
+        self.pid: int | None = None
+        """The viewer started here; None when one was already open."""
+        self._proc: subprocess.Popen[bytes] | None = None
+        self._log: IO[bytes] | None = None
+
+    @property
+    def url(self) -> str:
+        return f"rerun+http://127.0.0.1:{self.port}/proxy"
+
+    def describe(self) -> str:
+        where = f"127.0.0.1:{self.port}"
+        return f"started on {where}, pid {self.pid}" if self.pid is not None else f"already open on {where}"
+
+    def open(self, timeout_s: float = 30.0, ready_s: float = 10.0) -> "NativeViewer":
+        """Use the viewer on the port, or start one and wait until it listens and
+        has drawn its window (at most `ready_s` after it listens, should its log
+        not say so)."""
+        if self.port and _listening("127.0.0.1", self.port):
+            return self
+        if not has_display():
+            raise UsageError(f"no display for the rerun viewer (DISPLAY and WAYLAND_DISPLAY are not set): {self.instead}")
+        self.port = self.port or _free_port("127.0.0.1")
+        self._log = tempfile.TemporaryFile()
+        cmd = [rerun_cli(), "--port", str(self.port), "--bind", "127.0.0.1", "--memory-limit", "75%", "--expect-data-soon"]
+        env = {**os.environ, "RERUN_APP_ONLY": "true"}  # as rr.spawn sets it: no analytics prompt in a viewer
+        if env.get("RUST_LOG"):  # (unset, the viewer logs at info level)
+            env["RUST_LOG"] += ",re_renderer::context=info"  # READY is logged at info level
+        self._proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=self._log, stderr=subprocess.STDOUT, start_new_session=True, env=env)
+        self.pid = self._proc.pid
+        deadline = time.monotonic() + timeout_s
+        listening_since = None
+        while time.monotonic() < deadline:
+            self.check()
+            if listening_since is None and _listening("127.0.0.1", self.port):
+                listening_since = time.monotonic()
+                deadline = min(deadline, listening_since + ready_s)
+            if listening_since is not None and self.READY in _read(self._log):
+                return self
+            time.sleep(0.05)
+        if listening_since is not None:
+            return self  # listening, alive, and silent about its renderer: take it as up
+        self._proc.kill()
+        self._proc.wait()
+        raise LegnavError(f"the rerun viewer did not listen on 127.0.0.1:{self.port} within {timeout_s:g} s: {self.instead}")
+
+    def check(self) -> None:
+        """Raise, with the viewer's own reason, if the viewer started here has exited."""
+        if self._proc is None or self._log is None or self._proc.poll() is None:
+            return
+        what = "was closed" if self.READY in _read(self._log) else f"could not start on {_display_name()}"
+        raise LegnavError(f"the rerun viewer {what} (exit {self._proc.returncode}: {_last_line(self._log)}): {self.instead}")
+
+
+def has_display() -> bool:
+    """Whether a window can open here: on Linux an X or Wayland display must be named."""
+    return not sys.platform.startswith("linux") or bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+def _display_name() -> str:
+    names = [f"{k}={os.environ[k]}" for k in ("DISPLAY", "WAYLAND_DISPLAY") if os.environ.get(k)]
+    return " ".join(names) or "this desktop"
+
+
+def _read(log: IO[bytes]) -> str:
+    """A child's output so far; `pread` leaves the file offset, which the child shares, alone."""
+    fd = log.fileno()
+    return os.pread(fd, os.fstat(fd).st_size, 0).decode(errors="replace")
+
+
+def _last_line(log: IO[bytes]) -> str:
+    """The line of a child's output that says why it stopped: its last `Error:` line, else its last line."""
+    lines = [_SOURCE.sub("", _ANSI.sub("", line)).strip() for line in _read(log).splitlines()]
+    errors = [line.removeprefix("Error: ") for line in lines if line.startswith("Error: ")]
+    return (errors or [line for line in lines if line] or ["no output"])[-1][-300:]
 
 
 def rerun_cli() -> str:
@@ -171,4 +271,4 @@ def _listening(host: str, port: int) -> bool:
         return s.connect_ex((host, port)) == 0
 
 
-__all__ = ["WebViewer", "replay_save", "replay_spawn", "replay_web", "rerun_cli"]
+__all__ = ["NativeViewer", "WebViewer", "has_display", "replay_save", "replay_spawn", "replay_web", "rerun_cli"]

@@ -1,13 +1,15 @@
 """The controller's live rerun view: robot camera, goal, planned actions, status.
 
 Logged on the `capture_time` timeline (frame stamps) so a saved `.rrd` lines
-up with the recorded MCAP. A viewer is spawned, or the stream is saved to a
-file (`--view-save`), or both; with neither, nothing is logged.
+up with the recorded MCAP. The stream goes to the native viewer (`--view spawn`:
+the one open on 127.0.0.1:9876, else a new one), to a file (`--view-save`), or to
+both; with neither, nothing is logged.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -20,10 +22,13 @@ class LiveView:
 
         self._rr = rr
         self.rec = rr.RecordingStream(f"legnav_drive_{robot_id}")
-        if save is not None:
-            self.rec.save(str(save))
+        sinks: list[Any] = [rr.FileSink(str(save))] if save is not None else []
         if spawn:
-            self.rec.spawn(connect=save is None)
+            from ..replay.rerun_sinks import NativeViewer
+
+            sinks.append(rr.GrpcSink(NativeViewer(instead="use --view-save VIEW.rrd instead").open().url))
+        if sinks:
+            self.rec.set_sinks(*sinks)
 
     def _at(self, stamp_ns: int) -> None:
         self.rec.set_time("capture_time", timestamp=stamp_ns * 1e-9)

@@ -268,8 +268,11 @@ def collect_demos(world: World, out_dir: str | Path, *, n: int, steps: int = 20,
     if workers < 1:
         raise UsageError(f"--workers must be >= 1, got {workers}")
     indices = _check_output(Path(out_dir), first_episode, n, force)
-    if indices:
-        world.sample_task(episode_rng(seed, "demos", indices[0]), steps)  # fail before the progress bar
+    if indices:  # fail before the progress bar
+        try:
+            world.sample_task(episode_rng(seed, "demos", indices[0]), steps)
+        except UsageError as e:
+            raise UsageError(f"--steps {steps}: {e}") from None
     job = _Job("demos", Path(out_dir), cameras, seed, steps,
                (("sample_seed", str(seed)), ("rig_name", rig), ("steps", str(steps))))
     return _run(world, job, indices, min(workers, max(1, len(indices))), progress)

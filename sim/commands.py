@@ -9,6 +9,12 @@ from pathlib import Path
 from typing import Any
 
 from ..cli import command_group
+from ..flags import SEED, Int, output_file, output_folder
+
+#: Episode numbers fit the six digits of ep_NNNNNN.mcap.
+_EPISODE = Int(0, 999_999)
+#: Actions in one episode: an episode's clock spans an hour of 1 s steps.
+_EPISODE_STEPS = Int(1, 3599)
 
 _FMT = argparse.RawDescriptionHelpFormatter
 
@@ -17,9 +23,9 @@ def _world_args(p: argparse.ArgumentParser, default_size: int = 128) -> None:
     g = p.add_argument_group("world")
     g.add_argument("--world", default="navworld", help="navworld (4x4 m, 30 deg turns) or officeworld "
                    "(10x7.6 m, 90 deg turns); default navworld")
-    g.add_argument("--world-seed", type=int, default=0, metavar="N",
+    g.add_argument("--world-seed", type=SEED, default=0, metavar="N",
                    help="layout and textures; 0 (default) is the canonical world")
-    g.add_argument("--image-size", type=int, default=default_size, metavar="PX",
+    g.add_argument("--image-size", type=Int(16, 1024), default=default_size, metavar="PX",
                    help=f"square image size (default {default_size}; 64 is the fast one)")
     g.add_argument("--renderer", default="tiny", choices=["tiny", "egl"],
                    help="tiny: PyBullet's CPU TinyRenderer, deterministic (default); egl: hardware GL "
@@ -31,14 +37,14 @@ def _world_args(p: argparse.ArgumentParser, default_size: int = 128) -> None:
 
 
 def _collect_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("-n", "--episodes", type=int, required=True, metavar="N", help="number of episodes")
-    p.add_argument("--seed", type=int, default=0, help="sampling seed: episode k draws from (seed, k); default 0")
-    p.add_argument("-o", "--output", type=Path, required=True, metavar="DIR",
+    p.add_argument("-n", "--episodes", type=Int(1, 1_000_000), required=True, metavar="N", help="number of episodes")
+    p.add_argument("--seed", type=SEED, default=0, help="sampling seed: episode k draws from (seed, k); default 0")
+    p.add_argument("-o", "--output", type=output_folder, required=True, metavar="DIR",
                    help="folder for ep_NNNNNN.mcap, one log per episode")
-    p.add_argument("--first-episode", type=int, default=0, metavar="K",
+    p.add_argument("--first-episode", type=_EPISODE, default=0, metavar="K",
                    help="number the episodes K, K+1, ... (extend a set, or split one over processes)")
     p.add_argument("--force", action="store_true", help="overwrite episodes that already exist")
-    p.add_argument("--workers", type=int, default=1, metavar="W",
+    p.add_argument("--workers", type=Int(1, 256), default=1, metavar="W",
                    help="collector processes (default 1); episodes and their bytes are the same for any W")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON line")
@@ -56,7 +62,7 @@ def register(sub: Any) -> None:
         "  legnav sim demos --world navworld -n 500 --steps 20 --seed 0 --rig robot -o logs/navworld/robot_demos",
     )
     _collect_args(p)
-    p.add_argument("--steps", type=int, default=20, help="optimal path length of every demo (default 20)")
+    p.add_argument("--steps", type=_EPISODE_STEPS, default=20, help="optimal path length of every demo (default 20)")
     p.add_argument("--rig", default="human", choices=["human", "robot", "all"],
                    help="human: head, chest, waist (default); robot: the robot camera (same-perspective "
                    "upper bound); all: the four")
@@ -70,7 +76,7 @@ def register(sub: Any) -> None:
         "Example:\n  legnav sim walks --world navworld -n 200 --max-steps 30 --seed 0 -o logs/navworld/robot",
     )
     _collect_args(p)
-    p.add_argument("--max-steps", type=int, default=30, help="longest walk in actions (default 30)")
+    p.add_argument("--max-steps", type=_EPISODE_STEPS, default=30, help="longest walk in actions (default 30)")
     p.add_argument("--rig", default="robot", choices=["human", "robot", "all"],
                    help="cameras to record (default robot)")
     _world_args(p)
@@ -82,10 +88,10 @@ def register(sub: Any) -> None:
         "at a few states,\nand a top-down map marking them.\n\nExample:\n"
         "  legnav sim snapshot --world officeworld -o rig.png",
     )
-    p.add_argument("-o", "--output", type=Path, required=True, metavar="PNG")
-    p.add_argument("--states", type=int, default=3, help="sample states, one row each (default 3)")
-    p.add_argument("--seed", type=int, default=0, help="which states are sampled (default 0)")
-    p.add_argument("--tile", type=int, default=176, metavar="PX", help="tile size in the picture (default 176)")
+    p.add_argument("-o", "--output", type=output_file, required=True, metavar="PNG")
+    p.add_argument("--states", type=Int(1, 8), default=3, help="sample states, one row each (default 3)")
+    p.add_argument("--seed", type=SEED, default=0, help="which states are sampled (default 0)")
+    p.add_argument("--tile", type=Int(32, 512), default=176, metavar="PX", help="tile size in the picture (default 176)")
     _world_args(p)
     p.set_defaults(func=_snapshot)
 
@@ -148,10 +154,6 @@ def _snapshot(args: argparse.Namespace) -> int:
     from ..errors import UsageError
     from .snapshot import save_snapshot
 
-    if not 1 <= args.states <= 8:
-        raise UsageError(f"--states must be in 1..8, got {args.states}")
-    if not 32 <= args.tile <= 512:
-        raise UsageError(f"--tile must be in 32..512, got {args.tile}")
     if args.output.suffix.lower() not in (".png", ".jpg", ".jpeg"):
         raise UsageError(f"-o {args.output}: use a .png or .jpg file name")
     args.output.parent.mkdir(parents=True, exist_ok=True)

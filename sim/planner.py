@@ -87,7 +87,7 @@ class Planner:
     def sample_task(self, rng: np.random.Generator, distance: int, *, attempts: int = 200) -> tuple[State, State]:
         """A uniformly random start and a random goal exactly `distance` steps from it."""
         if distance < 0:
-            raise UsageError(f"--steps must be >= 0, got {distance}")
+            raise UsageError(f"a task distance must be >= 0 steps, got {distance}")
         n = len(self.lattice)
         longest = 0
         for _ in range(attempts):
@@ -98,7 +98,7 @@ class Planner:
             if len(goals):
                 goal = int(goals[rng.integers(len(goals))])
                 return self.lattice.states[start], self.lattice.states[goal]
-        raise UsageError(
-            f"--steps {distance}: no start/goal pair that far apart found in "
-            f"{self.lattice.layout.name} after {attempts} starts (longest shortest path seen: {longest})"
+        raise UsageError(  # worded for any caller: sim demos' --steps, eval's --distance
+            f"no start and goal {distance} steps apart in {self.lattice.layout.name} "
+            f"(the longest shortest path from {attempts} random starts is {longest} steps)"
         )

@@ -194,7 +194,7 @@ def test_bad_input_fails_with_one_line(tmp_path: Path, capsys, monkeypatch) -> N
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     if sys.platform.startswith("linux"):
-        cases.append((["replay", str(log)], "no display for a viewer window"))
+        cases.append((["replay", str(log), "--grpc-port", "0"], "no display for the rerun viewer"))
     for argv, expected in cases:
         assert main(argv) == 2, argv
         err = capsys.readouterr().err.strip()

@@ -173,10 +173,10 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys) -> None:
     assert main([*base, "--force"]) == 0
     for argv, message in (
         (["sim", "demos", "-n", "1", "--world", "mars", "-o", str(tmp_path / "x")], "--world must be one of"),
-        (["sim", "demos", "-n", "1", "--steps", "0", "-o", str(tmp_path / "x")], "--steps must be in"),
+        (["sim", "demos", "-n", "1", "--steps", "0", "-o", str(tmp_path / "x")], "argument --steps: expected an integer in 1..3599"),
         (["sim", "demos", "-n", "1", "--steps", "400", "--image-size", "64", "-o", str(tmp_path / "x")],
-         "--steps 400: no start/goal pair"),
-        (["sim", "walks", "-n", "1", "--max-steps", "0", "-o", str(tmp_path / "x")], "--max-steps must be in"),
+         "--steps 400: no start and goal 400 steps apart in navworld"),
+        (["sim", "walks", "-n", "1", "--max-steps", "0", "-o", str(tmp_path / "x")], "argument --max-steps: expected an integer"),
         (["sim", "snapshot", "-o", str(tmp_path / "x.gif")], "use a .png or .jpg"),
     ):
         capsys.readouterr()
