@@ -6,8 +6,9 @@ modules): a quarter of replaying a 10 000-step log. The replay needs only what
 stream with a file or gRPC sink, chunks built from Arrow and sent in one call,
 recording properties, and rerun's MCAP reader. `Recording` wraps those calls
 the way `rerun.RecordingStream` does; what still needs the SDK (the Python
-fallback path's `log`, spawning a native viewer) goes through
-`Recording.sdk()`, which imports rerun only then.
+fallback path's `log`) goes through `Recording.sdk()`, which imports rerun only
+then. (A native viewer is the wheel's `rerun` binary, started by
+`rerun_sinks.NativeViewer` without the SDK.)
 """
 
 from __future__ import annotations

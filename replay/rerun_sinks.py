@@ -252,7 +252,9 @@ def rerun_cli() -> str:
         return os.environ["RERUN_CLI_PATH"]
     import rerun_cli as pkg
 
-    exe = Path(pkg.__file__).with_name("rerun.exe" if sys.platform.startswith("win") else "rerun")
+    here = Path(pkg.__file__).parent
+    bundle = here / "Rerun.app" / "Contents" / "MacOS" / "Rerun"  # macOS wheels: the app, as the wheel's launcher prefers
+    exe = bundle if sys.platform == "darwin" and bundle.exists() else here / ("rerun.exe" if sys.platform.startswith("win") else "rerun")
     found = str(exe) if exe.exists() else shutil.which("rerun")
     if not found:
         raise LegnavError("the `rerun` binary of rerun-sdk was not found; reinstall rerun-sdk")

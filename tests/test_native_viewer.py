@@ -20,6 +20,7 @@ import select
 import shutil
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -58,11 +59,11 @@ def legnav(*args: str, env: dict[str, str], timeout: float = 120) -> subprocess.
 
 
 def viewers_on(port: int) -> list[psutil.Process]:
-    """The processes listening on 127.0.0.1-or-any `port`."""
+    """The rerun viewers listening on `port`."""
     found = []
-    for proc in psutil.process_iter():
+    for proc in psutil.process_iter(["name"]):
         try:
-            if any(c.status == psutil.CONN_LISTEN and c.laddr.port == port for c in proc.net_connections(kind="tcp")):
+            if proc.info["name"] == "rerun" and any(c.status == psutil.CONN_LISTEN and c.laddr.port == port for c in proc.net_connections(kind="tcp")):
                 found.append(proc)
         except (psutil.NoSuchProcess, psutil.AccessDenied):
             pass
@@ -80,7 +81,7 @@ def stop(procs: list[psutil.Process]) -> None:
 
 @pytest.fixture
 def port() -> Iterator[int]:
-    """A free port for a viewer; whatever listens there at the end is killed."""
+    """A free port for a viewer; the viewer listening there at the end is killed."""
     p = free_port()
     yield p
     stop(viewers_on(p))
@@ -91,16 +92,19 @@ def xvfb() -> Iterator[str]:
     """A fresh X display (the server picks a free number), killed afterwards."""
     read, write = os.pipe()
     cmd = [str(XVFB), "-displayfd", str(write), "-screen", "0", f"{SCREEN[0]}x{SCREEN[1]}x24", "-extension", "Composite", "-nolisten", "tcp"]
-    server = subprocess.Popen(cmd, pass_fds=(write,), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    log = tempfile.TemporaryFile()
+    server = subprocess.Popen(cmd, pass_fds=(write,), stdout=log, stderr=subprocess.STDOUT)
     os.close(write)
     try:
         ready, _, _ = select.select([read], [], [], 30)
         number = os.read(read, 16).decode().strip() if ready else ""
         if not number:
-            pytest.skip(f"Xvfb did not start: {server.stderr.read().decode()[-300:] if server.poll() is not None and server.stderr else 'no display within 30 s'}")
+            log.seek(0)
+            pytest.skip(f"Xvfb gave no display within 30 s: {log.read().decode(errors='replace')[-300:]}")
         yield f":{number}"
     finally:
         os.close(read)
+        log.close()
         server.terminate()
         try:
             server.wait(10)
@@ -270,6 +274,7 @@ def test_record_and_drive_live_views_open_the_viewer(tmp_path: Path, xvfb: str, 
     img = wait_for_screen(xvfb, lambda im: magenta_pixels(im) > 5000)
     assert magenta_pixels(img) > 5000, "record's frame is not in the window"
     stop([viewer])
+    assert magenta_pixels(wait_for_screen(xvfb, lambda im: magenta_pixels(im) == 0, timeout_s=20)) == 0  # its window went with it
 
     saved = tmp_path / "drive.rrd"
     view = DriveView(robot_id="t", spawn=True, save=saved)
