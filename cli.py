@@ -11,10 +11,12 @@ import importlib
 import logging
 import sys
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, NoReturn
 
 from . import __version__
 from .errors import LegnavError
+from .flags import check_outputs
+from .recorder.signals import exit_on_signals
 
 #: Modules with a `register(subparsers)` function, in `--help` order.
 COMMAND_MODULES = [
@@ -43,13 +45,22 @@ def command_group(sub: Any, name: str, help: str) -> tuple[argparse.ArgumentPars
     return groups[name]
 
 
+class Parser(argparse.ArgumentParser):
+    """Bad flags end in one line and exit code 2, like every other error (sub-commands
+    are made of the same class)."""
+
+    def error(self, message: str) -> NoReturn:
+        where = self.prog.removeprefix("legnav").strip()
+        self.exit(2, f"legnav: error: {where + ': ' if where else ''}{message} (see `{self.prog} --help`)\n")
+
+
 class _OneLine(logging.Formatter):
     def format(self, record: logging.LogRecord) -> str:
         return f"legnav: {record.levelname.lower()}: {record.getMessage()}"
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="legnav",
         description=(
             "Legged-robot visual navigation from human demonstrations: record, replay, "
@@ -67,7 +78,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as e:  # a bad flag, one line (Parser.error): the exit code, as for every error
+        if e.code == 2:
+            return 2
+        raise  # --help and --version
     handler = logging.StreamHandler(sys.stderr)
     handler.setFormatter(_OneLine())
     root = logging.getLogger("legnav")
@@ -78,7 +94,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_help()
         return 2
     try:
-        return int(args.func(args) or 0)
+        # SIGTERM and SIGHUP unwind like Ctrl-C, so every command's temporary files,
+        # open logs and servers are cleaned up on the way out, whichever signal ends it.
+        with exit_on_signals():
+            check_outputs(parser, args)
+            return int(args.func(args) or 0)
     except LegnavError as e:
         print(f"legnav: error: {e}", file=sys.stderr)
         return 2

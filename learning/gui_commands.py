@@ -11,6 +11,7 @@ GUI_EXAMPLE = "legnav label gui logs/real/walk_003.mcap --port 8000"
 
 def register(sub: Any) -> None:
     from ..cli import command_group
+    from ..flags import PORT, Float
 
     _, group = command_group(sub, "label", "label the actions of human demonstrations (GUI, IDM, optical flow)")
     p = group.add_parser(
@@ -27,9 +28,9 @@ def register(sub: Any) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("log", metavar="LOG.mcap")
-    p.add_argument("--port", type=int, default=8000, help="port to listen on (default 8000; 0 picks a free one)")
+    p.add_argument("--port", type=PORT, default=8000, help="port to listen on (default 8000; 0 picks a free one)")
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1: this machine only)")
-    p.add_argument("--tolerance", type=float, default=0.1, metavar="S", help="frame-to-step matching tolerance (default 0.1 s)")
+    p.add_argument("--tolerance", type=Float(0, 60, lo_open=True), default=0.1, metavar="S", help="frame-to-step matching tolerance (default 0.1 s)")
     p.set_defaults(func=_gui)
 
 

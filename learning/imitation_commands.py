@@ -8,18 +8,13 @@ from typing import Any
 
 from ..cli import command_group
 from ..errors import UsageError
+from ..flags import COUNT, LEARNING_RATE, SEED, Duration, Float, Int, Numbers, output_file, output_folder
 
 WORLDS = ("navworld", "officeworld")
 
-
-def _distances(text: str) -> tuple[int, ...]:
-    try:
-        ds = tuple(int(x) for x in text.split(",") if x.strip())
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated step counts like 2,5,10, got {text!r}") from None
-    if not ds or min(ds) < 1:
-        raise argparse.ArgumentTypeError(f"distances must be positive, got {text!r}")
-    return ds
+#: Optimal task distances in steps (an evaluation episode lasts ceil(1.5 d) steps).
+_distances = Numbers(Int(1, 2000))
+_BATCH = Int(1, 65536)
 
 
 def register(sub: Any) -> None:
@@ -37,20 +32,21 @@ def register(sub: Any) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("logs", nargs="+", metavar="LOG_OR_DIR", help="demonstration logs or folders of them")
-    p.add_argument("-o", "--output", required=True, help="the UPN checkpoint to write")
+    p.add_argument("-o", "--output", required=True, type=output_file, help="the UPN checkpoint to write")
+    p.add_argument("--force", action="store_true", help="overwrite -o if it exists")
     p.add_argument("--fdn", help="FDN checkpoint whose state features the model plans in (omit: pixel UPN)")
     p.add_argument("--labels", default="expert", help="action source: expert, idm, gui or flow (default expert)")
-    p.add_argument("--steps", type=int, default=3000, help="training steps (default 3000)")
-    p.add_argument("--batch-size", type=int, default=32, help="windows per step through the planner (default 32)")
-    p.add_argument("--prior-batch-size", type=int, default=256,
+    p.add_argument("--steps", type=COUNT, default=3000, help="training steps (default 3000)")
+    p.add_argument("--batch-size", type=_BATCH, default=32, help="windows per step through the planner (default 32)")
+    p.add_argument("--prior-batch-size", type=_BATCH, default=256,
                    help="windows per step for the plan prior and the other cheap heads (default 256)")
-    p.add_argument("--lr", type=float, default=1e-3)
-    p.add_argument("--horizon", type=int, default=10, help="longest plan H (default 10)")
+    p.add_argument("--lr", type=LEARNING_RATE, default=1e-3)
+    p.add_argument("--horizon", type=Int(1, 1000), default=10, help="longest plan H (default 10)")
     p.add_argument("--cameras", default="", help="comma-separated training cameras (default: the human ones)")
-    p.add_argument("--image-size", type=int, default=64, help="image size without --fdn (default 64)")
+    p.add_argument("--image-size", type=Int(16, 512), default=64, help="image size without --fdn (default 64)")
     p.add_argument("--no-reverse", action="store_true", help="no time-reversed demonstrations")
     p.add_argument("--no-stay", action="store_true", help="no stay-in-place sequences")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=SEED, default=0)
     p.add_argument("--device", choices=("auto", "cpu", "cuda"), help="default: CUDA when present")
     p.add_argument("--cache-dir", help="decoded-frame cache (default ~/.cache/legnav/frames)")
     p.add_argument("--learn-latent", action="store_true",
@@ -58,7 +54,7 @@ def register(sub: Any) -> None:
     p.add_argument("--plan-prior", action="store_true",
                    help="start the planner from a learnt plan prior instead of zeros (UPNConfig.plan_prior; "
                         "measured best with --inner-lr 0.05,0.025 on FDN features)")
-    p.add_argument("--inner-lr", default="0.5,0.25",
+    p.add_argument("--inner-lr", type=Numbers(Float(0, 100, lo_open=True), count=2), default=(0.5, 0.25),
                    help="plan step size for the first and second half of the inner updates (default 0.5,0.25: UPN's)")
     p.set_defaults(func=_train_imitation)
 
@@ -79,14 +75,14 @@ def register(sub: Any) -> None:
     )
     exp.add_argument("name", choices=("paper",), help="the experiment (paper: Tables I-IV)")
     exp.add_argument("--world", default="navworld", choices=(*WORLDS, "both"))
-    exp.add_argument("-o", "--output", required=True, help="results folder")
-    exp.add_argument("--budget", default="2h", help="CPU time for the whole run per world, e.g. 90m, 2h (default 2h)")
-    exp.add_argument("--episodes", type=int, help="evaluation episodes per distance (default: from the budget)")
+    exp.add_argument("-o", "--output", required=True, type=output_folder, help="results folder")
+    exp.add_argument("--budget", type=Duration(), default=7200.0, help="CPU time for the whole run per world, e.g. 90m, 2h (default 2h)")
+    exp.add_argument("--episodes", type=Int(1, 1_000_000), help="evaluation episodes per distance (default: from the budget)")
     exp.add_argument("--preset", default="cpu", help="FDN preset: cpu (default), paper, or tiny for smoke runs")
-    exp.add_argument("--demos", default="100,300,500", type=_distances,
+    exp.add_argument("--demos", default=(100, 300, 500), type=Numbers(Int(1, 1_000_000)),
                      help="demonstration counts of Table II; the largest trains the main model (default 100,300,500)")
     exp.add_argument("--labels", default="idm", choices=("idm", "expert"), help="demonstration labels (default idm)")
-    exp.add_argument("--seed", type=int, default=0)
+    exp.add_argument("--seed", type=SEED, default=0)
     exp.add_argument("--device", choices=("auto", "cpu", "cuda"))
     exp.set_defaults(func=_experiment)
 
@@ -101,9 +97,9 @@ def register(sub: Any) -> None:
         ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    demo.add_argument("-o", "--output", required=True, help="folder for logs, models, report and .rrd")
-    demo.add_argument("--minutes", type=float, default=9.0, help="time budget (default 9)")
-    demo.add_argument("--seed", type=int, default=0)
+    demo.add_argument("-o", "--output", required=True, type=output_folder, help="folder for logs, models, report and .rrd")
+    demo.add_argument("--minutes", type=Float(0, 10**5, lo_open=True), default=9.0, help="time budget (default 9)")
+    demo.add_argument("--seed", type=SEED, default=0)
     demo.set_defaults(func=_demo)
 
 
@@ -121,15 +117,15 @@ def _add_eval_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--policy", help="UPN checkpoint, or `oracle` / `random` (scripted)")
     p.add_argument("--fdn", help="the FDN the UPN plans in (default: the one it was trained with)")
     p.add_argument("--distance", type=_distances, default=(2, 5, 10), help="optimal distances (default 2,5,10)")
-    p.add_argument("--episodes", type=int, default=100, help="episodes per distance (default 100)")
-    p.add_argument("--seed", type=int, default=1000, help="task seed (default 1000)")
-    p.add_argument("--world-seed", type=int, default=0, help="world layout seed (default 0: the canonical world)")
-    p.add_argument("--image-size", type=int, default=64, choices=(64, 128), help="render size (default 64)")
+    p.add_argument("--episodes", type=Int(1, 1_000_000), default=100, help="episodes per distance (default 100)")
+    p.add_argument("--seed", type=SEED, default=1000, help="task seed (default 1000)")
+    p.add_argument("--world-seed", type=SEED, default=0, help="world layout seed (default 0: the canonical world)")
+    p.add_argument("--image-size", type=Int(64, 128), default=64, choices=(64, 128), help="render size (default 64)")
     p.add_argument("--goal-camera", default="", help="comma-separated human cameras for goals (default all)")
     p.add_argument("--name", help="policy name in the report (default: the checkpoint's stem)")
     p.add_argument("--no-record", action="store_true", help="do not write eval logs")
     p.add_argument("--device", choices=("auto", "cpu", "cuda"))
-    p.add_argument("-o", "--output", help="output folder (logs, strips, report.md, report.json)")
+    p.add_argument("-o", "--output", type=output_folder, help="output folder (logs, strips, report.md, report.json)")
     p.set_defaults(func=_eval_policy)
 
 
@@ -144,14 +140,10 @@ def _train_imitation(args: argparse.Namespace) -> int:
     cfg = ImitationTrainConfig(steps=args.steps, batch_size=args.batch_size, prior_batch_size=args.prior_batch_size,
                                lr=args.lr, labels=args.labels.lower(), cameras=cams, reverse=not args.no_reverse,
                                stay=not args.no_stay, seed=args.seed)
-    if args.horizon < 1:
-        raise UsageError(f"--horizon must be >= 1, got {args.horizon}")
-    try:
-        first, second = (float(x) for x in args.inner_lr.split(","))
-    except ValueError:
-        raise UsageError(f"--inner-lr must be two step sizes like 0.5,0.25, got {args.inner_lr!r}") from None
+    if args.output.exists() and not args.force:
+        raise UsageError(f"-o {args.output}: already exists (pass --force to overwrite)")
     mcfg = UPNConfig(horizon=args.horizon, image_size=args.image_size, learn_latent=args.learn_latent,
-                     plan_prior=args.plan_prior, inner_lr=(first, second))
+                     plan_prior=args.plan_prior, inner_lr=tuple(args.inner_lr))
     result = train_imitation(args.logs, args.output, fdn_path=args.fdn, model_cfg=mcfg, cfg=cfg,
                              device=args.device, cache_dir=args.cache_dir)
     print(f"wrote {args.output}: " + ", ".join(f"{k}={v}" for k, v in result.items()))
@@ -190,10 +182,10 @@ def _eval_policy(args: argparse.Namespace) -> int:
 
 
 def _experiment(args: argparse.Namespace) -> int:
-    from .experiment import ExperimentConfig, parse_budget, run_paper
+    from .experiment import ExperimentConfig, run_paper
 
     worlds = WORLDS if args.world == "both" else (args.world,)
-    cfg = ExperimentConfig(budget_cpu_s=parse_budget(args.budget), episodes=args.episodes, seed=args.seed,
+    cfg = ExperimentConfig(budget_cpu_s=args.budget, episodes=args.episodes, seed=args.seed,
                            device=args.device, preset=args.preset, demos=args.demos, labels=args.labels)
     for w in worlds:
         md = run_paper(w, args.output, cfg)

@@ -22,6 +22,9 @@ DRIVE_EXAMPLE = (
 
 def register(sub: Any) -> None:
     from ..cli import command_group
+    from ..flags import CONNECT, LISTEN, SECONDS, SEED, Float, Int, output_file
+
+    period = Float(0, 60, lo_open=True)  # seconds an action or a lease lasts
 
     _, group = command_group(sub, "robot", "the robot side of the zenoh link")
     p = group.add_parser(
@@ -36,21 +39,21 @@ def register(sub: Any) -> None:
     src.add_argument("--camera", metavar="DEVICE|VIDEO",
                      help="real robot: frames from an OpenCV device index/path or a video file; "
                      "velocity commands are logged (the seam for a walking controller)")
-    p.add_argument("--seed", type=int, default=0, help="world seed (--sim)")
-    p.add_argument("--image-size", type=int, default=128, choices=(64, 128), help="frame size in pixels")
+    p.add_argument("--seed", type=SEED, default=0, help="world seed (--sim)")
+    p.add_argument("--image-size", type=Int(64, 128), default=128, choices=(64, 128), help="frame size in pixels")
     p.add_argument("--start", metavar="IX,IY,IH", help="start state on the lattice (--sim; default the first free one)")
     p.add_argument("--robot-id", default="laikago", help="robot id: the key prefix legnav/<robot>/ (default laikago)")
-    p.add_argument("--listen", action="append", metavar="ENDPOINT",
+    p.add_argument("--listen", action="append", metavar="ENDPOINT", type=LISTEN,
                    help="zenoh endpoint to listen on (repeatable; default tcp/127.0.0.1:7447 unless the config sets one)")
     p.add_argument("--zenoh-config", type=Path, metavar="CFG.json5", help="zenoh config: TLS, usrpwd, ACLs (see SECURITY.md)")
-    p.add_argument("--frame-rate", type=float, default=10.0, metavar="HZ", help="frames per second per camera")
-    p.add_argument("--action-period-s", type=float, default=1.0, help="how long one action lasts (paper: 1 s)")
+    p.add_argument("--frame-rate", type=Float(0, 1000, lo_open=True), default=10.0, metavar="HZ", help="frames per second per camera")
+    p.add_argument("--action-period-s", type=period, default=1.0, help="how long one action lasts (paper: 1 s)")
     p.add_argument("--allow-controller", action="append", default=[], metavar="ID",
                    help="controller ids allowed to command (repeatable; default any live controller)")
-    p.add_argument("--max-command-age-s", type=float, default=0.5, help="reject commands older than this")
-    p.add_argument("--command-timeout-s", type=float, default=1.0, help="stop when commands stop for this long (<= 1)")
-    p.add_argument("--lease-s", type=float, default=1.0, help="zenoh transport lease: a dead peer is noticed after this")
-    p.add_argument("--duration-s", type=float, help="serve this long, then stop (default: until Ctrl-C)")
+    p.add_argument("--max-command-age-s", type=period, default=0.5, help="reject commands older than this")
+    p.add_argument("--command-timeout-s", type=Float(0, 1, lo_open=True), default=1.0, help="stop when commands stop for this long (<= 1)")
+    p.add_argument("--lease-s", type=period, default=1.0, help="zenoh transport lease: a dead peer is noticed after this")
+    p.add_argument("--duration-s", type=SECONDS, help="serve this long, then stop (default: until Ctrl-C)")
     p.set_defaults(func=_serve)
 
     p = sub.add_parser(
@@ -60,7 +63,7 @@ def register(sub: Any) -> None:
         "y goal reached, q quit. Everything that crosses the link is recorded (--record) as a log of kind "
         f"robot. Example: {DRIVE_EXAMPLE}",
     )
-    p.add_argument("--connect", action="append", metavar="ENDPOINT",
+    p.add_argument("--connect", action="append", metavar="ENDPOINT", type=CONNECT,
                    help="the robot's endpoint (repeatable; default tcp/127.0.0.1:7447 unless the config sets one)")
     p.add_argument("--robot-id", default="laikago", help="robot to drive (default laikago)")
     p.add_argument("--controller-id", default="drive", help="this controller's id (robots may allow only some)")
@@ -69,15 +72,15 @@ def register(sub: Any) -> None:
     p.add_argument("--fdn", type=Path, metavar="FDN.pt", help="feature disentanglement network checkpoint")
     p.add_argument("--policy", type=Path, metavar="UPN.pt", help="imitation (UPN) checkpoint for the MPC policy")
     p.add_argument("--autonomy", action="store_true", help="start with autonomy on")
-    p.add_argument("--record", type=Path, metavar="RUN.mcap", help="record the run (kind robot)")
+    p.add_argument("--record", type=output_file, metavar="RUN.mcap", help="record the run (kind robot)")
     p.add_argument("--force", action="store_true", help="overwrite the --record file")
     p.add_argument("--view", choices=("none", "spawn"), default="none", help="spawn a live rerun viewer")
-    p.add_argument("--view-save", type=Path, metavar="VIEW.rrd", help="save the live view to a rerun file")
+    p.add_argument("--view-save", type=output_file, metavar="VIEW.rrd", help="save the live view to a rerun file")
     p.add_argument("--keys", metavar="SCRIPT",
                    help="scripted keys instead of the keyboard, one per action period (e.g. 'wwad q')")
-    p.add_argument("--duration-s", type=float, help="stop after this long")
-    p.add_argument("--connect-timeout-s", type=float, default=5.0, help="wait this long for the robot")
-    p.add_argument("--lease-s", type=float, default=0.5,
+    p.add_argument("--duration-s", type=SECONDS, help="stop after this long")
+    p.add_argument("--connect-timeout-s", type=Float(0, 3600, lo_open=True), default=5.0, help="wait this long for the robot")
+    p.add_argument("--lease-s", type=period, default=0.5,
                    help="zenoh transport lease: the robot notices this controller died after this")
     p.set_defaults(func=_drive)
 
@@ -99,13 +102,10 @@ def _print_velocity(linear_m_s: float, angular_rad_s: float) -> None:
 
 
 def _serve(args: argparse.Namespace) -> int:
-    from ..errors import UsageError
     from .agent import Agent, AgentConfig
     from .safety import SafetyConfig
     from .session import DEFAULT_LISTEN, SessionConfig
 
-    if args.action_period_s <= 0:
-        raise UsageError(f"--action-period-s must be positive, got {args.action_period_s}")
     config = AgentConfig(
         robot_id=args.robot_id,
         session=SessionConfig(listen=tuple(args.listen or ()), default_listen=(DEFAULT_LISTEN,),

@@ -140,5 +140,5 @@ def test_cli_eval_oracle_and_errors(tmp_path: Path, capsys: pytest.CaptureFixtur
     assert "nope.pt" in capsys.readouterr().err
     assert main(["eval", "--world", "navworld", "-o", str(out)]) == 2
     assert "--policy" in capsys.readouterr().err
-    with pytest.raises(SystemExit):
-        main(["eval", "--world", "navworld", "--policy", "oracle", "--distance", "0", "-o", str(out)])
+    assert main(["eval", "--world", "navworld", "--policy", "oracle", "--distance", "0", "-o", str(out)]) == 2
+    assert "argument --distance" in capsys.readouterr().err

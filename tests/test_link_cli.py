@@ -32,13 +32,13 @@ def test_help_shows_an_example(capsys: pytest.CaptureFixture[str]) -> None:
     [
         (["drive", "--connect", "tcp/127.0.0.1:{port}", "--connect-timeout-s", "0.5", "--keys", "w"],
          "no robot 'laikago' at tcp/127.0.0.1:{port}"),
-        (["drive", "--connect", "nonsense", "--keys", "w"], "endpoint 'nonsense' must look like"),
+        (["drive", "--connect", "nonsense", "--keys", "w"], "expected an endpoint like tcp/127.0.0.1:7447, got 'nonsense'"),
         (["drive", "--goal", "missing.jpg", "--fdn", "f.pt", "--policy", "u.pt"], "--goal missing.jpg: not a readable"),
         (["drive", "--goal", "{video}", "--policy", "u.pt"], "--policy u.pt: no such checkpoint file"),
         (["drive", "--fdn", "f.pt"], "autonomy needs --goal and --policy"),
         (["drive", "--autonomy"], "--autonomy needs --goal and --policy"),
         (["robot", "serve", "--camera", "missing.avi"], "--camera missing.avi: cannot open"),
-        (["robot", "serve", "--sim", "navworld", "--command-timeout-s", "3"], "--command-timeout-s must be in (0, 1]"),
+        (["robot", "serve", "--sim", "navworld", "--command-timeout-s", "3"], "argument --command-timeout-s: expected a number > 0 and <= 1"),
         (["robot", "serve", "--camera", "0", "--zenoh-config", "nope.json5"], "--zenoh-config nope.json5: no such file"),
     ],
 )
