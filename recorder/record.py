@@ -20,7 +20,7 @@ from typing import Any
 
 from tqdm import tqdm
 
-from ..errors import UsageError
+from ..errors import LogError, UsageError
 from ..schemas import CameraSpec, LogKind, LogMetadata, Role, messages, topics
 from .cameras import Camera, CameraConfig, CameraStats, open_cameras
 from .signals import exit_on_signals
@@ -197,7 +197,8 @@ def record(cfg: RecordConfig) -> RecordSummary:
                         next_step = t_start + steps * cfg.step_period_s
                     _watch(cams, now, t_start, cfg.stall_timeout_s, reported)
                     if writer.failed is not None:  # a camera's write hit a full disk: the log ends here
-                        raise writer.failed
+                        raise LogError(cfg.output, f"{writer.failed.problem}; what reached the disk is kept, "
+                                                   f"`legnav recover {cfg.output}` makes it a complete log")
                     if all(not c.alive for c in cams):
                         log.warning("every camera has stopped delivering; finishing the log")
                         break

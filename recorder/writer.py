@@ -178,11 +178,7 @@ class LogWriter:
     def _fail(self, e: OSError, *, reported: bool) -> LogError:
         """Stop writing for good after a failed write; the file keeps what reached it.
         Returns the error; close() raises it unless a write already did."""
-        kept = self.messages_flushed
-        self._failed = write_error(
-            self.path, e,
-            f"cannot write (after {kept} messages, which `legnav recover {self.path}` keeps)",
-        )
+        self._failed = write_error(self.path, e, f"cannot write after {self.messages_flushed} messages")
         self._unreported = not reported
         self._closed = True
         try:

@@ -24,6 +24,7 @@ from typing import Any
 from tqdm import tqdm
 
 from ..errors import LogError, UsageError
+from ..outputs import write_error
 from ..recorder.writer import LogWriter
 from ..schemas import RECORD_NAME, CameraSpec, LogKind, LogMetadata, Role, typestore
 from .bag_import import Route, TopicMap, camera_name, parse_map, plan_routes, to_legnav
@@ -153,6 +154,12 @@ def bag_to_log(bag: Path, out: Path, options: ConvertOptions) -> ConvertResult:
         tmp.replace(out)
     except AnyReaderError as e:
         raise LogError(bag, f"cannot decode: {e}") from None
+    except LogError as e:
+        if e.path == tmp:  # a full disk: named as the output, whose temporary file goes
+            raise LogError(out, e.problem) from None
+        raise
+    except OSError as e:
+        raise write_error(out, e) from None
     finally:
         reader.close()
         tmp.unlink(missing_ok=True)
@@ -230,6 +237,8 @@ def log_to_bag(log: Path, out: Path, options: ConvertOptions) -> ConvertResult:
                 raise LogError(out, f"cannot write the bag: {e}") from None
         _remove_bag(out)
         tmp.rename(out)
+    except OSError as e:
+        raise write_error(out, e) from None
     finally:
         _remove_bag(staging)
     return result

@@ -9,7 +9,8 @@ from pathlib import Path
 from mcap.records import Channel, Message, Metadata, Schema
 from mcap.writer import CompressionType, Writer
 
-from ..errors import LogError
+from ..outputs import check_output, replacing
+from ..recorder.writer import INDEX_TYPES
 from .reader import check_log_file, iter_records_until_break
 
 
@@ -29,16 +30,12 @@ class _Status:
 
 def recover(src: str | Path, dst: str | Path, *, overwrite: bool = False) -> RecoverResult:
     """Copy every readable schema, channel, metadata record and message."""
-    src, dst = check_log_file(src), Path(dst)
-    if dst.exists() and dst.resolve() == src.resolve():
-        raise LogError(dst, "output is the input; recover never modifies the original")
-    if dst.exists() and not overwrite:
-        raise LogError(dst, "already exists (pass --force to overwrite)")
+    src = check_log_file(src)
+    dst = check_output(dst, [src], force=overwrite)
     status = _Status()
     kept = 0
-    tmp = dst.with_name(dst.name + ".partial")
-    with open(src, "rb") as f, open(tmp, "wb") as out:
-        writer = Writer(out, chunk_size=256 * 1024, compression=CompressionType.ZSTD)
+    with open(src, "rb") as f, replacing(dst) as tmp, open(tmp, "wb") as out:
+        writer = Writer(out, chunk_size=256 * 1024, compression=CompressionType.ZSTD, index_types=INDEX_TYPES)
         profile = "ros2"
         schema_ids: dict[int, int] = {}
         channel_ids: dict[int, int] = {}
@@ -71,5 +68,4 @@ def recover(src: str | Path, dst: str | Path, *, overwrite: bool = False) -> Rec
         if not started:
             writer.start(profile=profile, library="legnav recover")
         writer.finish()
-    tmp.replace(dst)
     return RecoverResult(kept=kept, complete=not status.truncated, reason=status.truncated_reason)

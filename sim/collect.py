@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from ..errors import LegnavError, UsageError
+from ..errors import LegnavError, LogError, UsageError
 from ..recorder import exit_on_signals
 from ..schemas import Action, Outcome, Source
 from .lattice import ACTIONS
@@ -155,6 +155,9 @@ def _write_episode(world: World, job: _Job, index: int) -> tuple[Path, int, int,
             steps, blocked = _EPISODES[job.collector](world, rec, job, index)
             frames = rec.frames
         partial.replace(path)
+    except LogError as e:  # a full disk: named as the episode, whose partial file goes
+        partial.unlink(missing_ok=True)
+        raise LogError(path, e.problem) from None
     except BaseException:
         partial.unlink(missing_ok=True)
         raise

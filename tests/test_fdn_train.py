@@ -81,7 +81,7 @@ def test_rerun_recording_holds_loss_curves_and_figure6(demos: Path, tmp_path: Pa
     [
         (["--preset", "huge"], "--preset must be one of"),
         (["--loss", "l2"], "--loss must be one of"),
-        (["--steps", "0"], "--steps must be at least 1"),
+        (["--steps", "0"], "argument --steps: expected an integer in 1.."),
         (["--cameras", "head,nose"], "nose"),
     ],
 )

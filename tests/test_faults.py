@@ -1,0 +1,174 @@
+"""Real faults, as users meet them: a full disk (a small tmpfs), SIGINT and SIGTERM in
+the middle of a write, and files that are not checkpoints. Each ends in one line that
+names the file, a non-zero exit, no temporary file, and a recorded log that recovers."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from legnav.learning.toy_world import ToyWorld
+from logfactory import write_walk_log
+from smalldisk import fill, small_disk
+
+
+def legnav(*args: str, timeout: float = 120, env: dict | None = None) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "legnav", *args], capture_output=True, text=True,
+                          timeout=timeout, env=env)
+
+
+def error_line(out: subprocess.CompletedProcess) -> str:
+    """The one error line; warnings before it are allowed, a traceback is not."""
+    assert "Traceback" not in out.stderr, out.stderr
+    errors = [line for line in out.stderr.splitlines() if line.startswith("legnav: error: ")]
+    assert len(errors) == 1, out.stderr
+    return errors[0]
+
+
+def leftovers(folder: Path) -> list[str]:
+    return sorted(p.name for p in folder.rglob("*") if ".tmp-" in p.name or p.name.endswith((".partial", ".rewrite")))
+
+
+@pytest.fixture
+def cache_env(tmp_path: Path) -> dict:
+    return dict(os.environ, LEGNAV_CACHE_DIR=str(tmp_path / "cache"))
+
+
+def test_record_on_a_full_disk_stops_with_one_line_and_the_log_recovers(tmp_path: Path) -> None:
+    with small_disk(tmp_path, 512) as disk:
+        log = disk / "walk.mcap"
+        out = legnav("record", "--camera", "head=synth:1", "--camera", "chest=synth:2", "--size", "320x240",
+                     "-o", str(log), "--duration", "60", "--quiet", timeout=90)
+        assert out.returncode == 2, out.stderr
+        line = error_line(out)
+        assert str(log) in line and "disk full" in line and "legnav recover" in line, line
+        assert leftovers(disk) == []
+        fixed = tmp_path / "fixed.mcap"
+        rec = legnav("recover", str(log), "-o", str(fixed))
+        assert rec.returncode == 0, rec.stderr
+        assert int(rec.stdout.split()[1]) > 10 and "broke off" in rec.stdout
+
+
+def test_recover_onto_a_full_disk_leaves_nothing(tmp_path: Path) -> None:
+    src = write_walk_log(tmp_path / "walk.mcap", steps=400)
+    with small_disk(tmp_path, 64) as disk:
+        out = legnav("recover", str(src), "-o", str(disk / "fixed.mcap"))
+        assert out.returncode == 2
+        line = error_line(out)
+        assert str(disk / "fixed.mcap") in line and "disk full" in line, line
+        assert sorted(p.name for p in disk.iterdir()) == []
+
+
+def test_sim_demos_on_a_full_disk_keep_the_finished_episodes(tmp_path: Path, cache_env: dict) -> None:
+    with small_disk(tmp_path, 160) as disk:
+        out = legnav("sim", "demos", "-n", "20", "--steps", "6", "--image-size", "64", "-o", str(disk / "demos"),
+                     "--quiet", env=cache_env, timeout=300)
+        assert out.returncode == 2, out.stderr
+        line = error_line(out)
+        assert str(disk / "demos" / "ep_") in line and ".partial" not in line and "disk full" in line, line
+        assert leftovers(disk) == []
+        done = sorted((disk / "demos").glob("*.mcap"))
+        assert 0 < len(done) < 20
+        info = legnav("info", "--json", *map(str, done))
+        assert info.returncode == 0 and '"complete": true' in info.stdout
+
+
+def test_checkpoint_on_a_full_disk_is_one_line(tmp_path: Path, cache_env: dict) -> None:
+    demos = ToyWorld(n=4, image_size=32).write_demos(tmp_path / "d.mcap", episodes=4, seed=0)
+    with small_disk(tmp_path, 48) as disk:
+        out = legnav("train", "fdn", str(demos), "-o", str(disk / "fdn.pt"), "--preset", "tiny", "--steps", "2",
+                     "--batch-size", "4", "--threads", "1", "--quiet", env=cache_env, timeout=300)
+        assert out.returncode == 2, out.stderr
+        line = error_line(out)
+        assert str(disk / "fdn.pt") in line and "disk full" in line, line
+        assert sorted(p.name for p in disk.iterdir()) == []
+
+
+def test_label_flow_on_a_full_disk_keeps_the_old_sidecar(tmp_path: Path) -> None:
+    with small_disk(tmp_path, 256) as disk:
+        demos = ToyWorld(n=4, image_size=32).write_demos(disk / "d.mcap", episodes=3, seed=0)
+        assert legnav("label", "flow", str(demos), "--quiet").returncode == 0
+        sidecar = disk / "d.labels.mcap"
+        before = sidecar.read_bytes()
+        fill(disk, leave_kib=0)
+        out = legnav("label", "flow", str(demos), "--quiet")
+        assert out.returncode == 2
+        line = error_line(out)
+        assert str(sidecar) in line and "disk full" in line, line
+        assert sidecar.read_bytes() == before and leftovers(disk) == []
+
+
+def _wait_for(pattern: str, folder: Path, proc: subprocess.Popen, seconds: float) -> bool:
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline and proc.poll() is None:
+        if list(folder.glob(pattern)):
+            return True
+        time.sleep(0.005)
+    return False
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_recover_interrupted_leaves_no_temporary_file(sig: int, tmp_path: Path) -> None:
+    src = write_walk_log(tmp_path / "big.mcap", steps=3000)
+    out_dir = tmp_path / "out"
+    out_dir.mkdir()
+    proc = subprocess.Popen([sys.executable, "-m", "legnav", "recover", str(src), "-o", str(out_dir / "fixed.mcap")],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert _wait_for(".fixed.mcap.tmp-*", out_dir, proc, 60), "recover never started writing"
+        proc.send_signal(sig)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode != 0 and "Traceback" not in err, err
+    assert sorted(p.name for p in out_dir.iterdir()) == []  # neither a temporary file nor a half output
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_training_interrupted_leaves_no_temporary_checkpoint(sig: int, tmp_path: Path, cache_env: dict) -> None:
+    demos = ToyWorld(n=4, image_size=32).write_demos(tmp_path / "d.mcap", episodes=4, seed=0)
+    out_dir = tmp_path / "models"
+    out_dir.mkdir()
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "legnav", "train", "fdn", str(demos), "-o", str(out_dir / "fdn.pt"), "--preset", "tiny",
+         "--steps", "100000", "--checkpoint-every", "1", "--batch-size", "4", "--threads", "1", "--quiet"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=cache_env)
+    try:
+        assert _wait_for(".fdn.pt.tmp-*", out_dir, proc, 120), "training never saved"
+        proc.send_signal(sig)  # most likely mid-save: a checkpoint is written every step
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert "Traceback" not in err, err
+    assert leftovers(out_dir) == [] and (out_dir / "fdn.pt").is_file()
+
+
+def test_a_file_that_is_not_a_checkpoint_is_one_line(tmp_path: Path, cache_env: dict) -> None:
+    demos = ToyWorld(n=4, image_size=32).write_demos(tmp_path / "d.mcap", episodes=2, seed=0)
+    junk = tmp_path / "junk.pt"
+    junk.write_bytes(os.urandom(3000))
+    pickled = tmp_path / "pickled.pt"
+    import pickle
+    import zipfile
+
+    with zipfile.ZipFile(pickled, "w") as z:  # a zip, as torch writes, with a pickle of code inside
+        z.writestr("archive/data.pkl", pickle.dumps(subprocess.Popen))
+    for argv in (
+        ["train", "idm", "--fdn", str(junk), str(demos), "-o", str(tmp_path / "idm.pt")],
+        ["label", "idm", "--fdn", str(junk), "--idm", str(junk), str(demos)],
+        ["eval", "--world", "navworld", "--policy", str(junk), "-o", str(tmp_path / "ev")],
+        ["train", "fdn", str(demos), "-o", str(junk), "--resume"],
+        ["train", "fdn", str(demos), "-o", str(pickled), "--resume"],
+    ):
+        out = legnav(*argv, env=cache_env)
+        assert out.returncode == 2, (argv, out.stderr)
+        line = error_line(out)
+        assert out.stderr.strip() == line and "not a legnav checkpoint" in line, (argv, out.stderr)
