@@ -221,13 +221,13 @@ def _models(args: argparse.Namespace) -> tuple[Any, Any, dict[str, Any], Any, st
 def _label_idm(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from ..replay import expand_logs
     from ..schemas import Source
     from .datasets import StepTable
     from .idm_labels import idm_labels
     from .label_writer import check_unlocked, write_labels
+    from .log_kinds import require_demonstrations
 
-    check_unlocked(expand_logs(args.logs))
+    check_unlocked(require_demonstrations(args.logs, command="label idm", human_camera=True, cameras=args.cameras))
     fdn, idm, _, device, precision = _models(args)
     table = StepTable.load(args.logs, size=fdn.cfg.image_size, cache_dir=args.cache_dir, progress=not args.quiet)
     labels = idm_labels(table, fdn, idm, cameras=args.cameras, device=device, precision=precision, progress=not args.quiet)
@@ -246,14 +246,14 @@ def _label_flow(args: argparse.Namespace) -> int:
 
     from tqdm import tqdm
 
-    from ..replay import expand_logs
     from ..schemas import Source
     from .flow_labels import FlowConfig, flow_labels
     from .label_writer import check_unlocked, write_labels
+    from .log_kinds import require_demonstrations
 
     overrides = {"max_side": args.max_side, "stay_fraction": args.stay_fraction, "turn_ratio": args.turn_ratio}
     cfg = dataclasses.replace(FlowConfig(), **{k: v for k, v in overrides.items() if v is not None})
-    logs = expand_logs(args.logs)
+    logs = require_demonstrations(args.logs, command="label flow", human_camera=True, cameras=args.cameras)
     check_unlocked(logs)
     total = 0
     for path in tqdm(logs, desc="flow labels", unit="log", disable=args.quiet):

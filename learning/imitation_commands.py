@@ -142,6 +142,9 @@ def _train_imitation(args: argparse.Namespace) -> int:
                                stay=not args.no_stay, seed=args.seed)
     if args.output.exists() and not args.force:
         raise UsageError(f"-o {args.output}: already exists (pass --force to overwrite)")
+    from .log_kinds import require_demonstrations
+
+    require_demonstrations(args.logs, command="train imitation")
     mcfg = UPNConfig(horizon=args.horizon, image_size=args.image_size, learn_latent=args.learn_latent,
                      plan_prior=args.plan_prior, inner_lr=tuple(args.inner_lr))
     result = train_imitation(args.logs, args.output, fdn_path=args.fdn, model_cfg=mcfg, cfg=cfg,

@@ -179,8 +179,8 @@ class ToyWorld:
 
     # -- logs ------------------------------------------------------------------
 
-    def metadata(self, kind: LogKind, seed: int) -> LogMetadata:
-        return LogMetadata(kind=kind, rig=self.rig, world="toyworld", seed=seed)
+    def metadata(self, kind: LogKind, seed: int, collector: str = "demos") -> LogMetadata:
+        return LogMetadata(kind=kind, rig=self.rig, world="toyworld", seed=seed, extra={"collector": collector})
 
     def write_episodes(
         self,
@@ -191,12 +191,13 @@ class ToyWorld:
         kind: LogKind,
         source: Source,
         seed: int = 0,
+        collector: str = "demos",
     ) -> Path:
         """One log with each (start, actions) episode; the last step of an episode
         has an observation but no action."""
         path = Path(path)
         step = 0
-        with LogWriter(path, self.metadata(kind, seed)) as log:
+        with LogWriter(path, self.metadata(kind, seed, collector)) as log:
             for e, (start, actions) in enumerate(episodes):
                 states = [start]
                 blocked_flags = []
@@ -256,5 +257,6 @@ class ToyWorld:
                     break
             eps.append((start, acts))
         return self.write_episodes(
-            path, eps, cameras=(self.robot_camera,), kind=LogKind.SIM, source=Source.EXPERT, seed=seed
+            path, eps, cameras=(self.robot_camera,), kind=LogKind.SIM, source=Source.EXPERT, seed=seed,
+            collector="walks",
         )

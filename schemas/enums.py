@@ -28,7 +28,12 @@ NO_ACTION = 255
 
 
 class Source(enum.IntEnum):
-    """Who chose an action. Labels (GUI, IDM, FLOW) live in `<log>.labels.mcap`."""
+    """Who chose an action. Labels (GUI, IDM, FLOW) live in `<log>.labels.mcap`.
+
+    The log's own sources: EXPERT is the simulator's choice, the planner's optimal
+    action in `sim demos` and a uniformly random one in `sim walks` (whose metadata
+    says `collector: walks`: not a demonstration, and refused as one); TELEOP a
+    person's key on the link; POLICY the autonomy's command on the link."""
 
     EXPERT = 0
     TELEOP = 1

@@ -172,3 +172,26 @@ def test_a_file_that_is_not_a_checkpoint_is_one_line(tmp_path: Path, cache_env: 
         assert out.returncode == 2, (argv, out.stderr)
         line = error_line(out)
         assert out.stderr.strip() == line and "not a legnav checkpoint" in line, (argv, out.stderr)
+
+
+def test_wrong_kind_of_log_is_refused_before_any_work(tmp_path: Path, cache_env: dict) -> None:
+    """Random walks are not demonstrations, and a robot camera is not a human one:
+    imitation and the labellers say what they found and what they expect."""
+    world = ToyWorld(n=4, image_size=32)
+    walks = world.write_walks(tmp_path / "walks" / "w.mcap", episodes=3, seed=1, max_steps=5)
+    demos = world.write_demos(tmp_path / "demos" / "d.mcap", episodes=2, seed=0)
+    robot_only = world.write_demos(tmp_path / "robot" / "r.mcap", episodes=2, seed=0, cameras=(world.robot_camera,))
+    cases = [
+        (["train", "imitation", str(demos), str(walks), "-o", str(tmp_path / "u.pt")], walks, "is a random walk"),
+        (["label", "flow", str(walks)], walks, "is a random walk"),
+        (["label", "flow", str(robot_only)], robot_only, "has no human camera (it has"),
+    ]
+    for argv, culprit, message in cases:
+        out = legnav(*argv, env=cache_env)
+        assert out.returncode == 2, (argv, out.stderr)
+        line = error_line(out)
+        assert out.stderr.strip() == line and str(culprit) in line and message in line, line
+        assert "expects demonstrations" in line or "labels human demonstrations" in line
+    assert not list(tmp_path.rglob("*.labels.mcap")) and not (tmp_path / "u.pt").exists()
+    ok = legnav("label", "flow", str(robot_only), "--cameras", world.robot_camera, "--quiet", env=cache_env)
+    assert ok.returncode == 0, ok.stderr

@@ -92,7 +92,7 @@ def test_cli_train_imitation_errors_and_pixels(trained: dict, tmp_path: Path, ca
     assert main(["train", "imitation", str(tmp_path / "missing"), "-o", str(tmp_path / "u.pt")]) == 2
     assert "no such file" in capsys.readouterr().err
     assert main(["train", "imitation", str(trained["demos"]), "-o", str(tmp_path / "u.pt"), "--inner-lr", "0.5"]) == 2
-    assert "--inner-lr must be two step sizes" in capsys.readouterr().err
+    assert "argument --inner-lr: expected 2 comma-separated values" in capsys.readouterr().err
     assert main(["train", "imitation", str(trained["demos"]), "-o", str(tmp_path / "px.pt"), "--steps", "3",
                  "--image-size", "32", "--horizon", "3", "--cache-dir", str(trained["root"] / "cache"),
                  "--plan-prior", "--inner-lr", "0.05,0.025", "--prior-batch-size", "16"]) == 0
