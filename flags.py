@@ -17,6 +17,10 @@ from typing import Any
 
 from .errors import UsageError
 
+#: The help of every LOG argument: what is searched, and what a bad file does.
+LOGS_HELP = ("log files or folders (searched recursively); every file is checked first, and one that is "
+             "not a log stops the command before any work, naming it")
+
 #: Upper bound of plain counts (steps, episodes): beyond it a run cannot end.
 MAX_COUNT = 10**9
 

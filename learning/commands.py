@@ -11,7 +11,7 @@ from typing import Any
 
 from ..cli import command_group
 from ..errors import CheckpointError, UsageError
-from ..flags import COUNT, FRACTION, LEARNING_RATE, SEED, THREADS, Duration, Float, Int, output_file
+from ..flags import COUNT, FRACTION, LEARNING_RATE, LOGS_HELP, SEED, THREADS, Duration, Float, Int, output_file
 
 log = logging.getLogger("legnav")
 _FMT = argparse.RawDescriptionHelpFormatter
@@ -22,7 +22,7 @@ def _cameras(text: str) -> list[str]:
 
 
 def _common(p: argparse.ArgumentParser, *, cameras_help: str) -> None:
-    p.add_argument("logs", nargs="+", metavar="LOG_OR_DIR", help="logs or folders of logs (searched recursively)")
+    p.add_argument("logs", nargs="+", metavar="LOG_OR_DIR", help=LOGS_HELP)
     p.add_argument("--cameras", type=_cameras, help=cameras_help)
     p.add_argument("--cache-dir", type=Path, metavar="DIR",
                    help="decoded-frame cache (default $LEGNAV_CACHE_DIR/frames or ~/.cache/legnav/frames)")
@@ -116,7 +116,7 @@ def register(sub: Any) -> None:
             "Example:\n  legnav label flow logs/navworld/human"
         ),
     )  # fmt: skip
-    p.add_argument("logs", nargs="+", metavar="LOG_OR_DIR")
+    p.add_argument("logs", nargs="+", metavar="LOG_OR_DIR", help=LOGS_HELP)
     p.add_argument("--cameras", type=_cameras, help="comma-separated cameras (default: the human cameras)")
     p.add_argument("--max-side", type=Int(16, 4096), default=128, help="downscale frames to this many pixels first (default 128)")
     p.add_argument("--stay-fraction", type=Float(0, 1, lo_open=True), default=None, help="median flow below this fraction of the width is STAY")
@@ -160,7 +160,7 @@ def register(sub: Any) -> None:
         description="For each label source in the sidecars (gui, idm, flow): agreement with the EXPERT action "
         "of the same step,\ncoverage and the confusion matrix.\n\nExample:\n  legnav eval labels logs/navworld/human",
     )
-    p.add_argument("logs", nargs="+", metavar="LOG_OR_DIR")
+    p.add_argument("logs", nargs="+", metavar="LOG_OR_DIR", help=LOGS_HELP)
     p.add_argument("--source", help="only this source (gui, idm or flow)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=_eval_labels)

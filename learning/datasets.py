@@ -121,7 +121,12 @@ class StepTable:
                     )
                 )
             bar.set_postfix(steps=len(steps), decoded=sum(s.decoded for s in stores))
-        return cls(logs, stores, steps, metas)
+        table = cls(logs, stores, steps, metas)
+        if not table.cameras():  # every learner needs frames; say so before a message lists no camera
+            names = ", ".join(map(str, logs[:3])) + (f" and {len(logs) - 3} more" if len(logs) > 3 else "")
+            raise LegnavError(f"{names}: no camera frames at any step (no /camera/NAME/image/compressed topic "
+                              f"with frames near a /step)")
+        return table
 
     # -- what it holds ---------------------------------------------------------
 

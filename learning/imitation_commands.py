@@ -8,7 +8,7 @@ from typing import Any
 
 from ..cli import command_group
 from ..errors import UsageError
-from ..flags import COUNT, LEARNING_RATE, SEED, Duration, Float, Int, Numbers, output_file, output_folder
+from ..flags import COUNT, LEARNING_RATE, LOGS_HELP, SEED, Duration, Float, Int, Numbers, output_file, output_folder
 
 WORLDS = ("navworld", "officeworld")
 
@@ -31,7 +31,7 @@ def register(sub: Any) -> None:
         ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("logs", nargs="+", metavar="LOG_OR_DIR", help="demonstration logs or folders of them")
+    p.add_argument("logs", nargs="+", metavar="LOG_OR_DIR", help="demonstration " + LOGS_HELP)
     p.add_argument("-o", "--output", required=True, type=output_file, help="the UPN checkpoint to write")
     p.add_argument("--force", action="store_true", help="overwrite -o if it exists")
     p.add_argument("--fdn", help="FDN checkpoint whose state features the model plans in (omit: pixel UPN)")

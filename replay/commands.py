@@ -6,7 +6,7 @@ import argparse
 import json
 from typing import Any
 
-from ..flags import JPEG_QUALITY, PORT, Float, output_file, output_path
+from ..flags import JPEG_QUALITY, LOGS_HELP, PORT, Float, output_file, output_path
 
 #: A window edge in seconds after a log's first message.
 _OFFSET_S = Float(0, 10**9)
@@ -18,7 +18,9 @@ def register(sub: Any) -> None:
         help="what a log holds: kind, duration, topics, rates, gaps, cameras, metadata",
         description="Print a table per log (or --json). Example: legnav info logs/navworld/human",
     )
-    p.add_argument("logs", nargs="+", metavar="LOG", help="log files or folders (searched recursively)")
+    p.add_argument("logs", nargs="+", metavar="LOG",
+                   help="log files or folders (searched recursively); a file that cannot be read is reported "
+                        "as BAD (with --json: an object with its error) and the others are still shown; exit 2 if any is bad")
     p.add_argument("--json", action="store_true", help="one JSON object per log, one per line")
     p.set_defaults(func=_info)
 
@@ -37,15 +39,29 @@ def register(sub: Any) -> None:
 
 
 def _info(args: argparse.Namespace) -> int:
+    from ..errors import LegnavError
     from .info import format_info, log_info
     from .logset import expand_logs
 
-    for i, path in enumerate(expand_logs(args.logs)):
-        info = log_info(path)
+    bad: list[LegnavError] = []
+    for i, path in enumerate(expand_logs(args.logs, check=False)):
+        try:
+            info = log_info(path)
+        except LegnavError as e:  # reported in its place; the other logs are still shown
+            bad.append(e)
+            if args.json:
+                print(json.dumps({"path": str(path), "error": str(e)}))
+            else:
+                print(("\n" if i else "") + f"{path}\n  BAD        {getattr(e, 'problem', e)}")
+            continue
         if args.json:
             print(json.dumps(info))
         else:
             print(("\n" if i else "") + format_info(info))
+    if len(bad) == 1:
+        raise bad[0]
+    if bad:
+        raise LegnavError(f"{len(bad)} of the logs given cannot be read (marked BAD above), the first: {bad[0]}")
     return 0
 
 
@@ -71,7 +87,7 @@ def _register_replay(sub: Any) -> None:
             "Example: legnav replay logs/navworld/human/ep_000000.mcap --save ep0.rrd"
         ),
     )
-    p.add_argument("logs", nargs="+", metavar="LOG", help="log files or folders (searched recursively)")
+    p.add_argument("logs", nargs="+", metavar="LOG", help=LOGS_HELP)
     mode = p.add_mutually_exclusive_group()
     mode.add_argument("--save", metavar="OUT.rrd", type=output_file, help="write a recording file; no viewer")
     mode.add_argument("--web", action="store_true", help="serve the web viewer and print its URL (Ctrl-C stops)")

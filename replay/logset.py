@@ -23,10 +23,11 @@ def labels_path(log: str | Path) -> Path:
     return log.with_name(stem + LABELS_SUFFIX)
 
 
-def expand_logs(paths: Iterable[str | Path]) -> list[Path]:
+def expand_logs(paths: Iterable[str | Path], *, check: bool = True) -> list[Path]:
     """Files as given, folders searched recursively for `*.mcap` (label sidecars
-    excluded: readers merge them). Every file is checked to start like an MCAP log
-    here, so a command fails on bad input before it starts any work.
+    excluded: readers merge them). Every file, given or found, is checked to start
+    like an MCAP log here, so a command fails on a bad one before it starts any
+    work (`check=False` leaves that to the caller: `legnav info` reports each).
     Raises LegnavError if nothing is found."""
     out: list[Path] = []
     given = [Path(p) for p in paths]
@@ -35,9 +36,9 @@ def expand_logs(paths: Iterable[str | Path]) -> list[Path]:
             found = sorted(q for q in p.rglob("*.mcap") if not is_labels_file(q) and q.is_file())
             if not found:
                 raise NotALogError(p, "folder holds no .mcap logs")
-            out.extend(found)
+            out.extend(check_log_file(q) if check else q for q in found)
         else:
-            out.append(check_log_file(p))
+            out.append(check_log_file(p) if check else p)
     if not given:
         raise LegnavError("no logs given")
     seen: set[Path] = set()

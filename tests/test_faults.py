@@ -195,3 +195,38 @@ def test_wrong_kind_of_log_is_refused_before_any_work(tmp_path: Path, cache_env:
     assert not list(tmp_path.rglob("*.labels.mcap")) and not (tmp_path / "u.pt").exists()
     ok = legnav("label", "flow", str(robot_only), "--cameras", world.robot_camera, "--quiet", env=cache_env)
     assert ok.returncode == 0, ok.stderr
+
+
+def test_one_bad_file_among_many(tmp_path: Path, capsys) -> None:
+    """`info` reports every file and marks the bad one; the other commands stop before
+    any work, naming it, and write nothing."""
+    import json as json_
+
+    from legnav.cli import main
+
+    logs = tmp_path / "logs"
+    for name in ("a.mcap", "c.mcap"):
+        write_walk_log(logs / name, steps=3)
+    (logs / "b.mcap").write_text("not a log\n")
+    assert main(["info", str(logs)]) == 2
+    out = capsys.readouterr()
+    assert out.out.count("kind       sim") == 2 and "b.mcap\n  BAD        not an MCAP file" in out.out
+    assert out.err.strip().count("\n") == 0 and str(logs / "b.mcap") in out.err
+    assert main(["info", "--json", str(logs)]) == 2
+    rows = [json_.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert [("error" in r) for r in rows] == [False, True, False]
+    for argv in (["replay", str(logs), "--save", str(tmp_path / "all.rrd")], ["label", "flow", str(logs)],
+                 ["eval", "labels", str(logs)]):
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and str(logs / "b.mcap") in err and "not an MCAP file" in err, err
+    assert not (tmp_path / "all.rrd").exists() and not list(logs.glob("*.labels.mcap"))
+
+
+def test_logs_without_frames_say_so(tmp_path: Path, capsys) -> None:
+    from legnav.cli import main
+
+    log = write_walk_log(tmp_path / "blind.mcap", steps=3, cameras=())
+    assert main(["train", "imitation", str(log), "-o", str(tmp_path / "u.pt"), "--steps", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "no camera frames at any step" in err and "seen by  in" not in err and err.count("\n") == 1, err
