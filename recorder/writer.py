@@ -29,7 +29,16 @@ PROFILE = "ros2"
 LIBRARY = "legnav"
 #: Summary groups legnav writes: no attachment index (legnav writes no attachments,
 #: and an empty group of it is flagged by mcap doctors as an offset without a group).
-INDEX_TYPES = IndexType.CHUNK | IndexType.METADATA
+INDEX_TYPES = IndexType.ALL & ~IndexType.ATTACHMENT
+
+
+def finish(writer: Writer) -> None:
+    """`writer.finish()` without an empty metadata-index group (a file that copied no
+    metadata record, as `recover` of another tool's file does): mcap's Writer writes
+    a group per index type, and doctors flag an empty one."""
+    if not getattr(writer, "_Writer__metadata_indexes", True):
+        writer._Writer__index_types &= ~IndexType.METADATA  # type: ignore[attr-defined]
+    writer.finish()
 
 
 class LogWriter:

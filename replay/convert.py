@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 import shutil
 import sys
+import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -80,9 +81,11 @@ def convert(src: str | Path, dst: str | Path, options: ConvertOptions = ConvertO
     src, dst = Path(src), Path(dst)
     kind, bag = detect_input(src)
     to_log = dst.suffix == ".mcap"
+    truncated = False
     if to_log and kind == "log":
         with LogReader(src) as reader:
             is_legnav = reader.metadata is not None
+            truncated = reader.truncated
         if is_legnav:
             raise UsageError(f"{src} is already a legnav log; to write a ROS 2 bag give -o a folder name (no .mcap suffix)")
         kind = "ros2"  # a bare ROS 2 MCAP file: rosbags reads it without metadata.yaml
@@ -90,7 +93,18 @@ def convert(src: str | Path, dst: str | Path, options: ConvertOptions = ConvertO
         raise UsageError(f"-o {dst}: a bag converts to a legnav log, so -o must end in .mcap")
     if dst.exists() and not options.overwrite:
         raise LogError(dst, "already exists (pass --force to overwrite)")
-    return bag_to_log(bag, dst, options) if to_log else log_to_bag(src, dst, options)
+    if not to_log:
+        return log_to_bag(src, dst, options)
+    if not truncated:
+        return bag_to_log(bag, dst, options)
+    # A bare MCAP cut short (rosbags needs its footer): read up to the break, as info,
+    # replay and recover do, through a recovered copy that goes when the conversion ends.
+    from .recover import recover
+
+    with tempfile.TemporaryDirectory(prefix=".legnav-convert-", dir=dst.parent) as tmp:
+        whole = Path(tmp) / src.name
+        recover(src, whole)
+        return bag_to_log(whole, dst, options)
 
 
 def detect_input(path: Path) -> tuple[str, Path]:
@@ -216,8 +230,10 @@ def log_to_bag(log: Path, out: Path, options: ConvertOptions) -> ConvertResult:
         with LogReader(log) as reader:
             types = reader.topics()
             for topic, typ in types.items():
-                if typ not in store.fielddefs:
-                    result.skipped[topic] = f"{typ or 'no schema'}: not a type legnav knows"
+                # types legnav does not know go too when the log embeds their ros2msg schema
+                if typ not in store.fielddefs and not reader.can_decode(typ):
+                    why = reader.undecodable().get(typ or "(no schema)", "no schema in the log")
+                    result.skipped[topic] = f"{typ or 'no schema'}: not a type legnav knows, and {why}"
             counts = reader.message_counts() or {}
             total = sum(n for t, n in counts.items() if t not in result.skipped)
             try:
@@ -229,7 +245,8 @@ def log_to_bag(log: Path, out: Path, options: ConvertOptions) -> ConvertResult:
                     for m in reader.messages([t for t in types if t not in result.skipped]):
                         conn = conns.get(m.topic)
                         if conn is None:
-                            conn = conns[m.topic] = bag.add_connection(m.topic, m.typename, typestore=store)
+                            types_of = store if m.typename in store.fielddefs else reader.foreign_typestore()
+                            conn = conns[m.topic] = bag.add_connection(m.topic, m.typename, typestore=types_of)
                         bag.write(conn, m.log_time_ns, m.data)
                         result.counts[m.topic] = result.counts.get(m.topic, 0) + 1
                         bar.update(1)

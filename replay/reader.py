@@ -205,6 +205,11 @@ class LogReader:
                 out[name or "(no schema)"] = self._foreign.failed.get(name, "no schema in the log")
         return out
 
+    def foreign_typestore(self) -> Any:
+        """The rosbags typestore holding the types decoded from this log's own
+        schemas (with legnav's and ROS 2's), for writing them elsewhere; None if none."""
+        return self._foreign._store
+
     def can_decode(self, typename: str) -> bool:
         if typename in self._decodable:
             return self._decodable[typename]

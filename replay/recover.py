@@ -10,7 +10,7 @@ from mcap.records import Channel, Message, Metadata, Schema
 from mcap.writer import CompressionType, Writer
 
 from ..outputs import check_output, replacing
-from ..recorder.writer import INDEX_TYPES
+from ..recorder.writer import INDEX_TYPES, finish
 from .reader import check_log_file, iter_records_until_break
 
 
@@ -67,5 +67,5 @@ def recover(src: str | Path, dst: str | Path, *, overwrite: bool = False) -> Rec
                 kept += 1
         if not started:
             writer.start(profile=profile, library="legnav recover")
-        writer.finish()
+        finish(writer)
     return RecoverResult(kept=kept, complete=not status.truncated, reason=status.truncated_reason)

@@ -1,0 +1,103 @@
+"""Other tools' data: a foreign MCAP cut short converts as far as it reads, a type
+legnav does not know but whose schema the log embeds is carried into bags, and
+legnav's logs pass an independent MCAP doctor."""
+
+from __future__ import annotations
+
+import shutil
+import struct
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from mcap.writer import Writer
+from rosbags.highlevel import AnyReader
+
+from legnav.cli import main
+from legnav.replay import LogReader
+from legnav.schemas import schema_text, serialize, messages, topics
+from logfactory import T0_NS, jpeg_of, write_walk_log
+
+BATTERY = "acme_msgs/msg/Battery"
+BATTERY_MSG = b"float32 voltage\nuint8 percent\n"
+
+
+def _battery_cdr(voltage: float, percent: int) -> bytes:
+    return b"\x00\x01\x00\x00" + struct.pack("<fB", voltage, percent)
+
+
+def write_foreign_mcap(path: Path, frames: int, *, battery: bool = True) -> Path:
+    """A ros2 MCAP as another tool writes it: no legnav metadata, a camera on its own
+    topic name, and a vendor type with its ros2msg schema."""
+    with open(path, "wb") as f:
+        w = Writer(f, chunk_size=2048)
+        w.start(profile="ros2", library="other tool")
+        img = w.register_schema(topics.IMAGE_TYPE, "ros2msg", schema_text(topics.IMAGE_TYPE))
+        cam = w.register_channel("/front/image_raw/compressed", "cdr", img)
+        bat = w.register_channel("/battery", "cdr", w.register_schema(BATTERY, "ros2msg", BATTERY_MSG)) if battery else 0
+        for i in range(frames):
+            t = T0_NS + i * 100_000_000
+            data = serialize(messages.compressed_image(t, jpeg_of(i), "front"), topics.IMAGE_TYPE)
+            w.add_message(cam, t, data, t, i)
+            if battery:
+                w.add_message(bat, t, _battery_cdr(24.0 - i * 0.01, 90 - i % 50), t, i)
+        w.finish()
+    return path
+
+
+def test_a_truncated_foreign_mcap_converts_up_to_the_break(tmp_path: Path, capsys) -> None:
+    whole = write_foreign_mcap(tmp_path / "whole.mcap", 60, battery=False)
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(whole.read_bytes()[: whole.stat().st_size * 2 // 3])
+    out = tmp_path / "out.mcap"
+    assert main(["convert", str(cut), "-o", str(out), "--no-progress"]) == 0, capsys.readouterr().err
+    with LogReader(out) as r:
+        n = sum(1 for _ in r.messages())
+        assert not r.truncated and 10 < n < 60
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cut.mcap", "out.mcap", "whole.mcap"]
+
+
+def test_a_type_with_an_embedded_schema_is_carried_into_the_bag(tmp_path: Path, capsys) -> None:
+    log = write_foreign_mcap(tmp_path / "run.mcap", 5)
+    bag = tmp_path / "run_bag"
+    assert main(["convert", str(log), "-o", str(bag), "--no-progress"]) == 0, capsys.readouterr().err
+    assert "acme_msgs" not in capsys.readouterr().out.split("skipped")[-1]
+    with AnyReader([bag]) as reader:
+        conns = [c for c in reader.connections if c.topic == "/battery"]
+        assert conns and conns[0].msgtype == BATTERY
+        raws = [raw for _, _, raw in reader.messages(connections=conns)]
+        got = [reader.deserialize(raw, BATTERY) for raw in raws]
+    assert [round(float(g.voltage), 2) for g in got] == [24.0, 23.99, 23.98, 23.97, 23.96]
+    with LogReader(log) as r:
+        assert [m.data for m in r.messages(["/battery"])] == [bytes(x) for x in raws]  # bytes unchanged
+
+
+def _doctor() -> list[str] | None:
+    exe = shutil.which("pymcap-cli", path=str(Path(sys.executable).parent)) or shutil.which("pymcap-cli")
+    return [exe, "doctor"] if exe else None
+
+
+@pytest.mark.skipif(_doctor() is None, reason="pymcap-cli is not installed (pip install pymcap-cli)")
+def test_logs_pass_an_independent_mcap_doctor(tmp_path: Path, capsys) -> None:
+    env_cache = tmp_path / "cache"
+    sim = tmp_path / "sim"
+    assert main(["sim", "demos", "-n", "1", "--steps", "2", "--image-size", "64", "-o", str(sim), "--quiet",
+                 "--cache-dir", str(env_cache)]) == 0
+    recorded = tmp_path / "rec.mcap"
+    assert main(["record", "--camera", "head=synth:1", "--size", "64x48", "-o", str(recorded), "--duration", "1.5",
+                 "--quiet"]) == 0
+    cut = tmp_path / "cut.mcap"
+    full = write_walk_log(tmp_path / "walk.mcap", steps=30, chunk_size_bytes=4096)
+    cut.write_bytes(full.read_bytes()[:-2000])
+    recovered = tmp_path / "recovered.mcap"
+    assert main(["recover", str(cut), "-o", str(recovered)]) == 0
+    foreign_recovered = tmp_path / "foreign_recovered.mcap"  # no metadata record to index
+    assert main(["recover", str(write_foreign_mcap(tmp_path / "g.mcap", 3)), "-o", str(foreign_recovered)]) == 0
+    converted = tmp_path / "converted.mcap"
+    assert main(["convert", str(write_foreign_mcap(tmp_path / "f.mcap", 5)), "-o", str(converted), "--no-progress"]) == 0
+    capsys.readouterr()
+    for log in [*sim.glob("*.mcap"), recorded, recovered, foreign_recovered, converted]:
+        out = subprocess.run([*_doctor(), str(log)], capture_output=True, text=True, timeout=120)  # type: ignore[misc]
+        report = out.stdout + out.stderr
+        assert out.returncode == 0 and "SUMMARY_OFFSET_WITHOUT_GROUP" not in report, (log, report)
