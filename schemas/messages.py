@@ -104,3 +104,20 @@ def episode(
         steps_taken=steps_taken,
         outcome=int(outcome),
     )
+
+
+def camera_info(stamp_ns: int, frame_id: str, width: int, height: int, vertical_fov_deg: float) -> Any:
+    """A pinhole CameraInfo without distortion, from the vertical field of view (as
+    PyBullet's projection takes it), so viewers such as Foxglove's 3D panel can project
+    the frames."""
+    import numpy as np
+
+    f = (height / 2) / math.tan(math.radians(vertical_fov_deg) / 2)
+    cx, cy = width / 2, height / 2
+    return msg_class(topics.CAMERA_INFO_TYPE)(
+        header=header(stamp_ns, frame_id), height=int(height), width=int(width), distortion_model="plumb_bob",
+        d=np.zeros(5), k=np.array([f, 0, cx, 0, f, cy, 0, 0, 1], dtype=np.float64),
+        r=np.eye(3).reshape(-1), p=np.array([f, 0, cx, 0, 0, f, cy, 0, 0, 0, 1, 0], dtype=np.float64),
+        binning_x=0, binning_y=0,
+        roi=msg_class("sensor_msgs/msg/RegionOfInterest")(x_offset=0, y_offset=0, height=0, width=0, do_rectify=False),
+    )

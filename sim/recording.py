@@ -18,6 +18,7 @@ from ..recorder import LogWriter
 from ..schemas import Action, LogKind, LogMetadata, Outcome, Source, messages, topics
 from ..schemas.messages import NS_PER_S
 from .lattice import State
+from .rig import FOV_DEG
 from .world import World
 
 T0_S = 1_700_000_000
@@ -73,6 +74,12 @@ class EpisodeRecorder:
     def observe(self, step_index: int, state: State) -> None:
         """`/step`, each camera's frame and `/pose` of step `step_index` at `state`."""
         t = self.stamp_ns(step_index)
+        if self.last_step < 0:  # each camera's intrinsics once, before its first frame
+            for cam in self.cameras:
+                spec = self.world.camera(cam)
+                self._write(topics.camera_info_topic(cam), messages.camera_info(
+                    t, cam, spec.width or self.world.image_size, spec.height or self.world.image_size,
+                    spec.fov_deg or FOV_DEG), t)
         self._write(topics.STEP, messages.step(t, step_index), t)
         for cam in self.cameras:  # the writer's fast CompressedImage path (same CDR bytes)
             self.log.write_image(cam, t, self.world.jpeg(state, cam), frame_id=cam, log_time_ns=t)

@@ -10,6 +10,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 from mcap.writer import Writer
 from rosbags.highlevel import AnyReader
@@ -101,3 +102,19 @@ def test_logs_pass_an_independent_mcap_doctor(tmp_path: Path, capsys) -> None:
         out = subprocess.run([*_doctor(), str(log)], capture_output=True, text=True, timeout=120)  # type: ignore[misc]
         report = out.stdout + out.stderr
         assert out.returncode == 0 and "SUMMARY_OFFSET_WITHOUT_GROUP" not in report, (log, report)
+
+
+def test_sim_logs_carry_camera_info(tmp_path: Path) -> None:
+    """Foxglove's 3D panel projects a camera only with its CameraInfo: every sim camera has one."""
+    out = tmp_path / "d"
+    assert main(["sim", "demos", "-n", "1", "--steps", "2", "--image-size", "64", "--rig", "all", "-o", str(out),
+                 "--quiet", "--cache-dir", str(tmp_path / "cache")]) == 0
+    (log,) = out.glob("*.mcap")
+    with LogReader(log) as r:
+        infos = {m.topic: r.decode(m) for m in r.messages() if m.typename == topics.CAMERA_INFO_TYPE}
+        cams = {c for t in r.topics() if (c := topics.camera_of(t))}
+    assert set(infos) == {topics.camera_info_topic(c) for c in cams} and len(cams) == 4
+    for msg in infos.values():
+        fx, cx, fy, cy = msg.k[0], msg.k[2], msg.k[4], msg.k[5]
+        assert (msg.width, msg.height) == (64, 64) and cx == cy == 32 and fx == fy
+        assert abs(2 * np.degrees(np.arctan(32 / fy)) - 75.0) < 1e-6  # the rig's field of view

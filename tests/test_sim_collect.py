@@ -48,7 +48,7 @@ def test_demos_cli_logs_open_in_info_with_expected_topics_and_counts(tmp_path, c
         info = _info(path, capsys)
         counts = {t["topic"]: t["count"] for t in info["topics"]}
         assert counts == {"/step": 5, "/pose": 5, "/action": 4, "/episode": 2,
-                          **{topics.image_topic(c): 5 for c in HUMAN}}
+                          **{topics.image_topic(c): 5 for c in HUMAN}, **{topics.camera_info_topic(c): 1 for c in HUMAN}}
         assert info["complete"] and info["kind"] == "sim" and info["cameras"] == sorted(HUMAN)
         rec = info["metadata"]["legnav"]
         assert rec["world"] == "navworld" and rec["seed"] == "0" and rec["collector"] == "demos"
