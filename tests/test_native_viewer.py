@@ -119,7 +119,14 @@ def grab(display: str) -> np.ndarray:
 
     if not features.check("xcb"):
         pytest.skip("this Pillow has no X screen grab (xcb)")
-    return np.asarray(ImageGrab.grab(xdisplay=display).convert("RGB"))
+    for attempt in range(10):
+        try:
+            return np.asarray(ImageGrab.grab(xdisplay=display).convert("RGB"))
+        except OSError:  # ("X connection failed: error 1": a few in a hundred connections to Xvfb)
+            if attempt == 9:
+                raise
+            time.sleep(0.2)
+    raise AssertionError("unreachable")
 
 
 def last_frames(log: Path) -> dict[str, np.ndarray]:
