@@ -271,7 +271,7 @@ class Agent:
             log.exception("adapter failed to execute %s; stopping", cmd.action.name)
             self._halt(StopReason.SHUTDOWN)
             return
-        self.watchdog.commanded(cmd.action, cmd.controller, time.monotonic())
+        self.watchdog.commanded(cmd.action, cmd.controller, time.monotonic(), cmd.session)
         with self._status_lock:
             st.controller = cmd.controller
             st.last_sequence = cmd.sequence
@@ -287,16 +287,16 @@ class Agent:
         self._publish_status()
 
     def _on_liveliness(self, key: str, alive: bool) -> None:
-        controller = keys.controller_of(self.config.robot_id, key)
-        if controller is None:
+        who = keys.controller_of(self.config.robot_id, key)
+        if who is None:
             return
         if alive:
-            self.gate.live.add(controller)
-            log.info("controller %s connected", controller)
+            self.gate.live.add(who)
+            log.info("controller %s (session %s) connected", *who)
             return
-        self.gate.live.discard(controller)
-        log.info("controller %s went away", controller)
-        if self.watchdog.controller_lost(controller):
+        self.gate.live.discard(who)
+        log.info("controller %s (session %s) went away", *who)
+        if self.watchdog.controller_lost(*who):
             self._halt(StopReason.CONTROLLER_LOST)
             self._publish_status()
 

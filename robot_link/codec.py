@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import enum
 import math
+import re
 import struct
 
 from ..schemas import Action, Source, topics
@@ -109,9 +110,14 @@ def decode_command(data: bytes) -> Command:
     if source not in COMMAND_SOURCES:
         raise MalformedPayload(f"source {source.name} is not a command source")
     controller, sep, session = frame_id.partition("/")
-    if not sep or not controller:
-        raise MalformedPayload(f"header.frame_id {frame_id!r} is not '<controller>/<session>'")
+    if not sep or not _ID.match(controller) or not _ID.match(session):
+        raise MalformedPayload(f"header.frame_id {frame_id!r} is not '<controller>/<session>' "
+                               "(each 1-64 letters, digits, '_' or '-')")
     return Command(action, source, step, stamp, controller, session, confidence)
+
+
+#: A controller or session id in a command's frame_id: a zenoh key segment (keys.check_id).
+_ID = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 
 
 # -- pose and status ---------------------------------------------------------

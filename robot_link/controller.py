@@ -106,7 +106,7 @@ class Controller:
     def _connect(self, s: zenoh.Session, rid: str) -> None:
         cfg = self.config
         # Our token first: the robot only obeys controllers whose liveliness it sees.
-        self._declared.append(s.liveliness().declare_token(keys.controller_alive(rid, cfg.controller_id)))
+        self._declared.append(s.liveliness().declare_token(keys.controller_alive(rid, cfg.controller_id, self.session_id)))
         self._declared.append(s.liveliness().declare_subscriber(keys.alive(rid), self._on_robot_alive, history=True))
         where = ", ".join(cfg.session.connect) or "the --zenoh-config endpoints"
         if not self.robot_alive.wait(cfg.connect_timeout_s):

@@ -67,16 +67,40 @@ def alive(robot: str) -> str:
     return f"{root(robot)}/alive"
 
 
-def controller_alive(robot: str, controller: str) -> str:
-    """Liveliness token a controller holds while it drives `robot`."""
-    return f"{root(robot)}/controller/{check_id('controller', controller)}"
+def controller_alive(robot: str, controller: str, session: str) -> str:
+    """Liveliness token one controller session holds while it drives `robot`. The
+    session (the `<session>` of its commands' frame_id) is in the key, so the robot ties
+    each command to the session that sent it, and another holder of the same controller
+    id (a second session, a viewer) cannot keep a dead session's token alive."""
+    return f"{root(robot)}/controller/{check_id('controller', controller)}/{check_id('session', session)}"
 
 
 def controllers(robot: str) -> str:
-    """Every controller token of a robot (liveliness subscription key)."""
-    return f"{root(robot)}/controller/*"
+    """Every controller session token of a robot (liveliness subscription key)."""
+    return f"{root(robot)}/controller/*/*"
 
 
-def controller_of(robot: str, key: str) -> str | None:
+_ROS_NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
+
+
+def ros2_topic(robot: str, key: str) -> str:
+    """The ROS 2 topic zenoh-bridge-ros2dds (namespace `/legnav/<robot>`) gives a key of
+    `robot`: `legnav/laikago/camera/robot` -> `/camera/robot`. ValueError where ROS 2
+    cannot name it: a robot id with `-` or a leading digit (§2 allows them, ROS does not)."""
+    if not _ROS_NAME.match(robot):
+        raise ValueError(f"robot id {robot!r} is not a ROS 2 name (a letter, then letters, digits, '_')")
+    head = f"{root(robot)}/"
+    if not key.startswith(head):
+        raise ValueError(f"{key!r} is not a key of robot {robot!r}")
+    parts = key[len(head):].split("/")
+    bad = [p for p in parts if not _ROS_NAME.match(p)]
+    if bad:
+        raise ValueError(f"key segment {bad[0]!r} of {key!r} is not a ROS 2 name")
+    return "/" + "/".join(parts)
+
+
+def controller_of(robot: str, key: str) -> tuple[str, str] | None:
+    """(controller, session) of a controller token key of `robot`, or None."""
     head = f"{root(robot)}/controller/"
-    return key[len(head):] if key.startswith(head) else None
+    controller, sep, session = key[len(head):].partition("/") if key.startswith(head) else ("", "", "")
+    return (controller, session) if sep and controller and session and "/" not in session else None

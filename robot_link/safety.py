@@ -5,13 +5,15 @@ The agent feeds it commands and liveliness changes and asks it, every tick,
 whether the robot must stop.
 
 Rules (PROTOCOL.md "Safety"):
-* a command is executed only if its controller is allowed and alive (holds its
-  liveliness token), its sequence is above the last one accepted from the same
-  controller session, and its age (receive time - header.stamp) is within
-  `max_age_s` (and it is not from further than that in the future);
+* a command is executed only if its controller is allowed and the session that
+  sent it is alive (holds the liveliness token of that controller and session),
+  its sequence is above the last one accepted from the same controller session,
+  and its age (receive time - header.stamp) is within `max_age_s` (and it is not
+  from further than that in the future);
 * a moving robot stops (STAY) when its action period ends, when no command has
-  come for `command_timeout_s`, when the commanding controller's liveliness
-  goes, or when a malformed payload arrives on the command key.
+  come for `command_timeout_s`, when the commanding session's liveliness goes
+  (whatever other sessions of the same controller id hold), or when a malformed
+  payload arrives on the command key.
 """
 
 from __future__ import annotations
@@ -57,12 +59,13 @@ class CommandGate:
         self.config = config
         self._max_age_ns = int(config.max_age_s * 1e9)
         self._last_seq: dict[tuple[str, str], int] = {}
-        self.live: set[str] = set()
+        self.live: set[tuple[str, str]] = set()
+        """(controller, session) pairs whose liveliness token the robot sees."""
 
     def check(self, cmd: Command, now_ns: int) -> Verdict:
         allowed = self.config.allowed_controllers
         if (allowed and cmd.controller not in allowed) or (
-            self.config.require_liveliness and cmd.controller not in self.live
+            self.config.require_liveliness and (cmd.controller, cmd.session) not in self.live
         ):
             return Verdict.CONTROLLER
         if abs(now_ns - cmd.stamp_ns) > self._max_age_ns:
@@ -82,10 +85,11 @@ class Watchdog:
         self.command_timeout_s = command_timeout_s
         self.moving = False
         self.controller = ""
+        self.session = ""
         self._last_cmd = 0.0
 
-    def commanded(self, action: Action, controller: str, now_s: float) -> None:
-        self.controller = controller
+    def commanded(self, action: Action, controller: str, now_s: float, session: str = "") -> None:
+        self.controller, self.session = controller, session
         self._last_cmd = now_s
         self.moving = action != Action.STAY
 
@@ -105,9 +109,9 @@ class Watchdog:
             return None
         return self._last_cmd + min(self.action_period_s, self.command_timeout_s)
 
-    def controller_lost(self, controller: str) -> bool:
-        """True when the robot must stop because `controller` went away."""
-        return self.moving and controller == self.controller
+    def controller_lost(self, controller: str, session: str = "") -> bool:
+        """True when the robot must stop because the session that commanded it went away."""
+        return self.moving and (controller, session) == (self.controller, self.session)
 
     def stopped(self) -> None:
         self.moving = False

@@ -61,7 +61,11 @@ class SimAdapter(RobotAdapter):
         return float(x), float(y), float(yaw)
 
     def describe(self) -> dict[str, str]:
-        return {"world": str(getattr(self.world, "name", "")), "seed": str(getattr(self.world, "seed", ""))}
+        facts = {"world": str(getattr(self.world, "name", "")), "seed": str(getattr(self.world, "seed", ""))}
+        for name in ("step_m", "turn_deg"):  # what one move does, for a client's odometry (PROTOCOL.md §3.5)
+            if hasattr(self.world, name):
+                facts[name] = f"{getattr(self.world, name):g}"
+        return facts
 
 
 def make_sim_adapter(

@@ -196,9 +196,9 @@ def test_malformed_stale_replayed_and_unknown_commands_are_rejected_and_counted(
                   safety=SafetyConfig(allowed_controllers=frozenset({"pilot", "intruder"}) - {"intruder"}))
     rogue = open_session(SessionConfig(connect=(ep,)))
     try:
-        token = rogue.liveliness().declare_token(keys.controller_alive("laikago", "pilot"))
+        token = rogue.liveliness().declare_token(keys.controller_alive("laikago", "pilot", "s1"))
         pub = rogue.declare_publisher(keys.cmd("laikago"))
-        assert until(lambda: "pilot" in agent.gate.live, 3.0)
+        assert until(lambda: ("pilot", "s1") in agent.gate.live, 3.0)
 
         def cmd(seq: int, *, age_s: float = 0.0, controller: str = "pilot", action: Action = Action.FORWARD) -> bytes:
             return codec.encode_command(action=action, source=Source.TELEOP, sequence=seq,
@@ -229,7 +229,7 @@ def test_malformed_stale_replayed_and_unknown_commands_are_rejected_and_counted(
         assert until(lambda: agent.status.executed == 2 and agent.status.last_action == Action.LEFT, 2.0)
         # a controller whose liveliness the robot cannot see is not obeyed
         token.undeclare()
-        assert until(lambda: "pilot" not in agent.gate.live, 3.0)
+        assert until(lambda: ("pilot", "s1") not in agent.gate.live, 3.0)
         assert not agent.watchdog.moving and agent.status.stop_reason == codec.StopReason.CONTROLLER_LOST
         pub.put(cmd(6))
         assert until(lambda: agent.status.rejected_controller == 2, 2.0)

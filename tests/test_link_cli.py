@@ -150,9 +150,9 @@ def test_keyboard_teleop_in_a_real_terminal(tmp_path: Path) -> None:
         cmd = f"{sys.executable} -m legnav drive --connect {ep} --record {log} --duration-s 60"
         subprocess.run([*tmux, "new-session", "-d", "-s", "drive", "-x", "160", "-y", "20", cmd], check=True, timeout=10)
         deadline = time.monotonic() + 60
-        while "drive" not in agent.gate.live and time.monotonic() < deadline:
+        while not any(c == "drive" for c, _ in agent.gate.live) and time.monotonic() < deadline:
             time.sleep(0.1)
-        assert "drive" in agent.gate.live
+        assert any(c == "drive" for c, _ in agent.gate.live)
         time.sleep(1.0)  # the key loop starts right after connecting
         for key, n in (("w", 1), ("a", 2)):
             subprocess.run([*tmux, "send-keys", "-t", "drive", key], check=True, timeout=10)

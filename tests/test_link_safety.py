@@ -30,15 +30,17 @@ def test_gate_freshness_sequence_and_controllers() -> None:
     gate = CommandGate(SafetyConfig(max_age_s=0.5, allowed_controllers=frozenset({"drive"})))
     now = 100 * S
     assert gate.check(cmd(0, now), now) is Verdict.CONTROLLER  # not live yet
-    gate.live.add("drive")
+    gate.live.add(("drive", "a"))
     assert gate.check(cmd(0, now - S // 10), now) is Verdict.ACCEPT
     assert gate.check(cmd(0, now), now) is Verdict.SEQUENCE  # replayed
     assert gate.check(cmd(5, now - S), now) is Verdict.STALE  # 1 s old
     assert gate.check(cmd(5, now + S), now) is Verdict.STALE  # 1 s in the future
     assert gate.check(cmd(5, now), now) is Verdict.ACCEPT  # gaps are fine, only order matters
     assert gate.check(cmd(3, now), now) is Verdict.SEQUENCE
+    assert gate.check(cmd(0, now, session="b"), now) is Verdict.CONTROLLER  # a session whose token is not seen
+    gate.live.add(("drive", "b"))
     assert gate.check(cmd(0, now, session="b"), now) is Verdict.ACCEPT  # a restarted controller
-    gate.live.add("other")
+    gate.live.add(("other", "a"))
     assert gate.check(cmd(9, now, controller="other"), now) is Verdict.CONTROLLER  # live but not allowed
     open_gate = CommandGate(SafetyConfig(require_liveliness=False))
     assert open_gate.check(cmd(0, now, controller="anyone"), now) is Verdict.ACCEPT
@@ -50,9 +52,10 @@ def test_watchdog_stops_at_period_end_or_timeout() -> None:
     wd.commanded(Action.FORWARD, "drive", 10.0)
     assert wd.moving and wd.due(10.99) is None and wd.next_deadline() == 11.0
     assert wd.due(11.0) is StopReason.DONE
-    wd.commanded(Action.LEFT, "drive", 10.5)  # a new command extends the motion
+    wd.commanded(Action.LEFT, "drive", 10.5, "s1")  # a new command extends the motion
     assert wd.due(11.2) is None
-    assert wd.controller_lost("other") is False and wd.controller_lost("drive") is True
+    assert wd.controller_lost("other", "s1") is False and wd.controller_lost("drive", "s2") is False
+    assert wd.controller_lost("drive", "s1") is True
     wd.stopped()
     assert wd.due(20.0) is None
     wd.commanded(Action.STAY, "drive", 30.0)
@@ -134,7 +137,8 @@ def test_keys() -> None:
     assert keys.camera("laikago", "robot") == "legnav/laikago/camera/robot"
     assert keys.camera_name("laikago", "legnav/laikago/camera/head") == "head"
     assert keys.camera_name("laikago", "legnav/other/camera/head") is None
-    assert keys.controller_of("laikago", keys.controller_alive("laikago", "drive")) == "drive"
+    assert keys.controller_of("laikago", keys.controller_alive("laikago", "drive", "9f3a")) == ("drive", "9f3a")
+    assert keys.controller_of("laikago", "legnav/laikago/controller/drive") is None
     with pytest.raises(ValueError, match="robot id"):
         keys.cmd("a/b")
 

@@ -113,6 +113,14 @@ def test_lab_acl_usrpwd_and_mtls(lab: Path) -> None:
         assert adapter.state == 1 and adapter.moves == 1
         st = agent.status  # the viewer's commands never reached the agent: the ACL dropped them
         assert (st.executed, st.rejected_controller, st.rejected_stale, st.rejected_sequence, st.malformed) == (1, 0, 0, 0, 0)
+        assert not any(c == "viewer" for c, _ in agent.gate.live)  # nor did its controller token
+
+        # a viewer's certificate with the pilot's password is neither pilot nor viewer: the ACL
+        # subjects bind the user name to the certificate's common name, so it gets nothing
+        with pytest.raises(LinkError, match="no robot 'laikago'"):
+            drive(ep, controller_config(lab, "mixed", user="pilot", password="pilot-secret", cert="viewer"),
+                  controller_id="mixed", timeout_s=1.5)
+        assert adapter.moves == 1 and agent.status.executed == 1
     finally:
         agent.close()
 
