@@ -69,6 +69,10 @@ class LogStreamer:
         self.piece = 0  # index of the piece being drawn, within the episode
         self.pieces: list[str] = []  # trajectory entities drawn in the current episode
         self.entities: dict[str, tuple[str, str] | None] = {}
+        self._label_sources: list[Source] | None = None  # the sidecar's sources, found at the first step
+        self._own_sources: set[Source] = set()  # the log's own sources seen so far
+        self.types: dict[str, str] = {}
+        """topic -> message type of the log: image topics by any name are cameras too."""
         self.extent: list[float] | None = None  # [min x, min y, max x, max y] drawn so far
 
     # -- pipeline ------------------------------------------------------------
@@ -172,12 +176,16 @@ class LogStreamer:
         self.step = (index, log_time_ns)
         self.stats.steps += 1
         times = self._times(log_time_ns, index)
-        labels = self.labels.get(index)
-        if labels:
-            for source, label in sorted(labels.items()):
-                # lanes only: the event log names labels where sources disagree (_close_step)
-                self.out.add(_LANE[source], "state", times, state=_action_text(label.action, label.blocked))
-            self.stats.labels += len(labels)
+        labels = self.labels.get(index) or {}
+        for source, label in sorted(labels.items()):
+            # lanes only: the event log names labels where sources disagree (_close_step)
+            self.out.add(_LANE[source], "state", times, state=_action_text(label.action, label.blocked))
+        self.stats.labels += len(labels)
+        if self._label_sources is None:
+            self._label_sources = sorted({s for per_step in self.labels.values() for s in per_step})
+        for source in self._label_sources:  # each step shows its own value, not the last step's label
+            if source not in labels:
+                self.out.add(_LANE[source], "state", times, state=NO_VALUE)
 
     def _close_step(self) -> None:
         """Once a step is over: did the log's action and the labels agree?"""
@@ -185,6 +193,8 @@ class LogStreamer:
             return
         index, log_time_ns = self.step
         said: dict[Source, Action] = self.own.pop(index, {})
+        for source in sorted(self._own_sources - set(said)):  # this step has no action of a lane shown before
+            self.out.add(_LANE[source], "state", self._times(log_time_ns, index), state=NO_VALUE)
         labels = self.labels.get(index)
         if labels:
             said.update({s: r.action for s, r in labels.items()})
@@ -209,7 +219,7 @@ class LogStreamer:
     def camera_entity(self, topic: str) -> tuple[str, str] | None:
         """(camera, entity path) of an image topic, None for other topics; cached per topic."""
         if topic not in self.entities:
-            camera = topics.camera_of(topic)
+            camera = image_camera(topic, self.types.get(topic, ""))
             self.entities[topic] = None if camera is None else (camera, bp.camera_entity(self.roles.get(camera, bp.OTHER), camera))
         return self.entities[topic]
 
@@ -267,6 +277,7 @@ class LogStreamer:
             return
         action = Action(msg.action)
         self.own.setdefault(step, {})[source] = action
+        self._own_sources.add(source)
         self.out.add(_LANE[source], "state", times, state=_action_text(action, bool(msg.blocked)))
         extra = (" (blocked)" if msg.blocked else "") + (f" p={msg.confidence:.2f}" if msg.confidence < 1.0 else "")
         self._text(times, f"step {step}: {_SOURCE_NAME[source]} {_ACTION_NAME[action]}{extra}", "INFO")
@@ -298,6 +309,21 @@ class LogStreamer:
 
 # -- helpers ------------------------------------------------------------------
 
+#: Image types replayed as cameras, whatever their topic is called.
+IMAGE_TYPES = (topics.IMAGE_TYPE, topics.RAW_IMAGE_TYPE)
+
+
+def image_camera(topic: str, typename: str) -> str | None:
+    """The camera an image topic shows: legnav's `/camera/NAME/image/compressed`, or for
+    another tool's CompressedImage or raw Image topic the name `legnav convert` gives it
+    (`/front/image_raw/compressed` -> `front`); None for any other topic."""
+    camera = topics.camera_of(topic)
+    if camera is None and typename in IMAGE_TYPES:
+        from .bag_import import camera_name
+
+        camera = camera_name(topic)
+    return camera
+
 _PEEKS = {
     topics.IMAGE_TYPE: cdr_peek.compressed_image,
     topics.STEP_TYPE: cdr_peek.step,
@@ -317,6 +343,15 @@ def _peek(reader: LogReader, m: LogMessage) -> Any:
     msg = reader.decode(m)
     if m.typename == topics.IMAGE_TYPE:
         return cdr_peek.ImageView(stamp_ns(msg), str(msg.format), memoryview(msg.data.tobytes()))
+    if m.typename == topics.RAW_IMAGE_TYPE:  # raw pixels: shown as JPEG, as `legnav convert` stores them
+        from ..errors import LogError
+        from .bag_import import Route, _raw_to_jpeg
+
+        try:
+            jpeg = _raw_to_jpeg(msg, Route(m.topic, "raw"), m.log, 90)
+        except LogError:  # an encoding it cannot show: counted as not shown
+            return None
+        return cdr_peek.ImageView(stamp_ns(msg), "jpeg", memoryview(jpeg))
     if m.typename == topics.STEP_TYPE:
         return cdr_peek.StepPeek(stamp_ns(msg), int(msg.index))
     if m.typename == topics.ACTION_TYPE:
@@ -349,6 +384,8 @@ _SOURCES = {int(s): s for s in Source}
 _SOURCE_NAME = {s: s.name for s in Source}
 _ACTION_NAME = {a: a.name for a in Action}
 _LANE = {s: bp.action_entity(s.name) for s in Source}  # the lane entity of each source
+#: A lane's state on a step without an action or label of its source.
+NO_VALUE = "-"
 _ACTION_TEXT = {(a, b): a.name + (" (blocked)" if b else "") for a in Action for b in (False, True)}
 
 

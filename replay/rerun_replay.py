@@ -30,7 +30,7 @@ from . import blueprint as bp
 from . import rerun_cameras, rerun_rows
 from .logset import expand_logs, labels_path
 from .reader import LogReader
-from .rerun_mapping import LogStreamer
+from .rerun_mapping import LogStreamer, image_camera
 from .rerun_native import Recording
 from .rerun_spans import SpanMapper
 from .steps import DEFAULT_TOLERANCE_S
@@ -116,13 +116,14 @@ def plan_replay(paths: Sequence[str | Path], options: ReplayOptions) -> ReplayPl
     for log in logs:
         with LogReader(log) as reader:
             roles = _camera_roles(reader)
-            log_topics = list(reader.topics())
+            types = reader.topics()
+            log_topics = list(types)
             shown = [t for t in log_topics if _selected(t, options.topics)]
             for pattern in options.topics:
                 if any(_match(t, pattern) for t in log_topics):
                     matched.add(pattern)
             for t in shown:
-                cam = topics.camera_of(t)
+                cam = image_camera(t, types[t])
                 if cam is not None:
                     role = roles.get(cam, bp.OTHER)
                     if cam not in cameras.setdefault(role, []):
@@ -222,6 +223,7 @@ def stream_log(
         log_topics = reader.topics()
         # the labels are read once rerun's reader is under way (frames need none of them)
         streamer = LogStreamer(rec, _camera_roles(reader), {}, options.tolerance_s, stats, set(shown))
+        streamer.types = dict(log_topics)
 
         def load_labels() -> None:
             streamer.labels = rerun_rows.read_labels(sidecar) if with_labels else {}

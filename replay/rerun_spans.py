@@ -29,7 +29,7 @@ import pyarrow as pa
 from ..schemas import NO_ACTION, Action, Outcome, topics
 from . import blueprint as bp
 from . import rerun_rows
-from .rerun_mapping import _ACTION_NAME, _ACTION_TEXT, _COLORS, _LANE, _SOURCE_NAME, _SOURCES, NO_STRIP, RECENT_STEPS, TRAJECTORY_PIECE, LogStreamer, episode_text
+from .rerun_mapping import _ACTION_NAME, _ACTION_TEXT, _COLORS, _LANE, _SOURCE_NAME, _SOURCES, NO_STRIP, NO_VALUE, RECENT_STEPS, TRAJECTORY_PIECE, LogStreamer, episode_text
 from .rerun_rows import ACTION, POSE, STEP
 
 _STATE = ("state",)
@@ -212,9 +212,15 @@ class SpanMapper:
         robot_color, path_color = _COLORS["robot"], _COLORS["path"]
         n_steps = n_labels = n_poses = n_actions = n_episodes = n_disagree = 0
 
+        if s._label_sources is None:
+            s._label_sources = sorted({src for per_step in labels.values() for src in per_step})
+        label_sources, own_sources = s._label_sources, s._own_sources
+
         def close(index: int, log_time_ns: int) -> None:
             nonlocal n_disagree
             said = own.pop(index, {})
+            for src in sorted(own_sources - set(said)):  # as LogStreamer._close_step: each step its own value
+                put(_LANE[src], "state", _STATE, log_time_ns, index, episode, (NO_VALUE,))
             lab = labels.get(index)
             if lab:
                 said.update({src: r.action for src, r in lab.items()})
@@ -244,11 +250,13 @@ class SpanMapper:
                     close(*open_step)
                 open_step = (a, tt)
                 n_steps += 1
-                lab = labels.get(a)
-                if lab:
-                    for src, label in sorted(lab.items()):
-                        put(_LANE[src], "state", _STATE, tt, a, episode, (_ACTION_TEXT[label.action, bool(label.blocked)],))
-                    n_labels += len(lab)
+                lab = labels.get(a) or {}
+                for src, label in sorted(lab.items()):
+                    put(_LANE[src], "state", _STATE, tt, a, episode, (_ACTION_TEXT[label.action, bool(label.blocked)],))
+                n_labels += len(lab)
+                for src in label_sources:  # as LogStreamer._on_step
+                    if src not in lab:
+                        put(_LANE[src], "state", _STATE, tt, a, episode, (NO_VALUE,))
             elif kind == POSE:
                 step = None if st < 0 else st
                 robot.append((tt, step, episode, (x, -y), (ux, uy), robot_color, _ROBOT_RADIUS, "robot"))
@@ -266,6 +274,7 @@ class SpanMapper:
             elif kind == ACTION:
                 source, action = _SOURCES[c], _ACTIONS[b]
                 own.setdefault(a, {})[source] = action
+                own_sources.add(source)
                 put(_LANE[source], "state", _STATE, tt, a, episode, (_ACTION_TEXT[action, bool(blocked)],))
                 extra = (" (blocked)" if blocked else "") + (f" p={conf:.2f}" if conf < 1.0 else "")
                 put(bp.EVENTS, "text", _TEXT, tt, a, episode, (f"step {a}: {_SOURCE_NAME[source]} {_ACTION_NAME[action]}{extra}", "INFO"))

@@ -18,6 +18,7 @@ STEP_TYPE = "legnav_msgs/msg/Step"
 ACTION_TYPE = "legnav_msgs/msg/NavAction"
 EPISODE_TYPE = "legnav_msgs/msg/Episode"
 IMAGE_TYPE = "sensor_msgs/msg/CompressedImage"
+RAW_IMAGE_TYPE = "sensor_msgs/msg/Image"
 CAMERA_INFO_TYPE = "sensor_msgs/msg/CameraInfo"
 POSE_TYPE = "geometry_msgs/msg/PoseStamped"
 

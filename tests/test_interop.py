@@ -118,3 +118,53 @@ def test_sim_logs_carry_camera_info(tmp_path: Path) -> None:
         fx, cx, fy, cy = msg.k[0], msg.k[2], msg.k[4], msg.k[5]
         assert (msg.width, msg.height) == (64, 64) and cx == cy == 32 and fx == fy
         assert abs(2 * np.degrees(np.arctan(32 / fy)) - 75.0) < 1e-6  # the rig's field of view
+
+
+def test_replay_shows_image_topics_by_any_name(tmp_path: Path, capsys) -> None:
+    """A foreign MCAP's CompressedImage and raw Image topics are replayed as cameras,
+    not listed as "not shown"."""
+    path = write_foreign_mcap(tmp_path / "other.mcap", 6, battery=False)
+    raw = tmp_path / "raw.mcap"
+    with open(raw, "wb") as f:
+        w = Writer(f)
+        w.start(profile="ros2", library="other tool")
+        sid = w.register_schema(topics.RAW_IMAGE_TYPE, "ros2msg", schema_text(topics.RAW_IMAGE_TYPE))
+        cid = w.register_channel("/usb_cam/image_raw", "cdr", sid)
+        from legnav.schemas import msg_class
+
+        for i in range(4):
+            t = T0_NS + i * 100_000_000
+            img = msg_class(topics.RAW_IMAGE_TYPE)(
+                header=messages.header(t, "usb_cam"), height=8, width=8, encoding="rgb8", is_bigendian=0, step=24,
+                data=np.full(8 * 8 * 3, 40 * i, np.uint8))
+            w.add_message(cid, t, serialize(img, topics.RAW_IMAGE_TYPE), t, i)
+        w.finish()
+    from legnav.replay.rerun_replay import ReplayOptions
+    from legnav.replay.rerun_sinks import replay_save
+
+    for log, camera, n in ((path, "front", 6), (raw, "usb_cam", 4)):
+        stats = replay_save([log], tmp_path / f"{log.stem}.rrd", ReplayOptions(progress=False))
+        assert stats.frames == {camera: n} and not stats.skipped, (stats.frames, stats.skipped)
+        assert "not shown" not in stats.summary()
+
+
+def test_action_lanes_show_each_steps_own_value(tmp_path: Path) -> None:
+    """A lane does not keep showing an earlier step's action or label on a step that has
+    none of its source (a label undone, the last step of an episode)."""
+    from legnav.learning.label_writer import Label, write_labels
+    from legnav.replay import read_steps
+    from legnav.replay.rerun_replay import ReplayOptions
+    from legnav.replay.rerun_sinks import replay_save
+    from legnav.schemas import Action, Source
+    from test_replay_rerun import Rrd
+
+    log = write_walk_log(tmp_path / "walk.mcap", steps=5)  # EXPERT on steps 0-4, none on 5
+    steps = read_steps(log, with_frames=False)
+    write_labels(log, [Label(s.index, s.stamp_ns, Action.LEFT, 0.5) for s in steps[:2]], Source.IDM, log_sha256="x")
+    out = tmp_path / "w.rrd"
+    replay_save([log], out, ReplayOptions(progress=False))
+    rrd = Rrd(out)
+    for lane, want in (("actions/idm", ["LEFT", "LEFT", "-", "-", "-", "-"]),
+                       ("actions/expert", ["FORWARD"] * 5 + ["-"])):
+        got = dict(zip(rrd.col(lane, "step"), (s[0] for s in rrd.col(lane, "StateChange:state"))))
+        assert [got.get(i) for i in range(6)] == want, (lane, got)
