@@ -230,3 +230,30 @@ def test_logs_without_frames_say_so(tmp_path: Path, capsys) -> None:
     assert main(["train", "imitation", str(log), "-o", str(tmp_path / "u.pt"), "--steps", "1"]) == 2
     err = capsys.readouterr().err
     assert "no camera frames at any step" in err and "seen by  in" not in err and err.count("\n") == 1, err
+
+
+def test_replay_web_stopped_by_sigterm_stops_its_server(tmp_path: Path) -> None:
+    """SIGTERM unwinds like Ctrl-C: the rerun server goes and its ports are free again."""
+    import socket
+
+    import psutil
+
+    from test_web_viewer import Served, write_sim_log
+
+    served = Served(write_sim_log(tmp_path / "sim.mcap", episodes=1))
+    try:
+        children = psutil.Process(served.proc.pid).children(recursive=True)
+        ports = [c.laddr.port for ch in children for c in ch.net_connections(kind="tcp") if c.status == psutil.CONN_LISTEN]
+        assert len(ports) >= 2
+        served.proc.send_signal(signal.SIGTERM)
+        served.proc.wait(timeout=30)
+    finally:
+        served.stop()
+    assert served.proc.returncode != 0
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline and any(ch.is_running() and ch.status() != psutil.STATUS_ZOMBIE for ch in children):
+        time.sleep(0.1)
+    assert not any(ch.is_running() and ch.status() != psutil.STATUS_ZOMBIE for ch in children)
+    for port in ports:  # nobody listens there any more
+        with socket.socket() as s:
+            assert s.connect_ex(("127.0.0.1", port)) != 0, port
