@@ -232,6 +232,11 @@ def evaluate_policy(
     episodes: list[EpisodeResult] = []
     strips: list[str] = []
     total = len(cfg.distances) * cfg.episodes
+    for d in cfg.distances:  # an impossible distance fails before any episode runs
+        try:
+            world.sample_task(task_rng(cfg.seed, d), d)
+        except UsageError as e:
+            raise UsageError(f"--distance {d}: {e}") from None
     bar = tqdm(total=total, desc=f"eval {name}", unit="ep", disable=not progress)
     for d in cfg.distances:
         rng = task_rng(cfg.seed, d)

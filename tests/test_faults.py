@@ -257,3 +257,13 @@ def test_replay_web_stopped_by_sigterm_stops_its_server(tmp_path: Path) -> None:
     for port in ports:  # nobody listens there any more
         with socket.socket() as s:
             assert s.connect_ex(("127.0.0.1", port)) != 0, port
+
+
+def test_an_impossible_eval_distance_names_distance(tmp_path: Path, capsys) -> None:
+    from legnav.cli import main
+
+    assert main(["eval", "--world", "navworld", "--policy", "oracle", "--distance", "2,1000", "--episodes", "1",
+                 "-o", str(tmp_path / "ev")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--distance 1000: no start and goal 1000 steps apart" in err and "--steps" not in err, err
+    assert not list((tmp_path / "ev").rglob("*.mcap"))  # refused before the first episode

@@ -126,8 +126,9 @@ def test_sample_task_is_seeded_and_rejects_impossible_distances(nav: World) -> N
     a = [nav.sample_task(np.random.default_rng(5), 7) for _ in range(2)]
     assert a[0] == a[1]
     assert nav.sample_task(np.random.default_rng(6), 7) != a[0]
-    with pytest.raises(UsageError, match="--steps 500"):
+    with pytest.raises(UsageError, match="no start and goal 500 steps apart") as e:
         nav.sample_task(np.random.default_rng(0), 500)
+    assert "--steps" not in str(e.value)  # the caller names its own flag (sim demos --steps, eval --distance)
 
 
 def test_moves_are_reversible_and_stay_stays(nav: World) -> None:
