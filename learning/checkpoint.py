@@ -31,8 +31,8 @@ def save_checkpoint(path: str | Path, kind: str, payload: dict[str, Any]) -> Pat
     try:
         with replacing(path) as tmp:
             tmp.write_bytes(buf.getbuffer())
-    except LogError as e:
-        raise CheckpointError(f"{path}: cannot write the checkpoint: {e.problem}") from None
+    except LogError as e:  # "PATH: cannot write: disk full (...)"
+        raise CheckpointError(str(e)) from None
     return path
 
 

@@ -35,6 +35,14 @@ def leftovers(folder: Path) -> list[str]:
     return sorted(p.name for p in folder.rglob("*") if ".tmp-" in p.name or p.name.endswith((".partial", ".rewrite")))
 
 
+def in_process(argv: list[str], capsys) -> tuple[int, str]:
+    """`legnav ARGV` in this process (torch is imported once for all): exit code and stderr."""
+    from legnav.cli import main
+
+    code = main(argv)
+    return code, capsys.readouterr().err
+
+
 @pytest.fixture
 def cache_env(tmp_path: Path) -> dict:
     return dict(os.environ, LEGNAV_CACHE_DIR=str(tmp_path / "cache"))
@@ -79,14 +87,15 @@ def test_sim_demos_on_a_full_disk_keep_the_finished_episodes(tmp_path: Path, cac
         assert info.returncode == 0 and '"complete": true' in info.stdout
 
 
-def test_checkpoint_on_a_full_disk_is_one_line(tmp_path: Path, cache_env: dict) -> None:
+def test_checkpoint_on_a_full_disk_is_one_line(tmp_path: Path, monkeypatch, capsys) -> None:
+    monkeypatch.setenv("LEGNAV_CACHE_DIR", str(tmp_path / "cache"))
     demos = ToyWorld(n=4, image_size=32).write_demos(tmp_path / "d.mcap", episodes=4, seed=0)
     with small_disk(tmp_path, 48) as disk:
-        out = legnav("train", "fdn", str(demos), "-o", str(disk / "fdn.pt"), "--preset", "tiny", "--steps", "2",
-                     "--batch-size", "4", "--threads", "1", "--quiet", env=cache_env, timeout=300)
-        assert out.returncode == 2, out.stderr
-        line = error_line(out)
-        assert str(disk / "fdn.pt") in line and "disk full" in line, line
+        code, err = in_process(["train", "fdn", str(demos), "-o", str(disk / "fdn.pt"), "--preset", "tiny", "--steps", "2",
+                                "--batch-size", "4", "--threads", "1", "--quiet"], capsys)
+        errors = [line for line in err.splitlines() if line.startswith("legnav: error: ")]
+        assert code == 2 and len(errors) == 1 and "Traceback" not in err, err
+        assert str(disk / "fdn.pt") in errors[0] and "disk full" in errors[0], err
         assert sorted(p.name for p in disk.iterdir()) == []
 
 
@@ -131,8 +140,8 @@ def test_recover_interrupted_leaves_no_temporary_file(sig: int, tmp_path: Path) 
     assert sorted(p.name for p in out_dir.iterdir()) == []  # neither a temporary file nor a half output
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
-def test_training_interrupted_leaves_no_temporary_checkpoint(sig: int, tmp_path: Path, cache_env: dict) -> None:
+def test_training_interrupted_leaves_no_temporary_checkpoint(tmp_path: Path, cache_env: dict) -> None:
+    sig = signal.SIGTERM  # SIGINT takes the same way out (recover's test sends both)
     demos = ToyWorld(n=4, image_size=32).write_demos(tmp_path / "d.mcap", episodes=4, seed=0)
     out_dir = tmp_path / "models"
     out_dir.mkdir()
@@ -151,7 +160,8 @@ def test_training_interrupted_leaves_no_temporary_checkpoint(sig: int, tmp_path:
     assert leftovers(out_dir) == [] and (out_dir / "fdn.pt").is_file()
 
 
-def test_a_file_that_is_not_a_checkpoint_is_one_line(tmp_path: Path, cache_env: dict) -> None:
+def test_a_file_that_is_not_a_checkpoint_is_one_line(tmp_path: Path, monkeypatch, capsys) -> None:
+    monkeypatch.setenv("LEGNAV_CACHE_DIR", str(tmp_path / "cache"))
     demos = ToyWorld(n=4, image_size=32).write_demos(tmp_path / "d.mcap", episodes=2, seed=0)
     junk = tmp_path / "junk.pt"
     junk.write_bytes(os.urandom(3000))
@@ -168,13 +178,12 @@ def test_a_file_that_is_not_a_checkpoint_is_one_line(tmp_path: Path, cache_env: 
         ["train", "fdn", str(demos), "-o", str(junk), "--resume"],
         ["train", "fdn", str(demos), "-o", str(pickled), "--resume"],
     ):
-        out = legnav(*argv, env=cache_env)
-        assert out.returncode == 2, (argv, out.stderr)
-        line = error_line(out)
-        assert out.stderr.strip() == line and "not a legnav checkpoint" in line, (argv, out.stderr)
+        code, err = in_process(argv, capsys)
+        assert code == 2, (argv, err)
+        assert err.count("\n") == 1 and "not a legnav checkpoint" in err and "Traceback" not in err, (argv, err)
 
 
-def test_wrong_kind_of_log_is_refused_before_any_work(tmp_path: Path, cache_env: dict) -> None:
+def test_wrong_kind_of_log_is_refused_before_any_work(tmp_path: Path, monkeypatch, capsys) -> None:
     """Random walks are not demonstrations, and a robot camera is not a human one:
     imitation and the labellers say what they found and what they expect."""
     world = ToyWorld(n=4, image_size=32)
@@ -186,15 +195,15 @@ def test_wrong_kind_of_log_is_refused_before_any_work(tmp_path: Path, cache_env:
         (["label", "flow", str(walks)], walks, "is a random walk"),
         (["label", "flow", str(robot_only)], robot_only, "has no human camera (it has"),
     ]
+    monkeypatch.setenv("LEGNAV_CACHE_DIR", str(tmp_path / "cache"))
     for argv, culprit, message in cases:
-        out = legnav(*argv, env=cache_env)
-        assert out.returncode == 2, (argv, out.stderr)
-        line = error_line(out)
-        assert out.stderr.strip() == line and str(culprit) in line and message in line, line
-        assert "expects demonstrations" in line or "labels human demonstrations" in line
+        code, err = in_process(argv, capsys)
+        assert code == 2 and err.count("\n") == 1, (argv, err)
+        assert str(culprit) in err and message in err, err
+        assert "expects demonstrations" in err or "labels human demonstrations" in err
     assert not list(tmp_path.rglob("*.labels.mcap")) and not (tmp_path / "u.pt").exists()
-    ok = legnav("label", "flow", str(robot_only), "--cameras", world.robot_camera, "--quiet", env=cache_env)
-    assert ok.returncode == 0, ok.stderr
+    code, err = in_process(["label", "flow", str(robot_only), "--cameras", world.robot_camera, "--quiet"], capsys)
+    assert code == 0, err
 
 
 def test_one_bad_file_among_many(tmp_path: Path, capsys) -> None:

@@ -45,6 +45,7 @@ def numeric_flags() -> list[tuple[tuple[str, ...], argparse.Action]]:
 
 
 FLAGS = numeric_flags()
+_PARSER = build_parser()
 
 
 def test_the_sweep_sees_every_command() -> None:
@@ -55,7 +56,11 @@ def test_the_sweep_sees_every_command() -> None:
 
 @pytest.mark.parametrize("path, action", FLAGS, ids=lambda x: x if isinstance(x, str) else
                          (" ".join(x) if isinstance(x, tuple) else x.option_strings[-1]))
-def test_numeric_flag_rejects_bad_values_in_one_line(path: tuple[str, ...], action: argparse.Action, capsys) -> None:
+def test_numeric_flag_rejects_bad_values_in_one_line(path: tuple[str, ...], action: argparse.Action, capsys,
+                                                      monkeypatch) -> None:
+    import legnav.cli
+
+    monkeypatch.setattr(legnav.cli, "build_parser", lambda parser=_PARSER: parser)  # parsing does not change it
     flag = action.option_strings[-1]
     assert isinstance(action.type, (Int, Float, Numbers, Endpoint)), (
         f"legnav {' '.join(path)} {flag}: type it with a legnav.flags converter (Int, Float, ...), not {action.type}")
