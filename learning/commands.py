@@ -97,7 +97,8 @@ def register(sub: Any) -> None:
         description=(
             "Write <log>.labels.mcap beside each log with the IDM's action and confidence for every step that "
             "has a next\nstep, averaged over the human cameras. The log itself is never modified; other "
-            "sources' labels in an\nexisting sidecar are kept.\n\n"
+            "sources' labels in an\nexisting sidecar are kept. Refused, before any work: a random walk, a log "
+            "with only robot cameras\n(unless --cameras), a log whose `label gui` is open.\n\n"
             "Example:\n  legnav label idm --fdn fdn.pt --idm idm.pt logs/navworld/human"
         ),
     )  # fmt: skip
@@ -112,7 +113,8 @@ def register(sub: Any) -> None:
         description=(
             "OpenCV Farneback flow between consecutive step frames, fitted with an affine model: expansion = "
             "forward,\ncontraction = backward, horizontal shift = a turn, little flow = stay; the cameras vote. "
-            "Writes\n<log>.labels.mcap beside each log (source FLOW) and never modifies the log.\n\n"
+            "Writes\n<log>.labels.mcap beside each log (source FLOW) and never modifies the log. Refused, before "
+            "any work:\na random walk, a log with only robot cameras (unless --cameras), a log whose `label gui` is open.\n\n"
             "Example:\n  legnav label flow logs/navworld/human"
         ),
     )  # fmt: skip
