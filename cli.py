@@ -27,6 +27,7 @@ COMMAND_MODULES = [
     "legnav.learning.gui_commands",
     "legnav.learning.imitation_commands",
     "legnav.robot_link.commands",
+    "legnav.learning.nav.commands",
 ]
 
 

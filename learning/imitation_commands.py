@@ -114,7 +114,7 @@ def _add_eval_options(p: argparse.ArgumentParser) -> None:
     )
     p.formatter_class = argparse.RawDescriptionHelpFormatter
     p.add_argument("--world", choices=WORLDS, help="the sim world to evaluate in")
-    p.add_argument("--policy", help="UPN checkpoint, or `oracle` / `random` (scripted)")
+    p.add_argument("--policy", help="a place map (MAP.npz, `legnav map build`: the map policy), a UPN checkpoint, or `oracle` / `random` (scripted)")
     p.add_argument("--fdn", help="the FDN the UPN plans in (default: the one it was trained with)")
     p.add_argument("--distance", type=_distances, default=(2, 5, 10), help="optimal distances (default 2,5,10)")
     p.add_argument("--episodes", type=Int(1, 1_000_000), default=100, help="episodes per distance (default 100)")
@@ -154,7 +154,7 @@ def _train_imitation(args: argparse.Namespace) -> int:
 
 
 def make_policy(spec: str, *, world: Any, fdn: str | None, device: str | None, seed: int) -> tuple[Any, str]:
-    """`oracle`, `random` or a UPN checkpoint -> (policy, default name)."""
+    """`oracle`, `random`, a place map (.npz, the map policy) or a UPN checkpoint -> (policy, default name)."""
     from pathlib import Path
 
     from .policy import OraclePolicy, RandomPolicy, load_policy
@@ -163,6 +163,10 @@ def make_policy(spec: str, *, world: Any, fdn: str | None, device: str | None, s
         return OraclePolicy(world), "oracle"
     if spec == "random":
         return RandomPolicy(seed), "random"
+    if spec.endswith(".npz"):
+        from .nav.map_policy import load_map_policy
+
+        return load_map_policy(spec, world=world.name), Path(spec).name.removesuffix(".npz")
     return load_policy(fdn_path=fdn, upn_path=spec, device=device), Path(spec).stem
 
 

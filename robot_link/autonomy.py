@@ -56,10 +56,14 @@ class FixedPolicy:
 
 
 def load_policy(upn_path: str | Path, fdn_path: str | Path | None = None, device: str | None = None) -> Policy:
-    """The MPC policy from checkpoints (errors name the flags)."""
+    """The map policy of a place map (.npz), or the MPC policy from checkpoints (errors name the flags)."""
     for flag, path in (("--policy", upn_path), ("--fdn", fdn_path)):
         if path is not None and not Path(path).is_file():
             raise UsageError(f"{flag} {path}: no such checkpoint file")
+    if str(upn_path).endswith(".npz"):
+        from ..learning.nav.map_policy import load_map_policy
+
+        return load_map_policy(upn_path)
     from ..learning.policy import load_policy as real_load
 
     return real_load(fdn_path=fdn_path, upn_path=upn_path, device=device)

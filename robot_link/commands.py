@@ -70,7 +70,7 @@ def register(sub: Any) -> None:
     p.add_argument("--zenoh-config", type=Path, metavar="CFG.json5", help="zenoh config: TLS, usrpwd credentials")
     p.add_argument("--goal", type=Path, metavar="GOAL.jpg", help="goal image (a human-perspective photo)")
     p.add_argument("--fdn", type=Path, metavar="FDN.pt", help="feature disentanglement network checkpoint")
-    p.add_argument("--policy", type=Path, metavar="UPN.pt", help="imitation (UPN) checkpoint for the MPC policy")
+    p.add_argument("--policy", type=Path, metavar="MAP.npz|UPN.pt", help="a place map (`legnav map build`) for the map policy, or an imitation (UPN) checkpoint for the MPC policy")
     p.add_argument("--autonomy", action="store_true", help="start with autonomy on")
     p.add_argument("--record", type=output_file, metavar="RUN.mcap", help="record the run (kind robot)")
     p.add_argument("--force", action="store_true", help="overwrite the --record file")

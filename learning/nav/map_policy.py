@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -175,3 +176,11 @@ class MapPolicy:
         likely = np.flatnonzero(b >= 0.5 * b.max())
         self._blocked[int(action), likely] = True
         self._plan()
+
+
+def load_map_policy(path: str | Path, *, world: str | None = None, cfg: MapPolicyConfig | None = None) -> MapPolicy:
+    """The map policy of a map file; `world` (where it will drive) must be the map's."""
+    pmap = PlaceMap.load(path)
+    if world is not None and world != pmap.world:
+        raise UsageError(f"{path}: a map of {pmap.world}, not of {world}")
+    return MapPolicy(pmap, cfg)

@@ -1,0 +1,249 @@
+"""A metric place map from logs: human demonstrations dead-reckoned through their labels.
+
+    >>> table = StepTable.load(["logs/navworld/human"], size=32)
+    >>> pmap = build_place_map(table, world="navworld", labels=(Source.FLOW,), walks=walk_table)
+    >>> pmap.save("navworld.map.npz"); PlaceMap.load("navworld.map.npz")
+
+How it is made, with no pose from the logs:
+
+1. **Places.** Steps whose human views are the same images (every camera) are one
+   place: a person who walks through the same spot twice sees the same thing. In
+   the sim the same state renders the same pixels, so this merge is exact; it is the
+   one place-recognition step that compares views of one camera with each other.
+2. **Transitions.** Consecutive steps of an episode, joined by the step's action
+   (a label: GUI, IDM or FLOW, or an action the log records itself).
+3. **Coordinates.** Every place gets a lattice pose (ix, iy, ih) in one map frame by
+   growing from a well-connected root: each transition from a placed place votes,
+   through the robot's odometry (odometry.py), for the pose of the next one, and the
+   unplaced place with the strongest agreeing votes is placed first. A wrong label
+   is one vote against the many of the other paths through the same places, so it
+   is outvoted and its transition marked inconsistent instead of bending the map.
+   Odometry depends on the absolute heading (the cell grid's diagonals), so each
+   root heading is tried and the one whose map agrees with most transitions is kept.
+
+The map keeps, per place, the views' features for localisation (features.py) and the
+transitions it was built from; `legnav map show` draws it in rerun.
+"""
+
+from __future__ import annotations
+
+import heapq
+from collections import defaultdict
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from ...errors import UsageError
+from ...schemas import Action, Source
+from ..datasets import OWN_SOURCES
+from .features import PixelFeatures
+from .odometry import Odometry
+from .pair_labels import PairLabelConfig, predict_moves, train_pair_net, transition_views
+from .place_map import PlaceMap
+
+
+
+LABEL_SOURCES = {"gui": Source.GUI, "idm": Source.IDM, "flow": Source.FLOW, "expert": Source.EXPERT,
+                 "teleop": Source.TELEOP, "policy": Source.POLICY}
+
+
+def parse_label_sources(names: Sequence[str]) -> tuple[Source, ...]:
+    out = []
+    for n in names:
+        if n.lower() not in LABEL_SOURCES:
+            raise UsageError(f"--labels: unknown source {n!r} (choose from {', '.join(LABEL_SOURCES)})")
+        out.append(LABEL_SOURCES[n.lower()])
+    return tuple(out)
+
+
+def build_place_map(table: Any, *, world: str, labels: Sequence[Source] = (), walks: Any = None,
+                    cameras: Sequence[str] | None = None, features: PixelFeatures | None = None,
+                    idm: PairLabelConfig | None = None) -> PlaceMap:
+    """The map of a StepTable's human-camera steps (see the module docstring).
+
+    `labels`: label sources to read from the logs (first found wins). `walks`: a StepTable
+    of robot walks; when given, the transitions are labelled by pair_labels' IDM trained on
+    them (refined on the human pairs where it agrees with `labels`), else by `labels`."""
+    feats = features or PixelFeatures()
+    cams = list(cameras) if cameras else [c for c in table.cameras() if c != "robot"]
+    if not cams:
+        raise UsageError("the logs hold no human-camera frames to build a map from")
+    odo = Odometry.for_world(world)
+    steps = table.steps
+    place_of, first_step = _places(table, cams)
+    P = len(first_step)
+    if P == 0:
+        raise UsageError("the logs hold no steps with human-camera frames")
+    pairs, given, weights = _transitions(table, place_of, labels)
+    if not pairs:
+        raise UsageError("the logs hold no consecutive steps with human-camera frames")
+    info: dict[str, Any] = {"labels": [s.name for s in labels], "transitions": len(pairs)}
+    if walks is not None:
+        actions, weights = _idm_labels(table, walks, pairs, cams, given, idm, info)
+    else:
+        if (given < 0).all():
+            names = ", ".join(s.name for s in labels) or "no"
+            raise UsageError(f"the logs have {names} labels and no --walks were given: label them first "
+                             "(legnav label ...) or give the robot walks to train the IDM on")
+        actions = given
+    labelled = np.flatnonzero(actions >= 0)
+    pairs = [pairs[i] for i in labelled]
+    actions, weights = actions[labelled], weights[labelled]
+    pq = np.array([(place_of[a], place_of[b]) for a, b in pairs], dtype=np.int64).reshape(-1, 2)
+    coords, placed, consistent = _place(P, _edges(pq, actions, weights), odo)
+    expert = np.array([int(r.action) if (r := steps[a].actions.get(Source.EXPERT)) else -1 for a, _ in pairs])
+    if (expert >= 0).any():  # diagnostics only: how right the labels were
+        info["label_accuracy_vs_expert"] = round(float((actions == expert)[expert >= 0].mean()), 4)
+    keep = np.flatnonzero(placed)
+    remap = np.full(P, -1, dtype=np.int64)
+    remap[keep] = np.arange(len(keep))
+    edges = np.array([(remap[p], a, remap[q], int(ok)) for (p, q), a, ok in zip(pq, actions, consistent)
+                      if placed[p] and placed[q]], dtype=np.int64).reshape(-1, 4)
+    F = np.zeros((len(keep), len(cams), feats.dim), np.float32)
+    has = np.zeros((len(keep), len(cams)), bool)
+    for c, cam in enumerate(cams):
+        rows = [j for j, p in enumerate(keep) if cam in steps[first_step[p]].rows]
+        if rows:
+            has[rows, c] = True
+            F[rows, c] = feats.encode(np.stack([table.image(first_step[keep[j]], cam) for j in rows]))
+    true = None
+    if all(steps[first_step[p]].pose is not None for p in keep):
+        true = np.array([steps[first_step[p]].pose for p in keep], dtype=np.float64)
+    info.update({"steps": int((place_of >= 0).sum()), "places": int(P), "placed": int(len(keep)),
+                 "labelled": len(pairs), "consistent": int(sum(consistent)),
+                 "episodes": len(table.episode_steps()), "logs": len(table.logs)})
+    return PlaceMap(world=world, cameras=cams, coords=coords[keep], features=F, has_view=has, edges=edges,
+                    feature_spec=feats.spec(), info=info, true_poses=true)
+
+
+def _idm_labels(table: Any, walks: Any, pairs: list[tuple[int, int]], cams: list[str], given: np.ndarray,
+                cfg: PairLabelConfig | None, info: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
+    """Label `pairs` with the pixel IDM trained on the walks, refined where `given` agrees."""
+    wpairs, wacts = [], []
+    for ids in walks.episode_steps().values():
+        for a, b in zip(ids, ids[1:]):
+            rec = walks.steps[a].action(OWN_SOURCES)
+            if rec is not None and not rec.blocked and rec.action != Action.STAY and "robot" in walks.steps[a].rows \
+                    and "robot" in walks.steps[b].rows:
+                wpairs.append((a, b))
+                wacts.append(int(rec.action))
+    if not wpairs:
+        raise UsageError("the walks hold no executed move with robot-camera frames before and after it")
+    wa, wb = transition_views(walks, wpairs, ["robot"])
+    walk_set = (wa, wb, np.array(wacts))
+    ha, hb = transition_views(table, pairs, cams)
+    net = train_pair_net([walk_set], cfg)
+    actions, conf = predict_moves(net, ha, hb)
+    info["idm_walk_transitions"] = len(wpairs)
+    agree = (given >= 0) & (actions == given)
+    if agree.any():
+        info["idm_agrees_with_labels"] = round(float(agree[given >= 0].mean()), 4)
+        net = train_pair_net([walk_set, (ha[agree], hb[agree], actions[agree])], cfg)
+        actions, conf = predict_moves(net, ha, hb)
+    return actions, conf
+
+
+def _places(table: Any, cams: list[str]) -> tuple[np.ndarray, list[int]]:
+    """Place of every step (-1 without a human view) and each place's first step."""
+    key_of: dict[bytes, int] = {}
+    place_of = np.full(len(table.steps), -1, dtype=np.int64)
+    first_step: list[int] = []
+    for sid, s in enumerate(table.steps):
+        present = [c for c in cams if c in s.rows]
+        if not present:
+            continue
+        key = b"|".join(c.encode() + table.image(sid, c).tobytes() for c in present)
+        p = key_of.setdefault(key, len(key_of))
+        if p == len(first_step):
+            first_step.append(sid)
+        place_of[sid] = p
+    return place_of, first_step
+
+
+def _transitions(table: Any, place_of: np.ndarray, labels: Sequence[Source]) -> tuple[list[tuple[int, int]], np.ndarray, np.ndarray]:
+    """Consecutive step pairs of every episode (both with human views, the move not blocked),
+    each one's label from `labels` (-1 without one) and its confidence."""
+    pairs: list[tuple[int, int]] = []
+    acts: list[int] = []
+    conf: list[float] = []
+    for ids in table.episode_steps().values():
+        for a_id, b_id in zip(ids, ids[1:]):
+            if place_of[a_id] < 0 or place_of[b_id] < 0:
+                continue
+            rec = table.steps[a_id].action(labels) if labels else None
+            if rec is not None and rec.blocked:
+                continue
+            pairs.append((a_id, b_id))
+            acts.append(int(rec.action) if rec is not None else -1)
+            conf.append(float(rec.confidence or 1.0) if rec is not None else 0.0)
+    return pairs, np.array(acts, dtype=np.int64), np.array(conf)
+
+
+def _edges(pq: np.ndarray, actions: np.ndarray, confidence: np.ndarray) -> list[tuple[int, int, int, float]]:
+    """Transitions with their votes' weight: the label's odds p / (1 - p), so a sure
+    label outweighs any number of doubtful ones and the map grows through sure ones first
+    (NavWorld, IDM labels 98.9 % right: 97.6 % of places right with odds, 86.9 % with p)."""
+    p = np.clip(confidence, 1e-6, 1 - 1e-12)
+    odds = p / (1 - p)
+    return [(int(a_), int(b), int(c), float(w)) for (a_, c), b, w in zip(pq, actions, odds)]
+
+
+def _place(P: int, edges: list[tuple[int, int, int, float]], odo: Odometry) -> tuple[np.ndarray, np.ndarray, list[bool]]:
+    """Coordinates for the largest connected part, trying every root heading."""
+    adj: list[list[tuple[int, int, bool, float]]] = [[] for _ in range(P)]
+    for p, a, q, w in edges:
+        adj[p].append((q, a, True, w))   # forward: q = odo(p, a)
+        adj[q].append((p, a, False, w))  # backward: p = odo^-1(q, a)
+    degree = np.array([len(n) for n in adj])
+    root = int(np.argmax(degree))
+    best: tuple[int, np.ndarray, np.ndarray] | None = None
+    for h0 in range(odo.n_headings):
+        coords, placed = _grow(P, adj, odo, root, h0)
+        ok = _consistent(edges, coords, placed, odo)
+        score = sum(ok)
+        if best is None or score > best[0]:
+            best = (score, coords, placed)
+    assert best is not None
+    _, coords, placed = best
+    return coords, placed, _consistent(edges, coords, placed, odo)
+
+
+def _grow(P: int, adj: list[list[tuple[int, int, bool, float]]], odo: Odometry, root: int,
+          h0: int) -> tuple[np.ndarray, np.ndarray]:
+    coords = np.zeros((P, 3), dtype=np.int64)
+    placed = np.zeros(P, dtype=bool)
+    votes: dict[int, dict[tuple[int, int, int], float]] = defaultdict(lambda: defaultdict(float))
+    heap: list[tuple[float, int]] = [(-1.0, root)]
+    votes[root][(0, 0, h0)] = 1.0
+    while heap:
+        _, p = heapq.heappop(heap)
+        if placed[p]:
+            continue
+        c, _w = max(votes[p].items(), key=lambda kv: kv[1])
+        coords[p] = c
+        placed[p] = True
+        here = np.array([c])
+        for q, a, fwd, w in adj[p]:
+            if placed[q]:
+                continue
+            t = odo.apply(here, a) if fwd else odo.invert(here, a)
+            k = (int(t[0, 0]), int(t[0, 1]), int(t[0, 2]))
+            votes[q][k] += w
+            heapq.heappush(heap, (-max(votes[q].values()), q))
+    return coords, placed
+
+
+def _consistent(edges: list[tuple[int, int, int, float]], coords: np.ndarray, placed: np.ndarray,
+                odo: Odometry) -> list[bool]:
+    if not edges:
+        return []
+    e = np.array([(p, a, q) for p, a, q, _ in edges], dtype=np.int64)
+    ok = placed[e[:, 0]] & placed[e[:, 2]]
+    pred = np.empty((len(e), 3), dtype=np.int64)
+    for a in Action:
+        m = e[:, 1] == int(a)
+        if m.any():
+            pred[m] = odo.apply(coords[e[m, 0]], a)
+    ok &= (pred == coords[e[:, 2]]).all(axis=1)
+    return [bool(x) for x in ok]

@@ -1,0 +1,116 @@
+"""An inverse dynamics model on pixels: which move relates two views of one camera.
+
+The paper labels human demonstrations with an IDM trained on the robot's own random
+walks (their executed actions are exact). `PairNet` is that IDM on 32x32 pixel pairs:
+trained on the walks' robot-camera pairs, it labels human-camera pairs (NavWorld: 96.8 %
+agree with the expert, against 91.6 % for optical flow and ~90 % for the FDN-feature IDM
+at the experiment's budget). Where its label and an independent one (flow) agree, the
+pair is almost always right (99.8 %), so those human pairs join the walks for a second
+round of training, which closes most of the gap between the two perspectives.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import nn
+
+from ...schemas import Action
+
+CLASSES = (Action.FORWARD, Action.BACKWARD, Action.LEFT, Action.RIGHT)
+
+
+@dataclass
+class PairLabelConfig:
+    steps: int = 1500
+    """Adam steps per round (NavWorld: 1 500 steps, batch 256, ~150 CPU-s a round)."""
+    batch_size: int = 256
+    lr: float = 2e-3
+    seed: int = 0
+    threads: int = 1
+
+
+class PairNet(nn.Module):
+    """(B, 6, 32, 32) two RGB views of one camera -> logits over the four moves."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.net = nn.Sequential(
+            nn.Conv2d(6, 32, 3, stride=2, padding=1), nn.ReLU(),
+            nn.Conv2d(32, 64, 3, stride=2, padding=1), nn.ReLU(),
+            nn.Conv2d(64, 64, 3, stride=2, padding=1), nn.ReLU(),
+            nn.Flatten(), nn.Linear(64 * 4 * 4, 128), nn.ReLU(), nn.Linear(128, len(CLASSES)),
+        )
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.net(x)
+
+
+def _pairs(images_a: np.ndarray, images_b: np.ndarray) -> torch.Tensor:
+    """(N, 32, 32, 3) x 2 uint8 -> (N, 6, 32, 32) float in [-1, 1]."""
+    x = np.concatenate([images_a, images_b], axis=-1)
+    return torch.from_numpy(x).permute(0, 3, 1, 2).float().div_(127.5).sub_(1.0)
+
+
+def train_pair_net(sets: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray]],
+                   cfg: PairLabelConfig | None = None) -> PairNet:
+    """Train on (views_a, views_b, actions) sets: views (E, C, 32, 32, 3) uint8 of each
+    transition's C cameras, actions (E,) Action ints; a batch draws rows and cameras
+    uniformly from all sets together."""
+    cfg = cfg or PairLabelConfig()
+    torch.manual_seed(cfg.seed)
+    rng = np.random.default_rng(cfg.seed)
+    cls_of = {int(a): k for k, a in enumerate(CLASSES)}
+    flat = []
+    for va, vb, acts in sets:
+        y = np.array([cls_of.get(int(a), -1) for a in acts])
+        keep = np.flatnonzero(y >= 0)
+        C = va.shape[1]
+        flat.append((va[keep].reshape(-1, *va.shape[2:]), vb[keep].reshape(-1, *vb.shape[2:]), np.repeat(y[keep], C)))
+    A = np.concatenate([f[0] for f in flat])
+    B = np.concatenate([f[1] for f in flat])
+    Y = torch.from_numpy(np.concatenate([f[2] for f in flat]))
+    if len(Y) == 0:
+        raise ValueError("no transition with a move to learn from")
+    net = PairNet()
+    opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
+    old_threads = torch.get_num_threads()
+    torch.set_num_threads(cfg.threads)
+    try:
+        net.train()
+        for step in range(cfg.steps):
+            k = rng.integers(len(Y), size=cfg.batch_size)
+            loss = nn.functional.cross_entropy(net(_pairs(A[k], B[k])), Y[k])
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            for g in opt.param_groups:  # cosine decay over the run
+                g["lr"] = cfg.lr * 0.5 * (1 + np.cos(np.pi * (step + 1) / cfg.steps))
+    finally:
+        torch.set_num_threads(old_threads)
+    return net.eval()
+
+
+@torch.no_grad()
+def predict_moves(net: PairNet, views_a: np.ndarray, views_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(E,) Action ints and probabilities for (E, C, ...) view pairs; cameras vote by summed log-probabilities."""
+    E, C = views_a.shape[:2]
+    fa, fb = views_a.reshape(E * C, *views_a.shape[2:]), views_b.reshape(E * C, *views_b.shape[2:])
+    logp = np.zeros((E, len(CLASSES)))
+    for s in range(0, E * C, 4096):
+        out = torch.log_softmax(net(_pairs(fa[s:s + 4096], fb[s:s + 4096])), dim=1).numpy()
+        np.add.at(logp, np.arange(s, s + len(out)) // C, out)
+    p = np.exp(logp - logp.max(1, keepdims=True))
+    p /= p.sum(1, keepdims=True)
+    best = p.argmax(1)
+    return np.array([int(CLASSES[k]) for k in best], dtype=np.int64), p[np.arange(E), best]
+
+
+def transition_views(table: object, pairs: Sequence[tuple[int, int]], cameras: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
+    """(E, C, H, W, 3) views of each (step a, step b) pair's two steps."""
+    a = np.stack([np.stack([table.image(i, c) for c in cameras]) for i, _ in pairs])  # type: ignore[attr-defined]
+    b = np.stack([np.stack([table.image(j, c) for c in cameras]) for _, j in pairs])  # type: ignore[attr-defined]
+    return a, b

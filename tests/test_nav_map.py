@@ -1,0 +1,172 @@
+"""Place maps from real sim logs, the localisation filter, the map policy, and their errors."""
+
+from __future__ import annotations
+
+import collections
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from legnav.cli import main
+from legnav.learning.nav.localise import BeliefFilter, FilterConfig, MapGrid
+from legnav.learning.nav.map_policy import MapPolicy
+from legnav.learning.nav.odometry import Odometry
+from legnav.learning.nav.place_map import PlaceMap
+from legnav.schemas import Action
+from legnav.sim import NavEnv, make_world
+from legnav.sim.collect import collect_demos, collect_walks
+
+
+@pytest.fixture(scope="module")
+def sim_logs(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    """150 human-rig demos of 10 steps (enough to overlap into one map) and 20 robot walks in NavWorld (64 px)."""
+    root = tmp_path_factory.mktemp("navmap")
+    mp = pytest.MonkeyPatch()
+    mp.setenv("LEGNAV_CACHE_DIR", str(tmp_path_factory.getbasetemp() / "render-cache"))
+    world = make_world("navworld", image_size=64)
+    try:
+        collect_demos(world, root / "human", n=150, steps=10, seed=5, progress=False)
+        collect_walks(world, root / "walks", n=20, max_steps=12, seed=6, progress=False)
+    finally:
+        world.close()
+        mp.undo()
+    return root / "human", root / "walks"
+
+
+def _frame_agreement(pmap: PlaceMap, world) -> float:
+    """Fraction of places whose map pose is their true state under the best rigid map->world frame."""
+    true = np.array([[s.ix, s.iy, s.ih] for s in (world.nearest_state(*p) for p in pmap.true_poses)])
+    n = world.lattice.n_headings
+    k = collections.Counter(((pmap.coords[:, 2] - true[:, 2]) % n).tolist()).most_common(1)[0][0]
+    a = k * 2 * math.pi / n
+    R = np.array([[round(math.cos(a)), -round(math.sin(a))], [round(math.sin(a)), round(math.cos(a))]])
+    d = pmap.coords[:, :2] - true[:, :2] @ R.T
+    off = collections.Counter(map(tuple, d.tolist())).most_common(1)[0][0]
+    return float(((d == off).all(1) & ((pmap.coords[:, 2] - true[:, 2]) % n == k)).mean())
+
+
+def test_map_builds_from_logs_and_loads_back(sim_logs, tmp_path, capsys):
+    human, _ = sim_logs
+    out = tmp_path / "nav.map.npz"
+    assert main(["map", "build", str(human), "--labels", "expert", "-o", str(out)]) == 0
+    pmap = PlaceMap.load(out)
+    assert pmap.world == "navworld" and pmap.cameras == ["head", "chest", "waist"]
+    assert 0.5 * pmap.info["places"] < len(pmap) <= 150 * 11  # the largest connected part is most of it
+    assert pmap.edges[:, 3].mean() >= 0.97  # the transitions inside the map agree with its poses
+    world = make_world("navworld", image_size=64)
+    try:
+        assert _frame_agreement(pmap, world) >= 0.97  # dead reckoning put the places where they are
+    finally:
+        world.close()
+    # the features are unit vectors, one per camera of every place
+    norms = np.linalg.norm(pmap.features[pmap.has_view], axis=1)
+    assert np.allclose(norms, 1.0, atol=1e-4)
+    assert main(["map", "info", str(out)]) == 0
+    assert '"places": %d' % len(pmap) in capsys.readouterr().out
+    # no silent overwrite
+    assert main(["map", "build", str(human), "--labels", "expert", "-o", str(out)]) == 2
+    assert "already exists" in capsys.readouterr().err
+
+
+def test_map_from_walk_trained_idm(sim_logs, tmp_path):
+    """Labels from the pixel IDM trained on the robot walks: the map is built and says how."""
+    human, walks = sim_logs
+    out = tmp_path / "idm.map.npz"
+    assert main(["map", "build", str(human), "--walks", str(walks), "--labels", "none",
+                 "--idm-steps", "60", "-o", str(out)]) == 0
+    info = PlaceMap.load(out).info
+    assert info["idm_walk_transitions"] > 20
+    assert 0.25 < info["label_accuracy_vs_expert"] <= 1.0  # 60 steps: far better than chance (0.25)
+
+
+def test_filter_with_actions_beats_single_frame():
+    """A corridor of 12 cells seen through heavy noise: one frame often picks the wrong
+    cell, the belief carried through the known moves and reweighted by each view does not."""
+    odo = Odometry.for_world("officeworld")  # one cell per move
+    coords = np.array([[x, 0, 0] for x in range(12)])
+    rng = np.random.default_rng(0)
+    feats = rng.normal(size=(12, 16))
+    feats /= np.linalg.norm(feats, axis=1, keepdims=True)
+    pmap = PlaceMap("officeworld", ["head"], coords, feats[:, None, :].astype(np.float32), np.ones((12, 1), bool),
+                    np.zeros((0, 4), np.int64))
+    grid = MapGrid(pmap, margin=0)
+    assert odo.apply(np.array([[0, 0, 0]]), Action.FORWARD).tolist() == [[1, 0, 0]]
+
+    def view(x: int) -> np.ndarray:
+        obs = feats[x] + rng.normal(scale=0.6, size=16)
+        return feats @ (obs / np.linalg.norm(obs))
+
+    single = filt = 0
+    trials = 100
+    for _ in range(trials):
+        x = int(rng.integers(0, 5))
+        f = BeliefFilter(grid, FilterConfig(beta=3.0, unmapped_prior=0.0))
+        for _ in range(6):
+            f.observe(view(x))
+            f.move(Action.FORWARD)
+            x += 1
+        sim = view(x)
+        f.observe(sim)
+        filt += f.best() == int(grid.index(np.array([[x, 0, 0]]))[0])
+        single += int(np.argmax(sim)) == x
+    assert filt >= 0.9 * trials
+    assert filt >= single + 0.15 * trials
+
+
+def test_map_policy_reaches_goals_a_demo_passed(sim_logs, tmp_path):
+    """Start and goal two steps apart on demonstrated paths: the map policy gets there."""
+    human, _ = sim_logs
+    out = tmp_path / "p.map.npz"
+    assert main(["map", "build", str(human), "--labels", "expert", "-o", str(out)]) == 0
+    policy = MapPolicy(PlaceMap.load(out))
+    from legnav.replay import read_steps
+
+    world = make_world("navworld", image_size=64)
+    try:
+        env = NavEnv(world)
+        wins = tries = 0
+        for log in sorted(human.glob("ep_*.mcap"))[:12]:
+            states = [world.nearest_state(*v.pose) for v in read_steps(log, with_frames=False)]
+            start, goal = states[2], states[4]
+            if world.distance(start, goal) != 2:
+                continue
+            obs = env.reset(start, goal, goal_camera="chest")
+            policy.set_goal(env.goal_image)
+            while not env.done:
+                env.act(policy.act(obs).action)
+                obs = env.observe()
+            wins += env.success
+            tries += 1
+        assert tries >= 8
+        assert wins >= 0.7 * tries  # random actions reach such goals ~5 % of the time
+        assert max(policy.latencies_s) < 1.0
+    finally:
+        world.close()
+
+
+def test_bad_maps_and_logs_are_one_line(tmp_path, capsys, sim_logs):
+    bad = tmp_path / "bad.npz"
+    bad.write_bytes(b"not a map at all")
+    assert main(["map", "info", str(bad)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "bad.npz" in err and "not a legnav map" in err
+    assert main(["map", "info", str(tmp_path / "missing.npz")]) == 2
+    assert "no such map file" in capsys.readouterr().err
+    notlog = tmp_path / "x.mcap"
+    notlog.write_bytes(b"garbage")
+    assert main(["map", "build", str(notlog), "--labels", "expert", "-o", str(tmp_path / "m.npz")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "x.mcap" in err
+    human, _ = sim_logs
+    assert main(["map", "build", str(human), "--labels", "gui", "-o", str(tmp_path / "m.npz")]) == 2
+    assert "label them first" in capsys.readouterr().err
+    assert main(["map", "build", str(human), "--walks", str(human), "-o", str(tmp_path / "m.npz")]) == 2
+    assert "robot" in capsys.readouterr().err
+    good = tmp_path / "g.map.npz"
+    assert main(["map", "build", str(human), "--labels", "expert", "-o", str(good)]) == 0
+    capsys.readouterr()
+    assert main(["eval", "--world", "officeworld", "--policy", str(good), "--episodes", "1", "--no-record",
+                 "-o", str(tmp_path / "ev")]) == 2
+    assert "a map of navworld, not of officeworld" in capsys.readouterr().err
