@@ -1,14 +1,14 @@
-"""`legnav demo -o demo/`: the whole pipeline at small scale on NavWorld, on a CPU.
+"""`legnav demo -o demo/`: the best chain end to end on NavWorld, on a CPU, in minutes.
 
-Collect human-rig demonstrations and robot walks, train the FDN (cycle loss),
-the IDM, label the demonstrations with the IDM, train the UPN on the FDN features
-of the labelled demonstrations, then evaluate it beside the oracle (shortest
-path) and a random policy. Ends with a success-rate table, `demo/report.md`
-and `demo/eval.rrd` (the evaluation episodes, for `rerun demo/eval.rrd`).
+Collect the paper's data (human-rig demonstrations, robot random walks), build a
+place map from them (`legnav map build`: a pixel IDM trained on the walks labels the
+demonstrations, whose steps are dead-reckoned into one map frame), then evaluate the
+map policy beside the oracle (shortest path) and a random policy on `legnav eval`'s
+tasks. Ends with a success-rate table, `demo/report.md` (with the `legnav eval`
+command that reproduces its main row) and `demo/eval.rrd` (the episodes, for
+`rerun demo/eval.rrd`). A stage whose output exists is reused.
 
-Small scale means small numbers: the point is to see every piece run and the
-logs they leave, not the paper's success rates (`legnav experiment paper`).
-Every stage has a time share of `minutes`; a stage whose output exists is reused.
+The paper's own chain (FDN, IDM labels, UPN with MPC) is `legnav experiment paper`.
 """
 
 from __future__ import annotations
@@ -26,38 +26,37 @@ from tqdm import tqdm
 class DemoScale:
     """How big the demo is; the defaults fit ~10 minutes on a loaded 2-core CPU."""
 
-    demos: int = 60
-    demo_steps: int = 10
-    walks: int = 60
-    fdn_preset: str = "tiny"
+    demos: int = 500
+    demo_steps: int = 20
+    walks: int = 200
+    idm_steps: int = 1000
     distances: tuple[int, ...] = (2, 5)
     episodes: int = 20
-    shares: tuple[float, float, float] = (0.25, 0.05, 0.20)
-    """Shares of the (wall-clock) time budget for FDN, IDM and UPN training."""
 
 
 def run_demo(out_dir: str | Path, *, minutes: float = 9.0, seed: int = 0, scale: DemoScale | None = None) -> Path:
-    """Run the demo into `out_dir`; returns `out_dir/report.md`."""
+    """Run the demo into `out_dir`; returns `out_dir/report.md`. `minutes` is what the
+    report measures the wall time against (the stages have fixed sizes)."""
     import torch
 
     from ..replay.rerun_replay import ReplayOptions, replay_save
     from ..sim import make_world
     from ..sim.collect import collect_demos, collect_walks
+    from .datasets import StepTable
     from .evaluate import EvalConfig, evaluate_policy, write_reports
-    from .experiment import ExperimentConfig, Stages, _label_idm, _train_fdn, _train_idm
-    from .imitation import UPNConfig
-    from .policy import OraclePolicy, RandomPolicy, load_policy
-    from .train_imitation import ImitationTrainConfig, train_imitation
+    from .experiment import Stages
+    from .nav.map_build import build_place_map
+    from .nav.map_policy import load_map_policy
+    from .nav.pair_labels import PairLabelConfig
+    from .policy import OraclePolicy, RandomPolicy
 
     sc = scale or DemoScale()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(max(1, min(2, torch.get_num_threads())))
-    budget_s = minutes * 60  # wall seconds: the demo promises minutes on the clock
     t_wall = time.perf_counter()
     stages = Stages(out)
-    cfg = ExperimentConfig(budget_cpu_s=budget_s, preset=sc.fdn_preset, seed=seed)
-    names = ["demonstrations", "robot walks", "FDN", "IDM", "IDM labels", "UPN", "evaluation", "replay .rrd"]
+    names = ["demonstrations", "robot walks", "map (IDM labels)", "evaluation", "replay .rrd"]
     overall = tqdm(total=len(names), desc="legnav demo", unit="stage", position=0)
 
     def stage(i: int) -> None:
@@ -73,28 +72,23 @@ def run_demo(out_dir: str | Path, *, minutes: float = 9.0, seed: int = 0, scale:
     stages.run("walks", walks, lambda: {"episodes": len(collect_walks(world, walks, n=sc.walks, seed=seed + 1).paths)})
     overall.update()
     stage(2)
-    fdn = models / "fdn.pt"
-    stages.run("fdn", fdn, lambda: _train_fdn([human], fdn, cfg, loss="cycle", wall_s=sc.shares[0] * budget_s))
+    map_path = models / "navworld.map.npz"
+
+    def build() -> dict[str, Any]:
+        models.mkdir(parents=True, exist_ok=True)
+        pmap = build_place_map(StepTable.load([human], size=32), world="navworld",
+                               walks=StepTable.load([walks], size=32), idm=PairLabelConfig(steps=sc.idm_steps, seed=seed))
+        pmap.save(map_path)
+        return pmap.info
+
+    built = stages.run("map", map_path, build)
     overall.update()
     stage(3)
-    idm = models / "idm.pt"
-    stages.run("idm", idm, lambda: _train_idm([walks], fdn, idm, cfg, wall_s=sc.shares[1] * budget_s))
-    overall.update()
-    stage(4)
-    marker = out / "labels.done"
-    labels = stages.run("labels", marker, lambda: _label_idm(human, fdn, idm, marker, cfg))
-    overall.update()
-    stage(5)
-    upn = models / "upn.pt"
-    tcfg = ImitationTrainConfig(steps=1_000_000, labels="idm", seed=seed, wall_limit_s=sc.shares[2] * budget_s)
-    stages.run("upn", upn, lambda: train_imitation([human], upn, fdn_path=fdn, model_cfg=UPNConfig(), cfg=tcfg))
-    overall.update()
-    stage(6)
     ecfg = EvalConfig(distances=sc.distances, episodes=sc.episodes, seed=1000, strips=2)
     ev = out / "eval"
     reports = []
     policies: list[tuple[str, Any]] = [
-        ("upn", load_policy(fdn_path=fdn, upn_path=upn)),
+        ("map", load_map_policy(map_path, world="navworld")),
         ("oracle", OraclePolicy(world)),
         ("random", RandomPolicy(seed)),
     ]
@@ -104,28 +98,36 @@ def run_demo(out_dir: str | Path, *, minutes: float = 9.0, seed: int = 0, scale:
     stages.done["evaluation"] = {"cpu_s": round(time.process_time() - t_eval, 1), "wall_s": None, "output": str(ev)}
     write_reports(ev, reports, cfg=ecfg, title="legnav demo: evaluation in NavWorld")
     overall.update()
-    stage(7)
+    stage(4)
     rrd = out / "eval.rrd"
-    replay_save([ev / "logs" / "upn"], rrd, ReplayOptions(progress=True))
+    replay_save([ev / "logs" / "map"], rrd, ReplayOptions(progress=True))
     overall.update()
     overall.close()
     world.close()
-    return _write_report(out, reports, ecfg, stages, labels, time.perf_counter() - t_wall, minutes)
+    rerun_cmd = (f"legnav eval --world navworld --policy {map_path} --distance {','.join(map(str, sc.distances))} "
+                 f"--episodes {sc.episodes} --seed {ecfg.seed} -o {out / 'eval_again'}")
+    return _write_report(out, reports, ecfg, stages, built.get("result") or {}, time.perf_counter() - t_wall,
+                         minutes, rerun_cmd, sc)
 
 
-def _write_report(out: Path, reports: list[Any], ecfg: Any, stages: Any, labels: dict[str, Any], wall_s: float,
-                  minutes: float) -> Path:
+def _write_report(out: Path, reports: list[Any], ecfg: Any, stages: Any, built: dict[str, Any], wall_s: float,
+                  minutes: float, rerun_cmd: str, sc: DemoScale) -> Path:
     from .evaluate import report_markdown
 
     body = report_markdown(reports, title="legnav demo", cfg=ecfg).replace("](strips/", "](eval/strips/")
-    lab = labels.get("result") or {}
-    lines = [body, "## Pipeline", "",
-             f"Wall time {wall_s / 60:.1f} min (budget {minutes:g} min). IDM labels agree with the expert actions on "
-             f"{100 * lab.get('accuracy_vs_expert', 0):.1f} % of {lab.get('labels', 0)} steps.", "",
+    acc = built.get("label_accuracy_vs_expert")
+    lines = [body, "## Reproduce the map policy's row", "", "```bash", rerun_cmd, "```", "",
+             "## Pipeline", "",
+             f"Wall time {wall_s / 60:.1f} min (budget {minutes:g} min). Data: {sc.demos} human demonstrations of "
+             f"{sc.demo_steps} steps (the paper's), {sc.walks} robot random walks (for the IDM only). The map has "
+             f"{built.get('placed', '?')} places; the walk-trained IDM's labels agree with the sim's expert actions on "
+             + (f"{100 * acc:.1f} %" if acc is not None else "?") + " of the demonstrations' steps (a check only: "
+             "no expert action or pose is used to build the map or to navigate).", "",
              "| stage | CPU s |", "|---|---|"]
     lines += [f"| {k} | {v.get('cpu_s')} |" for k, v in stages.done.items()]
-    lines += ["", "Replay the evaluation episodes: `rerun eval.rrd`, or `legnav replay eval/logs/upn`.",
-              "Small scale: for the paper's tables run `legnav experiment paper --world navworld -o results/`.", ""]
+    lines += ["", "Replay the evaluation episodes: `rerun eval.rrd`, or `legnav replay eval/logs/map`; the map: "
+              f"`legnav map show {out / 'models' / 'navworld.map.npz'}`.",
+              "The paper's own chain (FDN + IDM + UPN): `legnav experiment paper --world navworld -o results/`.", ""]
     md = out / "report.md"
     md.write_text("\n".join(lines))
     (out / "report.json").write_text(json.dumps({"stages": stages.done, "wall_s": wall_s}, indent=1, default=str))

@@ -12,7 +12,12 @@ Stages, each resumable (skipped when its output exists) and timed in CPU seconds
 4. UPN imitation: ours (cycle FDN, IDM labels) on 100 / 300 / 500 demonstrations,
    on the two baseline FDNs, and the pixel UPNs (robot perspective; human
    perspectives = UPN-PerspChange);
-5. every evaluation (robot camera, human-camera goals, same tasks for every policy).
+5. the map chain ("ours (map)", learning/nav/): a place map from the same human
+   demonstrations (100 / 300 / 500), labelled by a pixel IDM trained on the same robot
+   walks, driven by the map policy;
+6. every evaluation (robot camera, human-camera goals, same tasks for every policy).
+
+`chains` picks what runs: the paper's UPN chain (stages 2-4), the map chain (5), or both.
 
 Training stages get fixed shares of the budget (their loops stop at their limit);
 the evaluations take what is left. Deviation, stated in the tables: our main model
@@ -68,6 +73,10 @@ class ExperimentConfig:
     seed: int = 0
     eval_seed: int = 1000
     device: str | None = None
+    chains: tuple[str, ...] = ("upn", "map")
+    """Which chains run: `upn` (the paper's FDN + IDM + UPN) and/or `map` (learning/nav)."""
+    map_idm_steps: int = 1500
+    """IDM steps per round of each map build."""
     shares: dict[str, float] = dataclasses.field(default_factory=lambda: {
         "fdn_cycle": 0.22, "fdn_cycle+triplet": 0.10, "fdn_triplet": 0.10, "idm": 0.04,
         "upn_500": 0.08, "upn_300": 0.05, "upn_100": 0.04, "upn_ct": 0.05, "upn_t": 0.05,
@@ -78,6 +87,10 @@ class ExperimentConfig:
     def __post_init__(self) -> None:
         if self.budget_cpu_s <= 0:
             raise UsageError(f"--budget must be positive, got {self.budget_cpu_s} s")
+        self.chains = tuple(self.chains)
+        unknown = set(self.chains) - {"upn", "map"}
+        if unknown or not self.chains:
+            raise UsageError(f"--chains: choose from upn, map (got {', '.join(self.chains) or 'none'})")
         self.demos = tuple(sorted(int(n) for n in self.demos))
 
     @property
@@ -123,15 +136,12 @@ def run_paper(world_name: str, out_dir: str | Path, cfg: ExperimentConfig) -> Pa
     from ..sim import make_world
     from ..sim.collect import collect_demos, collect_walks
     from .evaluate import EvalConfig, evaluate_policy, write_reports
-    from .imitation import UPNConfig
     from .policy import load_policy
-    from .train_imitation import ImitationTrainConfig, train_imitation
 
     root = Path(out_dir) / world_name
     root.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(max(1, min(2, torch.get_num_threads())))
     stages = Stages(root)
-    B = cfg.budget_cpu_s
     world = make_world(world_name, seed=0, image_size=cfg.image_size)
     n_max = max(cfg.demos)
     data = root / "data"
@@ -140,13 +150,67 @@ def run_paper(world_name: str, out_dir: str | Path, cfg: ExperimentConfig) -> Pa
     human, robot_demos, walks = data / "human", data / "robot_demos", data / "walks"
     stages.run("data_human", human, lambda: _collect_result(collect_demos(
         world, human, n=n_max, steps=cfg.demo_steps, seed=cfg.seed, rig="human")))
-    stages.run("data_robot_demos", robot_demos, lambda: _collect_result(collect_demos(
-        world, robot_demos, n=n_max, steps=cfg.demo_steps, seed=cfg.seed, rig="robot")))
+    if "upn" in cfg.chains:  # the same tasks from the robot's camera: the same-perspective UPN bound
+        stages.run("data_robot_demos", robot_demos, lambda: _collect_result(collect_demos(
+            world, robot_demos, n=n_max, steps=cfg.demo_steps, seed=cfg.seed, rig="robot")))
     stages.run("data_walks", walks, lambda: _collect_result(collect_walks(
         world, walks, n=cfg.walks, seed=cfg.seed + 1)))
     demo_logs = sorted(human.glob("*.mcap"))
     demo_logs = [p for p in demo_logs if not p.name.endswith(".labels.mcap")]
 
+    upns: dict[str, tuple[Path, Path | None]] = {}
+    if "upn" in cfg.chains:
+        _upn_chain(root, world_name, stages, cfg, human, robot_demos, walks, demo_logs, upns)
+    maps: dict[str, Path] = {}
+    if "map" in cfg.chains:
+        maps = _map_chain(root, world_name, stages, cfg, walks, demo_logs)
+
+    # -- 6. evaluations ---------------------------------------------------------------------------
+    t4 = PAPER["IV"][world_name][0]
+    t3 = sorted(PAPER["III"][world_name])
+    wanted: dict[str, set[int]] = {}
+    if "upn" in cfg.chains:
+        wanted[f"ours_{n_max}"] = {*TABLE_I_DISTANCES, TABLE_II_DISTANCE, *t3, t4}
+        for n in cfg.demos:
+            wanted.setdefault(f"ours_{n}", set()).add(TABLE_II_DISTANCE)
+        for name in ("cycle+triplet", "triplet"):
+            wanted[name] = set(t3)
+        for name in ("UPN", "UPN-PerspChange"):
+            wanted[name] = {t4}
+    if "map" in cfg.chains:
+        wanted[f"map_{n_max}"] = {*TABLE_I_DISTANCES, TABLE_II_DISTANCE, t4}
+        for n in cfg.demos:
+            wanted.setdefault(f"map_{n}", set()).add(TABLE_II_DISTANCE)
+    reports = {}
+    bar = tqdm(list(wanted.items()), desc=f"{world_name} evaluations", unit="policy")
+    for name, ds in bar:
+        ecfg = EvalConfig(distances=tuple(sorted(ds)), episodes=cfg.eval_episodes, seed=cfg.eval_seed)
+        out = root / "eval" / name
+
+        def run_eval(name: str = name, ecfg: EvalConfig = ecfg, out: Path = out) -> dict[str, Any]:
+            if name in maps:
+                from .nav.map_policy import load_map_policy
+
+                policy: Any = load_map_policy(maps[name], world=world_name)
+            else:
+                path, fdn = upns[name]
+                policy = load_policy(fdn_path=fdn, upn_path=path, device=cfg.device)
+            rep = evaluate_policy(world, policy, ecfg, out, name=name, progress=False)
+            write_reports(out, [rep], cfg=ecfg, title=f"{name} in {world_name}")
+            return {str(s.distance): dataclasses.asdict(s) for s in rep.summaries}
+
+        reports[name] = stages.run(f"eval_{name}", out / "report.json", run_eval)["result"]
+    world.close()
+    return write_tables(root, world_name, reports, stages, cfg)
+
+
+def _upn_chain(root: Path, world_name: str, stages: Stages, cfg: ExperimentConfig, human: Path, robot_demos: Path,
+               walks: Path, demo_logs: list[Path], upns: dict[str, tuple[Path, Path | None]]) -> None:
+    """Stages 2-4: the FDNs, the IDM and its labels, every UPN (filled into `upns`)."""
+    from .imitation import UPNConfig
+    from .train_imitation import ImitationTrainConfig, train_imitation
+
+    B = cfg.budget_cpu_s
     # -- 2. FDNs -------------------------------------------------------------------------
     fdns: dict[str, Path] = {}
     for loss in ("cycle", "cycle+triplet", "triplet"):
@@ -163,7 +227,6 @@ def run_paper(world_name: str, out_dir: str | Path, cfg: ExperimentConfig) -> Pa
         stages.run("labels_idm", labelled, lambda: _label_idm(human, fdns["cycle"], idm_path, labelled, cfg))
 
     # -- 4. imitation ------------------------------------------------------------------------
-    upns: dict[str, tuple[Path, Path | None]] = {}
 
     def upn(name: str, logs: list[Path], fdn: Path | None, share: str, labels: str) -> None:
         path = root / "models" / f"upn_{name}.pt"
@@ -180,34 +243,31 @@ def run_paper(world_name: str, out_dir: str | Path, cfg: ExperimentConfig) -> Pa
     upn("UPN", [robot_demos], None, "upn_robot", "expert")
     upn("UPN-PerspChange", demo_logs, None, "upn_persp", cfg.labels)
 
-    # -- 5. evaluations ---------------------------------------------------------------------------
-    main = f"ours_{n_max}"
-    t4 = PAPER["IV"][world_name][0]
-    t3 = sorted(PAPER["III"][world_name])
-    wanted: dict[str, set[int]] = {main: {*TABLE_I_DISTANCES, TABLE_II_DISTANCE, *t3, t4}}
-    for n in cfg.demos:
-        wanted.setdefault(f"ours_{n}", set()).add(TABLE_II_DISTANCE)
-    for name in ("cycle+triplet", "triplet"):
-        wanted[name] = set(t3)
-    for name in ("UPN", "UPN-PerspChange"):
-        wanted[name] = {t4}
-    reports = {}
-    bar = tqdm(list(wanted.items()), desc=f"{world_name} evaluations", unit="policy")
-    for name, ds in bar:
-        ecfg = EvalConfig(distances=tuple(sorted(ds)), episodes=cfg.eval_episodes, seed=cfg.eval_seed)
-        out = root / "eval" / name
-        path, fdn = upns[name]
 
-        def run_eval(name: str = name, path: Path = path, fdn: Path | None = fdn, ecfg: EvalConfig = ecfg,
-                     out: Path = out) -> dict[str, Any]:
-            policy = load_policy(fdn_path=fdn, upn_path=path, device=cfg.device)
-            rep = evaluate_policy(world, policy, ecfg, out, name=name, progress=False)
-            write_reports(out, [rep], cfg=ecfg, title=f"{name} in {world_name}")
-            return {str(s.distance): dataclasses.asdict(s) for s in rep.summaries}
+def _map_chain(root: Path, world_name: str, stages: Stages, cfg: ExperimentConfig, walks: Path,
+               demo_logs: list[Path]) -> dict[str, Path]:
+    """Stage 5: one place map per demonstration count, from those demonstrations and the walks."""
+    from .datasets import StepTable
+    from .nav.map_build import build_place_map
+    from .nav.pair_labels import PairLabelConfig
 
-        reports[name] = stages.run(f"eval_{name}", out / "report.json", run_eval)["result"]
-    world.close()
-    return write_tables(root, world_name, reports, stages, cfg)
+    maps: dict[str, Path] = {}
+    walk_table = None
+    for n in sorted(cfg.demos, reverse=True):
+        path = root / "models" / f"map_{n}.npz"
+        maps[f"map_{n}"] = path
+
+        def build(n: int = n, path: Path = path) -> dict[str, Any]:
+            nonlocal walk_table
+            walk_table = walk_table or StepTable.load([walks], size=32)
+            pmap = build_place_map(StepTable.load(demo_logs[:n], size=32), world=world_name, walks=walk_table,
+                                   idm=PairLabelConfig(steps=cfg.map_idm_steps, seed=cfg.seed))
+            path.parent.mkdir(parents=True, exist_ok=True)
+            pmap.save(path)
+            return pmap.info
+
+        stages.run(f"map_{n}", path, build)
+    return maps
 
 
 def _collect_result(r: Any) -> dict[str, Any]:
@@ -284,24 +344,31 @@ def write_tables(root: Path, world: str, reports: dict[str, Any], stages: Stages
          f"FDN preset `{cfg.preset}`, {n_max} human demonstrations of {cfg.demo_steps} steps, {cfg.walks} robot walks, "
          f"{cfg.labels.upper()} labels, {cfg.eval_episodes} evaluation episodes per distance (task seed {cfg.eval_seed}). "
          f"CPU time of the whole run: {stages.cpu_s / 3600:.2f} h (budget {cfg.budget_cpu_s / 3600:.2f} h). "
-         "Ours = cycle FDN + UPN on all demonstrations (the paper's headline rows use 100). "
-         "Cells: paper / ours [95 % Wilson interval].", ""]
+         "Ours (UPN) = cycle FDN + UPN on all demonstrations (the paper's headline rows use 100). "
+         "Ours (map) = a place map of the same human demonstrations, labelled by a pixel IDM trained on the same "
+         "robot walks, driven by the map policy (learning/nav/); no expert action or pose is used. "
+         "Cells: paper / ours [95 % Wilson interval]; – where a chain was not run.", ""]
     L += ["## Table I: success rate by distance", "", "| distance | " + " | ".join(map(str, TABLE_I_DISTANCES)) + " |",
           "|---|" + "---|" * len(TABLE_I_DISTANCES)]
-    L.append(f"| {world} | " + " | ".join(f"{PAPER['I'][world][d]:.2f} % / {_ours(reports, main, d)}" for d in TABLE_I_DISTANCES) + " |")
+    L.append(f"| {world}, ours (UPN) | " + " | ".join(f"{PAPER['I'][world][d]:.2f} % / {_ours(reports, main, d)}" for d in TABLE_I_DISTANCES) + " |")
+    L.append(f"| {world}, ours (map) | " + " | ".join(f"{PAPER['I'][world][d]:.2f} % / {_ours(reports, f'map_{n_max}', d)}" for d in TABLE_I_DISTANCES) + " |")
     L += ["", f"## Table II: number of human demonstrations (distance {TABLE_II_DISTANCE})", "",
           "| demos | " + " | ".join(map(str, cfg.demos)) + " |", "|---|" + "---|" * len(cfg.demos)]
-    L.append(f"| {world} | " + " | ".join(
-        f"{PAPER['II'][world].get(n, float('nan')):.2f} % / {_ours(reports, f'ours_{n}', TABLE_II_DISTANCE)}" for n in cfg.demos) + " |")
-    L += ["", "## Table III: FDN loss", "", "| distance | cycle (ours) | cycle+triplet | triplet |", "|---|---|---|---|"]
+    for chain, prefix in (("UPN", "ours"), ("map", "map")):
+        L.append(f"| {world}, ours ({chain}) | " + " | ".join(
+            f"{PAPER['II'][world].get(n, float('nan')):.2f} % / {_ours(reports, f'{prefix}_{n}', TABLE_II_DISTANCE)}"
+            for n in cfg.demos) + " |")
+    L += ["", "## Table III: FDN loss", "", "The map chain localises with pixels and uses no FDN, so this table is the UPN chain's.", "",
+          "| distance | cycle (ours) | cycle+triplet | triplet |", "|---|---|---|---|"]
     for d, row in sorted(PAPER["III"][world].items()):
         names = {"cycle": main, "cycle+triplet": "cycle+triplet", "triplet": "triplet"}
         L.append(f"| {world}, {d} steps | " + " | ".join(f"{row[k]:.2f} % / {_ours(reports, v, d)}" for k, v in names.items()) + " |")
     d4, row = PAPER["IV"][world]
     L += ["", "## Table IV: against UPN (same perspective, the upper bound) and UPN-PerspChange", "",
-          "| distance | ours | UPN | UPN-PerspChange |", "|---|---|---|---|"]
-    names = {"ours": main, "UPN": "UPN", "UPN-PerspChange": "UPN-PerspChange"}
-    L.append(f"| {world}, {d4} steps | " + " | ".join(f"{row[k]:.2f} % / {_ours(reports, v, d4)}" for k, v in names.items()) + " |")
+          "| distance | ours (UPN) | ours (map) | UPN | UPN-PerspChange |", "|---|---|---|---|---|"]
+    names = {"ours": main, "map": f"map_{n_max}", "UPN": "UPN", "UPN-PerspChange": "UPN-PerspChange"}
+    L.append(f"| {world}, {d4} steps | " + " | ".join(f"{row['ours' if k == 'map' else k]:.2f} % / {_ours(reports, v, d4)}"
+                                                   for k, v in names.items()) + " |")
     L += ["", "## Stages (CPU seconds)", "", "| stage | CPU s | wall s |", "|---|---|---|"]
     L += [f"| {k} | {v['cpu_s']} | {v['wall_s']} |" for k, v in stages.done.items()]
     md = root / "tables.md"

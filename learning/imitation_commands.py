@@ -82,23 +82,27 @@ def register(sub: Any) -> None:
     exp.add_argument("--demos", default=(100, 300, 500), type=Numbers(Int(1, 1_000_000)),
                      help="demonstration counts of Table II; the largest trains the main model (default 100,300,500)")
     exp.add_argument("--labels", default="idm", choices=("idm", "expert"), help="demonstration labels (default idm)")
+    exp.add_argument("--chains", default="upn,map",
+                     help="chains to run: upn (the paper's FDN + IDM + UPN), map (place map + map policy), or both "
+                          "(default upn,map)")
     exp.add_argument("--seed", type=SEED, default=0)
     exp.add_argument("--device", choices=("auto", "cpu", "cuda"))
     exp.set_defaults(func=_experiment)
 
     demo = sub.add_parser(
         "demo",
-        help="the whole pipeline at small scale on NavWorld (about 10 minutes on a CPU)",
+        help="the best chain end to end on NavWorld (about 10 minutes on a CPU)",
         description=(
-            "Collect demonstrations and robot walks in NavWorld, train the FDN and the IDM, label "
-            "the demonstrations, train the imitation model, and evaluate it against the oracle and "
-            "a random policy; ends with a success-rate table, DIR/report.md and DIR/eval.rrd."
+            "Collect the paper's data in NavWorld (500 human demonstrations, 200 robot walks), build a "
+            "place map (a pixel IDM trained on the walks labels the demonstrations), and evaluate the "
+            "map policy against the oracle and a random policy; ends with a success-rate table, "
+            "DIR/report.md (with the `legnav eval` command that reproduces its row) and DIR/eval.rrd."
             "\n\nexample:\n  legnav demo -o demo/"
         ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     demo.add_argument("-o", "--output", required=True, type=output_folder, help="folder for logs, models, report and .rrd")
-    demo.add_argument("--minutes", type=Float(0, 10**5, lo_open=True), default=9.0, help="time budget (default 9)")
+    demo.add_argument("--minutes", type=Float(0, 10**5, lo_open=True), default=9.0, help="the wall time the report is measured against (default 9)")
     demo.add_argument("--seed", type=SEED, default=0)
     demo.set_defaults(func=_demo)
 
@@ -193,7 +197,8 @@ def _experiment(args: argparse.Namespace) -> int:
 
     worlds = WORLDS if args.world == "both" else (args.world,)
     cfg = ExperimentConfig(budget_cpu_s=args.budget, episodes=args.episodes, seed=args.seed,
-                           device=args.device, preset=args.preset, demos=args.demos, labels=args.labels)
+                           device=args.device, preset=args.preset, demos=args.demos, labels=args.labels,
+                           chains=tuple(c.strip() for c in args.chains.split(",") if c.strip()))
     for w in worlds:
         md = run_paper(w, args.output, cfg)
         print(f"wrote {md}")

@@ -45,12 +45,15 @@ def test_tables_put_the_papers_numbers_beside_ours(tmp_path: Path) -> None:
         return {"success_rate": rate, "ci95": [max(0, rate - 0.2), min(1, rate + 0.2)]}
 
     reports = {"ours_500": {"2": s(0.9), "4": s(0.6), "5": s(0.5), "10": s(0.3)}, "UPN": {"4": s(0.65)},
-               "UPN-PerspChange": {"4": s(0.1)}, "ours_100": {"10": s(0.2)}}
+               "UPN-PerspChange": {"4": s(0.1)}, "ours_100": {"10": s(0.2)},
+               "map_500": {"2": s(0.8), "4": s(0.7), "5": s(0.6), "10": s(0.4)}, "map_300": {"10": s(0.35)}}
     md = write_tables(tmp_path, "navworld", reports, stages, cfg).read_text()
     for title in ("Table I", "Table II", "Table III", "Table IV"):
         assert f"## {title}" in md
     assert f"{PAPER['I']['navworld'][2]:.2f} % / 90.0 % [70–100]" in md
     assert "58.00 % / 65.0 %" in md and "7.88 % / 10.0 %" in md
+    assert f"| navworld, ours (map) | {PAPER['I']['navworld'][2]:.2f} % / 80.0 %" in md
+    assert f"{PAPER['II']['navworld'][300]:.2f} % / 35.0 %" in md and "54.55 % / 70.0 %" in md
     assert "| fdn_cycle |" in md
     data = json.loads((tmp_path / "tables.json").read_text())
     assert data["ours"]["UPN"]["4"]["success_rate"] == 0.65
@@ -62,11 +65,12 @@ def test_demo_runs_end_to_end_at_tiny_scale(tmp_path: Path) -> None:
 
     from legnav.learning.demo import DemoScale, run_demo
 
-    scale = DemoScale(demos=6, demo_steps=4, walks=6, distances=(1, 2), episodes=3)
+    scale = DemoScale(demos=30, demo_steps=6, walks=10, idm_steps=40, distances=(1, 2), episodes=3)
     md = run_demo(tmp_path / "demo", minutes=0.5, scale=scale).read_text()
-    assert "| upn |" in md and "| oracle | 100.0 %" in md and "| random |" in md
+    assert "| map |" in md and "| oracle | 100.0 %" in md and "| random |" in md
     out = tmp_path / "demo"
     assert (out / "eval.rrd").stat().st_size > 1000
-    assert len(list((out / "eval" / "logs" / "upn").rglob("*.mcap"))) == 6
-    assert list((out / "logs" / "human").glob("*.labels.mcap"))  # IDM labels beside the demos
-    assert "IDM labels agree with the expert actions" in md
+    assert len(list((out / "eval" / "logs" / "map").rglob("*.mcap"))) == 6
+    assert (out / "models" / "navworld.map.npz").is_file()
+    cmd = next(line for line in md.splitlines() if line.startswith("legnav eval --world navworld --policy"))
+    assert "--episodes 3 --seed 1000" in cmd and "--distance 1,2" in cmd

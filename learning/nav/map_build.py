@@ -136,10 +136,14 @@ def _idm_labels(table: Any, walks: Any, pairs: list[tuple[int, int]], cams: list
     net = train_pair_net([walk_set], cfg)
     actions, conf = predict_moves(net, ha, hb)
     info["idm_walk_transitions"] = len(wpairs)
-    agree = (given >= 0) & (actions == given)
-    if agree.any():
-        info["idm_agrees_with_labels"] = round(float(agree[given >= 0].mean()), 4)
-        net = train_pair_net([walk_set, (ha[agree], hb[agree], actions[agree])], cfg)
+    # second round: the human pairs the first is sure of (and, where the logs have labels, agrees with)
+    sure = conf >= (cfg or PairLabelConfig()).sure
+    if (given >= 0).any():
+        info["idm_agrees_with_labels"] = round(float((actions == given)[given >= 0].mean()), 4)
+        sure &= (given < 0) | (actions == given)
+    info["idm_second_round_pairs"] = int(sure.sum())
+    if sure.any():
+        net = train_pair_net([walk_set, (ha[sure], hb[sure], actions[sure])], cfg)
         actions, conf = predict_moves(net, ha, hb)
     return actions, conf
 

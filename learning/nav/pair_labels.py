@@ -4,9 +4,9 @@ The paper labels human demonstrations with an IDM trained on the robot's own ran
 walks (their executed actions are exact). `PairNet` is that IDM on 32x32 pixel pairs:
 trained on the walks' robot-camera pairs, it labels human-camera pairs (NavWorld: 96.8 %
 agree with the expert, against 91.6 % for optical flow and ~90 % for the FDN-feature IDM
-at the experiment's budget). Where its label and an independent one (flow) agree, the
-pair is almost always right (99.8 %), so those human pairs join the walks for a second
-round of training, which closes most of the gap between the two perspectives.
+at the experiment's budget). The human pairs it is sure of are almost always right
+(p >= 0.99: 99.6 %; where it agrees with flow labels: 99.8 %), so those join the walks
+for a second round of training, which closes most of the gap between the perspectives.
 """
 
 from __future__ import annotations
@@ -31,6 +31,9 @@ class PairLabelConfig:
     lr: float = 2e-3
     seed: int = 0
     threads: int = 1
+    sure: float = 0.99
+    """First-round labels at least this probable train the second round (NavWorld: 80 % of
+    the pairs, 99.6 % of them right)."""
 
 
 class PairNet(nn.Module):
