@@ -65,6 +65,12 @@ def test_map_builds_from_logs_and_loads_back(sim_logs, tmp_path, capsys):
     assert np.allclose(norms, 1.0, atol=1e-4)
     assert main(["map", "info", str(out)]) == 0
     assert '"places": %d' % len(pmap) in capsys.readouterr().out
+    rrd = tmp_path / "map.rrd"
+    assert main(["map", "show", str(out), "--save", str(rrd)]) == 0
+    from rerun.chunk import RrdReader
+
+    entities = {c.entity_path for c in RrdReader(rrd).stream().to_chunks()}
+    assert {"/map/places", "/map/headings", "/map/transitions", "/truth/places"} <= entities
     # no silent overwrite
     assert main(["map", "build", str(human), "--labels", "expert", "-o", str(out)]) == 2
     assert "already exists" in capsys.readouterr().err
