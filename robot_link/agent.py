@@ -294,11 +294,11 @@ class Agent:
             self.gate.live.add(who)
             log.info("controller %s (session %s) connected", *who)
             return
-        self.gate.live.discard(who)
         log.info("controller %s (session %s) went away", *who)
-        if self.watchdog.controller_lost(*who):
+        if self.watchdog.controller_lost(*who):  # stop first: whoever sees the session gone sees the stop
             self._halt(StopReason.CONTROLLER_LOST)
             self._publish_status()
+        self.gate.live.discard(who)
 
     def _halt(self, reason: StopReason) -> None:
         try:

@@ -39,7 +39,7 @@ def test_a_duplicate_controller_token_does_not_delay_the_stop(world: Any) -> Non
         stopped_after_s = time.monotonic() - t_kill
         assert agent.status.stop_reason == codec.StopReason.CONTROLLER_LOST
         assert stopped_after_s <= 0.1, f"stopped {stopped_after_s * 1000:.0f} ms after the driver died"
-        assert ("drive", driver) not in agent.gate.live and ("drive", "decoy") in agent.gate.live
+        assert until(lambda: ("drive", driver) not in agent.gate.live, 1.0) and ("drive", "decoy") in agent.gate.live
         # the dead session's commands are not obeyed, whatever the decoy holds
         pub = other.declare_publisher(keys.cmd("laikago"))
         executed = agent.status.executed
