@@ -31,6 +31,7 @@ from ...errors import UsageError
 from ...schemas import Action
 from ..policy import PolicyDecision, check_image
 from .features import features_from_spec
+from .goal_match import GoalLocaliser, GoalMatchConfig
 from .localise import BeliefFilter, FilterConfig, MapGrid
 from .place_map import PlaceMap
 
@@ -50,6 +51,9 @@ class MapPolicyConfig:
     exact: float = 0.9999
     """A goal match this similar is the goal itself."""
     filter: FilterConfig = field(default_factory=FilterConfig)
+    goal_match: GoalMatchConfig | None = field(default_factory=GoalMatchConfig)
+    """Locate a goal no place shows by registering it with its would-be neighbours'
+    views (goal_match.py); None: the best plain matches' places."""
 
 
 class MapPolicy:
@@ -62,6 +66,7 @@ class MapPolicy:
         self.filter = BeliefFilter(self.grid, self.cfg.filter)
         self.features = features_from_spec(pmap.feature_spec)
         F, has = pmap.features, pmap.has_view
+        self.goal_localiser = GoalLocaliser(pmap, self.cfg.goal_match) if self.cfg.goal_match else None
         self._views = F[has]                      # (V, D) every human view of the map
         self._view_place = np.nonzero(has)[0]     # its place
         self._blocked = np.zeros((len(Action), self.grid.n), bool)
@@ -88,12 +93,17 @@ class MapPolicy:
         sim = self.place_similarity(goal_rgb)
         order = np.argsort(-sim)
         if sim[order[0]] >= self.cfg.exact:
-            picks = [(int(order[0]), 1.0)]
+            picks = [(int(self.grid.place_state[order[0]]), 1.0)]
+        elif self.goal_localiser is not None:
+            hyp = self.goal_localiser.hypotheses(self.features.encode(goal_rgb)[0])
+            idx = self.grid.index(np.array([u for u, _ in hyp]))
+            picks = [(int(i), w) for i, (_, w) in zip(idx, hyp) if i >= 0]
         else:
             top = order[: self.cfg.goal_candidates]
             w = np.exp(self.cfg.goal_beta * (sim[top] - sim[top[0]]))
-            picks = [(int(p), float(x)) for p, x in zip(top, w / w.sum())]
-        self._goal_states = [(int(self.grid.place_state[p]), w) for p, w in picks]
+            picks = [(int(self.grid.place_state[p]), float(x)) for p, x in zip(top, w / w.sum())]
+        total = sum(w for _, w in picks)
+        self._goal_states = [(i, w / total) for i, w in picks]
         self._blocked[:] = False
         self.filter.reset()
         self._last = None

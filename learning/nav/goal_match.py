@@ -1,0 +1,226 @@
+"""Where on the map a goal image was taken, also where no demonstration stood.
+
+A goal image that equals a place's view (same camera, same pose) is that place.
+A goal no demonstration visited is, on the lattice, usually one action away from
+places that were visited, but a plain pixel match does not find them: a 30 deg
+turn moves the picture by 40 % of its width and a 0.2 m step enlarges it, so the
+best plain match is often a far place that merely looks alike.
+
+So each candidate goal pose u is scored by registering the goal image with the
+views of u's mapped neighbours q = odo(u, a): the view at q should be the goal
+image warped by what action a does to a picture, and a neighbour that does not fit
+counts against u.
+
+* A turn rotates the camera about its own vertical axis (the human camera is
+  mounted above the pose it stands on), which is an exact homography of the
+  image given the camera's field of view and pitch: H = K R2 R1^T K^-1.
+* A forward / backward step is approximated by a zoom about a point of the
+  image's vertical axis (no depth is known); zoom and centre are fitted on the
+  map's own labelled transitions (`fit_moves`).
+
+The camera model (field of view, each human camera's pitch) is the rig's
+specification, like the robot's kinematics in odometry.py: a fixed property of the
+sensors, not of the world or of the robot's state.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from ...schemas import Action
+from .odometry import Odometry
+from .place_map import PlaceMap
+
+MOVES = (Action.FORWARD, Action.BACKWARD, Action.LEFT, Action.RIGHT)
+
+#: Pitch (deg, down) of each human camera and the common field of view, as sim/rig.py builds them.
+CAMERA_PITCH_DEG: dict[str, float] = {"head": 25.0, "chest": 15.0, "waist": 5.0}
+FOV_DEG = 75.0
+
+
+@dataclass
+class GoalMatchConfig:
+    """Scoring of goal-pose candidates (chosen on a validation task seed)."""
+
+    exact: float = 0.9999
+    """A plain match this similar is the goal itself."""
+    beta: float = 30.0
+    """Sharpness of a candidate's weight: exp(beta * score)."""
+    reference: float = 0.8
+    """A neighbour's registration score above this counts for a candidate, below it against
+    (used as is when `margin` < 0)."""
+    margin: float = 0.05
+    """If >= 0: the reference of each camera and action is the mean score of the map's own
+    transitions of that action minus this (turns register better than steps)."""
+    calibration_edges: int = 200
+    """Transitions per camera and action used to calibrate the references."""
+    hypotheses: int = 3
+    """Candidates returned."""
+    step_zoom: float = 1.14
+    """How much a FORWARD step enlarges the picture (about the horizon; BACKWARD the inverse),
+    fitted on the map's labelled transitions (about 1.12-1.15 on every human camera)."""
+
+
+def _rotation(yaw: float, pitch: float) -> np.ndarray:
+    """World-to-camera rotation (x right, y down, z forward) of a camera at yaw, pitched down."""
+    f = np.array([math.cos(yaw) * math.cos(pitch), math.sin(yaw) * math.cos(pitch), -math.sin(pitch)])
+    r = np.cross(f, [0.0, 0.0, 1.0])
+    r /= np.linalg.norm(r)
+    d = np.cross(f, r)
+    return np.stack([r, d, f])
+
+
+def turn_homography(size: int, pitch_deg: float, turn_deg: float, fov_deg: float = FOV_DEG) -> np.ndarray:
+    """Pixel map from a view to the view after turning the camera left by turn_deg."""
+    fpx = (size / 2) / math.tan(math.radians(fov_deg) / 2)
+    c = (size - 1) / 2
+    K = np.array([[fpx, 0, c], [0, fpx, c], [0, 0, 1.0]])
+    p = math.radians(pitch_deg)
+    R1, R2 = _rotation(0.0, p), _rotation(math.radians(turn_deg), p)
+    return K @ R2 @ R1.T @ np.linalg.inv(K)
+
+
+def horizon_row(size: int, pitch_deg: float, fov_deg: float = FOV_DEG) -> float:
+    """Image row of the horizon: where a step straight ahead expands the picture from."""
+    fpx = (size / 2) / math.tan(math.radians(fov_deg) / 2)
+    return (size - 1) / 2 - fpx * math.tan(math.radians(pitch_deg))
+
+
+def zoom_matrix(size: int, z: float, cy: float) -> np.ndarray:
+    c = (size - 1) / 2
+    return np.array([[z, 0, (1 - z) * c], [0, z, (1 - z) * cy], [0, 0, 1.0]])
+
+
+def masked_ncc(img: np.ndarray, mask: np.ndarray, views: np.ndarray) -> np.ndarray:
+    """(N,) normalised cross-correlation of one (S, S, 3) image with (N, S, S, 3) views
+    over `mask`, each channel centred over the mask (the features are centred over the
+    whole image, which a warp's border changes)."""
+    idx = mask.ravel()
+    if idx.sum() < 0.15 * idx.size:
+        return np.full(len(views), -1.0, np.float32)
+    g = img.reshape(-1, 3)[idx]
+    g = (g - g.mean(0)).ravel()
+    g /= np.linalg.norm(g) + 1e-9
+    V = views.reshape(len(views), -1, 3)[:, idx]
+    V = V - V.mean(1, keepdims=True)
+    V = V.reshape(len(views), -1)
+    return (V @ g) / (np.linalg.norm(V, axis=1) + 1e-9)
+
+
+class GoalLocaliser:
+    """Weighted hypotheses for a goal image's pose in a map's frame."""
+
+    def __init__(self, pmap: PlaceMap, cfg: GoalMatchConfig | None = None) -> None:
+        self.map = pmap
+        self.cfg = cfg or GoalMatchConfig()
+        self.odo: Odometry = pmap.odometry
+        D = pmap.features.shape[2]
+        self.size = int(round(math.sqrt(D / 3)))
+        self.views = pmap.features.reshape(len(pmap), len(pmap.cameras), self.size, self.size, 3)
+        self.pose_place = {tuple(c): i for i, c in enumerate(pmap.coords.tolist())}
+        self.warps = {cam: self._warps(cam) for cam in pmap.cameras}
+        self.true_mean = self._calibrate() if self.cfg.margin >= 0 else {}
+
+    def _calibrate(self) -> dict[tuple[int, int], float]:
+        """Mean registration score of the map's consistent transitions, per camera and action."""
+        E = self.map.edges[self.map.edges[:, 3] == 1]
+        rng = np.random.default_rng(0)
+        out = {}
+        for c, cam in enumerate(self.map.cameras):
+            for a, H in self.warps[cam].items():
+                e = E[(E[:, 1] == a) & self.map.has_view[E[:, 0], c] & self.map.has_view[E[:, 2], c]]
+                if len(e) == 0:
+                    continue
+                e = e[rng.choice(len(e), min(len(e), self.cfg.calibration_edges), replace=False)]
+                s = [masked_ncc(*self.warp(self.views[p, c], H), self.views[q, c][None])[0] for p, _, q, _ in e]
+                out[(c, a)] = float(np.mean(s))
+        return out
+
+    def _warps(self, cam: str) -> dict[int, np.ndarray]:
+        """3x3 pixel maps from the goal's view to the view after each action."""
+        pitch = CAMERA_PITCH_DEG.get(cam, 0.0)
+        t = self.odo.turn_deg
+        out = {int(Action.LEFT): turn_homography(self.size, pitch, t), int(Action.RIGHT): turn_homography(self.size, pitch, -t)}
+        cy = horizon_row(self.size, pitch)
+        out[int(Action.FORWARD)] = zoom_matrix(self.size, self.cfg.step_zoom, cy)
+        out[int(Action.BACKWARD)] = zoom_matrix(self.size, 1.0 / self.cfg.step_zoom, cy)
+        return out
+
+    def warp(self, img: np.ndarray, H: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        S = self.size
+        w = cv2.warpPerspective(img.astype(np.float32), H, (S, S), flags=cv2.INTER_LINEAR, borderValue=0)
+        m = cv2.warpPerspective(np.ones((S, S), np.float32), H, (S, S), flags=cv2.INTER_NEAREST, borderValue=0) > 0.5
+        return w, m
+
+    def registration(self, feat: np.ndarray) -> dict[tuple[int, int], np.ndarray]:
+        """(camera, action) -> (P,) score of 'place q's view is the goal after action a'."""
+        img = feat.reshape(self.size, self.size, 3)
+        has = self.map.has_view
+        out = {}
+        for c, cam in enumerate(self.map.cameras):
+            for a, H in self.warps[cam].items():
+                w, m = self.warp(img, H)
+                s = masked_ncc(w, m, self.views[:, c])
+                out[(c, a)] = np.where(has[:, c], s, -1.0)
+        return out
+
+    def hypotheses(self, feat: np.ndarray) -> list[tuple[tuple[int, int, int], float]]:
+        """[(map pose, weight)], weights summing to 1, best first."""
+        cfg = self.cfg
+        F = self.map.features
+        plain = np.einsum("pcd,d->pc", F, feat)
+        plain[~self.map.has_view] = -1.0
+        best = np.unravel_index(int(np.argmax(plain)), plain.shape)
+        if plain[best] >= cfg.exact:
+            return [(tuple(int(v) for v in self.map.coords[best[0]]), 1.0)]
+        scores = self.candidate_scores(feat)
+        if not scores:
+            return [(tuple(int(v) for v in self.map.coords[best[0]]), 1.0)]
+        ranked = sorted(scores.items(), key=lambda kv: -kv[1])[: cfg.hypotheses]
+        s = np.array([v for _, v in ranked])
+        w = np.exp(cfg.beta * (s - s[0]))
+        w /= w.sum()
+        return [(u, float(x)) for (u, _), x in zip(ranked, w)]
+
+    def candidate_scores(self, feat: np.ndarray) -> dict[tuple[int, int, int], float]:
+        """Unmapped poses next to the map, scored by their mapped neighbours' registration
+        (best camera): the sum of (score - reference) over the neighbours."""
+        reg = self.registration(feat)
+        coords = self.map.coords
+        lo = coords.min(0) - 3
+        lo[2] = 0
+        span = coords.max(0) + 3 - lo + 1
+        span[2] = self.odo.n_headings
+
+        def key(p: np.ndarray) -> np.ndarray:
+            q = p - lo
+            return (q[:, 0] * span[1] + q[:, 1]) * span[2] + q[:, 2] % span[2]
+
+        n = int(np.prod(span))
+        mapped = np.zeros(n, bool)
+        mapped[key(coords)] = True
+        best = np.full(n, -np.inf)
+        touched = np.zeros(n, bool)
+        for c in range(len(self.map.cameras)):
+            acc = np.zeros(n)
+            for a in MOVES:
+                s = reg[(c, int(a))]
+                k = key(self.odo.invert(coords, a))      # q = odo(u, a)
+                np.add.at(acc, k, s - self.reference(c, int(a)))
+                touched[k] = True
+            best = np.maximum(best, np.where(touched, acc, -np.inf))
+        best[mapped | ~touched] = -np.inf
+        idx = np.flatnonzero(np.isfinite(best))
+        h = idx % span[2]
+        xy = idx // span[2]
+        poses = np.stack([xy // span[1] + lo[0], xy % span[1] + lo[1], h], 1)
+        return {tuple(int(v) for v in p): float(x) for p, x in zip(poses, best[idx])}
+
+    def reference(self, c: int, a: int) -> float:
+        if (c, a) in self.true_mean:
+            return self.true_mean[(c, a)] - self.cfg.margin
+        return self.cfg.reference
