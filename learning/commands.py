@@ -134,10 +134,22 @@ def register(sub: Any) -> None:
             "On the held-out episodes (those the checkpoint did not train on): for each camera pair, the share "
             "of states\nwhose F from the query camera is nearest (cosine) to its own F from the gallery camera "
             "among K distinct\nstates (chance 1/K); and the L1 of R(F(I_i^p), P(I_j^q)) against I_i^q.\n\n"
-            "Example:\n  legnav eval fdn --fdn fdn.pt logs/navworld/human --k 50"
+            "Example:\n  legnav eval fdn --fdn fdn.pt logs/navworld/human --k 50\n\n"
+            "--all-states (logs of every camera: legnav sim demos --rig all): each held-out robot frame's nearest\n"
+            "neighbour among the human frames of all other episodes (exact state, within one move; per human camera\n"
+            "and pooled), a ridge probe features -> pose (R^2 of x, y, heading; median position error) and img/s;\n"
+            "held out: episodes with index % 5 == 0 (less any the FDN trained on). --pixels N scores NxN\n"
+            "mean-centred unit pixels instead of an FDN, the baseline a feature must beat.\n"
+            "  legnav eval fdn --all-states --fdn fdn.pt logs/navworld/all\n"
+            "  legnav eval fdn --all-states --pixels 32 logs/navworld/all"
         ),
     )  # fmt: skip
-    p.add_argument("--fdn", type=Path, required=True, metavar="FDN.pt")
+    p.add_argument("--fdn", type=Path, metavar="FDN.pt", help="the FDN to evaluate (required, except with --pixels)")
+    p.add_argument("--all-states", action="store_true", help="proxy metrics among all states (see above)")
+    p.add_argument("--pixels", type=Int(2, 256), metavar="N",
+                   help="with --all-states: score NxN mean-centred unit-length pixels instead of --fdn")
+    p.add_argument("--ridge", type=Float(0, 1e6, lo_open=True), metavar="LAMBDA",
+                   help="with --all-states: the probe's ridge strength (default: chosen on training episodes)")
     _common(p, cameras_help="comma-separated gallery cameras (default: the training cameras)")
     p.add_argument("--query-camera", help="query camera (default: the robot camera if the logs have it, "
                    "else each gallery camera against the others)")
@@ -268,6 +280,10 @@ def _label_flow(args: argparse.Namespace) -> int:
 
 
 def _eval_fdn(args: argparse.Namespace) -> int:
+    if args.all_states or args.pixels is not None:
+        return _eval_fdn_all_states(args)
+    if args.fdn is None:
+        raise UsageError("--fdn is required (or --all-states --pixels N)")
     from ..schemas import Role
     from .datasets import Split, StepTable
     from .device import pick_device, resolve_precision
@@ -315,6 +331,47 @@ def _eval_fdn(args: argparse.Namespace) -> int:
         f"reconstruction L1 (pixels in [0,1]): {recon['l1']:.4f}; copying I_i^p: {recon['copy_state_image_l1']:.4f}; "
         f"copying I_j^q: {recon['copy_perspective_image_l1']:.4f} ({recon['samples']} samples)"
     )
+    return 0
+
+
+def _eval_fdn_all_states(args: argparse.Namespace) -> int:
+    from .datasets import StepTable
+    from .device import pick_device, resolve_precision, set_threads
+    from .feature_proxies import all_states_report, default_held_out, fdn_encoder, format_report
+
+    if not args.all_states:
+        raise UsageError("--pixels needs --all-states")
+    if (args.fdn is None) == (args.pixels is None):
+        raise UsageError("--all-states: give --fdn FDN.pt or --pixels N (one of them)")
+    set_threads(args.threads)
+    train = None
+    if args.pixels is not None:
+        from .nav.features import PixelFeatures
+
+        table = StepTable.load(args.logs, size=args.pixels, cache_dir=args.cache_dir, progress=not args.quiet)
+        encode, name = PixelFeatures(args.pixels).encode, f"pixels {args.pixels}x{args.pixels}"
+        held = default_held_out(table.episodes())
+    else:
+        from .train_fdn import load_fdn
+
+        device = pick_device(prefer=args.device)
+        fdn, payload = load_fdn(args.fdn, device)
+        table = StepTable.load(args.logs, size=fdn.cfg.image_size, cache_dir=args.cache_dir, progress=not args.quiet)
+        trained = set(payload["split"]["train"])
+        held = [e for e in default_held_out(table.episodes()) if e not in trained]
+        if not held:
+            raise UsageError(f"{args.fdn} trained on every held-out episode (index % 5 == 0) of these logs; "
+                             "train it on the others")
+        encode = fdn_encoder(fdn, device=device, precision=resolve_precision(args.precision, device))
+        name = f"{args.fdn} ({payload.get('preset')}, {fdn.cfg.loss} loss)"
+        hist = payload.get("history") or []
+        train = {"step": payload.get("step"), "cpu_s": payload.get("train_cpu_s"), "wall_s": payload.get("train_wall_s"),
+                 "img_per_s": hist[-1].get("img_s") if hist else None}
+        if train["img_per_s"] is None:
+            train = None
+    report = all_states_report(table, encode, held_out=held, ridge=args.ridge, human_cameras=args.cameras)
+    report = {"features": name, **report, **({"train": train} if train else {})}
+    print(json.dumps(report) if args.json else format_report(name, report))
     return 0
 
 
