@@ -1,8 +1,9 @@
 """`legnav demo -o demo/`: the best chain end to end on NavWorld, on a CPU, in minutes.
 
 Collect the paper's data (human-rig demonstrations, robot random walks), build a
-place map from them (`legnav map build`: a pixel IDM trained on the walks labels the
-demonstrations, whose steps are dead-reckoned into one map frame), then evaluate the
+place map from them (`legnav label flow`, then `legnav map build`: a pixel IDM trained on the
+walks labels the demonstrations, refined where it agrees with the flow labels, and their steps
+are dead-reckoned into one map frame), then evaluate the
 map policy beside the oracle (shortest path) and a random policy on `legnav eval`'s
 tasks. Ends with a success-rate table, `demo/report.md` (with the `legnav eval`
 command that reproduces its main row) and `demo/eval.rrd` (the episodes, for
@@ -42,9 +43,12 @@ def run_demo(out_dir: str | Path, *, minutes: float = 9.0, seed: int = 0, scale:
     from ..replay.rerun_replay import ReplayOptions, replay_save
     from ..sim import make_world
     from ..sim.collect import collect_demos, collect_walks
+    from ..replay import expand_logs
+    from ..schemas import Source
     from .datasets import StepTable
     from .evaluate import EvalConfig, evaluate_policy, write_reports
     from .experiment import Stages
+    from .flow_labels import label_logs
     from .nav.map_build import build_place_map
     from .nav.map_policy import load_map_policy
     from .nav.pair_labels import PairLabelConfig
@@ -56,7 +60,7 @@ def run_demo(out_dir: str | Path, *, minutes: float = 9.0, seed: int = 0, scale:
     torch.set_num_threads(max(1, min(2, torch.get_num_threads())))
     t_wall = time.perf_counter()
     stages = Stages(out)
-    names = ["demonstrations", "robot walks", "map (IDM labels)", "evaluation", "replay .rrd"]
+    names = ["demonstrations", "robot walks", "flow labels", "map (IDM labels)", "evaluation", "replay .rrd"]
     overall = tqdm(total=len(names), desc="legnav demo", unit="stage", position=0)
 
     def stage(i: int) -> None:
@@ -72,18 +76,22 @@ def run_demo(out_dir: str | Path, *, minutes: float = 9.0, seed: int = 0, scale:
     stages.run("walks", walks, lambda: {"episodes": len(collect_walks(world, walks, n=sc.walks, seed=seed + 1).paths)})
     overall.update()
     stage(2)
+    flow_done = out / "flow.done"
+    stages.run("flow labels", flow_done, lambda: _touch(flow_done, {"steps": label_logs(expand_logs([human]))}))
+    overall.update()
+    stage(3)
     map_path = models / "navworld.map.npz"
 
     def build() -> dict[str, Any]:
         models.mkdir(parents=True, exist_ok=True)
-        pmap = build_place_map(StepTable.load([human], size=32), world="navworld",
+        pmap = build_place_map(StepTable.load([human], size=32), world="navworld", labels=(Source.FLOW,),
                                walks=StepTable.load([walks], size=32), idm=PairLabelConfig(steps=sc.idm_steps, seed=seed))
         pmap.save(map_path)
         return pmap.info
 
     built = stages.run("map", map_path, build)
     overall.update()
-    stage(3)
+    stage(4)
     ecfg = EvalConfig(distances=sc.distances, episodes=sc.episodes, seed=1000, strips=2)
     ev = out / "eval"
     reports = []
@@ -98,7 +106,7 @@ def run_demo(out_dir: str | Path, *, minutes: float = 9.0, seed: int = 0, scale:
     stages.done["evaluation"] = {"cpu_s": round(time.process_time() - t_eval, 1), "wall_s": None, "output": str(ev)}
     write_reports(ev, reports, cfg=ecfg, title="legnav demo: evaluation in NavWorld")
     overall.update()
-    stage(4)
+    stage(5)
     rrd = out / "eval.rrd"
     replay_save([ev / "logs" / "map"], rrd, ReplayOptions(progress=True))
     overall.update()
@@ -108,6 +116,11 @@ def run_demo(out_dir: str | Path, *, minutes: float = 9.0, seed: int = 0, scale:
                  f"--episodes {sc.episodes} --seed {ecfg.seed} -o {out / 'eval_again'}")
     return _write_report(out, reports, ecfg, stages, built.get("result") or {}, time.perf_counter() - t_wall,
                          minutes, rerun_cmd, sc)
+
+
+def _touch(path: Path, result: dict[str, Any]) -> dict[str, Any]:
+    path.write_text(json.dumps(result))
+    return result
 
 
 def _write_report(out: Path, reports: list[Any], ecfg: Any, stages: Any, built: dict[str, Any], wall_s: float,

@@ -246,11 +246,22 @@ def _upn_chain(root: Path, world_name: str, stages: Stages, cfg: ExperimentConfi
 
 def _map_chain(root: Path, world_name: str, stages: Stages, cfg: ExperimentConfig, walks: Path,
                demo_logs: list[Path]) -> dict[str, Path]:
-    """Stage 5: one place map per demonstration count, from those demonstrations and the walks."""
+    """Stage 5: flow labels, then one place map per demonstration count from those demonstrations and the
+    walks (the walk-trained IDM's labels, refined where they agree with the flow labels)."""
+    from ..schemas import Source
     from .datasets import StepTable
+    from .flow_labels import label_logs
     from .nav.map_build import build_place_map
     from .nav.pair_labels import PairLabelConfig
 
+    flow_done = root / "flow.done"
+
+    def flow() -> dict[str, Any]:
+        result = {"steps": label_logs(demo_logs)}
+        flow_done.write_text(json.dumps(result))
+        return result
+
+    stages.run("labels_flow", flow_done, flow)
     maps: dict[str, Path] = {}
     walk_table = None
     for n in sorted(cfg.demos, reverse=True):
@@ -260,7 +271,8 @@ def _map_chain(root: Path, world_name: str, stages: Stages, cfg: ExperimentConfi
         def build(n: int = n, path: Path = path) -> dict[str, Any]:
             nonlocal walk_table
             walk_table = walk_table or StepTable.load([walks], size=32)
-            pmap = build_place_map(StepTable.load(demo_logs[:n], size=32), world=world_name, walks=walk_table,
+            pmap = build_place_map(StepTable.load(demo_logs[:n], size=32), world=world_name, labels=(Source.FLOW,),
+                                   walks=walk_table,
                                    idm=PairLabelConfig(steps=cfg.map_idm_steps, seed=cfg.seed))
             path.parent.mkdir(parents=True, exist_ok=True)
             pmap.save(path)

@@ -177,3 +177,20 @@ def flow_labels(log: str | Path, *, cameras: Sequence[str] | None = None, cfg: F
 
 
 SOURCE = Source.FLOW
+
+
+def label_logs(logs: Sequence[str | Path], *, cameras: Sequence[str] | None = None, cfg: FlowConfig = FlowConfig(),
+               progress: bool = True) -> int:
+    """Flow labels beside every log (`<log>.labels.mcap`, source FLOW); returns the steps labelled.
+    For pipelines (demo, experiment); `legnav label flow` adds its checks of the logs first."""
+    from tqdm import tqdm
+
+    from .label_writer import write_labels
+
+    total = 0
+    for path in tqdm(list(logs), desc="flow labels", unit="log", disable=not progress):
+        labs = flow_labels(path, cameras=cameras, cfg=cfg)
+        if labs:
+            write_labels(path, labs, Source.FLOW)
+            total += len(labs)
+    return total

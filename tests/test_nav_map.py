@@ -83,8 +83,18 @@ def test_map_from_walk_trained_idm(sim_logs, tmp_path):
     assert main(["map", "build", str(human), "--walks", str(walks), "--labels", "none",
                  "--idm-steps", "60", "-o", str(out)]) == 0
     info = PlaceMap.load(out).info
-    assert info["idm_walk_transitions"] > 20
-    assert 0.25 < info["label_accuracy_vs_expert"] <= 1.0  # 60 steps: far better than chance (0.25)
+    assert info["idm_walk_transitions"] > 20 and info["labelled"] == 150 * 10
+    assert 0.0 <= info["label_accuracy_vs_expert"] <= 1.0 and info["idm_second_round_pairs"] >= 0
+
+
+@pytest.mark.slow
+def test_walk_trained_idm_labels_human_views(sim_logs, tmp_path):
+    """Trained long enough, the IDM learnt on robot walks labels the human views well above chance."""
+    human, walks = sim_logs
+    out = tmp_path / "idm.map.npz"
+    assert main(["map", "build", str(human), "--walks", str(walks), "--labels", "none",
+                 "--idm-steps", "400", "-o", str(out)]) == 0
+    assert PlaceMap.load(out).info["label_accuracy_vs_expert"] > 0.6  # chance: 0.25
 
 
 def test_filter_with_actions_beats_single_frame():

@@ -181,11 +181,19 @@ class MapPolicy:
         return best, best_q
 
     def _learn_blocked(self, action: Action) -> None:
-        """The move did not happen: block it from the poses the robot most likely was at."""
+        """The move did not happen: block it from the poses the robot most likely was at,
+        and raise their cost-to-go to what their other moves give (the LRTA* update: costs
+        only rise, so the robot cannot turn back and forth in front of a wall for ever;
+        a full replan would cost tens of ms per goal)."""
         b = self.filter.belief
         likely = np.flatnonzero(b >= 0.5 * b.max())
         self._blocked[int(action), likely] = True
-        self._plan()
+        D, cost, g = self._cost_to_go, self._step_cost(), self.grid
+        assert D is not None
+        nxt = g.next[list(MOVES)][:, likely]
+        ok = (nxt >= 0) & ~self._blocked[list(MOVES)][:, likely]
+        via = np.where(ok, cost[np.where(ok, nxt, 0)] + D[np.where(ok, nxt, 0)], np.inf)
+        D[likely] = np.maximum(D[likely], via.min(axis=0))
 
 
 def load_map_policy(path: str | Path, *, world: str | None = None, cfg: MapPolicyConfig | None = None) -> MapPolicy:

@@ -4,9 +4,10 @@ The paper labels human demonstrations with an IDM trained on the robot's own ran
 walks (their executed actions are exact). `PairNet` is that IDM on 32x32 pixel pairs:
 trained on the walks' robot-camera pairs, it labels human-camera pairs (NavWorld: 96.8 %
 agree with the expert, against 91.6 % for optical flow and ~90 % for the FDN-feature IDM
-at the experiment's budget). The human pairs it is sure of are almost always right
-(p >= 0.99: 99.6 %; where it agrees with flow labels: 99.8 %), so those join the walks
-for a second round of training, which closes most of the gap between the perspectives.
+at the experiment's budget). A human pair it is sure of and an independent labeller (flow)
+agrees with is almost always right (99.8 %), so those pairs join
+the walks for a second round of training, which closes most of the gap between the
+perspectives (98.9 %).
 """
 
 from __future__ import annotations
@@ -32,8 +33,10 @@ class PairLabelConfig:
     seed: int = 0
     threads: int = 1
     sure: float = 0.99
-    """First-round labels at least this probable train the second round (NavWorld: 80 % of
-    the pairs, 99.6 % of them right)."""
+    """First-round labels at least this probable (and agreeing with the logs' labels, where
+    they have some) train the second round. NavWorld, 500 demos: with flow labels to agree
+    with, 98.9 % right after the second round; without, no gain (96.8 %, the first round is
+    sure of 98 % of the pairs, wrong ones included)."""
 
 
 class PairNet(nn.Module):
