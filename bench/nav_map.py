@@ -1,0 +1,159 @@
+"""The map chain's fast proxies: how right a map is, and where the map policy loses episodes.
+
+    python bench/nav_map.py accuracy logs/navworld/human --labels expert
+    python bench/nav_map.py noise logs/navworld/human --rates 0.01,0.05,0.1
+    python bench/nav_map.py diagnose navworld.map.npz --distance 5 --episodes 40 --seed 2000
+
+* `accuracy`: builds a map from the logs' labels (or `--walks` for the walk-trained IDM) and
+  scores it against the logs' poses: the fraction of places at their true lattice state under
+  the best rigid map->world frame (diagnostics only: the build never reads a pose).
+* `noise`: the same with the EXPERT labels corrupted at random at each rate, and the votes
+  weighted by the label's odds or by its probability.
+* `diagnose`: runs `legnav eval`'s tasks with the map policy and says, per episode, whether the
+  goal was a mapped place, whether the policy's goal hypothesis and its start belief were the
+  true ones, and whether it succeeded.
+Each prints one JSON line per row.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import json
+import math
+import time
+
+import numpy as np
+
+from legnav.learning.datasets import StepTable
+from legnav.learning.evaluate import task_rng
+from legnav.learning.nav import map_build
+from legnav.learning.nav.map_build import build_place_map, parse_label_sources
+from legnav.learning.nav.map_policy import MapPolicy
+from legnav.learning.nav.place_map import PlaceMap
+from legnav.replay.steps import ActionRecord
+from legnav.schemas import Action, Source
+from legnav.sim import NavEnv, make_world
+
+
+def frame_transform(pmap: PlaceMap, world) -> tuple[float, int, tuple[int, int]]:
+    """(fraction of places right, heading offset k, cell offset) of the best map->world frame."""
+    true = np.array([[s.ix, s.iy, s.ih] for s in (world.nearest_state(*p) for p in pmap.true_poses)])
+    n = world.lattice.n_headings
+    k = collections.Counter(((pmap.coords[:, 2] - true[:, 2]) % n).tolist()).most_common(1)[0][0]
+    R = _rotation(k, n)
+    d = pmap.coords[:, :2] - true[:, :2] @ R.T
+    off = collections.Counter(map(tuple, d.tolist())).most_common(1)[0][0]
+    ok = (d == off).all(1) & ((pmap.coords[:, 2] - true[:, 2]) % n == k)
+    return float(ok.mean()), int(k), (int(off[0]), int(off[1]))
+
+
+def _rotation(k: int, n: int) -> np.ndarray:
+    a = 2 * math.pi * k / n
+    return np.array([[round(math.cos(a)), -round(math.sin(a))], [round(math.sin(a)), round(math.cos(a))]])
+
+
+def cmd_accuracy(a: argparse.Namespace) -> None:
+    table = StepTable.load(a.logs, size=32, progress=False)
+    walks = StepTable.load(a.walks, size=32, progress=False) if a.walks else None
+    world = make_world(a.world, image_size=64)
+    t0 = time.process_time()
+    pmap = build_place_map(table, world=a.world, labels=parse_label_sources(a.labels.split(",")) if a.labels else (),
+                           walks=walks)
+    right, _, _ = frame_transform(pmap, world)
+    print(json.dumps({"labels": a.labels, "walks": bool(a.walks), "places_right": round(right, 4),
+                      "cpu_s": round(time.process_time() - t0, 1), **pmap.info}))
+
+
+def cmd_noise(a: argparse.Namespace) -> None:
+    table = StepTable.load(a.logs, size=32, progress=False)
+    world = make_world(a.world, image_size=64)
+    rng = np.random.default_rng(a.seed)
+    odds = map_build._edges
+    for rate in (float(r) for r in a.rates.split(",")):
+        for s in table.steps:
+            e = s.actions.get(Source.EXPERT)
+            if e is None:
+                continue
+            act = e.action
+            if rng.random() < rate:
+                act = Action(int(rng.choice([x for x in range(4) if x != int(e.action)])))
+            s.actions[Source.IDM] = ActionRecord(act, Source.IDM, 1.0, False, e.stamp_ns, e.log_time_ns)
+        for weights in ("odds", "p"):
+            if weights == "p":
+                map_build._edges = lambda pq, acts, conf: [(int(p), int(x), int(q), float(w))
+                                                           for (p, q), x, w in zip(pq, acts, conf)]
+            pmap = build_place_map(table, world=a.world, labels=(Source.IDM,))
+            map_build._edges = odds
+            right, _, _ = frame_transform(pmap, world)
+            print(json.dumps({"noise": rate, "weights": weights, "places_right": round(right, 4),
+                              "consistent": pmap.info["consistent"], "labelled": pmap.info["labelled"]}))
+
+
+def cmd_diagnose(a: argparse.Namespace) -> None:
+    pmap = PlaceMap.load(a.map)
+    world = make_world(pmap.world, image_size=64)
+    _, k, off = frame_transform(pmap, world)
+    R, n = _rotation(k, world.lattice.n_headings), world.lattice.n_headings
+
+    def to_map(s) -> tuple[int, int, int]:
+        xy = R @ np.array([s.ix, s.iy]) + np.array(off)
+        return (int(xy[0]), int(xy[1]), (s.ih + k) % n)
+
+    policy = MapPolicy(pmap)
+    g = policy.grid
+    mapped = set(map(tuple, pmap.coords.tolist()))
+    rng = task_rng(a.seed, a.distance)
+    cams = list(world.human_cameras)
+    C: collections.Counter[str] = collections.Counter()
+    for _ in range(a.episodes):  # the harness's own task stream (learning/evaluate.py)
+        start, goal = world.sample_task(rng, a.distance)
+        cam = cams[int(rng.integers(len(cams)))]
+        env = NavEnv(world)
+        obs = env.reset(start, goal, goal_camera=cam)
+        policy.set_goal(env.goal_image)
+        goal_i = int(g.index(np.array([to_map(goal)]))[0])
+        top_goal = max(policy._goal_states, key=lambda t: t[1])[0]
+        C["goal_mapped"] += to_map(goal) in mapped
+        C["goal_right"] += top_goal == goal_i
+        C["start_mapped"] += to_map(start) in mapped
+        first = True
+        while not env.done:
+            d = policy.act(obs)
+            if first:
+                C["start_right"] += policy.filter.best() == int(g.index(np.array([to_map(env.state)]))[0])
+                first = False
+            env.act(d.action)
+            obs = env.observe()
+        C["success"] += env.success
+    lat = np.array(policy.latencies_s) * 1000
+    print(json.dumps({"map": a.map, "distance": a.distance, "seed": a.seed, "episodes": a.episodes,
+                      **{key: round(v / a.episodes, 3) for key, v in sorted(C.items())},
+                      "act_ms_p50": round(float(np.percentile(lat, 50)), 1),
+                      "act_ms_p99": round(float(np.percentile(lat, 99)), 1)}))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    p = sub.add_parser("accuracy")
+    p.add_argument("logs", nargs="+")
+    p.add_argument("--labels", default="expert")
+    p.add_argument("--walks", nargs="+")
+    p.add_argument("--world", default="navworld")
+    p = sub.add_parser("noise")
+    p.add_argument("logs", nargs="+")
+    p.add_argument("--rates", default="0.01,0.03,0.05,0.1")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--world", default="navworld")
+    p = sub.add_parser("diagnose")
+    p.add_argument("map")
+    p.add_argument("--distance", type=int, default=5)
+    p.add_argument("--episodes", type=int, default=40)
+    p.add_argument("--seed", type=int, default=2000)
+    a = ap.parse_args()
+    {"accuracy": cmd_accuracy, "noise": cmd_noise, "diagnose": cmd_diagnose}[a.cmd](a)
+
+
+if __name__ == "__main__":
+    main()
