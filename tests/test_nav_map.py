@@ -162,6 +162,28 @@ def test_map_policy_reaches_goals_a_demo_passed(sim_logs, tmp_path):
         world.close()
 
 
+def test_the_link_and_eval_take_a_map_as_policy(tmp_path):
+    """`legnav drive --policy MAP.npz` and `legnav eval --policy MAP.npz` load the map policy."""
+    from legnav.learning.imitation_commands import make_policy
+    from legnav.robot_link.autonomy import load_policy
+
+    rng = np.random.default_rng(1)
+    feats = rng.normal(size=(5, 1, 3 * 32 * 32)).astype(np.float32)
+    feats /= np.linalg.norm(feats, axis=2, keepdims=True)
+    coords = np.array([[x, 0, 0] for x in range(5)])
+    path = PlaceMap("navworld", ["head"], coords, feats, np.ones((5, 1), bool), np.zeros((0, 4), np.int64),
+                    feature_spec={"kind": "pixels", "size": 32}).save(tmp_path / "tiny.map.npz")
+    policy = load_policy(path)
+    assert isinstance(policy, MapPolicy)
+    policy.set_goal(np.full((64, 64, 3), 90, np.uint8))
+    assert policy.act(np.full((64, 64, 3), 80, np.uint8)).action in tuple(Action)
+
+    class _World:
+        name = "navworld"
+
+    assert isinstance(make_policy(str(path), world=_World(), fdn=None, device=None, seed=0)[0], MapPolicy)
+
+
 def test_bad_maps_and_logs_are_one_line(tmp_path, capsys, sim_logs):
     bad = tmp_path / "bad.npz"
     bad.write_bytes(b"not a map at all")
