@@ -70,14 +70,14 @@ def run_demo(out_dir: str | Path, *, minutes: float = 9.0, seed: int = 0, scale:
     world = make_world("navworld", seed=0, image_size=64)
     human, walks, models = out / "logs" / "human", out / "logs" / "walks", out / "models"
     stage(0)
-    stages.run("demos", human, lambda: {"episodes": len(collect_demos(world, human, n=sc.demos, steps=sc.demo_steps, seed=seed).paths)})
+    stages.run("demos", human, lambda: {"episodes": len(collect_demos(world, human, n=sc.demos, steps=sc.demo_steps, seed=seed, workers=2).paths)})
     overall.update()
     stage(1)
     stages.run("walks", walks, lambda: {"episodes": len(collect_walks(world, walks, n=sc.walks, seed=seed + 1).paths)})
     overall.update()
     stage(2)
     flow_done = out / "flow.done"
-    stages.run("flow labels", flow_done, lambda: _touch(flow_done, {"steps": label_logs(expand_logs([human]))}))
+    stages.run("flow labels", flow_done, lambda: _touch(flow_done, {"steps": label_logs(expand_logs([human]), workers=2)}))
     overall.update()
     stage(3)
     map_path = models / "navworld.map.npz"
@@ -85,7 +85,7 @@ def run_demo(out_dir: str | Path, *, minutes: float = 9.0, seed: int = 0, scale:
     def build() -> dict[str, Any]:
         models.mkdir(parents=True, exist_ok=True)
         pmap = build_place_map(StepTable.load([human], size=32), world="navworld", labels=(Source.FLOW,),
-                               walks=StepTable.load([walks], size=32), idm=PairLabelConfig(steps=sc.idm_steps, seed=seed))
+                               walks=StepTable.load([walks], size=32), idm=PairLabelConfig(steps=sc.idm_steps, seed=seed, threads=2))
         pmap.save(map_path)
         return pmap.info
 
