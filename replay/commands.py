@@ -6,10 +6,13 @@ import argparse
 import json
 from typing import Any
 
-from ..flags import JPEG_QUALITY, LOGS_HELP, PORT, Float, output_file, output_path
+from ..flags import HERTZ, JPEG_QUALITY, LOGS_HELP, PORT, Float, output_file, output_path
 
 #: A window edge in seconds after a log's first message.
 _OFFSET_S = Float(0, 10**9)
+_FRACTION_01 = Float(0, 1)
+_STEP_M = Float(0, 100, lo_open=True)
+_TURN_DEG = Float(0, 180, lo_open=True)
 
 
 def register(sub: Any) -> None:
@@ -131,21 +134,41 @@ def _replay(args: argparse.Namespace) -> int:
 def _register_convert(sub: Any) -> None:
     p = sub.add_parser(
         "convert",
-        help="ROS 1/2 bags to legnav logs (-o x.mcap), and logs to ROS 2 bags (-o DIR)",
+        help="ROS 1/2 bags to legnav logs (-o x.mcap), logs to ROS 2 bags (-o DIR), GNM datasets both ways (--to/--from gnm)",
         formatter_class=argparse.RawDescriptionHelpFormatter,
         description=(
             "A ROS 1 .bag or ROS 2 bag folder (sqlite3 or mcap) becomes a legnav log when -o ends\n"
             "in .mcap: image topics become cameras (JPEG bytes unchanged), PoseStamped or Odometry\n"
             "becomes /pose, detected by type unless --map decides. A legnav log with -o DIR becomes\n"
-            "a ROS 2 bag that rosbags and ROS 2 tools read.\n\n"
+            "a ROS 2 bag that rosbags and ROS 2 tools read.\n"
+            "--to gnm: logs (files or folders) become a GNM / ViNT dataset folder, one trajectory\n"
+            "per episode and camera; --from gnm: a GNM dataset folder becomes one log per trajectory\n"
+            "(--map PATTERN=camera:NAME[:ROLE] names the camera of the trajectories PATTERN globs).\n\n"
             "Example: legnav convert run.bag -o run.mcap --map /usb_cam/image_raw/compressed=camera:front\n"
-            "         legnav convert run.mcap -o run_bag"
+            "         legnav convert run.mcap -o run_bag\n"
+            "         legnav convert logs/navworld/human -o gnm/navworld --to gnm\n"
+            "         legnav convert gnm/recon -o logs/recon --from gnm --rate 5 --map '*=camera:front'"
         ),
     )
-    p.add_argument("input", metavar="IN", help="a ROS 1 .bag, a ROS 2 bag folder, or a legnav .mcap log")
-    p.add_argument("-o", "--output", required=True, metavar="OUT", type=output_path, help="OUT.mcap (from a bag) or a bag folder (from a log)")
+    p.add_argument("input", nargs="+", metavar="IN",
+                   help="a ROS 1 .bag, a ROS 2 bag folder, or a legnav .mcap log; with --to gnm logs or folders "
+                        "of logs (several); with --from gnm a GNM dataset folder")
+    p.add_argument("-o", "--output", required=True, metavar="OUT", type=output_path,
+                   help="OUT.mcap (from a bag), a bag folder (from a log), a dataset folder (--to) or a folder of logs (--from)")
+    fmt = p.add_mutually_exclusive_group()
+    fmt.add_argument("--to", dest="to_format", choices=["gnm"], help="write the logs as a dataset of this format")
+    fmt.add_argument("--from", dest="from_format", choices=["gnm"], help="read IN as a dataset of this format")
     p.add_argument("--map", action="append", default=[], metavar="TOPIC=TARGET",
-                   help="TOPIC=camera:NAME[:human|robot], TOPIC=pose or TOPIC=skip (repeatable)")
+                   help="TOPIC=camera:NAME[:human|robot], TOPIC=pose or TOPIC=skip (repeatable); with --from gnm "
+                        "TOPIC is a glob on trajectory names (default camera: what the export recorded, else 'camera')")
+    p.add_argument("--test-fraction", type=_FRACTION_01, default=0.2, metavar="F",
+                   help="--to gnm: share of episodes in test/traj_names.txt, by a hash of the name (default 0.2)")
+    p.add_argument("--step-m", type=_STEP_M, metavar="M",
+                   help="--to gnm: metres per forward step for dead reckoning (default: the log's step_m, else 0.2)")
+    p.add_argument("--turn-deg", type=_TURN_DEG, metavar="DEG",
+                   help="--to gnm: degrees per left/right turn for dead reckoning (default: the log's turn_deg, else 30)")
+    p.add_argument("--rate", type=HERTZ, metavar="HZ",
+                   help="--from gnm: frame rate of the dataset (default: its data_config.yaml frame_rate_hz)")
     p.add_argument("--no-auto", action="store_true", help="convert only the --map topics (and legnav's own)")
     p.add_argument("--kind", choices=["robot", "human", "sim", "eval"],
                    help="kind of the log written from a bag (default: what a legnav-written bag recorded, else robot)")
@@ -159,6 +182,13 @@ def _register_convert(sub: Any) -> None:
 def _convert(args: argparse.Namespace) -> int:
     from .convert import ConvertOptions, convert, parse_map
 
+    if args.to_format or args.from_format:
+        return _convert_dataset(args)
+    if len(args.input) > 1:
+        from ..errors import UsageError
+
+        raise UsageError("convert takes one bag or log (several logs only with --to gnm)")
+    args.input = args.input[0]
     options = ConvertOptions(
         maps=tuple(parse_map(m) for m in args.map),
         auto=not args.no_auto,
@@ -169,4 +199,24 @@ def _convert(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
     )
     print(convert(args.input, args.output, options).summary())
+    return 0
+
+
+def _convert_dataset(args: argparse.Namespace) -> int:
+    from ..errors import UsageError
+    from .convert import parse_map
+    from .gnm import GnmExportOptions, GnmImportOptions, gnm_to_logs, logs_to_gnm
+
+    if args.to_format:
+        if args.map or args.rate is not None or args.kind:
+            raise UsageError("--map, --rate and --kind are for --from; --to gnm takes logs as they are")
+        options = GnmExportOptions(test_fraction=args.test_fraction, step_m=args.step_m, turn_deg=args.turn_deg,
+                                   overwrite=args.force, progress=not args.no_progress)
+        print(logs_to_gnm(args.input, args.output, options).summary())
+        return 0
+    if len(args.input) > 1:
+        raise UsageError("--from gnm takes one dataset folder")
+    imports = GnmImportOptions(maps=tuple(parse_map(m) for m in args.map), rate_hz=args.rate, kind=args.kind,
+                               overwrite=args.force, progress=not args.no_progress)
+    print(gnm_to_logs(args.input[0], args.output, imports).summary())
     return 0
