@@ -110,7 +110,8 @@ def build_place_map(table: Any, *, world: str, labels: Sequence[Source] = (), wa
     true = None
     if all(steps[first_step[p]].pose is not None for p in keep):
         true = np.array([steps[first_step[p]].pose for p in keep], dtype=np.float64)
-    info.update({"steps": int((place_of >= 0).sum()), "places": int(P), "placed": int(len(keep)),
+    heights = {c.name: c.height_m for meta in table.metadata if meta for c in meta.rig if c.name in cams}
+    info.update({"camera_heights_m": heights, "steps": int((place_of >= 0).sum()), "places": int(P), "placed": int(len(keep)),
                  "labelled": len(pairs), "consistent": int(sum(consistent)),
                  "episodes": len(table.episode_steps()), "logs": len(table.logs)})
     return PlaceMap(world=world, cameras=cams, coords=coords[keep], features=F, has_view=has, edges=edges,

@@ -51,6 +51,13 @@ class MapPolicyConfig:
     exact: float = 0.9999
     """A goal match this similar is the goal itself."""
     filter: FilterConfig = field(default_factory=FilterConfig)
+    localise_cameras: tuple[str, ...] | None = None
+    """The map cameras the robot's view is matched against; None: the one mounted nearest the
+    robot camera's height (the map records its cameras' heights), else all. NavWorld, step-0
+    start localisation (validation seeds 2000 / 3000): all three 0.56 / 0.61, waist alone
+    0.60 / 0.64, chest 0.35, head 0.22 — a far perspective mostly adds wrong matches."""
+    robot_camera_height_m: float = 0.9
+    """The robot's camera mount (the Laikago's mast, sim/rig.py)."""
     goal_match: GoalMatchConfig | None = field(default_factory=GoalMatchConfig)
     """Locate a goal no place shows by registering it with its would-be neighbours'
     views (goal_match.py); None: the best plain matches' places."""
@@ -69,6 +76,9 @@ class MapPolicy:
         self.goal_localiser = GoalLocaliser(pmap, self.cfg.goal_match) if self.cfg.goal_match else None
         self._views = F[has]                      # (V, D) every human view of the map
         self._view_place = np.nonzero(has)[0]     # its place
+        cams = self._localise_cameras()
+        obs = has & np.isin(np.array(pmap.cameras), cams)[None, :]
+        self._obs_views, self._obs_view_place = F[obs], np.nonzero(obs)[0]   # what robot views are matched to
         self._blocked = np.zeros((len(Action), self.grid.n), bool)
         self._cost_to_go: np.ndarray | None = None
         self._goal_states: list[tuple[int, float]] = []
@@ -76,6 +86,18 @@ class MapPolicy:
         self.latencies_s: list[float] = []
 
     # -- matching ------------------------------------------------------------------------
+
+    def _localise_cameras(self) -> list[str]:
+        if self.cfg.localise_cameras:
+            unknown = set(self.cfg.localise_cameras) - set(self.map.cameras)
+            if unknown:
+                raise UsageError(f"localise_cameras {sorted(unknown)}: the map has {', '.join(self.map.cameras)}")
+            return list(self.cfg.localise_cameras)
+        heights = self.map.info.get("camera_heights_m") or {}
+        known = [c for c in self.map.cameras if c in heights]
+        if not known:
+            return list(self.map.cameras)
+        return [min(known, key=lambda c: abs(float(heights[c]) - self.cfg.robot_camera_height_m))]
 
     def place_similarity(self, rgb: np.ndarray) -> np.ndarray:
         """(P,) best cosine similarity of the image to each place's views."""
@@ -121,9 +143,9 @@ class MapPolicy:
             if blocked:
                 self._learn_blocked(action)
             self.filter.move(action, blocked=blocked)
-        sim = self._views @ f
+        sim = self._obs_views @ f
         place_sim = np.full(len(self.map), -1.0, dtype=np.float32)
-        np.maximum.at(place_sim, self._view_place, sim)
+        np.maximum.at(place_sim, self._obs_view_place, sim)
         self.filter.observe(place_sim)
         action, q = self._choose()
         self._last = (action, f)
