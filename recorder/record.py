@@ -129,6 +129,11 @@ class LiveView:
         self.rec.disconnect()
 
 
+
+def _log_cut_short(path: Path, problem: str) -> LogError:
+    """The error of a recording a failed write ended, whichever thread's write it was."""
+    return LogError(path, f"{problem}; what reached the disk is kept, `legnav recover {path}` makes it a complete log")
+
 def _camera_line(cam: Camera, now: float) -> str:
     st = cam.stats
     if st.ended:
@@ -190,15 +195,19 @@ def record(cfg: RecordConfig) -> RecordSummary:
                         break
                     if now >= next_step:
                         stamp = time.time_ns()
-                        writer.write(topics.STEP, messages.step(stamp, steps))
+                        try:
+                            writer.write(topics.STEP, messages.step(stamp, steps))
+                        except LogError:
+                            if writer.failed is None:
+                                raise
+                            raise _log_cut_short(cfg.output, writer.failed.problem) from None
                         if view is not None:
                             view.step(stamp, steps)
                         steps += 1
                         next_step = t_start + steps * cfg.step_period_s
                     _watch(cams, now, t_start, cfg.stall_timeout_s, reported)
                     if writer.failed is not None:  # a camera's write hit a full disk: the log ends here
-                        raise LogError(cfg.output, f"{writer.failed.problem}; what reached the disk is kept, "
-                                                   f"`legnav recover {cfg.output}` makes it a complete log")
+                        raise _log_cut_short(cfg.output, writer.failed.problem)
                     if all(not c.alive for c in cams):
                         log.warning("every camera has stopped delivering; finishing the log")
                         break
