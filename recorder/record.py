@@ -129,7 +129,6 @@ class LiveView:
         self.rec.disconnect()
 
 
-
 def _log_cut_short(path: Path, problem: str) -> LogError:
     """The error of a recording a failed write ended, whichever thread's write it was."""
     return LogError(path, f"{problem}; what reached the disk is kept, `legnav recover {path}` makes it a complete log")
