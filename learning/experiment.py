@@ -352,9 +352,10 @@ def write_tables(root: Path, world: str, reports: dict[str, Any], stages: Stages
     """Tables I-IV of the paper for one world: paper's number, then ours with its 95 % interval."""
     n_max = max(cfg.demos)
     main = f"ours_{n_max}"
+    upn_part = f"FDN preset `{cfg.preset}`, {cfg.labels.upper()} labels for the UPN chain; " if "upn" in cfg.chains else ""
     L = [f"# Paper tables reproduced in {world}", "",
-         f"FDN preset `{cfg.preset}`, {n_max} human demonstrations of {cfg.demo_steps} steps, {cfg.walks} robot walks, "
-         f"{cfg.labels.upper()} labels, {cfg.eval_episodes} evaluation episodes per distance (task seed {cfg.eval_seed}). "
+         f"Chains run: {', '.join(cfg.chains)}. {upn_part}{n_max} human demonstrations of {cfg.demo_steps} steps, "
+         f"{cfg.walks} robot walks, {cfg.eval_episodes} evaluation episodes per distance (task seed {cfg.eval_seed}). "
          f"CPU time of the whole run: {stages.cpu_s / 3600:.2f} h (budget {cfg.budget_cpu_s / 3600:.2f} h). "
          "Ours (UPN) = cycle FDN + UPN on all demonstrations (the paper's headline rows use 100). "
          "Ours (map) = a place map of the same human demonstrations, labelled by a pixel IDM trained on the same "
