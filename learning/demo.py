@@ -136,7 +136,7 @@ def _write_report(out: Path, reports: list[Any], ecfg: Any, stages: Any, built: 
              f"{built.get('placed', '?')} places; the walk-trained IDM's labels agree with the sim's expert actions on "
              + (f"{100 * acc:.1f} %" if acc is not None else "?") + " of the demonstrations' steps (a check only: "
              "no expert action or pose is used to build the map or to navigate).", "",
-             "| stage | CPU s |", "|---|---|"]
+             "| stage | CPU s (this process; worker processes not counted) |", "|---|---|"]
     lines += [f"| {k} | {v.get('cpu_s')} |" for k, v in stages.done.items()]
     lines += ["", "Replay the evaluation episodes: `rerun eval.rrd`, or `legnav replay eval/logs/map`; the map: "
               f"`legnav map show {out / 'models' / 'navworld.map.npz'}`.",
