@@ -11,6 +11,8 @@ import threading
 import time
 from typing import Any
 
+import pytest
+
 from legnav.robot_link import codec, keys
 from legnav.robot_link.session import SessionConfig, open_session
 from legnav.schemas import Action
@@ -63,11 +65,8 @@ def test_an_empty_session_id_is_malformed() -> None:
     for session in ("", "a/b", "x" * 65):
         payload = encode_command(action=Action.STAY, source=codec.Source.TELEOP, sequence=0, stamp_ns=1,
                                  controller="drive", session=session)
-        try:
+        with pytest.raises(MalformedPayload):
             decode_command(payload)
-        except MalformedPayload:
-            continue
-        raise AssertionError(f"session {session!r} was accepted")
 
 
 def test_the_ros2_bridge_names_of_the_keys() -> None:
