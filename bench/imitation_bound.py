@@ -44,8 +44,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from legnav.learning.imitation import UPN, UPNConfig
-from legnav.learning.train_imitation import REVERSE_ACTION
-from legnav.schemas import Action
+from legnav.schemas import REVERSE_ACTION, Action
 from legnav.sim import NavEnv, make_world
 
 

@@ -27,7 +27,7 @@ import torch
 from tqdm import tqdm
 
 from ..errors import LegnavError
-from ..schemas import Action, Role, Source
+from ..schemas import REVERSE_ACTION, Action, Role, Source
 from .budget import Budget, LoopBar
 from .imitation import UPN, UPNConfig
 
@@ -37,14 +37,6 @@ LABEL_SOURCES: dict[str, tuple[Source, ...]] = {
     "idm": (Source.IDM,),
     "gui": (Source.GUI,),
     "flow": (Source.FLOW,),
-}
-#: An action and the one that undoes it (the time-reversed augmentation).
-REVERSE_ACTION = {
-    Action.FORWARD: Action.BACKWARD,
-    Action.BACKWARD: Action.FORWARD,
-    Action.LEFT: Action.RIGHT,
-    Action.RIGHT: Action.LEFT,
-    Action.STAY: Action.STAY,
 }
 
 

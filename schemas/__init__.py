@@ -4,7 +4,7 @@ Every other package takes its message types from here.
 """
 
 from . import messages, topics
-from .enums import LABEL_PRIORITY, NO_ACTION, Action, LogKind, Outcome, Role, Source
+from .enums import LABEL_PRIORITY, NO_ACTION, REVERSE_ACTION, Action, LogKind, Outcome, Role, Source
 from .metadata import RECORD_NAME, SCHEMA_VERSION, CameraSpec, LogMetadata
 from .typestore import deserialize, msg_class, schema_text, serialize, typestore
 
@@ -12,6 +12,7 @@ __all__ = [
     "LABEL_PRIORITY",
     "NO_ACTION",
     "RECORD_NAME",
+    "REVERSE_ACTION",
     "SCHEMA_VERSION",
     "Action",
     "CameraSpec",

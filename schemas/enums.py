@@ -52,6 +52,9 @@ class Source(enum.IntEnum):
 
 
 #: Label sources in the order a reader prefers them (DESIGN.md: GUI over IDM over FLOW).
+#: The action that undoes each action (moves keep the heading, so they reverse exactly).
+REVERSE_ACTION: dict[Action, Action] = {Action.FORWARD: Action.BACKWARD, Action.BACKWARD: Action.FORWARD,
+                                        Action.LEFT: Action.RIGHT, Action.RIGHT: Action.LEFT, Action.STAY: Action.STAY}
 LABEL_PRIORITY: tuple[Source, ...] = (Source.GUI, Source.IDM, Source.FLOW)
 
 

@@ -16,17 +16,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from ...errors import UsageError
-from ...schemas import Action
+from ...schemas import REVERSE_ACTION, Action
 
 #: (step_m, turn_deg, cell_m) of each world's robot, as sim/ builds them.
 KINEMATICS: dict[str, tuple[float, float, float]] = {
     "navworld": (0.2, 30.0, 0.1),
     "officeworld": (0.2, 90.0, 0.2),
 }
-
-REVERSE = {Action.FORWARD: Action.BACKWARD, Action.BACKWARD: Action.FORWARD, Action.LEFT: Action.RIGHT,
-           Action.RIGHT: Action.LEFT, Action.STAY: Action.STAY}
-
 
 @dataclass(frozen=True)
 class Odometry:
@@ -71,4 +67,4 @@ class Odometry:
 
     def invert(self, poses: np.ndarray, action: Action | int) -> np.ndarray:
         """The poses from which `action` leads to `poses`."""
-        return self.apply(poses, REVERSE[Action(int(action))])  # moves keep the heading, so they reverse exactly
+        return self.apply(poses, REVERSE_ACTION[Action(int(action))])  # moves keep the heading, so they reverse exactly

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from ...errors import LegnavError, UsageError
+from ...outputs import replacing
 from .odometry import Odometry
 
 MAP_FORMAT = 1
@@ -53,7 +54,7 @@ class PlaceMap:
     # -- files ---------------------------------------------------------------------------
 
     def save(self, path: str | Path) -> Path:
-        """Write one .npz (through a temporary file, so a failed save leaves no half map)."""
+        """Write one .npz whole or not at all (outputs.replacing: a failed save leaves no half map)."""
         path = Path(path)
         if path.suffix != ".npz":
             raise UsageError(f"{path}: a map is saved as .npz")
@@ -63,14 +64,8 @@ class PlaceMap:
                       meta=np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8))
         if self.true_poses is not None:
             arrays["true_poses"] = self.true_poses
-        tmp = path.with_name(f".{path.name}.tmp")
-        try:
-            with open(tmp, "wb") as f:
-                np.savez(f, **arrays)
-            tmp.replace(path)
-        except OSError as e:
-            tmp.unlink(missing_ok=True)
-            raise LegnavError(f"{path}: cannot write the map ({e.strerror or e})") from None
+        with replacing(path) as tmp, open(tmp, "wb") as f:
+            np.savez(f, **arrays)
         return path
 
     @classmethod
