@@ -88,12 +88,18 @@ def test_map_from_walk_trained_idm(sim_logs, tmp_path):
 
 
 @pytest.mark.slow
-def test_walk_trained_idm_labels_human_views(sim_logs, tmp_path):
-    """Trained long enough, the IDM learnt on robot walks labels the human views well above chance."""
-    human, walks = sim_logs
+def test_walk_trained_idm_labels_human_views(sim_logs, tmp_path, monkeypatch):
+    """Trained on enough walks, the IDM learnt on robot views labels the human views well above chance."""
+    human, _ = sim_logs
+    monkeypatch.setenv("LEGNAV_CACHE_DIR", str(tmp_path / "render-cache"))
+    world = make_world("navworld", image_size=64)
+    try:
+        collect_walks(world, tmp_path / "walks", n=150, max_steps=20, seed=7, progress=False)
+    finally:
+        world.close()
     out = tmp_path / "idm.map.npz"
-    assert main(["map", "build", str(human), "--walks", str(walks), "--labels", "none",
-                 "--idm-steps", "400", "-o", str(out)]) == 0
+    assert main(["map", "build", str(human), "--walks", str(tmp_path / "walks"), "--labels", "none",
+                 "--idm-steps", "600", "-o", str(out)]) == 0
     assert PlaceMap.load(out).info["label_accuracy_vs_expert"] > 0.6  # chance: 0.25
 
 
