@@ -13,6 +13,8 @@ from typing import Any
 import cv2
 import numpy as np
 
+from ...errors import LegnavError
+
 
 class PixelFeatures:
     """(size x size) RGB, each channel mean-centred per image, unit length."""
@@ -46,4 +48,4 @@ def features_from_spec(spec: dict[str, Any]) -> PixelFeatures:
     """The feature extractor a map was built with."""
     if spec.get("kind", "pixels") == "pixels":
         return PixelFeatures(int(spec.get("size", 32)))
-    raise ValueError(f"unknown feature kind {spec.get('kind')!r}")
+    raise LegnavError(f"the map's features are of unknown kind {spec.get('kind')!r} (this legnav knows pixels)")

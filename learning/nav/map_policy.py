@@ -100,11 +100,13 @@ class MapPolicy:
         return [min(known, key=lambda c: abs(float(heights[c]) - self.cfg.robot_camera_height_m))]
 
     def place_similarity(self, rgb: np.ndarray) -> np.ndarray:
-        """(P,) best cosine similarity of the image to each place's views."""
-        f = self.features.encode(rgb)[0]
-        sim = self._views @ f
+        """(P,) best cosine similarity of the image to each place's views (every camera)."""
+        return self._per_place(self._views, self._view_place, self.features.encode(rgb)[0])
+
+    def _per_place(self, views: np.ndarray, view_place: np.ndarray, f: np.ndarray) -> np.ndarray:
+        """(P,) the best similarity of feature `f` to each place's rows of `views`."""
         out = np.full(len(self.map), -1.0, dtype=np.float32)
-        np.maximum.at(out, self._view_place, sim)
+        np.maximum.at(out, view_place, views @ f)
         return out
 
     # -- Policy ----------------------------------------------------------------------------
@@ -143,11 +145,8 @@ class MapPolicy:
             if blocked:
                 self._learn_blocked(action)
             self.filter.move(action, blocked=blocked)
-        sim = self._obs_views @ f
-        place_sim = np.full(len(self.map), -1.0, dtype=np.float32)
-        np.maximum.at(place_sim, self._obs_view_place, sim)
-        self.filter.observe(place_sim)
-        action, q = self._choose()
+        self.filter.observe(self._per_place(self._obs_views, self._obs_view_place, f))
+        action = self._choose()
         self._last = (action, f)
         latency = time.perf_counter() - t0
         self.latencies_s.append(latency)
@@ -185,7 +184,7 @@ class MapPolicy:
             D = newD
         return np.minimum(D, big)
 
-    def _choose(self) -> tuple[Action, float]:
+    def _choose(self) -> Action:
         g, b, D = self.grid, self.filter.belief, self._cost_to_go
         assert D is not None
         cost = self._step_cost()
@@ -200,7 +199,7 @@ class MapPolicy:
             q = float(np.sum(w * np.where(ok, moved, stay)) / w.sum())
             if q < best_q:
                 best, best_q = a, q
-        return best, best_q
+        return best
 
     def _learn_blocked(self, action: Action) -> None:
         """The move did not happen: block it from the poses the robot most likely was at,

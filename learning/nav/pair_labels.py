@@ -19,6 +19,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from ...errors import UsageError
 from ...schemas import Action
 
 CLASSES = (Action.FORWARD, Action.BACKWARD, Action.LEFT, Action.RIGHT)
@@ -80,7 +81,7 @@ def train_pair_net(sets: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray]],
     B = np.concatenate([f[1] for f in flat])
     Y = torch.from_numpy(np.concatenate([f[2] for f in flat]))
     if len(Y) == 0:
-        raise ValueError("no transition with a move to learn from")
+        raise UsageError("the IDM has no transition with a move to learn from")
     net = PairNet()
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
     old_threads = torch.get_num_threads()
