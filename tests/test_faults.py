@@ -150,7 +150,9 @@ def test_training_interrupted_leaves_no_temporary_checkpoint(tmp_path: Path, cac
          "--steps", "100000", "--checkpoint-every", "1", "--batch-size", "4", "--threads", "1", "--quiet"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=cache_env)
     try:
-        assert _wait_for(".fdn.pt.tmp-*", out_dir, proc, 120), "training never saved"
+        # a first whole checkpoint, then the signal while a later one is being written
+        assert _wait_for("fdn.pt", out_dir, proc, 120), "training never saved"
+        assert _wait_for(".fdn.pt.tmp-*", out_dir, proc, 60), "training saved only once"
         proc.send_signal(sig)  # most likely mid-save: a checkpoint is written every step
         _, err = proc.communicate(timeout=60)
     finally:
