@@ -1,0 +1,429 @@
+"""`legnav convert --to lerobot` / `--from lerobot` on real sim logs: the LeRobotDataset
+v3.0 layout read back by a loader written here from the format's description (pyarrow
+and OpenCV's video decoder), the round trip log -> LeRobot -> log, a dataset laid out
+as lerobot's own writer lays it out, and bad datasets. The check against the lerobot
+library itself is slow-marked and needs LEGNAV_LEROBOT_PYTHON (see the README)."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+
+from legnav.cli import main
+from legnav.learning.label_writer import Label, write_labels
+from legnav.replay import LogReader, labels_path, read_steps
+from legnav.schemas import Action, Source, topics
+from legnav.sim import make_world
+from legnav.sim.collect import collect_demos, collect_walks
+
+HUMAN = ("head", "chest", "waist")
+
+
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """human/ (3 demos, human rig, IDM labels on one) and robot/ (3 walks, robot camera), 64 px."""
+    root = tmp_path_factory.mktemp("logs")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("LEGNAV_CACHE_DIR", str(tmp_path_factory.getbasetemp() / "render-cache"))
+        world = make_world("navworld", image_size=64)
+        try:
+            collect_demos(world, root / "human", n=3, steps=4, rig="human", progress=False)
+            collect_walks(world, root / "robot", n=3, max_steps=5, progress=False)
+        finally:
+            close = getattr(world, "close", None)
+            if close:
+                close()
+    first = root / "human" / "ep_000000.mcap"
+    labels = [Label(s.index, s.stamp_ns, Action.LEFT, 0.5) for s in read_steps(first)][:3]
+    write_labels(first, labels, Source.IDM)
+    return root
+
+
+def _run(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
+    capsys.readouterr()
+    rc = main(argv)
+    out = capsys.readouterr()
+    return rc, out.out, out.err
+
+
+# -- a LeRobot v3.0 loader written from the format's description -----------------
+
+
+def load_lerobot(root: Path) -> dict:
+    """info, tasks, episodes (rows) and per episode its frames table and per camera its decoded frames."""
+    info = json.loads((root / "meta" / "info.json").read_text())
+    tasks = pq.read_table(root / "meta" / "tasks.parquet").to_pylist()
+    episodes = []
+    for f in sorted((root / "meta" / "episodes").glob("chunk-*/file-*.parquet")):
+        episodes += pq.read_table(f).to_pylist()
+    videos = [k for k, v in info["features"].items() if v["dtype"] == "video"]
+    decoded: dict[str, list[tuple[float, np.ndarray]]] = {}
+    for key in videos:
+        for f in sorted((root / "videos" / key).glob("chunk-*/file-*.mp4")):
+            cap = cv2.VideoCapture(str(f))
+            while True:
+                ok, frame = cap.read()
+                if not ok:
+                    break
+                decoded.setdefault(f"{key}:{f}", []).append((cap.get(cv2.CAP_PROP_POS_MSEC) / 1000, frame))
+            cap.release()
+    out = []
+    for ep in episodes:
+        data = root / info["data_path"].format(chunk_index=ep["data/chunk_index"], file_index=ep["data/file_index"])
+        rows = [r for r in pq.read_table(data).to_pylist() if r["episode_index"] == ep["episode_index"]]
+        frames = {}
+        for key in videos:
+            f = root / info["video_path"].format(video_key=key, chunk_index=ep[f"videos/{key}/chunk_index"],
+                                                 file_index=ep[f"videos/{key}/file_index"])
+            t0, t1 = ep[f"videos/{key}/from_timestamp"], ep[f"videos/{key}/to_timestamp"]
+            frames[key] = [img for t, img in decoded[f"{key}:{f}"] if t0 - 1e-4 <= t < t1 - 1e-4]
+        out.append({"row": ep, "rows": rows, "frames": frames})
+    return {"info": info, "tasks": tasks, "episodes": out}
+
+
+def _image(data: bytes) -> np.ndarray:
+    return cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+
+
+def test_export_is_read_by_a_plain_v3_loader(logs: Path, tmp_path: Path, capsys) -> None:
+    out = tmp_path / "lr"
+    rc, stdout, _ = _run(["convert", str(logs / "human"), "-o", str(out), "--to", "lerobot", "--no-progress"], capsys)
+    srcs = sorted((logs / "human").glob("ep_*[0-9].mcap"))
+    steps = [read_steps(p) for p in srcs]
+    total = sum(map(len, steps))
+    assert rc == 0 and f"wrote 3 episodes, {total} frames (head, chest, waist, 1 fps)" in stdout
+    ds = load_lerobot(out)
+    info = ds["info"]
+    assert info["codebase_version"] == "v3.0" and info["fps"] == 1
+    assert info["total_episodes"] == 3 and info["total_frames"] == total and info["chunks_size"] == 1000
+    assert info["data_path"] == "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
+    assert info["video_path"] == "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4"
+    for cam in HUMAN:
+        ft = info["features"][f"observation.images.{cam}"]
+        assert ft["dtype"] == "video" and ft["shape"] == [64, 64, 3] and ft["names"] == ["height", "width", "channels"]
+    assert info["features"]["observation.state"] == {"dtype": "float32", "shape": [3], "names": ["x", "y", "yaw"]}
+    assert {"timestamp", "frame_index", "episode_index", "index", "task_index", "action"} <= set(info["features"])
+    assert ds["tasks"][0]["task_index"] == 0
+    stats = json.loads((out / "meta" / "stats.json").read_text())
+    assert np.array(stats["observation.images.head"]["mean"]).shape == (3, 1, 1)
+    assert stats["observation.state"]["count"] == [total]
+    index = 0
+    for k, (ep, orig) in enumerate(zip(ds["episodes"], steps)):
+        row, rows = ep["row"], ep["rows"]
+        assert row["episode_index"] == k and row["length"] == len(orig) and row["tasks"] == ["navigate to the goal"]
+        assert (row["dataset_from_index"], row["dataset_to_index"]) == (index, index + len(orig))
+        assert [r["index"] for r in rows] == list(range(index, index + len(orig)))
+        assert [r["frame_index"] for r in rows] == list(range(len(orig)))
+        assert [r["timestamp"] for r in rows] == pytest.approx([i / 1.0 for i in range(len(orig))])
+        index += len(orig)
+        np.testing.assert_allclose([r["observation.state"] for r in rows], [s.pose for s in orig], atol=1e-6)
+        assert [r["action"] for r in rows] == [int(s.action().action) if s.action() else -1 for s in orig]
+        for cam in HUMAN:
+            got = ep["frames"][f"observation.images.{cam}"]
+            assert len(got) == len(orig)
+            for img, s in zip(got, orig):  # re-encoded video: close to the logged frame, not equal
+                assert img.shape == (64, 64, 3)
+                assert np.abs(img.astype(float) - _image(s.frames[cam].data)).mean() < 12
+        side = json.loads(row["legnav/sidecar"])
+        assert side["stamp_ns"] == [s.stamp_ns for s in orig] and side["step"] == [s.index for s in orig]
+
+
+def test_labels_choose_the_action_and_images_keep_the_jpeg_bytes(logs: Path, tmp_path: Path, capsys) -> None:
+    out = tmp_path / "lr"
+    src = logs / "human" / "ep_000000.mcap"
+    rc, _, _ = _run(["convert", str(src), "-o", str(out), "--to", "lerobot", "--labels", "idm", "--images",
+                     "--fps", "5", "--no-progress"], capsys)
+    assert rc == 0
+    info = json.loads((out / "meta" / "info.json").read_text())
+    assert info["fps"] == 5 and info["video_path"] is None
+    assert info["features"]["observation.images.head"]["dtype"] == "image"
+    rows = pq.read_table(out / "data" / "chunk-000" / "file-000.parquet").to_pylist()
+    steps = read_steps(src)
+    assert [r["action"] for r in rows] == [int(Action.LEFT)] * 3 + [-1] * (len(steps) - 3)  # IDM only
+    assert [r["timestamp"] for r in rows] == pytest.approx([i / 5 for i in range(len(steps))])
+    for cam in HUMAN:
+        assert [r[f"observation.images.{cam}"]["bytes"] for r in rows] == [s.frames[cam].data for s in steps]
+
+
+def _episodes(path: Path) -> list[tuple]:
+    with LogReader(path) as r:
+        return [(m.log_time_ns, e.index, e.outcome, e.steps_taken, e.optimal_distance, e.start.x, e.goal.theta)
+                for m, e in r.decoded([topics.EPISODE])]
+
+
+@pytest.mark.parametrize("rig", ["human", "robot"])
+def test_round_trip_keeps_frames_poses_actions_and_episodes(logs: Path, tmp_path: Path, capsys, rig: str) -> None:
+    lr, back = tmp_path / "lr", tmp_path / "back"
+    assert _run(["convert", str(logs / rig), "-o", str(lr), "--to", "lerobot", "--no-progress"], capsys)[0] == 0
+    rc, stdout, _ = _run(["convert", str(lr), "-o", str(back), "--from", "lerobot", "--no-progress"], capsys)
+    srcs = sorted((logs / rig).glob("ep_*[0-9].mcap"))
+    total = sum(len(read_steps(p)) for p in srcs)
+    assert rc == 0 and f"wrote 3 episodes, {total} frames" in stdout
+    for k, src in enumerate(srcs):
+        orig = read_steps(src)
+        copy = back / f"episode_{k:06d}.mcap"
+        new = read_steps(copy)
+        with LogReader(src) as r:
+            cameras, kind = r.metadata.cameras(), r.metadata.kind
+        assert [(s.index, s.stamp_ns, s.episode) for s in new] == [(s.index, s.stamp_ns, s.episode) for s in orig]
+        for a, b in zip(orig, new):
+            assert set(b.frames) == set(cameras)
+            for cam in cameras:
+                assert np.abs(_image(b.frames[cam].data).astype(float) - _image(a.frames[cam].data)).mean() < 12
+            assert b.pose[:2] == pytest.approx(a.pose[:2], abs=1e-5)  # float32
+            assert abs(math.remainder(b.pose[2] - a.pose[2], math.tau)) < 1e-5
+            assert {k: (v.action, v.blocked, v.confidence) for k, v in b.actions.items()} == \
+                   {k: (v.action, v.blocked, v.confidence) for k, v in a.actions.items()}
+        assert _episodes(copy) == _episodes(src)
+        assert labels_path(copy).exists() == labels_path(src).exists()
+        with LogReader(copy) as r:
+            assert r.metadata.kind == kind and r.metadata.cameras() == cameras
+            assert all(topics.camera_info_topic(c) in r.topics() for c in cameras)
+
+
+# -- a dataset as lerobot's own writer lays it out (LeRobotDataset.create / save_episode) --
+
+
+def _foreign(root: Path, images: bool = False, names: list[str] | None = None) -> Path:
+    """Two episodes (6 and 4 frames, 5 fps) of one camera `front`, 48x64, as lerobot 0.4.4
+    writes them: per-episode rows with stats columns, pandas-indexed tasks, no legnav sidecar."""
+    fps, lengths = 5, (6, 4)
+    key = "observation.images.front"
+    (root / "meta" / "episodes" / "chunk-000").mkdir(parents=True)
+    (root / "data" / "chunk-000").mkdir(parents=True)
+    feats = {key: {"dtype": "image" if images else "video", "shape": [48, 64, 3], "names": ["height", "width", "channels"]},
+             "observation.state": {"dtype": "float32", "shape": [3], "names": names or ["x", "y", "theta"]},
+             "action": {"dtype": "int64", "shape": [1], "names": ["action"]},
+             "timestamp": {"dtype": "float32", "shape": [1], "names": None},
+             "frame_index": {"dtype": "int64", "shape": [1], "names": None},
+             "episode_index": {"dtype": "int64", "shape": [1], "names": None},
+             "index": {"dtype": "int64", "shape": [1], "names": None},
+             "task_index": {"dtype": "int64", "shape": [1], "names": None}}
+    info = {"codebase_version": "v3.0", "robot_type": None, "total_episodes": 2, "total_frames": 10, "total_tasks": 2,
+            "chunks_size": 1000, "data_files_size_in_mb": 100, "video_files_size_in_mb": 200, "fps": fps,
+            "splits": {"train": "0:2"}, "data_path": "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet",
+            "video_path": None if images else "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4",
+            "features": feats}
+    (root / "meta" / "info.json").write_text(json.dumps(info, indent=4))
+    pandas = {"index_columns": ["__index_level_0__"], "columns": []}
+    tasks = pa.table({"task_index": [0, 1], "__index_level_0__": ["task 0", "task 1"]})
+    pq.write_table(tasks.replace_schema_metadata({b"pandas": json.dumps(pandas).encode()}), root / "meta" / "tasks.parquet")
+    rows, eps, index = [], [], 0
+    video = None
+    if not images:
+        (root / "videos" / key / "chunk-000").mkdir(parents=True)
+        video = cv2.VideoWriter(str(root / "videos" / key / "chunk-000" / "file-000.mp4"),
+                                cv2.VideoWriter_fourcc(*"mp4v"), fps, (64, 48))
+    for ep, n in enumerate(lengths):
+        for i in range(n):
+            img = np.zeros((48, 64, 3), np.uint8)
+            img[:, : 8 * (i + 1)] = 40 * (ep + 1)
+            row = {"observation.state": [0.1 * i, float(ep), 0.2 * i], "action": i % 4, "timestamp": i / fps,
+                   "frame_index": i, "episode_index": ep, "index": index + i, "task_index": ep}
+            if images:
+                row = {key: {"bytes": cv2.imencode(".png", img)[1].tobytes(), "path": None}, **row}
+            else:
+                video.write(img)
+            rows.append(row)
+        eps.append({"episode_index": ep, "tasks": [f"task {ep}"], "length": n, "data/chunk_index": 0, "data/file_index": 0,
+                    "dataset_from_index": index, "dataset_to_index": index + n,
+                    **({} if images else {f"videos/{key}/chunk_index": 0, f"videos/{key}/file_index": 0,
+                                          f"videos/{key}/from_timestamp": index / fps,
+                                          f"videos/{key}/to_timestamp": (index + n) / fps}),
+                    "stats/action/mean": [1.5], "meta/episodes/chunk_index": 0, "meta/episodes/file_index": 0})
+        index += n
+    if video is not None:
+        video.release()
+    schema = [(key, pa.struct([("bytes", pa.binary()), ("path", pa.string())]))] if images else []
+    schema += [("observation.state", pa.list_(pa.float32(), 3)), ("action", pa.int64()), ("timestamp", pa.float32()),
+               ("frame_index", pa.int64()), ("episode_index", pa.int64()), ("index", pa.int64()), ("task_index", pa.int64())]
+    pq.write_table(pa.Table.from_pylist(rows, schema=pa.schema(schema)), root / "data" / "chunk-000" / "file-000.parquet")
+    pq.write_table(pa.Table.from_pylist(eps), root / "meta" / "episodes" / "chunk-000" / "file-000.parquet")
+    return root
+
+
+def check_foreign_import(out: Path, camera: str = "front", source: Source = Source.TELEOP) -> None:
+    """What `--from lerobot` must make of `_foreign` (and of the same dataset written by lerobot itself)."""
+    for ep, n in enumerate((6, 4)):
+        path = out / f"episode_{ep:06d}.mcap"
+        steps = read_steps(path)
+        assert [s.index for s in steps] == list(range(n))
+        assert np.diff([s.stamp_ns for s in steps]).tolist() == [200_000_000] * (n - 1)
+        for i, s in enumerate(steps):
+            assert s.pose == pytest.approx((0.1 * i, float(ep), 0.2 * i), abs=1e-6)
+            assert s.action() is not None and (s.action().action, s.action().source) == (Action(i % 4), source)
+            img = _image(s.frames[camera].data)
+            assert img.shape == (48, 64, 3)
+            assert abs(img[:, : 8 * (i + 1)].mean() - 40 * (ep + 1)) < 8 and img[:, 8 * (i + 1) + 4:].mean() < 8
+        with LogReader(path) as r:
+            assert r.metadata.cameras() == [camera] and r.metadata.extra["task"] == f"task {ep}"
+
+
+@pytest.mark.parametrize("images", [False, True])
+def test_a_dataset_laid_out_by_lerobot_imports(tmp_path: Path, capsys, images: bool) -> None:
+    ds = _foreign(tmp_path / "own", images=images)
+    out = tmp_path / "logs"
+    rc, stdout, _ = _run(["convert", str(ds), "-o", str(out), "--from", "lerobot", "--no-progress"], capsys)
+    assert rc == 0 and "wrote 2 episodes, 10 frames (front, 5 fps)" in stdout
+    check_foreign_import(out)
+    if images:  # PNG bytes stay PNG
+        assert read_steps(out / "episode_000000.mcap")[0].frames["front"].data.startswith(b"\x89PNG")
+
+
+def test_map_renames_cameras_and_a_state_not_named_like_a_pose_is_no_pose(tmp_path: Path, capsys) -> None:
+    ds = _foreign(tmp_path / "own", names=["j1", "j2", "j3"])
+    out = tmp_path / "logs"
+    rc, stdout, _ = _run(["convert", str(ds), "-o", str(out), "--from", "lerobot", "--labels", "idm",
+                          "--map", "observation.images.*=camera:eye:human", "--no-progress"], capsys)
+    assert rc == 0 and "no /pose" in stdout
+    copy = out / "episode_000000.mcap"
+    with LogReader(copy) as r:
+        assert topics.POSE not in r.topics() and topics.ACTION not in r.topics()
+        assert r.metadata.cameras() == ["eye"] and r.metadata.rig[0].role.value == "human"
+    assert [s.label().source for s in read_steps(copy)] == [Source.IDM] * 6
+    rc, _, _ = _run(["convert", str(ds), "-o", str(tmp_path / "p"), "--from", "lerobot", "--map",
+                     "observation.state=pose", "--no-progress"], capsys)
+    assert rc == 0 and read_steps(tmp_path / "p" / "episode_000001.mcap")[1].pose == pytest.approx((0.1, 1.0, 0.2))
+
+
+# -- bad input: one line, exit 2 ----------------------------------------------------
+
+
+def _fails(argv: list[str], capsys, *words: str) -> str:
+    rc, _, err = _run(argv, capsys)
+    lines = err.strip().splitlines()
+    assert rc == 2 and len(lines) == 1 and "Traceback" not in err, err
+    for w in words:
+        assert w in lines[0], lines[0]
+    return lines[0]
+
+
+@pytest.mark.parametrize("case", ["file", "no_info", "bad_json", "version", "no_episodes", "no_data", "no_video",
+                                  "short_video", "wrong_shape", "wrong_rows"])
+def test_bad_datasets_give_one_line_and_exit_2(tmp_path: Path, capsys, case: str) -> None:
+    ds = tmp_path / "ds"
+    info = ds / "meta" / "info.json"
+    data = ds / "data" / "chunk-000" / "file-000.parquet"
+    video = ds / "videos" / "observation.images.front" / "chunk-000" / "file-000.mp4"
+    if case == "file":
+        ds.write_text("hello")
+        words = [str(ds), "not a LeRobot dataset"]
+    elif case == "no_info":
+        (ds / "data").mkdir(parents=True)
+        words = [str(ds), "no meta/info.json"]
+    else:
+        _foreign(ds)
+        if case == "bad_json":
+            info.write_text("{codebase")
+            words = [str(info), "JSON"]
+        elif case == "version":
+            info.write_text(info.read_text().replace('"v3.0"', '"v2.1"'))
+            words = [str(info), "'v2.1'", "v3.0"]
+        elif case == "no_episodes":
+            (ds / "meta" / "episodes" / "chunk-000" / "file-000.parquet").unlink()
+            words = ["meta/episodes", "missing"]
+        elif case == "no_data":
+            data.unlink()
+            words = [str(data), "missing data file"]
+        elif case == "no_video":
+            video.unlink()
+            words = [str(video), "missing video file"]
+        elif case == "short_video":
+            w = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"mp4v"), 5, (64, 48))
+            for _ in range(3):
+                w.write(np.zeros((48, 64, 3), np.uint8))
+            w.release()
+            words = [str(video), "episode 0: 3 frames", "the data has 6"]
+        elif case == "wrong_shape":
+            t = pq.read_table(data)
+            t = t.set_column(t.column_names.index("observation.state"), "observation.state",
+                             pa.array([[1.0, 2.0]] * t.num_rows, pa.list_(pa.float32())))
+            pq.write_table(t, data)
+            words = [str(data), "observation.state", "3 numbers", "(6, 2)"]
+        else:
+            t = pq.read_table(data)
+            pq.write_table(t.slice(1), data)
+            words = [str(data), "episode 0 has 5 rows", "says 6"]
+    _fails(["convert", str(ds), "-o", str(tmp_path / "out"), "--from", "lerobot", "--no-progress"], capsys, *words)
+    assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())
+
+
+def test_cli_refusals(logs: Path, tmp_path: Path, capsys) -> None:
+    lr = tmp_path / "lr"
+    _fails(["convert", str(logs), "-o", str(lr), "--to", "lerobot", "--no-progress"], capsys,
+           "cameras", "differ", "convert them separately")
+    assert not lr.exists()
+    _fails(["convert", str(logs / "robot"), "-o", str(lr), "--to", "lerobot", "--labels", "bogus"], capsys,
+           "--labels bogus", "unknown action source")
+    _fails(["convert", str(logs / "robot"), "-o", str(lr), "--to", "lerobot", "--rate", "3"], capsys, "--rate")
+    _fails(["convert", str(logs / "robot"), "-o", str(lr), "--to", "gnm", "--fps", "3"], capsys, "--fps")
+    assert _run(["convert", str(logs / "robot"), "-o", str(lr), "--to", "lerobot", "--no-progress"], capsys)[0] == 0
+    _fails(["convert", str(lr), "-o", str(lr), "--from", "lerobot", "--force"], capsys, "never replaces an input")
+    _fails(["convert", str(logs / "robot"), "-o", str(lr), "--to", "lerobot"], capsys, "already exists")
+    _fails(["convert", str(lr), "-o", str(tmp_path / "x"), "--from", "lerobot", "--map", "nope*=skip"], capsys,
+           "--map nope*", "matches no feature")
+
+
+# -- the lerobot library itself (slow; a separate virtualenv with lerobot==0.4.4) ------------
+
+LEROBOT_SCRIPT = r'''
+import sys, json
+import numpy as np
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+export, own, frames, episodes = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
+ds = LeRobotDataset("local/legnav_export", root=export)  # default video backend (torchcodec)
+assert ds.num_frames == frames and ds.num_episodes == episodes, (ds.num_frames, ds.num_episodes)
+item = ds[frames - 1]
+shapes = {k: list(v.shape) for k, v in item.items() if hasattr(v, "shape")}
+assert shapes["observation.images.head"] == [3, 64, 64] and shapes["observation.state"] == [3], shapes
+assert int(item["episode_index"]) == episodes - 1 and item["task"] == "navigate to the goal"
+first = ds[0]
+assert float(first["observation.images.chest"].max()) <= 1.0
+
+features = {
+    "observation.images.front": {"dtype": "video", "shape": (48, 64, 3), "names": ["height", "width", "channels"]},
+    "observation.state": {"dtype": "float32", "shape": (3,), "names": ["x", "y", "theta"]},
+    "action": {"dtype": "int64", "shape": (1,), "names": ["action"]},
+}
+own_ds = LeRobotDataset.create("local/own", fps=5, features=features, root=own, use_videos=True)
+for ep, n in enumerate((6, 4)):
+    for i in range(n):
+        img = np.zeros((48, 64, 3), np.uint8)
+        img[:, : 8 * (i + 1)] = 40 * (ep + 1)
+        own_ds.add_frame({"observation.images.front": img, "observation.state": np.array([0.1 * i, ep, 0.2 * i], np.float32),
+                          "action": np.array([i % 4], np.int64), "task": f"task {ep}"})
+    own_ds.save_episode()
+own_ds.finalize()
+print(json.dumps({"export_frames": ds.num_frames, "shapes": shapes,
+                  "codec": own_ds.meta.features["observation.images.front"]["info"]["video.codec"]}))
+'''
+
+
+@pytest.mark.slow
+def test_the_lerobot_library_loads_our_export_and_writes_what_we_import(logs: Path, tmp_path: Path, capsys) -> None:
+    python = os.environ.get("LEGNAV_LEROBOT_PYTHON")
+    if not python:
+        pytest.skip("LEGNAV_LEROBOT_PYTHON is unset: point it at the python of a virtualenv with lerobot==0.4.4 (README)")
+    export, own, back = tmp_path / "export", tmp_path / "own", tmp_path / "back"
+    assert _run(["convert", str(logs / "human"), "-o", str(export), "--to", "lerobot", "--no-progress"], capsys)[0] == 0
+    info = json.loads((export / "meta" / "info.json").read_text())
+    env = {**os.environ, "HF_HUB_OFFLINE": "1", "HF_DATASETS_OFFLINE": "1", "HF_HOME": str(tmp_path / "hf")}
+    proc = subprocess.run([python, "-c", LEROBOT_SCRIPT, str(export), str(own), str(info["total_frames"]),
+                           str(info["total_episodes"])], capture_output=True, text=True, env=env, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    report = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert report["export_frames"] == info["total_frames"]
+    assert report["codec"] == "av1"  # lerobot's default encoder (libsvtav1): our import decodes AV1
+    rc, stdout, _ = _run(["convert", str(own), "-o", str(back), "--from", "lerobot", "--no-progress"], capsys)
+    assert rc == 0 and "wrote 2 episodes, 10 frames (front, 5 fps)" in stdout
+    check_foreign_import(back)
