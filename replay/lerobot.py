@@ -44,7 +44,6 @@ from __future__ import annotations
 import fnmatch
 import json
 import math
-import os
 import re
 import shutil
 import statistics
