@@ -126,6 +126,10 @@ def cmd_diagnose(a: argparse.Namespace) -> None:
             env.act(d.action)
             obs = env.observe()
         C["success"] += env.success
+        if not env.success:  # where the failures come from, first cause first
+            why = ("goal_wrong" if top_goal != goal_i else
+                   "start_unmapped" if to_map(start) not in mapped else "other")
+            C["fail_" + why] += 1
     lat = np.array(policy.latencies_s) * 1000
     print(json.dumps({"map": a.map, "distance": a.distance, "seed": a.seed, "episodes": a.episodes,
                       **{key: round(v / a.episodes, 3) for key, v in sorted(C.items())},

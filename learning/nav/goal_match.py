@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from ...schemas import Action
+from ...schemas import REVERSE_ACTION, Action
 from .odometry import Odometry
 from .place_map import PlaceMap
 
@@ -60,6 +60,17 @@ class GoalMatchConfig:
     """Transitions per camera and action used to calibrate the references."""
     hypotheses: int = 3
     """Candidates returned."""
+    two_step: bool = True
+    """Also score the unmapped poses none of whose one-move neighbours is mapped (about a
+    fifth of the goals no demonstration visited), by their two-move neighbours' views
+    under the composed warps."""
+    two_step_penalty: float = 0.3
+    """Subtracted from a two-move score: a pose with a mapped neighbour is the likelier goal.
+    Unvisited goals found (validation seeds 2000 / 3000): 0.62 / 0.60 without two-move
+    scores; with them 0.71 / 0.65 at this penalty, 0.58 / - at 0, 0.67 / - at 0.1,
+    - / 0.62 at 0.2 and 0.4, 0.67 / - at 0.6."""
+    two_step_calibration: int = 60
+    """Two-move place pairs per camera and move pair used to calibrate those references."""
     step_zoom: float = 1.14
     """How much a FORWARD step enlarges the picture (about the horizon; BACKWARD the inverse),
     fitted on the map's labelled transitions (about 1.12-1.15 on every human camera)."""
@@ -95,6 +106,15 @@ def zoom_matrix(size: int, z: float, cy: float) -> np.ndarray:
     return np.array([[z, 0, (1 - z) * c], [0, z, (1 - z) * cy], [0, 0, 1.0]])
 
 
+def action_warps(size: int, pitch_deg: float, turn_deg: float, step_zoom: float) -> dict[int, np.ndarray]:
+    """3x3 pixel maps from a camera's view to its view after each move."""
+    cy = horizon_row(size, pitch_deg)
+    return {int(Action.LEFT): turn_homography(size, pitch_deg, turn_deg),
+            int(Action.RIGHT): turn_homography(size, pitch_deg, -turn_deg),
+            int(Action.FORWARD): zoom_matrix(size, step_zoom, cy),
+            int(Action.BACKWARD): zoom_matrix(size, 1.0 / step_zoom, cy)}
+
+
 def masked_ncc(img: np.ndarray, mask: np.ndarray, views: np.ndarray) -> np.ndarray:
     """(N,) normalised cross-correlation of one (S, S, 3) image with (N, S, S, 3) views
     over `mask`, each channel centred over the mask (the features are centred over the
@@ -111,6 +131,44 @@ def masked_ncc(img: np.ndarray, mask: np.ndarray, views: np.ndarray) -> np.ndarr
     return (V @ g) / (np.linalg.norm(V, axis=1) + 1e-9)
 
 
+class ActionRegistration:
+    """Fast `masked_ncc` of many query images against one camera's views, for each
+    action's warp: the warps and so their masks are fixed, so each view is centred and
+    normalised over each mask once, at construction, and a query costs one warp and one
+    matrix-vector product per action (~2 ms for 3 500 places, against ~0.3 s unprepared)."""
+
+    def __init__(self, views: np.ndarray, warps: dict[int, np.ndarray],
+                 rows: dict[int, np.ndarray] | None = None) -> None:
+        """`views` (N, S, S, 3); `rows[action]`: the views that action is scored against
+        (default all), so a caller that needs few pays for few."""
+        n, S = len(views), views.shape[1]
+        self.size = S
+        self.warps = warps
+        flat = views.reshape(n, S * S, 3)
+        self.rows = {a: np.arange(n) if rows is None else np.asarray(rows[a]) for a in warps}
+        self._idx: dict[int, np.ndarray] = {}
+        self._views: dict[int, np.ndarray] = {}
+        for a, H in warps.items():
+            m = cv2.warpPerspective(np.ones((S, S), np.float32), H, (S, S), flags=cv2.INTER_NEAREST, borderValue=0) > 0.5
+            idx = np.flatnonzero(m.ravel())
+            V = flat[self.rows[a]][:, idx].astype(np.float32)
+            V -= V.mean(axis=1, keepdims=True)
+            V = V.reshape(len(V), -1)
+            V /= np.linalg.norm(V, axis=1, keepdims=True) + 1e-9
+            self._idx[a], self._views[a] = idx, np.ascontiguousarray(V)
+
+    def scores(self, img: np.ndarray, action: int) -> np.ndarray:
+        """(len(rows[action]),) NCC of `img` warped by the action with those views, over the
+        warp's mask."""
+        S = self.size
+        w = cv2.warpPerspective(np.asarray(img, np.float32).reshape(S, S, 3), self.warps[action], (S, S),
+                                flags=cv2.INTER_LINEAR, borderValue=0)
+        g = w.reshape(-1, 3)[self._idx[action]]
+        g = (g - g.mean(axis=0)).ravel()
+        g /= np.linalg.norm(g) + 1e-9
+        return self._views[action] @ g
+
+
 class GoalLocaliser:
     """Weighted hypotheses for a goal image's pose in a map's frame."""
 
@@ -124,6 +182,52 @@ class GoalLocaliser:
         self.pose_place = {tuple(c): i for i, c in enumerate(pmap.coords.tolist())}
         self.warps = {cam: self._warps(cam) for cam in pmap.cameras}
         self.true_mean = self._calibrate() if self.cfg.margin >= 0 else {}
+        coords = pmap.coords
+        self._lo = coords.min(0) - 3
+        self._lo[2] = 0
+        self._span = coords.max(0) + 3 - self._lo + 1
+        self._span[2] = self.odo.n_headings
+        self._mapped = np.zeros(int(np.prod(self._span)), bool)
+        self._mapped[self._key(coords)] = True
+        self._two: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
+        self._two_ref: dict[tuple[int, int, int], float] = {}
+        if self.cfg.two_step:
+            self._prepare_two_step()
+
+    def _key(self, p: np.ndarray) -> np.ndarray:
+        """Index of map-frame poses in the bounding box (plus a 3-cell margin) of the map."""
+        q = np.asarray(p) - self._lo
+        return (q[:, 0] * self._span[1] + q[:, 1]) * self._span[2] + q[:, 2] % self._span[2]
+
+    def _prepare_two_step(self) -> None:
+        """For each move pair (a1, a2) that does not undo itself: the places q reached by it from
+        a lonely pose u (unmapped, no mapped one-move neighbour), u's key; and the references."""
+        coords, odo = self.map.coords, self.odo
+        near = np.zeros_like(self._mapped)
+        for m in MOVES:
+            near[self._key(odo.invert(coords, m))] = True
+        lonely = ~self._mapped & ~near
+        rng = np.random.default_rng(0)
+        for a1 in MOVES:
+            for a2 in MOVES:
+                if a2 == REVERSE_ACTION[a1]:
+                    continue
+                before = odo.invert(odo.invert(coords, a2), a1)
+                ok = np.all((before >= self._lo) & (before < self._lo + self._span), axis=1)
+                k = np.where(ok, self._key(np.where(ok[:, None], before, self._lo)), 0)
+                rows = np.flatnonzero(ok & lonely[k])
+                self._two[(int(a1), int(a2))] = (rows, k[rows])
+                # references: place pairs two moves apart, both mapped
+                src = [i for i, p in enumerate(before.tolist()) if tuple(p) in self.pose_place]
+                for c, cam in enumerate(self.map.cameras):
+                    pairs = [(self.pose_place[tuple(before[i])], i) for i in src
+                             if self.map.has_view[i, c] and self.map.has_view[self.pose_place[tuple(before[i])], c]]
+                    if not pairs:
+                        continue
+                    pick = rng.choice(len(pairs), min(len(pairs), self.cfg.two_step_calibration), replace=False)
+                    H = self.warps[cam][int(a2)] @ self.warps[cam][int(a1)]
+                    sc = [masked_ncc(*self.warp(self.views[pairs[j][0], c], H), self.views[pairs[j][1], c][None])[0] for j in pick]
+                    self._two_ref[(c, int(a1), int(a2))] = float(np.mean(sc)) - self.cfg.margin
 
     def _calibrate(self) -> dict[tuple[int, int], float]:
         """Mean registration score of the map's consistent transitions, per camera and action."""
@@ -141,14 +245,7 @@ class GoalLocaliser:
         return out
 
     def _warps(self, cam: str) -> dict[int, np.ndarray]:
-        """3x3 pixel maps from the goal's view to the view after each action."""
-        pitch = CAMERA_PITCH_DEG.get(cam, 0.0)
-        t = self.odo.turn_deg
-        out = {int(Action.LEFT): turn_homography(self.size, pitch, t), int(Action.RIGHT): turn_homography(self.size, pitch, -t)}
-        cy = horizon_row(self.size, pitch)
-        out[int(Action.FORWARD)] = zoom_matrix(self.size, self.cfg.step_zoom, cy)
-        out[int(Action.BACKWARD)] = zoom_matrix(self.size, 1.0 / self.cfg.step_zoom, cy)
-        return out
+        return action_warps(self.size, CAMERA_PITCH_DEG.get(cam, 0.0), self.odo.turn_deg, self.cfg.step_zoom)
 
     def warp(self, img: np.ndarray, H: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         S = self.size
@@ -188,37 +285,50 @@ class GoalLocaliser:
 
     def candidate_scores(self, feat: np.ndarray) -> dict[tuple[int, int, int], float]:
         """Unmapped poses next to the map, scored by their mapped neighbours' registration
-        (best camera): the sum of (score - reference) over the neighbours."""
+        (best camera): the sum of (score - reference) over the neighbours; with `two_step`,
+        poses with no mapped neighbour by their two-move neighbours the same way."""
         reg = self.registration(feat)
         coords = self.map.coords
-        lo = coords.min(0) - 3
-        lo[2] = 0
-        span = coords.max(0) + 3 - lo + 1
-        span[2] = self.odo.n_headings
-
-        def key(p: np.ndarray) -> np.ndarray:
-            q = p - lo
-            return (q[:, 0] * span[1] + q[:, 1]) * span[2] + q[:, 2] % span[2]
-
-        n = int(np.prod(span))
-        mapped = np.zeros(n, bool)
-        mapped[key(coords)] = True
+        n = len(self._mapped)
         best = np.full(n, -np.inf)
         touched = np.zeros(n, bool)
         for c in range(len(self.map.cameras)):
             acc = np.zeros(n)
             for a in MOVES:
                 s = reg[(c, int(a))]
-                k = key(self.odo.invert(coords, a))      # q = odo(u, a)
+                k = self._key(self.odo.invert(coords, a))      # q = odo(u, a)
                 np.add.at(acc, k, s - self.reference(c, int(a)))
                 touched[k] = True
             best = np.maximum(best, np.where(touched, acc, -np.inf))
-        best[mapped | ~touched] = -np.inf
+        if self._two:
+            best = np.maximum(best, self._two_step_scores(feat) - self.cfg.two_step_penalty)
+        best[self._mapped] = -np.inf
         idx = np.flatnonzero(np.isfinite(best))
+        span, lo = self._span, self._lo
         h = idx % span[2]
         xy = idx // span[2]
         poses = np.stack([xy // span[1] + lo[0], xy % span[1] + lo[1], h], 1)
         return {tuple(int(v) for v in p): float(x) for p, x in zip(poses, best[idx])}
+
+    def _two_step_scores(self, feat: np.ndarray) -> np.ndarray:
+        """Per pose key: the best camera's sum of (score - reference) over the two-move
+        neighbours, for the lonely poses only (-inf elsewhere)."""
+        img = feat.reshape(self.size, self.size, 3)
+        n = len(self._mapped)
+        best = np.full(n, -np.inf)
+        for c, cam in enumerate(self.map.cameras):
+            acc, touched = np.zeros(n), np.zeros(n, bool)
+            for (a1, a2), (rows, keys) in self._two.items():
+                ref = self._two_ref.get((c, a1, a2))
+                r = rows[self.map.has_view[rows, c]] if ref is not None else rows[:0]
+                if len(r) == 0:
+                    continue
+                k = keys[self.map.has_view[rows, c]]
+                w, m = self.warp(img, self.warps[cam][a2] @ self.warps[cam][a1])
+                np.add.at(acc, k, masked_ncc(w, m, self.views[r, c]) - ref)
+                touched[k] = True
+            best = np.maximum(best, np.where(touched, acc, -np.inf))
+        return best
 
     def reference(self, c: int, a: int) -> float:
         if (c, a) in self.true_mean:

@@ -36,6 +36,13 @@ class FilterConfig:
     """Unmapped poses further than this from any place start with no belief."""
     blocked_same: float = 0.9995
     """Two successive views this similar mean the move did not happen."""
+    register_delta: float = 0.05
+    """With neighbour registration (MapPolicy): an unmapped pose scores its best mapped
+    neighbour's registration with the view minus this (registration of a true neighbour
+    scores a little above a plain match of a near place)."""
+    unregistered_drop: float = 0.3
+    """With neighbour registration: an unmapped pose no mapped neighbour vouches for
+    scores the quantile minus this."""
 
 
 class MapGrid:
@@ -55,6 +62,7 @@ class MapGrid:
         self.place_state = self.index(c)
         self.mapped = np.zeros(self.n, bool)
         self.mapped[self.place_state] = True
+        self.places_unique = int(self.mapped.sum()) == len(self.place_state)
         self.next = np.stack([self._next(a) for a in Action], axis=0)  # (5, n), -1 off the grid
 
     def index(self, poses: np.ndarray) -> np.ndarray:
@@ -97,18 +105,28 @@ class BeliefFilter:
     def reset(self) -> None:
         self.belief = self.prior.copy()
 
-    def state_similarity(self, place_sim: np.ndarray) -> np.ndarray:
-        """Per-pose similarity: a mapped pose takes its best place's, an unmapped one the quantile."""
+    def state_similarity(self, place_sim: np.ndarray, unmapped_sim: np.ndarray | None = None) -> np.ndarray:
+        """Per-pose similarity: a mapped pose takes its best place's; an unmapped one its
+        neighbour registration (`unmapped_sim`, -inf where no mapped neighbour) if given,
+        else the places' quantile."""
         g = self.grid
         s_un = float(np.quantile(place_sim, self.cfg.unmapped_quantile))
-        out = np.full(g.n, s_un, dtype=np.float64)
+        if unmapped_sim is None:
+            out = np.full(g.n, s_un, dtype=np.float64)
+        else:
+            out = np.where(np.isfinite(unmapped_sim), unmapped_sim - self.cfg.register_delta,
+                           s_un - self.cfg.unregistered_drop).astype(np.float64)
         out[g.mapped] = -np.inf
-        np.maximum.at(out, g.place_state, place_sim.astype(np.float64))
+        if g.places_unique:
+            out[g.place_state] = place_sim
+        else:
+            np.maximum.at(out, g.place_state, place_sim.astype(np.float64))
         return out
 
-    def observe(self, place_sim: np.ndarray) -> None:
-        """Reweight by a view's similarity to every place (max over the place's cameras)."""
-        s = self.state_similarity(place_sim)
+    def observe(self, place_sim: np.ndarray, unmapped_sim: np.ndarray | None = None) -> None:
+        """Reweight by a view's similarity to every place (max over the place's cameras)
+        and, if given, to every unmapped pose (`state_similarity`)."""
+        s = self.state_similarity(place_sim, unmapped_sim)
         like = np.exp(self.cfg.beta * (s - s.max()))
         b = self.belief * like
         total = b.sum()

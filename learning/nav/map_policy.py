@@ -31,7 +31,7 @@ from ...errors import UsageError
 from ...schemas import Action
 from ..policy import PolicyDecision, check_image
 from .features import features_from_spec
-from .goal_match import GoalLocaliser, GoalMatchConfig
+from .goal_match import CAMERA_PITCH_DEG, ActionRegistration, GoalLocaliser, GoalMatchConfig, action_warps
 from .localise import BeliefFilter, FilterConfig, MapGrid
 from .place_map import PlaceMap
 
@@ -61,6 +61,11 @@ class MapPolicyConfig:
     goal_match: GoalMatchConfig | None = field(default_factory=GoalMatchConfig)
     """Locate a goal no place shows by registering it with its would-be neighbours'
     views (goal_match.py); None: the best plain matches' places."""
+    register_unmapped: bool = True
+    """Score the robot's view at unmapped poses by registering it with their mapped
+    neighbours' views (the goal localiser's warps, on the localisation camera): a start no
+    demonstration passed can then be found. NavWorld, step-0 start localisation
+    (validation seed 2000): 0.60 without, 0.70 with."""
 
 
 class MapPolicy:
@@ -79,6 +84,8 @@ class MapPolicy:
         cams = self._localise_cameras()
         obs = has & np.isin(np.array(pmap.cameras), cams)[None, :]
         self._obs_views, self._obs_view_place = F[obs], np.nonzero(obs)[0]   # what robot views are matched to
+        self._obs_unique = len(np.unique(self._obs_view_place)) == len(self._obs_view_place)
+        self._registration = self._neighbour_registration(cams) if self.cfg.register_unmapped else None
         self._blocked = np.zeros((len(Action), self.grid.n), bool)
         self._cost_to_go: np.ndarray | None = None
         self._goal_states: list[tuple[int, float]] = []
@@ -99,6 +106,35 @@ class MapPolicy:
             return list(self.map.cameras)
         return [min(known, key=lambda c: abs(float(heights[c]) - self.cfg.robot_camera_height_m))]
 
+    def _neighbour_registration(self, cams: list[str]) -> tuple[ActionRegistration, dict[int, np.ndarray]]:
+        """The localisation camera's views prepared for registration, each move scoring only
+        the places it leads to from an unmapped pose; and, per move, that pose u
+        (odo(u, move) = the place) for each scored place."""
+        pm, g = self.map, self.grid
+        cam = cams[0]
+        c = pm.cameras.index(cam)
+        size = int(round(np.sqrt(pm.features.shape[2] / 3)))
+        warps = action_warps(size, CAMERA_PITCH_DEG.get(cam, 0.0), pm.odometry.turn_deg,
+                             (self.cfg.goal_match or GoalMatchConfig()).step_zoom)
+        rows, before = {}, {}
+        for m in MOVES:
+            u = g.index(pm.odometry.invert(pm.coords, m))
+            keep = np.flatnonzero((u >= 0) & pm.has_view[:, c] & ~g.mapped[np.maximum(u, 0)])
+            rows[int(m)], before[int(m)] = keep, u[keep]
+        return ActionRegistration(pm.features[:, c].reshape(len(pm), size, size, 3), warps, rows), before
+
+    def unmapped_similarity(self, f: np.ndarray) -> np.ndarray | None:
+        """(n,) per grid pose: the best registration of view feature `f` with a mapped
+        neighbour's view, for the move leading there; -inf where none (and at mapped poses)."""
+        if self._registration is None:
+            return None
+        reg, before = self._registration
+        img = f.reshape(reg.size, reg.size, 3)
+        out = np.full(self.grid.n, -np.inf)
+        for m, u in before.items():   # one move leads from each pose to one pose: u is unique
+            out[u] = np.maximum(out[u], reg.scores(img, m))
+        return out
+
     def place_similarity(self, rgb: np.ndarray) -> np.ndarray:
         """(P,) best cosine similarity of the image to each place's views (every camera)."""
         return self._per_place(self._views, self._view_place, self.features.encode(rgb)[0])
@@ -106,7 +142,10 @@ class MapPolicy:
     def _per_place(self, views: np.ndarray, view_place: np.ndarray, f: np.ndarray) -> np.ndarray:
         """(P,) the best similarity of feature `f` to each place's rows of `views`."""
         out = np.full(len(self.map), -1.0, dtype=np.float32)
-        np.maximum.at(out, view_place, views @ f)
+        if view_place is self._obs_view_place and self._obs_unique:
+            out[view_place] = views @ f
+        else:
+            np.maximum.at(out, view_place, views @ f)
         return out
 
     # -- Policy ----------------------------------------------------------------------------
@@ -145,7 +184,7 @@ class MapPolicy:
             if blocked:
                 self._learn_blocked(action)
             self.filter.move(action, blocked=blocked)
-        self.filter.observe(self._per_place(self._obs_views, self._obs_view_place, f))
+        self.filter.observe(self._per_place(self._obs_views, self._obs_view_place, f), self.unmapped_similarity(f))
         action = self._choose()
         self._last = (action, f)
         latency = time.perf_counter() - t0
