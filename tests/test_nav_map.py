@@ -10,13 +10,16 @@ import numpy as np
 import pytest
 
 from legnav.cli import main
+from legnav.learning.nav.goal_match import ActionRegistration, GoalLocaliser, GoalMatchConfig, action_warps, masked_ncc
 from legnav.learning.nav.localise import BeliefFilter, FilterConfig, MapGrid
 from legnav.learning.nav.map_policy import MapPolicy
+from legnav.learning.nav.features import PixelFeatures
 from legnav.learning.nav.odometry import Odometry
 from legnav.learning.nav.place_map import PlaceMap
 from legnav.schemas import Action
 from legnav.sim import NavEnv, make_world
 from legnav.sim.collect import collect_demos, collect_walks
+from legnav.sim.lattice import State
 
 
 @pytest.fixture(scope="module")
@@ -35,8 +38,9 @@ def sim_logs(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     return root / "human", root / "walks"
 
 
-def _frame_agreement(pmap: PlaceMap, world) -> float:
-    """Fraction of places whose map pose is their true state under the best rigid map->world frame."""
+def _map_frame(pmap: PlaceMap, world) -> tuple[float, int, np.ndarray, tuple[int, int]]:
+    """(fraction of places right, heading offset k, rotation R, cell offset) of the best rigid
+    world->map frame (a place's map pose = R @ its true cell + offset, heading + k)."""
     true = np.array([[s.ix, s.iy, s.ih] for s in (world.nearest_state(*p) for p in pmap.true_poses)])
     n = world.lattice.n_headings
     k = collections.Counter(((pmap.coords[:, 2] - true[:, 2]) % n).tolist()).most_common(1)[0][0]
@@ -44,7 +48,62 @@ def _frame_agreement(pmap: PlaceMap, world) -> float:
     R = np.array([[round(math.cos(a)), -round(math.sin(a))], [round(math.sin(a)), round(math.cos(a))]])
     d = pmap.coords[:, :2] - true[:, :2] @ R.T
     off = collections.Counter(map(tuple, d.tolist())).most_common(1)[0][0]
-    return float(((d == off).all(1) & ((pmap.coords[:, 2] - true[:, 2]) % n == k)).mean())
+    right = float(((d == off).all(1) & ((pmap.coords[:, 2] - true[:, 2]) % n == k)).mean())
+    return right, int(k), R, (int(off[0]), int(off[1]))
+
+
+def _frame_agreement(pmap: PlaceMap, world) -> float:
+    """Fraction of places whose map pose is their true state under the best rigid map->world frame."""
+    return _map_frame(pmap, world)[0]
+
+
+def test_fast_registration_equals_masked_ncc():
+    """The precomputed per-move registration gives the plain masked NCC, on the rows asked for."""
+    import cv2
+
+    rng = np.random.default_rng(0)
+    S = 16
+    views = rng.random((30, S, S, 3)).astype(np.float32)
+    warps = action_warps(S, 5.0, 30.0, 1.14)
+    rows = {a: rng.choice(30, 12, replace=False) for a in warps}
+    reg = ActionRegistration(views, warps, rows)
+    img = rng.random((S, S, 3)).astype(np.float32)
+    for a, H in warps.items():
+        w = cv2.warpPerspective(img, H, (S, S), flags=cv2.INTER_LINEAR, borderValue=0)
+        m = cv2.warpPerspective(np.ones((S, S), np.float32), H, (S, S), flags=cv2.INTER_NEAREST, borderValue=0) > 0.5
+        np.testing.assert_allclose(reg.scores(img, a), masked_ncc(w, m, views[rows[a]]), atol=1e-5)
+    # a 90 deg turn keeps nothing of a 75 deg view: that move is left out, not scored as noise
+    assert set(ActionRegistration(views, action_warps(S, 5.0, 90.0, 1.14)).warps) == {int(Action.FORWARD), int(Action.BACKWARD)}
+
+
+def test_goal_with_no_mapped_neighbour_is_a_candidate(sim_logs, tmp_path):
+    """An unvisited goal none of whose one-move neighbours is mapped is still scored, by its
+    two-move neighbours (and not without them)."""
+    human, _ = sim_logs
+    out = tmp_path / "g.map.npz"
+    assert main(["map", "build", str(human), "--labels", "expert", "-o", str(out)]) == 0
+    pmap = PlaceMap.load(out)
+    odo = pmap.odometry
+    mapped = {tuple(c) for c in pmap.coords.tolist()}
+    lonely = None
+    for q in pmap.coords.tolist():  # two forward steps before a place, with nothing mapped around
+        u = tuple(int(v) for v in odo.invert(odo.invert(np.array([q]), Action.FORWARD), Action.FORWARD)[0])
+        near = {tuple(odo.apply(np.array([u]), m)[0]) for m in (Action.FORWARD, Action.BACKWARD, Action.LEFT, Action.RIGHT)}
+        if u not in mapped and not near & mapped:
+            lonely = u
+            break
+    assert lonely is not None
+    world = make_world("navworld", image_size=64)
+    try:
+        _, k, R, off = _map_frame(pmap, world)
+        n = world.lattice.n_headings
+        cell = np.linalg.solve(R, np.array(lonely[:2]) - off).round().astype(int)
+        state = State(int(cell[0]), int(cell[1]), int((lonely[2] - k) % n))
+        feat = PixelFeatures(32).encode(world.render(state, "waist"))[0]
+    finally:
+        world.close()
+    assert lonely in GoalLocaliser(pmap, GoalMatchConfig()).candidate_scores(feat)
+    assert lonely not in GoalLocaliser(pmap, GoalMatchConfig(two_step=False)).candidate_scores(feat)
 
 
 def test_map_builds_from_logs_and_loads_back(sim_logs, tmp_path, capsys):

@@ -40,6 +40,8 @@ MOVES = (Action.FORWARD, Action.BACKWARD, Action.LEFT, Action.RIGHT)
 #: Pitch (deg, down) of each human camera and the common field of view, as sim/rig.py builds them.
 CAMERA_PITCH_DEG: dict[str, float] = {"head": 25.0, "chest": 15.0, "waist": 5.0}
 FOV_DEG = 75.0
+#: A warp that keeps less than this share of the picture registers nothing.
+MIN_OVERLAP = 0.15
 
 
 @dataclass
@@ -115,12 +117,19 @@ def action_warps(size: int, pitch_deg: float, turn_deg: float, step_zoom: float)
             int(Action.BACKWARD): zoom_matrix(size, 1.0 / step_zoom, cy)}
 
 
+def keeps_overlap(H: np.ndarray, size: int) -> bool:
+    """Whether warp H keeps enough of a picture to register anything (a 90 deg turn of a
+    75 deg view keeps nothing: such a neighbour says nothing about the goal)."""
+    m = cv2.warpPerspective(np.ones((size, size), np.float32), H, (size, size), flags=cv2.INTER_NEAREST, borderValue=0)
+    return bool((m > 0.5).mean() >= MIN_OVERLAP)
+
+
 def masked_ncc(img: np.ndarray, mask: np.ndarray, views: np.ndarray) -> np.ndarray:
     """(N,) normalised cross-correlation of one (S, S, 3) image with (N, S, S, 3) views
     over `mask`, each channel centred over the mask (the features are centred over the
     whole image, which a warp's border changes)."""
     idx = mask.ravel()
-    if idx.sum() < 0.15 * idx.size:
+    if idx.sum() < MIN_OVERLAP * idx.size:
         return np.full(len(views), -1.0, np.float32)
     g = img.reshape(-1, 3)[idx]
     g = (g - g.mean(0)).ravel()
@@ -143,14 +152,18 @@ class ActionRegistration:
         (default all), so a caller that needs few pays for few."""
         n, S = len(views), views.shape[1]
         self.size = S
-        self.warps = warps
         flat = views.reshape(n, S * S, 3)
-        self.rows = {a: np.arange(n) if rows is None else np.asarray(rows[a]) for a in warps}
+        self.warps: dict[int, np.ndarray] = {}
+        self.rows: dict[int, np.ndarray] = {}
         self._idx: dict[int, np.ndarray] = {}
         self._views: dict[int, np.ndarray] = {}
         for a, H in warps.items():
             m = cv2.warpPerspective(np.ones((S, S), np.float32), H, (S, S), flags=cv2.INTER_NEAREST, borderValue=0) > 0.5
             idx = np.flatnonzero(m.ravel())
+            if len(idx) < MIN_OVERLAP * S * S:   # e.g. a 90 deg turn: the views share nothing
+                continue
+            self.warps[a] = H
+            self.rows[a] = np.arange(n) if rows is None else np.asarray(rows[a])
             V = flat[self.rows[a]][:, idx].astype(np.float32)
             V -= V.mean(axis=1, keepdims=True)
             V = V.reshape(len(V), -1)
@@ -159,7 +172,7 @@ class ActionRegistration:
 
     def scores(self, img: np.ndarray, action: int) -> np.ndarray:
         """(len(rows[action]),) NCC of `img` warped by the action with those views, over the
-        warp's mask."""
+        warp's mask (only for the actions in `warps`: those whose warp keeps enough)."""
         S = self.size
         w = cv2.warpPerspective(np.asarray(img, np.float32).reshape(S, S, 3), self.warps[action], (S, S),
                                 flags=cv2.INTER_LINEAR, borderValue=0)
@@ -225,7 +238,10 @@ class GoalLocaliser:
                     if not pairs:
                         continue
                     pick = rng.choice(len(pairs), min(len(pairs), self.cfg.two_step_calibration), replace=False)
-                    H = self.warps[cam][int(a2)] @ self.warps[cam][int(a1)]
+                    W = self.warps[cam]
+                    if int(a1) not in W or int(a2) not in W or not keeps_overlap(W[int(a2)] @ W[int(a1)], self.size):
+                        continue
+                    H = W[int(a2)] @ W[int(a1)]
                     sc = [masked_ncc(*self.warp(self.views[pairs[j][0], c], H), self.views[pairs[j][1], c][None])[0] for j in pick]
                     self._two_ref[(c, int(a1), int(a2))] = float(np.mean(sc)) - self.cfg.margin
 
@@ -245,7 +261,9 @@ class GoalLocaliser:
         return out
 
     def _warps(self, cam: str) -> dict[int, np.ndarray]:
-        return action_warps(self.size, CAMERA_PITCH_DEG.get(cam, 0.0), self.odo.turn_deg, self.cfg.step_zoom)
+        """The camera's move warps that keep enough of the picture to register."""
+        warps = action_warps(self.size, CAMERA_PITCH_DEG.get(cam, 0.0), self.odo.turn_deg, self.cfg.step_zoom)
+        return {a: H for a, H in warps.items() if keeps_overlap(H, self.size)}
 
     def warp(self, img: np.ndarray, H: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         S = self.size
@@ -295,6 +313,8 @@ class GoalLocaliser:
         for c in range(len(self.map.cameras)):
             acc = np.zeros(n)
             for a in MOVES:
+                if (c, int(a)) not in reg:   # this camera's warp for the move registers nothing
+                    continue
                 s = reg[(c, int(a))]
                 k = self._key(self.odo.invert(coords, a))      # q = odo(u, a)
                 np.add.at(acc, k, s - self.reference(c, int(a)))

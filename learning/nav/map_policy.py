@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from threadpoolctl import ThreadpoolController
 
 from ...errors import UsageError
 from ...schemas import Action
@@ -36,6 +37,11 @@ from .localise import BeliefFilter, FilterConfig, MapGrid
 from .place_map import PlaceMap
 
 MOVES = (Action.FORWARD, Action.BACKWARD, Action.LEFT, Action.RIGHT)
+
+#: A step's products are a few matrix-vector products of ~10^7 multiply-adds: BLAS threads
+#: gain ~1 ms on idle cores but, on cores busy with other work, wait for each other for
+#: tens of ms (act p99 41-98 ms with two runs on two cores, 10-11 ms on one thread).
+_BLAS = ThreadpoolController()
 
 
 @dataclass
@@ -131,7 +137,8 @@ class MapPolicy:
         reg, before = self._registration
         img = f.reshape(reg.size, reg.size, 3)
         out = np.full(self.grid.n, -np.inf)
-        for m, u in before.items():   # one move leads from each pose to one pose: u is unique
+        for m in reg.warps:   # one move leads from each pose to one pose: u is unique
+            u = before[m]
             out[u] = np.maximum(out[u], reg.scores(img, m))
         return out
 
@@ -177,6 +184,15 @@ class MapPolicy:
             raise UsageError("MapPolicy.act called before set_goal")
         check_image(obs_rgb, "the observation")
         t0 = time.perf_counter()
+        with _BLAS.limit(limits=1, user_api="blas"):
+            action, f = self._step(obs_rgb)
+        latency = time.perf_counter() - t0
+        self.latencies_s.append(latency)
+        b = self.filter.belief
+        return PolicyDecision(action=action, plan=[action], latency_s=latency, confidence=float(b.max()))
+
+    def _step(self, obs_rgb: np.ndarray) -> tuple[Action, np.ndarray]:
+        """Move and reweight the belief by the last action and this view; choose the next move."""
         f = self.features.encode(obs_rgb)[0]
         if self._last is not None:
             action, f_prev = self._last
@@ -187,10 +203,7 @@ class MapPolicy:
         self.filter.observe(self._per_place(self._obs_views, self._obs_view_place, f), self.unmapped_similarity(f))
         action = self._choose()
         self._last = (action, f)
-        latency = time.perf_counter() - t0
-        self.latencies_s.append(latency)
-        b = self.filter.belief
-        return PolicyDecision(action=action, plan=[action], latency_s=latency, confidence=float(b.max()))
+        return action, f
 
     # -- planning ----------------------------------------------------------------------------
 
@@ -221,24 +234,23 @@ class MapPolicy:
             if np.array_equal(newD, D):
                 break
             D = newD
-        return np.minimum(D, big)
+        # A pose the goal cannot be reached from costs a little more than the worst one it can:
+        # at 1e6, a sliver of belief there could outweigh the whole rest in the QMDP sum.
+        reachable = D < big
+        return np.where(reachable, D, D[reachable].max() + 1.0)
 
     def _choose(self) -> Action:
         g, b, D = self.grid, self.filter.belief, self._cost_to_go
         assert D is not None
         cost = self._step_cost()
         support = np.flatnonzero(b > 1e-6 * b.max())
-        w = b[support]
-        best, best_q = Action.STAY, np.inf
-        for a in MOVES:
+        w = b[support] / b[support].sum()
+        q = np.empty((len(MOVES), len(support)))
+        for i, a in enumerate(MOVES):
             nxt = g.next[int(a)][support]
             ok = (nxt >= 0) & ~self._blocked[int(a)][support]
-            stay = D[support] + 1.0
-            moved = cost[np.where(ok, nxt, 0)] + D[np.where(ok, nxt, 0)]
-            q = float(np.sum(w * np.where(ok, moved, stay)) / w.sum())
-            if q < best_q:
-                best, best_q = a, q
-        return best
+            q[i] = np.where(ok, cost[np.where(ok, nxt, 0)] + D[np.where(ok, nxt, 0)], D[support] + 1.0)
+        return MOVES[int(np.argmin(q @ w))]
 
     def _learn_blocked(self, action: Action) -> None:
         """The move did not happen: block it from the poses the robot most likely was at,
