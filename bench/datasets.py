@@ -2,7 +2,7 @@
 and peak RSS for a small and a large set of episodes (the exporters stream, so memory
 must not grow with the episode count).
 
-    python bench/datasets.py [--logs /work/scratch/nav/nw/human] [--episodes 100 500]
+    python bench/datasets.py [--logs logs/navworld/human] [--episodes 100 500]
 
 `--logs`: a folder of sim demos (one episode per log); without it, 500 demos of
 NavWorld at 64 px are collected first (`legnav.sim.collect.collect_demos`). Each
