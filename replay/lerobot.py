@@ -795,12 +795,26 @@ def lerobot_to_logs(src: str | Path, out: str | Path,
     return result
 
 
+def _field(row: dict[str, Any], key: str, where: Path, kind: type = int) -> Any:
+    """An episodes-table cell as `kind`; an empty one (lerobot can leave video fields unset
+    until its batch encoding runs) is a one-line error naming the table."""
+    value = row.get(key)
+    if value is None:
+        raise LogError(where, f"episode {row.get('episode_index')}: {key} is empty (was the dataset finalised, "
+                              f"its videos encoded?)")
+    try:
+        return kind(value)
+    except (TypeError, ValueError):
+        raise LogError(where, f"episode {row.get('episode_index')}: {key} is {value!r}, not a number") from None
+
+
 def _episode_table(ds: _Dataset, row: dict[str, Any]) -> tuple[Path, Any]:
     import pyarrow.parquet as pq
 
-    ep = int(row["episode_index"])
-    path = ds.root / ds.info["data_path"].format(chunk_index=int(row["data/chunk_index"]),
-                                                 file_index=int(row["data/file_index"]))
+    where = ds.root / EPISODES_DIR
+    ep = _field(row, "episode_index", where)
+    path = ds.root / ds.info["data_path"].format(chunk_index=_field(row, "data/chunk_index", where),
+                                                 file_index=_field(row, "data/file_index", where))
     if not path.is_file():
         raise LogError(path, f"missing data file (episode {ep})")
     try:
@@ -812,7 +826,7 @@ def _episode_table(ds: _Dataset, row: dict[str, Any]) -> tuple[Path, Any]:
     missing = [c for c in need if c not in table.column_names]
     if missing:
         raise LogError(path, f"no column {', '.join(missing)} (info.json lists it)")
-    if table.num_rows != int(row["length"]):
+    if table.num_rows != _field(row, "length", where):
         raise LogError(path, f"episode {ep} has {table.num_rows} rows, the episodes table says {row['length']}")
     return path, table.sort_by("frame_index")
 
@@ -854,11 +868,14 @@ def _import_episode(ds: _Dataset, row: dict[str, Any], staging: Path, videos: di
                 got.append(bytes(data))
             frames[cam] = got
             continue
-        vpath = ds.root / ds.info["video_path"].format(video_key=key, chunk_index=int(row[f"videos/{key}/chunk_index"]),
-                                                       file_index=int(row[f"videos/{key}/file_index"]))
+        where = ds.root / EPISODES_DIR
+        vpath = ds.root / ds.info["video_path"].format(video_key=key,
+                                                       chunk_index=_field(row, f"videos/{key}/chunk_index", where),
+                                                       file_index=_field(row, f"videos/{key}/file_index", where))
         if vpath not in videos:
             videos[vpath] = _VideoIn(vpath)
-        t0, t1 = float(row[f"videos/{key}/from_timestamp"]), float(row[f"videos/{key}/to_timestamp"])
+        t0 = _field(row, f"videos/{key}/from_timestamp", where, float)
+        t1 = _field(row, f"videos/{key}/to_timestamp", where, float)
         decoded = videos[vpath].between(t0, t1, tol)
         if len(decoded) != n:
             raise LogError(vpath, f"episode {ep}: {len(decoded)} frames between {t0:g} s and {t1:g} s, "

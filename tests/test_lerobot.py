@@ -308,7 +308,7 @@ def _fails(argv: list[str], capsys, *words: str) -> str:
 
 
 @pytest.mark.parametrize("case", ["file", "no_info", "bad_json", "version", "no_episodes", "no_data", "no_video",
-                                  "short_video", "wrong_shape", "wrong_rows"])
+                                  "short_video", "wrong_shape", "wrong_rows", "empty_video_field"])
 def test_bad_datasets_give_one_line_and_exit_2(tmp_path: Path, capsys, case: str) -> None:
     ds = tmp_path / "ds"
     info = ds / "meta" / "info.json"
@@ -349,6 +349,13 @@ def test_bad_datasets_give_one_line_and_exit_2(tmp_path: Path, capsys, case: str
                              pa.array([[1.0, 2.0]] * t.num_rows, pa.list_(pa.float32())))
             pq.write_table(t, data)
             words = [str(data), "observation.state", "3 numbers", "(6, 2)"]
+        elif case == "empty_video_field":  # lerobot leaves these unset until its videos are encoded
+            eps = ds / "meta" / "episodes" / "chunk-000" / "file-000.parquet"
+            t = pq.read_table(eps)
+            col = "videos/observation.images.front/from_timestamp"
+            t = t.set_column(t.column_names.index(col), col, pa.array([None] * t.num_rows, pa.float64()))
+            pq.write_table(t, eps)
+            words = ["meta/episodes", "episode 0", "from_timestamp is empty"]
         else:
             t = pq.read_table(data)
             pq.write_table(t.slice(1), data)
