@@ -136,8 +136,16 @@ def test_recover_interrupted_leaves_no_temporary_file(sig: int, tmp_path: Path) 
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert proc.returncode != 0 and "Traceback" not in err, err
-    assert sorted(p.name for p in out_dir.iterdir()) == []  # neither a temporary file nor a half output
+    assert "Traceback" not in err, err
+    left = sorted(p.name for p in out_dir.iterdir())
+    if proc.returncode == 0:  # the signal came as the last bytes went out: then the output is whole
+        assert left == ["fixed.mcap"]
+        from legnav.replay import LogReader
+
+        with LogReader(out_dir / "fixed.mcap") as fixed, LogReader(src) as original:
+            assert fixed.message_counts() == original.message_counts()
+    else:
+        assert left == []  # neither a temporary file nor a half output
 
 
 def test_training_interrupted_leaves_no_temporary_checkpoint(tmp_path: Path, cache_env: dict) -> None:
