@@ -61,7 +61,7 @@ class ExperimentConfig:
 
     budget_cpu_s: float = 7200.0
     preset: str = "cpu"
-    """FDN preset (DESIGN.md): cpu, or tiny for smoke runs."""
+    """FDN preset (docs/ARCHITECTURE.md, "Learning"): cpu, or tiny for smoke runs."""
     demos: tuple[int, ...] = (100, 300, 500)
     """Demonstration counts of Table II; the largest trains the main model."""
     demo_steps: int = 20

@@ -5,7 +5,7 @@ F (state encoder) and P (perspective encoder) are CycleGAN ResNet encoders
 d-dimensional vector; R (decoder) maps [f, g] back through a linear layer and
 the CycleGAN decoder (n residual blocks, u2ngf, ungf, c7s1-3, tanh). Swish
 (SiLU) everywhere the paper says "when necessary" (after every normalisation),
-instance norm as CycleGAN. Deviation (DESIGN.md presets): the `cpu` preset
+instance norm as CycleGAN. Deviation (docs/ARCHITECTURE.md, "Learning", presets): the `cpu` preset
 average-pools the encoder map to 4x4 before the linear layer; `paper` flattens
 the whole 32x32 map as written.
 """
@@ -61,7 +61,7 @@ class FDNConfig:
         return cls(**{k: v for k, v in d.items() if k in names})
 
 
-#: DESIGN.md presets. `tiny` is for tests and smoke runs only.
+#: The presets of docs/ARCHITECTURE.md, "Learning". `tiny` is for tests and smoke runs only.
 PRESETS: dict[str, FDNConfig] = {
     "cpu": FDNConfig(image_size=64, ngf=32, n_blocks=3, feature_dim=256, pool=4),
     "paper": FDNConfig(image_size=128, ngf=64, n_blocks=6, feature_dim=256, pool=None),

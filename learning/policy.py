@@ -68,7 +68,7 @@ class MPCPolicy:
 
     `fdn`: the frozen FDN whose state encoder gives the latent (None for the pixel
     UPN baselines, which encode images themselves). Torch uses `threads` intra-op
-    threads (DESIGN.md measured ~34 ms per replan with 2).
+    threads (measured ~34 ms per replan with 2: docs/ARCHITECTURE.md, "Learning").
     """
 
     def __init__(self, upn: UPN, fdn: torch.nn.Module | None = None, *, device: torch.device | str = "cpu",

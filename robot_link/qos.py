@@ -1,4 +1,4 @@
-"""QoS per kind of traffic (DESIGN.md, measured here).
+"""QoS per kind of traffic (docs/ARCHITECTURE.md, "Robot link"; measured in bench/link.py).
 
 Frames are many and only the newest matters: DROP under congestion, and the
 receiver keeps the latest only. Commands are few and every one matters: BLOCK,

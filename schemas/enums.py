@@ -51,10 +51,12 @@ class Source(enum.IntEnum):
             raise ValueError(f"unknown action source {text!r} (expected one of {names})") from None
 
 
-#: Label sources in the order a reader prefers them (DESIGN.md: GUI over IDM over FLOW).
 #: The action that undoes each action (moves keep the heading, so they reverse exactly).
 REVERSE_ACTION: dict[Action, Action] = {Action.FORWARD: Action.BACKWARD, Action.BACKWARD: Action.FORWARD,
                                         Action.LEFT: Action.RIGHT, Action.RIGHT: Action.LEFT, Action.STAY: Action.STAY}
+
+#: Label sources in the order a reader prefers them (docs/ARCHITECTURE.md, "Log conventions":
+#: a person's label over the IDM's over optical flow's).
 LABEL_PRIORITY: tuple[Source, ...] = (Source.GUI, Source.IDM, Source.FLOW)
 
 

@@ -1,4 +1,4 @@
-"""One sim episode as one log, in the shared conventions (DESIGN.md).
+"""One sim episode as one log, in the shared conventions (docs/ARCHITECTURE.md, "Log conventions").
 
 Deterministic clock: step k of episode e is stamped T0 + e * EPISODE_SPACING_S
 + k seconds and written at that log time, so equal arguments give equal
