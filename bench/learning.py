@@ -140,7 +140,8 @@ def navworld(args: argparse.Namespace) -> dict[str, Any]:
     from legnav.learning.label_writer import write_labels
     from legnav.learning.flow_labels import flow_labels
     from legnav.learning.metrics import fdn_reconstruction, fdn_retrieval, idm_accuracy, label_accuracy
-    from legnav.learning.train_fdn import TrainFDNOptions, load_fdn, train_fdn
+    from legnav.learning.fdn import load_fdn
+    from legnav.learning.train_fdn import TrainFDNOptions, train_fdn
     from legnav.learning.train_idm import TrainIDMOptions, load_idm, train_idm
     from legnav.learning.datasets import Split
     from legnav.replay import expand_logs

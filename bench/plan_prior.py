@@ -30,7 +30,8 @@ import torch
 from legnav.learning.evaluate import EvalConfig, evaluate_policy
 from legnav.learning.imitation import UPNConfig
 from legnav.learning.policy import load_policy
-from legnav.learning.train_imitation import ImitationTrainConfig, load_upn, train_imitation
+from legnav.learning.imitation import load_upn
+from legnav.learning.train_imitation import ImitationTrainConfig, train_imitation
 from legnav.sim import make_world
 
 VARIANTS: dict[str, dict] = {

@@ -217,7 +217,7 @@ def _models(args: argparse.Namespace) -> tuple[Any, Any, dict[str, Any], Any, st
     """(fdn, idm, idm payload, device, precision), checking the IDM was trained on this FDN."""
     from .device import pick_device, resolve_precision
     from .frame_cache import file_sha256
-    from .train_fdn import load_fdn
+    from .fdn import load_fdn
     from .device import set_threads
     from .train_idm import load_idm
 
@@ -289,7 +289,7 @@ def _eval_fdn(args: argparse.Namespace) -> int:
     from .device import pick_device, resolve_precision
     from .metrics import fdn_reconstruction, fdn_retrieval
     from .device import set_threads
-    from .train_fdn import load_fdn
+    from .fdn import load_fdn
 
     set_threads(args.threads)
     device = pick_device(prefer=args.device)
@@ -352,7 +352,7 @@ def _eval_fdn_all_states(args: argparse.Namespace) -> int:
         encode, name = PixelFeatures(args.pixels).encode, f"pixels {args.pixels}x{args.pixels}"
         held = default_held_out(table.episodes())
     else:
-        from .train_fdn import load_fdn
+        from .fdn import load_fdn
 
         device = pick_device(prefer=args.device)
         fdn, payload = load_fdn(args.fdn, device)

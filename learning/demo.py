@@ -40,7 +40,8 @@ def run_demo(out_dir: str | Path, *, minutes: float = 9.0, seed: int = 0, scale:
     report measures the wall time against (the stages have fixed sizes)."""
     import torch
 
-    from ..replay.rerun_replay import ReplayOptions, replay_save
+    from ..replay.rerun_replay import ReplayOptions
+    from ..replay.rerun_sinks import replay_save
     from ..sim import make_world
     from ..sim.collect import collect_demos, collect_walks
     from ..replay import expand_logs

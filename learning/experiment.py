@@ -316,7 +316,7 @@ def _label_idm(demos: Path, fdn_path: Path, idm_path: Path, marker: Path, cfg: E
     from .device import pick_device
     from .idm_labels import idm_labels
     from .label_writer import write_labels
-    from .train_fdn import load_fdn
+    from .fdn import load_fdn
     from .train_idm import load_idm
 
     dev = pick_device(prefer=cfg.device or "auto")

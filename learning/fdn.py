@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import torch
@@ -171,3 +172,26 @@ def to_input(images: torch.Tensor, device: torch.device | str) -> torch.Tensor:
 def to_uint8(x: torch.Tensor) -> torch.Tensor:
     """float (..., 3, S, S) in [-1, 1] -> uint8 (..., S, S, 3) on the CPU (for viewing)."""
     return ((x.detach().clamp(-1, 1) + 1) * 127.5).round().to(torch.uint8).movedim(-3, -1).cpu()
+
+
+# -- loading (beside the model, so that inference imports no training code) ---------------------
+
+
+def load_fdn(path: str | Path, device: torch.device | str = "cpu") -> tuple[FDN, dict[str, Any]]:
+    """A trained FDN (`legnav train fdn`) in eval mode and its checkpoint payload; a bad file
+    raises CheckpointError."""
+    from .checkpoint import load_checkpoint
+
+    payload = load_checkpoint(path, "fdn")
+    fdn = FDN(FDNConfig.from_dict(payload["config"]))
+    fdn.load_state_dict(payload["model"])
+    return fdn.to(device).eval(), payload
+
+
+def load_frozen_fdn(path: str | Path, device: torch.device | str = "cpu") -> FDN:
+    """The FDN of a checkpoint in eval mode with frozen weights: what planners and the UPN's
+    training encode with."""
+    fdn, _ = load_fdn(path, device)
+    for p in fdn.parameters():
+        p.requires_grad_(False)
+    return fdn.eval()

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import torch
@@ -364,3 +365,20 @@ def masked_cross_entropy(logits: Tensor, actions: Tensor, mask: Tensor) -> Tenso
     ).reshape(actions.shape)
     m = mask.float()
     return (ce * m).sum() / m.sum().clamp(min=1.0)
+
+
+# -- loading (beside the model, so that inference imports no training code) ---------------------
+
+
+def load_upn(path: str | Path, device: torch.device | str = "cpu") -> tuple[UPN, dict[str, Any]]:
+    """A UPN checkpoint -> (model in eval mode on `device`, the whole checkpoint)."""
+    from ..errors import CheckpointError
+    from .checkpoint import load_checkpoint
+
+    ckpt = load_checkpoint(path, "upn")
+    model = UPN(UPNConfig.from_dict(ckpt["config"]))
+    try:
+        model.load_state_dict(ckpt["model"])
+    except RuntimeError as e:
+        raise CheckpointError(f"{path}: UPN weights do not fit its config: {str(e).splitlines()[0]}") from None
+    return model.to(device).eval(), ckpt

@@ -162,17 +162,6 @@ class RandomPolicy:
 # -- loading -----------------------------------------------------------------------------------
 
 
-def load_fdn(path: str | Path, device: torch.device | str = "cpu") -> torch.nn.Module:
-    """An FDN checkpoint (`legnav train fdn`) -> the FDN in eval mode with frozen
-    weights (Learning I's `train_fdn.load_fdn`, which raises CheckpointError)."""
-    from .train_fdn import load_fdn as _load
-
-    fdn, _ = _load(path, device)
-    for p in fdn.parameters():
-        p.requires_grad_(False)
-    return fdn.eval()
-
-
 def load_policy(*, fdn_path: str | Path | None = None, upn_path: str | Path, device: str | None = None,
                 inner_steps: int | None = None, threads: int | None = 1) -> MPCPolicy:
     """The MPC policy of a trained UPN (and the FDN it plans in), on the auto-picked device.
@@ -180,7 +169,8 @@ def load_policy(*, fdn_path: str | Path | None = None, upn_path: str | Path, dev
     `threads`: torch intra-op threads on the CPU (default 1: the replan's ops are
     small, and on a shared CPU one thread beats two, see bench/mpc.py)."""
     from .device import pick_device
-    from .train_imitation import load_upn
+    from .fdn import load_frozen_fdn as load_fdn
+    from .imitation import load_upn
 
     dev = pick_device(prefer=device or "auto")
     upn, ckpt = load_upn(upn_path, dev)

@@ -294,10 +294,3 @@ def validation_loss(fdn: FDN, batch: Any, device: torch.device, precision: str) 
     return float(out.loss.float().item())
 
 
-def load_fdn(path: str | Path, device: torch.device | str = "cpu") -> tuple[FDN, dict[str, Any]]:
-    """A trained FDN in eval mode and its checkpoint payload."""
-    payload = load_checkpoint(path, "fdn")
-    fdn = FDN(FDNConfig.from_dict(payload["config"]))
-    fdn.load_state_dict(payload["model"])
-    return fdn.to(device).eval(), payload
-

@@ -27,7 +27,8 @@ from .distributed import StepBatches, barrier, current, init_distributed
 from .fdn import FDN
 from .frame_cache import file_sha256
 from .idm import IDM, IDMConfig, cosine_lr_at, encode_frames
-from .train_fdn import _out_of_time, load_fdn
+from .fdn import load_fdn
+from .train_fdn import _out_of_time
 
 log = logging.getLogger("legnav")
 

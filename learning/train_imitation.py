@@ -223,7 +223,7 @@ def train_imitation(
 def _train(paths: Sequence[str | Path], out: str | Path, *, fdn_path: str | Path | None, model_cfg: UPNConfig | None,
            cfg: ImitationTrainConfig, dev: torch.device, cache_dir: str | Path | None, progress: bool) -> dict[str, Any]:
     from .datasets import StepTable, split_episodes
-    from .policy import load_fdn
+    from .fdn import load_frozen_fdn as load_fdn
 
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
@@ -325,20 +325,6 @@ def save_upn(path: str | Path, model: UPN, cfg: ImitationTrainConfig, **extra: A
         **extra,
     }
     return save_checkpoint(path, "upn", payload)
-
-
-def load_upn(path: str | Path, device: torch.device | str = "cpu") -> tuple[UPN, dict[str, Any]]:
-    """A UPN checkpoint -> (model in eval mode on `device`, the whole checkpoint)."""
-    from ..errors import CheckpointError
-    from .checkpoint import load_checkpoint
-
-    ckpt = load_checkpoint(path, "upn")
-    model = UPN(UPNConfig.from_dict(ckpt["config"]))
-    try:
-        model.load_state_dict(ckpt["model"])
-    except RuntimeError as e:
-        raise CheckpointError(f"{path}: UPN weights do not fit its config: {str(e).splitlines()[0]}") from None
-    return model.to(device).eval(), ckpt
 
 
 def steps_for_budget(cpu_s: float, *, step_cost_s: float = 0.05) -> int:

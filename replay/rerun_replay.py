@@ -329,13 +329,3 @@ def _display_name(log: Path, roots: list[Path]) -> str:
 
 
 __all__ = ["ReplayOptions", "ReplayPlan", "ReplayStats", "plan_replay", "stream_log", "stream_plan"]
-
-
-def __getattr__(name: str) -> Any:
-    """The sinks live in `rerun_sinks` (which imports this module); keep
-    `from legnav.replay.rerun_replay import replay_save` working."""
-    if name in ("WebViewer", "replay_save", "replay_spawn", "replay_web", "rerun_cli"):
-        from . import rerun_sinks
-
-        return getattr(rerun_sinks, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

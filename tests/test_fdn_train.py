@@ -127,7 +127,7 @@ def test_eval_fdn_reports_retrieval_and_reconstruction(demos: Path, tmp_path: Pa
 
     from legnav.learning.datasets import Split, StepTable
     from legnav.learning.metrics import fdn_retrieval
-    from legnav.learning.train_fdn import load_fdn
+    from legnav.learning.fdn import load_fdn
 
     out = tmp_path / "m.pt"
     assert main(["train", "fdn", str(demos), "-o", str(out), "--steps", "2", "--val-fraction", "0.5", *TINY]) == 0

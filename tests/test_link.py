@@ -102,7 +102,8 @@ def test_teleop_drives_sim_robot_to_goal_and_the_run_replays(world: Any, tmp_pat
         assert s.pose == pytest.approx(world.pose(state))
 
     # and it replays like any other log
-    from legnav.replay.rerun_replay import ReplayOptions, replay_save
+    from legnav.replay.rerun_replay import ReplayOptions
+    from legnav.replay.rerun_sinks import replay_save
 
     stats = replay_save([log], tmp_path / "run.rrd", ReplayOptions(progress=False))
     assert stats.steps == len(path) and stats.frames["robot"] >= len(path)

@@ -16,7 +16,8 @@ from legnav.learning.fdn import FDN, preset
 from legnav.learning.imitation import UPNConfig
 from legnav.learning.policy import MPCPolicy, Policy, PolicyDecision, RandomPolicy, load_policy
 from legnav.learning.toy_world import ToyState, ToyWorld
-from legnav.learning.train_imitation import ImitationTrainConfig, load_upn, train_imitation
+from legnav.learning.imitation import load_upn
+from legnav.learning.train_imitation import ImitationTrainConfig, train_imitation
 from legnav.schemas import Action
 
 
