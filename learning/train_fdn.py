@@ -219,7 +219,7 @@ def train_fdn(opts: TrainFDNOptions) -> TrainResult:
             images = x.shape[0] * 4 * info.world_size
             rate = images / dt if rate == 0 else 0.9 * rate + 0.1 * images / dt
             done = step + 1
-            stop = _out_of_time(budget, info)
+            stop = out_of_time(budget, info)
             last = stop or done == opts.steps
             if info.is_main:
                 bar.update(1)
@@ -265,7 +265,7 @@ def _load_table(opts: TrainFDNOptions, size: int, info: DistInfo) -> StepTable:
     return table
 
 
-def _out_of_time(budget: Budget, info: DistInfo) -> bool:
+def out_of_time(budget: Budget, info: DistInfo) -> bool:
     """Past the wall-clock or CPU-time limit (all ranks stop together)?"""
     if not budget.timed:
         return False

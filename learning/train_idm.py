@@ -28,7 +28,7 @@ from .fdn import FDN
 from .frame_cache import file_sha256
 from .idm import IDM, IDMConfig, cosine_lr_at, encode_frames
 from .fdn import load_fdn
-from .train_fdn import _out_of_time
+from .train_fdn import out_of_time
 
 log = logging.getLogger("legnav")
 
@@ -215,7 +215,7 @@ def train_idm(opts: TrainIDMOptions) -> IDMTrainResult:
                 group["lr"] = cosine_lr_at(cfg.lr, budget.fraction(step), cfg.final_lr_fraction)
             optimiser.step()
             done = step + 1
-            stop = _out_of_time(budget, info)
+            stop = out_of_time(budget, info)
             last = stop or done == opts.steps
             if show:
                 bar.update(1)

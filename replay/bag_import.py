@@ -156,7 +156,7 @@ def to_legnav(route: Route, msg: Any, msgtype: str, bag: Path, jpeg_quality: int
         fmt = "png" if data[:4] == b"\x89PNG" else "jpeg" if data[:3] == b"\xff\xd8\xff" else str(msg.format)
         return messages.compressed_image(stamp, data, frame, fmt)
     if route.how == "raw":
-        return messages.compressed_image(stamp, _raw_to_jpeg(msg, route, bag, jpeg_quality), frame)
+        return messages.compressed_image(stamp, raw_to_jpeg(msg, route, bag, jpeg_quality), frame)
     if route.how == "pose":
         pose = msg.pose if msgtype.endswith("PoseStamped") else msg.pose.pose
         return _pose_stamped(stamp, frame, pose)
@@ -208,7 +208,7 @@ def _camera_info(stamp: int, frame: str, msg: Any) -> Any:
     )
 
 
-def _raw_to_jpeg(msg: Any, route: Route, bag: Path, quality: int) -> bytes:
+def raw_to_jpeg(msg: Any, route: Route, bag: Path, quality: int) -> bytes:
     import cv2
 
     enc = str(msg.encoding).lower()

@@ -62,9 +62,9 @@ DEFAULT_STEP_M = 0.2
 DEFAULT_TURN_DEG = 30.0
 #: Stamp of the first frame of a trajectory that records none (a dataset from elsewhere).
 T0_NS = 1_700_000_000 * NS_PER_S
-_JPEG = b"\xff\xd8\xff"
-_PNG = b"\x89PNG"
-_OWN_SOURCES = (Source.EXPERT, Source.TELEOP, Source.POLICY)
+JPEG_MAGIC = b"\xff\xd8\xff"
+PNG_MAGIC = b"\x89PNG"
+EXECUTED_SOURCES = (Source.EXPERT, Source.TELEOP, Source.POLICY)
 
 
 @dataclass(frozen=True)
@@ -148,11 +148,11 @@ def split_of(episode_name: str, test_fraction: float) -> str:
     return "test" if h < test_fraction else "train"
 
 
-def _staging(out: Path) -> Path:
+def staging_dir(out: Path) -> Path:
     return out.with_name(f".{out.name}.partial-{os.getpid()}")
 
 
-def _move_into_place(staging: Path, out: Path, looks_ours: str) -> None:
+def move_into_place(staging: Path, out: Path, looks_ours: str) -> None:
     """Rename the finished staging folder to `out`; an existing `out` (with --force)
     goes first, if it holds `looks_ours` or nothing."""
     if out.exists():
@@ -162,7 +162,7 @@ def _move_into_place(staging: Path, out: Path, looks_ours: str) -> None:
     os.replace(staging, out)
 
 
-def _bar(total: int, desc: str, progress: bool) -> Any:
+def progress_bar(total: int, desc: str, progress: bool) -> Any:
     return tqdm(total=total or None, unit="log", desc=desc, file=sys.stderr,
                 disable=None if progress else True, dynamic_ncols=True)
 
@@ -179,11 +179,11 @@ def logs_to_gnm(inputs: Sequence[str | Path], out: str | Path, options: GnmExpor
     splits: dict[str, list[str]] = {s: [] for s in SPLITS}
     periods: list[float] = []
     steps_m: set[float] = set()
-    staging = _staging(out)
+    staging = staging_dir(out)
     shutil.rmtree(staging, ignore_errors=True)
     try:
         staging.mkdir(parents=True)
-        with _bar(len(logs), "export", options.progress) as bar:
+        with progress_bar(len(logs), "export", options.progress) as bar:
             for log in logs:
                 for traj in _log_trajectories(log, prefixes[log], options, result):
                     traj.write(staging / traj.name)
@@ -201,7 +201,7 @@ def logs_to_gnm(inputs: Sequence[str | Path], out: str | Path, options: GnmExpor
             (staging / split).mkdir()
             (staging / split / SPLIT_FILE).write_text("".join(n + "\n" for n in sorted(names)))
         _write_config(staging / CONFIG, out.name, periods, steps_m, result, options)
-        _move_into_place(staging, out, CONFIG)
+        move_into_place(staging, out, CONFIG)
     except OSError as e:
         raise write_error(out, e) from None
     finally:
@@ -255,7 +255,7 @@ def _log_trajectories(log: Path, prefix: str, options: GnmExportOptions, result:
         episodes: dict[int, list[dict[str, Any]]] = {}
         for m, msg in reader.decoded([topics.EPISODE]):
             if m.typename == topics.EPISODE_TYPE:
-                episodes.setdefault(int(msg.index), []).append(_episode_record(m.log_time_ns, msg))
+                episodes.setdefault(int(msg.index), []).append(episode_record(m.log_time_ns, msg))
     extra = meta.extra if meta else {}
     step_m = options.step_m or _float(extra.get("step_m"), DEFAULT_STEP_M)
     turn_deg = options.turn_deg or _float(extra.get("turn_deg"), DEFAULT_TURN_DEG)
@@ -294,7 +294,7 @@ def _log_trajectories(log: Path, prefix: str, options: GnmExportOptions, result:
             frames = []
             for s in kept:
                 data = s.frames[cam].data
-                if not data.startswith(_JPEG):
+                if not data.startswith(JPEG_MAGIC):
                     data = _to_jpeg(data, log, cam)
                     result.reencoded += 1
                 frames.append(data)
@@ -346,7 +346,7 @@ def _to_jpeg(data: bytes, log: Path, cam: str) -> bytes:
     return buf.tobytes()
 
 
-def _episode_record(log_time_ns: int, msg: Any) -> dict[str, Any]:
+def episode_record(log_time_ns: int, msg: Any) -> dict[str, Any]:
     return {
         "log_time_ns": int(log_time_ns), "stamp_ns": messages.stamp_ns(msg), "index": int(msg.index),
         "start": [float(msg.start.x), float(msg.start.y), float(msg.start.theta)],
@@ -500,11 +500,11 @@ def gnm_to_logs(src: str | Path, out: str | Path, options: GnmImportOptions = Gn
             raise UsageError(f"--map {m.topic}: matches no trajectory in {src}")
     out = check_output(out, [src], force=options.overwrite, folder=True)
     result = GnmResult(output=out, direction="GNM dataset -> legnav logs")
-    staging = _staging(out)
+    staging = staging_dir(out)
     shutil.rmtree(staging, ignore_errors=True)
     try:
         staging.mkdir(parents=True)
-        with _bar(len(trajs), "import", options.progress) as bar:
+        with progress_bar(len(trajs), "import", options.progress) as bar:
             for k, folder in enumerate(trajs):
                 m = next((m for m in options.maps if fnmatch.fnmatchcase(folder.name, m.topic)), None)
                 if m is not None and m.target == "skip":
@@ -515,7 +515,7 @@ def gnm_to_logs(src: str | Path, out: str | Path, options: GnmImportOptions = Gn
                     result.trajectories += 1
                     result.frames += len(traj.frames)
                 bar.update(1)
-        _move_into_place(staging, out, "*.mcap")
+        move_into_place(staging, out, "*.mcap")
     except OSError as e:
         raise write_error(out, e) from None
     finally:
@@ -550,13 +550,13 @@ def _write_log(traj: _GnmTrajectory, path: Path, k: int, rate_hz: float, m: Topi
         pending = sorted(episodes, key=lambda e: e["log_time_ns"])
         for i, (t, idx) in enumerate(zip(stamps, indices)):
             while pending and pending[0]["log_time_ns"] <= t:
-                _write_episode(log, pending.pop(0))
+                write_episode_log(log, pending.pop(0))
             if i == 0 and spec.width and spec.height and spec.fov_deg:  # intrinsics the export's metadata kept
                 log.write(topics.camera_info_topic(cam), messages.camera_info(t, cam, spec.width, spec.height,
                                                                               spec.fov_deg), log_time_ns=t)
             log.write(topics.STEP, messages.step(t, idx), log_time_ns=t)
             data = traj.frames[i].read_bytes()
-            fmt = "png" if data.startswith(_PNG) else "jpeg"
+            fmt = "png" if data.startswith(PNG_MAGIC) else "jpeg"
             log.write_image(cam, t, data, frame_id=cam, fmt=fmt, log_time_ns=t)
             if with_pose:
                 log.write(topics.POSE, messages.pose_stamped(t, *world[i]), log_time_ns=t)
@@ -564,13 +564,13 @@ def _write_log(traj: _GnmTrajectory, path: Path, k: int, rate_hz: float, m: Topi
                 rec = recs[i]
                 if rec is None:
                     continue
-                if source in _OWN_SOURCES:
+                if source in EXECUTED_SOURCES:
                     log.write(topics.ACTION, messages.nav_action(t, idx, rec[0], source, confidence=rec[1],
                                                                  blocked=rec[2]), log_time_ns=t)
                 else:
                     labels.setdefault(source, []).append((idx, t, rec))
         for e in pending:
-            _write_episode(log, e)
+            write_episode_log(log, e)
     if labels:
         from ..learning.label_writer import Label, write_labels
 
@@ -609,7 +609,7 @@ def _actions_of(traj: _GnmTrajectory) -> dict[Source, list[tuple[Action, float, 
     return out
 
 
-def _write_episode(log: Any, e: dict[str, Any]) -> None:
+def write_episode_log(log: Any, e: dict[str, Any]) -> None:
     t = int(e["log_time_ns"])
     log.write(topics.EPISODE, messages.episode(
         int(e["stamp_ns"]), int(e["index"]), start=tuple(e["start"]), goal=tuple(e["goal"]),

@@ -59,8 +59,8 @@ from ..outputs import check_output, write_error
 from ..schemas import Action, CameraSpec, LogKind, LogMetadata, Role, Source, messages, topics
 from ..schemas.messages import NS_PER_S
 from .bag_import import TopicMap
-from .gnm import _JPEG, _OWN_SOURCES, _PNG, T0_NS, _bar, _episode_record, _move_into_place, \
-    _staging, _write_episode
+from .gnm import JPEG_MAGIC, EXECUTED_SOURCES, PNG_MAGIC, T0_NS, progress_bar, episode_record, move_into_place, \
+    staging_dir, write_episode_log
 from .logset import expand_logs
 from .reader import LogReader
 from .steps import StepView, read_steps
@@ -485,12 +485,12 @@ def logs_to_lerobot(inputs: Sequence[str | Path], out: str | Path,
     logs = expand_logs(inputs)
     out = check_output(out, inputs, force=options.overwrite, folder=True)
     result = LeRobotResult(output=out, direction="legnav logs -> LeRobot dataset v3.0")
-    staging = _staging(out)
+    staging = staging_dir(out)
     shutil.rmtree(staging, ignore_errors=True)
     writer = _Writer(staging, options, result)
     try:
         (staging / "meta").mkdir(parents=True)
-        with _bar(len(logs), "export", options.progress) as bar:
+        with progress_bar(len(logs), "export", options.progress) as bar:
             for log in logs:
                 _export_log(log, writer, result)
                 bar.update(1)
@@ -502,7 +502,7 @@ def logs_to_lerobot(inputs: Sequence[str | Path], out: str | Path,
         if writer.rates and max(writer.rates) - min(writer.rates) > 0.01 * max(writer.rates):
             result.notes.append(f"the logs' step rates differ ({min(writer.rates):g}..{max(writer.rates):g} Hz); "
                                 f"timestamps are frame_index / {writer.fps}, the stamps are kept in {SIDECAR}")
-        _move_into_place(staging, out, INFO)
+        move_into_place(staging, out, INFO)
     except OSError as e:
         raise write_error(out, e) from None
     finally:
@@ -518,7 +518,7 @@ def _export_log(log: Path, writer: _Writer, result: LeRobotResult) -> None:
         episodes: dict[int, list[dict[str, Any]]] = {}
         for m, msg in reader.decoded([topics.EPISODE]):
             if m.typename == topics.EPISODE_TYPE:
-                episodes.setdefault(int(msg.index), []).append(_episode_record(m.log_time_ns, msg))
+                episodes.setdefault(int(msg.index), []).append(episode_record(m.log_time_ns, msg))
     steps = read_steps(log)
     if not steps:
         result.skipped[str(log)] = "no /step messages"
@@ -771,13 +771,13 @@ def lerobot_to_logs(src: str | Path, out: str | Path,
     out = check_output(out, [src], force=options.overwrite, folder=True)
     result.output, result.fps = out, ds.fps
     result.cameras = list(ds.cameras.values())
-    staging = _staging(out)
+    staging = staging_dir(out)
     shutil.rmtree(staging, ignore_errors=True)
     videos: dict[Path, _VideoIn] = {}
     total = int(ds.info.get("total_episodes") or 0)
     try:
         staging.mkdir(parents=True)
-        with _bar(total, "import", options.progress) as bar:
+        with progress_bar(total, "import", options.progress) as bar:
             for row in read_episodes(ds):
                 n = _import_episode(ds, row, staging, videos, options, result)
                 result.episodes += 1
@@ -785,7 +785,7 @@ def lerobot_to_logs(src: str | Path, out: str | Path,
                 bar.update(1)
         if not result.episodes:
             raise LogError(src / EPISODES_DIR, "holds no episode")
-        _move_into_place(staging, out, "*.mcap")
+        move_into_place(staging, out, "*.mcap")
     except OSError as e:
         raise write_error(out, e) from None
     finally:
@@ -862,7 +862,7 @@ def _import_episode(ds: _Dataset, row: dict[str, Any], staging: Path, videos: di
                 data = cell.get("bytes") if isinstance(cell, dict) else None
                 if not data:
                     raise LogError(data_path, f"column {key}: an image without embedded bytes")
-                if not (data.startswith(_JPEG) or data.startswith(_PNG)):
+                if not (data.startswith(JPEG_MAGIC) or data.startswith(PNG_MAGIC)):
                     ok, buf = cv2.imencode(".jpg", _decode(data, data_path, key), [cv2.IMWRITE_JPEG_QUALITY, 95])
                     data = buf.tobytes()
                 got.append(bytes(data))
@@ -964,7 +964,7 @@ def _write_log(ds: _Dataset, row: dict[str, Any], path: Path, n: int, frames: di
         pending = sorted(episodes, key=lambda e: e["log_time_ns"])
         for i, (t, idx) in enumerate(zip(stamps, indices)):
             while pending and pending[0]["log_time_ns"] <= t:
-                _write_episode(log, pending.pop(0))
+                write_episode_log(log, pending.pop(0))
             if i == 0:
                 for spec in meta.rig:
                     if spec.width and spec.height and spec.fov_deg:
@@ -973,20 +973,20 @@ def _write_log(ds: _Dataset, row: dict[str, Any], path: Path, n: int, frames: di
             log.write(topics.STEP, messages.step(t, idx), log_time_ns=t)
             for cam, seq in frames.items():
                 data = seq[i]
-                log.write_image(cam, t, data, frame_id=cam, fmt="png" if data.startswith(_PNG) else "jpeg", log_time_ns=t)
+                log.write_image(cam, t, data, frame_id=cam, fmt="png" if data.startswith(PNG_MAGIC) else "jpeg", log_time_ns=t)
             if poses is not None and has_pose[i] and np.isfinite(poses[i]).all():
                 log.write(topics.POSE, messages.pose_stamped(t, *(float(v) for v in poses[i])), log_time_ns=t)
             for source, recs in actions.items():
                 rec = recs[i]
                 if rec is None:
                     continue
-                if source in _OWN_SOURCES:
+                if source in EXECUTED_SOURCES:
                     log.write(topics.ACTION, messages.nav_action(t, idx, rec[0], source, confidence=rec[1],
                                                                  blocked=rec[2]), log_time_ns=t)
                 else:
                     labels.setdefault(source, []).append((idx, t, rec))
         for e in pending:
-            _write_episode(log, e)
+            write_episode_log(log, e)
     if labels:
         from ..learning.label_writer import Label, write_labels
 

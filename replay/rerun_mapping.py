@@ -37,7 +37,7 @@ NO_STRIP = np.zeros((0, 2), dtype=np.float32)
 #: Recent steps kept to place frames and poses on the step timeline.
 RECENT_STEPS = 256
 
-_COLORS = {"robot": (255, 140, 0), "goal": (40, 200, 80), "start": (150, 150, 150), "path": (255, 200, 60)}
+COLORS = {"robot": (255, 140, 0), "goal": (40, 200, 80), "start": (150, 150, 150), "path": (255, 200, 60)}
 
 
 class LogStreamer:
@@ -179,13 +179,13 @@ class LogStreamer:
         labels = self.labels.get(index) or {}
         for source, label in sorted(labels.items()):
             # lanes only: the event log names labels where sources disagree (_close_step)
-            self.out.add(_LANE[source], "state", times, state=_action_text(label.action, label.blocked))
+            self.out.add(LANE[source], "state", times, state=_action_text(label.action, label.blocked))
         self.stats.labels += len(labels)
         if self._label_sources is None:
             self._label_sources = sorted({s for per_step in self.labels.values() for s in per_step})
         for source in self._label_sources:  # each step shows its own value, not the last step's label
             if source not in labels:
-                self.out.add(_LANE[source], "state", times, state=NO_VALUE)
+                self.out.add(LANE[source], "state", times, state=NO_VALUE)
 
     def _close_step(self) -> None:
         """Once a step is over: did the log's action and the labels agree?"""
@@ -194,7 +194,7 @@ class LogStreamer:
         index, log_time_ns = self.step
         said: dict[Source, Action] = self.own.pop(index, {})
         for source in sorted(self._own_sources - set(said)):  # this step has no action of a lane shown before
-            self.out.add(_LANE[source], "state", self._times(log_time_ns, index), state=NO_VALUE)
+            self.out.add(LANE[source], "state", self._times(log_time_ns, index), state=NO_VALUE)
         labels = self.labels.get(index)
         if labels:
             said.update({s: r.action for s, r in labels.items()})
@@ -208,7 +208,7 @@ class LogStreamer:
         if len(set(said.values())) == 1:
             self.out.add(bp.AGREEMENT, "state", times, state="agree")
             return
-        detail = " ".join(f"{_SOURCE_NAME[s]}={_ACTION_NAME[a]}" for s, a in sorted(said.items()))
+        detail = " ".join(f"{SOURCE_NAME[s]}={ACTION_NAME[a]}" for s, a in sorted(said.items()))
         self.out.add(bp.AGREEMENT, "state", times, state=f"disagree: {detail}")
         self._text(times, f"step {index}: sources disagree: {detail}", "WARN")
         self.stats.disagreements += 1
@@ -242,7 +242,7 @@ class LogStreamer:
             self.pieces.append(entity)
         self.trajectory.append((x, -y))  # rerun's 2D views grow y downwards; the map shows +y up
         strip = np.asarray(self.trajectory, dtype=np.float32)
-        self.out.add(entity, "strip", times, strip=strip, color=_COLORS["path"], radius=0.02)
+        self.out.add(entity, "strip", times, strip=strip, color=COLORS["path"], radius=0.02)
         self._grow_extent(x, y)
         self.stats.poses += 1
 
@@ -251,7 +251,7 @@ class LogStreamer:
         length = 2.5 * radius
         self.out.add(
             entity, "marker", times, position=(x, -y), vector=(length * math.cos(yaw), -length * math.sin(yaw)),
-            color=_COLORS[what], radius=radius, label=what,
+            color=COLORS[what], radius=radius, label=what,
         )
 
     def _grow_extent(self, x: float, y: float) -> None:
@@ -263,7 +263,7 @@ class LogStreamer:
 
     def _on_action(self, log_time_ns: int, msg: Any) -> None:
         step = int(msg.step)
-        source = _SOURCES.get(msg.source)
+        source = SOURCES.get(msg.source)
         if source is None:
             self._skip(topics.ACTION)
             return
@@ -278,9 +278,9 @@ class LogStreamer:
         action = Action(msg.action)
         self.own.setdefault(step, {})[source] = action
         self._own_sources.add(source)
-        self.out.add(_LANE[source], "state", times, state=_action_text(action, bool(msg.blocked)))
+        self.out.add(LANE[source], "state", times, state=_action_text(action, bool(msg.blocked)))
         extra = (" (blocked)" if msg.blocked else "") + (f" p={msg.confidence:.2f}" if msg.confidence < 1.0 else "")
-        self._text(times, f"step {step}: {_SOURCE_NAME[source]} {_ACTION_NAME[action]}{extra}", "INFO")
+        self._text(times, f"step {step}: {SOURCE_NAME[source]} {ACTION_NAME[action]}{extra}", "INFO")
         self.stats.actions += 1
 
     def _on_episode(self, log_time_ns: int, msg: Any) -> None:
@@ -295,7 +295,7 @@ class LogStreamer:
         goal = (msg.goal.x, msg.goal.y, msg.goal.theta)
         if outcome == Outcome.RUNNING:
             for entity in self.pieces:  # hide the last episode's path; this one's redraws the pieces
-                self.out.add(entity, "strip", times, strip=NO_STRIP, color=_COLORS["path"], radius=0.02)
+                self.out.add(entity, "strip", times, strip=NO_STRIP, color=COLORS["path"], radius=0.02)
             self.trajectory, self.piece, self.pieces = [], 0, []
         text, level = episode_text(index, outcome, msg, start, goal)
         self._grow_extent(goal[0], goal[1])
@@ -345,10 +345,10 @@ def _peek(reader: LogReader, m: LogMessage) -> Any:
         return cdr_peek.ImageView(stamp_ns(msg), str(msg.format), memoryview(msg.data.tobytes()))
     if m.typename == topics.RAW_IMAGE_TYPE:  # raw pixels: shown as JPEG, as `legnav convert` stores them
         from ..errors import LogError
-        from .bag_import import Route, _raw_to_jpeg
+        from .bag_import import Route, raw_to_jpeg
 
         try:
-            jpeg = _raw_to_jpeg(msg, Route(m.topic, "raw"), m.log, 90)
+            jpeg = raw_to_jpeg(msg, Route(m.topic, "raw"), m.log, 90)
         except LogError:  # an encoding it cannot show: counted as not shown
             return None
         return cdr_peek.ImageView(stamp_ns(msg), "jpeg", memoryview(jpeg))
@@ -380,17 +380,17 @@ def _stamp(msg: Any) -> int:
     return stamp_ns(msg)
 
 
-_SOURCES = {int(s): s for s in Source}
-_SOURCE_NAME = {s: s.name for s in Source}
-_ACTION_NAME = {a: a.name for a in Action}
-_LANE = {s: bp.action_entity(s.name) for s in Source}  # the lane entity of each source
+SOURCES = {int(s): s for s in Source}
+SOURCE_NAME = {s: s.name for s in Source}
+ACTION_NAME = {a: a.name for a in Action}
+LANE = {s: bp.action_entity(s.name) for s in Source}  # the lane entity of each source
 #: A lane's state on a step without an action or label of its source.
 NO_VALUE = "-"
-_ACTION_TEXT = {(a, b): a.name + (" (blocked)" if b else "") for a in Action for b in (False, True)}
+ACTION_TEXT = {(a, b): a.name + (" (blocked)" if b else "") for a in Action for b in (False, True)}
 
 
 def _action_text(action: Action, blocked: bool) -> str:
-    return _ACTION_TEXT[action, bool(blocked)]
+    return ACTION_TEXT[action, bool(blocked)]
 
 
 def _xyyaw(p: tuple[float, float, float]) -> str:

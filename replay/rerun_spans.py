@@ -26,10 +26,10 @@ from typing import Any
 import numpy as np
 import pyarrow as pa
 
-from ..schemas import NO_ACTION, Action, Outcome, topics
+from ..schemas import NO_ACTION, Action, Outcome
 from . import blueprint as bp
 from . import rerun_rows
-from .rerun_mapping import _ACTION_NAME, _ACTION_TEXT, _COLORS, _LANE, _SOURCE_NAME, _SOURCES, NO_STRIP, NO_VALUE, RECENT_STEPS, TRAJECTORY_PIECE, LogStreamer, episode_text
+from .rerun_mapping import ACTION_NAME, ACTION_TEXT, COLORS, LANE, SOURCE_NAME, SOURCES, NO_STRIP, NO_VALUE, RECENT_STEPS, TRAJECTORY_PIECE, LogStreamer, episode_text
 from .rerun_rows import ACTION, POSE, STEP
 
 _STATE = ("state",)
@@ -128,7 +128,7 @@ class SpanMapper:
         acts = kind == ACTION
         if acts.any():
             b, c = win["b"][acts], win["c"][acts]
-            if (b == NO_ACTION).any() or not np.isin(b, list(_ACTIONS)).all() or not np.isin(c, list(_SOURCES)).all():
+            if (b == NO_ACTION).any() or not np.isin(b, list(_ACTIONS)).all() or not np.isin(c, list(SOURCES)).all():
                 return False
         return True
 
@@ -209,7 +209,7 @@ class SpanMapper:
         episode, open_step, piece, pieces = s.episode, s.step, s.piece, s.pieces
         piece_entity = f"{bp.TRAJECTORY}/{piece}"
         start, end = 0, len(carried)  # the trajectory so far: seq[start:end]
-        robot_color, path_color = _COLORS["robot"], _COLORS["path"]
+        robot_color, path_color = COLORS["robot"], COLORS["path"]
         n_steps = n_labels = n_poses = n_actions = n_episodes = n_disagree = 0
 
         if s._label_sources is None:
@@ -220,7 +220,7 @@ class SpanMapper:
             nonlocal n_disagree
             said = own.pop(index, {})
             for src in sorted(own_sources - set(said)):  # as LogStreamer._close_step: each step its own value
-                put(_LANE[src], "state", _STATE, log_time_ns, index, episode, (NO_VALUE,))
+                put(LANE[src], "state", _STATE, log_time_ns, index, episode, (NO_VALUE,))
             lab = labels.get(index)
             if lab:
                 said.update({src: r.action for src, r in lab.items()})
@@ -235,7 +235,7 @@ class SpanMapper:
                 if len(set(said.values())) == 1:
                     verdict = ("agree", None)
                 else:
-                    detail = " ".join(f"{_SOURCE_NAME[src]}={_ACTION_NAME[a]}" for src, a in key)
+                    detail = " ".join(f"{SOURCE_NAME[src]}={ACTION_NAME[a]}" for src, a in key)
                     verdict = (f"disagree: {detail}", detail)
                 self._agreement[key] = verdict
             put(bp.AGREEMENT, "state", _STATE, log_time_ns, index, episode, (verdict[0],))
@@ -252,11 +252,11 @@ class SpanMapper:
                 n_steps += 1
                 lab = labels.get(a) or {}
                 for src, label in sorted(lab.items()):
-                    put(_LANE[src], "state", _STATE, tt, a, episode, (_ACTION_TEXT[label.action, bool(label.blocked)],))
+                    put(LANE[src], "state", _STATE, tt, a, episode, (ACTION_TEXT[label.action, bool(label.blocked)],))
                 n_labels += len(lab)
                 for src in label_sources:  # as LogStreamer._on_step
                     if src not in lab:
-                        put(_LANE[src], "state", _STATE, tt, a, episode, (NO_VALUE,))
+                        put(LANE[src], "state", _STATE, tt, a, episode, (NO_VALUE,))
             elif kind == POSE:
                 step = None if st < 0 else st
                 robot.append((tt, step, episode, (x, -y), (ux, uy), robot_color, _ROBOT_RADIUS, "robot"))
@@ -272,12 +272,12 @@ class SpanMapper:
                 strips[-1][1].append((tt, step, episode, seq[start:end], path_color, 0.02))
                 n_poses += 1
             elif kind == ACTION:
-                source, action = _SOURCES[c], _ACTIONS[b]
+                source, action = SOURCES[c], _ACTIONS[b]
                 own.setdefault(a, {})[source] = action
                 own_sources.add(source)
-                put(_LANE[source], "state", _STATE, tt, a, episode, (_ACTION_TEXT[action, bool(blocked)],))
+                put(LANE[source], "state", _STATE, tt, a, episode, (ACTION_TEXT[action, bool(blocked)],))
                 extra = (" (blocked)" if blocked else "") + (f" p={conf:.2f}" if conf < 1.0 else "")
-                put(bp.EVENTS, "text", _TEXT, tt, a, episode, (f"step {a}: {_SOURCE_NAME[source]} {_ACTION_NAME[action]}{extra}", "INFO"))
+                put(bp.EVENTS, "text", _TEXT, tt, a, episode, (f"step {a}: {SOURCE_NAME[source]} {ACTION_NAME[action]}{extra}", "INFO"))
                 n_actions += 1
             else:
                 msg = obj
@@ -299,7 +299,7 @@ class SpanMapper:
                 s._grow_extent(begin[0], begin[1])
                 for entity, (px, py, yaw), what, radius in ((bp.GOAL, goal, "goal", 0.06), (bp.START, begin, "start", 0.04)):
                     ln = 2.5 * radius
-                    put(entity, "marker", _MARKER, tt, step, episode, ((px, -py), (ln * math.cos(yaw), -ln * math.sin(yaw)), _COLORS[what], radius, what))
+                    put(entity, "marker", _MARKER, tt, step, episode, ((px, -py), (ln * math.cos(yaw), -ln * math.sin(yaw)), COLORS[what], radius, what))
                 put(bp.OUTCOME, "state", _STATE, tt, step, episode, (outcome.name,))
                 put(bp.EVENTS, "text", _TEXT, tt, step, episode, (text, level))
                 n_episodes += 1

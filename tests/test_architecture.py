@@ -1,5 +1,6 @@
 """The layering rules of docs/ARCHITECTURE.md, checked on the source: no import cycle inside the
-package, and inference (policies, evaluation, the robot link) never imports training code.
+package, no module importing another's private names, and inference (policies, evaluation,
+the robot link) never importing training code.
 
 Imports are read from the syntax tree, function-level ones included (they run too); imports
 under `if TYPE_CHECKING:` are left out (they never run)."""
@@ -113,6 +114,16 @@ def test_no_import_cycle_inside_the_package():
 
 def test_the_cycle_finder_finds_a_cycle():
     assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+
+
+def test_no_module_imports_a_private_name_of_another():
+    mods = _modules()
+    found = []
+    for name, path in mods.items():
+        for node in _runtime_imports(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.ImportFrom):
+                found += [f"{name}: {a.name}" for a in node.names if a.name.startswith("_") and not a.name.startswith("__")]
+    assert found == []
 
 
 def test_inference_imports_no_training_code():
