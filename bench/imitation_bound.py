@@ -18,7 +18,8 @@ learnt latent on top of them). Prints one JSON line.
 
 The BC learner's size and training are flags (`--bc-steps`, `--bc-width`,
 `--bc-depth`, `--bc-lr`, `--bc-cosine`) so the bound can be checked for
-under-training; the defaults are the original 4 000-step, 2x256 setting.
+under-training
+the defaults are the original 4 000-step, 2x256 setting.
 `--bc-features rel` or `pose+rel` adds a better *encoding* of the same perfect
 pose: the goal relative to the start (dx, dy rotated into the start's frame,
 cos and sin of the heading difference) -- still perfect state information,
@@ -61,7 +62,9 @@ def windows(world, index: dict, n: int, steps: int, H: int, seed: int) -> tuple[
     S, G, A, K = [], [], [], []
 
     def add(states: list, acts: list) -> None:
-        S.append(index[states[0]]); G.append(index[states[-1]]); K.append(len(acts))
+        S.append(index[states[0]])
+        G.append(index[states[-1]])
+        K.append(len(acts))
         A.append([int(a) for a in acts] + [int(Action.STAY)] * (H - len(acts)))
 
     for _ in range(n):
@@ -157,7 +160,8 @@ def path_windows(world, index: dict, distances: list[int], episodes: int, seed: 
         for _ in range(episodes):
             s, g = world.sample_task(rng, d)
             for a in world.shortest_path(s, g):
-                S.append(index[s]); G.append(index[g])
+                S.append(index[s])
+                G.append(index[g])
                 s = world.move(s, a)[0]
     return torch.tensor(S), torch.tensor(G)
 
@@ -250,7 +254,9 @@ def main() -> None:
         for _ in range(args.bc_steps):
             i = torch.from_numpy(rng.integers(len(K), size=args.bc_batch))
             loss = F.cross_entropy(bc(X[i]), A[i, 0])
-            opt.zero_grad(); loss.backward(); opt.step()
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
             if sched is not None:
                 sched.step()
         train_s = time.process_time() - t0
@@ -280,7 +286,10 @@ def main() -> None:
             for _ in range(args.upn_steps):
                 i = torch.from_numpy(rng.integers(len(K), size=32))
                 loss, _ = upn.imitation_loss(feats[S[i]], feats[G[i]], A[i], K[i])
-                opt.zero_grad(); loss.backward(); nn.utils.clip_grad_norm_(upn.parameters(), 10.0); opt.step()
+                opt.zero_grad()
+                loss.backward()
+                nn.utils.clip_grad_norm_(upn.parameters(), 10.0)
+                opt.step()
             upn.eval()
             row["upn_success"] = evaluate(world, lambda z, g: upn.replan(upn.encode(z), upn.encode(g))[0][0], feats,
                                           index, distances, args.episodes, 1000)

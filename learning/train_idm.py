@@ -194,7 +194,7 @@ def train_idm(opts: TrainIDMOptions) -> IDMTrainResult:
         "training IDM on %d transitions (%d val) from %s, %s, %d rank(s)",
         len(train_items), len(val_items), ", ".join(cameras), device, info.world_size,
     )  # fmt: skip
-    t0, c0 = time.perf_counter(), time.process_time()
+    t0 = time.perf_counter()
     step = start
     budget = Budget(opts.steps, opts.time_limit_s, opts.cpu_time_limit_s)
     bar = LoopBar(budget, desc="IDM", initial=start, disable=not show)

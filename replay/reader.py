@@ -137,7 +137,7 @@ class LogReader:
         try:
             seeking = self._seeking = SeekingReader(self._file)
             self._summary = seeking.get_summary()
-        except (McapError, EOFError, OSError, ValueError, AssertionError) as e:
+        except (McapError, EOFError, OSError, ValueError, AssertionError):
             self.truncated = True
             self.truncated_reason = "no valid footer: the writer did not finish"
         if self._summary is not None:

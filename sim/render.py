@@ -49,7 +49,7 @@ class SceneRenderer:
                  overhead: bool = True, camera_height_m: float = 0.9) -> None:
         self.layout = layout
         self.renderer = check_renderer(renderer)
-        self._p = p = pybullet()
+        self._p = pybullet()
         self.client = connect()
         try:
             if renderer == "egl":

@@ -4,7 +4,6 @@ commands, and the recorded run replaying. Every wait is bounded."""
 
 from __future__ import annotations
 
-import os
 import signal
 import socket
 import subprocess

@@ -4,7 +4,6 @@ payload validation; plus the camera adapter's velocity seam on a real video."""
 
 from __future__ import annotations
 
-import threading
 import time
 from pathlib import Path
 

@@ -140,7 +140,8 @@ def test_officeworld_is_larger_richer_and_turns_90() -> None:
     nav, office = (make_world(n, image_size=64, disk_cache=False) for n in ("navworld", "officeworld"))
     try:
         assert office.turn_deg == 90 and office.lattice.n_headings == 4
-        area = lambda w: (w.layout.bounds[2] - w.layout.bounds[0]) * (w.layout.bounds[3] - w.layout.bounds[1])
+        def area(w):
+            return (w.layout.bounds[2] - w.layout.bounds[0]) * (w.layout.bounds[3] - w.layout.bounds[1])
         assert area(office) > 3 * area(nav)
         assert len(office.layout.textures) > len(nav.layout.textures)
         assert len(office.layout.solids) > 3 * len(nav.layout.solids)
