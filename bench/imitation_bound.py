@@ -18,8 +18,7 @@ learnt latent on top of them). Prints one JSON line.
 
 The BC learner's size and training are flags (`--bc-steps`, `--bc-width`,
 `--bc-depth`, `--bc-lr`, `--bc-cosine`) so the bound can be checked for
-under-training
-the defaults are the original 4 000-step, 2x256 setting.
+under-training; the defaults are the original 4 000-step, 2x256 setting.
 `--bc-features rel` or `pose+rel` adds a better *encoding* of the same perfect
 pose: the goal relative to the start (dx, dy rotated into the start's frame,
 cos and sin of the heading difference) -- still perfect state information,
