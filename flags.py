@@ -217,9 +217,10 @@ def check_outputs(parser: argparse.ArgumentParser, args: argparse.Namespace) -> 
         for src in inputs:
             if same_file(out, src) or inside(src, out) and out.is_dir():
                 raise UsageError(f"{flag} {out}: is the input {src}; an output never replaces an input")
-        if action.type.kind == "file" and out.is_dir():
+        kind = getattr(action.type, "kind", None)
+        if kind == "file" and out.is_dir():
             raise UsageError(f"{flag} {out}: is a folder; give a file name")
-        if action.type.kind == "folder" and out.exists() and not out.is_dir():
+        if kind == "folder" and out.exists() and not out.is_dir():
             raise UsageError(f"{flag} {out}: is a file; give a folder")
         parent = out.parent
         try:

@@ -7,11 +7,15 @@ import argparse
 import json
 import logging
 from pathlib import Path
-from typing import Any
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
 
 from ..cli import command_group
 from ..errors import CheckpointError, UsageError
 from ..flags import COUNT, FRACTION, LEARNING_RATE, LOGS_HELP, SEED, THREADS, Duration, Float, Int, output_file
+
+if TYPE_CHECKING:
+    import numpy as np
 
 log = logging.getLogger("legnav")
 _FMT = argparse.RawDescriptionHelpFormatter
@@ -349,7 +353,8 @@ def _eval_fdn_all_states(args: argparse.Namespace) -> int:
         from .nav.features import PixelFeatures
 
         table = StepTable.load(args.logs, size=args.pixels, cache_dir=args.cache_dir, progress=not args.quiet)
-        encode, name = PixelFeatures(args.pixels).encode, f"pixels {args.pixels}x{args.pixels}"
+        encode: Callable[[np.ndarray], np.ndarray] = PixelFeatures(args.pixels).encode
+        name = f"pixels {args.pixels}x{args.pixels}"
         held = default_held_out(table.episodes())
     else:
         from .fdn import load_fdn

@@ -75,7 +75,7 @@ class StepBatches:
         self.batch_size = batch_size
         self.seed = seed
         self.info = info
-        self._sampler = DistributedSampler(
+        self._sampler: DistributedSampler[int] = DistributedSampler(
             _Range(n_items), num_replicas=info.world_size, rank=info.rank, shuffle=True, seed=seed, drop_last=False
         )
         self.per_epoch = len(self._sampler)

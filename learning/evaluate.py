@@ -321,14 +321,14 @@ def report_markdown(reports: Sequence[PolicyReport], *, title: str = "Evaluation
             s = next((x for x in r.summaries if x.distance == d), None)
             cells.append("" if s is None else f"{_pct(s.success_rate)} [{100 * s.ci95[0]:.0f}–{100 * s.ci95[1]:.0f}] ({s.successes}/{s.episodes})")
         lat = [x for x in r.summaries if x.latency_p99_ms is not None]
-        lat_cell = f"{np.median([x.latency_p50_ms for x in lat]):.1f} / {max(x.latency_p99_ms for x in lat):.1f}" if lat else ""
+        lat_cell = f"{np.median([x.latency_p50_ms for x in lat]):.1f} / {max(x.latency_p99_ms for x in lat if x.latency_p99_ms is not None):.1f}" if lat else ""
         lines.append(f"| {r.name} | " + " | ".join(cells) + f" | {lat_cell} |")
     lines += ["", "Success rate [95 % Wilson interval] (successes/episodes).", ""]
     strips = [(r.name, s) for r in reports for s in r.strips]
     if strips:
         lines += ["## Episodes (robot frames, then the goal image)", ""]
-        for name, s in strips:
-            lines.append(f"![{name} {Path(s).stem}](strips/{Path(s).name})")
+        for name, strip in strips:
+            lines.append(f"![{name} {Path(strip).stem}](strips/{Path(strip).name})")
         lines.append("")
     return "\n".join(lines)
 

@@ -27,6 +27,7 @@ uses all demonstrations (the paper's headline rows use 100).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import re
 import time
@@ -216,8 +217,8 @@ def _upn_chain(root: Path, world_name: str, stages: Stages, cfg: ExperimentConfi
     for loss in ("cycle", "cycle+triplet", "triplet"):
         path = root / "models" / f"fdn_{loss.replace('+', '_')}.pt"
         fdns[loss] = path
-        stages.run(f"fdn_{loss}", path, lambda loss=loss, path=path: _train_fdn(
-            [human], path, cfg, loss=loss, limit_s=cfg.shares[f"fdn_{loss}"] * B))
+        stages.run(f"fdn_{loss}", path, functools.partial(
+            _train_fdn, [human], path, cfg, loss=loss, limit_s=cfg.shares[f"fdn_{loss}"] * B))
 
     # -- 3. IDM and labels -------------------------------------------------------------------
     idm_path = root / "models" / "idm.pt"
@@ -283,7 +284,9 @@ def _map_chain(root: Path, world_name: str, stages: Stages, cfg: ExperimentConfi
 
 
 def _collect_result(r: Any) -> dict[str, Any]:
-    return {k: v for k, v in dataclasses.asdict(r).items() if isinstance(v, (int, float, str))} if dataclasses.is_dataclass(r) else {}
+    if not dataclasses.is_dataclass(r) or isinstance(r, type):
+        return {}
+    return {k: v for k, v in dataclasses.asdict(r).items() if isinstance(v, (int, float, str))}
 
 
 def _train_fdn(logs: list[Path], out: Path, cfg: ExperimentConfig, *, loss: str, limit_s: float | None = None,

@@ -59,6 +59,9 @@ class IDMConfig:
 class IDM(nn.Module):
     """MLP on [f_t, f_t+1, f_t+1 - f_t] (standardised) -> 5 action logits."""
 
+    mean: torch.Tensor
+    std: torch.Tensor
+
     def __init__(self, cfg: IDMConfig) -> None:
         super().__init__()
         self.cfg = cfg

@@ -103,7 +103,8 @@ class UPNConfig:
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "UPNConfig":
         known = {f.name for f in dataclasses.fields(cls)}
-        return cls(**{k: (tuple(v) if k == "inner_lr" else v) for k, v in d.items() if k in known})
+        kw: dict[str, Any] = {k: (tuple(v) if k == "inner_lr" else v) for k, v in d.items() if k in known}
+        return cls(**kw)
 
 
 class PixelEncoder(nn.Module):
@@ -144,6 +145,9 @@ class LatentDynamics(nn.Module):
 
 class UPN(nn.Module):
     """Encoder + latent dynamics + gradient-descent planner."""
+
+    feature_mean: Tensor
+    feature_std: Tensor
 
     def __init__(self, config: UPNConfig) -> None:
         super().__init__()

@@ -28,6 +28,7 @@ import torch
 
 from ..errors import CheckpointError, UsageError
 from ..schemas import Action
+from .fdn import FDN
 from .imitation import UPN
 
 
@@ -71,7 +72,7 @@ class MPCPolicy:
     threads (measured ~34 ms per replan with 2: docs/ARCHITECTURE.md, "Learning").
     """
 
-    def __init__(self, upn: UPN, fdn: torch.nn.Module | None = None, *, device: torch.device | str = "cpu",
+    def __init__(self, upn: UPN, fdn: FDN | None = None, *, device: torch.device | str = "cpu",
                  inner_steps: int | None = None, threads: int | None = None) -> None:
         if upn.config.encoder == "features" and fdn is None:
             raise UsageError("this UPN plans in FDN features: give --fdn")

@@ -29,6 +29,7 @@ from tqdm import tqdm
 from ..errors import LegnavError
 from ..schemas import REVERSE_ACTION, Action, Role, Source
 from .budget import Budget, LoopBar
+from .fdn import FDN
 from .imitation import UPN, UPNConfig
 
 #: `--labels` values -> the action sources read, in order.
@@ -122,7 +123,7 @@ def table_keys(table: Any, cameras: Sequence[str]) -> list[tuple[int, str]]:
 
 
 @torch.no_grad()
-def encode_frames(fdn: torch.nn.Module, table: Any, keys: Sequence[tuple[int, str]], device: torch.device, *,
+def encode_frames(fdn: FDN, table: Any, keys: Sequence[tuple[int, str]], device: torch.device, *,
                   batch: int = 64) -> torch.Tensor:
     """F(I) of the frames `keys` ((step id, camera) pairs): (N, d) float32 on the CPU."""
     from .fdn import to_input
@@ -133,7 +134,7 @@ def encode_frames(fdn: torch.nn.Module, table: Any, keys: Sequence[tuple[int, st
     return torch.cat(feats) if feats else torch.zeros(0, int(fdn.cfg.feature_dim))
 
 
-def encode_table(fdn: torch.nn.Module, table: Any, cameras: Sequence[str], device: torch.device, *,
+def encode_table(fdn: FDN, table: Any, cameras: Sequence[str], device: torch.device, *,
                  fdn_path: str | Path | None = None, cache_dir: str | Path | None = None,
                  progress: bool = True) -> tuple[torch.Tensor, dict[tuple[int, str], int]]:
     """F(I) of every (step, camera) frame of `cameras`: (N, d) features and the index.
@@ -174,7 +175,7 @@ class _Batches:
         cams = [c for c in self.cameras if c in self.table.steps[sid].rows]
         return cams[int(rng.integers(len(cams)))]
 
-    def draw(self, ks: Sequence[int], rng: np.random.Generator, device: torch.device) -> tuple[torch.Tensor, ...]:
+    def draw(self, ks: Sequence[int] | np.ndarray, rng: np.random.Generator, device: torch.device) -> tuple[torch.Tensor, ...]:
         ws = [self.windows[int(k)] for k in ks]
         starts = [(w.start, self._cam(w.start, rng)) for w in ws]
         goals = [(w.goal, self._cam(w.goal, rng)) for w in ws]

@@ -127,7 +127,7 @@ class SyntheticWalk:
         for _ in range(60):  # vertical edges: doors, shelves
             x = int(rng.integers(0, pano_width))
             w = int(rng.integers(4, 30))
-            pano[:, x : x + w] *= float(rng.uniform(0.3, 0.8))
+            pano[:, x : x + w] = pano[:, x : x + w] * float(rng.uniform(0.3, 0.8))
         self.pano = np.clip(pano * 255, 0, 255).astype(np.uint8)
         # Turns: at random instants, a smooth change of heading over about a second.
         gaps = rng.uniform(1.0, 4.0, 4000)
@@ -224,7 +224,7 @@ class Camera:
                 what = "no such device" if self.is_device else "cannot open (not a video file or reachable stream)"
                 raise UsageError(f"--camera {cfg.name}={src}: {what}")
             if self.is_device:
-                cap.set(cv2.CAP_PROP_FOURCC, cv2.VideoWriter_fourcc(*"MJPG"))
+                cap.set(cv2.CAP_PROP_FOURCC, cv2.VideoWriter.fourcc(*"MJPG"))
                 if cfg.size:
                     cap.set(cv2.CAP_PROP_FRAME_WIDTH, cfg.size[0])
                     cap.set(cv2.CAP_PROP_FRAME_HEIGHT, cfg.size[1])

@@ -77,14 +77,14 @@ def plan_routes(
     routes: dict[str, Route] = {}
     skipped: dict[str, str] = {}
     mapped = {m.topic: m for m in options.maps}
-    for m in options.maps:
-        if m.topic not in topic_types:
-            raise UsageError(f"--map {m.topic}: no such topic in the bag (topics: {', '.join(sorted(topic_types))})")
-        typ = topic_types[m.topic]
-        if m.target == "camera" and typ not in (COMPRESSED, RAW):
-            raise UsageError(f"--map {m.topic}=camera:{m.camera}: {m.topic} is a {typ}, not an image")
-        if m.target == "pose" and typ not in POSE_TYPES:
-            raise UsageError(f"--map {m.topic}=pose: {m.topic} is a {typ}, not one of {', '.join(POSE_TYPES)}")
+    for given in options.maps:
+        if given.topic not in topic_types:
+            raise UsageError(f"--map {given.topic}: no such topic in the bag (topics: {', '.join(sorted(topic_types))})")
+        typ = topic_types[given.topic]
+        if given.target == "camera" and typ not in (COMPRESSED, RAW):
+            raise UsageError(f"--map {given.topic}=camera:{given.camera}: {given.topic} is a {typ}, not an image")
+        if given.target == "pose" and typ not in POSE_TYPES:
+            raise UsageError(f"--map {given.topic}=pose: {given.topic} is a {typ}, not one of {', '.join(POSE_TYPES)}")
     poses = [m.topic for m in options.maps if m.target == "pose"]
     if len(poses) > 1:
         raise UsageError(f"--map: only one topic can be the pose (got {', '.join(poses)})")
@@ -217,7 +217,7 @@ def raw_to_jpeg(msg: Any, route: Route, bag: Path, quality: int) -> bytes:
         raise LogError(bag, f"{route.out_topic}: raw image encoding {enc!r} is not supported (rgb8, bgr8, rgba8, bgra8, mono8)")
     h, w, step = int(msg.height), int(msg.width), int(msg.step)
     rows = np.asarray(msg.data, dtype=np.uint8).reshape(h, step)[:, : w * channels]
-    img = rows.reshape(h, w, channels) if channels > 1 else rows.reshape(h, w)
+    img: np.ndarray = rows.reshape(h, w, channels) if channels > 1 else rows.reshape(h, w)
     convert = {"rgb8": cv2.COLOR_RGB2BGR, "rgba8": cv2.COLOR_RGBA2BGR, "bgra8": cv2.COLOR_BGRA2BGR}.get(enc)
     if convert is not None:
         img = cv2.cvtColor(img, convert)

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import time
 import uuid
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
@@ -155,7 +155,7 @@ def _archetype(name: str) -> str:
     return f"rerun.blueprint.archetypes.{name}"
 
 
-def build_blueprint(cameras: dict[str, Sequence[str]]) -> Layout:
+def build_blueprint(cameras: Mapping[str, Sequence[str]]) -> Layout:
     """Layout for a role -> camera names mapping (`human`, `robot`, `other`).
 
     Left: robot camera(s) over the map. Right: the human cameras in a grid

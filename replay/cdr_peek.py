@@ -28,7 +28,7 @@ class ImageView(NamedTuple):
 
 class StepPeek(NamedTuple):
     stamp_ns: int
-    index: int
+    index: int  # type: ignore[assignment]  # the step's index, shadowing tuple.index on purpose
 
 
 class ActionPeek(NamedTuple):

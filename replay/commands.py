@@ -123,12 +123,12 @@ def _replay(args: argparse.Namespace) -> int:
     from .rerun_replay import plan_replay
 
     plan_replay(args.logs, options)  # bad logs or --topics fail before a server starts
-    with WebViewer(bind=args.bind, web_port=args.web_port, grpc_port=args.grpc_port) as viewer:
-        print(f"web viewer: {viewer.url}", flush=True)
-        stats = replay_web(args.logs, options, viewer)
+    with WebViewer(bind=args.bind, web_port=args.web_port, grpc_port=args.grpc_port) as web:
+        print(f"web viewer: {web.url}", flush=True)
+        stats = replay_web(args.logs, options, web)
         print(f"sent: {stats.summary()}", flush=True)
         print("serving; press Ctrl-C to stop", flush=True)
-        viewer.wait()
+        web.wait()
     return 0
 
 

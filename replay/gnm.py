@@ -341,7 +341,7 @@ def _to_jpeg(data: bytes, log: Path, cam: str) -> bytes:
 
     img = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_COLOR)
     ok, buf = (False, None) if img is None else cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 95])
-    if not ok:
+    if not ok or buf is None:
         raise LogError(log, f"camera {cam}: a frame is neither JPEG nor an image OpenCV decodes")
     return buf.tobytes()
 
@@ -493,6 +493,7 @@ def gnm_to_logs(src: str | Path, out: str | Path, options: GnmImportOptions = Gn
     rate = options.rate_hz or config.get("frame_rate_hz")
     if not isinstance(rate, (int, float)) or not math.isfinite(rate) or rate <= 0:
         raise UsageError(f"{src}: the dataset records no frame rate ({CONFIG} has no frame_rate_hz); give it with --rate HZ")
+    m: TopicMap | None
     for m in options.maps:
         if m.target == "pose":
             raise UsageError(f"--map {m.topic}=pose: a GNM dataset's poses are its traj_data.pkl; map trajectories to camera:NAME or skip")
@@ -506,7 +507,7 @@ def gnm_to_logs(src: str | Path, out: str | Path, options: GnmImportOptions = Gn
         staging.mkdir(parents=True)
         with progress_bar(len(trajs), "import", options.progress) as bar:
             for k, folder in enumerate(trajs):
-                m = next((m for m in options.maps if fnmatch.fnmatchcase(folder.name, m.topic)), None)
+                m = next((x for x in options.maps if fnmatch.fnmatchcase(folder.name, x.topic)), None)
                 if m is not None and m.target == "skip":
                     result.skipped[folder.name] = "--map skip"
                 else:
@@ -574,8 +575,8 @@ def _write_log(traj: _GnmTrajectory, path: Path, k: int, rate_hz: float, m: Topi
     if labels:
         from ..learning.label_writer import Label, write_labels
 
-        for source, recs in labels.items():
-            write_labels(path, [Label(idx, t, rec[0], rec[1]) for idx, t, rec in recs], source)
+        for source, entries in labels.items():
+            write_labels(path, [Label(i_, t_, r_[0], r_[1]) for i_, t_, r_ in entries], source)
 
 
 def _actions_of(traj: _GnmTrajectory) -> dict[Source, list[tuple[Action, float, bool] | None]]:
@@ -636,7 +637,7 @@ def _import_metadata(traj: _GnmTrajectory, cam: str, m: TopicMap | None, config:
     if spec is not None and spec.name == cam and spec.role == role:
         camera = spec
     else:
-        camera = CameraSpec(cam, role, **({} if spec is None else {
+        camera = CameraSpec(cam, role, **({} if spec is None else {  # type: ignore[arg-type]
             "height_m": spec.height_m, "pitch_deg": spec.pitch_deg, "width": spec.width, "height": spec.height,
             "fov_deg": spec.fov_deg}))
     extra = dict(recorded.extra) if recorded else {}

@@ -187,7 +187,7 @@ class _Stats:
         s, q = filled.sum(0), (filled * filled).sum(0)
         lo = np.where(ok, rows, np.inf).min(0)
         hi = np.where(ok, rows, -np.inf).max(0)
-        if self.sum is None:
+        if self.sum is None or self.sq is None or self.min is None or self.max is None:
             self.sum, self.sq, self.min, self.max = s, q, lo, hi
         else:
             self.sum, self.sq = self.sum + s, self.sq + q
@@ -195,7 +195,7 @@ class _Stats:
         self.n += int(ok.all(1).sum())
 
     def add_pixels(self, count: int, s: np.ndarray, q: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
-        if self.sum is None:
+        if self.sum is None or self.sq is None or self.min is None or self.max is None:
             self.sum, self.sq, self.min, self.max = s, q, lo, hi
         else:
             self.sum, self.sq = self.sum + s, self.sq + q
@@ -225,7 +225,7 @@ class _VideoOut:
         # ~6 bits a pixel (near the codec's finest quantiser) and a key frame every 2 frames,
         # as lerobot's own encoder (g=2) for quick random access while training
         bitrate = max(100_000, 6 * width * height * fps)
-        self.writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), float(fps), (width, height),
+        self.writer = cv2.VideoWriter(str(path), cv2.VideoWriter.fourcc(*"mp4v"), float(fps), (width, height),
                                       [cv2.VIDEOWRITER_PROP_BITRATE, bitrate, cv2.VIDEOWRITER_PROP_GOP_SIZE, 2])
         if not self.writer.isOpened():
             raise LogError(path, "OpenCV cannot write MPEG-4 video (its FFmpeg has no mpeg4 encoder)")
@@ -333,7 +333,7 @@ class _Writer:
         ep = self.episodes
         row: dict[str, Any] = {"episode_index": ep, "tasks": [TASK], "length": n}
         # videos (each camera's file rolls over at an episode boundary, as lerobot's writer does)
-        columns: dict[str, list[Any]] = {}
+        columns: dict[str, Any] = {}
         for c in self.cameras:
             frames = [s.frames[c.name].data for s in steps]
             sums = np.zeros(3)
@@ -647,6 +647,7 @@ def open_dataset(src: Path, options: LeRobotImportOptions, result: LeRobotResult
     cameras: dict[str, str] = {}
     roles: dict[str, Role | None] = {}
     pose_key = STATE if STATE in features and _is_pose(features[STATE]) else None
+    m: TopicMap | None
     for m in options.maps:
         hits = [k for k in features if fnmatch.fnmatchcase(k, m.topic)]
         if not hits:
@@ -658,7 +659,7 @@ def open_dataset(src: Path, options: LeRobotImportOptions, result: LeRobotResult
         elif m.target == "camera" and any(k not in visual for k in hits):
             raise UsageError(f"--map {m.topic}: {[k for k in hits if k not in visual]} are not image or video features")
     for key in visual:
-        m = next((m for m in options.maps if m.target != "pose" and fnmatch.fnmatchcase(key, m.topic)), None)
+        m = next((x for x in options.maps if x.target != "pose" and fnmatch.fnmatchcase(key, x.topic)), None)
         if m is not None and m.target == "skip":
             result.skipped[key] = "--map skip"
             continue
@@ -930,15 +931,15 @@ def _actions(ds: _Dataset, table: Any, side: dict[str, Any] | None, path: Path,
     values = _column(table, ACTION, 1, path)[:, 0]
     source = options.labels[0] if options.labels else Source.TELEOP
     valid = {int(a) for a in Action}
-    recs: list[tuple[Action, float, bool] | None] = []
+    from_column: list[tuple[Action, float, bool] | None] = []
     for v in values:
         if int(v) == NO_ACTION:
-            recs.append(None)
+            from_column.append(None)
         elif int(v) in valid:
-            recs.append((Action(int(v)), 1.0, False))
+            from_column.append((Action(int(v)), 1.0, False))
         else:
             raise LogError(path, f"column {ACTION}: {int(v)} is no action (0..{max(valid)}, {NO_ACTION}: none)")
-    out[source] = recs
+    out[source] = from_column
     return out
 
 
@@ -975,7 +976,8 @@ def _write_log(ds: _Dataset, row: dict[str, Any], path: Path, n: int, frames: di
                 data = seq[i]
                 log.write_image(cam, t, data, frame_id=cam, fmt="png" if data.startswith(PNG_MAGIC) else "jpeg", log_time_ns=t)
             if poses is not None and has_pose[i] and np.isfinite(poses[i]).all():
-                log.write(topics.POSE, messages.pose_stamped(t, *(float(v) for v in poses[i])), log_time_ns=t)
+                x, y, yaw = (float(v) for v in poses[i][:3])
+                log.write(topics.POSE, messages.pose_stamped(t, x, y, yaw), log_time_ns=t)
             for source, recs in actions.items():
                 rec = recs[i]
                 if rec is None:
@@ -990,8 +992,8 @@ def _write_log(ds: _Dataset, row: dict[str, Any], path: Path, n: int, frames: di
     if labels:
         from ..learning.label_writer import Label, write_labels
 
-        for source, recs in labels.items():
-            write_labels(path, [Label(idx, t, rec[0], rec[1]) for idx, t, rec in recs], source)
+        for source, entries in labels.items():
+            write_labels(path, [Label(i_, t_, r_[0], r_[1]) for i_, t_, r_ in entries], source)
 
 
 def _import_metadata(ds: _Dataset, row: dict[str, Any], frames: dict[str, list[bytes]], side: dict[str, Any] | None,

@@ -116,7 +116,7 @@ class LogStreamer:
             # min corner and size, in float32 as `rr.Boxes2D(mins=..., sizes=...)` turns them into a box
             mins = np.asarray([x0 - pad, -y1 - pad], dtype=np.float32)
             half = np.asarray([x1 - x0 + 2 * pad, y1 - y0 + 2 * pad], dtype=np.float32) / 2.0
-            box = {"half_size": [half], "center": [mins + half], "color": [(90, 90, 90)], "radius": [0.01]}
+            box: dict[str, list[Any]] = {"half_size": [half], "center": [mins + half], "color": [(90, 90, 90)], "radius": [0.01]}
             self.rec.send_chunks([rerun_arrow.chunk(bp.MAP_EXTENT, {}, rerun_arrow.columns("box", box))])
 
     def _emit(self, log_time_ns: int, topic: str, typename: str, msg: Any) -> None:

@@ -201,8 +201,8 @@ class SpanMapper:
             r.log_time_ns.extend(cols[0])
             r.step.extend(cols[1])
             r.episode.extend(cols[2])
-            for name, values in zip(names, cols[3:]):
-                r.fields[name].extend(values)
+            for name, column in zip(names, cols[3:]):
+                r.fields[name].extend(column)
 
         robot: list[tuple[Any, ...]] = []  # the robot's markers, sent after the loop
         strips: list[tuple[str, list[tuple[Any, ...]]]] = []  # (piece, its rows), in order

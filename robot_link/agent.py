@@ -97,7 +97,7 @@ class Agent:
         q = self._events
         # Commands: a ring (never blocks zenoh) drained by their own thread: one wake-up,
         # no queue hop. Not in _declared: close() undeclares it first, ending that recv().
-        self._cmd_sub = s.declare_subscriber(keys.cmd(rid), zenoh.handlers.RingChannel(256))
+        self._cmd_sub: Any = s.declare_subscriber(keys.cmd(rid), zenoh.handlers.RingChannel(256))
         self._declared.append(
             s.liveliness().declare_subscriber(
                 keys.controllers(rid),

@@ -9,7 +9,10 @@ import sys
 import threading
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from .adapter import RobotAdapter
 
 log = logging.getLogger(__name__)
 
@@ -114,6 +117,7 @@ def _serve(args: argparse.Namespace) -> int:
                             allowed_controllers=frozenset(args.allow_controller)),
         frame_rate_hz=args.frame_rate,
     )
+    adapter: RobotAdapter
     if args.sim:
         from .sim_adapter import make_sim_adapter
 

@@ -10,6 +10,7 @@ goes to the tap (a log of kind `robot`) when recording.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import logging
 import secrets
@@ -144,11 +145,11 @@ class Controller:
         # The robot camera feeds the decision thread through a ring: one wake-up per
         # frame, never blocking zenoh, 17 s of 30 fps of slack for the tap. Other
         # cameras go straight to the tap.
-        self._robot_frames = s.declare_subscriber(keys.camera(rid, self.robot_camera), zenoh.handlers.RingChannel(512))
+        self._robot_frames: Any = s.declare_subscriber(keys.camera(rid, self.robot_camera), zenoh.handlers.RingChannel(512))
         for cam in rig:
             if cam.name != self.robot_camera:
                 self._declared.append(
-                    s.declare_subscriber(keys.camera(rid, cam.name), lambda smp, c=cam.name: self._take_frame(c, smp))
+                    s.declare_subscriber(keys.camera(rid, cam.name), functools.partial(self._take_frame, cam.name))
                 )
         self._declared.append(s.declare_subscriber(keys.pose(rid), self._on_pose))
         self._declared.append(s.declare_subscriber(keys.status(rid), self._on_status))

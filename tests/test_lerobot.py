@@ -222,7 +222,7 @@ def _foreign(root: Path, images: bool = False, names: list[str] | None = None) -
     if not images:
         (root / "videos" / key / "chunk-000").mkdir(parents=True)
         video = cv2.VideoWriter(str(root / "videos" / key / "chunk-000" / "file-000.mp4"),
-                                cv2.VideoWriter_fourcc(*"mp4v"), fps, (64, 48))
+                                cv2.VideoWriter.fourcc(*"mp4v"), fps, (64, 48))
     for ep, n in enumerate(lengths):
         for i in range(n):
             img = np.zeros((48, 64, 3), np.uint8)
@@ -338,7 +338,7 @@ def test_bad_datasets_give_one_line_and_exit_2(tmp_path: Path, capsys, case: str
             video.unlink()
             words = [str(video), "missing video file"]
         elif case == "short_video":
-            w = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"mp4v"), 5, (64, 48))
+            w = cv2.VideoWriter(str(video), cv2.VideoWriter.fourcc(*"mp4v"), 5, (64, 48))
             for _ in range(3):
                 w.write(np.zeros((48, 64, 3), np.uint8))
             w.release()

@@ -37,9 +37,9 @@ class PixelFeatures:
         if imgs.shape[1] != self.size or imgs.shape[2] != self.size:
             interp = cv2.INTER_AREA if imgs.shape[1] > self.size else cv2.INTER_LINEAR
             imgs = np.stack([cv2.resize(im, (self.size, self.size), interpolation=interp) for im in imgs])
-        x = imgs.astype(np.float32).reshape(len(imgs), -1, 3)
-        x -= x.mean(axis=1, keepdims=True)
-        x = x.reshape(len(imgs), -1)
+        px = imgs.astype(np.float32).reshape(len(imgs), -1, 3)
+        px -= px.mean(axis=1, keepdims=True)
+        x = px.reshape(len(imgs), -1)
         x /= np.linalg.norm(x, axis=1, keepdims=True) + 1e-6
         return x
 

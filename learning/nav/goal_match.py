@@ -124,6 +124,10 @@ def keeps_overlap(H: np.ndarray, size: int) -> bool:
     return bool((m > 0.5).mean() >= MIN_OVERLAP)
 
 
+def _pose(p: np.ndarray) -> tuple[int, int, int]:
+    return int(p[0]), int(p[1]), int(p[2])
+
+
 def masked_ncc(img: np.ndarray, mask: np.ndarray, views: np.ndarray) -> np.ndarray:
     """(N,) normalised cross-correlation of one (S, S, 3) image with (N, S, S, 3) views
     over `mask`, each channel centred over the mask (the features are centred over the
@@ -291,10 +295,10 @@ class GoalLocaliser:
         plain[~self.map.has_view] = -1.0
         best = np.unravel_index(int(np.argmax(plain)), plain.shape)
         if plain[best] >= cfg.exact:
-            return [(tuple(int(v) for v in self.map.coords[best[0]]), 1.0)]
+            return [(_pose(self.map.coords[best[0]]), 1.0)]
         scores = self.candidate_scores(feat)
         if not scores:
-            return [(tuple(int(v) for v in self.map.coords[best[0]]), 1.0)]
+            return [(_pose(self.map.coords[best[0]]), 1.0)]
         ranked = sorted(scores.items(), key=lambda kv: -kv[1])[: cfg.hypotheses]
         s = np.array([v for _, v in ranked])
         w = np.exp(cfg.beta * (s - s[0]))
@@ -328,7 +332,7 @@ class GoalLocaliser:
         h = idx % span[2]
         xy = idx // span[2]
         poses = np.stack([xy // span[1] + lo[0], xy % span[1] + lo[1], h], 1)
-        return {tuple(int(v) for v in p): float(x) for p, x in zip(poses, best[idx])}
+        return {_pose(p): float(x) for p, x in zip(poses, best[idx])}
 
     def _two_step_scores(self, feat: np.ndarray) -> np.ndarray:
         """Per pose key: the best camera's sum of (score - reference) over the two-move

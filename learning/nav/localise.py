@@ -79,7 +79,7 @@ class MapGrid:
 
     def near_map(self, cells: int) -> np.ndarray:
         """Poses within `cells` (Chebyshev, any heading) of a mapped position."""
-        occ = self.mapped.reshape(self.nx, self.ny, self.nh).any(axis=2)
+        occ = np.asarray(self.mapped.reshape(self.nx, self.ny, self.nh).any(axis=2))
         grown = occ.copy()
         for _ in range(cells):
             g = grown.copy()

@@ -60,7 +60,7 @@ class PlaceMap:
             raise UsageError(f"{path}: a map is saved as .npz")
         meta = {"format": MAP_FORMAT, "world": self.world, "cameras": self.cameras,
                 "feature_spec": self.feature_spec, "info": self.info}
-        arrays = dict(coords=self.coords, features=self.features, has_view=self.has_view, edges=self.edges,
+        arrays: dict[str, Any] = dict(coords=self.coords, features=self.features, has_view=self.has_view, edges=self.edges,
                       meta=np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8))
         if self.true_poses is not None:
             arrays["true_poses"] = self.true_poses
