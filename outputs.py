@@ -103,6 +103,32 @@ def replacing(path: str | Path) -> Iterator[Path]:
         remove(tmp)
 
 
+@contextlib.contextmanager
+def replacing_folder(path: str | Path, looks_ours: str) -> Iterator[Path]:
+    """`replacing` for a folder: the block fills a fresh hidden folder beside `path`, which
+    replaces `path` when the block ends normally and is removed on every other exit. An
+    existing `path` (the caller allowed it: --force) goes first only if it holds
+    `looks_ours` (a glob) or nothing, so a folder that is not an earlier output is never
+    deleted. An OSError becomes one LogError naming `path`."""
+    path = Path(path)
+    tmp = temp_path(path)
+    remove(tmp)
+    try:
+        try:
+            tmp.mkdir(parents=True)
+            yield tmp
+            if path.exists():
+                if not path.is_dir() or (any(path.iterdir()) and not list(path.glob(looks_ours))):
+                    raise LogError(path, f"exists and does not look like an earlier output (no {looks_ours}); "
+                                         "not replacing it")
+                remove(path)
+            os.replace(tmp, path)
+        except OSError as e:
+            raise write_error(path, e) from None
+    finally:
+        remove(tmp)
+
+
 def remove(path: str | Path) -> None:
     """Delete a file or folder if it is there (a temporary output on the way out)."""
     path = Path(path)

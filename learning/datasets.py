@@ -25,11 +25,9 @@ from ..errors import LegnavError
 from ..replay import expand_logs, read_steps
 from ..replay.reader import LogReader
 from ..replay.steps import ActionRecord
-from ..schemas import Action, LogMetadata, Role, Source
+from ..schemas import OWN_SOURCES, Action, LogMetadata, Role, Source
 from .frame_cache import FrameStore, file_sha256, open_frames
 
-#: The action a log itself records (not a label).
-OWN_SOURCES: tuple[Source, ...] = (Source.EXPERT, Source.TELEOP, Source.POLICY)
 
 
 @dataclass

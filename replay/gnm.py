@@ -29,9 +29,7 @@ import hashlib
 import math
 import os
 import pickle
-import shutil
 import statistics
-import sys
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -39,17 +37,29 @@ from typing import Any
 
 import numpy as np
 import yaml
-from tqdm import tqdm
 
 from ..errors import LogError, UsageError
-from ..outputs import check_output, write_error
-from ..schemas import Action, CameraSpec, LogKind, LogMetadata, Outcome, Role, Source, messages, topics
+from ..outputs import check_output, replacing_folder
+from ..schemas import Action, CameraSpec, LogKind, LogMetadata, Role, Source, messages, topics
 from ..schemas.messages import NS_PER_S
 from . import safe_pickle
 from .bag_import import TopicMap
+from .dataset_io import (
+    JPEG_MAGIC,
+    PNG_MAGIC,
+    T0_NS,
+    Labels,
+    StepActions,
+    actions_by_source,
+    parse_actions_by_source,
+    progress_bar,
+    read_export_log,
+    write_episode_log,
+    write_label_sidecar,
+    write_step_actions,
+)
 from .logset import expand_logs
-from .reader import LogReader
-from .steps import StepView, read_steps
+from .steps import StepView
 
 TRAJ_DATA = "traj_data.pkl"
 ACTIONS = "actions.pkl"
@@ -60,11 +70,6 @@ ACTIONS_FORMAT = "legnav-gnm-actions/1"
 #: Defaults of the metric step and turn where a log's metadata names none (the sim's).
 DEFAULT_STEP_M = 0.2
 DEFAULT_TURN_DEG = 30.0
-#: Stamp of the first frame of a trajectory that records none (a dataset from elsewhere).
-T0_NS = 1_700_000_000 * NS_PER_S
-JPEG_MAGIC = b"\xff\xd8\xff"
-PNG_MAGIC = b"\x89PNG"
-EXECUTED_SOURCES = (Source.EXPERT, Source.TELEOP, Source.POLICY)
 
 
 @dataclass(frozen=True)
@@ -148,25 +153,6 @@ def split_of(episode_name: str, test_fraction: float) -> str:
     return "test" if h < test_fraction else "train"
 
 
-def staging_dir(out: Path) -> Path:
-    return out.with_name(f".{out.name}.partial-{os.getpid()}")
-
-
-def move_into_place(staging: Path, out: Path, looks_ours: str) -> None:
-    """Rename the finished staging folder to `out`; an existing `out` (with --force)
-    goes first, if it holds `looks_ours` or nothing."""
-    if out.exists():
-        if not out.is_dir() or (any(out.iterdir()) and not list(out.glob(looks_ours))):
-            raise LogError(out, f"exists and does not look like an earlier output (no {looks_ours}); not replacing it")
-        shutil.rmtree(out)
-    os.replace(staging, out)
-
-
-def progress_bar(total: int, desc: str, progress: bool) -> Any:
-    return tqdm(total=total or None, unit="log", desc=desc, file=sys.stderr,
-                disable=None if progress else True, dynamic_ncols=True)
-
-
 # -- log -> GNM ---------------------------------------------------------------
 
 
@@ -179,10 +165,7 @@ def logs_to_gnm(inputs: Sequence[str | Path], out: str | Path, options: GnmExpor
     splits: dict[str, list[str]] = {s: [] for s in SPLITS}
     periods: list[float] = []
     steps_m: set[float] = set()
-    staging = staging_dir(out)
-    shutil.rmtree(staging, ignore_errors=True)
-    try:
-        staging.mkdir(parents=True)
+    with replacing_folder(out, CONFIG) as staging:
         with progress_bar(len(logs), "export", options.progress) as bar:
             for log in logs:
                 for traj in _log_trajectories(log, prefixes[log], options, result):
@@ -201,11 +184,6 @@ def logs_to_gnm(inputs: Sequence[str | Path], out: str | Path, options: GnmExpor
             (staging / split).mkdir()
             (staging / split / SPLIT_FILE).write_text("".join(n + "\n" for n in sorted(names)))
         _write_config(staging / CONFIG, out.name, periods, steps_m, result, options)
-        move_into_place(staging, out, CONFIG)
-    except OSError as e:
-        raise write_error(out, e) from None
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)
     return result
 
 
@@ -249,29 +227,14 @@ class _Trajectory:
 
 
 def _log_trajectories(log: Path, prefix: str, options: GnmExportOptions, result: GnmResult) -> Iterable[_Trajectory]:
-    with LogReader(log) as reader:
-        meta = reader.metadata
-        record = dict(reader.metadata_records.get("legnav") or {})
-        episodes: dict[int, list[dict[str, Any]]] = {}
-        for m, msg in reader.decoded([topics.EPISODE]):
-            if m.typename == topics.EPISODE_TYPE:
-                episodes.setdefault(int(msg.index), []).append(episode_record(m.log_time_ns, msg))
+    src = read_export_log(log, result.skipped)
+    if src is None:
+        return
+    meta, record, episodes, cameras = src.meta, src.record, src.episodes, src.cameras
     extra = meta.extra if meta else {}
     step_m = options.step_m or _float(extra.get("step_m"), DEFAULT_STEP_M)
     turn_deg = options.turn_deg or _float(extra.get("turn_deg"), DEFAULT_TURN_DEG)
-    steps = read_steps(log)
-    if not steps:
-        result.skipped[str(log)] = "no /step messages"
-        return
-    by_episode: dict[int, list[StepView]] = {}
-    for s in steps:
-        by_episode.setdefault(s.episode, []).append(s)
-    found = sorted({c for s in steps for c in s.frames})
-    rig = [c for c in (meta.cameras() if meta else []) if c in found]
-    cameras = rig + [c for c in found if c not in rig]
-    if not cameras:
-        result.skipped[str(log)] = "no camera frames at its steps"
-        return
+    by_episode = src.by_episode()
     for ep, ep_steps in sorted(by_episode.items()):
         episode_name = prefix if len(by_episode) == 1 else f"{prefix}_ep{ep:06d}"
         for cam in cameras:
@@ -346,26 +309,10 @@ def _to_jpeg(data: bytes, log: Path, cam: str) -> bytes:
     return buf.tobytes()
 
 
-def episode_record(log_time_ns: int, msg: Any) -> dict[str, Any]:
-    return {
-        "log_time_ns": int(log_time_ns), "stamp_ns": messages.stamp_ns(msg), "index": int(msg.index),
-        "start": [float(msg.start.x), float(msg.start.y), float(msg.start.theta)],
-        "goal": [float(msg.goal.x), float(msg.goal.y), float(msg.goal.theta)],
-        "goal_camera": str(msg.goal_camera), "optimal_distance": int(msg.optimal_distance),
-        "step_limit": int(msg.step_limit), "steps_taken": int(msg.steps_taken),
-        "outcome": Outcome(int(msg.outcome)).name,
-    }
-
-
 def _sidecar(log: Path, cam: str, spec: CameraSpec | None, kept: Sequence[StepView], source: str,
              origin: list[float], episodes: list[dict[str, Any]], record: dict[str, str],
              step_m: float, turn_deg: float) -> dict[str, Any]:
     """`actions.pkl`: plain builtins only, so `safe_pickle` (and any reader) loads it."""
-    by_source: dict[str, list[dict[str, Any] | None]] = {}
-    for i, s in enumerate(kept):
-        for src, rec in s.actions.items():
-            by_source.setdefault(src.name, [None] * len(kept))[i] = {
-                "action": rec.action.name.lower(), "confidence": float(rec.confidence), "blocked": bool(rec.blocked)}
     chosen = [s.action() for s in kept]
     return {
         "format": ACTIONS_FORMAT,
@@ -380,7 +327,7 @@ def _sidecar(log: Path, cam: str, spec: CameraSpec | None, kept: Sequence[StepVi
         "stamp_ns": [s.stamp_ns for s in kept],
         "action": [r.action.name.lower() if r else None for r in chosen],
         "source": [r.source.name if r else None for r in chosen],
-        "actions_by_source": by_source,
+        "actions_by_source": actions_by_source(kept),
         "episodes": episodes,
         "metadata": record,
     }
@@ -501,10 +448,7 @@ def gnm_to_logs(src: str | Path, out: str | Path, options: GnmImportOptions = Gn
             raise UsageError(f"--map {m.topic}: matches no trajectory in {src}")
     out = check_output(out, [src], force=options.overwrite, folder=True)
     result = GnmResult(output=out, direction="GNM dataset -> legnav logs")
-    staging = staging_dir(out)
-    shutil.rmtree(staging, ignore_errors=True)
-    try:
-        staging.mkdir(parents=True)
+    with replacing_folder(out, "*.mcap") as staging:
         with progress_bar(len(trajs), "import", options.progress) as bar:
             for k, folder in enumerate(trajs):
                 m = next((x for x in options.maps if fnmatch.fnmatchcase(folder.name, x.topic)), None)
@@ -516,11 +460,6 @@ def gnm_to_logs(src: str | Path, out: str | Path, options: GnmImportOptions = Gn
                     result.trajectories += 1
                     result.frames += len(traj.frames)
                 bar.update(1)
-        move_into_place(staging, out, "*.mcap")
-    except OSError as e:
-        raise write_error(out, e) from None
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)
     return result
 
 
@@ -545,7 +484,7 @@ def _write_log(traj: _GnmTrajectory, path: Path, k: int, rate_hz: float, m: Topi
         episodes = [{"log_time_ns": stamps[0], "stamp_ns": stamps[0], "index": k, "start": list(start),
                      "goal": list(goal), "goal_camera": "", "optimal_distance": 0, "step_limit": 0,
                      "steps_taken": 0, "outcome": "RUNNING"}]
-    labels: dict[Source, list[Any]] = {}
+    labels: Labels = {}
     spec = meta.rig[0]
     with LogWriter(path, meta) as log:
         pending = sorted(episodes, key=lambda e: e["log_time_ns"])
@@ -561,41 +500,17 @@ def _write_log(traj: _GnmTrajectory, path: Path, k: int, rate_hz: float, m: Topi
             log.write_image(cam, t, data, frame_id=cam, fmt=fmt, log_time_ns=t)
             if with_pose:
                 log.write(topics.POSE, messages.pose_stamped(t, *world[i]), log_time_ns=t)
-            for source, recs in by_source.items():
-                rec = recs[i]
-                if rec is None:
-                    continue
-                if source in EXECUTED_SOURCES:
-                    log.write(topics.ACTION, messages.nav_action(t, idx, rec[0], source, confidence=rec[1],
-                                                                 blocked=rec[2]), log_time_ns=t)
-                else:
-                    labels.setdefault(source, []).append((idx, t, rec))
+            write_step_actions(log, t, idx, i, by_source, labels)
         for e in pending:
             write_episode_log(log, e)
-    if labels:
-        from ..learning.label_writer import Label, write_labels
-
-        for source, entries in labels.items():
-            write_labels(path, [Label(i_, t_, r_[0], r_[1]) for i_, t_, r_ in entries], source)
+    write_label_sidecar(path, labels)
 
 
-def _actions_of(traj: _GnmTrajectory) -> dict[Source, list[tuple[Action, float, bool] | None]]:
+def _actions_of(traj: _GnmTrajectory) -> dict[Source, StepActions]:
     """Source -> per frame (action, confidence, blocked) or None, from actions.pkl."""
     side = traj.sidecar or {}
     n = len(traj.frames)
-    out: dict[Source, list[tuple[Action, float, bool] | None]] = {}
-    raw = side.get("actions_by_source") or {}
-    if not isinstance(raw, dict):
-        raise LogError(traj.folder / ACTIONS, "'actions_by_source' is not a dict")
-    for name, recs in raw.items():
-        try:
-            source = Source.parse(str(name))
-            if not isinstance(recs, list) or len(recs) != n:
-                raise ValueError(f"{n} entries expected")
-            out[source] = [None if r is None else (Action.parse(str(r["action"])), float(r.get("confidence", 1.0)),
-                                                   bool(r.get("blocked", False))) for r in recs]
-        except (ValueError, TypeError, KeyError, AttributeError) as e:
-            raise LogError(traj.folder / ACTIONS, f"actions of source {name!r}: {e}") from None
+    out = parse_actions_by_source(side.get("actions_by_source") or {}, n, traj.folder / ACTIONS)
     # `action`/`source` lists alone (written by hand or another tool): the chosen action per step
     if not out and side.get("action"):
         acts, srcs = side.get("action") or [], side.get("source") or []
@@ -608,15 +523,6 @@ def _actions_of(traj: _GnmTrajectory) -> dict[Source, list[tuple[Action, float, 
                 except ValueError as e:
                     raise LogError(traj.folder / ACTIONS, str(e)) from None
     return out
-
-
-def write_episode_log(log: Any, e: dict[str, Any]) -> None:
-    t = int(e["log_time_ns"])
-    log.write(topics.EPISODE, messages.episode(
-        int(e["stamp_ns"]), int(e["index"]), start=tuple(e["start"]), goal=tuple(e["goal"]),
-        goal_camera=str(e.get("goal_camera", "")), optimal_distance=int(e.get("optimal_distance", 0)),
-        step_limit=int(e.get("step_limit", 0)), steps_taken=int(e.get("steps_taken", 0)),
-        outcome=Outcome[str(e.get("outcome", "RUNNING"))]), log_time_ns=t)
 
 
 def _import_metadata(traj: _GnmTrajectory, cam: str, m: TopicMap | None, config: dict[str, Any],

@@ -45,7 +45,6 @@ import fnmatch
 import json
 import math
 import re
-import shutil
 import statistics
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
@@ -55,15 +54,26 @@ from typing import Any
 import numpy as np
 
 from ..errors import LogError, UsageError
-from ..outputs import check_output, write_error
+from ..outputs import check_output, replacing_folder
 from ..schemas import Action, CameraSpec, LogKind, LogMetadata, Role, Source, messages, topics
 from ..schemas.messages import NS_PER_S
 from .bag_import import TopicMap
-from .gnm import JPEG_MAGIC, EXECUTED_SOURCES, PNG_MAGIC, T0_NS, progress_bar, episode_record, move_into_place, \
-    staging_dir, write_episode_log
+from .dataset_io import (
+    JPEG_MAGIC,
+    PNG_MAGIC,
+    T0_NS,
+    Labels,
+    StepActions,
+    actions_by_source,
+    parse_actions_by_source,
+    progress_bar,
+    read_export_log,
+    write_episode_log,
+    write_label_sidecar,
+    write_step_actions,
+)
 from .logset import expand_logs
-from .reader import LogReader
-from .steps import StepView, read_steps
+from .steps import StepView
 
 CODEBASE_VERSION = "v3.0"
 INFO = "meta/info.json"
@@ -485,50 +495,32 @@ def logs_to_lerobot(inputs: Sequence[str | Path], out: str | Path,
     logs = expand_logs(inputs)
     out = check_output(out, inputs, force=options.overwrite, folder=True)
     result = LeRobotResult(output=out, direction="legnav logs -> LeRobot dataset v3.0")
-    staging = staging_dir(out)
-    shutil.rmtree(staging, ignore_errors=True)
-    writer = _Writer(staging, options, result)
-    try:
-        (staging / "meta").mkdir(parents=True)
-        with progress_bar(len(logs), "export", options.progress) as bar:
-            for log in logs:
-                _export_log(log, writer, result)
-                bar.update(1)
-        if not writer.episodes:
-            raise UsageError("no episode to write: " + ("; ".join(f"{k}: {v}" for k, v in result.skipped.items())
-                                                        or "the logs hold no steps"))
-        writer.finish()
+    with replacing_folder(out, INFO) as staging:
+        writer = _Writer(staging, options, result)
+        try:
+            (staging / "meta").mkdir()
+            with progress_bar(len(logs), "export", options.progress) as bar:
+                for log in logs:
+                    _export_log(log, writer, result)
+                    bar.update(1)
+            if not writer.episodes:
+                raise UsageError("no episode to write: " + ("; ".join(f"{k}: {v}" for k, v in result.skipped.items())
+                                                            or "the logs hold no steps"))
+            writer.finish()
+        finally:
+            writer.close()
         result.episodes, result.frames = writer.episodes, writer.frames
         if writer.rates and max(writer.rates) - min(writer.rates) > 0.01 * max(writer.rates):
             result.notes.append(f"the logs' step rates differ ({min(writer.rates):g}..{max(writer.rates):g} Hz); "
                                 f"timestamps are frame_index / {writer.fps}, the stamps are kept in {SIDECAR}")
-        move_into_place(staging, out, INFO)
-    except OSError as e:
-        raise write_error(out, e) from None
-    finally:
-        writer.close()
-        shutil.rmtree(staging, ignore_errors=True)
     return result
 
 
 def _export_log(log: Path, writer: _Writer, result: LeRobotResult) -> None:
-    with LogReader(log) as reader:
-        meta = reader.metadata
-        record = dict(reader.metadata_records.get("legnav") or {})
-        episodes: dict[int, list[dict[str, Any]]] = {}
-        for m, msg in reader.decoded([topics.EPISODE]):
-            if m.typename == topics.EPISODE_TYPE:
-                episodes.setdefault(int(msg.index), []).append(episode_record(m.log_time_ns, msg))
-    steps = read_steps(log)
-    if not steps:
-        result.skipped[str(log)] = "no /step messages"
+    src = read_export_log(log, result.skipped)
+    if src is None:
         return
-    found = sorted({c for s in steps for c in s.frames})
-    rig = [c for c in (meta.cameras() if meta else []) if c in found]
-    cameras = rig + [c for c in found if c not in rig]
-    if not cameras:
-        result.skipped[str(log)] = "no camera frames at its steps"
-        return
+    meta, steps, cameras = src.meta, src.steps, src.cameras
     stamps = [s.stamp_ns for s in steps]
     period = float(statistics.median(np.diff(stamps) / NS_PER_S)) if len(stamps) > 1 else None
     if period:
@@ -544,31 +536,23 @@ def _export_log(log: Path, writer: _Writer, result: LeRobotResult) -> None:
         raise LogError(log, f"cameras {', '.join(cameras)} differ from the dataset's {', '.join(writer.result.cameras)} "
                             f"(those of {writer.first_log}); a LeRobot dataset has one set of cameras: convert them "
                             "separately")
-    by_episode: dict[int, list[StepView]] = {}
-    for s in steps:
-        by_episode.setdefault(s.episode, []).append(s)
-    for ep, ep_steps in sorted(by_episode.items()):
+    for ep, ep_steps in sorted(src.by_episode().items()):
         kept = [s for s in ep_steps if all(c in s.frames for c in writer.result.cameras)]
         result.dropped_steps += len(ep_steps) - len(kept)
         if not kept:
             result.skipped[f"{log} episode {ep}"] = "no step with a frame of every camera"
             continue
-        writer.add_episode(log, kept, _sidecar(log, kept, episodes.get(ep, []), record))
+        writer.add_episode(log, kept, _sidecar(log, kept, src.episodes.get(ep, []), src.record))
 
 
 def _sidecar(log: Path, kept: Sequence[StepView], episodes: list[dict[str, Any]], record: dict[str, str]) -> dict[str, Any]:
-    by_source: dict[str, list[dict[str, Any] | None]] = {}
-    for i, s in enumerate(kept):
-        for src, rec in s.actions.items():
-            by_source.setdefault(src.name, [None] * len(kept))[i] = {
-                "action": rec.action.name.lower(), "confidence": float(rec.confidence), "blocked": bool(rec.blocked)}
     return {
         "format": SIDECAR_FORMAT,
         "log": log.name,
         "step": [s.index for s in kept],
         "stamp_ns": [s.stamp_ns for s in kept],
         "pose": [s.pose is not None for s in kept],
-        "actions_by_source": by_source,
+        "actions_by_source": actions_by_source(kept),
         "episodes": episodes,
         "metadata": record,
     }
@@ -772,27 +756,21 @@ def lerobot_to_logs(src: str | Path, out: str | Path,
     out = check_output(out, [src], force=options.overwrite, folder=True)
     result.output, result.fps = out, ds.fps
     result.cameras = list(ds.cameras.values())
-    staging = staging_dir(out)
-    shutil.rmtree(staging, ignore_errors=True)
     videos: dict[Path, _VideoIn] = {}
     total = int(ds.info.get("total_episodes") or 0)
-    try:
-        staging.mkdir(parents=True)
-        with progress_bar(total, "import", options.progress) as bar:
-            for row in read_episodes(ds):
-                n = _import_episode(ds, row, staging, videos, options, result)
-                result.episodes += 1
-                result.frames += n
-                bar.update(1)
+    with replacing_folder(out, "*.mcap") as staging:
+        try:
+            with progress_bar(total, "import", options.progress) as bar:
+                for row in read_episodes(ds):
+                    n = _import_episode(ds, row, staging, videos, options, result)
+                    result.episodes += 1
+                    result.frames += n
+                    bar.update(1)
+        finally:
+            for v in videos.values():
+                v.close()
         if not result.episodes:
             raise LogError(src / EPISODES_DIR, "holds no episode")
-        move_into_place(staging, out, "*.mcap")
-    except OSError as e:
-        raise write_error(out, e) from None
-    finally:
-        for v in videos.values():
-            v.close()
-        shutil.rmtree(staging, ignore_errors=True)
     return result
 
 
@@ -906,20 +884,11 @@ def _read_sidecar(row: dict[str, Any], path: Path, n: int) -> dict[str, Any] | N
 
 
 def _actions(ds: _Dataset, table: Any, side: dict[str, Any] | None, path: Path,
-             options: LeRobotImportOptions, result: LeRobotResult) -> dict[Source, list[tuple[Action, float, bool] | None]]:
+             options: LeRobotImportOptions, result: LeRobotResult) -> dict[Source, StepActions]:
     n = table.num_rows
-    out: dict[Source, list[tuple[Action, float, bool] | None]] = {}
+    out: dict[Source, StepActions] = {}
     if side is not None:
-        for name, recs in (side.get("actions_by_source") or {}).items():
-            try:
-                source = Source.parse(str(name))
-                if not isinstance(recs, list) or len(recs) != n:
-                    raise ValueError(f"{n} entries expected")
-                out[source] = [None if r is None else (Action.parse(str(r["action"])), float(r.get("confidence", 1.0)),
-                                                       bool(r.get("blocked", False))) for r in recs]
-            except (ValueError, TypeError, KeyError, AttributeError) as e:
-                raise LogError(path, f"{SIDECAR}: actions of source {name!r}: {e}") from None
-        return out
+        return parse_actions_by_source(side.get("actions_by_source") or {}, n, path, f"{SIDECAR}: ")
     ft = ds.features.get(ACTION)
     if ft is None or ACTION not in table.column_names:
         return out
@@ -931,7 +900,7 @@ def _actions(ds: _Dataset, table: Any, side: dict[str, Any] | None, path: Path,
     values = _column(table, ACTION, 1, path)[:, 0]
     source = options.labels[0] if options.labels else Source.TELEOP
     valid = {int(a) for a in Action}
-    from_column: list[tuple[Action, float, bool] | None] = []
+    from_column: StepActions = []
     for v in values:
         if int(v) == NO_ACTION:
             from_column.append(None)
@@ -944,7 +913,7 @@ def _actions(ds: _Dataset, table: Any, side: dict[str, Any] | None, path: Path,
 
 
 def _write_log(ds: _Dataset, row: dict[str, Any], path: Path, n: int, frames: dict[str, list[bytes]],
-               poses: np.ndarray | None, actions: dict[Source, list[tuple[Action, float, bool] | None]],
+               poses: np.ndarray | None, actions: dict[Source, StepActions],
                side: dict[str, Any] | None, options: LeRobotImportOptions) -> None:
     from ..recorder.writer import LogWriter
 
@@ -960,7 +929,7 @@ def _write_log(ds: _Dataset, row: dict[str, Any], path: Path, n: int, frames: di
         goal = tuple(poses[-1]) if poses is not None else (0.0, 0.0, 0.0)
         episodes = [{"log_time_ns": stamps[0], "stamp_ns": stamps[0], "index": ep, "start": list(start),
                      "goal": list(goal), "outcome": "RUNNING"}]
-    labels: dict[Source, list[Any]] = {}
+    labels: Labels = {}
     with LogWriter(path, meta) as log:
         pending = sorted(episodes, key=lambda e: e["log_time_ns"])
         for i, (t, idx) in enumerate(zip(stamps, indices)):
@@ -978,22 +947,10 @@ def _write_log(ds: _Dataset, row: dict[str, Any], path: Path, n: int, frames: di
             if poses is not None and has_pose[i] and np.isfinite(poses[i]).all():
                 x, y, yaw = (float(v) for v in poses[i][:3])
                 log.write(topics.POSE, messages.pose_stamped(t, x, y, yaw), log_time_ns=t)
-            for source, recs in actions.items():
-                rec = recs[i]
-                if rec is None:
-                    continue
-                if source in EXECUTED_SOURCES:
-                    log.write(topics.ACTION, messages.nav_action(t, idx, rec[0], source, confidence=rec[1],
-                                                                 blocked=rec[2]), log_time_ns=t)
-                else:
-                    labels.setdefault(source, []).append((idx, t, rec))
+            write_step_actions(log, t, idx, i, actions, labels)
         for e in pending:
             write_episode_log(log, e)
-    if labels:
-        from ..learning.label_writer import Label, write_labels
-
-        for source, entries in labels.items():
-            write_labels(path, [Label(i_, t_, r_[0], r_[1]) for i_, t_, r_ in entries], source)
+    write_label_sidecar(path, labels)
 
 
 def _import_metadata(ds: _Dataset, row: dict[str, Any], frames: dict[str, list[bytes]], side: dict[str, Any] | None,

@@ -55,6 +55,9 @@ class Source(enum.IntEnum):
 REVERSE_ACTION: dict[Action, Action] = {Action.FORWARD: Action.BACKWARD, Action.BACKWARD: Action.FORWARD,
                                         Action.LEFT: Action.RIGHT, Action.RIGHT: Action.LEFT, Action.STAY: Action.STAY}
 
+#: The sources of an action a log itself records (what was done), as against labels.
+OWN_SOURCES: tuple[Source, ...] = (Source.EXPERT, Source.TELEOP, Source.POLICY)
+
 #: Label sources in the order a reader prefers them (docs/ARCHITECTURE.md, "Log conventions":
 #: a person's label over the IDM's over optical flow's).
 LABEL_PRIORITY: tuple[Source, ...] = (Source.GUI, Source.IDM, Source.FLOW)

@@ -52,3 +52,42 @@ def write_walk_log(
     return path
 
 
+
+
+def collect_rig_logs(root: Path, render_cache: Path) -> Path:
+    """`root`/human (3 sim demos of 4 steps, human rig) and `root`/robot (3 walks of up to 5
+    steps, robot camera), NavWorld at 64 px: real sim logs of both rigs for the converters."""
+    import pytest
+
+    from legnav.sim import make_world
+    from legnav.sim.collect import collect_demos, collect_walks
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("LEGNAV_CACHE_DIR", str(render_cache))
+        world = make_world("navworld", image_size=64)
+        try:
+            collect_demos(world, root / "human", n=3, steps=4, rig="human", progress=False)
+            collect_walks(world, root / "robot", n=3, max_steps=5, progress=False)
+        finally:
+            world.close()
+    return root
+
+
+def run_cli(argv: list[str], capsys) -> tuple[int, str, str]:
+    """`legnav argv` in this process: (exit code, stdout, stderr) of this call only."""
+    from legnav.cli import main
+
+    capsys.readouterr()
+    rc = main(argv)
+    out = capsys.readouterr()
+    return rc, out.out, out.err
+
+
+def cli_fails(argv: list[str], capsys, *words: str) -> str:
+    """`legnav argv` must fail as bad input does: exit 2 and one stderr line holding `words`."""
+    rc, _, err = run_cli(argv, capsys)
+    lines = err.strip().splitlines()
+    assert rc == 2 and len(lines) == 1 and "Traceback" not in err, err
+    for w in words:
+        assert w in lines[0], lines[0]
+    return lines[0]

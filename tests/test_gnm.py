@@ -14,13 +14,11 @@ import pytest
 import yaml
 from PIL import Image
 
-from legnav.cli import main
 from legnav.learning.label_writer import Label, write_labels
 from legnav.recorder.writer import LogWriter
 from legnav.replay import LogReader, labels_path, read_steps
 from legnav.schemas import Source, topics
-from legnav.sim import make_world
-from legnav.sim.collect import collect_demos, collect_walks
+from logfactory import cli_fails, collect_rig_logs, run_cli
 
 HUMAN = ("head", "chest", "waist")
 
@@ -28,25 +26,7 @@ HUMAN = ("head", "chest", "waist")
 @pytest.fixture(scope="module")
 def logs(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """human/ (3 demos, human rig) and robot/ (3 walks, robot camera), 64 px."""
-    root = tmp_path_factory.mktemp("logs")
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("LEGNAV_CACHE_DIR", str(tmp_path_factory.getbasetemp() / "render-cache"))
-        world = make_world("navworld", image_size=64)
-        try:
-            collect_demos(world, root / "human", n=3, steps=4, rig="human", progress=False)
-            collect_walks(world, root / "robot", n=3, max_steps=5, progress=False)
-        finally:
-            close = getattr(world, "close", None)
-            if close:
-                close()
-    return root
-
-
-def _run(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
-    capsys.readouterr()
-    rc = main(argv)
-    out = capsys.readouterr()
-    return rc, out.out, out.err
+    return collect_rig_logs(tmp_path_factory.mktemp("logs"), tmp_path_factory.getbasetemp() / "render-cache")
 
 
 # -- a GNM loader written from the format's description ---------------------
@@ -82,7 +62,7 @@ def _local(poses: list[tuple[float, float, float]]) -> np.ndarray:
 
 def test_export_is_read_by_a_plain_gnm_loader(logs: Path, tmp_path: Path, capsys) -> None:
     out = tmp_path / "gnm"
-    rc, stdout, _ = _run(["convert", str(logs / "human"), str(logs / "robot"), "-o", str(out), "--to", "gnm",
+    rc, stdout, _ = run_cli(["convert", str(logs / "human"), str(logs / "robot"), "-o", str(out), "--to", "gnm",
                           "--no-progress"], capsys)
     assert rc == 0 and "wrote 12 trajectories" in stdout
     data = load_gnm(out)
@@ -123,8 +103,8 @@ def _episodes(path: Path) -> list[tuple]:
 
 def test_round_trip_keeps_frames_poses_actions_and_episodes(logs: Path, tmp_path: Path, capsys) -> None:
     gnm, back = tmp_path / "gnm", tmp_path / "back"
-    assert _run(["convert", str(logs), "-o", str(gnm), "--to", "gnm", "--no-progress"], capsys)[0] == 0
-    rc, stdout, _ = _run(["convert", str(gnm), "-o", str(back), "--from", "gnm", "--no-progress"], capsys)
+    assert run_cli(["convert", str(logs), "-o", str(gnm), "--to", "gnm", "--no-progress"], capsys)[0] == 0
+    rc, stdout, _ = run_cli(["convert", str(gnm), "-o", str(back), "--from", "gnm", "--no-progress"], capsys)
     frames = sum(len(read_steps(p)) * (3 if p.parent.name == "human" else 1) for p in logs.rglob("*.mcap"))
     assert rc == 0 and f"wrote 12 trajectories, {frames} frames" in stdout
     for src in sorted(logs.rglob("*.mcap")):
@@ -167,7 +147,7 @@ def test_a_log_without_pose_is_dead_reckoned_from_its_labels(logs: Path, tmp_pat
     orig = read_steps(src)
     write_labels(walk, [Label(s.index, s.stamp_ns, s.action().action, 0.75) for s in orig if s.action()], Source.IDM)
     gnm, back = tmp_path / "gnm", tmp_path / "back"
-    rc, stdout, _ = _run(["convert", str(walk), "-o", str(gnm), "--to", "gnm", "--no-progress"], capsys)
+    rc, stdout, _ = run_cli(["convert", str(walk), "-o", str(gnm), "--to", "gnm", "--no-progress"], capsys)
     assert rc == 0 and "positions from actions: 3" in stdout
     assert yaml.safe_load((gnm / "data_config.yaml").read_text())["gnm"]["position_source"] == {"actions": 3}
     data = load_gnm(gnm)
@@ -179,7 +159,7 @@ def test_a_log_without_pose_is_dead_reckoned_from_its_labels(logs: Path, tmp_pat
         with open(gnm / f"walk_{cam}" / "actions.pkl", "rb") as f:
             acts = pickle.load(f)
         assert acts["position_source"] == "actions" and set(acts["source"][:-1]) == {"IDM"}
-    assert _run(["convert", str(gnm), "-o", str(back), "--from", "gnm", "--no-progress"], capsys)[0] == 0
+    assert run_cli(["convert", str(gnm), "-o", str(back), "--from", "gnm", "--no-progress"], capsys)[0] == 0
     copy = back / "walk_head.mcap"
     with LogReader(copy) as r:
         assert topics.POSE not in r.topics() and topics.ACTION not in r.topics()  # as the walk was
@@ -206,10 +186,10 @@ def _foreign(root: Path, n: int = 4, name: str = "traj_a") -> Path:
 
 def test_a_foreign_dataset_imports_with_rate_and_map(tmp_path: Path, capsys) -> None:
     ds = _foreign(tmp_path / "recon")
-    rc, _, err = _run(["convert", str(ds), "-o", str(tmp_path / "x"), "--from", "gnm", "--no-progress"], capsys)
+    rc, _, err = run_cli(["convert", str(ds), "-o", str(tmp_path / "x"), "--from", "gnm", "--no-progress"], capsys)
     assert rc == 2 and "--rate" in err and len(err.strip().splitlines()) == 1
     out = tmp_path / "logs"
-    rc, _, _ = _run(["convert", str(ds), "-o", str(out), "--from", "gnm", "--rate", "4", "--map", "traj_*=camera:front:human",
+    rc, _, _ = run_cli(["convert", str(ds), "-o", str(out), "--from", "gnm", "--rate", "4", "--map", "traj_*=camera:front:human",
                      "--no-progress"], capsys)
     assert rc == 0
     steps = read_steps(out / "traj_a.mcap")
@@ -225,15 +205,6 @@ def test_a_foreign_dataset_imports_with_rate_and_map(tmp_path: Path, capsys) -> 
 
 
 # -- bad input: one line, exit 2 ----------------------------------------------
-
-
-def _fails(argv: list[str], capsys, *words: str) -> str:
-    rc, _, err = _run(argv, capsys)
-    lines = err.strip().splitlines()
-    assert rc == 2 and len(lines) == 1 and "Traceback" not in err, err
-    for w in words:
-        assert w in lines[0], lines[0]
-    return lines[0]
 
 
 class _Boom:
@@ -272,7 +243,7 @@ def test_bad_datasets_give_one_line_and_exit_2(tmp_path: Path, capsys, monkeypat
         else:
             pkl.write_bytes(pickle.dumps({"position": _Boom(), "yaw": np.zeros(4)}))
             words = [str(pkl), "refusing to load"]
-    _fails(["convert", str(ds), "-o", str(tmp_path / "out"), "--from", "gnm", "--rate", "1", "--no-progress"],
+    cli_fails(["convert", str(ds), "-o", str(tmp_path / "out"), "--from", "gnm", "--rate", "1", "--no-progress"],
            capsys, *words)
     assert not (tmp_path / "PWNED").exists()
     assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())
@@ -280,16 +251,16 @@ def test_bad_datasets_give_one_line_and_exit_2(tmp_path: Path, capsys, monkeypat
 
 def test_outputs_never_replace_inputs(logs: Path, tmp_path: Path, capsys) -> None:
     gnm = tmp_path / "gnm"
-    assert _run(["convert", str(logs / "robot"), "-o", str(gnm), "--to", "gnm", "--no-progress"], capsys)[0] == 0
+    assert run_cli(["convert", str(logs / "robot"), "-o", str(gnm), "--to", "gnm", "--no-progress"], capsys)[0] == 0
     before = sorted(p.name for p in gnm.iterdir())
-    _fails(["convert", str(gnm), "-o", str(gnm), "--from", "gnm", "--force"], capsys, "never replaces an input")
-    _fails(["convert", str(logs / "robot"), "-o", str(logs), "--to", "gnm", "--force"], capsys, "never replaces an input")
-    _fails(["convert", str(logs / "robot"), "-o", str(gnm), "--to", "gnm"], capsys, "already exists")
+    cli_fails(["convert", str(gnm), "-o", str(gnm), "--from", "gnm", "--force"], capsys, "never replaces an input")
+    cli_fails(["convert", str(logs / "robot"), "-o", str(logs), "--to", "gnm", "--force"], capsys, "never replaces an input")
+    cli_fails(["convert", str(logs / "robot"), "-o", str(gnm), "--to", "gnm"], capsys, "already exists")
     assert sorted(p.name for p in gnm.iterdir()) == before
     # --force replaces an earlier export, never another folder
-    assert _run(["convert", str(logs / "robot"), "-o", str(gnm), "--to", "gnm", "--force", "--no-progress"], capsys)[0] == 0
+    assert run_cli(["convert", str(logs / "robot"), "-o", str(gnm), "--to", "gnm", "--force", "--no-progress"], capsys)[0] == 0
     other = tmp_path / "mine"
     other.mkdir()
     (other / "keep.txt").write_text("x")
-    _fails(["convert", str(logs / "robot"), "-o", str(other), "--to", "gnm", "--force", "--no-progress"], capsys, "not replacing")
+    cli_fails(["convert", str(logs / "robot"), "-o", str(other), "--to", "gnm", "--force", "--no-progress"], capsys, "not replacing")
     assert (other / "keep.txt").read_text() == "x"

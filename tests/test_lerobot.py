@@ -18,12 +18,10 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from legnav.cli import main
 from legnav.learning.label_writer import Label, write_labels
 from legnav.replay import LogReader, labels_path, read_steps
 from legnav.schemas import Action, Source, topics
-from legnav.sim import make_world
-from legnav.sim.collect import collect_demos, collect_walks
+from logfactory import cli_fails, collect_rig_logs, run_cli
 
 HUMAN = ("head", "chest", "waist")
 
@@ -31,28 +29,11 @@ HUMAN = ("head", "chest", "waist")
 @pytest.fixture(scope="module")
 def logs(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """human/ (3 demos, human rig, IDM labels on one) and robot/ (3 walks, robot camera), 64 px."""
-    root = tmp_path_factory.mktemp("logs")
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("LEGNAV_CACHE_DIR", str(tmp_path_factory.getbasetemp() / "render-cache"))
-        world = make_world("navworld", image_size=64)
-        try:
-            collect_demos(world, root / "human", n=3, steps=4, rig="human", progress=False)
-            collect_walks(world, root / "robot", n=3, max_steps=5, progress=False)
-        finally:
-            close = getattr(world, "close", None)
-            if close:
-                close()
+    root = collect_rig_logs(tmp_path_factory.mktemp("logs"), tmp_path_factory.getbasetemp() / "render-cache")
     first = root / "human" / "ep_000000.mcap"
     labels = [Label(s.index, s.stamp_ns, Action.LEFT, 0.5) for s in read_steps(first)][:3]
     write_labels(first, labels, Source.IDM)
     return root
-
-
-def _run(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
-    capsys.readouterr()
-    rc = main(argv)
-    out = capsys.readouterr()
-    return rc, out.out, out.err
 
 
 # -- a LeRobot v3.0 loader written from the format's description -----------------
@@ -96,7 +77,7 @@ def _image(data: bytes) -> np.ndarray:
 
 def test_export_is_read_by_a_plain_v3_loader(logs: Path, tmp_path: Path, capsys) -> None:
     out = tmp_path / "lr"
-    rc, stdout, _ = _run(["convert", str(logs / "human"), "-o", str(out), "--to", "lerobot", "--no-progress"], capsys)
+    rc, stdout, _ = run_cli(["convert", str(logs / "human"), "-o", str(out), "--to", "lerobot", "--no-progress"], capsys)
     srcs = sorted((logs / "human").glob("ep_*[0-9].mcap"))
     steps = [read_steps(p) for p in srcs]
     total = sum(map(len, steps))
@@ -140,7 +121,7 @@ def test_export_is_read_by_a_plain_v3_loader(logs: Path, tmp_path: Path, capsys)
 def test_labels_choose_the_action_and_images_keep_the_jpeg_bytes(logs: Path, tmp_path: Path, capsys) -> None:
     out = tmp_path / "lr"
     src = logs / "human" / "ep_000000.mcap"
-    rc, _, _ = _run(["convert", str(src), "-o", str(out), "--to", "lerobot", "--labels", "idm", "--images",
+    rc, _, _ = run_cli(["convert", str(src), "-o", str(out), "--to", "lerobot", "--labels", "idm", "--images",
                      "--fps", "5", "--no-progress"], capsys)
     assert rc == 0
     info = json.loads((out / "meta" / "info.json").read_text())
@@ -163,8 +144,8 @@ def _episodes(path: Path) -> list[tuple]:
 @pytest.mark.parametrize("rig", ["human", "robot"])
 def test_round_trip_keeps_frames_poses_actions_and_episodes(logs: Path, tmp_path: Path, capsys, rig: str) -> None:
     lr, back = tmp_path / "lr", tmp_path / "back"
-    assert _run(["convert", str(logs / rig), "-o", str(lr), "--to", "lerobot", "--no-progress"], capsys)[0] == 0
-    rc, stdout, _ = _run(["convert", str(lr), "-o", str(back), "--from", "lerobot", "--no-progress"], capsys)
+    assert run_cli(["convert", str(logs / rig), "-o", str(lr), "--to", "lerobot", "--no-progress"], capsys)[0] == 0
+    rc, stdout, _ = run_cli(["convert", str(lr), "-o", str(back), "--from", "lerobot", "--no-progress"], capsys)
     srcs = sorted((logs / rig).glob("ep_*[0-9].mcap"))
     total = sum(len(read_steps(p)) for p in srcs)
     assert rc == 0 and f"wrote 3 episodes, {total} frames" in stdout
@@ -272,7 +253,7 @@ def check_foreign_import(out: Path, camera: str = "front", source: Source = Sour
 def test_a_dataset_laid_out_by_lerobot_imports(tmp_path: Path, capsys, images: bool) -> None:
     ds = _foreign(tmp_path / "own", images=images)
     out = tmp_path / "logs"
-    rc, stdout, _ = _run(["convert", str(ds), "-o", str(out), "--from", "lerobot", "--no-progress"], capsys)
+    rc, stdout, _ = run_cli(["convert", str(ds), "-o", str(out), "--from", "lerobot", "--no-progress"], capsys)
     assert rc == 0 and "wrote 2 episodes, 10 frames (front, 5 fps)" in stdout
     check_foreign_import(out)
     if images:  # PNG bytes stay PNG
@@ -282,7 +263,7 @@ def test_a_dataset_laid_out_by_lerobot_imports(tmp_path: Path, capsys, images: b
 def test_map_renames_cameras_and_a_state_not_named_like_a_pose_is_no_pose(tmp_path: Path, capsys) -> None:
     ds = _foreign(tmp_path / "own", names=["j1", "j2", "j3"])
     out = tmp_path / "logs"
-    rc, stdout, _ = _run(["convert", str(ds), "-o", str(out), "--from", "lerobot", "--labels", "idm",
+    rc, stdout, _ = run_cli(["convert", str(ds), "-o", str(out), "--from", "lerobot", "--labels", "idm",
                           "--map", "observation.images.*=camera:eye:human", "--no-progress"], capsys)
     assert rc == 0 and "no /pose" in stdout
     copy = out / "episode_000000.mcap"
@@ -290,21 +271,12 @@ def test_map_renames_cameras_and_a_state_not_named_like_a_pose_is_no_pose(tmp_pa
         assert topics.POSE not in r.topics() and topics.ACTION not in r.topics()
         assert r.metadata.cameras() == ["eye"] and r.metadata.rig[0].role.value == "human"
     assert [s.label().source for s in read_steps(copy)] == [Source.IDM] * 6
-    rc, _, _ = _run(["convert", str(ds), "-o", str(tmp_path / "p"), "--from", "lerobot", "--map",
+    rc, _, _ = run_cli(["convert", str(ds), "-o", str(tmp_path / "p"), "--from", "lerobot", "--map",
                      "observation.state=pose", "--no-progress"], capsys)
     assert rc == 0 and read_steps(tmp_path / "p" / "episode_000001.mcap")[1].pose == pytest.approx((0.1, 1.0, 0.2))
 
 
 # -- bad input: one line, exit 2 ----------------------------------------------------
-
-
-def _fails(argv: list[str], capsys, *words: str) -> str:
-    rc, _, err = _run(argv, capsys)
-    lines = err.strip().splitlines()
-    assert rc == 2 and len(lines) == 1 and "Traceback" not in err, err
-    for w in words:
-        assert w in lines[0], lines[0]
-    return lines[0]
 
 
 @pytest.mark.parametrize("case", ["file", "no_info", "bad_json", "version", "no_episodes", "no_data", "no_video",
@@ -360,23 +332,23 @@ def test_bad_datasets_give_one_line_and_exit_2(tmp_path: Path, capsys, case: str
             t = pq.read_table(data)
             pq.write_table(t.slice(1), data)
             words = [str(data), "episode 0 has 5 rows", "says 6"]
-    _fails(["convert", str(ds), "-o", str(tmp_path / "out"), "--from", "lerobot", "--no-progress"], capsys, *words)
+    cli_fails(["convert", str(ds), "-o", str(tmp_path / "out"), "--from", "lerobot", "--no-progress"], capsys, *words)
     assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())
 
 
 def test_cli_refusals(logs: Path, tmp_path: Path, capsys) -> None:
     lr = tmp_path / "lr"
-    _fails(["convert", str(logs), "-o", str(lr), "--to", "lerobot", "--no-progress"], capsys,
+    cli_fails(["convert", str(logs), "-o", str(lr), "--to", "lerobot", "--no-progress"], capsys,
            "cameras", "differ", "convert them separately")
     assert not lr.exists()
-    _fails(["convert", str(logs / "robot"), "-o", str(lr), "--to", "lerobot", "--labels", "bogus"], capsys,
+    cli_fails(["convert", str(logs / "robot"), "-o", str(lr), "--to", "lerobot", "--labels", "bogus"], capsys,
            "--labels bogus", "unknown action source")
-    _fails(["convert", str(logs / "robot"), "-o", str(lr), "--to", "lerobot", "--rate", "3"], capsys, "--rate")
-    _fails(["convert", str(logs / "robot"), "-o", str(lr), "--to", "gnm", "--fps", "3"], capsys, "--fps")
-    assert _run(["convert", str(logs / "robot"), "-o", str(lr), "--to", "lerobot", "--no-progress"], capsys)[0] == 0
-    _fails(["convert", str(lr), "-o", str(lr), "--from", "lerobot", "--force"], capsys, "never replaces an input")
-    _fails(["convert", str(logs / "robot"), "-o", str(lr), "--to", "lerobot"], capsys, "already exists")
-    _fails(["convert", str(lr), "-o", str(tmp_path / "x"), "--from", "lerobot", "--map", "nope*=skip"], capsys,
+    cli_fails(["convert", str(logs / "robot"), "-o", str(lr), "--to", "lerobot", "--rate", "3"], capsys, "--rate")
+    cli_fails(["convert", str(logs / "robot"), "-o", str(lr), "--to", "gnm", "--fps", "3"], capsys, "--fps")
+    assert run_cli(["convert", str(logs / "robot"), "-o", str(lr), "--to", "lerobot", "--no-progress"], capsys)[0] == 0
+    cli_fails(["convert", str(lr), "-o", str(lr), "--from", "lerobot", "--force"], capsys, "never replaces an input")
+    cli_fails(["convert", str(logs / "robot"), "-o", str(lr), "--to", "lerobot"], capsys, "already exists")
+    cli_fails(["convert", str(lr), "-o", str(tmp_path / "x"), "--from", "lerobot", "--map", "nope*=skip"], capsys,
            "--map nope*", "matches no feature")
 
 
@@ -422,7 +394,7 @@ def test_the_lerobot_library_loads_our_export_and_writes_what_we_import(logs: Pa
     if not python:
         pytest.skip("LEGNAV_LEROBOT_PYTHON is unset: point it at the python of a virtualenv with lerobot==0.4.4 (README)")
     export, own, back = tmp_path / "export", tmp_path / "own", tmp_path / "back"
-    assert _run(["convert", str(logs / "human"), "-o", str(export), "--to", "lerobot", "--no-progress"], capsys)[0] == 0
+    assert run_cli(["convert", str(logs / "human"), "-o", str(export), "--to", "lerobot", "--no-progress"], capsys)[0] == 0
     info = json.loads((export / "meta" / "info.json").read_text())
     env = {**os.environ, "HF_HUB_OFFLINE": "1", "HF_DATASETS_OFFLINE": "1", "HF_HOME": str(tmp_path / "hf")}
     proc = subprocess.run([python, "-c", LEROBOT_SCRIPT, str(export), str(own), str(info["total_frames"]),
@@ -431,6 +403,6 @@ def test_the_lerobot_library_loads_our_export_and_writes_what_we_import(logs: Pa
     report = json.loads(proc.stdout.strip().splitlines()[-1])
     assert report["export_frames"] == info["total_frames"]
     assert report["codec"] == "av1"  # lerobot's default encoder (libsvtav1): our import decodes AV1
-    rc, stdout, _ = _run(["convert", str(own), "-o", str(back), "--from", "lerobot", "--no-progress"], capsys)
+    rc, stdout, _ = run_cli(["convert", str(own), "-o", str(back), "--from", "lerobot", "--no-progress"], capsys)
     assert rc == 0 and "wrote 2 episodes, 10 frames (front, 5 fps)" in stdout
     check_foreign_import(back)

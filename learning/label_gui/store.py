@@ -26,15 +26,13 @@ from ...recorder import LogWriter
 from ...replay import LogReader, check_log_file, labels_path, read_steps
 from ...replay.logset import is_labels_file
 from ...replay.steps import StepView
-from ...schemas import NO_ACTION, Action, LogKind, LogMetadata, Source, messages, topics
+from ...schemas import NO_ACTION, OWN_SOURCES, Action, LogKind, LogMetadata, Source, messages, topics
 from ..label_writer import lock_labels, open_rewrite, read_sidecar
 
 log = logging.getLogger("legnav")
 
 #: Sources shown as pre-fill, in the order one is picked.
 AUTO_SOURCES = (Source.IDM, Source.FLOW)
-#: The log's own action, shown for reference (sim and robot logs have one).
-OWN_SOURCES = (Source.EXPERT, Source.TELEOP, Source.POLICY)
 
 
 @dataclass(frozen=True)

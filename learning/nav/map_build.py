@@ -35,8 +35,7 @@ from typing import Any
 import numpy as np
 
 from ...errors import UsageError
-from ...schemas import Action, Source
-from ..datasets import OWN_SOURCES
+from ...schemas import OWN_SOURCES, Action, Source
 from .features import PixelFeatures
 from .odometry import Odometry
 from .pair_labels import PairLabelConfig, predict_moves, train_pair_net, transition_views
