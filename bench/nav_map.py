@@ -28,7 +28,7 @@ import numpy as np
 from legnav.learning.datasets import StepTable
 from legnav.learning.evaluate import task_rng
 from legnav.learning.nav import map_build
-from legnav.learning.nav.map_build import build_place_map, parse_label_sources
+from legnav.learning.nav.map_build import MAP_FRAME_SIZE, build_place_map, parse_label_sources
 from legnav.learning.nav.map_policy import MapPolicy
 from legnav.learning.nav.place_map import PlaceMap
 from legnav.replay.steps import ActionRecord
@@ -54,8 +54,8 @@ def _rotation(k: int, n: int) -> np.ndarray:
 
 
 def cmd_accuracy(a: argparse.Namespace) -> None:
-    table = StepTable.load(a.logs, size=32, progress=False)
-    walks = StepTable.load(a.walks, size=32, progress=False) if a.walks else None
+    table = StepTable.load(a.logs, size=MAP_FRAME_SIZE, progress=False)
+    walks = StepTable.load(a.walks, size=MAP_FRAME_SIZE, progress=False) if a.walks else None
     world = make_world(a.world, image_size=64)
     t0 = time.process_time()
     pmap = build_place_map(table, world=a.world, labels=parse_label_sources(a.labels.split(",")) if a.labels else (),
@@ -66,7 +66,7 @@ def cmd_accuracy(a: argparse.Namespace) -> None:
 
 
 def cmd_noise(a: argparse.Namespace) -> None:
-    table = StepTable.load(a.logs, size=32, progress=False)
+    table = StepTable.load(a.logs, size=MAP_FRAME_SIZE, progress=False)
     world = make_world(a.world, image_size=64)
     rng = np.random.default_rng(a.seed)
     odds = map_build._edges

@@ -262,23 +262,15 @@ def _label_idm(args: argparse.Namespace) -> int:
 def _label_flow(args: argparse.Namespace) -> int:
     import dataclasses
 
-    from tqdm import tqdm
-
-    from ..schemas import Source
-    from .flow_labels import FlowConfig, flow_labels
-    from .label_writer import check_unlocked, write_labels
+    from .flow_labels import FlowConfig, label_logs
+    from .label_writer import check_unlocked
     from .log_kinds import require_demonstrations
 
     overrides = {"max_side": args.max_side, "stay_fraction": args.stay_fraction, "turn_ratio": args.turn_ratio}
     cfg = dataclasses.replace(FlowConfig(), **{k: v for k, v in overrides.items() if v is not None})
     logs = require_demonstrations(args.logs, command="label flow", human_camera=True, cameras=args.cameras)
     check_unlocked(logs)
-    total = 0
-    for path in tqdm(logs, desc="flow labels", unit="log", disable=args.quiet):
-        labs = flow_labels(path, cameras=args.cameras, cfg=cfg)
-        if labs:
-            write_labels(path, labs, Source.FLOW)
-            total += len(labs)
+    total = label_logs(logs, cameras=args.cameras, cfg=cfg, progress=not args.quiet)
     print(f"labelled {total} steps in {len(logs)} logs (source FLOW)")
     return 0
 

@@ -50,7 +50,7 @@ def run_demo(out_dir: str | Path, *, minutes: float = 9.0, seed: int = 0, scale:
     from .evaluate import EvalConfig, evaluate_policy, write_reports
     from .experiment import Stages
     from .flow_labels import label_logs
-    from .nav.map_build import build_place_map
+    from .nav.map_build import MAP_FRAME_SIZE, build_place_map
     from .nav.map_policy import load_map_policy
     from .nav.pair_labels import PairLabelConfig
     from .policy import OraclePolicy, RandomPolicy
@@ -85,8 +85,8 @@ def run_demo(out_dir: str | Path, *, minutes: float = 9.0, seed: int = 0, scale:
 
     def build() -> dict[str, Any]:
         models.mkdir(parents=True, exist_ok=True)
-        pmap = build_place_map(StepTable.load([human], size=32), world="navworld", labels=(Source.FLOW,),
-                               walks=StepTable.load([walks], size=32), idm=PairLabelConfig(steps=sc.idm_steps, seed=seed, threads=2))
+        pmap = build_place_map(StepTable.load([human], size=MAP_FRAME_SIZE), world="navworld", labels=(Source.FLOW,),
+                               walks=StepTable.load([walks], size=MAP_FRAME_SIZE), idm=PairLabelConfig(steps=sc.idm_steps, seed=seed, threads=2))
         pmap.save(map_path)
         return pmap.info
 

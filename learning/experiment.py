@@ -252,7 +252,7 @@ def _map_chain(root: Path, world_name: str, stages: Stages, cfg: ExperimentConfi
     from ..schemas import Source
     from .datasets import StepTable
     from .flow_labels import label_logs
-    from .nav.map_build import build_place_map
+    from .nav.map_build import MAP_FRAME_SIZE, build_place_map
     from .nav.pair_labels import PairLabelConfig
 
     flow_done = root / "flow.done"
@@ -271,8 +271,8 @@ def _map_chain(root: Path, world_name: str, stages: Stages, cfg: ExperimentConfi
 
         def build(n: int = n, path: Path = path) -> dict[str, Any]:
             nonlocal walk_table
-            walk_table = walk_table or StepTable.load([walks], size=32)
-            pmap = build_place_map(StepTable.load(demo_logs[:n], size=32), world=world_name, labels=(Source.FLOW,),
+            walk_table = walk_table or StepTable.load([walks], size=MAP_FRAME_SIZE)
+            pmap = build_place_map(StepTable.load(demo_logs[:n], size=MAP_FRAME_SIZE), world=world_name, labels=(Source.FLOW,),
                                    walks=walk_table,
                                    idm=PairLabelConfig(steps=cfg.map_idm_steps, seed=cfg.seed))
             path.parent.mkdir(parents=True, exist_ok=True)

@@ -182,9 +182,10 @@ SOURCE = Source.FLOW
 def label_logs(logs: Sequence[str | Path], *, cameras: Sequence[str] | None = None, cfg: FlowConfig = FlowConfig(),
                progress: bool = True, workers: int = 1) -> int:
     """Flow labels beside every log (`<log>.labels.mcap`, source FLOW); returns the steps labelled.
-    For pipelines (demo, experiment); `legnav label flow` adds its checks of the logs first.
+    `legnav label flow`, the demo and the experiment call it (the command checks the logs first).
     `workers` > 1 computes the flow in that many processes (this process writes every sidecar)."""
     from concurrent.futures import ProcessPoolExecutor
+    from contextlib import nullcontext
     from functools import partial
 
     from tqdm import tqdm
@@ -194,23 +195,11 @@ def label_logs(logs: Sequence[str | Path], *, cameras: Sequence[str] | None = No
     paths = list(logs)
     label = partial(flow_labels, cameras=cameras, cfg=cfg)
     total = 0
-    with ProcessPoolExecutor(workers) if workers > 1 else _Inline() as pool:
-        for path, labs in tqdm(zip(paths, pool.map(label, paths)), total=len(paths), desc="flow labels", unit="log",
+    with ProcessPoolExecutor(workers) if workers > 1 else nullcontext() as pool:
+        results = pool.map(label, paths) if pool is not None else map(label, paths)
+        for path, labs in tqdm(zip(paths, results), total=len(paths), desc="flow labels", unit="log",
                                disable=not progress):
             if labs:
                 write_labels(path, labs, Source.FLOW)
                 total += len(labs)
     return total
-
-
-class _Inline:
-    """`map` in this process, for one worker."""
-
-    def __enter__(self) -> "_Inline":
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        return None
-
-    def map(self, fn, items):  # type: ignore[no-untyped-def]
-        return map(fn, items)

@@ -57,7 +57,7 @@ def _build(args: argparse.Namespace) -> int:
     from ..datasets import StepTable
     from ...replay import expand_logs
     from ...replay.reader import LogReader
-    from .map_build import build_place_map, parse_label_sources
+    from .map_build import MAP_FRAME_SIZE, build_place_map, parse_label_sources
     from .pair_labels import PairLabelConfig
 
     if args.output.suffix != ".npz":
@@ -72,8 +72,8 @@ def _build(args: argparse.Namespace) -> int:
             world = (r.metadata.world if r.metadata else "") or ""
         if world not in WORLDS:
             raise UsageError(f"{logs[0]}: the log names no known world ({world!r}); give --world")
-    table = StepTable.load(logs, size=32)
-    walks = StepTable.load(args.walks, size=32) if args.walks else None
+    table = StepTable.load(logs, size=MAP_FRAME_SIZE)
+    walks = StepTable.load(args.walks, size=MAP_FRAME_SIZE) if args.walks else None
     if walks is not None and "robot" not in walks.cameras():
         raise UsageError(f"--walks {' '.join(args.walks)}: no robot-camera frames (robot walks are expected)")
     pmap = build_place_map(table, world=world, labels=labels, walks=walks,

@@ -32,6 +32,8 @@ import cv2
 import numpy as np
 
 from ...schemas import REVERSE_ACTION, Action
+from .features import features_from_spec
+from .localise import MapGrid
 from .odometry import Odometry
 from .place_map import PlaceMap
 
@@ -117,11 +119,16 @@ def action_warps(size: int, pitch_deg: float, turn_deg: float, step_zoom: float)
             int(Action.BACKWARD): zoom_matrix(size, 1.0 / step_zoom, cy)}
 
 
+def warp_mask(H: np.ndarray, size: int) -> np.ndarray:
+    """(size, size) bool: the pixels of a warped picture that come from the picture."""
+    ones = np.ones((size, size), np.float32)
+    return cv2.warpPerspective(ones, H, (size, size), flags=cv2.INTER_NEAREST, borderValue=0) > 0.5
+
+
 def keeps_overlap(H: np.ndarray, size: int) -> bool:
     """Whether warp H keeps enough of a picture to register anything (a 90 deg turn of a
     75 deg view keeps nothing: such a neighbour says nothing about the goal)."""
-    m = cv2.warpPerspective(np.ones((size, size), np.float32), H, (size, size), flags=cv2.INTER_NEAREST, borderValue=0)
-    return bool((m > 0.5).mean() >= MIN_OVERLAP)
+    return bool(warp_mask(H, size).mean() >= MIN_OVERLAP)
 
 
 def _pose(p: np.ndarray) -> tuple[int, int, int]:
@@ -162,10 +169,9 @@ class ActionRegistration:
         self._idx: dict[int, np.ndarray] = {}
         self._views: dict[int, np.ndarray] = {}
         for a, H in warps.items():
-            m = cv2.warpPerspective(np.ones((S, S), np.float32), H, (S, S), flags=cv2.INTER_NEAREST, borderValue=0) > 0.5
-            idx = np.flatnonzero(m.ravel())
-            if len(idx) < MIN_OVERLAP * S * S:   # e.g. a 90 deg turn: the views share nothing
+            if not keeps_overlap(H, S):   # e.g. a 90 deg turn: the views share nothing
                 continue
+            idx = np.flatnonzero(warp_mask(H, S).ravel())
             self.warps[a] = H
             self.rows[a] = np.arange(n) if rows is None else np.asarray(rows[a])
             V = flat[self.rows[a]][:, idx].astype(np.float32)
@@ -189,50 +195,40 @@ class ActionRegistration:
 class GoalLocaliser:
     """Weighted hypotheses for a goal image's pose in a map's frame."""
 
-    def __init__(self, pmap: PlaceMap, cfg: GoalMatchConfig | None = None) -> None:
+    def __init__(self, pmap: PlaceMap, cfg: GoalMatchConfig | None = None, grid: MapGrid | None = None) -> None:
+        """`grid`: the map's lattice, if the caller has built it already (MapPolicy has)."""
         self.map = pmap
         self.cfg = cfg or GoalMatchConfig()
         self.odo: Odometry = pmap.odometry
-        D = pmap.features.shape[2]
-        self.size = int(round(math.sqrt(D / 3)))
+        self.grid = grid or MapGrid(pmap)
+        self.size = features_from_spec(pmap.feature_spec).size
         self.views = pmap.features.reshape(len(pmap), len(pmap.cameras), self.size, self.size, 3)
         self.pose_place = {tuple(c): i for i, c in enumerate(pmap.coords.tolist())}
         self.warps = {cam: self._warps(cam) for cam in pmap.cameras}
         self.true_mean = self._calibrate() if self.cfg.margin >= 0 else {}
-        coords = pmap.coords
-        self._lo = coords.min(0) - 3
-        self._lo[2] = 0
-        self._span = coords.max(0) + 3 - self._lo + 1
-        self._span[2] = self.odo.n_headings
-        self._mapped = np.zeros(int(np.prod(self._span)), bool)
-        self._mapped[self._key(coords)] = True
+        #: per move a, the grid pose u with odo(u, a) = each place (-1 off the grid)
+        self._before = {int(a): self.grid.index(self.odo.invert(pmap.coords, a)) for a in MOVES}
         self._two: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
         self._two_ref: dict[tuple[int, int, int], float] = {}
         if self.cfg.two_step:
             self._prepare_two_step()
 
-    def _key(self, p: np.ndarray) -> np.ndarray:
-        """Index of map-frame poses in the bounding box (plus a 3-cell margin) of the map."""
-        q = np.asarray(p) - self._lo
-        return (q[:, 0] * self._span[1] + q[:, 1]) * self._span[2] + q[:, 2] % self._span[2]
-
     def _prepare_two_step(self) -> None:
         """For each move pair (a1, a2) that does not undo itself: the places q reached by it from
         a lonely pose u (unmapped, no mapped one-move neighbour), u's key; and the references."""
-        coords, odo = self.map.coords, self.odo
-        near = np.zeros_like(self._mapped)
-        for m in MOVES:
-            near[self._key(odo.invert(coords, m))] = True
-        lonely = ~self._mapped & ~near
+        coords, odo, g = self.map.coords, self.odo, self.grid
+        near = np.zeros(g.n, bool)
+        for k in self._before.values():
+            near[k[k >= 0]] = True
+        lonely = ~g.mapped & ~near
         rng = np.random.default_rng(0)
         for a1 in MOVES:
             for a2 in MOVES:
                 if a2 == REVERSE_ACTION[a1]:
                     continue
                 before = odo.invert(odo.invert(coords, a2), a1)
-                ok = np.all((before >= self._lo) & (before < self._lo + self._span), axis=1)
-                k = np.where(ok, self._key(np.where(ok[:, None], before, self._lo)), 0)
-                rows = np.flatnonzero(ok & lonely[k])
+                k = g.index(before)
+                rows = np.flatnonzero((k >= 0) & lonely[np.maximum(k, 0)])
                 self._two[(int(a1), int(a2))] = (rows, k[rows])
                 # references: place pairs two moves apart, both mapped
                 src = [i for i, p in enumerate(before.tolist()) if tuple(p) in self.pose_place]
@@ -272,8 +268,7 @@ class GoalLocaliser:
     def warp(self, img: np.ndarray, H: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         S = self.size
         w = cv2.warpPerspective(img.astype(np.float32), H, (S, S), flags=cv2.INTER_LINEAR, borderValue=0)
-        m = cv2.warpPerspective(np.ones((S, S), np.float32), H, (S, S), flags=cv2.INTER_NEAREST, borderValue=0) > 0.5
-        return w, m
+        return w, warp_mask(H, S)
 
     def registration(self, feat: np.ndarray) -> dict[tuple[int, int], np.ndarray]:
         """(camera, action) -> (P,) score of 'place q's view is the goal after action a'."""
@@ -310,8 +305,8 @@ class GoalLocaliser:
         (best camera): the sum of (score - reference) over the neighbours; with `two_step`,
         poses with no mapped neighbour by their two-move neighbours the same way."""
         reg = self.registration(feat)
-        coords = self.map.coords
-        n = len(self._mapped)
+        g = self.grid
+        n = g.n
         best = np.full(n, -np.inf)
         touched = np.zeros(n, bool)
         for c in range(len(self.map.cameras)):
@@ -319,26 +314,22 @@ class GoalLocaliser:
             for a in MOVES:
                 if (c, int(a)) not in reg:   # this camera's warp for the move registers nothing
                     continue
-                s = reg[(c, int(a))]
-                k = self._key(self.odo.invert(coords, a))      # q = odo(u, a)
-                np.add.at(acc, k, s - self.reference(c, int(a)))
-                touched[k] = True
+                k = self._before[int(a)]      # q = odo(u, a)
+                ok = k >= 0
+                np.add.at(acc, k[ok], (reg[(c, int(a))] - self.reference(c, int(a)))[ok])
+                touched[k[ok]] = True
             best = np.maximum(best, np.where(touched, acc, -np.inf))
         if self._two:
             best = np.maximum(best, self._two_step_scores(feat) - self.cfg.two_step_penalty)
-        best[self._mapped] = -np.inf
+        best[g.mapped] = -np.inf
         idx = np.flatnonzero(np.isfinite(best))
-        span, lo = self._span, self._lo
-        h = idx % span[2]
-        xy = idx // span[2]
-        poses = np.stack([xy // span[1] + lo[0], xy % span[1] + lo[1], h], 1)
-        return {_pose(p): float(x) for p, x in zip(poses, best[idx])}
+        return {_pose(p): float(x) for p, x in zip(g.poses[idx], best[idx])}
 
     def _two_step_scores(self, feat: np.ndarray) -> np.ndarray:
         """Per pose key: the best camera's sum of (score - reference) over the two-move
         neighbours, for the lonely poses only (-inf elsewhere)."""
         img = feat.reshape(self.size, self.size, 3)
-        n = len(self._mapped)
+        n = self.grid.n
         best = np.full(n, -np.inf)
         for c, cam in enumerate(self.map.cameras):
             acc, touched = np.zeros(n), np.zeros(n, bool)

@@ -7,9 +7,10 @@ and each new view only reweights it: evidence from several views adds up, and a
 place the view merely resembles is ruled out when the motion does not fit.
 
 States are every (ix, iy, ih) of the map's bounding box plus a margin: poses with a
-place of the map carry their views' likelihood, poses without one (never visited
-by a demonstration) a flat "unmapped" likelihood, so the robot can be, and plan,
-where no human went.
+place of the map carry their views' likelihood; poses without one (never visited by
+a demonstration) the caller's score for them (MapPolicy registers the view with their
+mapped neighbours' views) or else a flat "unmapped" likelihood, so the robot can be,
+and plan, where no human went.
 """
 
 from __future__ import annotations

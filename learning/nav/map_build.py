@@ -47,6 +47,11 @@ LABEL_SOURCES = {"gui": Source.GUI, "idm": Source.IDM, "flow": Source.FLOW, "exp
                  "teleop": Source.TELEOP, "policy": Source.POLICY}
 
 
+#: Frames are decoded at this size to build a map (`StepTable.load(..., size=MAP_FRAME_SIZE)`):
+#: the pair IDM (pair_labels.PairNet) takes 32x32 views and the pixel features are 32x32.
+MAP_FRAME_SIZE = 32
+
+
 def parse_label_sources(names: Sequence[str]) -> tuple[Source, ...]:
     out = []
     for n in names:

@@ -84,12 +84,13 @@ class MapPolicy:
         self.filter = BeliefFilter(self.grid, self.cfg.filter)
         self.features = features_from_spec(pmap.feature_spec)
         F, has = pmap.features, pmap.has_view
-        self.goal_localiser = GoalLocaliser(pmap, self.cfg.goal_match) if self.cfg.goal_match else None
+        self.goal_localiser = GoalLocaliser(pmap, self.cfg.goal_match, self.grid) if self.cfg.goal_match else None
         self._views = F[has]                      # (V, D) every human view of the map
         self._view_place = np.nonzero(has)[0]     # its place
         cams = self._localise_cameras()
         obs = has & np.isin(np.array(pmap.cameras), cams)[None, :]
         self._obs_views, self._obs_view_place = F[obs], np.nonzero(obs)[0]   # what robot views are matched to
+        # one localisation camera: one view per place, so a plain assignment takes the max
         self._obs_unique = len(np.unique(self._obs_view_place)) == len(self._obs_view_place)
         self._registration = self._neighbour_registration(cams) if self.cfg.register_unmapped else None
         self._blocked = np.zeros((len(Action), self.grid.n), bool)
@@ -119,7 +120,7 @@ class MapPolicy:
         pm, g = self.map, self.grid
         cam = cams[0]
         c = pm.cameras.index(cam)
-        size = int(round(np.sqrt(pm.features.shape[2] / 3)))
+        size = self.features.size
         warps = action_warps(size, CAMERA_PITCH_DEG.get(cam, 0.0), pm.odometry.turn_deg,
                              (self.cfg.goal_match or GoalMatchConfig()).step_zoom)
         rows, before = {}, {}
@@ -144,15 +145,18 @@ class MapPolicy:
 
     def place_similarity(self, rgb: np.ndarray) -> np.ndarray:
         """(P,) best cosine similarity of the image to each place's views (every camera)."""
-        return self._per_place(self._views, self._view_place, self.features.encode(rgb)[0])
-
-    def _per_place(self, views: np.ndarray, view_place: np.ndarray, f: np.ndarray) -> np.ndarray:
-        """(P,) the best similarity of feature `f` to each place's rows of `views`."""
         out = np.full(len(self.map), -1.0, dtype=np.float32)
-        if view_place is self._obs_view_place and self._obs_unique:
-            out[view_place] = views @ f
+        np.maximum.at(out, self._view_place, self._views @ self.features.encode(rgb)[0])
+        return out
+
+    def observed_similarity(self, f: np.ndarray) -> np.ndarray:
+        """(P,) similarity of the robot's view feature `f` to each place's localisation-camera
+        view(s), the best where a place has several (np.maximum.at costs ~8 ms a step here)."""
+        out = np.full(len(self.map), -1.0, dtype=np.float32)
+        if self._obs_unique:
+            out[self._obs_view_place] = self._obs_views @ f
         else:
-            np.maximum.at(out, view_place, views @ f)
+            np.maximum.at(out, self._obs_view_place, self._obs_views @ f)
         return out
 
     # -- Policy ----------------------------------------------------------------------------
@@ -200,7 +204,7 @@ class MapPolicy:
             if blocked:
                 self._learn_blocked(action)
             self.filter.move(action, blocked=blocked)
-        self.filter.observe(self._per_place(self._obs_views, self._obs_view_place, f), self.unmapped_similarity(f))
+        self.filter.observe(self.observed_similarity(f), self.unmapped_similarity(f))
         action = self._choose()
         self._last = (action, f)
         return action, f
