@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import collections
 import json
-import math
 import time
 
 import numpy as np
@@ -29,28 +28,12 @@ from legnav.learning.datasets import StepTable
 from legnav.learning.evaluate import task_rng
 from legnav.learning.nav import map_build
 from legnav.learning.nav.map_build import MAP_FRAME_SIZE, build_place_map, parse_label_sources
+from legnav.learning.nav.map_frame import world_frame
 from legnav.learning.nav.map_policy import MapPolicy
 from legnav.learning.nav.place_map import PlaceMap
 from legnav.replay.steps import ActionRecord
 from legnav.schemas import Action, Source
 from legnav.sim import NavEnv, make_world
-
-
-def frame_transform(pmap: PlaceMap, world) -> tuple[float, int, tuple[int, int]]:
-    """(fraction of places right, heading offset k, cell offset) of the best map->world frame."""
-    true = np.array([[s.ix, s.iy, s.ih] for s in (world.nearest_state(*p) for p in pmap.true_poses)])
-    n = world.lattice.n_headings
-    k = collections.Counter(((pmap.coords[:, 2] - true[:, 2]) % n).tolist()).most_common(1)[0][0]
-    R = _rotation(k, n)
-    d = pmap.coords[:, :2] - true[:, :2] @ R.T
-    off = collections.Counter(map(tuple, d.tolist())).most_common(1)[0][0]
-    ok = (d == off).all(1) & ((pmap.coords[:, 2] - true[:, 2]) % n == k)
-    return float(ok.mean()), int(k), (int(off[0]), int(off[1]))
-
-
-def _rotation(k: int, n: int) -> np.ndarray:
-    a = 2 * math.pi * k / n
-    return np.array([[round(math.cos(a)), -round(math.sin(a))], [round(math.sin(a)), round(math.cos(a))]])
 
 
 def cmd_accuracy(a: argparse.Namespace) -> None:
@@ -60,7 +43,7 @@ def cmd_accuracy(a: argparse.Namespace) -> None:
     t0 = time.process_time()
     pmap = build_place_map(table, world=a.world, labels=parse_label_sources(a.labels.split(",")) if a.labels else (),
                            walks=walks)
-    right, _, _ = frame_transform(pmap, world)
+    right = world_frame(pmap, world).right
     print(json.dumps({"labels": a.labels, "walks": bool(a.walks), "places_right": round(right, 4),
                       "cpu_s": round(time.process_time() - t0, 1), **pmap.info}))
 
@@ -85,7 +68,7 @@ def cmd_noise(a: argparse.Namespace) -> None:
                                                            for (p, q), x, w in zip(pq, acts, conf)]
             pmap = build_place_map(table, world=a.world, labels=(Source.IDM,))
             map_build._edges = odds
-            right, _, _ = frame_transform(pmap, world)
+            right = world_frame(pmap, world).right
             print(json.dumps({"noise": rate, "weights": weights, "places_right": round(right, 4),
                               "consistent": pmap.info["consistent"], "labelled": pmap.info["labelled"]}))
 
@@ -93,12 +76,7 @@ def cmd_noise(a: argparse.Namespace) -> None:
 def cmd_diagnose(a: argparse.Namespace) -> None:
     pmap = PlaceMap.load(a.map)
     world = make_world(pmap.world, image_size=64)
-    _, k, off = frame_transform(pmap, world)
-    R, n = _rotation(k, world.lattice.n_headings), world.lattice.n_headings
-
-    def to_map(s) -> tuple[int, int, int]:
-        xy = R @ np.array([s.ix, s.iy]) + np.array(off)
-        return (int(xy[0]), int(xy[1]), (s.ih + k) % n)
+    to_map = world_frame(pmap, world).to_map
 
     policy = MapPolicy(pmap)
     g = policy.grid

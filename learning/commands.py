@@ -331,7 +331,7 @@ def _eval_fdn(args: argparse.Namespace) -> int:
 
 
 def _eval_fdn_all_states(args: argparse.Namespace) -> int:
-    from .datasets import StepTable
+    from .datasets import Split, StepTable
     from .device import pick_device, resolve_precision, set_threads
     from .feature_proxies import all_states_report, default_held_out, fdn_encoder, format_report
 
@@ -354,8 +354,7 @@ def _eval_fdn_all_states(args: argparse.Namespace) -> int:
         device = pick_device(prefer=args.device)
         fdn, payload = load_fdn(args.fdn, device)
         table = StepTable.load(args.logs, size=fdn.cfg.image_size, cache_dir=args.cache_dir, progress=not args.quiet)
-        trained = set(payload["split"]["train"])
-        held = [e for e in default_held_out(table.episodes()) if e not in trained]
+        held = Split.from_dict(payload["split"]).held_out(default_held_out(table.episodes()))
         if not held:
             raise UsageError(f"{args.fdn} trained on every held-out episode (index % 5 == 0) of these logs; "
                              "train it on the others")

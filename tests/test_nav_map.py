@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import collections
-import math
 from pathlib import Path
 
 import numpy as np
@@ -11,6 +9,7 @@ import pytest
 
 from legnav.cli import main
 from legnav.learning.nav.goal_match import ActionRegistration, GoalLocaliser, GoalMatchConfig, action_warps, masked_ncc
+from legnav.learning.nav.map_frame import world_frame
 from legnav.learning.nav.localise import BeliefFilter, FilterConfig, MapGrid
 from legnav.learning.nav.map_policy import MapPolicy
 from legnav.learning.nav.features import PixelFeatures
@@ -36,25 +35,6 @@ def sim_logs(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
         world.close()
         mp.undo()
     return root / "human", root / "walks"
-
-
-def _map_frame(pmap: PlaceMap, world) -> tuple[float, int, np.ndarray, tuple[int, int]]:
-    """(fraction of places right, heading offset k, rotation R, cell offset) of the best rigid
-    world->map frame (a place's map pose = R @ its true cell + offset, heading + k)."""
-    true = np.array([[s.ix, s.iy, s.ih] for s in (world.nearest_state(*p) for p in pmap.true_poses)])
-    n = world.lattice.n_headings
-    k = collections.Counter(((pmap.coords[:, 2] - true[:, 2]) % n).tolist()).most_common(1)[0][0]
-    a = k * 2 * math.pi / n
-    R = np.array([[round(math.cos(a)), -round(math.sin(a))], [round(math.sin(a)), round(math.cos(a))]])
-    d = pmap.coords[:, :2] - true[:, :2] @ R.T
-    off = collections.Counter(map(tuple, d.tolist())).most_common(1)[0][0]
-    right = float(((d == off).all(1) & ((pmap.coords[:, 2] - true[:, 2]) % n == k)).mean())
-    return right, int(k), R, (int(off[0]), int(off[1]))
-
-
-def _frame_agreement(pmap: PlaceMap, world) -> float:
-    """Fraction of places whose map pose is their true state under the best rigid map->world frame."""
-    return _map_frame(pmap, world)[0]
 
 
 def test_fast_registration_equals_masked_ncc():
@@ -95,10 +75,7 @@ def test_goal_with_no_mapped_neighbour_is_a_candidate(sim_logs, tmp_path):
     assert lonely is not None
     world = make_world("navworld", image_size=64)
     try:
-        _, k, R, off = _map_frame(pmap, world)
-        n = world.lattice.n_headings
-        cell = np.linalg.solve(R, np.array(lonely[:2]) - off).round().astype(int)
-        state = State(int(cell[0]), int(cell[1]), int((lonely[2] - k) % n))
+        state = State(*world_frame(pmap, world).to_world(lonely))
         feat = PixelFeatures(32).encode(world.render(state, "waist"))[0]
     finally:
         world.close()
@@ -116,7 +93,7 @@ def test_map_builds_from_logs_and_loads_back(sim_logs, tmp_path, capsys):
     assert pmap.edges[:, 3].mean() >= 0.97  # the transitions inside the map agree with its poses
     world = make_world("navworld", image_size=64)
     try:
-        assert _frame_agreement(pmap, world) >= 0.97  # dead reckoning put the places where they are
+        assert world_frame(pmap, world).right >= 0.97  # dead reckoning put the places where they are
     finally:
         world.close()
     # the features are unit vectors, one per camera of every place
