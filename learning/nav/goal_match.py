@@ -335,13 +335,12 @@ class GoalLocaliser:
             acc, touched = np.zeros(n), np.zeros(n, bool)
             for (a1, a2), (rows, keys) in self._two.items():
                 ref = self._two_ref.get((c, a1, a2))
-                r = rows[self.map.has_view[rows, c]] if ref is not None else rows[:0]
-                if len(r) == 0:
+                sel = self.map.has_view[rows, c]
+                if ref is None or not sel.any():
                     continue
-                k = keys[self.map.has_view[rows, c]]
                 w, m = self.warp(img, self.warps[cam][a2] @ self.warps[cam][a1])
-                np.add.at(acc, k, masked_ncc(w, m, self.views[r, c]) - ref)
-                touched[k] = True
+                np.add.at(acc, keys[sel], masked_ncc(w, m, self.views[rows[sel], c]) - ref)
+                touched[keys[sel]] = True
             best = np.maximum(best, np.where(touched, acc, -np.inf))
         return best
 
