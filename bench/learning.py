@@ -1,4 +1,4 @@
-"""Learning I benchmarks (issue 5). Each part prints one JSON line.
+"""Training-from-logs benchmarks (bench/RESULTS.md, "Training from logs"). Each part prints one JSON line.
 
 (a) throughput: FDN training images/s fed from a log directory (StepTable over
     the memory-mapped frame cache, AlignedPairs batches, the DistributedSampler

@@ -20,7 +20,7 @@ must be in the log.
 `ours` includes the JPEG -> RGB decode of the policy's input; `ours_nodecode` counts
 it as policy compute (excluded, as the target says) and hands the policy a ready array.
 
-Prints one JSON line. Targets (issue 7): p99 (ours, policy compute excluded) - p99 (raw)
+Prints one JSON line. Targets: p99 (ours, policy compute excluded) - p99 (raw)
 <= 2 ms; frames_lost == 0.
 """
 

@@ -3,7 +3,7 @@ ratio to the bare `mcap` writer / reader on pre-serialised bytes, in the same ru
 
     python bench/log_io.py [--messages 20000]
 
-Prints one JSON line. Targets (issue 2): write_ratio >= 0.7, read_ratio >= 0.7.
+Prints one JSON line. Targets: write_ratio >= 0.7, read_ratio >= 0.7.
 """
 
 from __future__ import annotations

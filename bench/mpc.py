@@ -6,7 +6,7 @@ Measures, side by side in one run, for 1 and 2 torch threads, with the cpu-prese
 d=256) and the default UPN (H=10, 8 inner plan updates as in training, or --inner-steps): the full `act` latency
 (p50/p99), the replan alone, and the FDN encode alone; prints one JSON line with
 the ratios. Weights are random: latency depends on the architecture, not the values.
-Target (issue 6): p99 <= 50 ms.
+Target: p99 <= 50 ms.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Demonstration collection speed with a cold and a warm render cache.
 
-Target (issue 3): 500 NavWorld demonstrations of 20 steps, three human cameras
+Target: 500 NavWorld demonstrations of 20 steps, three human cameras
 at 128 x 128, in <= 5 minutes on the 2-core machine. Runs, side by side in one
 process, each writing real MCAP logs into a temporary folder:
 

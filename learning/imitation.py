@@ -75,7 +75,7 @@ class UPNConfig:
     the feature space itself. Turns the auxiliary goal-prediction loss off (it would
     pull every latent to one point). On perfect 4-d pose features it raised d = 2
     success from 30 % to 80 %; on the cpu-preset FDN's 256-d features it made no
-    difference (34 vs 36 %, bench/RESULTS.md, "Imitation bound"), hence off by default."""
+    difference (34 vs 36 %, studies/RESULTS.md, "Imitation bound"), hence off by default."""
     plan_prior: bool = False
     """Start the inner planner from a learnt plan P(z0, z_goal) (an amortised
     initialisation) instead of from zeros. P is trained through the planner by the
@@ -84,7 +84,7 @@ class UPNConfig:
     On perfect 4-d pose features it raised success from 30 / 4 / 0 % to 82 / 16 / 6 %
     at d = 2 / 5 / 10; on FDN features only from 26 to 33 % at d = 2 (with inner_lr
     (0.05, 0.025): UPN's 0.5 overwrites the prior's plan in one step on 256-d
-    features), within the noise, hence off by default (bench/RESULTS.md, "Plan prior")."""
+    features), within the noise, hence off by default (studies/RESULTS.md, "Plan prior")."""
     prior_weight: float = 1.0
     """Weight of the plan prior's own cross-entropy (0: trained through the planner only)."""
 

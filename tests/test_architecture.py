@@ -11,7 +11,7 @@ import ast
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-SKIP = {"tests", "bench", "build", "docs", ".venv", ".ci", ".git"}
+SKIP = {"tests", "bench", "studies", "build", "docs", ".venv", ".ci", ".git"}
 
 #: What runs a trained model: none of it may reach a `train_*` module.
 INFERENCE_ROOTS = ("legnav.learning.policy", "legnav.learning.evaluate", "legnav.learning.nav.map_policy")

@@ -1,6 +1,6 @@
 """View features for localisation: small mean-centred pixels, or an FDN's state features.
 
-Measured on these machines (bench/RESULTS.md, "Navigation"), 32x32 mean-centred
+Measured on these machines (studies/RESULTS.md, "Navigation proxies"), 32x32 mean-centred
 pixels find a robot view's pose among human views about as well as a small FDN
 trained for minutes, at no training cost; both plug into the same map and filter
 through `encode(images) -> (N, D)` unit vectors.

@@ -1,6 +1,6 @@
 """Where does the imitation chain lose its success? A decomposition for Table I.
 
-    python bench/chain_decomposition.py --fdn demo/models/fdn.pt --upn demo/models/upn.pt --world navworld
+    python studies/chain_decomposition.py --fdn demo/models/fdn.pt --upn demo/models/upn.pt --world navworld
 
 Runs the evaluation's tasks (exact optimal distance d, task seed, goal image from a
 random human camera, limit ceil(1.5 d), success = the goal state) with one planner,

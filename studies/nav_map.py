@@ -1,8 +1,8 @@
 """The map chain's fast proxies: how right a map is, and where the map policy loses episodes.
 
-    python bench/nav_map.py accuracy logs/navworld/human --labels expert
-    python bench/nav_map.py noise logs/navworld/human --rates 0.01,0.05,0.1
-    python bench/nav_map.py diagnose navworld.map.npz --distance 5 --episodes 40 --seed 2000
+    python studies/nav_map.py accuracy logs/navworld/human --labels expert
+    python studies/nav_map.py noise logs/navworld/human --rates 0.01,0.05,0.1
+    python studies/nav_map.py diagnose navworld.map.npz --distance 5 --episodes 40 --seed 2000
 
 * `accuracy`: builds a map from the logs' labels (or `--walks` for the walk-trained IDM) and
   scores it against the logs' poses: the fraction of places at their true lattice state under

@@ -1,6 +1,6 @@
 """Does a learnt plan prior help the UPN on FDN features? Side-by-side variants.
 
-    python bench/plan_prior.py --experiment results/navworld --out /tmp/plan_prior
+    python studies/plan_prior.py --experiment results/navworld --out /tmp/plan_prior
 
 Trains UPN variants on one experiment's human demonstrations and cycle FDN (the
 stages `legnav experiment paper` wrote: `data/human`, `models/fdn_cycle.pt`), each

@@ -1,7 +1,7 @@
 """How far can imitation of these demonstrations reach at all? An upper-bound check
 for Table I: behaviour cloning on *perfect* state features.
 
-    python bench/imitation_bound.py --world navworld --demos 500,2000 --episodes 50
+    python studies/imitation_bound.py --world navworld --demos 500,2000 --episodes 50
 
 Builds the same demonstrations the paper's chain trains on (expert shortest paths
 between random states, `--steps` long, time-reversed and stay-in-place windows of
