@@ -5,15 +5,20 @@ declared bounds: no NaN, no infinity, no count so large it hangs), comma lists w
 `Numbers`, outputs with `output_file`/`output_folder`/`output_path`; a value out of
 range ends the command at parse time with one line and exit code 2.
 `check_outputs` (called by `cli.main`) refuses any output that is one of the inputs.
+
+A command's flags are declared once, as the fields of its options dataclass (`flag`):
+`add_flags` derives the argparse arguments from them and `options_from` builds the
+options from the parsed namespace, so no flag is written again in a mapping.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from .errors import UsageError
 
@@ -136,6 +141,11 @@ JPEG_QUALITY = Int(1, 100)
 THREADS = Int(1, 1024)
 
 
+def name_list(text: str) -> list[str]:
+    """A comma-separated list of names (`head,chest`); blanks are dropped."""
+    return [c.strip() for c in text.split(",") if c.strip()]
+
+
 class Endpoint:
     """A zenoh endpoint `PROTO/HOST:PORT` (`tcp/127.0.0.1:7447`, `tls/[::1]:7447`), its
     port in `lo_port`..65535 (0 asks a listener for any free port); unix sockets have a path."""
@@ -181,6 +191,63 @@ output_file = _Output("file")
 output_folder = _Output("folder")
 output_path = _Output("path")
 """A file or a folder, as the command decides (convert: a log or a bag)."""
+
+
+# -- options dataclasses as flags ----------------------------------------------------------
+
+_FLAG = "legnav.flag"
+_Options = TypeVar("_Options")
+
+
+def flag(*names: str, default: Any = dataclasses.MISSING, help: str | None = None,
+         type: Callable[[str], Any] | None = None, metavar: str | None = None, nargs: str | None = None,
+         positional: bool = False, first: bool = False) -> Any:
+    """A dataclass field that is also a flag of the command the dataclass configures.
+
+    `names` as for `add_argument` (default `--field-name`); no default makes it required; a
+    bool is a switch (`store_true`, or `store_false` when it defaults to True, as
+    `progress: bool = flag("--quiet", default=True)`). `help` may say `%(default)s`, so a
+    default is written once, in the field. `first` lists the flag before the inherited ones
+    (a command's own inputs). A subclass that only redeclares the field (`steps: int = 3000`,
+    or `flag(help=...)`) keeps the rest of the base's flag."""
+    given = {"names": names or None, "help": help, "type": type, "metavar": metavar, "nargs": nargs,
+             "positional": positional or None, "first": first or None}
+    return dataclasses.field(default=default, metadata={_FLAG: {k: v for k, v in given.items() if v is not None}})
+
+
+def _flag_fields(cls: type) -> list[tuple[dataclasses.Field[Any], dict[str, Any]]]:
+    """The flag fields of `cls` in `--help` order, each with its flag merged over the bases'."""
+    out = []
+    for f in dataclasses.fields(cls):
+        spec: dict[str, Any] = {}
+        for base in reversed(cls.__mro__):
+            own = getattr(base, "__dataclass_fields__", {}).get(f.name)
+            if own is not None:
+                spec.update(own.metadata.get(_FLAG, {}))
+        if spec:
+            out.append((f, spec))
+    return sorted(out, key=lambda fs: not fs[1].get("first"))
+
+
+def add_flags(parser: argparse.ArgumentParser, cls: type) -> None:
+    """One argument per flag field of the options dataclass `cls`, stored under the field's name."""
+    for f, spec in _flag_fields(cls):
+        kw = {k: spec[k] for k in ("help", "type", "metavar", "nargs") if k in spec}
+        names = spec.get("names") or ("--" + f.name.replace("_", "-"),)
+        if spec.get("positional"):
+            parser.add_argument(f.name, **kw)
+        elif isinstance(f.default, bool):
+            parser.add_argument(*names, dest=f.name, action="store_false" if f.default else "store_true", **kw)
+        else:
+            # argparse would name the value after the flag (--time-limit: TIME_LIMIT), not the field
+            kw.setdefault("metavar", names[-1].lstrip("-").replace("-", "_").upper())
+            required = f.default is dataclasses.MISSING
+            parser.add_argument(*names, dest=f.name, required=required, default=None if required else f.default, **kw)
+
+
+def options_from(cls: type[_Options], args: argparse.Namespace) -> _Options:
+    """The options `cls` from the flags `add_flags` declared; its other fields keep their defaults."""
+    return cls(**{f.name: getattr(args, f.name) for f, _ in _flag_fields(cls)})
 
 
 def chosen_actions(parser: argparse.ArgumentParser, args: argparse.Namespace) -> list[argparse.Action]:

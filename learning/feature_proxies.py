@@ -18,7 +18,8 @@ and the human cameras head/chest/waist at every step, with /pose), in minutes:
 
 Features are any `encode(images (N, S, S, 3) uint8) -> (N, D)` function: an FDN's
 state features, or `PixelFeatures(n)` (n x n mean-centred unit-length pixels), the
-baseline every feature must beat.
+baseline every feature must beat. `eval_all_states` is the command: it picks the
+features (a checkpoint or pixels) and the held-out episodes, then runs the report.
 """
 
 from __future__ import annotations
@@ -34,7 +35,8 @@ import numpy as np
 
 from ..errors import UsageError
 from ..schemas import Action, Role
-from .datasets import StepTable
+from .datasets import Split, StepTable
+from .options import EvalFDNOptions
 
 Encoder = Callable[[np.ndarray], np.ndarray]
 
@@ -350,6 +352,44 @@ def all_states_report(
         "encode": {"images": len(keys), "seconds": enc.seconds, "cpu_seconds": enc.cpu_seconds,
                    "images_per_s": enc.images_per_s, "images_per_cpu_s": enc.images_per_cpu_s},
     }  # fmt: skip
+
+
+def eval_all_states(opts: EvalFDNOptions) -> dict[str, Any]:
+    """`legnav eval fdn --all-states`: the report for an FDN checkpoint (on the default held-out
+    episodes it did not train on, with its training rate) or for `--pixels N`."""
+    if not opts.all_states:
+        raise UsageError("--pixels needs --all-states")
+    if (opts.fdn is None) == (opts.pixels is None):
+        raise UsageError("--all-states: give --fdn FDN.pt or --pixels N (one of them)")
+    train = None
+    if opts.pixels is not None:
+        from .device import set_threads
+        from .nav.features import PixelFeatures
+
+        set_threads(opts.threads)
+        table = StepTable.load(opts.logs, size=opts.pixels, cache_dir=opts.cache_dir, progress=opts.progress)
+        encode: Encoder = PixelFeatures(opts.pixels).encode
+        name = f"pixels {opts.pixels}x{opts.pixels}"
+        held = default_held_out(table.episodes())
+    elif opts.fdn is not None:  # always, when not pixels (checked above)
+        from .fdn import load_fdn
+
+        device, precision = opts.torch_device()
+        fdn, payload = load_fdn(opts.fdn, device)
+        table = StepTable.load(opts.logs, size=fdn.cfg.image_size, cache_dir=opts.cache_dir, progress=opts.progress)
+        held = Split.from_dict(payload["split"]).held_out(default_held_out(table.episodes()))
+        if not held:
+            raise UsageError(f"{opts.fdn} trained on every held-out episode (index % 5 == 0) of these logs; "
+                             "train it on the others")
+        encode = fdn_encoder(fdn, device=device, precision=precision)
+        name = f"{opts.fdn} ({payload.get('preset')}, {fdn.cfg.loss} loss)"
+        hist = payload.get("history") or []
+        train = {"step": payload.get("step"), "cpu_s": payload.get("train_cpu_s"), "wall_s": payload.get("train_wall_s"),
+                 "img_per_s": hist[-1].get("img_s") if hist else None}
+        if train["img_per_s"] is None:
+            train = None
+    report = all_states_report(table, encode, held_out=held, ridge=opts.ridge, human_cameras=opts.cameras)
+    return {"features": name, **report, **({"train": train} if train else {})}
 
 
 def format_report(name: str, r: dict[str, Any]) -> str:

@@ -8,14 +8,15 @@ moves the image by a third of its width) is summarised by an affine fit
 centre). Expansion (a1 + b2 > 0) is moving forward, contraction backward; a
 horizontal shift a0 larger than the expansion is a turn (scene moving right in
 the image is the camera turning left); a small median flow is staying. Each
-camera of a step votes with its confidence.
+camera of a step votes with its confidence. `label_demonstrations` is the command.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -23,7 +24,9 @@ import numpy as np
 from ..errors import LogError
 from ..replay import read_steps
 from ..schemas import Action, Role, Source
-from .label_writer import Label
+from .label_writer import Label, check_unlocked
+from .log_kinds import require_demonstrations
+from .options import LabelFlowOptions
 
 
 @dataclass(frozen=True)
@@ -203,3 +206,13 @@ def label_logs(logs: Sequence[str | Path], *, cameras: Sequence[str] | None = No
                 write_labels(path, labs, Source.FLOW)
                 total += len(labs)
     return total
+
+
+def label_demonstrations(opts: LabelFlowOptions) -> tuple[int, int]:
+    """`legnav label flow`: (steps labelled, logs). Refused before any work (a random walk, a log
+    without a human camera, a log whose `label gui` is open); an unset threshold is FlowConfig's."""
+    overrides: dict[str, Any] = {"max_side": opts.max_side, "stay_fraction": opts.stay_fraction, "turn_ratio": opts.turn_ratio}
+    cfg = replace(FlowConfig(), **{k: v for k, v in overrides.items() if v is not None})
+    logs = require_demonstrations(opts.logs, command="label flow", human_camera=True, cameras=opts.cameras)
+    check_unlocked(logs)
+    return label_logs(logs, cameras=opts.cameras, cfg=cfg, progress=opts.progress), len(logs)

@@ -4,7 +4,8 @@ For each pair of consecutive steps of an episode, every chosen camera's frames
 go through the frozen FDN's F and the IDM; the softmax probabilities are
 averaged over the cameras, the argmax is the label and its probability the
 confidence (paper Section IV-B: the IDM, trained on robot walks, applied to the
-features of human demonstrations).
+features of human demonstrations). `label_idm` is the command: it checks the logs,
+loads the models, labels and writes each log's sidecar.
 """
 
 from __future__ import annotations
@@ -12,13 +13,16 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import torch
+from tqdm import tqdm
 
-from ..schemas import Action, Role
+from ..schemas import Action, Role, Source
 from .datasets import StepTable, transitions
 from .fdn import FDN
 from .idm import IDM
-from .label_writer import Label
-from .train_idm import encode_transitions, predict
+from .label_writer import Label, check_unlocked, write_labels
+from .log_kinds import require_demonstrations
+from .options import LabelIDMOptions
+from .train_idm import encode_transitions, load_fdn_and_idm, predict
 
 
 def idm_labels(
@@ -52,3 +56,20 @@ def idm_labels(
             Label(s.index, s.stamp_ns, Action(int(mean.argmax())), float(mean.max()))
         )
     return out
+
+
+def label_idm(opts: LabelIDMOptions) -> tuple[int, int, int]:
+    """`legnav label idm`: (steps labelled, logs labelled, logs). Refused before any work
+    (a random walk, a log without a human camera, a log whose `label gui` is open)."""
+    check_unlocked(require_demonstrations(opts.logs, command="label idm", human_camera=True, cameras=opts.cameras))
+    fdn, idm, _, device, precision = load_fdn_and_idm(opts)
+    table = StepTable.load(opts.logs, size=fdn.cfg.image_size, cache_dir=opts.cache_dir, progress=opts.progress)
+    labels = idm_labels(table, fdn, idm, cameras=opts.cameras, device=device, precision=precision, progress=opts.progress)
+    total = 0
+    for log_id, path in enumerate(tqdm(table.logs, desc="writing labels", unit="log", disable=not opts.progress,
+                                       leave=False)):
+        labs = labels.get(log_id, [])
+        if labs:
+            write_labels(path, labs, Source.IDM, log_sha256=table.stores[log_id].sha256)
+            total += len(labs)
+    return total, sum(1 for k in labels if labels[k]), len(table.logs)

@@ -7,6 +7,9 @@ next to its chance level or a do-nothing baseline.
   I_i^q, beside copying the state image I_i^p (right state, wrong perspective).
 * IDM accuracy on held-out walks, with the confusion matrix.
 * Label accuracy against the EXPERT actions of simulated demonstrations.
+
+`eval_fdn`, `eval_idm` and `eval_labels` are `legnav eval fdn|idm|labels`: each returns
+the report its `--json` prints, and `format_*` its text.
 """
 
 from __future__ import annotations
@@ -21,14 +24,15 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from ..errors import LegnavError
+from ..errors import LegnavError, UsageError
 from ..replay import expand_logs, read_steps
-from ..schemas import Action, Source
-from .datasets import AlignedPairs, StepTable, transitions
+from ..schemas import LABEL_PRIORITY, Action, Role, Source
+from .datasets import AlignedPairs, Split, StepTable, transitions
 from .device import autocast
-from .fdn import FDN, to_input
+from .fdn import FDN, load_fdn, to_input
 from .idm import IDM, encode_frames
-from .train_idm import encode_transitions, predict
+from .options import EvalFDNOptions, EvalIDMOptions, EvalLabelsOptions
+from .train_idm import encode_transitions, load_fdn_and_idm, predict
 
 
 @dataclass
@@ -194,4 +198,100 @@ def format_confusion(c: Classification) -> str:
     lines = ["true\\pred " + " ".join(f"{n:>6}" for n in names)]
     for a, row in zip(names, c.confusion):
         lines.append(f"{a:>9} " + " ".join(f"{v:>6}" for v in row))
+    return "\n".join(lines)
+
+
+# -- the commands ------------------------------------------------------------------------
+
+
+def eval_fdn(opts: EvalFDNOptions) -> dict[str, Any]:
+    """`legnav eval fdn`: top-1 retrieval among K states for each camera pair, and the
+    reconstruction error, on the episodes the checkpoint did not train on."""
+    if opts.fdn is None:
+        raise UsageError("--fdn is required (or --all-states --pixels N)")
+    device, precision = opts.torch_device()
+    fdn, payload = load_fdn(opts.fdn, device)
+    table = StepTable.load(opts.logs, size=fdn.cfg.image_size, cache_dir=opts.cache_dir, progress=opts.progress)
+    held = Split.from_dict(payload["split"]).held_out(table.episodes())
+    if not held:
+        raise UsageError(f"every episode of {' '.join(opts.logs)} was used to train {opts.fdn}; give held-out logs")
+    have = table.cameras()
+    gallery = opts.cameras or [c for c in payload["cameras"] if c in have]
+    robots = [c for c in table.cameras(Role.ROBOT) if c not in gallery]
+    query = opts.query_camera or (robots[0] if robots else None)
+    for c in gallery + ([query] if query else []):
+        if c not in have:
+            raise UsageError(f"camera {c!r} is not in the logs (they have {', '.join(have)})")
+    pairs = [(query, g) for g in gallery] if query else [(a, b) for a in gallery for b in gallery if a != b]
+    results = [
+        fdn_retrieval(fdn, table, episodes=held, query_camera=q, gallery_camera=g, k=opts.k, device=device, precision=precision)
+        for q, g in pairs
+    ]
+    recon = fdn_reconstruction(fdn, table, episodes=held, cameras=gallery, n=opts.samples, device=device, precision=precision)
+    return {
+        "fdn": str(opts.fdn), "loss": fdn.cfg.loss, "held_out_episodes": len(held), "k": opts.k,
+        "retrieval": [{"query": r.query_camera, "gallery": r.gallery_camera, "top1": r.top1, "queries": r.queries,
+                       "states": r.states, "chance": r.chance} for r in results],
+        "mean_top1": sum(r.top1 for r in results) / len(results),
+        "reconstruction": recon,
+    }  # fmt: skip
+
+
+def format_fdn_eval(r: dict[str, Any]) -> str:
+    """The stdout of `legnav eval fdn` without --json."""
+    recon = r["reconstruction"]
+    lines = [f"{r['fdn']} ({r['loss']} loss), {r['held_out_episodes']} held-out episodes",
+             f"top-1 retrieval among K={r['k']} states (chance {1 / r['k']:.3f}):"]
+    lines += [f"  {m['query']:>8} -> {m['gallery']:<8} {m['top1']:.3f}  ({m['queries']} queries over {m['states']} states)"
+              for m in r["retrieval"]]
+    lines.append(f"  mean {r['mean_top1']:.3f}")
+    lines.append(
+        f"reconstruction L1 (pixels in [0,1]): {recon['l1']:.4f}; copying I_i^p: {recon['copy_state_image_l1']:.4f}; "
+        f"copying I_j^q: {recon['copy_perspective_image_l1']:.4f} ({recon['samples']} samples)"
+    )
+    return "\n".join(lines)
+
+
+def eval_idm(opts: EvalIDMOptions) -> dict[str, Any]:
+    """`legnav eval idm`: accuracy and confusion on the walks' episodes the IDM did not train on."""
+    fdn, idm, payload, device, precision = load_fdn_and_idm(opts)
+    table = StepTable.load(opts.logs, size=fdn.cfg.image_size, cache_dir=opts.cache_dir, progress=opts.progress)
+    held = Split.from_dict(payload["split"]).held_out(table.episodes())
+    if not held:
+        raise UsageError(f"every episode of {' '.join(opts.logs)} was used to train {opts.idm}; give held-out logs")
+    cameras = opts.cameras or list(payload["cameras"])
+    result = idm_accuracy(fdn, idm, table, episodes=held, cameras=cameras, device=device, precision=precision)
+    return {"idm": str(opts.idm), "held_out_episodes": len(held), **result.to_dict()}
+
+
+def format_idm_eval(r: dict[str, Any]) -> str:
+    """The stdout of `legnav eval idm` without --json."""
+    c = Classification(r["accuracy"], r["n"], r["confusion"], r["coverage"])
+    return (f"{r['idm']}: accuracy {c.accuracy:.3f} on {c.n} held-out transitions ({r['held_out_episodes']} episodes)\n"
+            + format_confusion(c))
+
+
+def eval_labels(opts: EvalLabelsOptions) -> dict[str, dict[str, Any]]:
+    """`legnav eval labels`: source name -> its agreement with EXPERT, coverage and confusion."""
+    if opts.source:
+        try:
+            sources: tuple[Source, ...] = (Source.parse(opts.source),)
+        except ValueError as e:
+            raise UsageError(f"--source: {e}") from None
+    else:
+        sources = LABEL_PRIORITY
+    results = label_accuracy(opts.logs, sources)
+    if not results:
+        names = ", ".join(s.name.lower() for s in sources)
+        raise UsageError(f"no {names} labels in {' '.join(opts.logs)} (run `legnav label idm` or `legnav label flow`)")
+    return {k: v.to_dict() for k, v in results.items()}
+
+
+def format_label_eval(r: dict[str, dict[str, Any]]) -> str:
+    """The stdout of `legnav eval labels` without --json."""
+    lines = []
+    for name, d in r.items():
+        c = Classification(**d)
+        lines.append(f"{name}: accuracy {c.accuracy:.3f} against EXPERT on {c.n} steps (coverage {c.coverage:.2f})")
+        lines.append(format_confusion(c))
     return "\n".join(lines)

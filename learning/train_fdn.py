@@ -25,46 +25,9 @@ from .device import autocast, pick_device, resolve_precision, set_threads
 from .distributed import DistInfo, StepBatches, barrier, current, init_distributed
 from .fdn import FDN, FDNConfig, preset, to_input, to_uint8
 from .losses import fdn_loss
+from .options import TrainFDNOptions  # declared with the other commands' options (light, for the CLI)
 
 log = logging.getLogger("legnav")
-
-
-@dataclass
-class TrainFDNOptions:
-    """Everything `legnav train fdn` takes (flags map one to one)."""
-
-    logs: list[str]
-    output: Path
-    preset: str | None = None
-    """cpu (default) or paper; with `resume`, the checkpoint's."""
-    loss: str | None = None
-    """cycle (default), triplet or cycle+triplet; with `resume`, the checkpoint's."""
-    steps: int = 1000
-    """Total optimisation steps; `resume` continues up to this number."""
-    cameras: list[str] | None = None
-    """Cameras to train on; default every camera the rigs declare `human` (zero-shot:
-    the robot's perspective is never a training perspective)."""
-    val_fraction: float = 0.1
-    seed: int = 0
-    batch_size: int | None = None
-    lr: float | None = None
-    cache_dir: Path | None = None
-    rerun: Path | None = None
-    figure_every: int = 100
-    log_every: int = 10
-    checkpoint_every: int = 200
-    resume: bool = False
-    force: bool = False
-    time_limit_s: float | None = None
-    """Stop early (and save) once training has run this long (wall clock)."""
-    cpu_time_limit_s: float | None = None
-    """Stop early once this process has used this much CPU time (all threads): a
-    budget that means the same on a busy machine; for fixed-budget benchmarks."""
-    device: str = "auto"
-    precision: str = "auto"
-    threads: int | None = None
-    """CPU threads for torch (default: torch's, one per core); 1 is faster on a busy machine."""
-    progress: bool = True
 
 
 @dataclass

@@ -17,7 +17,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from ..errors import LegnavError, UsageError
+from ..errors import CheckpointError, LegnavError, UsageError
 from ..schemas import Role
 from .budget import Budget, LoopBar
 from .checkpoint import load_checkpoint, save_checkpoint
@@ -28,36 +28,10 @@ from .fdn import FDN
 from .frame_cache import file_sha256
 from .idm import IDM, IDMConfig, cosine_lr_at, encode_frames
 from .fdn import load_fdn
+from .options import IDMInputs, TrainIDMOptions  # declared with the other commands' options (light, for the CLI)
 from .train_fdn import out_of_time
 
 log = logging.getLogger("legnav")
-
-
-@dataclass
-class TrainIDMOptions:
-    logs: list[str]
-    fdn: Path
-    output: Path
-    steps: int = 3000
-    cameras: list[str] | None = None
-    """Cameras whose consecutive frames train the IDM; default the rigs' `robot` cameras."""
-    val_fraction: float = 0.1
-    seed: int = 0
-    batch_size: int | None = None
-    lr: float | None = None
-    hidden: int = 256
-    cache_dir: Path | None = None
-    rerun: Path | None = None
-    log_every: int = 50
-    checkpoint_every: int = 1000
-    resume: bool = False
-    force: bool = False
-    time_limit_s: float | None = None
-    cpu_time_limit_s: float | None = None
-    device: str = "auto"
-    precision: str = "auto"
-    threads: int | None = None
-    progress: bool = True
 
 
 @dataclass
@@ -270,3 +244,16 @@ def load_idm(path: str | Path, device: torch.device | str = "cpu") -> tuple[IDM,
     idm = IDM(IDMConfig.from_dict(payload["config"]))
     idm.load_state_dict(payload["model"])
     return idm.to(device).eval(), payload
+
+
+def load_fdn_and_idm(opts: IDMInputs) -> tuple[FDN, IDM, dict[str, Any], torch.device, str]:
+    """(fdn, idm, the IDM's payload, device, precision) for `label idm` and `eval idm`,
+    refused when the IDM was trained on the features of another FDN (its labels would be noise)."""
+    device, precision = opts.torch_device()
+    fdn, _ = load_fdn(opts.fdn, device)
+    idm, payload = load_idm(opts.idm, device)
+    if payload.get("fdn_sha256") != file_sha256(opts.fdn):
+        raise CheckpointError(
+            f"{opts.idm}: trained on the features of another FDN ({payload.get('fdn_path')}), not {opts.fdn}"
+        )
+    return fdn, idm, payload, device, precision
