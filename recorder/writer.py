@@ -23,7 +23,7 @@ from mcap.writer import CompressionType, IndexType, Writer
 from ..errors import LogError
 from ..outputs import write_error
 from ..schemas import RECORD_NAME, LogMetadata, schema_text, serialize, topics
-from ..schemas.fast_cdr import encode_compressed_image
+from ..schemas.cdr import encode_compressed_image
 
 PROFILE = "ros2"
 LIBRARY = "legnav"

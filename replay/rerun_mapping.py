@@ -15,10 +15,10 @@ from typing import Any
 
 import numpy as np
 
-from ..schemas import NO_ACTION, Action, Outcome, Source, topics
+from ..schemas import NO_ACTION, Action, Outcome, Source, cdr, topics
 from ..schemas.messages import NS_PER_S, stamp_ns, yaw_of
 from . import blueprint as bp
-from . import cdr_peek, rerun_arrow
+from . import rerun_arrow
 from .reader import LogMessage, LogReader
 from .rerun_columns import ColumnBatcher, Times
 from .rerun_native import Recording
@@ -96,7 +96,7 @@ class LogStreamer:
 
     def feed(self, log_time_ns: int, topic: str, typename: str, payload: Any) -> None:
         """One message, already peeked, in log-time order."""
-        if topic == topics.STEP and type(payload) is cdr_peek.StepPeek:
+        if topic == topics.STEP and type(payload) is cdr.StepPeek:
             self.recent_steps.append((payload.stamp_ns, payload.index))
         self.pending.append((log_time_ns, topic, typename, payload))
         horizon = log_time_ns - self.delay_ns
@@ -122,17 +122,17 @@ class LogStreamer:
     def _emit(self, log_time_ns: int, topic: str, typename: str, msg: Any) -> None:
         self.stats.messages += 1
         kind = type(msg)
-        if kind is cdr_peek.StepPeek:
+        if kind is cdr.StepPeek:
             if topic == topics.STEP:
                 self._on_step(log_time_ns, msg)
             return
         if topic not in self.shown:
             return
-        if kind is cdr_peek.ImageView and (entity := self.camera_entity(topic)) is not None:
+        if kind is cdr.ImageView and (entity := self.camera_entity(topic)) is not None:
             self._on_frame(log_time_ns, entity, msg)
-        elif kind is cdr_peek.PosePeek and topic == topics.POSE:
+        elif kind is cdr.PosePeek and topic == topics.POSE:
             self._on_pose(log_time_ns, msg)
-        elif kind is cdr_peek.ActionPeek and topic == topics.ACTION:
+        elif kind is cdr.ActionPeek and topic == topics.ACTION:
             self._on_action(log_time_ns, msg)
         elif topic == topics.EPISODE and typename == topics.EPISODE_TYPE:
             self._on_episode(log_time_ns, msg)
@@ -325,15 +325,15 @@ def image_camera(topic: str, typename: str) -> str | None:
     return camera
 
 _PEEKS = {
-    topics.IMAGE_TYPE: cdr_peek.compressed_image,
-    topics.STEP_TYPE: cdr_peek.step,
-    topics.ACTION_TYPE: cdr_peek.nav_action,
-    topics.POSE_TYPE: cdr_peek.pose_stamped,
+    topics.IMAGE_TYPE: cdr.peek_compressed_image,
+    topics.STEP_TYPE: cdr.peek_step,
+    topics.ACTION_TYPE: cdr.peek_nav_action,
+    topics.POSE_TYPE: cdr.peek_pose_stamped,
 }
 
 
 def _peek(reader: LogReader, m: LogMessage) -> Any:
-    """The message as a cdr_peek view (in place when possible), an Episode as
+    """The message as a cdr peek view (in place when possible), an Episode as
     decoded by the typestore, or None when it cannot be decoded."""
     peek = _PEEKS.get(m.typename)
     if peek is not None and (view := peek(m.data)) is not None:
@@ -342,7 +342,7 @@ def _peek(reader: LogReader, m: LogMessage) -> Any:
         return None
     msg = reader.decode(m)
     if m.typename == topics.IMAGE_TYPE:
-        return cdr_peek.ImageView(stamp_ns(msg), str(msg.format), memoryview(msg.data.tobytes()))
+        return cdr.ImageView(stamp_ns(msg), str(msg.format), memoryview(msg.data.tobytes()))
     if m.typename == topics.RAW_IMAGE_TYPE:  # raw pixels: shown as JPEG, as `legnav convert` stores them
         from ..errors import LogError
         from .bag_import import Route, raw_to_jpeg
@@ -351,14 +351,14 @@ def _peek(reader: LogReader, m: LogMessage) -> Any:
             jpeg = raw_to_jpeg(msg, Route(m.topic, "raw"), m.log, 90)
         except LogError:  # an encoding it cannot show: counted as not shown
             return None
-        return cdr_peek.ImageView(stamp_ns(msg), "jpeg", memoryview(jpeg))
+        return cdr.ImageView(stamp_ns(msg), "jpeg", memoryview(jpeg))
     if m.typename == topics.STEP_TYPE:
-        return cdr_peek.StepPeek(stamp_ns(msg), int(msg.index))
+        return cdr.StepPeek(stamp_ns(msg), int(msg.index))
     if m.typename == topics.ACTION_TYPE:
-        return cdr_peek.ActionPeek(stamp_ns(msg), int(msg.step), int(msg.action), int(msg.source), float(msg.confidence), bool(msg.blocked))
+        return cdr.ActionPeek(stamp_ns(msg), int(msg.step), int(msg.action), int(msg.source), float(msg.confidence), bool(msg.blocked))
     if hasattr(msg, "pose") and hasattr(getattr(msg, "pose"), "position"):  # PoseStamped by another definition
         p = msg.pose
-        return cdr_peek.PosePeek(stamp_ns(msg), float(p.position.x), float(p.position.y), yaw_of(p))
+        return cdr.PosePeek(stamp_ns(msg), float(p.position.x), float(p.position.y), yaw_of(p))
     return msg
 
 

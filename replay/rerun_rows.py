@@ -4,7 +4,7 @@ reader, as the rows `LogStreamer` maps.
 Python's MCAP reader parses every record of a chunk, frames included, to find
 the few small messages (~1.4 s of a 10 000-step log); rerun's reflection
 decoder hands them over as Arrow columns from the same scan that decodes the
-frames. Here each column becomes the `cdr_peek` tuples the Python path makes,
+frames. Here each column becomes the `cdr` peek tuples the Python path makes,
 in log-time order.
 """
 
@@ -17,9 +17,9 @@ from typing import Any, NamedTuple
 import numpy as np
 import pyarrow as pa
 
-from ..schemas import Action, Outcome, Source, topics
+from ..schemas import Action, Outcome, Source, cdr, topics
 from ..schemas.messages import NS_PER_S
-from . import cdr_peek, steps
+from . import steps
 from .steps import ActionRecord
 
 #: The small topics this path reads, and the type each must have.
@@ -114,7 +114,7 @@ def table(topic: str, batch: pa.RecordBatch) -> dict[str, np.ndarray] | None:
             pose = msgs.field("pose")
             pos, q = pose.field("position"), pose.field("orientation")
             qx, qy, qz, qw = (q.field(c).to_numpy() for c in "xyzw")
-            cols["yaw"] = np.arctan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+            cols["yaw"] = cdr.quaternion_yaw(qx, qy, qz, qw, np.arctan2)
             cols["x"], cols["y"] = pos.field("x").to_numpy(), pos.field("y").to_numpy()
         elif topic == topics.ACTION:
             for name, f in (("a", "step"), ("b", "action"), ("c", "source"), ("conf", "confidence"), ("blocked", "blocked")):
@@ -139,17 +139,17 @@ def concat(tables: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
 
 
 def peeks(tab: dict[str, np.ndarray]) -> list[Row]:
-    """A table's rows as the `cdr_peek` rows `LogStreamer.feed` takes."""
+    """A table's rows as the `cdr` peek rows `LogStreamer.feed` takes."""
     out: list[Row] = []
     names = {STEP: topics.STEP, POSE: topics.POSE, ACTION: topics.ACTION, EPISODE: topics.EPISODE}
     cols = [tab[c].tolist() for c in COLUMNS]
     for t, rank, kind, stamp, a, b, c, x, y, yaw, conf, blocked, obj in zip(*cols):
         if kind == STEP:
-            p: Any = cdr_peek.StepPeek(stamp, a)
+            p: Any = cdr.StepPeek(stamp, a)
         elif kind == POSE:
-            p = cdr_peek.PosePeek(stamp, x, y, yaw)
+            p = cdr.PosePeek(stamp, x, y, yaw)
         elif kind == ACTION:
-            p = cdr_peek.ActionPeek(stamp, a, b, c, conf, blocked)
+            p = cdr.ActionPeek(stamp, a, b, c, conf, blocked)
         else:
             p = obj
         topic = names[kind]
@@ -177,7 +177,7 @@ def _poses(batch: pa.RecordBatch) -> tuple[np.ndarray, np.ndarray, np.ndarray, n
     p = np.asarray(flat(flat(xyz)).to_numpy(), dtype=np.float64).reshape(-1, 3)
     q = np.asarray(flat(flat(quat)).to_numpy(), dtype=np.float64).reshape(-1, 4)
     qx, qy, qz, qw = q.T
-    yaw = np.arctan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+    yaw = cdr.quaternion_yaw(qx, qy, qz, qw, np.arctan2)
     stamps = np.asarray(batch.column("ros2_timestamp").to_numpy(zero_copy_only=False)).view(np.int64)
     return stamps, p[:, 0].copy(), p[:, 1].copy(), yaw
 

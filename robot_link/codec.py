@@ -3,7 +3,7 @@
 A frame on the wire is byte-for-byte the CompressedImage a log stores, and a
 command is the NavAction a log stores, so the tap writes what it receives
 unchanged and zenoh-bridge-ros2dds can forward both to ROS 2. The hot-path
-layouts are hand-rolled (cdr.py) and tested byte-equal to rosbags.
+layouts are hand-rolled (schemas/cdr.py) and tested byte-equal to rosbags.
 """
 
 from __future__ import annotations
@@ -15,8 +15,7 @@ import re
 import struct
 
 from ..schemas import Action, Source, topics
-from ..schemas.fast_cdr import encode_compressed_image
-from .cdr import Reader, Writer
+from ..schemas.cdr import NAV_ACTION_BODY, Reader, Writer, encode_compressed_image
 
 STATUS_TYPE = "legnav_msgs/msg/RobotStatus"
 #: Sources a robot accepts commands from.
@@ -97,8 +96,7 @@ def decode_command(data: bytes) -> Command:
     try:
         r = Reader(data)
         stamp, frame_id = r.header()
-        step, action_v, source_v, confidence = r.u32(), r.u8(), r.u8(), r.f32()
-        r.u8()  # blocked: meaningless in a command
+        step, action_v, source_v, confidence, _blocked = r.unpack(NAV_ACTION_BODY, 4)  # blocked: meaningless here
         r.end()
     except (ValueError, struct.error) as e:
         raise MalformedPayload(f"not a {topics.ACTION_TYPE}: {e}") from None
@@ -134,11 +132,9 @@ def decode_pose(data: bytes) -> tuple[int, tuple[float, float, float]]:
     try:
         r = Reader(data)
         stamp, _ = r.header()
-        x, y, _z, qx, qy, qz, qw = r.f64s(7)
+        return stamp, r.planar_pose()
     except (ValueError, struct.error) as e:
         raise MalformedPayload(f"not a {topics.POSE_TYPE}: {e}") from None
-    yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
-    return stamp, (x, y, yaw)
 
 
 @dataclasses.dataclass

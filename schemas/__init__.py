@@ -3,7 +3,7 @@
 Every other package takes its message types from here.
 """
 
-from . import messages, topics
+from . import cdr, messages, topics
 from .enums import LABEL_PRIORITY, NO_ACTION, OWN_SOURCES, REVERSE_ACTION, Action, LogKind, Outcome, Role, Source
 from .metadata import RECORD_NAME, SCHEMA_VERSION, CameraSpec, LogMetadata
 from .typestore import deserialize, msg_class, schema_text, serialize, typestore
@@ -22,6 +22,7 @@ __all__ = [
     "Outcome",
     "Role",
     "Source",
+    "cdr",
     "deserialize",
     "messages",
     "msg_class",

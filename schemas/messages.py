@@ -6,10 +6,9 @@ import math
 from typing import Any
 
 from . import topics
+from .cdr import NS_PER_S, quaternion_yaw
 from .enums import Action, Outcome, Source
 from .typestore import msg_class
-
-NS_PER_S = 1_000_000_000
 
 
 def _time(stamp_ns: int) -> Any:
@@ -78,7 +77,7 @@ def yaw_of(pose_msg: Any) -> float:
     """Yaw (rad) of a geometry_msgs Pose or PoseStamped."""
     pose = getattr(pose_msg, "pose", pose_msg)
     q = pose.orientation
-    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+    return quaternion_yaw(q.x, q.y, q.z, q.w)
 
 
 def episode(

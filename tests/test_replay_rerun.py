@@ -232,31 +232,29 @@ def test_real_sim_log_replays(tmp_path: Path) -> None:
         assert any(e.startswith("/map/trajectory/") for e in rrd.cols)
 
 
-def test_cdr_peek_reads_what_rosbags_decodes() -> None:
+def test_cdr_peeks_read_what_rosbags_decodes() -> None:
     """The in-place readers replay uses agree with the typestore on real serialised messages."""
     import math
 
-    from legnav.replay import cdr_peek
-    from legnav.schemas import deserialize, serialize
-    from legnav.schemas.fast_cdr import encode_compressed_image
+    from legnav.schemas import cdr, deserialize, serialize
 
     for frame in ("", "a", "robot", "chest_cam"):
         for fmt in ("jpeg", "png", "rgb8; jpeg compressed bgr8"):
-            data = encode_compressed_image(T0_NS + 123, jpeg_of(3), frame, fmt)
-            view = cdr_peek.compressed_image(data)
+            data = cdr.encode_compressed_image(T0_NS + 123, jpeg_of(3), frame, fmt)
+            view = cdr.peek_compressed_image(data)
             msg = deserialize(data, topics.IMAGE_TYPE)
             assert view is not None and (view.stamp_ns, view.format, bytes(view.data)) == (T0_NS + 123, fmt, bytes(msg.data))
         step = serialize(messages.step(T0_NS + 7, 42), topics.STEP_TYPE)
-        assert cdr_peek.step(step) == (T0_NS + 7, 42)
+        assert cdr.peek_step(step) == (T0_NS + 7, 42)
         act = messages.nav_action(T0_NS + 9, 17, Action.RIGHT, Source.IDM, confidence=0.25, blocked=True)
         act.header.frame_id = frame
-        peek = cdr_peek.nav_action(serialize(act, topics.ACTION_TYPE))
+        peek = cdr.peek_nav_action(serialize(act, topics.ACTION_TYPE))
         assert peek == (T0_NS + 9, 17, int(Action.RIGHT), int(Source.IDM), 0.25, True)
         pose = messages.pose_stamped(T0_NS + 11, 1.5, -2.25, 2.0, frame_id=frame)
-        peek_pose = cdr_peek.pose_stamped(serialize(pose, topics.POSE_TYPE))
+        peek_pose = cdr.peek_pose_stamped(serialize(pose, topics.POSE_TYPE))
         assert peek_pose is not None and peek_pose[:3] == (T0_NS + 11, 1.5, -2.25) and math.isclose(peek_pose.yaw, 2.0)
-    assert cdr_peek.step(b"\x00\x00\x00\x00" + bytes(20)) is None  # big-endian: leave it to the typestore
-    assert cdr_peek.compressed_image(b"short") is None
+    assert cdr.peek_step(b"\x00\x00\x00\x00" + bytes(20)) is None  # big-endian: leave it to the typestore
+    assert cdr.peek_compressed_image(b"short") is None
 
 
 def _semantic(rrd: Rrd) -> dict[str, dict[str, list[Any]]]:

@@ -100,7 +100,7 @@ def test_topic_helpers() -> None:
 
 @pytest.mark.parametrize("frame_id,fmt,n", [("", "jpeg", 0), ("head", "jpeg", 5000), ("abc", "png", 7), ("robot_cam", "jpeg", 1)])
 def test_fast_image_cdr_equals_rosbags(frame_id: str, fmt: str, n: int) -> None:
-    from legnav.schemas.fast_cdr import encode_compressed_image
+    from legnav.schemas.cdr import encode_compressed_image
 
     data = bytes(range(256)) * (n // 256) + bytes(n % 256)
     stamp = 1_700_000_123_456_789_012
