@@ -219,16 +219,30 @@ class Controller:
              observed_ns: int | None = None) -> int:
         """Send one command now; returns its sequence number."""
         with self._send_lock:
-            seq = self._seq
-            self._seq += 1
-            now = time.time_ns()
-            data = encode_command(action=Action(action), source=source, sequence=seq, stamp_ns=now,
-                                  controller=self.config.controller_id, session=self.session_id, confidence=confidence)
-            self._cmd_pub.put(data)
-            self.sent.append((seq, Action(action), source))
+            seq, data, now = self._send_locked(action, source, confidence)
         if self.tap is not None:
             self.tap.command(data, sequence=seq, observed_ns=observed_ns or self._latest_stamp() or now, sent_ns=now)
         return seq
+
+    def _send_locked(self, action: Action, source: Source, confidence: float) -> tuple[int, bytes, int]:
+        """Under `_send_lock`: number, record and put one command.
+
+        Recorded in `sent` before the put: once it is on the wire the robot can
+        execute it and its status can come back (and be acted on) before `put`
+        returns to this thread, so whoever sees the status must find it in `sent`.
+        """
+        seq = self._seq
+        self._seq += 1
+        now = time.time_ns()
+        data = encode_command(action=Action(action), source=source, sequence=seq, stamp_ns=now,
+                              controller=self.config.controller_id, session=self.session_id, confidence=confidence)
+        self.sent.append((seq, Action(action), source))
+        try:
+            self._cmd_pub.put(data)
+        except BaseException:
+            self.sent.pop()  # ours: appended under the lock we hold
+            raise
+        return seq, data, now
 
     def press(self, key: str) -> bool:
         """Handle one teleop key; False means quit."""
@@ -248,8 +262,9 @@ class Controller:
         if on and self.policy is None:
             log.warning("autonomy needs --goal, --fdn and --policy")
             return
-        self.autonomy = on
-        self._next_decision_ns = 0
+        with self._send_lock:  # a decision being sent finishes first; none is sent after `off`
+            self.autonomy = on
+            self._next_decision_ns = 0
 
     # -- receiving (zenoh threads: no zenoh calls here) ----------------------
 
@@ -359,11 +374,14 @@ class Controller:
             log.exception("policy failed; autonomy off")
             self.autonomy = False
             return
-        if not self.autonomy or time.monotonic() < self._teleop_until:
-            return  # a key press came while planning: teleop wins
         sent_ns = time.time_ns()
-        self.send(decision.action, Source.POLICY, confidence=float(decision.confidence), observed_ns=frame.stamp_ns)
+        with self._send_lock:  # checked and sent at once: `set_autonomy(False)` cannot fall between
+            if not self.autonomy or time.monotonic() < self._teleop_until:
+                return  # autonomy went off or a key press came while planning: teleop wins
+            seq, data, now = self._send_locked(decision.action, Source.POLICY, float(decision.confidence))
+            self._next_decision_ns = sent_ns + period_ns
+        if self.tap is not None:
+            self.tap.command(data, sequence=seq, observed_ns=frame.stamp_ns or self._latest_stamp() or now, sent_ns=now)
         self.decisions += 1
-        self._next_decision_ns = sent_ns + period_ns
         if self.view is not None:
             self.view.plan(frame.stamp_ns, list(decision.plan), "POLICY", float(decision.confidence))
