@@ -33,13 +33,16 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
+from tqdm import tqdm
 
 from ...errors import UsageError
 from ...schemas import OWN_SOURCES, Action, Source
+from ..datasets import StepTable
 from .features import PixelFeatures
 from .odometry import Odometry
 from .pair_labels import PairLabelConfig, predict_moves, train_pair_net, transition_views
 from .place_map import PlaceMap
+from .view_model import VIEW_SIZE, CameraModel, stereo_depth
 
 
 
@@ -63,12 +66,14 @@ def parse_label_sources(names: Sequence[str]) -> tuple[Source, ...]:
 
 def build_place_map(table: Any, *, world: str, labels: Sequence[Source] = (), walks: Any = None,
                     cameras: Sequence[str] | None = None, features: PixelFeatures | None = None,
-                    idm: PairLabelConfig | None = None) -> PlaceMap:
+                    idm: PairLabelConfig | None = None, view_model: bool = True) -> PlaceMap:
     """The map of a StepTable's human-camera steps (see the module docstring).
 
     `labels`: label sources to read from the logs (first found wins). `walks`: a StepTable
     of robot walks; when given, the transitions are labelled by pair_labels' IDM trained on
-    them (refined on the human pairs where it agrees with `labels`), else by `labels`."""
+    them (refined on the human pairs where it agrees with `labels`), else by `labels`.
+    `view_model`: also keep each place's depth from the rig's stereo (view_model.py), when the
+    logs' rig has two or more cameras at different heights."""
     feats = features or PixelFeatures()
     cams = list(cameras) if cameras else [c for c in table.cameras() if c != "robot"]
     if not cams:
@@ -115,11 +120,40 @@ def build_place_map(table: Any, *, world: str, labels: Sequence[Source] = (), wa
     if all(steps[first_step[p]].pose is not None for p in keep):
         true = np.array([steps[first_step[p]].pose for p in keep], dtype=np.float64)
     heights = {c.name: c.height_m for meta in table.metadata if meta for c in meta.rig if c.name in cams}
+    depth = colour = None
+    if view_model:
+        depth, colour = _place_depth(table, [first_step[p] for p in keep], cams, info)
     info.update({"camera_heights_m": heights, "steps": int((place_of >= 0).sum()), "places": int(P), "placed": int(len(keep)),
                  "labelled": len(pairs), "consistent": int(sum(consistent)),
                  "episodes": len(table.episode_steps()), "logs": len(table.logs)})
     return PlaceMap(world=world, cameras=cams, coords=coords[keep], features=F, has_view=has, edges=edges,
-                    feature_spec=feats.spec(), info=info, true_poses=true)
+                    feature_spec=feats.spec(), info=info, true_poses=true, depth=depth, colour=colour)
+
+
+def _place_depth(table: Any, steps: list[int], cams: list[str], info: dict[str, Any]) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """Each place's depth and reference picture at VIEW_SIZE (the step's frames decoded again at
+    that size); (None, None) when the logs' rig has no two cameras at different heights."""
+    models = {c.name: CameraModel(c.height_m, c.pitch_deg, c.fov_deg or 75.0)
+              for meta in table.metadata if meta for c in meta.rig if c.name in cams}
+    if len({m.height_m for m in models.values()}) < 2:
+        return None, None
+    ref = min(models, key=lambda c: models[c].height_m)
+    hi = table if table.size == VIEW_SIZE else StepTable.load(table.logs, size=VIEW_SIZE, progress=False)
+    if len(hi.steps) != len(table.steps):
+        raise UsageError("the logs changed while the map was built")
+    S = VIEW_SIZE
+    depth = np.zeros((len(steps), S * S), np.float16)
+    colour = np.zeros((len(steps), S * S, 3), np.uint8)
+    for j, sid in enumerate(tqdm(steps, desc="place depth", unit="place", leave=False, disable=len(steps) < 200)):
+        present = [c for c in models if c in hi.steps[sid].rows]
+        if ref not in present or len(present) < 2:
+            continue
+        imgs = {c: hi.image(sid, c) for c in present}
+        depth[j] = stereo_depth(imgs, {c: models[c] for c in present}, ref)
+        colour[j] = imgs[ref].reshape(-1, 3)
+    info["view_reference"] = ref
+    info["camera_models"] = {c: [m.height_m, m.pitch_deg, m.fov_deg] for c, m in models.items()}
+    return depth, colour
 
 
 def _idm_labels(table: Any, walks: Any, pairs: list[tuple[int, int]], cams: list[str], given: np.ndarray,

@@ -35,6 +35,7 @@ from .features import features_from_spec
 from .goal_match import CAMERA_PITCH_DEG, ActionRegistration, GoalLocaliser, GoalMatchConfig, action_warps
 from .localise import BeliefFilter, FilterConfig, MapGrid
 from .place_map import PlaceMap
+from .view_model import CameraModel, ViewModel
 
 MOVES = (Action.FORWARD, Action.BACKWARD, Action.LEFT, Action.RIGHT)
 
@@ -64,6 +65,22 @@ class MapPolicyConfig:
     0.60 / 0.64, chest 0.35, head 0.22 — a far perspective mostly adds wrong matches."""
     robot_camera_height_m: float = 0.9
     """The robot's camera mount (the Laikago's mast, sim/rig.py)."""
+    robot_camera_pitch_deg: float = 10.0
+    """... its downward pitch, and its field of view."""
+    robot_camera_fov_deg: float = 75.0
+    render_moves: int = 2
+    """An unmapped pose's view is rendered from the places this many moves away or fewer.
+    NavWorld, step-0 start localisation (validation seed 2000, 150 tasks): unvisited starts
+    0.46 from one move, 0.72 from two (a policy takes 36 s instead of 12 s to build; three
+    moves: 114 s)."""
+    rendered_delta: float = 0.0
+    """What an unmapped pose's rendered similarity loses against a mapped pose's (filter's
+    register_delta for warps): unvisited starts 0.30 at 0.05, 0.46 at 0 and -0.03."""
+    use_view_model: bool = True
+    """Where the map has depth (view_model.py), compare the robot's view with the robot camera's
+    view rendered at each pose from the places' point clouds: at mapped poses from the place
+    itself, at unmapped ones from the places one move away. Else plain matching of the
+    localisation camera, and registration under warps at unmapped poses."""
     goal_match: GoalMatchConfig | None = field(default_factory=GoalMatchConfig)
     """Locate a goal no place shows by registering it with its would-be neighbours'
     views (goal_match.py); None: the best plain matches' places."""
@@ -92,7 +109,9 @@ class MapPolicy:
         self._obs_views, self._obs_view_place = F[obs], np.nonzero(obs)[0]   # what robot views are matched to
         # one localisation camera: one view per place, so a plain assignment takes the max
         self._obs_unique = len(np.unique(self._obs_view_place)) == len(self._obs_view_place)
-        self._registration = self._neighbour_registration(cams) if self.cfg.register_unmapped else None
+        self._rendered = self._render_robot_views() if self.cfg.use_view_model and pmap.depth is not None else None
+        self._registration = (self._neighbour_registration(cams)
+                              if self.cfg.register_unmapped and self._rendered is None else None)
         self._blocked = np.zeros((len(Action), self.grid.n), bool)
         self._cost_to_go: np.ndarray | None = None
         self._goal_states: list[tuple[int, float]] = []
@@ -130,9 +149,57 @@ class MapPolicy:
             rows[int(m)], before[int(m)] = keep, u[keep]
         return ActionRegistration(pm.features[:, c].reshape(len(pm), size, size, 3), warps, rows), before
 
+    def _render_robot_views(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The robot camera's view rendered at every mapped pose (from its place) and every
+        unmapped pose with mapped neighbours (from theirs), as features: (places rendered,
+        their features, unmapped grid poses rendered, their features)."""
+        pm, g, cfg = self.map, self.grid, self.cfg
+        assert pm.depth is not None and pm.colour is not None
+        ref = pm.info["view_reference"]
+        h, p, fov = pm.info["camera_models"][ref]
+        vm = ViewModel(pm.coords, pm.depth, pm.colour, CameraModel(h, p, fov), pm.odometry)
+        robot = CameraModel(cfg.robot_camera_height_m, cfg.robot_camera_pitch_deg, cfg.robot_camera_fov_deg)
+        size = self.features.size
+        has_depth = pm.depth[:, 0] > 0
+        places, pf = [], []
+        for q in np.flatnonzero(has_depth):
+            f = vm.feature(pm.coords[q], [int(q)], robot, size)
+            if f is not None:
+                places.append(q)
+                pf.append(f)
+        place_at = np.full(g.n, -1, dtype=np.int64)
+        place_at[g.place_state] = np.arange(len(pm))
+        # u's sources: the places with depth within `render_moves` moves of it
+        sources: dict[int, set[int]] = {}
+        frontier = {int(u): {int(u)} for u in np.flatnonzero(~g.mapped)}
+        for _ in range(cfg.render_moves):
+            for u, reach in frontier.items():
+                nxt = g.next[list(MOVES)][:, sorted(reach)].ravel()
+                reach |= {int(v) for v in nxt if v >= 0}
+        for u, reach in frontier.items():
+            qs = {int(place_at[v]) for v in reach if g.mapped[v]}
+            qs = {q for q in qs if has_depth[q]}
+            if qs:
+                sources[u] = qs
+        poses, uf = [], []
+        for u, qs in sources.items():
+            f = vm.feature(g.poses[u], sorted(qs), robot, size)
+            if f is not None:
+                poses.append(u)
+                uf.append(f)
+        D = self.features.dim
+        return (np.array(places, np.int64), np.array(pf, np.float32).reshape(-1, D),
+                np.array(poses, np.int64), np.array(uf, np.float32).reshape(-1, D))
+
     def unmapped_similarity(self, f: np.ndarray) -> np.ndarray | None:
-        """(n,) per grid pose: the best registration of view feature `f` with a mapped
-        neighbour's view, for the move leading there; -inf where none (and at mapped poses)."""
+        """(n,) per grid pose: the similarity of view feature `f` to the robot's view rendered
+        there (view model), or else the best registration of `f` with a mapped neighbour's
+        view for the move leading there; -inf where none (and at mapped poses)."""
+        if self._rendered is not None:
+            _, _, poses, F = self._rendered
+            out = np.full(self.grid.n, -np.inf)
+            out[poses] = F @ f
+            return out
         if self._registration is None:
             return None
         reg, before = self._registration
@@ -157,6 +224,9 @@ class MapPolicy:
             out[self._obs_view_place] = self._obs_views @ f
         else:
             np.maximum.at(out, self._obs_view_place, self._obs_views @ f)
+        if self._rendered is not None:   # the robot's own view rendered at the place, where it could be
+            places, F, _, _ = self._rendered
+            out[places] = F @ f
         return out
 
     # -- Policy ----------------------------------------------------------------------------
@@ -204,7 +274,8 @@ class MapPolicy:
             if blocked:
                 self._learn_blocked(action)
             self.filter.move(action, blocked=blocked)
-        self.filter.observe(self.observed_similarity(f), self.unmapped_similarity(f))
+        self.filter.observe(self.observed_similarity(f), self.unmapped_similarity(f),
+                            None if self._rendered is None else self.cfg.rendered_delta)
         action = self._choose()
         self._last = (action, f)
         return action, f

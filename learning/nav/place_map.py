@@ -43,6 +43,11 @@ class PlaceMap:
     info: dict[str, Any] = field(default_factory=dict)
     true_poses: np.ndarray | None = None
     """(P, 3) float x, y, yaw from the logs' /pose, for diagnostics only (never used to navigate)."""
+    depth: np.ndarray | None = None
+    """(P, S*S) float16 distance along the reference camera's axis per pixel, from the rig's
+    stereo (view_model.py); 0 where a place lacks the views. None: the map has no view model."""
+    colour: np.ndarray | None = None
+    """(P, S*S, 3) uint8 the reference camera's picture of each place, at the depth's size."""
 
     @property
     def odometry(self) -> Odometry:
@@ -62,8 +67,9 @@ class PlaceMap:
                 "feature_spec": self.feature_spec, "info": self.info}
         arrays: dict[str, Any] = dict(coords=self.coords, features=self.features, has_view=self.has_view, edges=self.edges,
                       meta=np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8))
-        if self.true_poses is not None:
-            arrays["true_poses"] = self.true_poses
+        for name in ("true_poses", "depth", "colour"):
+            if getattr(self, name) is not None:
+                arrays[name] = getattr(self, name)
         with replacing(path) as tmp, open(tmp, "wb") as f:
             np.savez(f, **arrays)
         return path
@@ -85,11 +91,15 @@ class PlaceMap:
             pmap = cls(world=meta["world"], cameras=list(meta["cameras"]), coords=arrays["coords"],
                        features=arrays["features"], has_view=arrays["has_view"], edges=arrays["edges"],
                        feature_spec=meta.get("feature_spec", {}), info=meta.get("info", {}),
-                       true_poses=arrays.get("true_poses"))
+                       true_poses=arrays.get("true_poses"), depth=arrays.get("depth"), colour=arrays.get("colour"))
         except KeyError as e:
             raise MapError(f"{path}: map lacks {e}") from None
         P = len(pmap.coords)
         if pmap.coords.shape != (P, 3) or pmap.features.shape[:2] != (P, len(pmap.cameras)) \
                 or pmap.has_view.shape != (P, len(pmap.cameras)) or pmap.edges.ndim != 2 or P == 0:
             raise MapError(f"{path}: map arrays disagree in shape (places {P}, cameras {len(pmap.cameras)})")
+        if (pmap.depth is None) != (pmap.colour is None) or (pmap.depth is not None and pmap.colour is not None and (
+                pmap.depth.ndim != 2 or len(pmap.depth) != P or pmap.colour.shape != (*pmap.depth.shape, 3)
+                or "view_reference" not in pmap.info)):
+            raise MapError(f"{path}: the map's view model (depth, colour, info.view_reference) is incomplete")
         return pmap

@@ -1,0 +1,154 @@
+"""What a camera would see at a pose next to a place: depth from the human rig, views re-projected.
+
+The human rig carries its cameras one above the other (waist, chest, head): a vertical stereo
+rig with a half-metre baseline. So each place's depth is known from its own views: for every
+pixel of the reference camera (the lowest), a plane sweep finds the distance along its ray at
+which the other cameras see the same colour. With depth, a place's picture is a cloud of
+coloured points in the map frame, and any camera at any nearby pose can be rendered from it
+(a z-buffered splat): the robot's camera (lower, pitched differently) at the place itself, or
+at a pose no person stood on, from the clouds of the places one move away.
+
+This replaces image warps (a turn's homography, a step's zoom) where a map has depth: on
+NavWorld's validation tasks the robot's first view finds its start 0.82 of the time instead
+of 0.70, and an unvisited start 0.51 instead of ~0.35 (docs/NAVIGATION.md).
+
+Camera models (height, pitch, field of view) come from the logs' rig (the human cameras) and
+from the robot's own mount; poses come from the map's lattice (odometry cell size and turn).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from .odometry import Odometry
+
+#: Frames are decoded at this size for depth: at 32 px a 0.5 m baseline gives under 1 px of
+#: disparity beyond 10 m; at 64 px twice that.
+VIEW_SIZE = 64
+#: Distances (m) the plane sweep tries along each ray.
+SWEEP_DEPTHS = np.geomspace(0.25, 25.0, 40)
+#: A rendered view must cover this share of the picture to be compared at all.
+MIN_COVERAGE = 0.3
+
+
+@dataclass(frozen=True)
+class CameraModel:
+    """A pinhole camera mounted above the pose, looking along its heading, pitched down."""
+
+    height_m: float
+    pitch_deg: float
+    fov_deg: float = 75.0
+
+    def intrinsics(self, size: int) -> np.ndarray:
+        f = (size / 2) / math.tan(math.radians(self.fov_deg) / 2)
+        c = (size - 1) / 2
+        return np.array([[f, 0, c], [0, f, c], [0, 0, 1.0]])
+
+    def pose(self, x_m: float, y_m: float, yaw: float) -> tuple[np.ndarray, np.ndarray]:
+        """Centre (3,) and world-to-camera rotation (3, 3) (x right, y down, z forward)."""
+        p = math.radians(self.pitch_deg)
+        f = np.array([math.cos(yaw) * math.cos(p), math.sin(yaw) * math.cos(p), -math.sin(p)])
+        r = np.cross(f, [0.0, 0.0, 1.0])
+        r /= np.linalg.norm(r)
+        return np.array([x_m, y_m, self.height_m]), np.stack([r, np.cross(f, r), f])
+
+
+def _rays(size: int, cam: CameraModel) -> np.ndarray:
+    """(size*size, 3) camera-frame rays with z = 1, row-major pixels."""
+    u, v = np.meshgrid(np.arange(size), np.arange(size))
+    pix = np.stack([u.ravel(), v.ravel(), np.ones(size * size)])
+    return (np.linalg.inv(cam.intrinsics(size)) @ pix).T
+
+
+def _project(X: np.ndarray, C: np.ndarray, R: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    Xc = (X - C) @ R.T
+    p = Xc @ K.T
+    return p[:, :2] / np.maximum(p[:, 2:3], 1e-6), Xc[:, 2]
+
+
+def stereo_depth(images: dict[str, np.ndarray], cams: dict[str, CameraModel], reference: str) -> np.ndarray:
+    """(S*S,) float32 distance along the reference camera's optical axis for each of its pixels:
+    the sweep depth where the other cameras' colours agree best (5x5 box-summed absolute error)."""
+    ref = np.asarray(images[reference], np.float32)
+    S = ref.shape[0]
+    rc = cams[reference]
+    C, R = rc.pose(0.0, 0.0, 0.0)
+    rays = _rays(S, rc) @ R                      # world directions
+    flat = ref.reshape(-1, 3)
+    cost = np.zeros((len(SWEEP_DEPTHS), S * S), np.float32)
+    for name, img in images.items():
+        if name == reference:
+            continue
+        Co, Ro = cams[name].pose(0.0, 0.0, 0.0)
+        K = cams[name].intrinsics(S)
+        other = np.asarray(img, np.float32)
+        for k, t in enumerate(SWEEP_DEPTHS):
+            uv, z = _project(C + t * rays, Co, Ro, K)
+            smp = cv2.remap(other, uv[:, 0].astype(np.float32).reshape(S, S), uv[:, 1].astype(np.float32).reshape(S, S),
+                            cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=(-1e3, -1e3, -1e3)).reshape(-1, 3)
+            err = np.abs(smp - flat).sum(axis=1)
+            err[(z <= 0) | (smp[:, 0] < -100)] = 200.0    # behind the camera or outside its picture
+            cost[k] += cv2.boxFilter(err.reshape(S, S), -1, (5, 5)).ravel()
+    return SWEEP_DEPTHS[np.argmin(cost, axis=0)].astype(np.float32)
+
+
+class ViewModel:
+    """Coloured point clouds of a map's places, rendered into any camera at any lattice pose."""
+
+    def __init__(self, coords: np.ndarray, depth: np.ndarray, colour: np.ndarray, reference: CameraModel,
+                 odometry: Odometry) -> None:
+        """`depth` (P, S*S) and `colour` (P, S*S, 3): the reference camera's picture of each place."""
+        self.coords, self.depth, self.colour = coords, depth, colour
+        self.size = int(round(math.sqrt(depth.shape[1])))
+        self.reference, self.odo = reference, odometry
+        self._rays = _rays(self.size, reference)
+
+    def _metric(self, pose: np.ndarray) -> tuple[float, float, float]:
+        x, y, h = (int(v) for v in pose)
+        return x * self.odo.cell_m, y * self.odo.cell_m, h * math.radians(self.odo.turn_deg)
+
+    def points(self, place: int) -> np.ndarray:
+        """(S*S, 3) the place's reference pixels in the map frame (metres)."""
+        C, R = self.reference.pose(*self._metric(self.coords[place]))
+        return C + (self.depth[place].astype(np.float32)[:, None] * self._rays) @ R
+
+    def render(self, pose: np.ndarray, places: list[int], camera: CameraModel, out_size: int) -> tuple[np.ndarray, np.ndarray]:
+        """(out_size, out_size, 3) float32 picture of `camera` at `pose` from the places' clouds,
+        nearest point first, and its (out_size, out_size) bool mask of covered pixels."""
+        S = self.size
+        X = np.concatenate([self.points(p) for p in places])
+        col = np.concatenate([self.colour[p] for p in places]).astype(np.float32)
+        C, R = camera.pose(*self._metric(pose))
+        uv, z = _project(X, C, R, camera.intrinsics(S))
+        u, v = np.round(uv[:, 0]).astype(np.int64), np.round(uv[:, 1]).astype(np.int64)
+        ok = (z > 0.05) & (u >= 0) & (u < S) & (v >= 0) & (v < S)
+        order = np.argsort(-z[ok])                   # far first: the nearest point is written last
+        img = np.zeros((S, S, 3), np.float32)
+        hit = np.zeros((S, S), np.uint8)
+        img[v[ok][order], u[ok][order]] = col[ok][order]
+        hit[v[ok][order], u[ok][order]] = 1
+        grown = cv2.dilate(hit, np.ones((3, 3), np.uint8)) > 0      # close one-pixel cracks
+        hole = grown & (hit == 0)
+        img[hole] = cv2.dilate(img, np.ones((3, 3), np.uint8))[hole]
+        if out_size != S:
+            small = cv2.resize(img, (out_size, out_size), interpolation=cv2.INTER_AREA)
+            cover = cv2.resize(grown.astype(np.float32), (out_size, out_size), interpolation=cv2.INTER_AREA) > 0.99
+            return np.asarray(small, np.float32), np.asarray(cover, bool)
+        return img, grown
+
+    def feature(self, pose: np.ndarray, places: list[int], camera: CameraModel, size: int) -> np.ndarray | None:
+        """The rendered view as a pixel feature (features.PixelFeatures: channels mean-centred,
+        unit length) over its covered pixels, zero elsewhere; None if it covers too little."""
+        img, mask = self.render(pose, places, camera, size)
+        if mask.mean() < MIN_COVERAGE:
+            return None
+        px = img.reshape(-1, 3)
+        m = mask.ravel()
+        px = px - px[m].mean(axis=0)
+        px[~m] = 0.0
+        f = px.ravel()
+        return (f / (np.linalg.norm(f) + 1e-6)).astype(np.float32)
