@@ -11,12 +11,12 @@ import importlib
 import logging
 import sys
 from collections.abc import Sequence
-from typing import Any, NoReturn
+from typing import NoReturn
 
 from . import __version__
 from .errors import LegnavError
 from .flags import check_outputs
-from .recorder.signals import exit_on_signals
+from .schemas.log.signals import exit_on_signals
 
 #: Modules with a `register(subparsers)` function, in `--help` order.
 COMMAND_MODULES = [
@@ -26,24 +26,10 @@ COMMAND_MODULES = [
     "legnav.learning.commands",
     "legnav.learning.gui_commands",
     "legnav.learning.imitation_commands",
+    "legnav.pipelines.commands",
     "legnav.robot_link.commands",
     "legnav.learning.nav.commands",
 ]
-
-
-def command_group(sub: Any, name: str, help: str) -> tuple[argparse.ArgumentParser, Any]:
-    """`legnav NAME SUBCOMMAND ...`, shared by packages: the first caller creates the
-    group, later callers get the same (parser, subparsers) to add their own to.
-
-    >>> parser, group = command_group(sub, "train", "train models from log folders")
-    >>> group.add_parser("fdn", help=...)
-    """
-    groups = sub.__dict__.setdefault("_legnav_groups", {})
-    if name not in groups:
-        parser = sub.add_parser(name, help=help, description=help)
-        groups[name] = (parser, parser.add_subparsers(dest=f"{name}_command", metavar="SUBCOMMAND"))
-        parser.set_defaults(func=lambda args, p=parser: (p.print_help(), 2)[1])
-    return groups[name]
 
 
 class Parser(argparse.ArgumentParser):

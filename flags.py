@@ -294,3 +294,18 @@ def check_outputs(parser: argparse.ArgumentParser, args: argparse.Namespace) -> 
             parent.mkdir(parents=True, exist_ok=True)
         except OSError as e:
             raise UsageError(f"{flag} {out}: cannot create its folder {parent}: {e.strerror}") from None
+
+
+def command_group(sub: Any, name: str, help: str) -> tuple[argparse.ArgumentParser, Any]:
+    """`legnav NAME SUBCOMMAND ...`, shared by packages: the first caller creates the
+    group, later callers get the same (parser, subparsers) to add their own to.
+
+    >>> parser, group = command_group(sub, "train", "train models from log folders")
+    >>> group.add_parser("fdn", help=...)
+    """
+    groups = sub.__dict__.setdefault("_legnav_groups", {})
+    if name not in groups:
+        parser = sub.add_parser(name, help=help, description=help)
+        groups[name] = (parser, parser.add_subparsers(dest=f"{name}_command", metavar="SUBCOMMAND"))
+        parser.set_defaults(func=lambda args, p=parser: (p.print_help(), 2)[1])
+    return groups[name]

@@ -35,11 +35,11 @@ from typing import Any
 import numpy as np
 import torch
 
-from legnav.learning.datasets import AlignedPairs, StepTable, split_episodes
-from legnav.learning.device import autocast, resolve_precision
-from legnav.learning.distributed import DistInfo, StepBatches
-from legnav.learning.fdn import FDN, preset, to_input
-from legnav.learning.train_fdn import FDNObjective
+from legnav.learning.data.datasets import AlignedPairs, StepTable, split_episodes
+from legnav.learning.models.device import autocast, resolve_precision
+from legnav.learning.train.distributed import DistInfo, StepBatches
+from legnav.learning.models.fdn import FDN, preset, to_input
+from legnav.learning.train.fdn import FDNObjective
 from legnav.schemas import Role
 
 
@@ -136,15 +136,15 @@ def _ensure_data(data: Path) -> tuple[Path, Path]:
 
 
 def navworld(args: argparse.Namespace) -> dict[str, Any]:
-    from legnav.learning.idm_labels import idm_labels
-    from legnav.learning.label_writer import write_labels
-    from legnav.learning.flow_labels import flow_labels
-    from legnav.learning.metrics import fdn_reconstruction, fdn_retrieval, idm_accuracy, label_accuracy
-    from legnav.learning.fdn import load_fdn
-    from legnav.learning.train_fdn import TrainFDNOptions, train_fdn
-    from legnav.learning.train_idm import TrainIDMOptions, load_idm, train_idm
-    from legnav.learning.datasets import Split
-    from legnav.replay import expand_logs
+    from legnav.learning.labels.idm_labels import idm_labels
+    from legnav.schemas.log.labels import write_labels
+    from legnav.learning.labels.flow_labels import flow_labels
+    from legnav.learning.evaluation.metrics import fdn_reconstruction, fdn_retrieval, idm_accuracy, label_accuracy
+    from legnav.learning.models.fdn import load_fdn
+    from legnav.learning.train.fdn import TrainFDNOptions, train_fdn
+    from legnav.learning.train.idm import TrainIDMOptions, load_idm, train_idm
+    from legnav.learning.data.datasets import Split
+    from legnav.schemas.log import expand_logs
     from legnav.schemas import Source
 
     torch.set_num_threads(args.threads)

@@ -18,8 +18,8 @@ import time
 import numpy as np
 import torch
 
-from legnav.learning.fdn import FDN, preset, to_input
-from legnav.learning.imitation import UPN, UPNConfig
+from legnav.learning.models.fdn import FDN, preset, to_input
+from legnav.learning.models.imitation import UPN, UPNConfig
 from legnav.learning.policy import MPCPolicy
 
 

@@ -14,7 +14,7 @@ the short one, then runs each command as its own process, interleaved, best of
   reads the log with rerun's own MCAP reader and sends every chunk unchanged to
   a recording saved as .rrd (the least a replay through the rerun SDK's Python
   layer costs; legnav's replay runs on rerun's native bindings instead, see
-  replay/rerun_native.py, so it is a reference, not a bound), timed the same way;
+  replay/_rerun/native.py, so it is a reference, not a bound), timed the same way;
 * with `--before DIR` (a folder holding an older checkout as DIR/legnav, e.g. a
   `git worktree` linked there), that version's `legnav replay` on the long log,
   interleaved with the others: before/after on the same machine at the same load.
@@ -36,8 +36,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from legnav.recorder import LogWriter
-from legnav.replay import labels_path
+from legnav.schemas.log import LogWriter
+from legnav.schemas.log import labels_path
 from legnav.replay.rerun_sinks import rerun_cli
 from legnav.schemas import Action, CameraSpec, LogKind, LogMetadata, Outcome, Role, Source, messages, topics
 
@@ -191,7 +191,7 @@ def _rerun_version() -> str:
 
 
 def _messages(log: Path):
-    from legnav.replay import LogReader
+    from legnav.schemas.log import LogReader
 
     with LogReader(log) as r:
         yield from r.messages()

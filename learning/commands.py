@@ -10,7 +10,7 @@ import logging
 from collections.abc import Callable
 from typing import Any
 
-from ..cli import command_group
+from ..flags import command_group
 from ..flags import add_flags, options_from
 from .options import (EvalFDNOptions, EvalIDMOptions, EvalLabelsOptions, LabelFlowOptions, LabelIDMOptions,
                       TrainFDNOptions, TrainIDMOptions)
@@ -124,14 +124,14 @@ def _print(report: Any, as_json: bool, text: Callable[[Any], str]) -> int:
 
 
 def _train_fdn(args: argparse.Namespace) -> int:
-    from .train_fdn import train_fdn
+    from .train.fdn import train_fdn
 
     train_fdn(options_from(TrainFDNOptions, args))
     return 0
 
 
 def _train_idm(args: argparse.Namespace) -> int:
-    from .train_idm import train_idm
+    from .train.idm import train_idm
 
     result = train_idm(options_from(TrainIDMOptions, args))
     last = result.history[-1] if result.history else {}
@@ -141,7 +141,7 @@ def _train_idm(args: argparse.Namespace) -> int:
 
 
 def _label_idm(args: argparse.Namespace) -> int:
-    from .idm_labels import label_idm
+    from .labels.idm_labels import label_idm
 
     total, labelled, logs = label_idm(options_from(LabelIDMOptions, args))
     print(f"labelled {total} steps in {labelled} of {logs} logs (source IDM)")
@@ -149,7 +149,7 @@ def _label_idm(args: argparse.Namespace) -> int:
 
 
 def _label_flow(args: argparse.Namespace) -> int:
-    from .flow_labels import label_demonstrations
+    from .labels.flow_labels import label_demonstrations
 
     total, logs = label_demonstrations(options_from(LabelFlowOptions, args))
     print(f"labelled {total} steps in {logs} logs (source FLOW)")
@@ -159,23 +159,23 @@ def _label_flow(args: argparse.Namespace) -> int:
 def _eval_fdn(args: argparse.Namespace) -> int:
     opts = options_from(EvalFDNOptions, args)
     if opts.all_states or opts.pixels is not None:
-        from .feature_proxies import eval_all_states, format_report
+        from .evaluation.feature_proxies import eval_all_states, format_report
 
         return _print(eval_all_states(opts), opts.json, lambda r: format_report(r["features"], r))
-    from .metrics import eval_fdn, format_fdn_eval
+    from .evaluation.metrics import eval_fdn, format_fdn_eval
 
     return _print(eval_fdn(opts), opts.json, format_fdn_eval)
 
 
 def _eval_idm(args: argparse.Namespace) -> int:
-    from .metrics import eval_idm, format_idm_eval
+    from .evaluation.metrics import eval_idm, format_idm_eval
 
     opts = options_from(EvalIDMOptions, args)
     return _print(eval_idm(opts), opts.json, format_idm_eval)
 
 
 def _eval_labels(args: argparse.Namespace) -> int:
-    from .metrics import eval_labels, format_label_eval
+    from .evaluation.metrics import eval_labels, format_label_eval
 
     opts = options_from(EvalLabelsOptions, args)
     return _print(eval_labels(opts), opts.json, format_label_eval)

@@ -1,4 +1,4 @@
-"""`legnav label gui`: the labelling GUI (learning/label_gui), a local web app."""
+"""`legnav label gui`: the labelling GUI (learning/labels/gui), a local web app."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ GUI_EXAMPLE = "legnav label gui logs/real/walk_003.mcap --port 8000"
 
 
 def register(sub: Any) -> None:
-    from ..cli import command_group
+    from ..flags import command_group
     from ..flags import PORT, Float
 
     _, group = command_group(sub, "label", "label the actions of human demonstrations (GUI, IDM, optical flow)")
@@ -35,6 +35,6 @@ def register(sub: Any) -> None:
 
 
 def _gui(args: argparse.Namespace) -> int:
-    from .label_gui.server import GuiConfig, serve
+    from .labels.gui.server import GuiConfig, serve
 
     return serve(GuiConfig(log=args.log, host=args.host, port=args.port, tolerance_s=args.tolerance))

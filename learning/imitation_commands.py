@@ -1,16 +1,16 @@
-"""`legnav train imitation`, `legnav eval` (policies in the sim), `legnav experiment paper`
-and `legnav demo`: argument parsing only; the work is in the modules they import."""
+"""`legnav train imitation` and `legnav eval` (policies in the sim): argument parsing only; the
+work is in the modules they import. (`legnav experiment` and `legnav demo`: pipelines/commands.py.)"""
 
 from __future__ import annotations
 
 import argparse
 from typing import Any
 
-from ..cli import command_group
 from ..errors import UsageError
-from ..flags import COUNT, LEARNING_RATE, LOGS_HELP, SEED, Duration, Float, Int, Numbers, output_file, output_folder
+from ..flags import command_group
+from ..flags import COUNT, LEARNING_RATE, LOGS_HELP, SEED, Float, Int, Numbers, output_file, output_folder
+from ..sim.names import WORLD_NAMES as WORLDS
 
-WORLDS = ("navworld", "officeworld")
 
 #: Optimal task distances in steps (an evaluation episode lasts ceil(1.5 d) steps).
 _distances = Numbers(Int(1, 2000))
@@ -61,51 +61,6 @@ def register(sub: Any) -> None:
     eval_parser, _ = command_group(sub, "eval", "evaluate models and policies")
     _add_eval_options(eval_parser)
 
-    exp = sub.add_parser(
-        "experiment",
-        help="run a whole experiment of the paper",
-        description=(
-            "Run the paper's whole chain in simulation: demonstrations and robot walks, the FDN "
-            "(cycle, cycle+triplet, triplet), the IDM and its labels, UPN imitation, the baselines "
-            "(same-perspective UPN, UPN-PerspChange), 100/300/500 demonstrations, and every "
-            "evaluation, within a CPU-time budget; writes Tables I-IV beside the paper's numbers."
-            "\n\nexample:\n  legnav experiment paper --world navworld -o results/ --budget 2h"
-        ),
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
-    exp.add_argument("name", choices=("paper",), help="the experiment (paper: Tables I-IV)")
-    exp.add_argument("--world", default="navworld", choices=(*WORLDS, "both"))
-    exp.add_argument("-o", "--output", required=True, type=output_folder, help="results folder")
-    exp.add_argument("--budget", type=Duration(), default=7200.0, help="CPU time for the whole run per world, e.g. 90m, 2h (default 2h)")
-    exp.add_argument("--episodes", type=Int(1, 1_000_000), help="evaluation episodes per distance (default: from the budget)")
-    exp.add_argument("--preset", default="cpu", help="FDN preset: cpu (default), paper, or tiny for smoke runs")
-    exp.add_argument("--demos", default=(100, 300, 500), type=Numbers(Int(1, 1_000_000)),
-                     help="demonstration counts of Table II; the largest trains the main model (default 100,300,500)")
-    exp.add_argument("--labels", default="idm", choices=("idm", "expert"), help="demonstration labels (default idm)")
-    exp.add_argument("--chains", default="upn,map",
-                     help="chains to run: upn (the paper's FDN + IDM + UPN), map (place map + map policy), or both "
-                          "(default upn,map)")
-    exp.add_argument("--seed", type=SEED, default=0)
-    exp.add_argument("--device", choices=("auto", "cpu", "cuda"))
-    exp.set_defaults(func=_experiment)
-
-    demo = sub.add_parser(
-        "demo",
-        help="the best chain end to end on NavWorld (about 10 minutes on a CPU)",
-        description=(
-            "Collect the paper's data in NavWorld (500 human demonstrations, 200 robot walks), build a "
-            "place map (a pixel IDM trained on the walks labels the demonstrations), and evaluate the "
-            "map policy against the oracle and a random policy; ends with a success-rate table, "
-            "DIR/report.md (with the `legnav eval` command that reproduces its row) and DIR/eval.rrd."
-            "\n\nexample:\n  legnav demo -o demo/"
-        ),
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
-    demo.add_argument("-o", "--output", required=True, type=output_folder, help="folder for logs, models, report and .rrd")
-    demo.add_argument("--minutes", type=Float(0, 10**5, lo_open=True), default=9.0, help="the wall time the report is measured against (default 9)")
-    demo.add_argument("--seed", type=SEED, default=0)
-    demo.set_defaults(func=_demo)
-
 
 def _add_eval_options(p: argparse.ArgumentParser) -> None:
     p.description = (
@@ -137,8 +92,8 @@ def _add_eval_options(p: argparse.ArgumentParser) -> None:
 
 
 def _train_imitation(args: argparse.Namespace) -> int:
-    from .imitation import UPNConfig
-    from .train_imitation import ImitationTrainConfig, train_imitation
+    from .models.imitation import UPNConfig
+    from .train.imitation import ImitationTrainConfig, train_imitation
 
     cams = tuple(c for c in args.cameras.split(",") if c)
     cfg = ImitationTrainConfig(steps=args.steps, batch_size=args.batch_size, prior_batch_size=args.prior_batch_size,
@@ -146,7 +101,7 @@ def _train_imitation(args: argparse.Namespace) -> int:
                                stay=not args.no_stay, seed=args.seed)
     if args.output.exists() and not args.force:
         raise UsageError(f"-o {args.output}: already exists (pass --force to overwrite)")
-    from .log_kinds import require_demonstrations
+    from .data.log_kinds import require_demonstrations
 
     require_demonstrations(args.logs, command="train imitation")
     mcfg = UPNConfig(horizon=args.horizon, image_size=args.image_size, learn_latent=args.learn_latent,
@@ -178,7 +133,7 @@ def _eval_policy(args: argparse.Namespace) -> int:
     if not args.world or not args.policy or not args.output:
         raise UsageError("`legnav eval` needs --world, --policy and -o (or a sub-command: `legnav eval --help`)")
     from ..sim import make_world
-    from .evaluate import EvalConfig, evaluate_policy, write_reports
+    from .evaluation.evaluate import EvalConfig, evaluate_policy, write_reports
 
     world = make_world(args.world, seed=args.world_seed, image_size=args.image_size)
     cams = tuple(c for c in args.goal_camera.split(",") if c)
@@ -189,25 +144,4 @@ def _eval_policy(args: argparse.Namespace) -> int:
     md = write_reports(args.output, [report], cfg=cfg, title=f"Evaluation of {report.name} in {world.name}")
     print(md.read_text().split("\n\nSuccess rate")[0])
     print(f"\nwrote {md} and {md.with_suffix('.json')}")
-    return 0
-
-
-def _experiment(args: argparse.Namespace) -> int:
-    from .experiment import ExperimentConfig, run_paper
-
-    worlds = WORLDS if args.world == "both" else (args.world,)
-    cfg = ExperimentConfig(budget_cpu_s=args.budget, episodes=args.episodes, seed=args.seed,
-                           device=args.device, preset=args.preset, demos=args.demos, labels=args.labels,
-                           chains=tuple(c.strip() for c in args.chains.split(",") if c.strip()))
-    for w in worlds:
-        md = run_paper(w, args.output, cfg)
-        print(f"wrote {md}")
-    return 0
-
-
-def _demo(args: argparse.Namespace) -> int:
-    from .demo import run_demo
-
-    md = run_demo(args.output, minutes=args.minutes, seed=args.seed)
-    print(md.read_text())
     return 0

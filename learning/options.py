@@ -57,7 +57,7 @@ class DataOptions(LogInputs):
 
     def torch_device(self) -> tuple[torch.device, str]:
         """(device, precision), the thread count set first, as every evaluation starts."""
-        from .device import pick_device, resolve_precision, set_threads
+        from .models.device import pick_device, resolve_precision, set_threads
 
         set_threads(self.threads)
         device = pick_device(prefer=self.device)

@@ -28,8 +28,8 @@ import torch
 
 from ..errors import CheckpointError, UsageError
 from ..schemas import Action
-from .fdn import FDN
-from .imitation import UPN
+from .models.fdn import FDN
+from .models.imitation import UPN
 
 
 @dataclass
@@ -95,7 +95,7 @@ class MPCPolicy:
             rgb = np.array(rgb)  # a frame decoded from a log is read-only; torch wants its own copy
         x = torch.from_numpy(rgb)[None].to(self.device)
         if self.fdn is not None:
-            from .fdn import to_input
+            from .models.fdn import to_input
 
             return self.upn.encode(self.fdn.state(to_input(x, self.device)).float())
         return self.upn.encode(x.permute(0, 3, 1, 2).float().div_(255.0))
@@ -169,9 +169,9 @@ def load_policy(*, fdn_path: str | Path | None = None, upn_path: str | Path, dev
 
     `threads`: torch intra-op threads on the CPU (default 1: the replan's ops are
     small, and on a shared CPU one thread beats two, see bench/mpc.py)."""
-    from .device import pick_device
-    from .fdn import load_frozen_fdn as load_fdn
-    from .imitation import load_upn
+    from .models.device import pick_device
+    from .models.fdn import load_frozen_fdn as load_fdn
+    from .models.imitation import load_upn
 
     dev = pick_device(prefer=device or "auto")
     upn, ckpt = load_upn(upn_path, dev)

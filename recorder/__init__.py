@@ -1,7 +1,2 @@
-"""Recorder: the crash-safe LogWriter and the sources that feed it."""
-
-from ..lazy import lazy_exports
-
-_EXPORTS = {"LogWriter": ".writer", "exit_on_signals": ".signals"}
-__all__ = sorted(_EXPORTS)
-__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
+"""Recorder: the sources that feed a log (live cameras, video ingest) and `legnav record`;
+the writer itself is the log core's (`legnav.schemas.log.LogWriter`)."""

@@ -32,7 +32,7 @@ from tqdm import tqdm
 from ..errors import LogError, UsageError
 from ..schemas import CameraSpec, LogKind, LogMetadata, Role, messages, topics
 from .align import AlignConfig, MotionMeter, MotionSignal, OffsetEstimate, align, creation_time
-from .writer import LogWriter
+from ..schemas.log.writer import LogWriter
 
 log = logging.getLogger("legnav")
 

@@ -23,8 +23,8 @@ from tqdm import tqdm
 from ..errors import LogError, UsageError
 from ..schemas import CameraSpec, LogKind, LogMetadata, Role, messages, topics
 from .cameras import Camera, CameraConfig, CameraStats, open_cameras
-from .signals import exit_on_signals
-from .writer import LogWriter
+from ..schemas.log.signals import exit_on_signals
+from ..schemas.log.writer import LogWriter
 
 log = logging.getLogger("legnav")
 

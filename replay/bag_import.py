@@ -11,15 +11,15 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
 from ..errors import LogError, UsageError
-from ..schemas import Role, messages, msg_class, topics
+from ..schemas import LogKind, Role, messages, msg_class, topics
 
-if TYPE_CHECKING:
-    from .convert import ConvertOptions
+#: Storages of a ROS 2 bag written from a log.
+_STORAGES = ("mcap", "sqlite3")
 
 COMPRESSED = "sensor_msgs/msg/CompressedImage"
 RAW = "sensor_msgs/msg/Image"
@@ -36,6 +36,31 @@ class TopicMap:
     """`camera`, `pose` or `skip`."""
     camera: str = ""
     role: Role | None = None
+
+
+
+@dataclass(frozen=True)
+class ConvertOptions:
+    maps: tuple[TopicMap, ...] = ()
+    auto: bool = True
+    """Detect cameras and the pose by message type for topics not in `maps`."""
+    kind: LogKind | None = None
+    """Kind of the log written from a bag (sets the default camera role); None: the
+    kind a legnav-written bag recorded, else `robot`."""
+    jpeg_quality: int = 90
+    """For raw Image topics only; compressed frames are never re-encoded."""
+    storage: str = "mcap"
+    """Storage of the ROS 2 bag written from a log: `mcap` or `sqlite3`."""
+    overwrite: bool = False
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.jpeg_quality <= 100:
+            raise UsageError(f"--jpeg-quality must be 1..100 (got {self.jpeg_quality})")
+        if self.storage not in _STORAGES:
+            raise UsageError(f"--storage must be one of {', '.join(_STORAGES)} (got {self.storage!r})")
+        if self.kind is not None:
+            object.__setattr__(self, "kind", LogKind(self.kind))
 
 
 def parse_map(text: str) -> TopicMap:

@@ -26,36 +26,11 @@ from tqdm import tqdm
 
 from ..errors import LogError, UsageError
 from ..outputs import write_error
-from ..recorder.writer import LogWriter
+from ..schemas.log.writer import LogWriter
 from ..schemas import RECORD_NAME, CameraSpec, LogKind, LogMetadata, Role, typestore
-from .bag_import import Route, TopicMap, camera_name, parse_map, plan_routes, to_legnav
-from .reader import MCAP_MAGIC, LogReader
+from .bag_import import ConvertOptions, Route, TopicMap, camera_name, parse_map, plan_routes, to_legnav
+from ..schemas.log.reader import MCAP_MAGIC, LogReader
 
-_STORAGES = ("mcap", "sqlite3")
-
-
-@dataclass(frozen=True)
-class ConvertOptions:
-    maps: tuple[TopicMap, ...] = ()
-    auto: bool = True
-    """Detect cameras and the pose by message type for topics not in `maps`."""
-    kind: LogKind | None = None
-    """Kind of the log written from a bag (sets the default camera role); None: the
-    kind a legnav-written bag recorded, else `robot`."""
-    jpeg_quality: int = 90
-    """For raw Image topics only; compressed frames are never re-encoded."""
-    storage: str = "mcap"
-    """Storage of the ROS 2 bag written from a log: `mcap` or `sqlite3`."""
-    overwrite: bool = False
-    progress: bool = True
-
-    def __post_init__(self) -> None:
-        if not 1 <= self.jpeg_quality <= 100:
-            raise UsageError(f"--jpeg-quality must be 1..100 (got {self.jpeg_quality})")
-        if self.storage not in _STORAGES:
-            raise UsageError(f"--storage must be one of {', '.join(_STORAGES)} (got {self.storage!r})")
-        if self.kind is not None:
-            object.__setattr__(self, "kind", LogKind(self.kind))
 
 
 @dataclass
@@ -99,7 +74,7 @@ def convert(src: str | Path, dst: str | Path, options: ConvertOptions = ConvertO
         return bag_to_log(bag, dst, options)
     # A bare MCAP cut short (rosbags needs its footer): read up to the break, as info,
     # replay and recover do, through a recovered copy that goes when the conversion ends.
-    from .recover import recover
+    from ..schemas.log.recover import recover
 
     with tempfile.TemporaryDirectory(prefix=".legnav-convert-", dir=dst.parent) as tmp:
         whole = Path(tmp) / src.name

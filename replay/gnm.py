@@ -58,8 +58,8 @@ from .dataset_io import (
     write_label_sidecar,
     write_step_actions,
 )
-from .logset import expand_logs
-from .steps import StepView
+from ..schemas.log.logset import expand_logs
+from ..schemas.log.steps import StepView
 
 TRAJ_DATA = "traj_data.pkl"
 ACTIONS = "actions.pkl"
@@ -465,7 +465,7 @@ def gnm_to_logs(src: str | Path, out: str | Path, options: GnmImportOptions = Gn
 
 def _write_log(traj: _GnmTrajectory, path: Path, k: int, rate_hz: float, m: TopicMap | None,
                config: dict[str, Any], options: GnmImportOptions) -> None:
-    from ..recorder.writer import LogWriter
+    from ..schemas.log.writer import LogWriter
 
     side = traj.sidecar or {}
     n = len(traj.frames)

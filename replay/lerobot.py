@@ -72,8 +72,8 @@ from .dataset_io import (
     write_label_sidecar,
     write_step_actions,
 )
-from .logset import expand_logs
-from .steps import StepView
+from ..schemas.log.logset import expand_logs
+from ..schemas.log.steps import StepView
 
 CODEBASE_VERSION = "v3.0"
 INFO = "meta/info.json"
@@ -915,7 +915,7 @@ def _actions(ds: _Dataset, table: Any, side: dict[str, Any] | None, path: Path,
 def _write_log(ds: _Dataset, row: dict[str, Any], path: Path, n: int, frames: dict[str, list[bytes]],
                poses: np.ndarray | None, actions: dict[Source, StepActions],
                side: dict[str, Any] | None, options: LeRobotImportOptions) -> None:
-    from ..recorder.writer import LogWriter
+    from ..schemas.log.writer import LogWriter
 
     ep = int(row["episode_index"])
     meta = _import_metadata(ds, row, frames, side, options)

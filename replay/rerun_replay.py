@@ -26,14 +26,14 @@ from typing import Any
 from ..errors import UsageError
 from ..schemas import topics
 from ..schemas.messages import NS_PER_S
-from . import blueprint as bp
-from . import rerun_cameras, rerun_rows
-from .logset import expand_logs, labels_path
-from .reader import LogReader
-from .rerun_mapping import LogStreamer, image_camera
-from .rerun_native import Recording
-from .rerun_spans import SpanMapper
-from .steps import DEFAULT_TOLERANCE_S
+from ._rerun import blueprint as bp
+from ._rerun import cameras as rerun_cameras, rows as rerun_rows
+from ..schemas.log.logset import expand_logs, labels_path
+from ..schemas.log.reader import LogReader
+from ._rerun.mapping import LogStreamer, image_camera
+from ._rerun.native import Recording
+from ._rerun.spans import SpanMapper
+from ..schemas.log.steps import DEFAULT_TOLERANCE_S
 
 
 @dataclass(frozen=True)

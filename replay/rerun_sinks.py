@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from ..errors import LegnavError, UsageError
-from .rerun_native import Recording
+from ._rerun.native import Recording
 from .rerun_replay import ReplayOptions, ReplayStats, plan_replay, stream_plan
 
 

@@ -24,7 +24,7 @@ DRIVE_EXAMPLE = (
 
 
 def register(sub: Any) -> None:
-    from ..cli import command_group
+    from ..flags import command_group
     from ..flags import CONNECT, LISTEN, SECONDS, SEED, Float, Int, output_file
 
     period = Float(0, 60, lo_open=True)  # seconds an action or a lease lasts

@@ -27,7 +27,7 @@ import numpy as np
 from tqdm import tqdm
 
 from ..errors import LegnavError, LogError, UsageError
-from ..recorder import exit_on_signals
+from ..schemas.log import exit_on_signals
 from ..schemas import Action, Outcome, Source
 from .lattice import ACTIONS
 from .recording import MAX_EPISODE_STEPS, EpisodeRecorder

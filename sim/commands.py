@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from ..cli import command_group
+from ..flags import command_group
 from ..flags import SEED, Int, output_file, output_folder
 
 #: Episode numbers fit the six digits of ep_NNNNNN.mcap.

@@ -27,6 +27,7 @@ import numpy as np
 
 from ..errors import UsageError
 from ..schemas import Action, CameraSpec
+from .names import WORLD_NAMES
 from .frame_cache import FrameCache, default_cache_dir
 from .lattice import Lattice, State
 from .navworld import navworld_layout
@@ -38,6 +39,7 @@ from .robot import laikago_footprint
 from .scene import Layout
 
 WORLDS: dict[str, Callable[[int], Layout]] = {"navworld": navworld_layout, "officeworld": officeworld_layout}
+assert tuple(WORLDS) == WORLD_NAMES, "sim/names.py lists the worlds for the commands"
 #: Bump when rendering changes in a way the hashed sources below do not show.
 RENDER_VERSION = 1
 _DRAWING_SOURCES = ("rig.py", "meshes.py", "textures.py", "render.py", "scene.py")

@@ -33,8 +33,8 @@ from typing import Any
 import torch
 import torch.nn.functional as F
 
-from legnav.learning.evaluate import task_rng, wilson_interval
-from legnav.learning.imitation import N_ACTIONS
+from legnav.learning.evaluation.evaluate import task_rng, wilson_interval
+from legnav.learning.models.imitation import N_ACTIONS
 from legnav.learning.policy import MPCPolicy, load_policy
 from legnav.schemas import Action
 from legnav.sim import make_world

@@ -43,7 +43,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from legnav.learning.imitation import UPN, UPNConfig
+from legnav.learning.models.imitation import UPN, UPNConfig
 from legnav.schemas import REVERSE_ACTION, Action
 from legnav.sim import NavEnv, make_world
 

@@ -24,14 +24,14 @@ import time
 
 import numpy as np
 
-from legnav.learning.datasets import StepTable
-from legnav.learning.evaluate import task_rng
+from legnav.learning.data.datasets import StepTable
+from legnav.learning.evaluation.evaluate import task_rng
 from legnav.learning.nav import map_build
 from legnav.learning.nav.map_build import MAP_FRAME_SIZE, build_place_map, parse_label_sources
 from legnav.learning.nav.map_frame import world_frame
 from legnav.learning.nav.map_policy import MapPolicy
 from legnav.learning.nav.place_map import PlaceMap
-from legnav.replay.steps import ActionRecord
+from legnav.schemas.log.steps import ActionRecord
 from legnav.schemas import Action, Source
 from legnav.sim import NavEnv, make_world
 
@@ -84,7 +84,7 @@ def cmd_diagnose(a: argparse.Namespace) -> None:
     rng = task_rng(a.seed, a.distance)
     cams = list(world.human_cameras)
     C: collections.Counter[str] = collections.Counter()
-    for _ in range(a.episodes):  # the harness's own task stream (learning/evaluate.py)
+    for _ in range(a.episodes):  # the harness's own task stream (learning/evaluation/evaluate.py)
         start, goal = world.sample_task(rng, a.distance)
         cam = cams[int(rng.integers(len(cams)))]
         env = NavEnv(world)

@@ -27,11 +27,11 @@ from pathlib import Path
 
 import torch
 
-from legnav.learning.evaluate import EvalConfig, evaluate_policy
-from legnav.learning.imitation import UPNConfig
+from legnav.learning.evaluation.evaluate import EvalConfig, evaluate_policy
+from legnav.learning.models.imitation import UPNConfig
 from legnav.learning.policy import load_policy
-from legnav.learning.imitation import load_upn
-from legnav.learning.train_imitation import ImitationTrainConfig, train_imitation
+from legnav.learning.models.imitation import load_upn
+from legnav.learning.train.imitation import ImitationTrainConfig, train_imitation
 from legnav.sim import make_world
 
 VARIANTS: dict[str, dict] = {

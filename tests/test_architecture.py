@@ -13,8 +13,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 SKIP = {"tests", "bench", "studies", "build", "docs", ".venv", ".ci", ".git"}
 
-#: What runs a trained model: none of it may reach a `train_*` module.
-INFERENCE_ROOTS = ("legnav.learning.policy", "legnav.learning.evaluate", "legnav.learning.nav.map_policy")
+#: Training code: the training loops' package.
+TRAINING = "legnav.learning.train"
+#: What runs a trained model: none of it may reach training code.
+INFERENCE_ROOTS = ("legnav.learning.policy", "legnav.learning.evaluation.evaluate", "legnav.learning.nav.map_policy")
 
 
 def _modules() -> dict[str, Path]:
@@ -137,5 +139,44 @@ def test_inference_imports_no_training_code():
         if m not in seen:
             seen.add(m)
             todo.extend(graph[m])
-    training = sorted(m for m in seen if m.rsplit(".", 1)[-1].startswith("train_"))
+    training = sorted(m for m in seen if m == TRAINING or m.startswith(TRAINING + "."))
     assert training == [], f"inference reaches training code: {training}"
+
+
+#: What each folder may import (docs/ARCHITECTURE.md, "What each folder may import"): a folder
+#: imports the base modules and the folders listed, nothing above them.
+BASE = {"legnav", "legnav.errors", "legnav.flags", "legnav.outputs", "legnav.lazy"}
+MAY_IMPORT = {
+    "schemas": set(),
+    "recorder": {"schemas", "replay"},
+    "replay": {"schemas"},
+    "sim": {"schemas"},
+    "learning": {"schemas", "replay", "sim"},
+    "robot_link": {"schemas", "replay", "sim", "learning"},
+    "pipelines": {"schemas", "replay", "sim", "learning"},
+}
+
+
+def _folder(module: str) -> str:
+    parts = module.split(".")
+    return parts[1] if len(parts) > 2 or (len(parts) == 2 and parts[1] in MAY_IMPORT) else ""
+
+
+def test_each_folder_imports_only_the_layers_below_it():
+    graph = import_graph()
+    found = []
+    for m, targets in graph.items():
+        f = _folder(m)
+        if f not in MAY_IMPORT:
+            continue
+        for t in targets:
+            tf = _folder(t)
+            if t in BASE or tf == f or tf == "":
+                continue
+            if tf not in MAY_IMPORT[f]:
+                found.append(f"{m} -> {t}")
+    assert found == []
+
+
+def test_the_layer_check_sees_an_upward_import():
+    assert _folder("legnav.schemas.log.reader") == "schemas" and "learning" not in MAY_IMPORT["schemas"]

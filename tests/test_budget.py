@@ -7,8 +7,8 @@ import time
 
 import pytest
 
-from legnav.learning.budget import Budget, LoopBar
-from legnav.learning.idm import cosine_lr, cosine_lr_at
+from legnav.learning.train.budget import Budget, LoopBar
+from legnav.learning.models.idm import cosine_lr, cosine_lr_at
 
 
 def test_fraction_follows_the_nearest_bound() -> None:

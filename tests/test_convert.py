@@ -16,7 +16,7 @@ from rosbags.typesys import Stores, get_typestore
 
 from legnav.cli import main
 from legnav.errors import LegnavError, LogError, UsageError
-from legnav.replay import LogReader, read_steps
+from legnav.schemas.log import LogReader, read_steps
 from legnav.replay.convert import (
     ConvertOptions,
     bag_message_counts,

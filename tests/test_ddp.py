@@ -11,15 +11,15 @@ from pathlib import Path
 import pytest
 import torch
 
-from legnav.learning.checkpoint import load_checkpoint
-from legnav.learning.fdn import FDN, FDNConfig
-from legnav.learning.toy_world import ToyWorld
+from legnav.learning.models.checkpoint import load_checkpoint
+from legnav.learning.models.fdn import FDN, FDNConfig
+from toy_world import ToyWorld
 
 WORKER = """
 import os, sys
 from pathlib import Path
 import torch
-from legnav.learning.train_fdn import TrainFDNOptions, train_fdn
+from legnav.learning.train.fdn import TrainFDNOptions, train_fdn
 
 logs, out = sys.argv[1], Path(sys.argv[2])
 result = train_fdn(TrainFDNOptions(

@@ -10,7 +10,7 @@ import pytest
 
 from legnav.cli import main
 from legnav.errors import UsageError
-from legnav.learning.experiment import PAPER, ExperimentConfig, Stages, parse_budget, write_tables
+from legnav.pipelines.experiment import PAPER, ExperimentConfig, Stages, parse_budget, write_tables
 
 
 @pytest.mark.parametrize(
@@ -63,7 +63,7 @@ def test_tables_put_the_papers_numbers_beside_ours(tmp_path: Path) -> None:
 def test_demo_runs_end_to_end_at_tiny_scale(tmp_path: Path) -> None:
     from rerun.chunk import RrdReader  # noqa: F401 - read the .rrd back below
 
-    from legnav.learning.demo import DemoScale, run_demo
+    from legnav.pipelines.demo import DemoScale, run_demo
 
     scale = DemoScale(demos=30, demo_steps=6, walks=10, idm_steps=40, distances=(1, 2), episodes=3)
     md = run_demo(tmp_path / "demo", minutes=0.5, scale=scale).read_text()

@@ -14,13 +14,13 @@ import pytest
 import torch
 
 from legnav.cli import main
-from legnav.learning.checkpoint import save_checkpoint
-from legnav.learning.evaluate import EvalConfig, evaluate_policy, task_rng, wilson_interval, write_reports
-from legnav.learning.fdn import FDN, preset
-from legnav.learning.imitation import UPN, UPNConfig
+from legnav.learning.models.checkpoint import save_checkpoint
+from legnav.learning.evaluation.evaluate import EvalConfig, evaluate_policy, task_rng, wilson_interval, write_reports
+from legnav.learning.models.fdn import FDN, preset
+from legnav.learning.models.imitation import UPN, UPNConfig
 from legnav.learning.policy import OraclePolicy, RandomPolicy, load_policy
-from legnav.learning.train_imitation import ImitationTrainConfig, save_upn
-from legnav.replay import LogReader, read_steps
+from legnav.learning.train.imitation import ImitationTrainConfig, save_upn
+from legnav.schemas.log import LogReader, read_steps
 from legnav.schemas import Action, LogKind, Outcome, Source, topics
 from legnav.sim import make_world
 

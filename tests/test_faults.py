@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from legnav.learning.toy_world import ToyWorld
+from toy_world import ToyWorld
 from logfactory import write_walk_log
 from smalldisk import fill, small_disk
 
@@ -140,7 +140,7 @@ def test_recover_interrupted_leaves_no_temporary_file(sig: int, tmp_path: Path) 
     left = sorted(p.name for p in out_dir.iterdir())
     if proc.returncode == 0:  # the signal came as the last bytes went out: then the output is whole
         assert left == ["fixed.mcap"]
-        from legnav.replay import LogReader
+        from legnav.schemas.log import LogReader
 
         with LogReader(out_dir / "fixed.mcap") as fixed, LogReader(src) as original:
             assert fixed.message_counts() == original.message_counts()

@@ -7,8 +7,8 @@ import pytest
 import torch
 
 from legnav.errors import LegnavError
-from legnav.learning.fdn import FDN, PRESETS, FDNConfig, preset, to_input, to_uint8
-from legnav.learning.losses import cycle_loss, fdn_loss, semihard_triplet_loss
+from legnav.learning.models.fdn import FDN, PRESETS, FDNConfig, preset, to_input, to_uint8
+from legnav.learning.train.losses import cycle_loss, fdn_loss, semihard_triplet_loss
 
 
 @pytest.fixture(autouse=True)

@@ -9,8 +9,8 @@ import pytest
 import torch
 
 from legnav.cli import main
-from legnav.learning.checkpoint import load_checkpoint
-from legnav.learning.toy_world import ToyWorld
+from legnav.learning.models.checkpoint import load_checkpoint
+from toy_world import ToyWorld
 
 TINY = ["--preset", "tiny", "--batch-size", "8", "--threads", "1", "--precision", "fp32", "--quiet"]
 
@@ -125,9 +125,9 @@ def test_help_shows_an_example(capsys: pytest.CaptureFixture[str]) -> None:
 def test_eval_fdn_reports_retrieval_and_reconstruction(demos: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     import json
 
-    from legnav.learning.datasets import Split, StepTable
-    from legnav.learning.metrics import fdn_retrieval
-    from legnav.learning.fdn import load_fdn
+    from legnav.learning.data.datasets import Split, StepTable
+    from legnav.learning.evaluation.metrics import fdn_retrieval
+    from legnav.learning.models.fdn import load_fdn
 
     out = tmp_path / "m.pt"
     assert main(["train", "fdn", str(demos), "-o", str(out), "--steps", "2", "--val-fraction", "0.5", *TINY]) == 0

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from legnav.learning.feature_cache import cached_features, feature_key
+from legnav.learning.data.feature_cache import cached_features, feature_key
 
 
 def test_features_are_computed_once_per_key_and_recomputed_when_unusable(tmp_path: Path) -> None:
@@ -48,10 +48,10 @@ def test_encode_table_reuses_each_logs_features_across_subsets(tmp_path: Path) -
     import torch
     from logfactory import write_walk_log
 
-    from legnav.learning.checkpoint import save_checkpoint
-    from legnav.learning.datasets import StepTable
-    from legnav.learning.fdn import FDN, preset
-    from legnav.learning.train_imitation import encode_table
+    from legnav.learning.models.checkpoint import save_checkpoint
+    from legnav.learning.data.datasets import StepTable
+    from legnav.learning.models.fdn import FDN, preset
+    from legnav.learning.train.imitation import encode_table
 
     torch.manual_seed(0)
     fdn = FDN(preset("tiny")).eval()

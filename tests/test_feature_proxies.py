@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from legnav.cli import main
-from legnav.learning.datasets import StepTable
-from legnav.learning.feature_proxies import all_states_report, default_held_out, pose_probe
+from legnav.learning.data.datasets import StepTable
+from legnav.learning.evaluation.feature_proxies import all_states_report, default_held_out, pose_probe
 from legnav.sim import make_world
 from legnav.sim.collect import collect_demos
 
@@ -83,7 +83,7 @@ def test_probe_of_the_pose_itself_is_exact() -> None:
 
 
 def test_fdn_all_states_uses_the_checkpoint_and_records_training_rate(logs, capsys) -> None:
-    from legnav.learning.train_fdn import TrainFDNOptions, train_fdn
+    from legnav.learning.train.fdn import TrainFDNOptions, train_fdn
 
     fdn = logs["root"] / "fdn.pt"
     others = [str(p) for p in sorted(logs["all"].glob("*.mcap")) if int(p.stem[3:]) % 5]  # not the held-out ones

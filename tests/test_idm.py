@@ -10,10 +10,10 @@ import pytest
 import torch
 
 from legnav.cli import main
-from legnav.learning.checkpoint import load_checkpoint
-from legnav.learning.frame_cache import file_sha256
-from legnav.learning.idm import IDM, IDMConfig
-from legnav.learning.toy_world import ToyWorld
+from legnav.learning.models.checkpoint import load_checkpoint
+from legnav.schemas.log.frame_cache import file_sha256
+from legnav.learning.models.idm import IDM, IDMConfig
+from toy_world import ToyWorld
 
 FAST = ["--threads", "1", "--quiet"]
 

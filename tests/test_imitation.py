@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from legnav.learning.imitation import UPN, UPNConfig, horizon_mask, masked_cross_entropy
+from legnav.learning.models.imitation import UPN, UPNConfig, horizon_mask, masked_cross_entropy
 from legnav.schemas import Action
 
 

@@ -18,10 +18,10 @@ from pathlib import Path
 
 import pytest
 
-from legnav.learning.label_gui.store import LabelStore
-from legnav.recorder import LogWriter
-from legnav.replay import LogReader, labels_path, read_steps
-from legnav.replay.steps import read_labels
+from legnav.learning.labels.gui.store import LabelStore
+from legnav.schemas.log import LogWriter
+from legnav.schemas.log import LogReader, labels_path, read_steps
+from legnav.schemas.log.steps import read_labels
 from legnav.schemas import Action, LogKind, LogMetadata, Source, messages, topics
 from logfactory import T0_NS, write_walk_log
 

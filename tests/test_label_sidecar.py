@@ -13,11 +13,11 @@ from pathlib import Path
 import pytest
 
 from legnav.errors import LogError
-from legnav.learning.label_gui.store import LabelStore
-from legnav.learning.label_writer import Label, write_labels
-from legnav.recorder import LogWriter
-from legnav.replay import LogReader, labels_path, read_steps
-from legnav.replay.steps import read_labels
+from legnav.learning.labels.gui.store import LabelStore
+from legnav.schemas.log.labels import Label, write_labels
+from legnav.schemas.log import LogWriter
+from legnav.schemas.log import LogReader, labels_path, read_steps
+from legnav.schemas.log.steps import read_labels
 from legnav.schemas import Action, LogKind, LogMetadata, Source, messages, topics
 from logfactory import T0_NS, write_walk_log
 from test_label_gui import Server, server_factory  # noqa: F401 - the fixture
@@ -144,7 +144,7 @@ def test_old_sidecar_on_action_with_wall_clock_times_is_read_and_moved(tmp_path:
 def test_labels_at_one_step_time_keep_their_order_in_both_readers(tmp_path: Path) -> None:
     """Every label of a step shares its log time: the order they were given decides,
     in our reader and in rerun's (the replay's lanes)."""
-    from legnav.replay import rerun_rows
+    from legnav.replay._rerun import rows as rerun_rows
 
     log = write_walk_log(tmp_path / "walk.mcap", steps=5)
     with LabelStore(log) as store:

@@ -12,11 +12,11 @@ import pytest
 import torch
 
 from legnav.cli import main
-from legnav.learning.flow_labels import classify, measure
-from legnav.learning.frame_cache import file_sha256
-from legnav.learning.label_writer import Label, write_labels
-from legnav.learning.toy_world import ToyWorld
-from legnav.replay import LogReader, labels_path, read_steps
+from legnav.learning.labels.flow_labels import classify, measure
+from legnav.schemas.log.frame_cache import file_sha256
+from legnav.schemas.log.labels import Label, write_labels
+from toy_world import ToyWorld
+from legnav.schemas.log import LogReader, labels_path, read_steps
 from legnav.schemas import Action, LogKind, Source, topics
 
 FAST = ["--threads", "1", "--quiet"]

@@ -9,16 +9,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from legnav.learning.datasets import (
+from legnav.learning.data.datasets import (
     AlignedPairs,
     ImitationWindows,
     StepTable,
     split_episodes,
     transitions,
 )
-from legnav.learning.frame_cache import decode_frame, default_cache_dir
-from legnav.learning.toy_world import ToyState, ToyWorld
-from legnav.replay import read_steps
+from legnav.schemas.log.frame_cache import decode_frame, default_cache_dir
+from toy_world import ToyState, ToyWorld
+from legnav.schemas.log import read_steps
 from legnav.schemas import Action, Role, Source
 
 SIZE = 32

@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 import zenoh
 
-from legnav.replay.reader import LogReader
-from legnav.replay.steps import read_steps
+from legnav.schemas.log.reader import LogReader
+from legnav.schemas.log.steps import read_steps
 from legnav.robot_link import codec, keys
 from legnav.robot_link.agent import Agent, AgentConfig
 from legnav.robot_link.autonomy import FixedPolicy
@@ -302,7 +302,7 @@ def test_camera_robot_turns_commands_into_1s_velocities(tmp_path: Path) -> None:
 def test_autonomy_with_a_small_untrained_mpc_policy_records_policy_actions(world: Any, tmp_path: Path) -> None:
     import torch
 
-    from legnav.learning.imitation import UPN, UPNConfig
+    from legnav.learning.models.imitation import UPN, UPNConfig
     from legnav.learning.policy import MPCPolicy
 
     torch.manual_seed(0)

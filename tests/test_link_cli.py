@@ -98,8 +98,8 @@ def test_serve_and_drive_from_the_command_line(tmp_path: Path) -> None:
         import numpy as np
         import torch
 
-        from legnav.learning.imitation import UPN, UPNConfig
-        from legnav.learning.train_imitation import ImitationTrainConfig, save_upn
+        from legnav.learning.models.imitation import UPN, UPNConfig
+        from legnav.learning.train.imitation import ImitationTrainConfig, save_upn
 
         torch.manual_seed(0)
         save_upn(tmp_path / "upn.pt", UPN(UPNConfig(encoder="pixels", feature_dim=32, image_size=32, latent_dim=8,
@@ -132,7 +132,7 @@ def test_keyboard_teleop_in_a_real_terminal(tmp_path: Path) -> None:
     """`legnav drive` in a tmux pane reads raw keys: w, a, then q."""
     import os
 
-    from legnav.replay.steps import read_steps
+    from legnav.schemas.log.steps import read_steps
     from legnav.robot_link.agent import Agent, AgentConfig
     from legnav.robot_link.session import SessionConfig
     from legnav.robot_link.sim_adapter import SimAdapter

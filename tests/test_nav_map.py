@@ -99,6 +99,9 @@ def test_map_builds_from_logs_and_loads_back(sim_logs, tmp_path, capsys):
     # the features are unit vectors, one per camera of every place
     norms = np.linalg.norm(pmap.features[pmap.has_view], axis=1)
     assert np.allclose(norms, 1.0, atol=1e-4)
+    # the view model: every place's depth from the rig's stereo, in the sweep's range, kept through a save
+    assert pmap.depth is not None and pmap.colour is not None and pmap.info["view_reference"] == "waist"
+    assert pmap.depth.shape[0] == len(pmap) and 0.2 < float(pmap.depth.min()) and float(pmap.depth.max()) <= 25.1
     assert main(["map", "info", str(out)]) == 0
     assert '"places": %d' % len(pmap) in capsys.readouterr().out
     rrd = tmp_path / "map.rrd"
@@ -179,7 +182,7 @@ def test_map_policy_reaches_goals_a_demo_passed(sim_logs, tmp_path):
     out = tmp_path / "p.map.npz"
     assert main(["map", "build", str(human), "--labels", "expert", "-o", str(out)]) == 0
     policy = MapPolicy(PlaceMap.load(out))
-    from legnav.replay import read_steps
+    from legnav.schemas.log import read_steps
 
     world = make_world("navworld", image_size=64)
     try:

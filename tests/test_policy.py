@@ -11,13 +11,13 @@ import torch
 
 from legnav.cli import main
 from legnav.errors import CheckpointError, UsageError
-from legnav.learning.checkpoint import save_checkpoint
-from legnav.learning.fdn import FDN, preset
-from legnav.learning.imitation import UPNConfig
+from legnav.learning.models.checkpoint import save_checkpoint
+from legnav.learning.models.fdn import FDN, preset
+from legnav.learning.models.imitation import UPNConfig
 from legnav.learning.policy import MPCPolicy, Policy, PolicyDecision, RandomPolicy, load_policy
-from legnav.learning.toy_world import ToyState, ToyWorld
-from legnav.learning.imitation import load_upn
-from legnav.learning.train_imitation import ImitationTrainConfig, train_imitation
+from toy_world import ToyState, ToyWorld
+from legnav.learning.models.imitation import load_upn
+from legnav.learning.train.imitation import ImitationTrainConfig, train_imitation
 from legnav.schemas import Action
 
 

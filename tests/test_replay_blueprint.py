@@ -14,8 +14,8 @@ import rerun as rr
 import rerun.blueprint as rrb
 from rerun.chunk import RrdReader
 
-from legnav.replay import blueprint as bp
-from legnav.replay.rerun_native import Recording
+from legnav.replay._rerun import blueprint as bp
+from legnav.replay._rerun.native import Recording
 
 _CONTAINERS = {bp.HORIZONTAL: rrb.Horizontal, bp.VERTICAL: rrb.Vertical, bp.GRID: rrb.Grid}
 

@@ -16,8 +16,8 @@ from rerun.chunk import RrdReader
 
 from legnav.cli import main
 from legnav.errors import UsageError
-from legnav.recorder import LogWriter
-from legnav.replay import labels_path
+from legnav.schemas.log import LogWriter
+from legnav.schemas.log import labels_path
 from legnav.replay.rerun_replay import ReplayOptions
 from legnav.replay.rerun_sinks import replay_save
 from legnav.schemas import Action, CameraSpec, LogKind, LogMetadata, Outcome, Role, Source, messages, topics
@@ -274,7 +274,7 @@ def _semantic(rrd: Rrd) -> dict[str, dict[str, list[Any]]]:
 def test_rerun_reader_path_equals_the_python_path(tmp_path: Path, monkeypatch) -> None:
     """Frames and small topics read by rerun's reader (in spans small enough that
     frames wait for the next span's /step) give the recording the Python path gives."""
-    from legnav.replay import rerun_cameras
+    from legnav.replay._rerun import cameras as rerun_cameras
 
     log = write_sim_log(tmp_path / "sim.mcap", steps=5, episodes=3)
     fast = tmp_path / "fast.rrd"
@@ -297,7 +297,7 @@ def test_rerun_reader_path_equals_the_python_path(tmp_path: Path, monkeypatch) -
 
 def _count_hand_overs(monkeypatch) -> list[int]:
     """Records each switch of `SpanMapper` to the message-by-message path."""
-    from legnav.replay import rerun_spans
+    from legnav.replay._rerun import spans as rerun_spans
 
     handed: list[int] = []
     real = rerun_spans.SpanMapper._hand_over
@@ -315,7 +315,7 @@ def test_span_mapping_hands_over_to_the_message_path_exactly(tmp_path: Path, mon
     the rest of the log over with rows still waiting, and the recording stays the
     Python path's; so do a second source (GUI, unsure) and an episode of 60 poses
     (the trajectory in pieces)."""
-    from legnav.replay import rerun_cameras
+    from legnav.replay._rerun import cameras as rerun_cameras
     from legnav.schemas import NO_ACTION
 
     log = tmp_path / "retract.mcap"
@@ -353,8 +353,8 @@ def test_span_nearest_step_is_the_streamers() -> None:
 
     import numpy as np
 
-    from legnav.replay.rerun_mapping import RECENT_STEPS, LogStreamer
-    from legnav.replay.rerun_spans import nearest_known
+    from legnav.replay._rerun.mapping import RECENT_STEPS, LogStreamer
+    from legnav.replay._rerun.spans import nearest_known
 
     rng = np.random.default_rng(3)
     stamps = np.cumsum(rng.choice([0, 50, 100, 100, 150], size=600)).astype(np.int64)
@@ -370,8 +370,8 @@ def test_span_nearest_step_is_the_streamers() -> None:
 
 
 def test_rerun_labels_reader_equals_read_labels(tmp_path: Path) -> None:
-    from legnav.replay import rerun_rows
-    from legnav.replay.steps import read_labels
+    from legnav.replay._rerun import rows as rerun_rows
+    from legnav.schemas.log.steps import read_labels
     from legnav.schemas import NO_ACTION
 
     sidecar = tmp_path / "x.labels.mcap"
@@ -392,7 +392,7 @@ def test_rerun_labels_reader_equals_read_labels(tmp_path: Path) -> None:
 def test_step_clock_nearest_step_within_tolerance() -> None:
     import numpy as np
 
-    from legnav.replay.rerun_cameras import StepClock
+    from legnav.replay._rerun.cameras import StepClock
 
     clock = StepClock.build([(1000, 0), (2000, 1), (3000, 2)], [(900, 7), (2500, 8)], tol_ns=300)
     got = clock.steps(np.array([1000, 1299, 1301, 1500, 2700, 3300, 3301, 500], dtype=np.int64))
@@ -405,8 +405,8 @@ def test_step_clock_nearest_step_within_tolerance() -> None:
 def test_rerun_labels_reader_without_retractions_equals_read_labels(tmp_path: Path) -> None:
     """The quick path of `rerun_rows.read_labels` (no NO_ACTION in the sidecar): the
     newest label per step and source wins, written in or out of log-time order."""
-    from legnav.replay import rerun_rows
-    from legnav.replay.steps import read_labels
+    from legnav.replay._rerun import rows as rerun_rows
+    from legnav.schemas.log.steps import read_labels
 
     sidecar = tmp_path / "y.labels.mcap"
     with LogWriter(sidecar, LogMetadata(kind=LogKind.LABELS)) as lab:

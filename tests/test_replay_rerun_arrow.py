@@ -12,8 +12,8 @@ import pytest
 import rerun as rr
 from rerun._send_columns import build_column_args
 
-from legnav.replay import rerun_arrow
-from legnav.replay.rerun_columns import BUILDERS
+from legnav.replay._rerun import arrow as rerun_arrow
+from legnav.replay._rerun.columns import BUILDERS
 
 _RNG = np.random.default_rng(7)
 _ROWS = {
@@ -62,7 +62,7 @@ def test_every_sent_kind_but_frames_has_an_arrow_builder() -> None:
 def test_properties_equal_reruns_any_values(tmp_path) -> None:
     from rerun.chunk import RrdReader
 
-    from legnav.replay.rerun_native import Recording
+    from legnav.replay._rerun.native import Recording
 
     values = {"kind": "sim", "world": "navworld", "seed": "", "log": "/x/é.mcap"}
     ours = Recording("legnav-test")
@@ -93,7 +93,7 @@ def test_properties_equal_reruns_any_values(tmp_path) -> None:
 def test_flat_is_flatten() -> None:
     import pyarrow as pa
 
-    from legnav.replay.rerun_rows import flat
+    from legnav.replay._rerun.rows import flat
 
     lists = pa.array([[1, 2], [], [3, 4, 5], [6]], pa.list_(pa.int64()))
     fixed = pa.array([[1.0, 2.0], [3.0, 4.0], [5.0, 6.0]], pa.list_(pa.float32(), 2))

@@ -6,11 +6,11 @@ import argparse
 import json
 from typing import Any
 
-from ...cli import command_group
+from ...flags import command_group
 from ...errors import UsageError
 from ...flags import LOGS_HELP, SEED, Int, output_file
+from ...sim.names import WORLD_NAMES as WORLDS
 
-WORLDS = ("navworld", "officeworld")
 
 
 def register(sub: Any) -> None:
@@ -54,9 +54,9 @@ def register(sub: Any) -> None:
 
 
 def _build(args: argparse.Namespace) -> int:
-    from ..datasets import StepTable
-    from ...replay import expand_logs
-    from ...replay.reader import LogReader
+    from ..data.datasets import StepTable
+    from ...schemas.log import expand_logs
+    from ...schemas.log.reader import LogReader
     from .map_build import MAP_FRAME_SIZE, build_place_map, parse_label_sources
     from .pair_labels import PairLabelConfig
 

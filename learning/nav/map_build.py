@@ -37,7 +37,7 @@ from tqdm import tqdm
 
 from ...errors import UsageError
 from ...schemas import OWN_SOURCES, Action, Source
-from ..datasets import StepTable
+from ..data.datasets import StepTable
 from .features import PixelFeatures
 from .odometry import Odometry
 from .pair_labels import PairLabelConfig, predict_moves, train_pair_net, transition_views

@@ -1,0 +1,1 @@
+"""Training data from log folders: aligned multi-camera samples, walks, labelled demonstrations, feature caches."""

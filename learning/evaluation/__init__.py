@@ -1,0 +1,1 @@
+"""Evaluation: navigation episodes in the sim, model metrics and fast feature proxies."""

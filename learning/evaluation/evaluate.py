@@ -1,0 +1,351 @@
+"""The evaluation harness (paper Section V-VI): goal-image navigation episodes in the sim.
+
+For each distance d, `episodes` tasks with start and goal at *exactly* optimal
+distance d (`world.sample_task`), the goal image from a human camera, the robot's
+own camera as observation, a limit of ceil(1.5 d) steps, success when the robot's
+state equals the goal state (position and heading). Tasks depend only on (seed, d),
+so every policy evaluated with the same seed faces the same tasks.
+
+Every episode is recorded as a log of kind `eval` (robot frames, poses, the
+policy's actions with their confidence, the goal image on the goal camera's topic,
+the episode's outcome), so `legnav replay eval/` shows them. The report gives the
+success rate per distance with a 95 % Wilson interval, in `report.md` and
+`report.json`, and Figure-7 strips (the robot's frames through an episode, then
+the goal image) as PNG.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+from tqdm import tqdm
+
+from ...errors import UsageError
+from ...schemas.log import LogWriter
+from ...schemas import Action, LogKind, LogMetadata, Outcome, Source, messages, topics
+from ..policy import Policy
+
+T0_NS = 1_700_000_000 * 1_000_000_000
+NS_PER_STEP = 1_000_000_000
+
+
+@dataclass
+class EvalConfig:
+    """What to evaluate: distances, episodes per distance, the task seed."""
+
+    distances: tuple[int, ...] = (2, 5, 10)
+    episodes: int = 100
+    seed: int = 1000
+    goal_cameras: tuple[str, ...] = ()
+    """Cameras the goal image may come from; empty = every human camera of the world."""
+    step_limit_factor: float = 1.5
+    record: bool = True
+    """Write one eval log per episode."""
+    strips: int = 2
+    """Figure-7 strips per distance (the first success and the first failure)."""
+
+    def __post_init__(self) -> None:
+        self.distances = tuple(int(d) for d in self.distances)
+        if not self.distances or min(self.distances) < 1:
+            raise UsageError(f"--distance must be positive step counts, got {self.distances}")
+        if self.episodes < 1:
+            raise UsageError(f"--episodes must be >= 1, got {self.episodes}")
+
+
+@dataclass
+class EpisodeResult:
+    distance: int
+    index: int
+    goal_camera: str
+    success: bool
+    steps: int
+    step_limit: int
+    actions: list[str]
+    latency_s: list[float]
+    log: str | None = None
+
+
+@dataclass
+class DistanceSummary:
+    distance: int
+    episodes: int
+    successes: int
+    success_rate: float
+    ci95: tuple[float, float]
+    mean_steps_success: float | None
+    latency_p50_ms: float | None
+    latency_p99_ms: float | None
+
+
+@dataclass
+class PolicyReport:
+    name: str
+    world: str
+    summaries: list[DistanceSummary]
+    episodes: list[EpisodeResult] = field(default_factory=list)
+    strips: list[str] = field(default_factory=list)
+    wall_s: float = 0.0
+
+    def rate(self, distance: int) -> float:
+        return next(s.success_rate for s in self.summaries if s.distance == distance)
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """95 % Wilson score interval of a binomial proportion (sound at 0 % and 100 %)."""
+    if n == 0:
+        return (0.0, 1.0)
+    p = successes / n
+    denom = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+def task_rng(seed: int, distance: int) -> np.random.Generator:
+    """The task stream of one distance: the same for every policy and run order."""
+    return np.random.default_rng([seed, distance])
+
+
+# -- one episode ---------------------------------------------------------------------------
+
+
+def _episode_metadata(world: Any, cfg: EvalConfig, name: str, d: int, i: int, goal_camera: str) -> LogMetadata:
+    rig = tuple(c for c in world.rig if c.name in (world.robot_camera, goal_camera))
+    return LogMetadata(
+        kind=LogKind.EVAL,
+        rig=rig,
+        world=world.name,
+        seed=cfg.seed,
+        extra={"policy": name, "distance": str(d), "episode": str(i), "goal_camera": goal_camera},
+    )
+
+
+def run_episode(
+    world: Any,
+    env: Any,
+    policy: Policy,
+    *,
+    start: Any,
+    goal: Any,
+    distance: int,
+    index: int,
+    goal_camera: str,
+    cfg: EvalConfig,
+    name: str,
+    log_path: Path | None,
+    keep_frames: bool = False,
+) -> tuple[EpisodeResult, list[np.ndarray]]:
+    """Drive `policy` through one task; record it to `log_path` if given."""
+    limit = int(math.ceil(cfg.step_limit_factor * distance))
+    env.reset(start, goal, goal_camera=goal_camera, step_limit=limit)
+    begin = getattr(policy, "begin_episode", None)
+    if callable(begin):
+        begin(start, goal)
+    goal_img = env.goal_image
+    policy.set_goal(goal_img)
+    robot = world.robot_camera
+    log = LogWriter(log_path, _episode_metadata(world, cfg, name, distance, index, goal_camera), overwrite=True) if log_path else None
+    actions: list[str] = []
+    latencies: list[float] = []
+    frames: list[np.ndarray] = []
+    try:
+        ep = dict(start=world.pose(start), goal=world.pose(goal), goal_camera=goal_camera,
+                  optimal_distance=distance, step_limit=limit)
+        if log:
+            log.write(topics.EPISODE, messages.episode(T0_NS, index, **ep), log_time_ns=T0_NS)
+            log.write_image(goal_camera, T0_NS, world.jpeg(goal, goal_camera))
+        k = 0
+        while True:
+            t = T0_NS + k * NS_PER_STEP
+            state = env.state
+            if log:
+                log.write(topics.STEP, messages.step(t, k), log_time_ns=t)
+                log.write(topics.POSE, messages.pose_stamped(t, *world.pose(state)), log_time_ns=t)
+                log.write_image(robot, t, world.jpeg(state, robot))
+            if env.done:
+                break
+            obs = env.observe(camera=robot)
+            if keep_frames:
+                frames.append(obs)
+            decision = policy.act(obs)
+            result = env.act(decision.action)
+            actions.append(Action(decision.action).name)
+            latencies.append(float(decision.latency_s))
+            if log:
+                msg = messages.nav_action(t, k, decision.action, Source.POLICY,
+                                          confidence=float(decision.confidence), blocked=bool(result.blocked))
+                log.write(topics.ACTION, msg, log_time_ns=t + 1)
+            k += 1
+            if k > limit + 1:  # a misbehaving env must not loop forever
+                break
+        if keep_frames:
+            frames.append(env.observe(camera=robot))
+            frames.append(goal_img)
+        success = bool(env.success)
+        if log:
+            t_end = T0_NS + k * NS_PER_STEP + 2
+            log.write(topics.EPISODE, messages.episode(
+                t_end, index, **ep, steps_taken=len(actions),
+                outcome=Outcome.SUCCESS if success else Outcome.FAILURE), log_time_ns=t_end)
+    finally:
+        if log:
+            log.close()
+    res = EpisodeResult(distance, index, goal_camera, success, len(actions), limit, actions, latencies,
+                        str(log_path) if log_path else None)
+    return res, frames
+
+
+# -- a whole evaluation ------------------------------------------------------------------------
+
+
+def evaluate_policy(
+    world: Any,
+    policy: Policy,
+    cfg: EvalConfig,
+    out_dir: str | Path,
+    *,
+    name: str = "policy",
+    env_factory: Callable[[Any], Any] | None = None,
+    progress: bool = True,
+) -> PolicyReport:
+    """Every task of `cfg` with `policy`; logs under `out_dir/logs/<name>/`, strips under
+    `out_dir/strips/`. Returns the per-distance summaries and every episode."""
+    if env_factory is None:
+        from ...sim import NavEnv
+
+        env_factory = NavEnv
+    out = Path(out_dir)
+    cams = cfg.goal_cameras or tuple(world.human_cameras)
+    unknown = [c for c in cams if c not in {s.name for s in world.rig}]
+    if unknown:
+        raise UsageError(f"--goal-camera {', '.join(unknown)} is not a camera of {world.name}")
+    env = env_factory(world)
+    t0 = time.perf_counter()
+    episodes: list[EpisodeResult] = []
+    strips: list[str] = []
+    total = len(cfg.distances) * cfg.episodes
+    for d in cfg.distances:  # an impossible distance fails before any episode runs
+        try:
+            world.sample_task(task_rng(cfg.seed, d), d)
+        except UsageError as e:
+            raise UsageError(f"--distance {d}: {e}") from None
+    bar = tqdm(total=total, desc=f"eval {name}", unit="ep", disable=not progress)
+    for d in cfg.distances:
+        rng = task_rng(cfg.seed, d)
+        wanted = {True: 1 if cfg.strips > 0 else 0, False: cfg.strips - 1 if cfg.strips > 1 else 0}
+        wins = 0
+        for i in range(cfg.episodes):
+            start, goal = world.sample_task(rng, d)
+            cam = cams[int(rng.integers(len(cams)))]
+            log_path = out / "logs" / name / f"d{d:02d}" / f"ep_{i:04d}.mcap" if cfg.record else None
+            keep = any(wanted.values())
+            res, frames = run_episode(world, env, policy, start=start, goal=goal, distance=d, index=i,
+                                      goal_camera=cam, cfg=cfg, name=name, log_path=log_path, keep_frames=keep)
+            episodes.append(res)
+            wins += res.success
+            if keep and wanted[res.success] > 0:
+                wanted[res.success] -= 1
+                tag = "success" if res.success else "failure"
+                strips.append(str(write_strip(out / "strips" / f"{name}_d{d:02d}_ep{i:04d}_{tag}.png", frames)))
+            bar.update(1)
+            bar.set_postfix(d=d, success=f"{wins}/{i + 1}")
+    bar.close()
+    report = PolicyReport(name, world.name, summarise(episodes, cfg.distances), episodes, strips,
+                          round(time.perf_counter() - t0, 2))
+    return report
+
+
+def summarise(episodes: Sequence[EpisodeResult], distances: Sequence[int]) -> list[DistanceSummary]:
+    out = []
+    for d in distances:
+        eps = [e for e in episodes if e.distance == d]
+        wins = [e for e in eps if e.success]
+        lat = np.array([x for e in eps for x in e.latency_s], float)
+        out.append(DistanceSummary(
+            distance=d,
+            episodes=len(eps),
+            successes=len(wins),
+            success_rate=len(wins) / len(eps) if eps else 0.0,
+            ci95=wilson_interval(len(wins), len(eps)),
+            mean_steps_success=float(np.mean([e.steps for e in wins])) if wins else None,
+            latency_p50_ms=float(np.percentile(lat, 50) * 1e3) if lat.size else None,
+            latency_p99_ms=float(np.percentile(lat, 99) * 1e3) if lat.size else None,
+        ))
+    return out
+
+
+def write_strip(path: Path, frames: Sequence[np.ndarray], *, size: int = 96, gap: int = 4) -> Path:
+    """Figure 7: the robot's frames through an episode, a gap, then the goal image (last)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tiles = [cv2.resize(f, (size, size), interpolation=cv2.INTER_AREA if f.shape[0] > size else cv2.INTER_NEAREST)
+             for f in frames]
+    sep = np.full((size, gap, 3), 255, np.uint8)
+    row: list[np.ndarray] = []
+    for k, t in enumerate(tiles):
+        if k == len(tiles) - 1:
+            row.append(np.full((size, gap * 4, 3), 255, np.uint8))  # wider gap before the goal
+        row += [t, sep]
+    cv2.imwrite(str(path), cv2.cvtColor(np.concatenate(row[:-1], axis=1), cv2.COLOR_RGB2BGR))
+    return path
+
+
+# -- reports ---------------------------------------------------------------------------------------
+
+
+def _pct(x: float) -> str:
+    return f"{100 * x:.1f} %"
+
+
+def report_markdown(reports: Sequence[PolicyReport], *, title: str = "Evaluation", cfg: EvalConfig | None = None) -> str:
+    """One success-rate table (policies x distances, with 95 % intervals), then the strips."""
+    distances = sorted({s.distance for r in reports for s in r.summaries})
+    lines = [f"# {title}", ""]
+    if cfg is not None:
+        lines += [f"World `{reports[0].world if reports else '?'}`, {cfg.episodes} episodes per distance, "
+                  f"task seed {cfg.seed}, step limit ceil({cfg.step_limit_factor}·d), success = robot state equals "
+                  "the goal state (position and heading); goal image from a human camera, observations from the "
+                  "robot camera.", ""]
+    lines.append("| policy | " + " | ".join(f"d = {d}" for d in distances) + " | MPC p50 / p99 (ms) |")
+    lines.append("|---" * (len(distances) + 2) + "|")
+    for r in reports:
+        cells = []
+        for d in distances:
+            s = next((x for x in r.summaries if x.distance == d), None)
+            cells.append("" if s is None else f"{_pct(s.success_rate)} [{100 * s.ci95[0]:.0f}–{100 * s.ci95[1]:.0f}] ({s.successes}/{s.episodes})")
+        lat = [x for x in r.summaries if x.latency_p99_ms is not None]
+        lat_cell = f"{np.median([x.latency_p50_ms for x in lat]):.1f} / {max(x.latency_p99_ms for x in lat if x.latency_p99_ms is not None):.1f}" if lat else ""
+        lines.append(f"| {r.name} | " + " | ".join(cells) + f" | {lat_cell} |")
+    lines += ["", "Success rate [95 % Wilson interval] (successes/episodes).", ""]
+    strips = [(r.name, s) for r in reports for s in r.strips]
+    if strips:
+        lines += ["## Episodes (robot frames, then the goal image)", ""]
+        for name, strip in strips:
+            lines.append(f"![{name} {Path(strip).stem}](strips/{Path(strip).name})")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def write_reports(out_dir: str | Path, reports: Sequence[PolicyReport], *, cfg: EvalConfig, title: str = "Evaluation",
+                  extra: Mapping[str, Any] | None = None) -> Path:
+    """`report.md` and `report.json` under `out_dir`; returns the markdown path."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    data = {
+        "config": asdict(cfg),
+        "policies": {r.name: {"world": r.world, "wall_s": r.wall_s, "strips": r.strips,
+                              "summaries": [asdict(s) for s in r.summaries],
+                              "episodes": [asdict(e) for e in r.episodes]} for r in reports},
+        **(extra or {}),
+    }
+    (out / "report.json").write_text(json.dumps(data, indent=1))
+    md = out / "report.md"
+    md.write_text(report_markdown(reports, title=title, cfg=cfg))
+    return md

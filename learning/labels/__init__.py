@@ -1,0 +1,1 @@
+"""Action labels for human demonstrations: the IDM, optical flow and the labelling GUI."""

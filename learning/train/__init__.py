@@ -1,0 +1,1 @@
+"""Training loops (FDN, IDM, UPN), their losses, budgets, scale-out and training views."""

@@ -1,0 +1,3 @@
+"""The sim worlds' names, importable without PyBullet (for the commands' --world choices)."""
+
+WORLD_NAMES = ("navworld", "officeworld")
