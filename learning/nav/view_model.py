@@ -9,8 +9,8 @@ coloured points in the map frame, and any camera at any nearby pose can be rende
 at a pose no person stood on, from the clouds of the places one move away.
 
 This replaces image warps (a turn's homography, a step's zoom) where a map has depth: on
-NavWorld's validation tasks the robot's first view finds its start 0.82 of the time instead
-of 0.70, and an unvisited start 0.51 instead of ~0.35 (docs/NAVIGATION.md).
+NavWorld's validation tasks (seed 2000, 150 starts) the robot's first view finds its start 0.88
+of the time instead of 0.69, an unvisited start 0.72 instead of 0.37 (docs/NAVIGATION.md).
 
 Camera models (height, pitch, field of view) come from the logs' rig (the human cameras) and
 from the robot's own mount; poses come from the map's lattice (odometry cell size and turn).
