@@ -19,8 +19,9 @@ def test_wheel_holds_the_package_and_imports(tmp_path: Path) -> None:
     assert out.returncode == 0, out.stderr
     (wheel,) = tmp_path.glob("legnav-*.whl")
     names = set(zipfile.ZipFile(wheel).namelist())
-    for must in ("legnav/__init__.py", "legnav/cli.py", "legnav/recorder/writer.py", "legnav/replay/reader.py",
-                 "legnav/schemas/msg/NavAction.msg", "legnav/sim/__init__.py", "legnav/learning/__init__.py",
+    for must in ("legnav/__init__.py", "legnav/cli.py", "legnav/schemas/log/writer.py", "legnav/schemas/log/reader.py",
+                 "legnav/schemas/msg/NavAction.msg", "legnav/sim/__init__.py", "legnav/learning/__init__.py", "legnav/learning/models/fdn.py",
+                 "legnav/learning/labels/gui/static/index.html", "legnav/replay/_rerun/native.py", "legnav/pipelines/demo.py",
                  "legnav/robot_link/__init__.py"):
         assert must in names, must
     assert not any(n.startswith("legnav/tests/") for n in names)
