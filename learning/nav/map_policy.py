@@ -76,6 +76,11 @@ class MapPolicyConfig:
     rendered_delta: float = 0.0
     """What an unmapped pose's rendered similarity loses against a mapped pose's (filter's
     register_delta for warps): unvisited starts 0.30 at 0.05, 0.46 at 0 and -0.03."""
+    goal_render_candidates: int = 20
+    """For a goal image no place shows: re-score this many of the goal localiser's candidates
+    by the human cameras' views rendered there (0: the localiser's own scores)."""
+    goal_render_beta: float = 60.0
+    """Sharpness of those candidates' weights: exp(beta * similarity)."""
     use_view_model: bool = True
     """Where the map has depth (view_model.py), compare the robot's view with the robot camera's
     view rendered at each pose from the places' point clouds: at mapped poses from the place
@@ -109,6 +114,8 @@ class MapPolicy:
         self._obs_views, self._obs_view_place = F[obs], np.nonzero(obs)[0]   # what robot views are matched to
         # one localisation camera: one view per place, so a plain assignment takes the max
         self._obs_unique = len(np.unique(self._obs_view_place)) == len(self._obs_view_place)
+        self._view_model: ViewModel | None = None
+        self._render_sources: dict[int, set[int]] = {}
         self._rendered = self._render_robot_views() if self.cfg.use_view_model and pmap.depth is not None else None
         self._registration = (self._neighbour_registration(cams)
                               if self.cfg.register_unmapped and self._rendered is None else None)
@@ -187,6 +194,7 @@ class MapPolicy:
             if f is not None:
                 poses.append(u)
                 uf.append(f)
+        self._view_model, self._render_sources = vm, sources
         D = self.features.dim
         return (np.array(places, np.int64), np.array(pf, np.float32).reshape(-1, D),
                 np.array(poses, np.int64), np.array(uf, np.float32).reshape(-1, D))
@@ -239,9 +247,12 @@ class MapPolicy:
         if sim[order[0]] >= self.cfg.exact:
             picks = [(int(self.grid.place_state[order[0]]), 1.0)]
         elif self.goal_localiser is not None:
-            hyp = self.goal_localiser.hypotheses(self.features.encode(goal_rgb)[0])
-            idx = self.grid.index(np.array([u for u, _ in hyp]))
-            picks = [(int(i), w) for i, (_, w) in zip(idx, hyp) if i >= 0]
+            feat = self.features.encode(goal_rgb)[0]
+            picks = self._rendered_goal(feat) if self._view_model is not None and self.cfg.goal_render_candidates else []
+            if not picks:
+                hyp = self.goal_localiser.hypotheses(feat)
+                idx = self.grid.index(np.array([u for u, _ in hyp]))
+                picks = [(int(i), w) for i, (_, w) in zip(idx, hyp) if i >= 0]
         else:
             top = order[: self.cfg.goal_candidates]
             w = np.exp(self.cfg.goal_beta * (sim[top] - sim[top[0]]))
@@ -252,6 +263,33 @@ class MapPolicy:
         self.filter.reset()
         self._last = None
         self._plan()
+
+    def _rendered_goal(self, feat: np.ndarray) -> list[tuple[int, float]]:
+        """Goal hypotheses for an image no place shows: the goal localiser's best candidates
+        (registration under warps) re-scored by each human camera's view rendered there."""
+        assert self.goal_localiser is not None and self._view_model is not None
+        pm, cfg = self.map, self.cfg
+        scores = self.goal_localiser.candidate_scores(feat)
+        ranked = sorted(scores, key=lambda u: -scores[u])[: cfg.goal_render_candidates]
+        idx = self.grid.index(np.array(ranked).reshape(-1, 3))
+        models = {c: CameraModel(*pm.info["camera_models"][c]) for c in pm.cameras if c in pm.info.get("camera_models", {})}
+        found = []
+        for u, i in zip(ranked, idx):
+            srcs = self._render_sources.get(int(i))
+            if i < 0 or not srcs:
+                continue
+            best = -1.0
+            for cam in models.values():
+                f = self._view_model.feature(np.array(u), sorted(srcs), cam, self.features.size)
+                if f is not None:
+                    best = max(best, float(f @ feat))
+            found.append((int(i), best))
+        if not found:
+            return []
+        found.sort(key=lambda t: -t[1])
+        top = found[: (cfg.goal_match or GoalMatchConfig()).hypotheses]
+        w = np.exp(cfg.goal_render_beta * (np.array([x for _, x in top]) - top[0][1]))
+        return [(i, float(x)) for (i, _), x in zip(top, w / w.sum())]
 
     def act(self, obs_rgb: np.ndarray) -> PolicyDecision:
         if self._cost_to_go is None:
