@@ -112,7 +112,7 @@ def main() -> None:
         ours = lambda log: [sys.executable, "-m", "legnav", "replay", str(log), "--save", str(d / "ours.rrd"), "--no-progress"]  # noqa: E731
         theirs = lambda log: [rerun_cli(), "mcap", "convert", str(log), "-o", str(d / "rerun.rrd")]  # noqa: E731
         # the floor: a process that only reads every message through LogReader (no rerun at all)
-        read_only = lambda log: [sys.executable, "-c", f"from legnav.replay import LogReader\nwith LogReader({str(log)!r}) as r:\n    sum(1 for _ in r.messages())"]  # noqa: E731
+        read_only = lambda log: [sys.executable, "-c", f"try:\n    from legnav.schemas.log import LogReader\nexcept ImportError:  # a checkout from before the log core moved\n    from legnav.replay import LogReader\nwith LogReader({str(log)!r}) as r:\n    sum(1 for _ in r.messages())"]  # noqa: E731
         # the SDK floor: rerun's reader straight into a saved recording, nothing else
         sdk_floor = lambda log: [sys.executable, "-c", _SDK_FLOOR, str(log), str(d / "floor.rrd")]  # noqa: E731
         best: dict[str, float] = {}
