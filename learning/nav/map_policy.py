@@ -111,12 +111,15 @@ class MapPolicy:
         self._view_place = np.nonzero(has)[0]     # its place
         cams = self._localise_cameras()
         obs = has & np.isin(np.array(pmap.cameras), cams)[None, :]
+        self._view_model: ViewModel | None = None
+        self._render_sources: dict[int, list[int]] = {}
+        self._human_cameras: list[CameraModel] = []
+        self._rendered = self._render_robot_views() if self.cfg.use_view_model and pmap.depth is not None else None
+        if self._rendered is not None:   # a place with a rendered robot view is matched by it alone
+            obs[self._rendered[0]] = False
         self._obs_views, self._obs_view_place = F[obs], np.nonzero(obs)[0]   # what robot views are matched to
         # one localisation camera: one view per place, so a plain assignment takes the max
         self._obs_unique = len(np.unique(self._obs_view_place)) == len(self._obs_view_place)
-        self._view_model: ViewModel | None = None
-        self._render_sources: dict[int, set[int]] = {}
-        self._rendered = self._render_robot_views() if self.cfg.use_view_model and pmap.depth is not None else None
         self._registration = (self._neighbour_registration(cams)
                               if self.cfg.register_unmapped and self._rendered is None else None)
         self._blocked = np.zeros((len(Action), self.grid.n), bool)
@@ -177,24 +180,28 @@ class MapPolicy:
         place_at = np.full(g.n, -1, dtype=np.int64)
         place_at[g.place_state] = np.arange(len(pm))
         # u's sources: the places with depth within `render_moves` moves of it
-        sources: dict[int, set[int]] = {}
-        frontier = {int(u): {int(u)} for u in np.flatnonzero(~g.mapped)}
+        unmapped = np.flatnonzero(~g.mapped)
+        reach = [unmapped]
         for _ in range(cfg.render_moves):
-            for u, reach in frontier.items():
-                nxt = g.next[list(MOVES)][:, sorted(reach)].ravel()
-                reach |= {int(v) for v in nxt if v >= 0}
-        for u, reach in frontier.items():
-            qs = {int(place_at[v]) for v in reach if g.mapped[v]}
-            qs = {q for q in qs if has_depth[q]}
+            last = reach[-1]
+            reach.append(np.where(last[None] >= 0, g.next[list(MOVES)][:, np.maximum(last, 0)], -1).reshape(-1))
+        within = np.concatenate([r.reshape(-1, len(unmapped)) for r in reach[1:]], axis=0).T   # (unmapped, K)
+        q = np.where(within >= 0, place_at[np.maximum(within, 0)], -1)
+        q = np.where((q >= 0) & has_depth[np.maximum(q, 0)], q, -1)
+        sources: dict[int, list[int]] = {}
+        for u, row in zip(unmapped.tolist(), q):
+            qs = sorted({int(x) for x in row if x >= 0})
             if qs:
                 sources[u] = qs
         poses, uf = [], []
         for u, qs in sources.items():
-            f = vm.feature(g.poses[u], sorted(qs), robot, size)
+            f = vm.feature(g.poses[u], qs, robot, size)
             if f is not None:
                 poses.append(u)
                 uf.append(f)
         self._view_model, self._render_sources = vm, sources
+        self._human_cameras = [CameraModel(*pm.info["camera_models"][c]) for c in pm.cameras
+                               if c in pm.info.get("camera_models", {})]
         D = self.features.dim
         return (np.array(places, np.int64), np.array(pf, np.float32).reshape(-1, D),
                 np.array(poses, np.int64), np.array(uf, np.float32).reshape(-1, D))
@@ -268,19 +275,18 @@ class MapPolicy:
         """Goal hypotheses for an image no place shows: the goal localiser's best candidates
         (registration under warps) re-scored by each human camera's view rendered there."""
         assert self.goal_localiser is not None and self._view_model is not None
-        pm, cfg = self.map, self.cfg
+        cfg = self.cfg
         scores = self.goal_localiser.candidate_scores(feat)
         ranked = sorted(scores, key=lambda u: -scores[u])[: cfg.goal_render_candidates]
         idx = self.grid.index(np.array(ranked).reshape(-1, 3))
-        models = {c: CameraModel(*pm.info["camera_models"][c]) for c in pm.cameras if c in pm.info.get("camera_models", {})}
         found = []
         for u, i in zip(ranked, idx):
             srcs = self._render_sources.get(int(i))
             if i < 0 or not srcs:
                 continue
             best = -1.0
-            for cam in models.values():
-                f = self._view_model.feature(np.array(u), sorted(srcs), cam, self.features.size)
+            for cam in self._human_cameras:
+                f = self._view_model.feature(np.array(u), srcs, cam, self.features.size)
                 if f is not None:
                     best = max(best, float(f @ feat))
             found.append((int(i), best))
