@@ -186,10 +186,10 @@ class MapPolicy:
             last = reach[-1]
             reach.append(np.where(last[None] >= 0, g.next[list(MOVES)][:, np.maximum(last, 0)], -1).reshape(-1))
         within = np.concatenate([r.reshape(-1, len(unmapped)) for r in reach[1:]], axis=0).T   # (unmapped, K)
-        q = np.where(within >= 0, place_at[np.maximum(within, 0)], -1)
-        q = np.where((q >= 0) & has_depth[np.maximum(q, 0)], q, -1)
+        near = np.where(within >= 0, place_at[np.maximum(within, 0)], -1)
+        near = np.where((near >= 0) & has_depth[np.maximum(near, 0)], near, -1)
         sources: dict[int, list[int]] = {}
-        for u, row in zip(unmapped.tolist(), q):
+        for u, row in zip(unmapped.tolist(), near):
             qs = sorted({int(x) for x in row if x >= 0})
             if qs:
                 sources[u] = qs
