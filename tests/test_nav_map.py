@@ -182,6 +182,17 @@ def test_map_policy_reaches_goals_a_demo_passed(sim_logs, tmp_path):
     out = tmp_path / "p.map.npz"
     assert main(["map", "build", str(human), "--labels", "expert", "-o", str(out)]) == 0
     policy = MapPolicy(PlaceMap.load(out))
+    # an unmapped pose is rendered also from the places beside it at its heading, nearest first
+    g, pm = policy.grid, policy.map
+    assert pm.depth is not None
+    place_at = {tuple(c): i for i, c in enumerate(pm.coords.tolist()) if pm.depth[i, 0] > 0}
+    beside_found = 0
+    for u, srcs in policy._render_sources.items():
+        x, y, h = g.poses[u].tolist()
+        beside = {place_at[p] for p in ((x + 1, y, h), (x - 1, y, h), (x, y + 1, h), (x, y - 1, h)) if p in place_at}
+        assert beside <= set(srcs)
+        beside_found += bool(beside)
+    assert beside_found > 100
     from legnav.schemas.log import read_steps
 
     world = make_world("navworld", image_size=64)

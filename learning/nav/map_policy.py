@@ -22,7 +22,7 @@ own images and actions are its whole input.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -73,12 +73,32 @@ class MapPolicyConfig:
     NavWorld, step-0 start localisation (validation seed 2000, 150 tasks): unvisited starts
     0.46 from one move, 0.72 from two (a policy takes 36 s instead of 12 s to build; three
     moves: 114 s)."""
+    render_radius_cells: int = 2
+    """... and from the places at the same heading within this many lattice cells (Euclidean),
+    the `render_radius_places` nearest: a person who walked one or two cells to the side saw
+    nearly what the robot sees, and in OfficeWorld (90 deg turns of a 75 deg view) no turn
+    neighbour shares any of it. Validation seed 2000, d = 2: OfficeWorld 70 -> 92 % (with
+    `goal_render_nearest`; unvisited starts found at step 0 from 11 to 23 of 25), NavWorld 86 -> 90 %;
+    0 turns this off. OfficeWorld 87 % at 1 cell, NavWorld 87 % at 4 cells (a policy takes 44 s
+    instead of 34 s to build)."""
+    render_radius_places: int = 4
     rendered_delta: float = 0.0
     """What an unmapped pose's rendered similarity loses against a mapped pose's (filter's
     register_delta for warps): unvisited starts 0.30 at 0.05, 0.46 at 0 and -0.03."""
     goal_render_candidates: int = 20
     """For a goal image no place shows: re-score this many of the goal localiser's candidates
     by the human cameras' views rendered there (0: the localiser's own scores)."""
+    rendered_prior: float = 1.0
+    """With a view model, the filter's prior weight of an unmapped pose (a mapped one weighs 1;
+    `filter.unmapped_prior` without): its rendered view is evidence as good as a place's.
+    Validation seed 2000, d = 2: NavWorld 89 -> 92 % (unvisited starts found at step 0: 38 ->
+    41 of 44) at 1.0 and at 1.5, 90 % at 0.6; OfficeWorld 92 % at 0.3, 1.0 and 1.5."""
+    goal_render_nearest: int = 60
+    """... and this many more: the unmapped poses whose rendered robot view is most like the
+    goal image (one product over all of them). The localiser's candidates need a mapped
+    neighbour under a warp that keeps some of the picture, which OfficeWorld's unvisited
+    goals mostly lack: validation seed 2000, d = 2, unvisited goals placed 8 -> 17 of 21
+    (the same 17 when every rendered pose is re-scored)."""
     goal_render_beta: float = 60.0
     """Sharpness of those candidates' weights: exp(beta * similarity)."""
     use_view_model: bool = True
@@ -103,7 +123,9 @@ class MapPolicy:
         self.map = pmap
         self.cfg = cfg or MapPolicyConfig()
         self.grid = MapGrid(pmap)
-        self.filter = BeliefFilter(self.grid, self.cfg.filter)
+        rendering = self.cfg.use_view_model and pmap.depth is not None
+        fcfg = replace(self.cfg.filter, unmapped_prior=self.cfg.rendered_prior) if rendering else self.cfg.filter
+        self.filter = BeliefFilter(self.grid, fcfg)
         self.features = features_from_spec(pmap.feature_spec)
         F, has = pmap.features, pmap.has_view
         self.goal_localiser = GoalLocaliser(pmap, self.cfg.goal_match, self.grid) if self.cfg.goal_match else None
@@ -114,7 +136,7 @@ class MapPolicy:
         self._view_model: ViewModel | None = None
         self._render_sources: dict[int, list[int]] = {}
         self._human_cameras: list[CameraModel] = []
-        self._rendered = self._render_robot_views() if self.cfg.use_view_model and pmap.depth is not None else None
+        self._rendered = self._render_robot_views() if rendering else None
         if self._rendered is not None:   # a place with a rendered robot view is matched by it alone
             obs[self._rendered[0]] = False
         self._obs_views, self._obs_view_place = F[obs], np.nonzero(obs)[0]   # what robot views are matched to
@@ -188,6 +210,7 @@ class MapPolicy:
         within = np.concatenate([r.reshape(-1, len(unmapped)) for r in reach[1:]], axis=0).T   # (unmapped, K)
         near = np.where(within >= 0, place_at[np.maximum(within, 0)], -1)
         near = np.where((near >= 0) & has_depth[np.maximum(near, 0)], near, -1)
+        near = np.concatenate([near, self._side_sources(unmapped, place_at, has_depth)], axis=1)
         sources: dict[int, list[int]] = {}
         for u, row in zip(unmapped.tolist(), near):
             qs = sorted({int(x) for x in row if x >= 0})
@@ -205,6 +228,24 @@ class MapPolicy:
         D = self.features.dim
         return (np.array(places, np.int64), np.array(pf, np.float32).reshape(-1, D),
                 np.array(poses, np.int64), np.array(uf, np.float32).reshape(-1, D))
+
+    def _side_sources(self, unmapped: np.ndarray, place_at: np.ndarray, has_depth: np.ndarray) -> np.ndarray:
+        """(unmapped, render_radius_places) the nearest places with depth at the same heading
+        within `render_radius_cells` of each unmapped pose; -1 where fewer."""
+        R, k = self.cfg.render_radius_cells, self.cfg.render_radius_places
+        offsets = sorted(((dx, dy) for dx in range(-R, R + 1) for dy in range(-R, R + 1)
+                          if 0 < dx * dx + dy * dy <= R * R), key=lambda o: o[0] ** 2 + o[1] ** 2)
+        if not offsets or k <= 0:
+            return np.full((len(unmapped), 0), -1, np.int64)
+        poses = self.grid.poses[unmapped]
+        found = np.full((len(unmapped), len(offsets)), -1, np.int64)
+        for j, (dx, dy) in enumerate(offsets):            # nearest first
+            i = self.grid.index(poses + np.array([dx, dy, 0]))
+            q = np.where(i >= 0, place_at[np.maximum(i, 0)], -1)
+            found[:, j] = np.where((q >= 0) & has_depth[np.maximum(q, 0)], q, -1)
+        # keep each row's first k found: a stable sort puts the found ones first, nearest first
+        order = np.argsort(found < 0, axis=1, kind="stable")[:, :k]
+        return np.take_along_axis(found, order, axis=1)
 
     def unmapped_similarity(self, f: np.ndarray) -> np.ndarray | None:
         """(n,) per grid pose: the similarity of view feature `f` to the robot's view rendered
@@ -273,20 +314,24 @@ class MapPolicy:
 
     def _rendered_goal(self, feat: np.ndarray) -> list[tuple[int, float]]:
         """Goal hypotheses for an image no place shows: the goal localiser's best candidates
-        (registration under warps) re-scored by each human camera's view rendered there."""
+        (registration under warps) and the unmapped poses whose rendered robot view is most
+        like it, re-scored by each human camera's view rendered there."""
         assert self.goal_localiser is not None and self._view_model is not None
         cfg = self.cfg
         scores = self.goal_localiser.candidate_scores(feat)
         ranked = sorted(scores, key=lambda u: -scores[u])[: cfg.goal_render_candidates]
-        idx = self.grid.index(np.array(ranked).reshape(-1, 3))
+        candidates = [int(i) for i in self.grid.index(np.array(ranked).reshape(-1, 3)) if i >= 0]
+        if cfg.goal_render_nearest > 0 and self._rendered is not None:
+            _, _, poses, F = self._rendered
+            candidates += poses[np.argsort(-(F @ feat))[: cfg.goal_render_nearest]].tolist()
         found = []
-        for u, i in zip(ranked, idx):
-            srcs = self._render_sources.get(int(i))
-            if i < 0 or not srcs:
+        for i in dict.fromkeys(candidates):    # once each, in order
+            srcs = self._render_sources.get(i)
+            if not srcs:
                 continue
             best = -1.0
             for cam in self._human_cameras:
-                f = self._view_model.feature(np.array(u), srcs, cam, self.features.size)
+                f = self._view_model.feature(self.grid.poses[i], srcs, cam, self.features.size)
                 if f is not None:
                     best = max(best, float(f @ feat))
             found.append((int(i), best))
