@@ -3,6 +3,7 @@
     python studies/nav_map.py accuracy logs/navworld/human --labels expert
     python studies/nav_map.py noise logs/navworld/human --rates 0.01,0.05,0.1
     python studies/nav_map.py diagnose navworld.map.npz --distance 5 --episodes 40 --seed 2000
+    python studies/nav_map.py diagnose navworld.map.npz --distance 2 --set rendered_prior=0.3
 
 * `accuracy`: builds a map from the logs' labels (or `--walks` for the walk-trained IDM) and
   scores it against the logs' poses: the fraction of places at their true lattice state under
@@ -29,7 +30,7 @@ from legnav.learning.evaluation.evaluate import task_rng
 from legnav.learning.nav import map_build
 from legnav.learning.nav.map_build import MAP_FRAME_SIZE, build_place_map, parse_label_sources
 from legnav.learning.nav.map_frame import world_frame
-from legnav.learning.nav.map_policy import MapPolicy
+from legnav.learning.nav.map_policy import MapPolicy, MapPolicyConfig
 from legnav.learning.nav.place_map import PlaceMap
 from legnav.schemas.log.steps import ActionRecord
 from legnav.schemas import Action, Source
@@ -78,7 +79,7 @@ def cmd_diagnose(a: argparse.Namespace) -> None:
     world = make_world(pmap.world, image_size=64)
     to_map = world_frame(pmap, world).to_map
 
-    policy = MapPolicy(pmap)
+    policy = MapPolicy(pmap, _policy_config(a.set))
     g = policy.grid
     mapped = set(map(tuple, pmap.coords.tolist()))
     rng = task_rng(a.seed, a.distance)
@@ -95,24 +96,39 @@ def cmd_diagnose(a: argparse.Namespace) -> None:
         C["goal_mapped"] += to_map(goal) in mapped
         C["goal_right"] += top_goal == goal_i
         C["start_mapped"] += to_map(start) in mapped
-        first = True
+        first, start_right = True, False
         while not env.done:
             d = policy.act(obs)
             if first:
-                C["start_right"] += policy.filter.best() == int(g.index(np.array([to_map(env.state)]))[0])
+                start_right = policy.filter.best() == int(g.index(np.array([to_map(env.state)]))[0])
+                C["start_right"] += start_right
                 first = False
             env.act(d.action)
             obs = env.observe()
         C["success"] += env.success
         if not env.success:  # where the failures come from, first cause first
+            unmapped = to_map(start) not in mapped
             why = ("goal_wrong" if top_goal != goal_i else
-                   "start_unmapped" if to_map(start) not in mapped else "other")
+                   "start_wrong" + ("_unmapped" if unmapped else "_mapped") if not start_right else "other")
             C["fail_" + why] += 1
     lat = np.array(policy.latencies_s) * 1000
     print(json.dumps({"map": a.map, "distance": a.distance, "seed": a.seed, "episodes": a.episodes,
                       **{key: round(v / a.episodes, 3) for key, v in sorted(C.items())},
                       "act_ms_p50": round(float(np.percentile(lat, 50)), 1),
                       "act_ms_p99": round(float(np.percentile(lat, 99)), 1)}))
+
+
+def _policy_config(settings: list[str]) -> MapPolicyConfig:
+    """MapPolicyConfig from `key=value` strings; `filter.key=value` sets the filter's."""
+    cfg = MapPolicyConfig()
+    for item in settings:
+        key, _, text = item.partition("=")
+        target, name = (cfg.filter, key[len("filter."):]) if key.startswith("filter.") else (cfg, key)
+        if not hasattr(target, name):
+            raise SystemExit(f"--set {item}: no setting {key!r}")
+        kind = type(getattr(target, name))
+        setattr(target, name, kind(text == "1" or text.lower() == "true") if kind is bool else kind(text))
+    return cfg
 
 
 def main() -> None:
@@ -133,6 +149,8 @@ def main() -> None:
     p.add_argument("--distance", type=int, default=5)
     p.add_argument("--episodes", type=int, default=40)
     p.add_argument("--seed", type=int, default=2000)
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="a MapPolicyConfig setting (filter.KEY for the filter's), e.g. rendered_prior=0.3")
     a = ap.parse_args()
     {"accuracy": cmd_accuracy, "noise": cmd_noise, "diagnose": cmd_diagnose}[a.cmd](a)
 
