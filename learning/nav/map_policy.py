@@ -104,7 +104,7 @@ class MapPolicyConfig:
     use_view_model: bool = True
     """Where the map has depth (view_model.py), compare the robot's view with the robot camera's
     view rendered at each pose from the places' point clouds: at mapped poses from the place
-    itself, at unmapped ones from the places one move away. Else plain matching of the
+    itself, at unmapped ones from the places nearby (`render_moves`, `render_radius_cells`). Else plain matching of the
     localisation camera, and registration under warps at unmapped poses."""
     goal_match: GoalMatchConfig | None = field(default_factory=GoalMatchConfig)
     """Locate a goal no place shows by registering it with its would-be neighbours'
@@ -201,7 +201,7 @@ class MapPolicy:
                 pf.append(f)
         place_at = np.full(g.n, -1, dtype=np.int64)
         place_at[g.place_state] = np.arange(len(pm))
-        # u's sources: the places with depth within `render_moves` moves of it
+        # u's sources: the places with depth within `render_moves` moves of it, and those beside it
         unmapped = np.flatnonzero(~g.mapped)
         reach = [unmapped]
         for _ in range(cfg.render_moves):

@@ -6,7 +6,7 @@ pixel of the reference camera (the lowest), a plane sweep finds the distance alo
 which the other cameras see the same colour. With depth, a place's picture is a cloud of
 coloured points in the map frame, and any camera at any nearby pose can be rendered from it
 (a z-buffered splat): the robot's camera (lower, pitched differently) at the place itself, or
-at a pose no person stood on, from the clouds of the places one move away.
+at a pose no person stood on, from the clouds of the places nearby.
 
 This replaces image warps (a turn's homography, a step's zoom) where a map has depth: on
 NavWorld's validation tasks (seed 2000, 150 starts) the robot's first view finds its start 0.88
