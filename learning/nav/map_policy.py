@@ -78,7 +78,7 @@ class MapPolicyConfig:
     the `render_radius_places` nearest: a person who walked one or two cells to the side saw
     nearly what the robot sees, and in OfficeWorld (90 deg turns of a 75 deg view) no turn
     neighbour shares any of it. Validation seed 2000, d = 2: OfficeWorld 70 -> 92 % (with
-    `goal_render_nearest`; unvisited starts found at step 0 from 11 to 23 of 25), NavWorld 86 -> 90 %;
+    `goal_render_nearest`; unvisited starts found at step 0 from 11 to 23 of 25), NavWorld 86 -> 89 %;
     0 turns this off. OfficeWorld 87 % at 1 cell, NavWorld 87 % at 4 cells (a policy takes 44 s
     instead of 34 s to build)."""
     render_radius_places: int = 4
