@@ -220,8 +220,7 @@ class Controller:
         """Send one command now; returns its sequence number."""
         with self._send_lock:
             seq, data, now = self._send_locked(action, source, confidence)
-        if self.tap is not None:
-            self.tap.command(data, sequence=seq, observed_ns=observed_ns or self._latest_stamp() or now, sent_ns=now)
+        self._tap_command(data, seq, observed_ns, now)
         return seq
 
     def _send_locked(self, action: Action, source: Source, confidence: float) -> tuple[int, bytes, int]:
@@ -243,6 +242,11 @@ class Controller:
             self.sent.pop()  # ours: appended under the lock we hold
             raise
         return seq, data, now
+
+    def _tap_command(self, data: bytes, seq: int, observed_ns: int | None, sent_ns: int) -> None:
+        """Record a sent command, stamped with the frame it answered (else the latest, else now)."""
+        if self.tap is not None:
+            self.tap.command(data, sequence=seq, observed_ns=observed_ns or self._latest_stamp() or sent_ns, sent_ns=sent_ns)
 
     def press(self, key: str) -> bool:
         """Handle one teleop key; False means quit."""
@@ -380,8 +384,7 @@ class Controller:
                 return  # autonomy went off or a key press came while planning: teleop wins
             seq, data, now = self._send_locked(decision.action, Source.POLICY, float(decision.confidence))
             self._next_decision_ns = sent_ns + period_ns
-        if self.tap is not None:
-            self.tap.command(data, sequence=seq, observed_ns=frame.stamp_ns or self._latest_stamp() or now, sent_ns=now)
+        self._tap_command(data, seq, frame.stamp_ns, now)
         self.decisions += 1
         if self.view is not None:
             self.view.plan(frame.stamp_ns, list(decision.plan), "POLICY", float(decision.confidence))

@@ -233,16 +233,22 @@ def peek_compressed_image(data: bytes) -> ImageView | None:
         return None
 
 
+def _fixed_body(data: bytes, alignment: int, size: int) -> tuple[int, int] | None:
+    """(stamp_ns, body offset) of a header-first message whose body after the header is
+    exactly `size` bytes at `alignment`; None when it is not such a message."""
+    if (head := _header_end(data)) is None:
+        return None
+    stamp, off = head
+    off = align(off, alignment)
+    return (stamp, off) if off + size == len(data) else None
+
+
 def peek_step(data: bytes) -> StepPeek | None:
     """legnav_msgs/Step: (stamp, index)."""
     try:
-        if (head := _header_end(data)) is None:
+        if (body := _fixed_body(data, 4, 4)) is None:
             return None
-        stamp, off = head
-        off = align(off, 4)
-        if off + 4 != len(data):
-            return None
-        return StepPeek(stamp, _U32.unpack_from(data, off)[0])
+        return StepPeek(body[0], _U32.unpack_from(data, body[1])[0])
     except struct.error:
         return None
 
@@ -250,14 +256,10 @@ def peek_step(data: bytes) -> StepPeek | None:
 def peek_nav_action(data: bytes) -> ActionPeek | None:
     """legnav_msgs/NavAction: (stamp, step, action, source, confidence, blocked)."""
     try:
-        if (head := _header_end(data)) is None:
+        if (body := _fixed_body(data, 4, NAV_ACTION_BODY.size)) is None:
             return None
-        stamp, off = head
-        off = align(off, 4)
-        if off + NAV_ACTION_BODY.size != len(data):
-            return None
-        s, a, src, conf, blocked = NAV_ACTION_BODY.unpack_from(data, off)
-        return ActionPeek(stamp, s, a, src, conf, bool(blocked))
+        s, a, src, conf, blocked = NAV_ACTION_BODY.unpack_from(data, body[1])
+        return ActionPeek(body[0], s, a, src, conf, bool(blocked))
     except struct.error:
         return None
 
@@ -265,12 +267,8 @@ def peek_nav_action(data: bytes) -> ActionPeek | None:
 def peek_pose_stamped(data: bytes) -> PosePeek | None:
     """geometry_msgs/PoseStamped: (stamp, x, y, yaw about +z)."""
     try:
-        if (head := _header_end(data)) is None:
+        if (body := _fixed_body(data, 8, _POSE.size)) is None:
             return None
-        stamp, off = head
-        off = align(off, 8)
-        if off + _POSE.size != len(data):
-            return None
-        return PosePeek(stamp, *_planar_pose_at(data, off))
+        return PosePeek(body[0], *_planar_pose_at(data, body[1]))
     except struct.error:
         return None

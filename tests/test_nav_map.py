@@ -187,7 +187,9 @@ def test_map_policy_reaches_goals_a_demo_passed(sim_logs, tmp_path):
     assert pm.depth is not None
     place_at = {tuple(c): i for i, c in enumerate(pm.coords.tolist()) if pm.depth[i, 0] > 0}
     beside_found = 0
-    for u, srcs in policy._render_sources.items():
+    renders = policy._renders
+    assert renders is not None
+    for u, srcs in renders.sources.items():
         x, y, h = g.poses[u].tolist()
         beside = {place_at[p] for p in ((x + 1, y, h), (x - 1, y, h), (x, y + 1, h), (x, y - 1, h)) if p in place_at}
         assert beside <= set(srcs)

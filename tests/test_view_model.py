@@ -47,8 +47,8 @@ def test_depth_renders_the_robot_view_better_than_the_human_view_and_one_move_aw
         vm = ViewModel(np.stack([_lattice(world, q)]), depth[None], colour[None], RIG["waist"], odo)
         robot_q = fe.encode(world.render(q, "robot"))[0]
         robot_s = fe.encode(world.render(s, "robot"))[0]
-        f_q = vm.feature(_lattice(world, q), [0], ROBOT, 32)
-        f_s = vm.feature(_lattice(world, s), [0], ROBOT, 32)
+        f_q = vm.feature(_lattice(world, q), vm.cloud([0]), ROBOT, 32)
+        f_s = vm.feature(_lattice(world, s), vm.cloud([0]), ROBOT, 32)
         assert f_q is not None and f_s is not None
         own.append(float(f_q @ robot_q))
         plain.append(float(fe.encode(world.render(q, "waist"))[0] @ robot_q))

@@ -106,18 +106,16 @@ class BeliefFilter:
     def reset(self) -> None:
         self.belief = self.prior.copy()
 
-    def state_similarity(self, place_sim: np.ndarray, unmapped_sim: np.ndarray | None = None,
-                         unmapped_delta: float | None = None) -> np.ndarray:
+    def state_similarity(self, place_sim: np.ndarray, unmapped_sim: np.ndarray | None = None) -> np.ndarray:
         """Per-pose similarity: a mapped pose takes its best place's; an unmapped one its
-        similarity from its neighbours (`unmapped_sim`, -inf where none) less `unmapped_delta`
-        (default: the config's register_delta) if given, else the places' quantile."""
+        similarity from its neighbours (`unmapped_sim`, -inf where none) less the config's
+        register_delta if given, else the places' quantile."""
         g = self.grid
         s_un = float(np.quantile(place_sim, self.cfg.unmapped_quantile))
         if unmapped_sim is None:
             out = np.full(g.n, s_un, dtype=np.float64)
         else:
-            delta = self.cfg.register_delta if unmapped_delta is None else unmapped_delta
-            out = np.where(np.isfinite(unmapped_sim), unmapped_sim - delta,
+            out = np.where(np.isfinite(unmapped_sim), unmapped_sim - self.cfg.register_delta,
                            s_un - self.cfg.unregistered_drop).astype(np.float64)
         out[g.mapped] = -np.inf
         if g.places_unique:
@@ -126,11 +124,10 @@ class BeliefFilter:
             np.maximum.at(out, g.place_state, place_sim.astype(np.float64))
         return out
 
-    def observe(self, place_sim: np.ndarray, unmapped_sim: np.ndarray | None = None,
-                unmapped_delta: float | None = None) -> None:
+    def observe(self, place_sim: np.ndarray, unmapped_sim: np.ndarray | None = None) -> None:
         """Reweight by a view's similarity to every place (max over the place's cameras)
         and, if given, to every unmapped pose (`state_similarity`)."""
-        s = self.state_similarity(place_sim, unmapped_sim, unmapped_delta)
+        s = self.state_similarity(place_sim, unmapped_sim)
         like = np.exp(self.cfg.beta * (s - s.max()))
         b = self.belief * like
         total = b.sum()

@@ -119,10 +119,11 @@ def build_place_map(table: Any, *, world: str, labels: Sequence[Source] = (), wa
     true = None
     if all(steps[first_step[p]].pose is not None for p in keep):
         true = np.array([steps[first_step[p]].pose for p in keep], dtype=np.float64)
-    heights = {c.name: c.height_m for meta in table.metadata if meta for c in meta.rig if c.name in cams}
+    rig = {c.name: c for meta in table.metadata if meta for c in meta.rig if c.name in cams}   # the logs' cameras
+    heights = {name: c.height_m for name, c in rig.items()}
     depth = colour = None
     if view_model:
-        depth, colour = _place_depth(table, [first_step[p] for p in keep], cams, info)
+        depth, colour = _place_depth(table, [first_step[p] for p in keep], rig, info)
     info.update({"camera_heights_m": heights, "steps": int((place_of >= 0).sum()), "places": int(P), "placed": int(len(keep)),
                  "labelled": len(pairs), "consistent": int(sum(consistent)),
                  "episodes": len(table.episode_steps()), "logs": len(table.logs)})
@@ -130,11 +131,10 @@ def build_place_map(table: Any, *, world: str, labels: Sequence[Source] = (), wa
                     feature_spec=feats.spec(), info=info, true_poses=true, depth=depth, colour=colour)
 
 
-def _place_depth(table: Any, steps: list[int], cams: list[str], info: dict[str, Any]) -> tuple[np.ndarray | None, np.ndarray | None]:
+def _place_depth(table: Any, steps: list[int], rig: dict[str, Any], info: dict[str, Any]) -> tuple[np.ndarray | None, np.ndarray | None]:
     """Each place's depth and reference picture at VIEW_SIZE (the step's frames decoded again at
     that size); (None, None) when the logs' rig has no two cameras at different heights."""
-    models = {c.name: CameraModel(c.height_m, c.pitch_deg, c.fov_deg or 75.0)
-              for meta in table.metadata if meta for c in meta.rig if c.name in cams}
+    models = {name: CameraModel(c.height_m, c.pitch_deg, c.fov_deg or 75.0) for name, c in rig.items()}
     if len({m.height_m for m in models.values()}) < 2:
         return None, None
     ref = min(models, key=lambda c: models[c].height_m)

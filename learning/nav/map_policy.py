@@ -83,8 +83,8 @@ class MapPolicyConfig:
     instead of 34 s to build)."""
     render_radius_places: int = 4
     rendered_delta: float = 0.0
-    """What an unmapped pose's rendered similarity loses against a mapped pose's (filter's
-    register_delta for warps): unvisited starts 0.30 at 0.05, 0.46 at 0 and -0.03."""
+    """What an unmapped pose's rendered similarity loses against a mapped pose's (it replaces
+    the filter's register_delta, the warps' one): unvisited starts 0.30 at 0.05, 0.46 at 0 and -0.03."""
     goal_render_candidates: int = 20
     """For a goal image no place shows: re-score this many of the goal localiser's candidates
     by the human cameras' views rendered there (0: the localiser's own scores)."""
@@ -116,6 +116,22 @@ class MapPolicyConfig:
     (validation seed 2000): 0.60 without, 0.70 with."""
 
 
+@dataclass
+class _Renders:
+    """What the view model rendered at start-up, and what set_goal renders goals from."""
+
+    model: ViewModel
+    sources: dict[int, list[int]]
+    """Unmapped grid pose -> the places its views are rendered from."""
+    human_cameras: list[CameraModel]
+    places: np.ndarray
+    """Places with a rendered robot view, and those views' features (rows)."""
+    place_features: np.ndarray
+    poses: np.ndarray
+    """Unmapped grid poses with a rendered robot view, and its features."""
+    pose_features: np.ndarray
+
+
 class MapPolicy:
     """A `Policy` (set_goal, act) that navigates on a PlaceMap."""
 
@@ -124,7 +140,8 @@ class MapPolicy:
         self.cfg = cfg or MapPolicyConfig()
         self.grid = MapGrid(pmap)
         rendering = self.cfg.use_view_model and pmap.depth is not None
-        fcfg = replace(self.cfg.filter, unmapped_prior=self.cfg.rendered_prior) if rendering else self.cfg.filter
+        fcfg = (replace(self.cfg.filter, unmapped_prior=self.cfg.rendered_prior, register_delta=self.cfg.rendered_delta)
+                if rendering else self.cfg.filter)
         self.filter = BeliefFilter(self.grid, fcfg)
         self.features = features_from_spec(pmap.feature_spec)
         F, has = pmap.features, pmap.has_view
@@ -133,17 +150,14 @@ class MapPolicy:
         self._view_place = np.nonzero(has)[0]     # its place
         cams = self._localise_cameras()
         obs = has & np.isin(np.array(pmap.cameras), cams)[None, :]
-        self._view_model: ViewModel | None = None
-        self._render_sources: dict[int, list[int]] = {}
-        self._human_cameras: list[CameraModel] = []
-        self._rendered = self._render_robot_views() if rendering else None
-        if self._rendered is not None:   # a place with a rendered robot view is matched by it alone
-            obs[self._rendered[0]] = False
+        self._renders = self._render_robot_views() if rendering else None
+        if self._renders is not None:   # a place with a rendered robot view is matched by it alone
+            obs[self._renders.places] = False
         self._obs_views, self._obs_view_place = F[obs], np.nonzero(obs)[0]   # what robot views are matched to
         # one localisation camera: one view per place, so a plain assignment takes the max
         self._obs_unique = len(np.unique(self._obs_view_place)) == len(self._obs_view_place)
         self._registration = (self._neighbour_registration(cams)
-                              if self.cfg.register_unmapped and self._rendered is None else None)
+                              if self.cfg.register_unmapped and self._renders is None else None)
         self._blocked = np.zeros((len(Action), self.grid.n), bool)
         self._cost_to_go: np.ndarray | None = None
         self._goal_states: list[tuple[int, float]] = []
@@ -181,10 +195,9 @@ class MapPolicy:
             rows[int(m)], before[int(m)] = keep, u[keep]
         return ActionRegistration(pm.features[:, c].reshape(len(pm), size, size, 3), warps, rows), before
 
-    def _render_robot_views(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def _render_robot_views(self) -> _Renders:
         """The robot camera's view rendered at every mapped pose (from its place) and every
-        unmapped pose with mapped neighbours (from theirs), as features: (places rendered,
-        their features, unmapped grid poses rendered, their features)."""
+        unmapped pose with mapped places nearby (from theirs), as features."""
         pm, g, cfg = self.map, self.grid, self.cfg
         assert pm.depth is not None and pm.colour is not None
         ref = pm.info["view_reference"]
@@ -195,7 +208,7 @@ class MapPolicy:
         has_depth = pm.depth[:, 0] > 0
         places, pf = [], []
         for q in np.flatnonzero(has_depth):
-            f = vm.feature(pm.coords[q], [int(q)], robot, size)
+            f = vm.feature(pm.coords[q], vm.cloud([int(q)]), robot, size)
             if f is not None:
                 places.append(q)
                 pf.append(f)
@@ -218,16 +231,14 @@ class MapPolicy:
                 sources[u] = qs
         poses, uf = [], []
         for u, qs in sources.items():
-            f = vm.feature(g.poses[u], qs, robot, size)
+            f = vm.feature(g.poses[u], vm.cloud(qs), robot, size)
             if f is not None:
                 poses.append(u)
                 uf.append(f)
-        self._view_model, self._render_sources = vm, sources
-        self._human_cameras = [CameraModel(*pm.info["camera_models"][c]) for c in pm.cameras
-                               if c in pm.info.get("camera_models", {})]
+        humans = [CameraModel(*pm.info["camera_models"][c]) for c in pm.cameras if c in pm.info.get("camera_models", {})]
         D = self.features.dim
-        return (np.array(places, np.int64), np.array(pf, np.float32).reshape(-1, D),
-                np.array(poses, np.int64), np.array(uf, np.float32).reshape(-1, D))
+        return _Renders(vm, sources, humans, np.array(places, np.int64), np.array(pf, np.float32).reshape(-1, D),
+                        np.array(poses, np.int64), np.array(uf, np.float32).reshape(-1, D))
 
     def _side_sources(self, unmapped: np.ndarray, place_at: np.ndarray, has_depth: np.ndarray) -> np.ndarray:
         """(unmapped, render_radius_places) the nearest places with depth at the same heading
@@ -251,10 +262,9 @@ class MapPolicy:
         """(n,) per grid pose: the similarity of view feature `f` to the robot's view rendered
         there (view model), or else the best registration of `f` with a mapped neighbour's
         view for the move leading there; -inf where none (and at mapped poses)."""
-        if self._rendered is not None:
-            _, _, poses, F = self._rendered
+        if self._renders is not None:
             out = np.full(self.grid.n, -np.inf)
-            out[poses] = F @ f
+            out[self._renders.poses] = self._renders.pose_features @ f
             return out
         if self._registration is None:
             return None
@@ -280,9 +290,8 @@ class MapPolicy:
             out[self._obs_view_place] = self._obs_views @ f
         else:
             np.maximum.at(out, self._obs_view_place, self._obs_views @ f)
-        if self._rendered is not None:   # the robot's own view rendered at the place, where it could be
-            places, F, _, _ = self._rendered
-            out[places] = F @ f
+        if self._renders is not None:   # the robot's own view rendered at the place, where it could be
+            out[self._renders.places] = self._renders.place_features @ f
         return out
 
     # -- Policy ----------------------------------------------------------------------------
@@ -296,7 +305,7 @@ class MapPolicy:
             picks = [(int(self.grid.place_state[order[0]]), 1.0)]
         elif self.goal_localiser is not None:
             feat = self.features.encode(goal_rgb)[0]
-            picks = self._rendered_goal(feat) if self._view_model is not None and self.cfg.goal_render_candidates else []
+            picks = self._rendered_goal(feat) if self._renders is not None and self.cfg.goal_render_candidates else []
             if not picks:
                 hyp = self.goal_localiser.hypotheses(feat)
                 idx = self.grid.index(np.array([u for u, _ in hyp]))
@@ -316,22 +325,23 @@ class MapPolicy:
         """Goal hypotheses for an image no place shows: the goal localiser's best candidates
         (registration under warps) and the unmapped poses whose rendered robot view is most
         like it, re-scored by each human camera's view rendered there."""
-        assert self.goal_localiser is not None and self._view_model is not None
+        r = self._renders
+        assert self.goal_localiser is not None and r is not None
         cfg = self.cfg
         scores = self.goal_localiser.candidate_scores(feat)
         ranked = sorted(scores, key=lambda u: -scores[u])[: cfg.goal_render_candidates]
         candidates = [int(i) for i in self.grid.index(np.array(ranked).reshape(-1, 3)) if i >= 0]
-        if cfg.goal_render_nearest > 0 and self._rendered is not None:
-            _, _, poses, F = self._rendered
-            candidates += poses[np.argsort(-(F @ feat))[: cfg.goal_render_nearest]].tolist()
+        if cfg.goal_render_nearest > 0:
+            candidates += r.poses[np.argsort(-(r.pose_features @ feat))[: cfg.goal_render_nearest]].tolist()
         found = []
         for i in dict.fromkeys(candidates):    # once each, in order
-            srcs = self._render_sources.get(i)
+            srcs = r.sources.get(i)
             if not srcs:
                 continue
             best = -1.0
-            for cam in self._human_cameras:
-                f = self._view_model.feature(self.grid.poses[i], srcs, cam, self.features.size)
+            cloud = r.model.cloud(srcs)        # one cloud for every human camera
+            for cam in r.human_cameras:
+                f = r.model.feature(self.grid.poses[i], cloud, cam, self.features.size)
                 if f is not None:
                     best = max(best, float(f @ feat))
             found.append((int(i), best))
@@ -363,8 +373,7 @@ class MapPolicy:
             if blocked:
                 self._learn_blocked(action)
             self.filter.move(action, blocked=blocked)
-        self.filter.observe(self.observed_similarity(f), self.unmapped_similarity(f),
-                            None if self._rendered is None else self.cfg.rendered_delta)
+        self.filter.observe(self.observed_similarity(f), self.unmapped_similarity(f))
         action = self._choose()
         self._last = (action, f)
         return action, f

@@ -98,8 +98,8 @@ class PlaceMap:
         if pmap.coords.shape != (P, 3) or pmap.features.shape[:2] != (P, len(pmap.cameras)) \
                 or pmap.has_view.shape != (P, len(pmap.cameras)) or pmap.edges.ndim != 2 or P == 0:
             raise MapError(f"{path}: map arrays disagree in shape (places {P}, cameras {len(pmap.cameras)})")
-        if (pmap.depth is None) != (pmap.colour is None) or (pmap.depth is not None and pmap.colour is not None and (
-                pmap.depth.ndim != 2 or len(pmap.depth) != P or pmap.colour.shape != (*pmap.depth.shape, 3)
-                or "view_reference" not in pmap.info)):
+        d, col = pmap.depth, pmap.colour
+        if (d is None) != (col is None) or (d is not None and col is not None and (
+                d.ndim != 2 or len(d) != P or col.shape != (*d.shape, 3) or "view_reference" not in pmap.info)):
             raise MapError(f"{path}: the map's view model (depth, colour, info.view_reference) is incomplete")
         return pmap

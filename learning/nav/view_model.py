@@ -51,10 +51,11 @@ class CameraModel:
     def pose(self, x_m: float, y_m: float, yaw: float) -> tuple[np.ndarray, np.ndarray]:
         """Centre (3,) and world-to-camera rotation (3, 3) (x right, y down, z forward)."""
         p = math.radians(self.pitch_deg)
-        f = np.array([math.cos(yaw) * math.cos(p), math.sin(yaw) * math.cos(p), -math.sin(p)])
-        r = np.cross(f, [0.0, 0.0, 1.0])
-        r /= np.linalg.norm(r)
-        return np.array([x_m, y_m, self.height_m]), np.stack([r, np.cross(f, r), f])
+        f0, f1, f2 = math.cos(yaw) * math.cos(p), math.sin(yaw) * math.cos(p), -math.sin(p)
+        n = math.sqrt(f1 * f1 + f0 * f0)            # as np.linalg.norm sums it: the same bits
+        r0, r1 = f1 / n, -f0 / n                   # right = forward x up, written out (np.cross costs ~30 us)
+        down = (-f2 * r1, f2 * r0, f0 * r1 - f1 * r0)   # forward x right
+        return np.array([x_m, y_m, self.height_m]), np.array([[r0, r1, 0.0], down, [f0, f1, f2]])
 
 
 def _rays(size: int, cam: CameraModel) -> np.ndarray:
@@ -116,12 +117,18 @@ class ViewModel:
         C, R = self.reference.pose(*self._metric(self.coords[place]))
         return C + (self.depth[place].astype(np.float32)[:, None] * self._rays) @ R
 
-    def render(self, pose: np.ndarray, places: list[int], camera: CameraModel, out_size: int) -> tuple[np.ndarray, np.ndarray]:
-        """(out_size, out_size, 3) float32 picture of `camera` at `pose` from the places' clouds,
-        nearest point first, and its (out_size, out_size) bool mask of covered pixels."""
-        S = self.size
+    def cloud(self, places: list[int]) -> tuple[np.ndarray, np.ndarray]:
+        """The places' points (N, 3) in the map frame and their colours (N, 3) float32: what
+        `render` draws, made once for all the cameras rendered from the same places."""
         X = np.concatenate([self.points(p) for p in places])
-        col = np.concatenate([self.colour[p] for p in places]).astype(np.float32)
+        return X, np.concatenate([self.colour[p] for p in places]).astype(np.float32)
+
+    def render(self, pose: np.ndarray, cloud: tuple[np.ndarray, np.ndarray], camera: CameraModel,
+               out_size: int) -> tuple[np.ndarray, np.ndarray]:
+        """(out_size, out_size, 3) float32 picture of `camera` at `pose` from a `cloud`, nearest
+        point first, and its (out_size, out_size) bool mask of covered pixels."""
+        S = self.size
+        X, col = cloud
         C, R = camera.pose(*self._metric(pose))
         uv, z = _project(X, C, R, camera.intrinsics(S))
         u, v = np.round(uv[:, 0]).astype(np.int64), np.round(uv[:, 1]).astype(np.int64)
@@ -140,10 +147,11 @@ class ViewModel:
             return np.asarray(small, np.float32), np.asarray(cover, bool)
         return img, grown
 
-    def feature(self, pose: np.ndarray, places: list[int], camera: CameraModel, size: int) -> np.ndarray | None:
+    def feature(self, pose: np.ndarray, cloud: tuple[np.ndarray, np.ndarray], camera: CameraModel,
+                size: int) -> np.ndarray | None:
         """The rendered view as a pixel feature (features.PixelFeatures: channels mean-centred,
         unit length) over its covered pixels, zero elsewhere; None if it covers too little."""
-        img, mask = self.render(pose, places, camera, size)
+        img, mask = self.render(pose, cloud, camera, size)
         if mask.mean() < MIN_COVERAGE:
             return None
         px = img.reshape(-1, 3)
