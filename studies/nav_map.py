@@ -3,7 +3,7 @@
     python studies/nav_map.py accuracy logs/navworld/human --labels expert
     python studies/nav_map.py noise logs/navworld/human --rates 0.01,0.05,0.1
     python studies/nav_map.py diagnose navworld.map.npz --distance 5 --episodes 40 --seed 2000
-    python studies/nav_map.py diagnose navworld.map.npz --distance 2 --set rendered_prior=0.3
+    python studies/nav_map.py diagnose navworld.map.npz --distance 2 --seed 2000 3000 --set rendered_prior=0.3
 
 * `accuracy`: builds a map from the logs' labels (or `--walks` for the walk-trained IDM) and
   scores it against the logs' poses: the fraction of places at their true lattice state under
@@ -75,18 +75,32 @@ def cmd_noise(a: argparse.Namespace) -> None:
 
 
 def cmd_diagnose(a: argparse.Namespace) -> None:
+    cfg = _policy_config(a.set)          # a bad --set fails before the map loads
     pmap = PlaceMap.load(a.map)
     world = make_world(pmap.world, image_size=64)
-    to_map = world_frame(pmap, world).to_map
+    policy = MapPolicy(pmap, cfg)
+    pooled: collections.Counter[str] = collections.Counter()
+    for seed in a.seed:
+        C, failed = _diagnose_seed(policy, world, seed, a.distance, a.episodes)
+        pooled.update(C)
+        _print_row(policy, a, str(seed), C, a.episodes, failed)
+    if len(a.seed) > 1:
+        _print_row(policy, a, "+".join(map(str, a.seed)), pooled, a.episodes * len(a.seed), None)
 
-    policy = MapPolicy(pmap, _policy_config(a.set))
-    g = policy.grid
+
+def _diagnose_seed(policy: MapPolicy, world, seed: int, distance: int,
+                   episodes: int) -> tuple[collections.Counter[str], list[int]]:
+    """One task seed's episodes (the harness's own task stream, learning/evaluation/evaluate.py):
+    counts, and the indices of the episodes that failed."""
+    pmap, g = policy.map, policy.grid
+    to_map = world_frame(pmap, world).to_map
     mapped = set(map(tuple, pmap.coords.tolist()))
-    rng = task_rng(a.seed, a.distance)
+    rng = task_rng(seed, distance)
     cams = list(world.human_cameras)
     C: collections.Counter[str] = collections.Counter()
-    for _ in range(a.episodes):  # the harness's own task stream (learning/evaluation/evaluate.py)
-        start, goal = world.sample_task(rng, a.distance)
+    failed = []
+    for k in range(episodes):
+        start, goal = world.sample_task(rng, distance)
         cam = cams[int(rng.integers(len(cams)))]
         env = NavEnv(world)
         obs = env.reset(start, goal, goal_camera=cam)
@@ -107,15 +121,22 @@ def cmd_diagnose(a: argparse.Namespace) -> None:
             obs = env.observe()
         C["success"] += env.success
         if not env.success:  # where the failures come from, first cause first
+            failed.append(k)
             unmapped = to_map(start) not in mapped
             why = ("goal_wrong" if top_goal != goal_i else
                    "start_wrong" + ("_unmapped" if unmapped else "_mapped") if not start_right else "other")
             C["fail_" + why] += 1
+    return C, failed
+
+
+def _print_row(policy: MapPolicy, a: argparse.Namespace, seed: str, C: collections.Counter[str], n: int,
+               failed: list[int] | None) -> None:
     lat = np.array(policy.latencies_s) * 1000
-    print(json.dumps({"map": a.map, "distance": a.distance, "seed": a.seed, "episodes": a.episodes,
-                      **{key: round(v / a.episodes, 3) for key, v in sorted(C.items())},
+    print(json.dumps({"map": a.map, "distance": a.distance, "seed": seed, "episodes": n,
+                      **{key: round(v / n, 3) for key, v in sorted(C.items())},
                       "act_ms_p50": round(float(np.percentile(lat, 50)), 1),
-                      "act_ms_p99": round(float(np.percentile(lat, 99)), 1)}))
+                      "act_ms_p99": round(float(np.percentile(lat, 99)), 1),
+                      **({"failed": failed} if failed is not None else {})}), flush=True)
 
 
 def _policy_config(settings: list[str]) -> MapPolicyConfig:
@@ -148,7 +169,7 @@ def main() -> None:
     p.add_argument("map")
     p.add_argument("--distance", type=int, default=5)
     p.add_argument("--episodes", type=int, default=40)
-    p.add_argument("--seed", type=int, default=2000)
+    p.add_argument("--seed", type=int, nargs="+", default=[2000], help="task seeds, each run in turn and then pooled")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="a MapPolicyConfig setting (filter.KEY for the filter's), e.g. rendered_prior=0.3")
     a = ap.parse_args()

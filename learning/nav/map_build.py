@@ -20,6 +20,9 @@ How it is made, with no pose from the logs:
    is outvoted and its transition marked inconsistent instead of bending the map.
    Odometry depends on the absolute heading (the cell grid's diagonals), so each
    root heading is tried and the one whose map agrees with most transitions is kept.
+4. **Bridges checked by views.** With depth (view_model.py), a part of the map that hangs on
+   one transition, which no other path can outvote, is re-placed where its pictures fit
+   the views rendered from the places around it (map_verify.py).
 
 The map keeps, per place, the views' features for localisation (features.py) and the
 transitions it was built from; `legnav map show` draws it in rerun.
@@ -41,8 +44,9 @@ from ..data.datasets import StepTable
 from .features import PixelFeatures
 from .odometry import Odometry
 from .pair_labels import PairLabelConfig, predict_moves, train_pair_net, transition_views
+from .map_verify import BridgeVerifier
 from .place_map import PlaceMap
-from .view_model import VIEW_SIZE, CameraModel, stereo_depth
+from .view_model import VIEW_SIZE, CameraModel, ViewModel, stereo_depth
 
 
 
@@ -122,12 +126,15 @@ def build_place_map(table: Any, *, world: str, labels: Sequence[Source] = (), wa
     rig = {c.name: c for meta in table.metadata if meta for c in meta.rig if c.name in cams}   # the logs' cameras
     heights = {name: c.height_m for name, c in rig.items()}
     depth = colour = None
+    coords = coords[keep]
     if view_model:
         depth, colour = _place_depth(table, [first_step[p] for p in keep], rig, info)
+    if depth is not None and colour is not None:
+        coords, edges = _check_bridges(coords, edges, depth, colour, F, cams, odo, info)
     info.update({"camera_heights_m": heights, "steps": int((place_of >= 0).sum()), "places": int(P), "placed": int(len(keep)),
-                 "labelled": len(pairs), "consistent": int(sum(consistent)),
+                 "labelled": len(pairs), "consistent": int(edges[:, 3].sum()),
                  "episodes": len(table.episode_steps()), "logs": len(table.logs)})
-    return PlaceMap(world=world, cameras=cams, coords=coords[keep], features=F, has_view=has, edges=edges,
+    return PlaceMap(world=world, cameras=cams, coords=coords, features=F, has_view=has, edges=edges,
                     feature_spec=feats.spec(), info=info, true_poses=true, depth=depth, colour=colour)
 
 
@@ -154,6 +161,28 @@ def _place_depth(table: Any, steps: list[int], rig: dict[str, Any], info: dict[s
     info["view_reference"] = ref
     info["camera_models"] = {c: [m.height_m, m.pitch_deg, m.fov_deg] for c, m in models.items()}
     return depth, colour
+
+
+def _check_bridges(coords: np.ndarray, edges: np.ndarray, depth: np.ndarray, colour: np.ndarray, F: np.ndarray,
+                   cams: list[str], odo: Odometry, info: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
+    """The parts hanging on one transition re-placed by their views (map_verify.py); the
+    edges' consistency flags redone for the new poses."""
+    ref = info["view_reference"]
+    h, pitch, fov = info["camera_models"][ref]
+    c = cams.index(ref)
+    verifier = BridgeVerifier(coords, edges, ViewModel(coords, depth, colour, CameraModel(h, pitch, fov), odo),
+                              F[:, c], odo)
+    coords = verifier.run()
+    info["bridges"] = {"checked": len(verifier.scored), "moved": len(verifier.changed),
+                       "places_moved": verifier.places_moved}
+    if len(edges):
+        pred = np.empty((len(edges), 3), np.int64)
+        for a in Action:
+            m = edges[:, 1] == int(a)
+            pred[m] = odo.apply(coords[edges[m, 0]], a)
+        edges = edges.copy()
+        edges[:, 3] = (pred == coords[edges[:, 2]]).all(axis=1)
+    return coords, edges
 
 
 def _idm_labels(table: Any, walks: Any, pairs: list[tuple[int, int]], cams: list[str], given: np.ndarray,

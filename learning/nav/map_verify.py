@@ -1,0 +1,279 @@
+"""Bridges checked by views: the map's dead ends re-placed where their pictures fit.
+
+A map's poses come from labelled transitions, outvoted where paths cross (map_build.py). But
+a transition that is a *bridge* of the place graph (removing it cuts off a part, often a
+dead-end stretch that one demonstration walked alone) has no other path to outvote it: one
+wrong label there places the whole part wrongly. In OfficeWorld a 90 deg turn of a 75 deg
+view shares no picture, so the IDM mistakes LEFT for RIGHT there, and the stretch after it
+lands facing backwards (25 of the 34 wrong places of a 500-demonstration map).
+
+With depth (view_model.py), the pictures decide: for each bridge, outermost first, the part
+it cuts off is placed as each of the four moves would put it, and each placement is scored
+by how well its places' own pictures match the views rendered at their new poses from the
+places outside it. The move whose placement fits best replaces the label when it fits
+clearly better.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from ...schemas import Action
+from .odometry import Odometry
+from .view_model import CameraModel, ViewModel, masked_cosine
+
+MOVES = (Action.FORWARD, Action.BACKWARD, Action.LEFT, Action.RIGHT)
+
+
+@dataclass
+class VerifyConfig:
+    """How a bridge's placements are scored (chosen on map accuracy, validation maps)."""
+
+    places: int = 10
+    """The cut-off part's places nearest the bridge that are rendered per placement."""
+    radius_cells: int = 2
+    """Sources: the outside places at the same heading within this many cells, ..."""
+    radius_places: int = 4
+    """... the nearest this many, and those one move away."""
+    floor: float = 0.4
+    """A rendered place counts (similarity - floor): above it for the placement, below against."""
+    margin: float = 0.3
+    """A placement replaces the label's when it scores this much more (and above 0: when every
+    placement fits badly, the part is somewhere the outside places do not show)."""
+    max_part: int = 400
+    """Parts larger than this are left as the votes placed them."""
+
+
+def bridges(n: int, edges: np.ndarray) -> list[int]:
+    """One row of `edges` ((E, >=3): from, action, to) per bridge of the graph of n places
+    linked where a transition joins them, however many (Tarjan's low-link, iterative): a
+    stretch walked there and back by one person hangs on its labels as much as one walked once."""
+    adj: list[list[tuple[int, int]]] = [[] for _ in range(n)]
+    for k, (p, q) in enumerate(edges[:, [0, 2]].tolist()):
+        if p != q:
+            adj[p].append((q, k))
+            adj[q].append((p, k))
+    disc = np.full(n, -1)
+    low = np.zeros(n, np.int64)
+    out: list[int] = []
+    t = 0
+    for s in range(n):
+        if disc[s] >= 0:
+            continue
+        disc[s] = low[s] = t
+        t += 1
+        stack = [(s, -1, -1, iter(adj[s]))]
+        while stack:
+            u, up, via, it = stack[-1]
+            step = next(it, None)
+            if step is None:
+                stack.pop()
+                if stack:
+                    parent = stack[-1][0]
+                    low[parent] = min(low[parent], low[u])
+                    if low[u] > disc[parent]:
+                        out.append(via)
+                continue
+            v, k = step
+            if v == up:
+                continue
+            if disc[v] < 0:
+                disc[v] = low[v] = t
+                t += 1
+                stack.append((v, u, k, iter(adj[v])))
+            else:
+                low[u] = min(low[u], disc[v])
+    return out
+
+
+class BridgeVerifier:
+    """Re-places the parts of a map that hang on one transition, by their views."""
+
+    def __init__(self, coords: np.ndarray, edges: np.ndarray, view_model: ViewModel, features: np.ndarray,
+                 odometry: Odometry, cfg: VerifyConfig | None = None) -> None:
+        """`features` (P, D): each place's reference-camera feature (zero rows: none)."""
+        self.coords = np.array(coords, np.int64, copy=True)
+        self.edges = np.asarray(edges, np.int64)
+        self.vm, self.F, self.odo = view_model, features, odometry
+        view_model.coords = self.coords        # renders follow the parts as they move
+        self.cfg = cfg or VerifyConfig()
+        self.size = int(round(np.sqrt(features.shape[1] / 3)))
+        self.n = len(self.coords)
+        self.adj: list[list[tuple[int, int]]] = [[] for _ in range(self.n)]
+        for k, (p, q) in enumerate(self.edges[:, [0, 2]].tolist()):
+            self.adj[p].append((q, k))
+            self.adj[q].append((p, k))
+        self.has_depth = view_model.depth[:, 0] > 0
+        self._at = {tuple(c): i for i, c in enumerate(self.coords.tolist())}   # pose -> place
+        self.changed: list[tuple[int, int, int]] = []
+        """(edge row, label's move, chosen move) per bridge whose part moved."""
+        self.places_moved = 0
+        self.scored: list[tuple[int, int, dict[int, float]]] = []
+        """(edge row, label's move, each move's score) per bridge checked."""
+
+    def run(self) -> np.ndarray:
+        """The corrected coordinates: each bridge checked, the core's side first."""
+        cut = {self._link(k): k for k in bridges(self.n, self.edges)}
+        for k in self._outermost_first(cut):
+            self._check(k)
+        return self.coords
+
+    def _link(self, k: int) -> tuple[int, int]:
+        p, q = int(self.edges[k, 0]), int(self.edges[k, 2])
+        return (p, q) if p < q else (q, p)
+
+    def _outermost_first(self, cut: dict[tuple[int, int], int]) -> list[int]:
+        """Bridges in breadth-first order from the largest bridge-free part."""
+        comp = np.full(self.n, -1)
+        sizes = []
+        for s in range(self.n):
+            if comp[s] >= 0:
+                continue
+            c = len(sizes)
+            comp[s], queue, size = c, deque([s]), 0
+            while queue:
+                u = queue.popleft()
+                size += 1
+                for v, k in self.adj[u]:
+                    if self._link(k) not in cut and comp[v] < 0:
+                        comp[v] = c
+                        queue.append(v)
+            sizes.append(size)
+        root = int(np.argmax(sizes))
+        seen_comp = {root}
+        order: list[int] = []
+        queue = deque(np.flatnonzero(comp == root).tolist())
+        while queue:
+            u = queue.popleft()
+            for v, k in self.adj[u]:
+                if self._link(k) in cut and comp[v] not in seen_comp:
+                    seen_comp.add(int(comp[v]))
+                    order.append(cut[self._link(k)])
+                    queue.extend(np.flatnonzero(comp == comp[v]).tolist())
+        self._side = comp
+        return order
+
+    def _part(self, inside: int, k: int) -> list[int]:
+        """The places reached from `inside` without crossing the link of edge k, nearest first."""
+        link = {int(self.edges[k, 0]), int(self.edges[k, 2])}
+        seen = {inside}
+        order = [inside]
+        queue = deque([inside])
+        while queue and len(order) <= self.cfg.max_part:
+            u = queue.popleft()
+            for v, j in self.adj[u]:
+                if v not in seen and not (u in link and v in link):
+                    seen.add(v)
+                    order.append(v)
+                    queue.append(v)
+        return order
+
+    def _check(self, k: int) -> None:
+        p, a, q = (int(x) for x in self.edges[k, :3])
+        part_p, part_q = self._part(p, k), self._part(q, k)    # each capped at max_part + 1
+        outer, forward = (p, True) if len(part_p) > len(part_q) else (q, False)
+        part = part_q if forward else part_p
+        if len(part) > self.cfg.max_part:
+            return
+        base = self.coords[outer][None]
+        placements = {}
+        for m in MOVES:
+            at = (self.odo.apply(base, m) if forward else self.odo.invert(base, m))[0]
+            placements[int(m)] = self._grow(part, at)
+        scores = {m: self._score(poses, part) for m, poses in placements.items()}
+        self.scored.append((k, a, scores))
+        best = max(scores, key=lambda m: scores[m])
+        if best != a and scores[best] > 0 and scores[best] >= scores[a] + self.cfg.margin:
+            self._move(part, placements[best])
+            self.changed.append((k, a, best))
+
+    def _move(self, part: list[int], poses: np.ndarray) -> None:
+        self.places_moved += int((self.coords[part] != poses).any(axis=1).sum())
+        for i, old in zip(part, self.coords[part].tolist()):
+            if self._at.get(tuple(old)) == i:
+                del self._at[tuple(old)]
+        self.coords[part] = poses
+        self._at.update({tuple(c): i for i, c in zip(part, poses.tolist())})
+
+    def _grow(self, part: list[int], at: np.ndarray) -> np.ndarray:
+        """The part's poses with its first place at `at`, dead-reckoned through its own
+        consistent edges (odometry depends on the absolute heading, so this is no rigid move)."""
+        idx = {p: i for i, p in enumerate(part)}
+        out = np.zeros((len(part), 3), np.int64)
+        done = np.zeros(len(part), bool)
+        out[0] = at
+        done[0] = True
+        queue = deque([part[0]])
+        while queue:
+            u = queue.popleft()
+            here = out[idx[u]][None]
+            for v, j in self.adj[u]:
+                i = idx.get(v)
+                if i is None or done[i]:
+                    continue
+                pp, a, qq = (int(x) for x in self.edges[j, :3])
+                if not self._edge_ok(j):
+                    continue
+                out[i] = (self.odo.apply(here, a) if pp == u else self.odo.invert(here, a))[0]
+                done[i] = True
+                queue.append(v)
+        # places reached only through edges the votes overruled keep their offset to the first
+        rest = ~done
+        if rest.any():
+            out[rest] = self.coords[np.array(part)[rest]] - self.coords[part[0]] + at
+            out[rest, 2] %= self.odo.n_headings
+        return out
+
+    def _edge_ok(self, j: int) -> bool:
+        return self.edges.shape[1] < 4 or bool(self.edges[j, 3])
+
+    def _score(self, poses: np.ndarray, part: list[int]) -> float:
+        """Sum over the part's nearest places of (rendered similarity - floor)."""
+        cfg = self.cfg
+        inside = set(part)
+        total = 0.0
+        for pose, place in zip(poses[: cfg.places], part[: cfg.places]):
+            if not self.F[place].any():
+                continue
+            srcs = self._sources(pose, inside)
+            if not srcs:
+                continue
+            fm = self.vm.masked_feature(pose, self.vm.cloud(srcs), self.vm.reference, self.size)
+            if fm is None:
+                continue
+            s = masked_cosine(fm[0], fm[1], self.F[place])
+            total += s - cfg.floor
+        return total
+
+    def _sources(self, pose: np.ndarray, inside: set[int]) -> list[int]:
+        """Outside places with depth at the pose's heading near it, and one move away."""
+        key = self._at
+        R = self.cfg.radius_cells
+        near = []
+        for dx in range(-R, R + 1):
+            for dy in range(-R, R + 1):
+                if dx * dx + dy * dy <= R * R:
+                    q = key.get((int(pose[0]) + dx, int(pose[1]) + dy, int(pose[2])))
+                    if q is not None and q not in inside:
+                        near.append((dx * dx + dy * dy, q))
+        out = [q for _, q in sorted(near)[: self.cfg.radius_places]]
+        for m in MOVES:
+            for nb in (self.odo.apply(pose[None], m)[0], self.odo.invert(pose[None], m)[0]):
+                q = key.get(tuple(int(x) for x in nb))
+                if q is not None and q not in inside and q not in out:
+                    out.append(q)
+        return [q for q in out if self.has_depth[q]]
+
+
+def verify_map_bridges(pmap, cfg: VerifyConfig | None = None) -> tuple[np.ndarray, list[tuple[int, int, int]]]:
+    """New coordinates for a PlaceMap with depth, and the bridges whose part moved."""
+    ref = pmap.info["view_reference"]
+    h, p, fov = pmap.info["camera_models"][ref]
+    vm = ViewModel(pmap.coords, pmap.depth, pmap.colour, CameraModel(h, p, fov), pmap.odometry)
+    c = pmap.cameras.index(ref)
+    feats = np.where(pmap.has_view[:, c, None], pmap.features[:, c], 0.0).astype(np.float32)
+    v = BridgeVerifier(pmap.coords, pmap.edges, vm, feats, pmap.odometry, cfg)
+    return v.run(), v.changed
