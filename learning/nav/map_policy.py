@@ -13,7 +13,8 @@
   step into an unmapped pose costs more (it may be a wall); a move found blocked
   (the view did not change) is removed and the plan redone. So the plan can cut
   through poses no demonstration visited, which a graph of logged places cannot.
-* The action minimises the expected cost-to-go under the belief (QMDP).
+* The action maximises the expected exp(-cost-to-go / tau) under the belief: QMDP with a
+  utility that lets the hypotheses near the goal decide (`plan_tau`).
 
 It reads nothing from the simulator: the map file, the goal image and the robot's
 own images and actions are its whole input.
@@ -101,6 +102,12 @@ class MapPolicyConfig:
     (the same 17 when every rendered pose is re-scored)."""
     goal_render_beta: float = 60.0
     """Sharpness of those candidates' weights: exp(beta * similarity)."""
+    plan_tau: float = 1.5
+    """The action maximises the expected exp(-cost-to-go / plan_tau) under the belief: a pose
+    hypothesis near the goal, where one wrong move costs the episode, outweighs a far one (a look-
+    alike place), whose moves all cost about the same. 0: the expected cost-to-go (QMDP).
+    Validation seeds 2000-5000 pooled, d = 2: NavWorld 91.0 -> 94.5 % (3: 94.0 %), OfficeWorld
+    95.8 % either way; NavWorld d = 5 / 10 (seeds 2000 + 3000) 92.5 -> 93.5 % / 72 -> 72 %."""
     use_view_model: bool = True
     """Where the map has depth (view_model.py), compare the robot's view with the robot camera's
     view rendered at each pose from the places' point clouds: at mapped poses from the place
@@ -423,6 +430,8 @@ class MapPolicy:
             nxt = g.next[int(a)][support]
             ok = (nxt >= 0) & ~self._blocked[int(a)][support]
             q[i] = np.where(ok, cost[np.where(ok, nxt, 0)] + D[np.where(ok, nxt, 0)], D[support] + 1.0)
+        if self.cfg.plan_tau > 0:
+            return MOVES[int(np.argmax(np.exp(-(q - q.min()) / self.cfg.plan_tau) @ w))]
         return MOVES[int(np.argmin(q @ w))]
 
     def _learn_blocked(self, action: Action) -> None:
