@@ -4,6 +4,7 @@
     python studies/nav_map.py noise logs/navworld/human --rates 0.01,0.05,0.1
     python studies/nav_map.py diagnose navworld.map.npz --distance 5 --episodes 40 --seed 2000
     python studies/nav_map.py diagnose navworld.map.npz --distance 2 --seed 2000 3000 --set rendered_prior=0.3
+    python studies/nav_map.py bridges old.map.npz -o checked.map.npz
 
 * `accuracy`: builds a map from the logs' labels (or `--walks` for the walk-trained IDM) and
   scores it against the logs' poses: the fraction of places at their true lattice state under
@@ -13,6 +14,8 @@
 * `diagnose`: runs `legnav eval`'s tasks with the map policy and says, per episode, whether the
   goal was a mapped place, whether the policy's goal hypothesis and its start belief were the
   true ones, and whether it succeeded.
+* `bridges`: the map build's bridge check (map_verify.py) on a map built without it, and how
+  many places are right before and after.
 Each prints one JSON line per row.
 """
 
@@ -22,6 +25,7 @@ import argparse
 import collections
 import json
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -30,8 +34,10 @@ from legnav.learning.evaluation.evaluate import task_rng
 from legnav.learning.nav import map_build
 from legnav.learning.nav.map_build import MAP_FRAME_SIZE, build_place_map, parse_label_sources
 from legnav.learning.nav.map_frame import world_frame
+from legnav.learning.nav.map_verify import BridgeVerifier
 from legnav.learning.nav.map_policy import MapPolicy, MapPolicyConfig
 from legnav.learning.nav.place_map import PlaceMap
+from legnav.learning.nav.view_model import CameraModel, ViewModel
 from legnav.schemas.log.steps import ActionRecord
 from legnav.schemas import Action, Source
 from legnav.sim import NavEnv, make_world
@@ -139,6 +145,27 @@ def _print_row(policy: MapPolicy, a: argparse.Namespace, seed: str, C: collectio
                       **({"failed": failed} if failed is not None else {})}), flush=True)
 
 
+def cmd_bridges(a: argparse.Namespace) -> None:
+    if a.output and Path(a.output).resolve() == Path(a.map).resolve():
+        raise SystemExit(f"-o {a.output}: that is the input map; write the checked map elsewhere")
+    pmap = PlaceMap.load(a.map)
+    if pmap.depth is None or pmap.colour is None:
+        raise SystemExit(f"{a.map}: the map has no depth to check its bridges by")
+    world = make_world(pmap.world, image_size=64)
+    before = world_frame(pmap, world).right
+    t0 = time.process_time()
+    ref = pmap.info["view_reference"]
+    c = pmap.cameras.index(ref)
+    vm = ViewModel(pmap.coords, pmap.depth, pmap.colour, CameraModel(*pmap.info["camera_models"][ref]), pmap.odometry)
+    v = BridgeVerifier(pmap.coords, pmap.edges, vm, pmap.features[:, c], pmap.odometry)
+    pmap.coords = v.run()
+    print(json.dumps({"map": a.map, "bridges": len(v.scored), "moved": len(v.changed), "places_moved": v.places_moved,
+                      "places_right_before": round(before, 4), "places_right": round(world_frame(pmap, world).right, 4),
+                      "cpu_s": round(time.process_time() - t0, 1)}))
+    if a.output:
+        pmap.save(a.output)
+
+
 def _policy_config(settings: list[str]) -> MapPolicyConfig:
     """MapPolicyConfig from `key=value` strings; `filter.key=value` sets the filter's."""
     cfg = MapPolicyConfig()
@@ -172,8 +199,11 @@ def main() -> None:
     p.add_argument("--seed", type=int, nargs="+", default=[2000], help="task seeds, each run in turn and then pooled")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="a MapPolicyConfig setting (filter.KEY for the filter's), e.g. rendered_prior=0.3")
+    p = sub.add_parser("bridges")
+    p.add_argument("map")
+    p.add_argument("-o", "--output", help="save the checked map here (never over the input)")
     a = ap.parse_args()
-    {"accuracy": cmd_accuracy, "noise": cmd_noise, "diagnose": cmd_diagnose}[a.cmd](a)
+    {"accuracy": cmd_accuracy, "noise": cmd_noise, "diagnose": cmd_diagnose, "bridges": cmd_bridges}[a.cmd](a)
 
 
 if __name__ == "__main__":

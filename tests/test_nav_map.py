@@ -11,7 +11,7 @@ from legnav.cli import main
 from legnav.learning.nav.goal_match import ActionRegistration, GoalLocaliser, GoalMatchConfig, action_warps, masked_ncc
 from legnav.learning.nav.map_frame import world_frame
 from legnav.learning.nav.localise import BeliefFilter, FilterConfig, MapGrid
-from legnav.learning.nav.map_policy import MapPolicy
+from legnav.learning.nav.map_policy import MOVES, MapPolicy
 from legnav.learning.nav.features import PixelFeatures
 from legnav.learning.nav.odometry import Odometry
 from legnav.learning.nav.place_map import PlaceMap
@@ -176,12 +176,18 @@ def test_filter_with_actions_beats_single_frame():
     assert filt >= single + 0.15 * trials
 
 
-def test_map_policy_reaches_goals_a_demo_passed(sim_logs, tmp_path):
+@pytest.fixture(scope="module")
+def expert_map(sim_logs, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """`legnav map build` of the demos with their expert labels (and the rig's depth)."""
+    out = tmp_path_factory.mktemp("expert-map") / "p.map.npz"
+    assert main(["map", "build", str(sim_logs[0]), "--labels", "expert", "-o", str(out)]) == 0
+    return out
+
+
+def test_map_policy_reaches_goals_a_demo_passed(sim_logs, expert_map):
     """Start and goal two steps apart on demonstrated paths: the map policy gets there."""
     human, _ = sim_logs
-    out = tmp_path / "p.map.npz"
-    assert main(["map", "build", str(human), "--labels", "expert", "-o", str(out)]) == 0
-    policy = MapPolicy(PlaceMap.load(out))
+    policy = MapPolicy(PlaceMap.load(expert_map))
     # an unmapped pose is rendered also from the places beside it at its heading, nearest first
     g, pm = policy.grid, policy.map
     assert pm.depth is not None
@@ -218,6 +224,36 @@ def test_map_policy_reaches_goals_a_demo_passed(sim_logs, tmp_path):
         assert max(policy.latencies_s) < 1.0
     finally:
         world.close()
+
+
+def test_a_hypothesis_near_the_goal_decides_the_move(expert_map):
+    """Belief 0.3 on a pose two moves from the goal, 0.7 on a far one whose best move is another:
+    the expected cost-to-go follows the far pose, the exp(-cost / tau) utility the near one."""
+    policy = MapPolicy(PlaceMap.load(expert_map))
+    g = policy.grid
+    policy._goal_states = [(int(g.place_state[0]), 1.0)]
+    policy._plan()
+    D = policy._cost_to_go
+    assert D is not None
+    cost = policy._step_cost()
+
+    def best(s: int) -> set[int]:   # the moves on a shortest way from s
+        q = [cost[n] + D[n] if n >= 0 else np.inf for n in g.next[[int(a) for a in MOVES], s]]
+        return {i for i, x in enumerate(q) if x == min(q)}
+
+    near = np.flatnonzero(D == 2.0)
+    far = np.flatnonzero((D >= 8) & (D < D.max()))
+    pair = next(((n, f) for n in near[:50] for f in far[:200] if not best(n) & best(f)), None)
+    assert pair is not None
+    n, f = pair
+    choice = {}
+    for tau in (0.0, 1.5):
+        policy.cfg.plan_tau = tau
+        policy.filter.belief = np.zeros(g.n)
+        policy.filter.belief[[n, f]] = 0.3, 0.7
+        choice[tau] = MOVES.index(policy._choose())
+    assert choice[0.0] in best(f) and choice[0.0] not in best(n)
+    assert choice[1.5] in best(n)
 
 
 def test_the_link_and_eval_take_a_map_as_policy(tmp_path):
