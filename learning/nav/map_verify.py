@@ -20,10 +20,11 @@ from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
+from tqdm import tqdm
 
 from ...schemas import Action
 from .odometry import Odometry
-from .view_model import CameraModel, ViewModel, masked_cosine
+from .view_model import ViewModel, masked_cosine
 
 MOVES = (Action.FORWARD, Action.BACKWARD, Action.LEFT, Action.RIGHT)
 
@@ -117,7 +118,8 @@ class BridgeVerifier:
     def run(self) -> np.ndarray:
         """The corrected coordinates: each bridge checked, the core's side first."""
         cut = {self._link(k): k for k in bridges(self.n, self.edges)}
-        for k in self._outermost_first(cut):
+        order = self._outermost_first(cut)
+        for k in tqdm(order, desc="bridges", unit="bridge", leave=False, disable=len(order) < 200):
             self._check(k)
         return self.coords
 
@@ -128,7 +130,7 @@ class BridgeVerifier:
     def _outermost_first(self, cut: dict[tuple[int, int], int]) -> list[int]:
         """Bridges in breadth-first order from the largest bridge-free part."""
         comp = np.full(self.n, -1)
-        sizes = []
+        sizes: list[int] = []
         for s in range(self.n):
             if comp[s] >= 0:
                 continue
@@ -266,14 +268,3 @@ class BridgeVerifier:
                 if q is not None and q not in inside and q not in out:
                     out.append(q)
         return [q for q in out if self.has_depth[q]]
-
-
-def verify_map_bridges(pmap, cfg: VerifyConfig | None = None) -> tuple[np.ndarray, list[tuple[int, int, int]]]:
-    """New coordinates for a PlaceMap with depth, and the bridges whose part moved."""
-    ref = pmap.info["view_reference"]
-    h, p, fov = pmap.info["camera_models"][ref]
-    vm = ViewModel(pmap.coords, pmap.depth, pmap.colour, CameraModel(h, p, fov), pmap.odometry)
-    c = pmap.cameras.index(ref)
-    feats = np.where(pmap.has_view[:, c, None], pmap.features[:, c], 0.0).astype(np.float32)
-    v = BridgeVerifier(pmap.coords, pmap.edges, vm, feats, pmap.odometry, cfg)
-    return v.run(), v.changed
