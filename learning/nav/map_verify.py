@@ -22,11 +22,9 @@ from dataclasses import dataclass
 import numpy as np
 from tqdm import tqdm
 
-from ...schemas import Action
 from .odometry import Odometry
-from .view_model import ViewModel, masked_cosine
-
-MOVES = (Action.FORWARD, Action.BACKWARD, Action.LEFT, Action.RIGHT)
+from .goal_match import MOVES, masked_ncc
+from .view_model import MIN_COVERAGE, ViewModel
 
 
 @dataclass
@@ -233,7 +231,8 @@ class BridgeVerifier:
         return self.edges.shape[1] < 4 or bool(self.edges[j, 3])
 
     def _score(self, poses: np.ndarray, part: list[int]) -> float:
-        """Sum over the part's nearest places of (rendered similarity - floor)."""
+        """Sum over the part's nearest places of (rendered similarity - floor): the normalised
+        cross-correlation over the pixels the render covers."""
         cfg = self.cfg
         inside = set(part)
         total = 0.0
@@ -243,11 +242,11 @@ class BridgeVerifier:
             srcs = self._sources(pose, inside)
             if not srcs:
                 continue
-            fm = self.vm.masked_feature(pose, self.vm.cloud(srcs), self.vm.reference, self.size)
-            if fm is None:
+            img, mask = self.vm.render(pose, self.vm.cloud(srcs), self.vm.reference, self.size)
+            if mask.mean() < MIN_COVERAGE:
                 continue
-            s = masked_cosine(fm[0], fm[1], self.F[place])
-            total += s - cfg.floor
+            view = self.F[place].reshape(1, self.size, self.size, 3)
+            total += float(masked_ncc(img, mask, view)[0]) - cfg.floor
         return total
 
     def _sources(self, pose: np.ndarray, inside: set[int]) -> list[int]:

@@ -151,12 +151,6 @@ class ViewModel:
                 size: int) -> np.ndarray | None:
         """The rendered view as a pixel feature (features.PixelFeatures: channels mean-centred,
         unit length) over its covered pixels, zero elsewhere; None if it covers too little."""
-        out = self.masked_feature(pose, cloud, camera, size)
-        return None if out is None else out[0]
-
-    def masked_feature(self, pose: np.ndarray, cloud: tuple[np.ndarray, np.ndarray], camera: CameraModel,
-                       size: int) -> tuple[np.ndarray, np.ndarray] | None:
-        """`feature` and its (size*size,) float32 mask of covered pixels (masked_cosine's)."""
         img, mask = self.render(pose, cloud, camera, size)
         if mask.mean() < MIN_COVERAGE:
             return None
@@ -165,14 +159,4 @@ class ViewModel:
         px = px - px[m].mean(axis=0)
         px[~m] = 0.0
         f = px.ravel()
-        return (f / (np.linalg.norm(f) + 1e-6)).astype(np.float32), m.astype(np.float32)
-
-
-def masked_cosine(feature: np.ndarray, mask: np.ndarray, f: np.ndarray) -> float:
-    """Similarity of a whole-picture pixel feature `f` to a rendered `feature` over its own
-    covered pixels (`mask`): the cosine with `f` re-centred and re-scaled on the mask (the plain
-    product shrinks with the share of `f` a render leaves out)."""
-    f3 = f.reshape(-1, 3)
-    m = mask > 0
-    part = f3[m] - f3[m].mean(axis=0)
-    return float(feature @ f) / max(float(np.linalg.norm(part)), 1e-6)
+        return (f / (np.linalg.norm(f) + 1e-6)).astype(np.float32)
