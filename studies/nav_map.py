@@ -37,7 +37,7 @@ from legnav.learning.nav.map_frame import world_frame
 from legnav.learning.nav.map_verify import BridgeVerifier
 from legnav.learning.nav.map_policy import MapPolicy, MapPolicyConfig
 from legnav.learning.nav.place_map import PlaceMap
-from legnav.learning.nav.view_model import CameraModel, ViewModel
+from legnav.learning.nav.view_model import CameraModel
 from legnav.schemas.log.steps import ActionRecord
 from legnav.schemas import Action, Source
 from legnav.sim import NavEnv, make_world
@@ -156,10 +156,10 @@ def cmd_bridges(a: argparse.Namespace) -> None:
     t0 = time.process_time()
     ref = pmap.info["view_reference"]
     c = pmap.cameras.index(ref)
-    vm = ViewModel(pmap.coords, pmap.depth, pmap.colour, CameraModel(*pmap.info["camera_models"][ref]), pmap.odometry)
-    v = BridgeVerifier(pmap.coords, pmap.edges, vm, pmap.features[:, c], pmap.odometry)
+    v = BridgeVerifier(pmap.coords, pmap.edges, pmap.depth, pmap.colour, CameraModel(*pmap.info["camera_models"][ref]),
+                       pmap.features[:, c], pmap.odometry)
     pmap.coords = v.run()
-    print(json.dumps({"map": a.map, "bridges": len(v.scored), "moved": len(v.changed), "places_moved": v.places_moved,
+    print(json.dumps({"map": a.map, "bridges": v.checked, "moved": len(v.changed), "places_moved": v.places_moved,
                       "places_right_before": round(before, 4), "places_right": round(world_frame(pmap, world).right, 4),
                       "cpu_s": round(time.process_time() - t0, 1)}))
     if a.output:

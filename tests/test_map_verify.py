@@ -10,7 +10,7 @@ from legnav.learning.nav.features import PixelFeatures
 from legnav.learning.nav.map_build import _place
 from legnav.learning.nav.map_verify import BridgeVerifier, bridges
 from legnav.learning.nav.odometry import Odometry
-from legnav.learning.nav.view_model import CameraModel, ViewModel, stereo_depth
+from legnav.learning.nav.view_model import CameraModel, stereo_depth
 from legnav.schemas import Action
 from legnav.sim import make_world
 
@@ -85,8 +85,7 @@ def test_a_wrong_turn_on_a_bridge_is_put_right_by_the_views(office):
         coords, placed, ok = _place(len(places), [(int(p), int(a), int(q), 1.0) for p, a, q in labels], odo)
         assert placed.all()
         edges = np.column_stack([labels, np.array(ok, np.int64)])
-        vm = ViewModel(coords, depth, colour, RIG["waist"], odo)
-        v = BridgeVerifier(coords, edges, vm, F, odo)
+        v = BridgeVerifier(coords, edges, depth, colour, RIG["waist"], F, odo)
         return coords.copy(), v.run(), v
 
     before, after, v = verified(wrong)
@@ -95,4 +94,4 @@ def test_a_wrong_turn_on_a_bridge_is_put_right_by_the_views(office):
     assert [(int(k), a, b) for k, a, b in v.changed] == [(turn, int(Action.RIGHT), int(Action.LEFT))]
     # right labels stay as they are
     before, after, v = verified(true)
-    assert np.array_equal(before, after) and not v.changed and len(v.scored) >= 3
+    assert np.array_equal(before, after) and not v.changed and v.checked >= 3

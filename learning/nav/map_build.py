@@ -46,7 +46,7 @@ from .odometry import Odometry
 from .pair_labels import PairLabelConfig, predict_moves, train_pair_net, transition_views
 from .map_verify import BridgeVerifier
 from .place_map import PlaceMap
-from .view_model import VIEW_SIZE, CameraModel, ViewModel, stereo_depth
+from .view_model import VIEW_SIZE, CameraModel, stereo_depth
 
 
 
@@ -168,20 +168,14 @@ def _check_bridges(coords: np.ndarray, edges: np.ndarray, depth: np.ndarray, col
     """The parts hanging on one transition re-placed by their views (map_verify.py); the
     edges' consistency flags redone for the new poses."""
     ref = info["view_reference"]
-    h, pitch, fov = info["camera_models"][ref]
-    c = cams.index(ref)
-    verifier = BridgeVerifier(coords, edges, ViewModel(coords, depth, colour, CameraModel(h, pitch, fov), odo),
-                              F[:, c], odo)
+    verifier = BridgeVerifier(coords, edges, depth, colour, CameraModel(*info["camera_models"][ref]),
+                              F[:, cams.index(ref)], odo)
     coords = verifier.run()
-    info["bridges"] = {"checked": len(verifier.scored), "moved": len(verifier.changed),
+    info["bridges"] = {"checked": verifier.checked, "moved": len(verifier.changed),
                        "places_moved": verifier.places_moved}
-    if len(edges):
-        pred = np.empty((len(edges), 3), np.int64)
-        for a in Action:
-            m = edges[:, 1] == int(a)
-            pred[m] = odo.apply(coords[edges[m, 0]], a)
-        edges = edges.copy()
-        edges[:, 3] = (pred == coords[edges[:, 2]]).all(axis=1)
+    ok = _consistent([(int(p), int(a), int(q), 1.0) for p, a, q, _ in edges], coords, np.ones(len(coords), bool), odo)
+    edges = edges.copy()
+    edges[:, 3] = ok
     return coords, edges
 
 

@@ -24,7 +24,7 @@ from tqdm import tqdm
 
 from .odometry import Odometry
 from .goal_match import MOVES, masked_ncc
-from .view_model import MIN_COVERAGE, ViewModel
+from .view_model import MIN_COVERAGE, CameraModel, ViewModel
 
 
 @dataclass
@@ -50,11 +50,7 @@ def bridges(n: int, edges: np.ndarray) -> list[int]:
     """One row of `edges` ((E, >=3): from, action, to) per bridge of the graph of n places
     linked where a transition joins them, however many (Tarjan's low-link, iterative): a
     stretch walked there and back by one person hangs on its labels as much as one walked once."""
-    adj: list[list[tuple[int, int]]] = [[] for _ in range(n)]
-    for k, (p, q) in enumerate(edges[:, [0, 2]].tolist()):
-        if p != q:
-            adj[p].append((q, k))
-            adj[q].append((p, k))
+    adj = _adjacency(n, edges)
     disc = np.full(n, -1)
     low = np.zeros(n, np.int64)
     out: list[int] = []
@@ -88,30 +84,38 @@ def bridges(n: int, edges: np.ndarray) -> list[int]:
     return out
 
 
+def _adjacency(n: int, edges: np.ndarray) -> list[list[tuple[int, int]]]:
+    """Per place, (neighbour, edge row) for every transition that joins it to another place."""
+    adj: list[list[tuple[int, int]]] = [[] for _ in range(n)]
+    for k, (p, q) in enumerate(edges[:, [0, 2]].tolist()):
+        if p != q:
+            adj[p].append((q, k))
+            adj[q].append((p, k))
+    return adj
+
+
 class BridgeVerifier:
     """Re-places the parts of a map that hang on one transition, by their views."""
 
-    def __init__(self, coords: np.ndarray, edges: np.ndarray, view_model: ViewModel, features: np.ndarray,
-                 odometry: Odometry, cfg: VerifyConfig | None = None) -> None:
-        """`features` (P, D): each place's reference-camera feature (zero rows: none)."""
+    def __init__(self, coords: np.ndarray, edges: np.ndarray, depth: np.ndarray, colour: np.ndarray,
+                 camera: CameraModel, features: np.ndarray, odometry: Odometry, cfg: VerifyConfig | None = None) -> None:
+        """`edges` (E, 4): from, action, to, consistent; `depth`, `colour` and `camera`: the
+        places' view model (view_model.py); `features` (P, D): each place's reference-camera
+        feature (zero rows: none)."""
         self.coords = np.array(coords, np.int64, copy=True)
         self.edges = np.asarray(edges, np.int64)
-        self.vm, self.F, self.odo = view_model, features, odometry
-        view_model.coords = self.coords        # renders follow the parts as they move
+        self.vm = ViewModel(self.coords, depth, colour, camera, odometry)   # renders follow the parts as they move
+        self.F, self.odo = features, odometry
         self.cfg = cfg or VerifyConfig()
         self.size = int(round(np.sqrt(features.shape[1] / 3)))
         self.n = len(self.coords)
-        self.adj: list[list[tuple[int, int]]] = [[] for _ in range(self.n)]
-        for k, (p, q) in enumerate(self.edges[:, [0, 2]].tolist()):
-            self.adj[p].append((q, k))
-            self.adj[q].append((p, k))
-        self.has_depth = view_model.depth[:, 0] > 0
+        self.adj = _adjacency(self.n, self.edges)
+        self.has_depth = depth[:, 0] > 0
         self._at = {tuple(c): i for i, c in enumerate(self.coords.tolist())}   # pose -> place
         self.changed: list[tuple[int, int, int]] = []
         """(edge row, label's move, chosen move) per bridge whose part moved."""
         self.places_moved = 0
-        self.scored: list[tuple[int, int, dict[int, float]]] = []
-        """(edge row, label's move, each move's score) per bridge checked."""
+        self.checked = 0
 
     def run(self) -> np.ndarray:
         """The corrected coordinates: each bridge checked, the core's side first."""
@@ -142,18 +146,20 @@ class BridgeVerifier:
                         comp[v] = c
                         queue.append(v)
             sizes.append(size)
+        members: list[list[int]] = [[] for _ in sizes]
+        for u, c in enumerate(comp.tolist()):
+            members[c].append(u)
         root = int(np.argmax(sizes))
         seen_comp = {root}
         order: list[int] = []
-        queue = deque(np.flatnonzero(comp == root).tolist())
+        queue = deque(members[root])
         while queue:
             u = queue.popleft()
             for v, k in self.adj[u]:
                 if self._link(k) in cut and comp[v] not in seen_comp:
                     seen_comp.add(int(comp[v]))
                     order.append(cut[self._link(k)])
-                    queue.extend(np.flatnonzero(comp == comp[v]).tolist())
-        self._side = comp
+                    queue.extend(members[comp[v]])
         return order
 
     def _part(self, inside: int, k: int) -> list[int]:
@@ -184,7 +190,7 @@ class BridgeVerifier:
             at = (self.odo.apply(base, m) if forward else self.odo.invert(base, m))[0]
             placements[int(m)] = self._grow(part, at)
         scores = {m: self._score(poses, part) for m, poses in placements.items()}
-        self.scored.append((k, a, scores))
+        self.checked += 1
         best = max(scores, key=lambda m: scores[m])
         if best != a and scores[best] > 0 and scores[best] >= scores[a] + self.cfg.margin:
             self._move(part, placements[best])
@@ -214,8 +220,8 @@ class BridgeVerifier:
                 i = idx.get(v)
                 if i is None or done[i]:
                     continue
-                pp, a, qq = (int(x) for x in self.edges[j, :3])
-                if not self._edge_ok(j):
+                pp, a, _, ok = (int(x) for x in self.edges[j])
+                if not ok:
                     continue
                 out[i] = (self.odo.apply(here, a) if pp == u else self.odo.invert(here, a))[0]
                 done[i] = True
@@ -226,9 +232,6 @@ class BridgeVerifier:
             out[rest] = self.coords[np.array(part)[rest]] - self.coords[part[0]] + at
             out[rest, 2] %= self.odo.n_headings
         return out
-
-    def _edge_ok(self, j: int) -> bool:
-        return self.edges.shape[1] < 4 or bool(self.edges[j, 3])
 
     def _score(self, poses: np.ndarray, part: list[int]) -> float:
         """Sum over the part's nearest places of (rendered similarity - floor): the normalised
