@@ -10,6 +10,7 @@ from ..errors import UsageError
 from ..flags import command_group
 from ..flags import COUNT, LEARNING_RATE, LOGS_HELP, SEED, Float, Int, Numbers, output_file, output_folder
 from ..sim.names import WORLD_NAMES as WORLDS
+from ..sim.realism import PROFILES, REALISM_HELP, realism_flag
 
 
 #: Optimal task distances in steps (an evaluation episode lasts ceil(1.5 d) steps).
@@ -81,6 +82,8 @@ def _add_eval_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--world-seed", type=SEED, default=0, help="world layout seed (default 0: the canonical world)")
     p.add_argument("--image-size", type=Int(64, 128), default=64, choices=(64, 128), help="render size (default 64)")
     p.add_argument("--goal-camera", default="", help="comma-separated human cameras for goals (default all)")
+    p.add_argument("--realism", type=realism_flag, default=PROFILES["exact"], metavar="SPEC",
+                   help=REALISM_HELP + "; default exact")
     p.add_argument("--name", help="policy name in the report (default: the checkpoint's stem)")
     p.add_argument("--no-record", action="store_true", help="do not write eval logs")
     p.add_argument("--device", choices=("auto", "cpu", "cuda"))
@@ -138,7 +141,7 @@ def _eval_policy(args: argparse.Namespace) -> int:
     world = make_world(args.world, seed=args.world_seed, image_size=args.image_size)
     cams = tuple(c for c in args.goal_camera.split(",") if c)
     cfg = EvalConfig(distances=args.distance, episodes=args.episodes, seed=args.seed, goal_cameras=cams,
-                     record=not args.no_record)
+                     record=not args.no_record, realism=args.realism)
     policy, name = make_policy(args.policy, world=world, fdn=args.fdn, device=args.device, seed=args.seed)
     report = evaluate_policy(world, policy, cfg, args.output, name=args.name or name)
     md = write_reports(args.output, [report], cfg=cfg, title=f"Evaluation of {report.name} in {world.name}")

@@ -44,6 +44,10 @@ class PolicyDecision:
     """Wall time of this decision (encode + replan)."""
     confidence: float = 1.0
     """Softmax probability of the chosen first action (1 for scripted policies)."""
+    done: bool = False
+    """The policy believes the robot is at the goal: it stops here (action STAY)."""
+    arrival: float = 0.0
+    """Its belief that the robot is at the goal, 0..1 (0 for policies that cannot tell)."""
 
 
 @runtime_checkable
@@ -123,15 +127,22 @@ class MPCPolicy:
 
 class OraclePolicy:
     """The shortest path from the true state: knows the world, the start and the goal
-    (`begin_episode`), and tracks its state through the world's own move function."""
+    (`begin_episode`), and tracks its state through the world's own move function, or reads
+    it from the harness (`follow`) where moves do not come out exactly. It stops at the goal."""
 
     def __init__(self, world: Any) -> None:
         self.world = world
         self.state: Any = None
         self.goal: Any = None
+        self._true_state: Any = None
 
     def begin_episode(self, start: Any, goal: Any) -> None:
         self.state, self.goal = start, goal
+        self._true_state = None
+
+    def follow(self, true_state: Any) -> None:
+        """Read the true state from `true_state()` before every step (slips, turn errors)."""
+        self._true_state = true_state
 
     def set_goal(self, goal_rgb: np.ndarray) -> None:
         pass  # the oracle knows the goal state itself
@@ -140,10 +151,13 @@ class OraclePolicy:
         t0 = time.perf_counter()
         if self.state is None:
             raise UsageError("OraclePolicy needs begin_episode(start, goal) before act")
+        if self._true_state is not None:
+            self.state = self._true_state()
         path = self.world.shortest_path(self.state, self.goal) if self.state != self.goal else []
         action = path[0] if path else Action.STAY
         self.state, _ = self.world.move(self.state, action)
-        return PolicyDecision(action=action, plan=list(path) or [Action.STAY], latency_s=time.perf_counter() - t0)
+        return PolicyDecision(action=action, plan=list(path) or [Action.STAY], latency_s=time.perf_counter() - t0,
+                              done=not path, arrival=float(not path))
 
 
 class RandomPolicy:

@@ -29,7 +29,9 @@ from tqdm import tqdm
 from ..errors import LegnavError, LogError, UsageError
 from ..schemas.log import exit_on_signals
 from ..schemas import Action, Outcome, Source
+from .body import PersonPath, RobotBody
 from .lattice import ACTIONS
+from .realism import PROFILES, Realism
 from .recording import MAX_EPISODE_STEPS, EpisodeRecorder
 from .rig import HUMAN_CAMERAS, ROBOT_CAMERA
 from .world import World, WorldSpec
@@ -72,6 +74,7 @@ class _Job:
     length: int
     """--steps for demos, --max-steps for walks."""
     extra: tuple[tuple[str, str], ...]
+    realism: Realism = PROFILES["exact"]
 
 
 def episode_path(out_dir: Path, index: int) -> Path:
@@ -110,15 +113,17 @@ def _demo(world: World, rec: EpisodeRecorder, job: _Job, index: int) -> tuple[in
     plan = world.shortest_path(start, goal)
     d = len(plan)
     rec.episode(start, goal, optimal_distance=d, step_limit=d)
+    person = PersonPath(world, job.realism, d + 1, ("demos", job.seed, index))
+    frames = None if job.realism.is_exact else person.frames
     state = start
     for k, action in enumerate(plan):
-        rec.observe(k, state)
+        rec.observe(k, state, frames=frames and frames(k, state), pose=person.pose(k, state))
         nxt, blocked = world.move(state, action)
         if blocked:  # the planner only uses free moves
             raise RuntimeError(f"expert move {action.name} from {state} was blocked")
         rec.act(k, action, source=Source.EXPERT)
         state = nxt
-    rec.observe(d, state)
+    rec.observe(d, state, frames=frames and frames(d, state), pose=person.pose(d, state))
     rec.episode(start, goal, step_index=d, optimal_distance=d, step_limit=d, steps_taken=d,
                 outcome=Outcome.SUCCESS)
     return d, False
@@ -129,14 +134,17 @@ def _walk(world: World, rec: EpisodeRecorder, job: _Job, index: int) -> tuple[in
     states = world.lattice.states
     start = states[int(rng.integers(len(states)))]
     rec.episode(start, start, step_limit=job.length)
-    state, blocked, k = start, False, 0
+    body = RobotBody(world, job.realism, ("walks", job.seed, index))
+    body.reset(start)
+    exact = job.realism.is_exact
+    blocked, k = False, 0
     while k < job.length and not blocked:
-        rec.observe(k, state)
+        rec.observe(k, body.state, frames=None if exact else body.jpeg, pose=body.pose)
         action = Action(ACTIONS[int(rng.integers(len(ACTIONS)))])
-        state, blocked = world.move(state, action)
+        blocked = body.move(action)
         rec.act(k, action, source=Source.EXPERT, blocked=blocked)
         k += 1
-    rec.observe(k, state)
+    rec.observe(k, body.state, frames=None if exact else body.jpeg, pose=body.pose)
     rec.episode(start, start, step_index=k, step_limit=job.length, steps_taken=k,
                 outcome=Outcome.ABORTED if blocked else Outcome.SUCCESS)
     return k, blocked
@@ -151,7 +159,7 @@ def _write_episode(world: World, job: _Job, index: int) -> tuple[Path, int, int,
     partial = path.with_name(path.name + ".partial")
     try:
         with EpisodeRecorder(partial, world, job.cameras, collector=job.collector, episode_index=index,
-                             extra=dict(job.extra), overwrite=True) as rec:
+                             extra=dict(job.extra), overwrite=True, realism=job.realism) as rec:
             steps, blocked = _EPISODES[job.collector](world, rec, job, index)
             frames = rec.frames
         partial.replace(path)
@@ -258,7 +266,7 @@ def _run_workers(world: World, job: _Job, indices: list[int], workers: int, resu
 
 def collect_demos(world: World, out_dir: str | Path, *, n: int, steps: int = 20, seed: int = 0,
                   rig: str = "human", first_episode: int = 0, force: bool = False, workers: int = 1,
-                  progress: bool = True) -> CollectResult:
+                  progress: bool = True, realism: Realism | None = None) -> CollectResult:
     """`n` expert demonstrations whose optimal path is exactly `steps` long.
 
     An episode of S steps holds S+1 `/step` messages (the observation before
@@ -277,13 +285,13 @@ def collect_demos(world: World, out_dir: str | Path, *, n: int, steps: int = 20,
         except UsageError as e:
             raise UsageError(f"--steps {steps}: {e}") from None
     job = _Job("demos", Path(out_dir), cameras, seed, steps,
-               (("sample_seed", str(seed)), ("rig_name", rig), ("steps", str(steps))))
+               (("sample_seed", str(seed)), ("rig_name", rig), ("steps", str(steps))), realism or PROFILES["exact"])
     return _run(world, job, indices, min(workers, max(1, len(indices))), progress)
 
 
 def collect_walks(world: World, out_dir: str | Path, *, n: int, max_steps: int = 30, seed: int = 0,
                   rig: str = "robot", first_episode: int = 0, force: bool = False, workers: int = 1,
-                  progress: bool = True) -> CollectResult:
+                  progress: bool = True, realism: Realism | None = None) -> CollectResult:
     """`n` random walks (uniform over the five actions) from random states,
     until a move is blocked or `max_steps` actions were taken.
 
@@ -298,5 +306,6 @@ def collect_walks(world: World, out_dir: str | Path, *, n: int, max_steps: int =
         raise UsageError(f"--workers must be >= 1, got {workers}")
     indices = _check_output(Path(out_dir), first_episode, n, force)
     job = _Job("walks", Path(out_dir), cameras, seed, max_steps,
-               (("sample_seed", str(seed)), ("rig_name", rig), ("max_steps", str(max_steps))))
+               (("sample_seed", str(seed)), ("rig_name", rig), ("max_steps", str(max_steps))),
+               realism or PROFILES["exact"])
     return _run(world, job, indices, min(workers, max(1, len(indices))), progress)

@@ -10,6 +10,7 @@ from typing import Any
 
 from ..flags import command_group
 from ..flags import SEED, Int, output_file, output_folder
+from .realism import PROFILES, REALISM_HELP, realism_flag
 
 #: Episode numbers fit the six digits of ep_NNNNNN.mcap.
 _EPISODE = Int(0, 999_999)
@@ -34,6 +35,8 @@ def _world_args(p: argparse.ArgumentParser, default_size: int = 128) -> None:
                    help="render cache folder (default $LEGNAV_CACHE_DIR or ~/.cache/legnav)")
     g.add_argument("--no-disk-cache", action="store_true",
                    help="keep rendered views in memory only (each run renders them again)")
+    g.add_argument("--realism", type=realism_flag, default=PROFILES["exact"], metavar="SPEC", help=REALISM_HELP
+                   + "; default exact")
 
 
 def _collect_args(p: argparse.ArgumentParser) -> None:
@@ -117,7 +120,7 @@ def _summary(kind: str, args: argparse.Namespace, result: Any) -> int:
         "episodes": result.episodes, "steps": result.steps, "frames": result.frames,
         "seconds": round(result.seconds, 3), "episodes_per_s": round(result.episodes / max(result.seconds, 1e-9), 3),
         "frames_per_s": round(result.frames / max(result.seconds, 1e-9), 1), "cache": result.cache,
-        "workers": result.workers,
+        "workers": result.workers, "realism": args.realism.spec(),
     }
     if kind == "walks":
         info["ended_by_collision"] = result.blocked_endings
@@ -136,7 +139,7 @@ def _demos(args: argparse.Namespace) -> int:
     with _make_world(args) as world:
         result = collect_demos(world, args.output, n=args.episodes, steps=args.steps, seed=args.seed,
                                rig=args.rig, first_episode=args.first_episode, force=args.force,
-                               workers=args.workers, progress=not args.quiet)
+                               workers=args.workers, progress=not args.quiet, realism=args.realism)
         return _summary("demos", args, result)
 
 
@@ -146,7 +149,7 @@ def _walks(args: argparse.Namespace) -> int:
     with _make_world(args) as world:
         result = collect_walks(world, args.output, n=args.episodes, max_steps=args.max_steps, seed=args.seed,
                                rig=args.rig, first_episode=args.first_episode, force=args.force,
-                               workers=args.workers, progress=not args.quiet)
+                               workers=args.workers, progress=not args.quiet, realism=args.realism)
         return _summary("walks", args, result)
 
 
@@ -181,6 +184,11 @@ def _info(args: argparse.Namespace) -> int:
             "textures": len(world.layout.textures), "longest_path_from_8_starts": longest,
             "rig": [c.to_json() for c in world.rig], "fingerprint": world.fingerprint,
             "cache_file": str(world.cache.path) if world.cache.path else None,
+            "realism": args.realism.to_json(),
+            "success": ("the robot's state equals the goal state" if args.realism.is_exact else
+                        "the lattice state nearest the robot's true pose equals the goal state: within "
+                        f"{lat.cell_m / 2:g} m of the goal's cell centre on each axis and "
+                        f"{world.turn_deg / 2:g} deg of its heading"),
         }
     json.dump(info, sys.stdout)
     print()

@@ -8,6 +8,14 @@ the goal state, position and heading, within the step limit (default
 ceil(1.5 x optimal distance)). The evaluation harness and the robot link's sim
 adapter drive the world through this class.
 
+Under a realism other than `exact` (realism.py) the robot has a true continuous pose
+(body.py): its state is the lattice state nearest it (within half a cell on each axis and
+half a turn), and success is judged on that state. The goal image is a photo taken at the
+goal by a person with another device and at another time of day than the robot's.
+The robot's own decision that it has arrived (`declare_arrival`) is recorded beside the
+harness's verdict: `reached` (the paper's protocol: the state was the goal at some step) and
+`stopped_at_goal` (the robot said it was there, and it was).
+
     >>> env = NavEnv(world)
     >>> env.reset(start, goal, goal_camera="chest")
     >>> while not env.done:
@@ -24,7 +32,10 @@ import numpy as np
 
 from ..errors import UsageError
 from ..schemas import Action
+from .body import RobotBody, goal_photo
 from .lattice import State
+from .realism import Realism, parse_realism
+from .render import decode_jpeg
 from .rig import ROBOT_CAMERA
 from .world import World
 
@@ -49,8 +60,18 @@ def default_step_limit(optimal_distance: int) -> int:
 class NavEnv:
     """A world plus the state of one episode."""
 
-    def __init__(self, world: World) -> None:
+    def __init__(self, world: World, realism: Realism | str | None = None, *, end_at_goal: bool = True) -> None:
         self.world = world
+        self.realism = parse_realism(realism)
+        self.end_at_goal = end_at_goal
+        """End the episode when the state is the goal (the paper's harness); False: only the
+        robot's own `declare_arrival` or the step limit ends it."""
+        self.body = RobotBody(world, self.realism)
+        self.key: tuple[int | str, ...] = ()
+        self.reached = False
+        """The state was the goal at some step of this episode."""
+        self.stopped = False
+        """The robot declared it had arrived."""
         self.start: State | None = None
         self.goal: State | None = None
         self.goal_camera = DEFAULT_GOAL_CAMERA
@@ -66,8 +87,9 @@ class NavEnv:
         """(action, blocked) of every step taken."""
 
     def reset(self, start: State, goal: State, goal_camera: str = DEFAULT_GOAL_CAMERA,
-              step_limit: int | None = None) -> np.ndarray:
-        """Start an episode; returns the first robot observation."""
+              step_limit: int | None = None, key: tuple[int | str, ...] = ()) -> np.ndarray:
+        """Start an episode; returns the first robot observation. `key` names the episode for
+        the realism's random streams (the same key, the same frames and moves)."""
         w = self.world
         w.camera(goal_camera)
         for name, s in (("start", start), ("goal", goal)):
@@ -79,11 +101,31 @@ class NavEnv:
         if step_limit < 0:
             raise UsageError(f"step_limit must be >= 0, got {step_limit}")
         self.start, self.goal, self.goal_camera = start, goal, goal_camera
+        self.key = tuple(key)
+        self.body.reset(start, ("episode", *self.key))
+        self._goal_jpeg: bytes | None = None
         self.state, self.steps, self.step_limit, self.optimal_distance = start, 0, int(step_limit), d
         self.trajectory, self.actions = [start], []
-        self.success = start == goal
-        self.done = self.success or self.step_limit == 0
+        self.success = self.reached = start == goal
+        self.stopped = False
+        self.done = (self.success and self.end_at_goal) or self.step_limit == 0
         return self.observe()
+
+    @property
+    def pose(self) -> tuple[float, float, float]:
+        """The robot's true pose (x_m, y_m, yaw_rad): for metrics, never for a policy."""
+        return self.body.pose
+
+    @property
+    def stopped_at_goal(self) -> bool:
+        """The robot declared arrival while its state was the goal."""
+        return self.stopped and self.state == self.goal
+
+    def declare_arrival(self) -> None:
+        """The robot says it is at the goal: the episode ends here."""
+        self._require_episode()
+        self.stopped = True
+        self.done = True
 
     def _require_episode(self) -> State:
         if self.state is None:
@@ -92,14 +134,31 @@ class NavEnv:
 
     def observe(self, camera: str = ROBOT_CAMERA) -> np.ndarray:
         """The current view from `camera` (default: the robot's), (H, W, 3) uint8."""
-        return self.world.render(self._require_episode(), camera)
+        self._require_episode()
+        return self.body.image(camera)
+
+    def observe_jpeg(self, camera: str = ROBOT_CAMERA) -> bytes:
+        """The current frame of `camera` as its device wrote it (what a log records)."""
+        self._require_episode()
+        return self.body.jpeg(camera)
+
+    @property
+    def goal_jpeg(self) -> bytes:
+        """The goal photo as its device wrote it."""
+        self._require_episode()
+        assert self.goal is not None
+        if self._goal_jpeg is None:
+            self._goal_jpeg = goal_photo(self.world, self.realism, self.goal, self.goal_camera, self.key)
+        return self._goal_jpeg
 
     @property
     def goal_image(self) -> np.ndarray:
         """The goal state seen from the goal camera (a human perspective by default)."""
         self._require_episode()
         assert self.goal is not None
-        return self.world.render(self.goal, self.goal_camera)
+        if self.realism.is_exact:
+            return self.world.render(self.goal, self.goal_camera)
+        return decode_jpeg(self.goal_jpeg)
 
     def act(self, action: Action | int) -> StepResult:
         """Take one action; the episode ends at the goal or at the step limit."""
@@ -110,11 +169,14 @@ class NavEnv:
             action = Action(action)
         except ValueError:
             raise UsageError(f"NavEnv: {action!r} is not an Action (0..4)") from None
-        nxt, blocked = self.world.move(state, action)
+        del state
+        blocked = self.body.move(action)
+        nxt = self.body.state
         self.state = nxt
         self.steps += 1
         self.trajectory.append(nxt)
         self.actions.append((action, blocked))
         self.success = nxt == self.goal
-        self.done = self.success or self.steps >= self.step_limit
+        self.reached |= self.success
+        self.done = (self.success and self.end_at_goal) or self.steps >= self.step_limit
         return StepResult(nxt, blocked, self.done, self.success)

@@ -11,13 +11,14 @@ record policy rollouts with source POLICY and kind EVAL.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from ..schemas.log import LogWriter
 from ..schemas import Action, LogKind, LogMetadata, Outcome, Source, messages, topics
 from ..schemas.messages import NS_PER_S
 from .lattice import State
+from .realism import Realism, realism_metadata
 from .rig import FOV_DEG
 from .world import World
 
@@ -35,7 +36,7 @@ class EpisodeRecorder:
 
     def __init__(self, path: str | Path, world: World, cameras: Sequence[str], *, collector: str,
                  episode_index: int, kind: LogKind = LogKind.SIM, extra: dict[str, str] | None = None,
-                 overwrite: bool = False) -> None:
+                 overwrite: bool = False, realism: Realism | None = None) -> None:
         self.world = world
         self.cameras = tuple(cameras)
         self.episode_index = episode_index
@@ -47,7 +48,7 @@ class EpisodeRecorder:
             seed=world.seed,
             extra={"collector": collector, "episode": str(episode_index), "image_size": str(world.image_size),
                    "renderer": world.renderer, "turn_deg": f"{world.turn_deg:g}", "step_m": f"{world.step_m:g}",
-                   **(extra or {})},
+                   **realism_metadata(realism), **(extra or {})},
         )
         self.log = LogWriter(path, meta, overwrite=overwrite)
         self.frames = 0
@@ -71,8 +72,11 @@ class EpisodeRecorder:
             goal_camera=goal_camera, optimal_distance=optimal_distance, step_limit=step_limit,
             steps_taken=steps_taken, outcome=outcome), t)
 
-    def observe(self, step_index: int, state: State) -> None:
-        """`/step`, each camera's frame and `/pose` of step `step_index` at `state`."""
+    def observe(self, step_index: int, state: State, *, frames: Callable[[str], bytes] | None = None,
+                pose: tuple[float, float, float] | None = None) -> None:
+        """`/step`, each camera's frame and `/pose` of step `step_index` at `state`; `frames`
+        (camera -> JPEG) and `pose` (the carrier's true pose) where the realism moves them off
+        the world's cached views of the lattice state."""
         t = self.stamp_ns(step_index)
         if self.last_step < 0:  # each camera's intrinsics once, before its first frame
             for cam in self.cameras:
@@ -82,9 +86,10 @@ class EpisodeRecorder:
                     spec.fov_deg or FOV_DEG), t)
         self._write(topics.STEP, messages.step(t, step_index), t)
         for cam in self.cameras:  # the writer's fast CompressedImage path (same CDR bytes)
-            self.log.write_image(cam, t, self.world.jpeg(state, cam), frame_id=cam, log_time_ns=t)
+            data = frames(cam) if frames is not None else self.world.jpeg(state, cam)
+            self.log.write_image(cam, t, data, frame_id=cam, log_time_ns=t)
             self.frames += 1
-        self._write(topics.POSE, messages.pose_stamped(t, *self.world.pose(state)), t)
+        self._write(topics.POSE, messages.pose_stamped(t, *(pose or self.world.pose(state))), t)
         self.last_step = step_index
 
     def act(self, step_index: int, action: Action, *, source: Source, blocked: bool = False,

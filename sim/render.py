@@ -24,6 +24,7 @@ import numpy as np
 from ..errors import UsageError
 from .meshes import box_mesh, cylinder_mesh, mesh_obj
 from .pybullet_session import connect, load_egl, pybullet, quiet_stdout
+from .realism import Lighting
 from .rig import View
 from .robot import Laikago
 from .scene import Layout, Solid
@@ -102,9 +103,17 @@ class SceneRenderer:
                 _, q = p.getBasePositionAndOrientation(body, physicsClientId=c)
                 p.resetBasePositionAndOrientation(body, [0.0, 0.0, -100.0], q, physicsClientId=c)
 
-    def render(self, view: View, width: int, height: int | None = None) -> np.ndarray:
-        """(height, width, 3) uint8 RGB of `view`."""
+    def render(self, view: View, width: int, height: int | None = None,
+               lighting: Lighting | None = None) -> np.ndarray:
+        """(height, width, 3) uint8 RGB of `view`, lit as `lighting` says (default: the layout's)."""
         p = self._p
+        light, direction = dict(LIGHT), list(self.layout.light_direction)
+        if lighting is not None and not lighting.neutral:
+            a = math.radians(lighting.azimuth_deg)
+            x, y, z = direction
+            direction = [x * math.cos(a) - y * math.sin(a), x * math.sin(a) + y * math.cos(a), z]
+            light["lightAmbientCoeff"] = LIGHT["lightAmbientCoeff"] * lighting.level
+            light["lightDiffuseCoeff"] = LIGHT["lightDiffuseCoeff"] * lighting.level
         height = height or width
         vm = p.computeViewMatrix(list(view.eye), list(view.target), list(view.up), physicsClientId=self.client)
         pm = p.computeProjectionMatrixFOV(view.fov_deg, width / height, view.near_m, view.far_m,
@@ -113,7 +122,7 @@ class SceneRenderer:
         with contextlib.nullcontext() if self.renderer == "tiny" else quiet_stdout():  # EGL prints its driver
             _, _, rgba, _, _ = p.getCameraImage(
                 width, height, vm, pm, renderer=kind, flags=p.ER_NO_SEGMENTATION_MASK,
-                lightDirection=list(self.layout.light_direction), physicsClientId=self.client, **LIGHT,
+                lightDirection=direction, physicsClientId=self.client, **light,
             )
         self.renders += 1
         return np.ascontiguousarray(np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)[:, :, :3])

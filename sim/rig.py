@@ -66,9 +66,22 @@ class View:
     far_m: float = FAR_M
 
 
-def camera_view(camera: CameraSpec, x_m: float, y_m: float, yaw_rad: float) -> View:
-    """The view of `camera` mounted above (x, y), looking along yaw, tilted down by its pitch."""
-    pitch = math.radians(camera.pitch_deg)
-    dx, dy, dz = math.cos(yaw_rad) * math.cos(pitch), math.sin(yaw_rad) * math.cos(pitch), -math.sin(pitch)
+def camera_view(camera: CameraSpec, x_m: float, y_m: float, yaw_rad: float, *, pitch_deg: float = 0.0,
+                roll_deg: float = 0.0) -> View:
+    """The view of `camera` mounted above (x, y), looking along yaw, tilted down by its pitch
+    (plus `pitch_deg`, downwards) and rolled by `roll_deg` (clockwise as the camera sees it):
+    a swaying rig."""
+    pitch = math.radians(camera.pitch_deg + pitch_deg)
+    fwd = (math.cos(yaw_rad) * math.cos(pitch), math.sin(yaw_rad) * math.cos(pitch), -math.sin(pitch))
     eye = (x_m, y_m, camera.height_m)
-    return View(eye=eye, target=(x_m + dx, y_m + dy, camera.height_m + dz), fov_deg=camera.fov_deg or FOV_DEG)
+    target = (x_m + fwd[0], y_m + fwd[1], camera.height_m + fwd[2])
+    if not roll_deg:
+        return View(eye=eye, target=target, fov_deg=camera.fov_deg or FOV_DEG)
+    # up = the world's vertical made orthogonal to the view, turned about the view axis
+    r = math.radians(roll_deg)
+    up0 = (-fwd[0] * fwd[2], -fwd[1] * fwd[2], 1.0 - fwd[2] * fwd[2])
+    n = math.sqrt(sum(c * c for c in up0))
+    up0 = (up0[0] / n, up0[1] / n, up0[2] / n)
+    side = (fwd[1] * up0[2] - fwd[2] * up0[1], fwd[2] * up0[0] - fwd[0] * up0[2], fwd[0] * up0[1] - fwd[1] * up0[0])
+    up = tuple(math.cos(r) * u + math.sin(r) * s for u, s in zip(up0, side))
+    return View(eye=eye, target=target, up=(up[0], up[1], up[2]), fov_deg=camera.fov_deg or FOV_DEG)

@@ -15,6 +15,7 @@ what the logs hold, whether the view came from the cache or a fresh render.
 from __future__ import annotations
 
 import hashlib
+import math
 import json
 import threading
 from collections import OrderedDict
@@ -33,6 +34,7 @@ from .lattice import Lattice, State
 from .navworld import navworld_layout
 from .officeworld import officeworld_layout
 from .planner import Planner
+from .realism import Lighting, Offset
 from .render import JPEG_QUALITY, SceneRenderer, check_renderer, decode_jpeg, encode_jpeg
 from .rig import HUMAN_CAMERAS, ROBOT_CAMERA, View, camera_view, check_image_size, make_rig
 from .robot import laikago_footprint
@@ -184,6 +186,19 @@ class World:
             if self._ego is None:
                 self._ego = SceneRenderer(self.layout, renderer=self.renderer)
             return self._ego.render(self.view(state, camera), self.image_size)
+
+    def render_at(self, pose: tuple[float, float, float], camera: str, *, offset: Offset | None = None,
+                  lighting: Lighting | None = None) -> np.ndarray:
+        """The exact pixels of `camera` at a continuous pose (x_m, y_m, yaw_rad), moved by `offset`
+        (a person off the lattice, a swaying rig) and lit by `lighting`: uncached, since a real
+        carrier never stands at the same pose twice."""
+        o = offset or Offset()
+        x, y, yaw = pose[0] + o.dx_m, pose[1] + o.dy_m, pose[2] + math.radians(o.dyaw_deg)
+        view = camera_view(self.camera(camera), x, y, yaw, pitch_deg=o.pitch_deg, roll_deg=o.roll_deg)
+        with self._lock:
+            if self._ego is None:
+                self._ego = SceneRenderer(self.layout, renderer=self.renderer)
+            return self._ego.render(view, self.image_size, lighting=lighting)
 
     def prefetch(self, states: Iterable[State], cameras: Iterable[str]) -> None:
         """Fill the cache for these views (e.g. before timing a run)."""

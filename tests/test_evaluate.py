@@ -65,14 +65,20 @@ def test_oracle_scores_100_and_each_episode_is_an_eval_log(world, tmp_path: Path
     steps = read_steps(log)
     assert len(steps) == 5  # 4 actions: 5 observations
     assert all("robot" in s.frames for s in steps)
-    assert [s.action([Source.POLICY]) is not None for s in steps] == [True] * 4 + [False]
+    # four moves, then the oracle's own arrival decision (STAY) at the goal
+    assert [s.action([Source.POLICY]) is not None for s in steps] == [True] * 5
+    last = steps[-1].action([Source.POLICY])
+    assert last is not None and last.action == Action.STAY
+    assert all(e.stopped_at_goal for e in report.episodes)
+    assert [s.stopped_rate for s in report.summaries] == [1.0, 1.0]
     # The last pose is the goal pose.
     ep = report.episodes[-1]
     assert ep.success and steps[-1].pose is not None
     assert (tmp_path / "strips").exists() and len(report.strips) == 2  # one success strip per distance
     md = write_reports(tmp_path, [report], cfg=cfg)
     text = md.read_text()
-    assert "| oracle | 100.0 %" in text and "strips/" in text
+    assert "| oracle | reached | 100.0 %" in text and "| oracle | stopped at goal | 100.0 %" in text
+    assert "strips/" in text
     data = json.loads((tmp_path / "report.json").read_text())
     assert data["policies"]["oracle"]["summaries"][1]["successes"] == 4
 
@@ -119,7 +125,8 @@ def test_mpc_executes_exactly_one_action_per_step(world, tmp_path: Path) -> None
     cfg = EvalConfig(distances=(3,), episodes=2, seed=3)
     report = evaluate_policy(world, policy, cfg, tmp_path / "eval", name="mpc", progress=False)
     total_steps = sum(e.steps for e in report.episodes)
-    assert len(policy.latencies_s) == total_steps  # one replan per executed step
+    # one replan per executed step, and each episode's last observation asks only "arrived?"
+    assert len(policy.latencies_s) == total_steps + len(report.episodes)
     for e in report.episodes:
         assert e.steps == (e.distance if e.success else e.step_limit) or e.success
         steps = read_steps(e.log)
@@ -133,7 +140,7 @@ def test_cli_eval_oracle_and_errors(tmp_path: Path, capsys: pytest.CaptureFixtur
     out = tmp_path / "eval"
     assert main(["eval", "--world", "navworld", "--policy", "oracle", "--distance", "2", "--episodes", "2",
                  "--seed", "1", "-o", str(out)]) == 0
-    assert "| oracle | 100.0 %" in (out / "report.md").read_text()
+    assert "| oracle | reached | 100.0 %" in (out / "report.md").read_text()
     assert len(list((out / "logs").rglob("*.mcap"))) == 2
     capsys.readouterr()
     assert main(["eval", "--world", "navworld", "--policy", str(tmp_path / "nope.pt"), "-o", str(out)]) == 2

@@ -6,6 +6,13 @@ own camera as observation, a limit of ceil(1.5 d) steps, success when the robot'
 state equals the goal state (position and heading). Tasks depend only on (seed, d),
 so every policy evaluated with the same seed faces the same tasks.
 
+Two verdicts per episode: **reached** (the paper's protocol: the state was the goal at some
+step within the limit) and **stopped at the goal** (the policy itself said it had arrived,
+`PolicyDecision.done`, and the state was the goal then). The episode runs until the policy
+stops or the limit, so one run gives both; a policy that never stops can only reach.
+Under a realism (sim/realism.py) the world's frames, moves and goal photos are the
+realism's, and the state is the lattice state nearest the robot's true pose.
+
 Every episode is recorded as a log of kind `eval` (robot frames, poses, the
 policy's actions with their confidence, the goal image on the goal camera's topic,
 the episode's outcome), so `legnav replay eval/` shows them. The report gives the
@@ -31,6 +38,7 @@ from tqdm import tqdm
 from ...errors import UsageError
 from ...schemas.log import LogWriter
 from ...schemas import Action, LogKind, LogMetadata, Outcome, Source, messages, topics
+from ...sim.realism import Realism, realism_metadata
 from ..policy import Policy
 
 T0_NS = 1_700_000_000 * 1_000_000_000
@@ -51,6 +59,8 @@ class EvalConfig:
     """Write one eval log per episode."""
     strips: int = 2
     """Figure-7 strips per distance (the first success and the first failure)."""
+    realism: Realism = field(default_factory=Realism)
+    """The sim's realism (sim/realism.py): exact by default."""
 
     def __post_init__(self) -> None:
         self.distances = tuple(int(d) for d in self.distances)
@@ -66,11 +76,17 @@ class EpisodeResult:
     index: int
     goal_camera: str
     success: bool
+    """Reached: the state was the goal at some step (the paper's protocol)."""
     steps: int
     step_limit: int
     actions: list[str]
     latency_s: list[float]
     log: str | None = None
+    stopped: bool = False
+    """The policy declared arrival."""
+    stopped_at_goal: bool = False
+    """... and the state was the goal then."""
+    slips: int = 0
 
 
 @dataclass
@@ -83,6 +99,10 @@ class DistanceSummary:
     mean_steps_success: float | None
     latency_p50_ms: float | None
     latency_p99_ms: float | None
+    stopped_at_goal: int = 0
+    stopped_rate: float = 0.0
+    stopped_ci95: tuple[float, float] = (0.0, 1.0)
+    stopped_elsewhere: int = 0
 
 
 @dataclass
@@ -96,6 +116,9 @@ class PolicyReport:
 
     def rate(self, distance: int) -> float:
         return next(s.success_rate for s in self.summaries if s.distance == distance)
+
+    def stopped_rate(self, distance: int) -> float:
+        return next(s.stopped_rate for s in self.summaries if s.distance == distance)
 
 
 def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
@@ -124,7 +147,8 @@ def _episode_metadata(world: Any, cfg: EvalConfig, name: str, d: int, i: int, go
         rig=rig,
         world=world.name,
         seed=cfg.seed,
-        extra={"policy": name, "distance": str(d), "episode": str(i), "goal_camera": goal_camera},
+        extra={"policy": name, "distance": str(d), "episode": str(i), "goal_camera": goal_camera,
+               **realism_metadata(cfg.realism)},
     )
 
 
@@ -145,10 +169,13 @@ def run_episode(
 ) -> tuple[EpisodeResult, list[np.ndarray]]:
     """Drive `policy` through one task; record it to `log_path` if given."""
     limit = int(math.ceil(cfg.step_limit_factor * distance))
-    env.reset(start, goal, goal_camera=goal_camera, step_limit=limit)
+    env.reset(start, goal, goal_camera=goal_camera, step_limit=limit, key=("eval", cfg.seed, distance, index))
     begin = getattr(policy, "begin_episode", None)
     if callable(begin):
         begin(start, goal)
+    follow = getattr(policy, "follow", None)
+    if callable(follow):
+        follow(lambda: env.state)
     goal_img = env.goal_image
     policy.set_goal(goal_img)
     robot = world.robot_camera
@@ -161,24 +188,35 @@ def run_episode(
                   optimal_distance=distance, step_limit=limit)
         if log:
             log.write(topics.EPISODE, messages.episode(T0_NS, index, **ep), log_time_ns=T0_NS)
-            log.write_image(goal_camera, T0_NS, world.jpeg(goal, goal_camera))
+            log.write_image(goal_camera, T0_NS, env.goal_jpeg)
         k = 0
         while True:
             t = T0_NS + k * NS_PER_STEP
-            state = env.state
             if log:
                 log.write(topics.STEP, messages.step(t, k), log_time_ns=t)
-                log.write(topics.POSE, messages.pose_stamped(t, *world.pose(state)), log_time_ns=t)
-                log.write_image(robot, t, world.jpeg(state, robot))
-            if env.done:
+                log.write(topics.POSE, messages.pose_stamped(t, *env.pose), log_time_ns=t)
+                log.write_image(robot, t, env.observe_jpeg(robot))
+            # at the step limit an env that does not end at the goal still takes the arrival decision
+            last_call = env.steps >= limit and not env.stopped and not getattr(env, "end_at_goal", True)
+            if env.done and not last_call:
                 break
             obs = env.observe(camera=robot)
             if keep_frames:
                 frames.append(obs)
             decision = policy.act(obs)
+            latencies.append(float(decision.latency_s))
+            if getattr(decision, "done", False):   # the robot's own "I am there": STAY, and the episode ends
+                env.declare_arrival()
+                actions.append(Action.STAY.name)
+                if log:
+                    msg = messages.nav_action(t, k, Action.STAY, Source.POLICY,
+                                              confidence=float(getattr(decision, "arrival", 1.0)))
+                    log.write(topics.ACTION, msg, log_time_ns=t + 1)
+                break
+            if env.done:      # the last observation was only for the arrival decision
+                break
             result = env.act(decision.action)
             actions.append(Action(decision.action).name)
-            latencies.append(float(decision.latency_s))
             if log:
                 msg = messages.nav_action(t, k, decision.action, Source.POLICY,
                                           confidence=float(decision.confidence), blocked=bool(result.blocked))
@@ -189,7 +227,7 @@ def run_episode(
         if keep_frames:
             frames.append(env.observe(camera=robot))
             frames.append(goal_img)
-        success = bool(env.success)
+        success = bool(env.reached)
         if log:
             t_end = T0_NS + k * NS_PER_STEP + 2
             log.write(topics.EPISODE, messages.episode(
@@ -198,8 +236,9 @@ def run_episode(
     finally:
         if log:
             log.close()
-    res = EpisodeResult(distance, index, goal_camera, success, len(actions), limit, actions, latencies,
-                        str(log_path) if log_path else None)
+    res = EpisodeResult(distance, index, goal_camera, success, env.steps, limit, actions, latencies,
+                        str(log_path) if log_path else None, stopped=bool(env.stopped),
+                        stopped_at_goal=bool(env.stopped_at_goal), slips=int(env.body.slips))
     return res, frames
 
 
@@ -221,7 +260,8 @@ def evaluate_policy(
     if env_factory is None:
         from ...sim import NavEnv
 
-        env_factory = NavEnv
+        def env_factory(w: Any) -> Any:
+            return NavEnv(w, cfg.realism, end_at_goal=False)
     out = Path(out_dir)
     cams = cfg.goal_cameras or tuple(world.human_cameras)
     unknown = [c for c in cams if c not in {s.name for s in world.rig}]
@@ -241,7 +281,7 @@ def evaluate_policy(
     for d in cfg.distances:
         rng = task_rng(cfg.seed, d)
         wanted = {True: 1 if cfg.strips > 0 else 0, False: cfg.strips - 1 if cfg.strips > 1 else 0}
-        wins = 0
+        wins = stops = 0
         for i in range(cfg.episodes):
             start, goal = world.sample_task(rng, d)
             cam = cams[int(rng.integers(len(cams)))]
@@ -256,7 +296,8 @@ def evaluate_policy(
                 tag = "success" if res.success else "failure"
                 strips.append(str(write_strip(out / "strips" / f"{name}_d{d:02d}_ep{i:04d}_{tag}.png", frames)))
             bar.update(1)
-            bar.set_postfix(d=d, success=f"{wins}/{i + 1}")
+            stops += res.stopped_at_goal
+            bar.set_postfix(d=d, reached=f"{wins}/{i + 1}", stopped=f"{stops}/{i + 1}")
     bar.close()
     report = PolicyReport(name, world.name, summarise(episodes, cfg.distances), episodes, strips,
                           round(time.perf_counter() - t0, 2))
@@ -268,6 +309,7 @@ def summarise(episodes: Sequence[EpisodeResult], distances: Sequence[int]) -> li
     for d in distances:
         eps = [e for e in episodes if e.distance == d]
         wins = [e for e in eps if e.success]
+        stops = sum(e.stopped_at_goal for e in eps)
         lat = np.array([x for e in eps for x in e.latency_s], float)
         out.append(DistanceSummary(
             distance=d,
@@ -278,6 +320,10 @@ def summarise(episodes: Sequence[EpisodeResult], distances: Sequence[int]) -> li
             mean_steps_success=float(np.mean([e.steps for e in wins])) if wins else None,
             latency_p50_ms=float(np.percentile(lat, 50) * 1e3) if lat.size else None,
             latency_p99_ms=float(np.percentile(lat, 99) * 1e3) if lat.size else None,
+            stopped_at_goal=stops,
+            stopped_rate=stops / len(eps) if eps else 0.0,
+            stopped_ci95=wilson_interval(stops, len(eps)),
+            stopped_elsewhere=sum(e.stopped and not e.stopped_at_goal for e in eps),
         ))
     return out
 
@@ -310,20 +356,27 @@ def report_markdown(reports: Sequence[PolicyReport], *, title: str = "Evaluation
     lines = [f"# {title}", ""]
     if cfg is not None:
         lines += [f"World `{reports[0].world if reports else '?'}`, {cfg.episodes} episodes per distance, "
-                  f"task seed {cfg.seed}, step limit ceil({cfg.step_limit_factor}·d), success = robot state equals "
-                  "the goal state (position and heading); goal image from a human camera, observations from the "
-                  "robot camera.", ""]
-    lines.append("| policy | " + " | ".join(f"d = {d}" for d in distances) + " | MPC p50 / p99 (ms) |")
-    lines.append("|---" * (len(distances) + 2) + "|")
+                  f"task seed {cfg.seed}, realism `{cfg.realism.spec()}`, step limit ceil({cfg.step_limit_factor}·d), "
+                  "success = robot state equals the goal state (position and heading; off the lattice: the nearest "
+                  "lattice state); goal image from a human camera, observations from the robot camera.", ""]
+    lines.append("| policy | verdict | " + " | ".join(f"d = {d}" for d in distances) + " | act p50 / p99 (ms) |")
+    lines.append("|---" * (len(distances) + 3) + "|")
     for r in reports:
-        cells = []
-        for d in distances:
-            s = next((x for x in r.summaries if x.distance == d), None)
-            cells.append("" if s is None else f"{_pct(s.success_rate)} [{100 * s.ci95[0]:.0f}–{100 * s.ci95[1]:.0f}] ({s.successes}/{s.episodes})")
         lat = [x for x in r.summaries if x.latency_p99_ms is not None]
         lat_cell = f"{np.median([x.latency_p50_ms for x in lat]):.1f} / {max(x.latency_p99_ms for x in lat if x.latency_p99_ms is not None):.1f}" if lat else ""
-        lines.append(f"| {r.name} | " + " | ".join(cells) + f" | {lat_cell} |")
-    lines += ["", "Success rate [95 % Wilson interval] (successes/episodes).", ""]
+        for verdict in ("reached", "stopped at goal"):
+            cells = []
+            for d in distances:
+                s = next((x for x in r.summaries if x.distance == d), None)
+                if s is None:
+                    cells.append("")
+                    continue
+                n, rate, ci = ((s.successes, s.success_rate, s.ci95) if verdict == "reached"
+                               else (s.stopped_at_goal, s.stopped_rate, s.stopped_ci95))
+                cells.append(f"{_pct(rate)} [{100 * ci[0]:.0f}–{100 * ci[1]:.0f}] ({n}/{s.episodes})")
+            lines.append(f"| {r.name} | {verdict} | " + " | ".join(cells) + f" | {lat_cell if verdict == 'reached' else ''} |")
+    lines += ["", "Success rate [95 % Wilson interval] (successes/episodes). *reached*: the state was the goal at "
+              "some step (the paper's protocol); *stopped at goal*: the policy itself declared arrival there.", ""]
     strips = [(r.name, s) for r in reports for s in r.strips]
     if strips:
         lines += ["## Episodes (robot frames, then the goal image)", ""]
@@ -339,7 +392,7 @@ def write_reports(out_dir: str | Path, reports: Sequence[PolicyReport], *, cfg: 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     data = {
-        "config": asdict(cfg),
+        "config": {**asdict(cfg), "realism": cfg.realism.to_json()},
         "policies": {r.name: {"world": r.world, "wall_s": r.wall_s, "strips": r.strips,
                               "summaries": [asdict(s) for s in r.summaries],
                               "episodes": [asdict(e) for e in r.episodes]} for r in reports},

@@ -1,0 +1,126 @@
+"""The realism layer: knobs are seeded, recorded in each log and shown by `sim info`."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from legnav.cli import main
+from legnav.errors import UsageError
+from legnav.schemas import Action
+from legnav.schemas.log import LogReader, read_steps
+from legnav.sim import NavEnv, make_world
+from legnav.sim.body import PersonPath, RobotBody, goal_photo
+from legnav.sim.realism import PROFILES, Realism, parse_realism, realism_of
+from legnav.sim.render import decode_jpeg
+
+
+@pytest.fixture(scope="module")
+def world():
+    w = make_world("navworld", seed=0, image_size=32, disk_cache=False)
+    yield w
+    w.close()
+
+
+def test_specs_parse_round_trip_and_bad_ones_are_one_line_errors(capsys) -> None:
+    assert parse_realism("exact").is_exact and parse_realism(None).is_exact
+    real = parse_realism("real")
+    assert real == PROFILES["real"] and not real.is_exact and real.spec() == "real"
+    r = parse_realism("exact,slip=0.2,seed=3")
+    assert r.slip == 0.2 and r.seed == 3 and r.noise == 0 and parse_realism(r.spec()) == r
+    assert parse_realism("real,noise=6").spec() == "real,noise=6"
+    assert parse_realism("slip=0.1") == Realism(slip=0.1)
+    for bad in ("bogus", "real,noise=-1", "exact,slip=2", "exact,wobble=1", "exact,noise=abc", "exact,jpeg_min=90"):
+        with pytest.raises(UsageError):
+            parse_realism(bad)
+    assert main(["sim", "info", "--realism", "exact,wobble=1"]) == 2
+    err = capsys.readouterr().err
+    assert "wobble" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
+def test_exact_bodies_are_the_sim_byte_for_byte(world) -> None:
+    exact = PROFILES["exact"]
+    s = world.states()[50]
+    body = RobotBody(world, exact, ("t", 1))
+    body.reset(s)
+    assert body.jpeg() == world.jpeg(s, "robot")
+    for a in (Action.LEFT, Action.FORWARD, Action.RIGHT):
+        nxt, _ = world.move(body.state, a)
+        body.move(a)
+        assert body.state == nxt and body.pose == world.pose(nxt)
+    assert PersonPath(world, exact, 3, ("d", 0)).jpeg(1, s, "head") == world.jpeg(s, "head")
+    assert goal_photo(world, exact, s, "chest", (1,)) == world.jpeg(s, "chest")
+
+
+def test_realistic_frames_are_seeded_and_differ_from_the_exact_ones(world) -> None:
+    real = PROFILES["real"]
+    s = world.states()[50]
+    a = PersonPath(world, real, 4, ("demos", 0, 7))
+    b = PersonPath(world, real, 4, ("demos", 0, 7))
+    c = PersonPath(world, real, 4, ("demos", 0, 8))
+    assert a.jpeg(2, s, "waist") == b.jpeg(2, s, "waist")       # same key, same bytes
+    assert a.jpeg(2, s, "waist") != c.jpeg(2, s, "waist")       # another episode, another frame
+    assert a.jpeg(2, s, "waist") != a.jpeg(3, s, "waist")       # another step, new noise and offset
+    other_seed = PersonPath(world, dataclasses.replace(real, seed=1), 4, ("demos", 0, 7))
+    assert other_seed.jpeg(2, s, "waist") != a.jpeg(2, s, "waist")
+    exact = world.render(s, "waist").astype(float)
+    got = decode_jpeg(a.jpeg(2, s, "waist")).astype(float)
+    assert 1.0 < np.abs(got - exact).mean() < 60.0               # changed, but still the same place
+    assert a.pose(2, s) != world.pose(s)                         # the person is off the lattice
+
+
+def test_each_knob_alone_changes_what_it_names(world) -> None:
+    s = world.states()[200]
+    base = world.render(s, "robot").astype(float)
+
+    def robot_frame(r: Realism) -> np.ndarray:
+        body = RobotBody(world, r, ("k",))
+        body.reset(s)
+        return decode_jpeg(body.jpeg()).astype(float)
+
+    for knob in ("noise=8", "gain=0.3", "white_balance=0.2", "jpeg_min=70,jpeg_max=70", "light_azimuth=60",
+                 "light_level=0.4"):
+        assert np.abs(robot_frame(parse_realism("exact," + knob)) - base).mean() > 0.3, knob
+    # slips: about the knob's share of moves do nothing, and a slipped move is not reported blocked
+    free = {(q.ix, q.iy, q.ih) for q in world.states()}
+    spin = next(q for q in world.states() if all((q.ix, q.iy, h) in free for h in range(world.lattice.n_headings)))
+    body = RobotBody(world, parse_realism("exact,slip=0.3"), ("slips",))
+    body.reset(spin)
+    blocked = [body.move(Action.LEFT) for _ in range(200)]
+    assert not any(blocked) and 35 <= body.slips <= 85
+    # turn errors leave the heading off the lattice, the state the nearest lattice state
+    body = RobotBody(world, parse_realism("exact,turn_error=5"), ("turns",))
+    body.reset(s)
+    body.move(Action.LEFT)
+    assert abs(body.pose[2] - world.pose(body.state)[2]) > 1e-4
+    assert world.nearest_state(*body.pose) == body.state
+
+
+def test_collectors_record_the_realism_and_eval_reports_both_verdicts(tmp_path: Path, capsys) -> None:
+    out = tmp_path / "demos"
+    assert main(["sim", "demos", "--world", "navworld", "-n", "2", "--steps", "4", "--image-size", "32",
+                 "--no-disk-cache", "--realism", "real,seed=5", "-o", str(out), "--quiet"]) == 0
+    logs = sorted(out.glob("*.mcap"))
+    with LogReader(logs[0]) as r:
+        meta = r.metadata
+    assert meta is not None and meta.extra["realism"] == "real,seed=5"
+    assert realism_of(meta.extra) == parse_realism("real,seed=5")
+    steps = read_steps(logs[0])
+    poses = np.array([s.pose for s in steps])
+    w = make_world("navworld", seed=0, image_size=32, disk_cache=False)
+    lattice = np.array([w.pose(w.nearest_state(*p)) for p in poses])
+    assert np.abs(poses[:, :2] - lattice[:, :2]).max() > 1e-3      # recorded where the person stood
+    capsys.readouterr()
+    assert main(["sim", "info", "--world", "navworld", "--realism", "real", "--no-disk-cache"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["realism"]["spec"] == "real" and info["realism"]["slip"] == PROFILES["real"].slip
+    assert "nearest" in info["success"]
+    env = NavEnv(w, "real", end_at_goal=False)
+    start, goal = w.sample_task(np.random.default_rng(0), 2)
+    env.reset(start, goal, key=(1,))
+    assert env.goal_jpeg == env.goal_jpeg and env.goal_jpeg != w.jpeg(goal, "chest")
+    w.close()
