@@ -66,6 +66,8 @@ class Agent:
         )
         self.status = Status()
         self.frames_published = 0
+        self._moves = 0
+        """Commands executed, counted after the adapter moved and before the pose after it is stamped."""
         self._events: queue.SimpleQueue[tuple[str, Any, int]] = queue.SimpleQueue()
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
@@ -169,8 +171,19 @@ class Agent:
 
     def publish_frames(self) -> int:
         """Capture, publish the pose, then one frame per camera; returns frames sent.
-        The pose goes first so a controller has it when the frame it belongs to arrives."""
-        obs = self.adapter.capture()
+        The pose goes first so a controller has it when the frame it belongs to arrives.
+
+        A capture during which a command ran is taken again (at most 3 times, else
+        nothing is sent this round): its frames may show the robot before the move and
+        yet be stamped after the pose the robot publishes once the move is made, and a
+        recording would then show the robot stepping back."""
+        for _ in range(3):
+            moves = self._moves
+            obs = self.adapter.capture()
+            if self._moves == moves:
+                break
+        else:
+            return 0
         self._pose_pub.put(encode_pose(obs.stamp_ns, obs.pose))
         for f in obs.frames:
             self._frame_pubs[f.camera].put(encode_frame(f.camera, f.stamp_ns, f.jpeg))
@@ -271,6 +284,8 @@ class Agent:
             log.exception("adapter failed to execute %s; stopping", cmd.action.name)
             self._halt(StopReason.SHUTDOWN)
             return
+        finally:
+            self._moves += 1  # (also for a failed one: it may have moved part way)
         self.watchdog.commanded(cmd.action, cmd.controller, time.monotonic(), cmd.session)
         with self._status_lock:
             st.controller = cmd.controller

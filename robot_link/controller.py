@@ -142,6 +142,12 @@ class Controller:
             self.view = LiveView(robot_id=rid, spawn=cfg.view_spawn, save=cfg.view_save)
             if self.goal_rgb is not None:
                 self.view.goal(self.goal_rgb, time.time_ns())
+        if self.policy is not None and self.goal_rgb is not None:
+            self.policy.set_goal(self.goal_rgb)
+        # Poses before frames: the robot puts each frame's pose just before the frame, so
+        # every frame that reaches us has its pose on the way too (and in the recording).
+        self._declared.append(s.declare_subscriber(keys.pose(rid), self._on_pose))
+        self._declared.append(s.declare_subscriber(keys.status(rid), self._on_status))
         # The robot camera feeds the decision thread through a ring: one wake-up per
         # frame, never blocking zenoh, 17 s of 30 fps of slack for the tap. Other
         # cameras go straight to the tap.
@@ -151,19 +157,18 @@ class Controller:
                 self._declared.append(
                     s.declare_subscriber(keys.camera(rid, cam.name), functools.partial(self._take_frame, cam.name))
                 )
-        self._declared.append(s.declare_subscriber(keys.pose(rid), self._on_pose))
-        self._declared.append(s.declare_subscriber(keys.status(rid), self._on_status))
-        if self.policy is not None and self.goal_rgb is not None:
-            self.policy.set_goal(self.goal_rgb)
-        self._wait(lambda: self.pose is not None, min(2.0, cfg.connect_timeout_s))
+        t = threading.Thread(target=self._decide_loop, name="legnav-drive-decide", daemon=True)
+        t.start()
+        self._threads.append(t)
+        # Connected once a robot frame and a pose are in: a key pressed at once answers
+        # that frame (a step stamped at its capture, where its pose is), not the send time,
+        # which a pose after the step's own move could lie nearer to.
+        self._wait(lambda: self.pose is not None and self.robot_camera in self._latest, min(2.0, cfg.connect_timeout_s))
         if self.tap is not None:
             if self.goal_jpeg:
                 self.tap.image("goal", time.time_ns(), self.goal_jpeg)
             self.tap.episode(start=self.pose or (0.0, 0.0, 0.0), goal=cfg.goal_pose or (0.0, 0.0, 0.0),
                              goal_camera="goal" if self.goal_jpeg else "")
-        t = threading.Thread(target=self._decide_loop, name="legnav-drive-decide", daemon=True)
-        t.start()
-        self._threads.append(t)
         log.info("driving %s via %s as %s", rid, where, cfg.controller_id)
 
     def _query_info(self, s: zenoh.Session, rid: str) -> dict[str, Any]:
@@ -356,8 +361,11 @@ class Controller:
                 data = self._take_frame(self.robot_camera, handler.recv())
             except zenoh.ZError:  # undeclared: closing
                 return
-            while (more := handler.try_recv()) is not None:  # catch up: decide on the newest only
-                data = self._take_frame(self.robot_camera, more)
+            try:
+                while (more := handler.try_recv()) is not None:  # catch up: decide on the newest only
+                    data = self._take_frame(self.robot_camera, more)
+            except zenoh.ZError:  # undeclared while catching up: closing
+                return
             try:
                 frame = decode_frame(data)
             except ValueError:

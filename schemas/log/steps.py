@@ -4,6 +4,11 @@ Each `/step` (the instant an observation is taken) gets the nearest frame of
 every camera within a tolerance, the pose, the action taken from it, and the
 labels from the `<log>.labels.mcap` sidecar (newest per source; GUI over IDM
 over FLOW when asked for "the label").
+
+In a log of kind `robot` (a run recorded over the robot link) a step takes the
+newest frame and pose at or before its stamp, never a later one: the robot
+publishes a pose after each command it executes, so a pose (or a frame) stamped
+after a step can show the robot after that step's own move, however close in time.
 """
 
 from __future__ import annotations
@@ -14,7 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .. import LABEL_PRIORITY, NO_ACTION, Action, Source, topics
+from .. import LABEL_PRIORITY, NO_ACTION, Action, LogKind, Source, topics
 from ..messages import stamp_ns, yaw_of
 from .logset import expand_logs, labels_path
 from .reader import LogReader
@@ -119,6 +124,12 @@ def _nearest(stamps: list[int], t: int) -> int | None:
     return i if stamps[i] - t < t - stamps[i - 1] else i - 1
 
 
+def _as_of(stamps: list[int], t: int) -> int | None:
+    """Index of the newest stamp at or before t in a sorted list."""
+    i = bisect.bisect_right(stamps, t) - 1
+    return i if i >= 0 else None
+
+
 def read_steps(
     log: str | Path,
     *,
@@ -134,6 +145,7 @@ def read_steps(
     tol_ns = int(tolerance_s * 1e9)
     log = Path(log)
     with LogReader(log) as reader:
+        as_of = reader.metadata is not None and reader.metadata.kind == LogKind.ROBOT
         steps: list[StepView] = []
         episodes: list[tuple[int, int]] = []  # (stamp, index)
         poses: list[tuple[int, tuple[float, float, float]]] = []
@@ -158,7 +170,7 @@ def read_steps(
         for s in steps:
             k = bisect.bisect_right(episode_stamps, s.stamp_ns) - 1
             s.episode = episodes[k][1] if k >= 0 else 0
-            j = _nearest(pose_stamps, s.stamp_ns)
+            j = (_as_of if as_of else _nearest)(pose_stamps, s.stamp_ns)
             if j is not None and abs(pose_stamps[j] - s.stamp_ns) <= tol_ns:
                 s.pose = poses[j][1]
 
@@ -173,15 +185,17 @@ def read_steps(
                 if cam is None or not hasattr(msg, "data"):
                     continue
                 t = stamp_ns(msg)
-                i = _nearest(step_stamps, t)
-                if i is None:
-                    continue
-                err = abs(step_stamps[i] - t)
-                if err > tol_ns:
-                    continue
-                key = (i, cam)
-                if key not in best or err < best[key][0]:
-                    best[key] = (err, Frame(cam, t, bytes(msg.data), str(msg.format)))
+                if as_of:  # every step within the tolerance at or after the frame
+                    lo = bisect.bisect_left(step_stamps, t)
+                    hits = range(lo, bisect.bisect_right(step_stamps, t + tol_ns, lo=lo))
+                else:
+                    i = _nearest(step_stamps, t)
+                    hits = range(0) if i is None or abs(step_stamps[i] - t) > tol_ns else range(i, i + 1)
+                for i in hits:
+                    err = abs(step_stamps[i] - t)
+                    key = (i, cam)
+                    if key not in best or err < best[key][0]:
+                        best[key] = (err, Frame(cam, t, bytes(msg.data), str(msg.format)))
             for (i, cam), (_, frame) in best.items():
                 steps[i].frames[cam] = frame
 
