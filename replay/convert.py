@@ -220,7 +220,7 @@ def log_to_bag(log: Path, out: Path, options: ConvertOptions) -> ConvertResult:
                     for m in reader.messages([t for t in types if t not in result.skipped]):
                         conn = conns.get(m.topic)
                         if conn is None:
-                            types_of = store if m.typename in store.fielddefs else reader.foreign_typestore()
+                            types_of = reader.typestore_of(m.typename)  # an older log's own definition, too
                             conn = conns[m.topic] = bag.add_connection(m.topic, m.typename, typestore=types_of)
                         bag.write(conn, m.log_time_ns, m.data)
                         result.counts[m.topic] = result.counts.get(m.topic, 0) + 1

@@ -76,6 +76,10 @@ class Agent:
         """Held while deciding: commands, liveliness, the watchdog and the adapter."""
         self._session: zenoh.Session | None = None
         self._declared: list[Any] = []
+        self._protocol1: set[str] = set()
+        """Controller ids holding a protocol-1 token (`controller/<id>`), to say why they are not obeyed."""
+        self._told: set[tuple[str, str, bool]] = set()
+        """(controller, session, protocol 1) already warned about (bounded: cleared past 256)."""
 
     # -- lifecycle -----------------------------------------------------------
 
@@ -100,13 +104,13 @@ class Agent:
         # Commands: a ring (never blocks zenoh) drained by their own thread: one wake-up,
         # no queue hop. Not in _declared: close() undeclares it first, ending that recv().
         self._cmd_sub: Any = s.declare_subscriber(keys.cmd(rid), zenoh.handlers.RingChannel(256))
-        self._declared.append(
-            s.liveliness().declare_subscriber(
-                keys.controllers(rid),
-                lambda smp: q.put(("live", (str(smp.key_expr), smp.kind == zenoh.SampleKind.PUT), 0)),
-                history=True,
+        for key in (keys.controllers(rid), keys.protocol1_controllers(rid)):
+            self._declared.append(
+                s.liveliness().declare_subscriber(
+                    key, lambda smp: q.put(("live", (str(smp.key_expr), smp.kind == zenoh.SampleKind.PUT), 0)),
+                    history=True,
+                )
             )
-        )
         self._queryable = s.declare_queryable(keys.info(rid), zenoh.handlers.FifoChannel(16))
         self._declared.append(self._queryable)
         self._token = s.liveliness().declare_token(keys.alive(rid))
@@ -269,6 +273,9 @@ class Agent:
                 st.rejected_stale += 1
             elif verdict is Verdict.SEQUENCE:
                 st.rejected_sequence += 1
+            elif verdict is Verdict.NO_TOKEN:
+                st.rejected_no_token += 1
+                self._explain_no_token(cmd)
             else:
                 st.rejected_controller += 1
             log.debug("rejected %s command seq %d from %s", verdict.value, cmd.sequence, cmd.controller)
@@ -301,7 +308,32 @@ class Agent:
         self._pose_pub.put(encode_pose(time.time_ns(), self.adapter.pose()))
         self._publish_status()
 
+    def _explain_no_token(self, cmd: Command) -> None:
+        """Say once per controller session why its commands are rejected, naming the
+        protocol-1 token when that is what it holds."""
+        protocol1 = cmd.controller in self._protocol1
+        told = (cmd.controller, cmd.session, protocol1)
+        if told in self._told:
+            return
+        if len(self._told) >= 256:
+            self._told.clear()
+        self._told.add(told)
+        rid = self.config.robot_id
+        if protocol1:
+            log.warning(
+                "controller %s holds the protocol-1 token %s; this robot speaks protocol %d and obeys a session "
+                "only while it holds %s: its commands are counted as rejected_no_token",
+                cmd.controller, f"{keys.root(rid)}/controller/{cmd.controller}", keys.PROTOCOL_VERSION,
+                keys.controller_alive(rid, cmd.controller, cmd.session))
+        else:
+            log.warning("controller %s session %s holds no token %s: its commands are counted as rejected_no_token",
+                        cmd.controller, cmd.session, keys.controller_alive(rid, cmd.controller, cmd.session))
+
     def _on_liveliness(self, key: str, alive: bool) -> None:
+        old = keys.protocol1_controller_of(self.config.robot_id, key)
+        if old is not None:
+            (self._protocol1.add if alive else self._protocol1.discard)(old)
+            return
         who = keys.controller_of(self.config.robot_id, key)
         if who is None:
             return

@@ -154,14 +154,16 @@ class Status:
     rejected_sequence: int = 0
     rejected_controller: int = 0
     malformed: int = 0
+    rejected_no_token: int = 0
+    """Commands from a session holding no token of its own (protocol 2; a protocol-1 controller's)."""
 
     def line(self) -> str:
         """One status line for a terminal."""
         state = "moving" if self.moving else f"stopped ({self.stop_reason.name.lower()})"
         return (
             f"{self.last_action.name:<8} {state:<26} seq {self.last_sequence:<5} executed {self.executed:<5} "
-            f"rejected stale/seq/ctl {self.rejected_stale}/{self.rejected_sequence}/{self.rejected_controller} "
-            f"malformed {self.malformed}"
+            f"rejected stale/seq/ctl/token {self.rejected_stale}/{self.rejected_sequence}/{self.rejected_controller}/"
+            f"{self.rejected_no_token} malformed {self.malformed}"
         )
 
 
@@ -169,18 +171,22 @@ def encode_status(s: Status) -> bytes:
     """legnav_msgs/RobotStatus (msg/RobotStatus.msg), field by field."""
     w = Writer().header(s.stamp_ns, "").string(s.controller).u32(s.last_sequence)
     w.u8(int(s.last_action)).u8(int(s.last_source)).u8(int(s.moving)).u8(int(s.blocked)).u8(int(s.stop_reason))
-    for v in (s.executed, s.rejected_stale, s.rejected_sequence, s.rejected_controller, s.malformed):
+    for v in (s.executed, s.rejected_stale, s.rejected_sequence, s.rejected_controller, s.malformed,
+              s.rejected_no_token):
         w.u32(v)
     return w.bytes()
 
 
 def decode_status(data: bytes) -> Status:
+    """A RobotStatus of protocol 2, or of protocol 1 (no `rejected_no_token`: read as 0)."""
     try:
         r = Reader(data)
         stamp, _ = r.header()
         controller, seq = r.string(), r.u32()
         action, source, moving, blocked, reason = (r.u8() for _ in range(5))
         counters = [r.u32() for _ in range(5)]
+        if len(r.data) - r.pos >= 4:
+            counters.append(r.u32())
         return Status(stamp, controller, seq, Action(action), Source(source), bool(moving), bool(blocked),
                       StopReason(reason), *counters)
     except (ValueError, struct.error) as e:

@@ -116,6 +116,12 @@ class Controller:
                 "(check --connect, --robot-id, and the credentials in --zenoh-config)"
             )
         self.robot_info = self._query_info(s, rid)
+        theirs = self.robot_info.get("protocol")
+        if theirs != keys.PROTOCOL_VERSION:
+            raise LinkError(
+                f"robot {rid!r} speaks link protocol {theirs}, this controller {keys.PROTOCOL_VERSION} "
+                "(robot_link/PROTOCOL.md, section 8): update the side that is behind"
+            )
         self.period_s = float(self.robot_info.get("action_period_s", 1.0))
         self._cmd_pub = s.declare_publisher(keys.cmd(rid), **qos.command_publisher())
         self._declared.append(self._cmd_pub)

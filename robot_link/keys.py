@@ -10,7 +10,8 @@ from __future__ import annotations
 import re
 
 PREFIX = "legnav"
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
+"""`info.protocol`: bumped by a change to a key, a payload layout or a safety rule (PROTOCOL.md §8)."""
 
 _SEGMENT = re.compile(r"^[A-Za-z0-9_-]+$")
 
@@ -80,6 +81,12 @@ def controllers(robot: str) -> str:
     return f"{root(robot)}/controller/*/*"
 
 
+def protocol1_controllers(robot: str) -> str:
+    """Every protocol-1 controller token (`controller/<controller>`, no session) of a robot:
+    watched only to say why such a controller's commands are rejected."""
+    return f"{root(robot)}/controller/*"
+
+
 _ROS_NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
 
 
@@ -97,6 +104,13 @@ def ros2_topic(robot: str, key: str) -> str:
     if bad:
         raise ValueError(f"key segment {bad[0]!r} of {key!r} is not a ROS 2 name")
     return "/" + "/".join(parts)
+
+
+def protocol1_controller_of(robot: str, key: str) -> str | None:
+    """The controller id of a protocol-1 token key of `robot`, or None."""
+    head = f"{root(robot)}/controller/"
+    rest = key[len(head):] if key.startswith(head) else ""
+    return rest if rest and "/" not in rest else None
 
 
 def controller_of(robot: str, key: str) -> tuple[str, str] | None:

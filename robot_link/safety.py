@@ -5,8 +5,9 @@ The agent feeds it commands and liveliness changes and asks it, every tick,
 whether the robot must stop.
 
 Rules (PROTOCOL.md "Safety"):
-* a command is executed only if its controller is allowed and the session that
-  sent it is alive (holds the liveliness token of that controller and session),
+* a command is executed only if its controller is allowed (else CONTROLLER) and the
+  session that sent it is alive, holding the liveliness token of that controller and
+  session (else NO_TOKEN: a protocol-1 controller, whose token names no session, lands here),
   its sequence is above the last one accepted from the same controller session,
   and its age (receive time - header.stamp) is within `max_age_s` (and it is not
   from further than that in the future);
@@ -30,6 +31,9 @@ class Verdict(enum.Enum):
     STALE = "stale"
     SEQUENCE = "sequence"
     CONTROLLER = "controller"
+    """The controller id is not in the allow list."""
+    NO_TOKEN = "no_token"
+    """The session that sent it holds no liveliness token the robot sees."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -64,10 +68,10 @@ class CommandGate:
 
     def check(self, cmd: Command, now_ns: int) -> Verdict:
         allowed = self.config.allowed_controllers
-        if (allowed and cmd.controller not in allowed) or (
-            self.config.require_liveliness and (cmd.controller, cmd.session) not in self.live
-        ):
+        if allowed and cmd.controller not in allowed:
             return Verdict.CONTROLLER
+        if self.config.require_liveliness and (cmd.controller, cmd.session) not in self.live:
+            return Verdict.NO_TOKEN
         if abs(now_ns - cmd.stamp_ns) > self._max_age_ns:
             return Verdict.STALE
         key = (cmd.controller, cmd.session)

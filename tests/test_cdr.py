@@ -72,15 +72,15 @@ def test_link_decoders_give_what_rosbags_decodes() -> None:
             status = msg_class(codec.STATUS_TYPE)(
                 header=messages.header(stamp, controller), controller=controller * 3, last_sequence=2**32 - 1,
                 last_action=2, last_source=1, moving=False, blocked=True, stop_reason=5, executed=9,
-                rejected_stale=1, rejected_sequence=2, rejected_controller=3, malformed=4)
+                rejected_stale=1, rejected_sequence=2, rejected_controller=3, malformed=4, rejected_no_token=6)
             data, ref = _rosbags(status, codec.STATUS_TYPE)
             s = codec.decode_status(data)
             assert (s.stamp_ns, s.controller, s.last_sequence, s.last_action, s.last_source, s.moving, s.blocked,
                     s.stop_reason, s.executed, s.rejected_stale, s.rejected_sequence, s.rejected_controller,
-                    s.malformed) == (
+                    s.malformed, s.rejected_no_token) == (
                 stamp_ns(ref), ref.controller, ref.last_sequence, ref.last_action, ref.last_source, ref.moving,
                 ref.blocked, ref.stop_reason, ref.executed, ref.rejected_stale, ref.rejected_sequence,
-                ref.rejected_controller, ref.malformed)
+                ref.rejected_controller, ref.malformed, ref.rejected_no_token)
 
 
 def test_one_yaw_for_scalars_and_arrays() -> None:

@@ -219,7 +219,7 @@ def test_malformed_stale_replayed_and_unknown_commands_are_rejected_and_counted(
         pub.put(cmd(2, age_s=2.0))          # stale: 2 s old
         pub.put(cmd(3, age_s=-2.0))         # from the future
         pub.put(cmd(0))                     # replayed sequence
-        pub.put(cmd(4, controller="intruder"))  # not allowed (and no token)
+        pub.put(cmd(4, controller="intruder"))  # not allowed (and no token: the allow list is checked first)
         assert until(lambda: agent.status.rejected_controller == 1, 2.0)
         st = agent.status
         assert (st.malformed, st.rejected_stale, st.rejected_sequence, st.rejected_controller) == (5, 2, 1, 1)
@@ -232,7 +232,7 @@ def test_malformed_stale_replayed_and_unknown_commands_are_rejected_and_counted(
         assert until(lambda: ("pilot", "s1") not in agent.gate.live, 3.0)
         assert not agent.watchdog.moving and agent.status.stop_reason == codec.StopReason.CONTROLLER_LOST
         pub.put(cmd(6))
-        assert until(lambda: agent.status.rejected_controller == 2, 2.0)
+        assert until(lambda: agent.status.rejected_no_token == 1, 2.0) and agent.status.rejected_controller == 1
         assert agent.status.executed == 2
         pub.undeclare()
     finally:

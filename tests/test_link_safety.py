@@ -28,7 +28,7 @@ def cmd(seq: int, stamp_ns: int, controller: str = "drive", session: str = "a") 
 def test_gate_freshness_sequence_and_controllers() -> None:
     gate = CommandGate(SafetyConfig(max_age_s=0.5, allowed_controllers=frozenset({"drive"})))
     now = 100 * S
-    assert gate.check(cmd(0, now), now) is Verdict.CONTROLLER  # not live yet
+    assert gate.check(cmd(0, now), now) is Verdict.NO_TOKEN  # not live yet
     gate.live.add(("drive", "a"))
     assert gate.check(cmd(0, now - S // 10), now) is Verdict.ACCEPT
     assert gate.check(cmd(0, now), now) is Verdict.SEQUENCE  # replayed
@@ -36,7 +36,7 @@ def test_gate_freshness_sequence_and_controllers() -> None:
     assert gate.check(cmd(5, now + S), now) is Verdict.STALE  # 1 s in the future
     assert gate.check(cmd(5, now), now) is Verdict.ACCEPT  # gaps are fine, only order matters
     assert gate.check(cmd(3, now), now) is Verdict.SEQUENCE
-    assert gate.check(cmd(0, now, session="b"), now) is Verdict.CONTROLLER  # a session whose token is not seen
+    assert gate.check(cmd(0, now, session="b"), now) is Verdict.NO_TOKEN  # a session whose token is not seen
     gate.live.add(("drive", "b"))
     assert gate.check(cmd(0, now, session="b"), now) is Verdict.ACCEPT  # a restarted controller
     gate.live.add(("other", "a"))
@@ -111,11 +111,12 @@ def test_hand_rolled_cdr_equals_rosbags() -> None:
         assert t == stamp and back == pytest.approx(pose)
     st = codec.Status(stamp_ns=stamp, controller="x1", last_sequence=77, last_action=Action.RIGHT,
                       last_source=Source.POLICY, moving=True, blocked=True, stop_reason=StopReason.MALFORMED,
-                      executed=9, rejected_stale=1, rejected_sequence=2, rejected_controller=3, malformed=4)
+                      executed=9, rejected_stale=1, rejected_sequence=2, rejected_controller=3, malformed=4,
+                      rejected_no_token=5)
     ref = msg_class(codec.STATUS_TYPE)(
         header=messages.header(stamp), controller="x1", last_sequence=77, last_action=3, last_source=2, moving=True,
         blocked=True, stop_reason=4, executed=9, rejected_stale=1, rejected_sequence=2, rejected_controller=3,
-        malformed=4)
+        malformed=4, rejected_no_token=5)
     assert codec.encode_status(st) == serialize(ref, codec.STATUS_TYPE)
     frame = codec.encode_frame("robot", stamp, b"\xff\xd8" + bytes(range(200)))
     via_rosbags = deserialize(frame, topics.IMAGE_TYPE)
@@ -130,6 +131,10 @@ def test_frame_and_status_codecs() -> None:
                       stop_reason=StopReason.TIMEOUT, executed=5, rejected_stale=1, malformed=2)
     assert codec.decode_status(codec.encode_status(st)) == st
     assert "malformed 2" in st.line()
+    st.rejected_no_token = 3
+    assert codec.decode_status(codec.encode_status(st)) == st and "ctl/token 1/0/0/3" in st.line()
+    # a protocol-1 robot's status: the same fields without the last one, read as 0
+    assert codec.decode_status(codec.encode_status(st)[:-4]).rejected_no_token == 0
 
 
 def test_keys() -> None:
@@ -137,6 +142,8 @@ def test_keys() -> None:
     assert keys.camera_name("laikago", "legnav/laikago/camera/head") == "head"
     assert keys.camera_name("laikago", "legnav/other/camera/head") is None
     assert keys.controller_of("laikago", keys.controller_alive("laikago", "drive", "9f3a")) == ("drive", "9f3a")
+    assert keys.protocol1_controller_of("laikago", "legnav/laikago/controller/drive") == "drive"
+    assert keys.protocol1_controller_of("laikago", keys.controller_alive("laikago", "drive", "9f3a")) is None
     assert keys.controller_of("laikago", "legnav/laikago/controller/drive") is None
     with pytest.raises(ValueError, match="robot id"):
         keys.cmd("a/b")

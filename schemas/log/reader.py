@@ -21,7 +21,7 @@ from mcap.stream_reader import StreamReader
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from ...errors import LogError, NotALogError, SchemaError
-from .. import RECORD_NAME, LogMetadata, typestore
+from .. import RECORD_NAME, LogMetadata, schema_text, typestore
 
 log = logging.getLogger("legnav")
 
@@ -78,12 +78,14 @@ class LogMessage:
 
 
 class _ForeignTypes:
-    """Decodes types legnav does not know, from the ros2msg text in the log."""
+    """Decodes types legnav does not know, from the ros2msg text in the log (with
+    `with_legnav=False`: legnav types as an older log defines them)."""
 
     _SPLIT = re.compile(r"^={3,}\s*$", re.M)
 
-    def __init__(self) -> None:
+    def __init__(self, with_legnav: bool = True) -> None:
         self._store: Any = None
+        self._with_legnav = with_legnav
         self.failed: dict[str, str] = {}
 
     def register(self, typename: str, schema: Schema) -> bool:
@@ -91,7 +93,8 @@ class _ForeignTypes:
             return False
         if self._store is None:
             self._store = get_typestore(Stores.ROS2_HUMBLE)
-            self._store.register(dict(typestore().fielddefs))
+            if self._with_legnav:
+                self._store.register(dict(typestore().fielddefs))
         try:
             text = schema.data.decode()
             parts = self._SPLIT.split(text)
@@ -130,6 +133,8 @@ class LogReader:
         self._channels: dict[int, Channel] = {}
         self._metadata: dict[str, dict[str, str]] = {}
         self._foreign = _ForeignTypes()
+        self._older = _ForeignTypes(with_legnav=False)
+        self._is_older: dict[str, bool] = {}
         self._decodable: dict[str, bool] = {}
         self._summary: Any = None
         self._seeking: SeekingReader | None = None  # parses the summary once for all reads
@@ -210,6 +215,13 @@ class LogReader:
         schemas (with legnav's and ROS 2's), for writing them elsewhere; None if none."""
         return self._foreign._store
 
+    def typestore_of(self, typename: str) -> Any:
+        """The rosbags typestore that defines `typename` as this log does, for writing its
+        messages elsewhere: legnav's, or the log's own older or foreign definition."""
+        if typename in typestore().fielddefs:
+            return self._older._store if self._older_definition(typename) else typestore()
+        return self.foreign_typestore()
+
     def can_decode(self, typename: str) -> bool:
         if typename in self._decodable:
             return self._decodable[typename]
@@ -268,9 +280,23 @@ class LogReader:
             if self.can_decode(m.typename):
                 yield m, self.decode(m)
 
+    def _older_definition(self, typename: str) -> bool:
+        """Whether this log defines a legnav type otherwise than legnav does now (written
+        before the type changed, as RobotStatus gained a field in link protocol 2): such
+        messages are decoded by the log's own definition."""
+        older = self._is_older.get(typename)
+        if older is None:
+            schema = next((s for s in self._schemas.values() if s.name == typename), None)
+            older = (schema is not None and schema.encoding == "ros2msg" and schema.data != schema_text(typename)
+                     and self._older.register(typename, schema))
+            self._is_older[typename] = older
+        return older
+
     def decode(self, m: LogMessage) -> Any:
         try:
             if m.typename in typestore().fielddefs:
+                if self._older_definition(m.typename):
+                    return self._older.decode(m.data, m.typename)
                 return typestore().deserialize_cdr(m.data, m.typename)
             if self.can_decode(m.typename):
                 return self._foreign.decode(m.data, m.typename)

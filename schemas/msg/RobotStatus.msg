@@ -19,5 +19,7 @@ uint8 stop_reason
 uint32 executed               # commands executed
 uint32 rejected_stale         # too old (or from the future)
 uint32 rejected_sequence      # sequence not above the last one of that controller session
-uint32 rejected_controller    # controller not allowed
+uint32 rejected_controller    # controller not in the robot's allow list
 uint32 malformed              # undecodable or out-of-range payloads
+uint32 rejected_no_token      # the session that sent it holds no controller/<id>/<session> token (protocol 2;
+                              # a protocol-1 controller declares controller/<id> and lands here)
