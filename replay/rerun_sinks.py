@@ -4,8 +4,10 @@ Both viewers are the `rerun` binary of the rerun-sdk wheel, found by its path in
 the wheel (not on PATH, which lacks it unless the venv is activated) and bound to
 127.0.0.1 (the binary's default is 0.0.0.0). The SDK's own web server cannot
 choose its bind address, so `--web` runs `rerun --serve-web --bind 127.0.0.1` as a
-child process and streams each recording to its gRPC proxy, which keeps the data
-for browsers that connect later. The native viewer (`NativeViewer`) is started
+child process on private ports and streams each recording to its gRPC proxy, which
+keeps the data for browsers that connect later. Browsers reach both through
+`http_proxy.GuardedProxy` on the public ports (`--web-port`, `--grpc-port` on
+`--bind`), which refuses a foreign Host or Origin: the binary answers any. The native viewer (`NativeViewer`) is started
 the way `rr.spawn` starts it, in its own session so that it outlives legnav.
 """
 
@@ -100,33 +102,51 @@ def replay_web(paths: Sequence[str | Path], options: ReplayOptions, viewer: "Web
 
 
 class WebViewer:
-    """The rerun web viewer and its gRPC proxy in a child process bound to `bind`.
-    Port 0 picks a free port. Use as a context manager."""
+    """The rerun web viewer and its gRPC proxy in a child process on private 127.0.0.1
+    ports, fronted on `bind` by a GuardedProxy each. Port 0 picks a free port. Use as a
+    context manager."""
 
     def __init__(self, *, bind: str = "127.0.0.1", web_port: int = 9090, grpc_port: int = 9876) -> None:
         self.bind = bind
         self.web_port = web_port or _free_port(bind)
         self.grpc_port = grpc_port or _free_port(bind)
         self.host = "127.0.0.1" if bind in ("0.0.0.0", "::", "") else bind
-        self.grpc_url = f"rerun+http://{self.host}:{self.grpc_port}/proxy"
-        self.url = f"http://{self.host}:{self.web_port}/?url={urllib.parse.quote(self.grpc_url, safe='')}"
+        self.public_grpc_url = f"rerun+http://{self.host}:{self.grpc_port}/proxy"
+        """Where a browser reads the data (through the guard)."""
+        self.url = f"http://{self.host}:{self.web_port}/?url={urllib.parse.quote(self.public_grpc_url, safe='')}"
+        self._private = (_free_port("127.0.0.1"), _free_port("127.0.0.1"))  # the binary's web and gRPC ports
+        self.grpc_url = f"rerun+http://127.0.0.1:{self._private[1]}/proxy"
+        """Where this process streams the recordings (the binary itself)."""
         self._proc: subprocess.Popen[bytes] | None = None
+        self._fronts: list[Any] = []
         self._log = tempfile.TemporaryFile()
 
     def start(self, timeout_s: float = 30.0) -> "WebViewer":
+        from .http_proxy import GuardedProxy
+        from ..http_guard import HostRule
+
         for flag, port in (("--web-port", self.web_port), ("--grpc-port", self.grpc_port)):
             if _listening(self.host, port):
                 raise UsageError(f"{flag} {port}: already in use on {self.host} (0 picks a free port)")
-        cmd = [rerun_cli(), "--serve-web", "--bind", self.bind, "--web-viewer-port", str(self.web_port), "--port", str(self.grpc_port)]
+        web, grpc = self._private
+        cmd = [rerun_cli(), "--serve-web", "--bind", "127.0.0.1", "--web-viewer-port", str(web), "--port", str(grpc)]
         self._proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=self._log, stderr=subprocess.STDOUT)
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline and self._proc.poll() is None:
-            if _listening(self.host, self.grpc_port) and _listening(self.host, self.web_port):
+            if _listening("127.0.0.1", grpc) and _listening("127.0.0.1", web):
+                try:  # the page may post to the gRPC proxy: its origin is the web port's
+                    for flag, port, target, siblings in (("--web-port", self.web_port, web, ()),
+                                                         ("--grpc-port", self.grpc_port, grpc, (self.web_port,))):
+                        rule = HostRule(self.bind, port, origin_ports=siblings)
+                        self._fronts.append(GuardedProxy(self.bind, port, target, rule, flag=flag).start())
+                except BaseException:
+                    self.close()
+                    raise
                 return self
             time.sleep(0.1)
         tail = _last_line(self._log)
         self.close()
-        raise LegnavError(f"--web: the rerun web viewer did not start on {self.bind} ports {self.web_port}/{self.grpc_port}: {tail}")
+        raise LegnavError(f"--web: the rerun web viewer did not start on 127.0.0.1 ports {web}/{grpc}: {tail}")
 
     def connect(self, rec: Recording, blueprint: Any) -> None:
         rec.connect_grpc(self.grpc_url, blueprint)
@@ -136,6 +156,9 @@ class WebViewer:
         return self._proc.wait()
 
     def close(self) -> None:
+        for front in self._fronts:
+            front.close()
+        self._fronts.clear()
         if self._proc is not None and self._proc.poll() is None:
             self._proc.terminate()
             try:

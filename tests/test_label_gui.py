@@ -12,6 +12,7 @@ import signal
 import subprocess
 import sys
 import time
+import urllib.parse
 import urllib.request
 from collections.abc import Iterator
 from pathlib import Path
@@ -207,6 +208,96 @@ def test_server_killed_loses_nothing(tmp_path: Path, server_factory) -> None:
         assert not r.truncated
     got = {i: r[Source.GUI].action.name.lower() for i, r in read_labels(labels_path(log)).items() if Source.GUI in r}
     assert got == {0: "forward", 1: "left", 2: "right", 5: "backward"}
+
+
+def _raw(url: str, method: str, path: str, headers: dict[str, str], body: dict | bytes | None = None, *,
+         read: bool = True) -> tuple[int, bytes]:
+    """One request with exactly these headers (urllib would set Host itself); a dict body is
+    sent as JSON. `read=False`: only the status (a stream's body never ends)."""
+    import http.client
+
+    netloc = urllib.parse.urlsplit(url).netloc
+    conn = http.client.HTTPConnection(netloc, timeout=5)
+    try:
+        data = json.dumps(body).encode() if isinstance(body, dict) else body
+        extra = {} if data is None else {"Content-Length": str(len(data))}
+        if isinstance(body, dict):
+            extra["Content-Type"] = "application/json"
+        conn.putrequest(method, path, skip_host=True, skip_accept_encoding=True)
+        for k, v in {**headers, **extra}.items():
+            conn.putheader(k, v)
+        conn.endheaders(data)
+        r = conn.getresponse()
+        return r.status, r.read() if read else b""
+    finally:
+        conn.close()
+
+
+def test_foreign_host_or_origin_is_refused_and_nothing_written(tmp_path: Path, server_factory) -> None:
+    """DNS rebinding: a page on another site that points its name at 127.0.0.1 reaches the
+    server with its own Host and Origin. Those get 421 / 403 and change nothing; this
+    machine's own names, with the port, and curl (no Origin) keep working."""
+    log = write_walk_log(tmp_path / "walk.mcap", steps=4)
+    srv = server_factory(log)
+    port = int(srv.url.rsplit(":", 1)[1])
+    ours = f"127.0.0.1:{port}"
+    label = {"pos": 0, "action": "left"}
+    refused = [
+        ("GET", "/", {"Host": "evil.example"}, None, 421),
+        ("GET", "/api/state", {"Host": f"evil.example:{port}"}, None, 421),
+        ("GET", "/api/frame/0/head", {"Host": f"127.0.0.1:{port + 1}"}, None, 421),  # another port
+        ("GET", "/", {}, None, 400),  # no Host at all: not HTTP/1.1 (uvicorn's own answer)
+        ("POST", "/api/label", {"Host": f"evil.example:{port}", "Origin": f"http://evil.example:{port}"}, label, 421),
+        ("POST", "/api/label", {"Host": ours, "Origin": "http://evil.example"}, label, 403),
+        ("POST", "/api/label", {"Host": ours, "Origin": f"http://evil.example:{port}"}, label, 403),
+        ("POST", "/api/label", {"Host": ours, "Origin": f"http://127.0.0.1:{port + 1}"}, label, 403),
+        ("POST", "/api/undo", {"Host": ours, "Origin": "null"}, {}, 403),
+    ]
+    for method, path, headers, body, want in refused:
+        status, text = _raw(srv.url, method, path, headers, body)
+        assert status == want, (method, path, headers, status, text)
+        assert (b"is not" in text or want == 400) and b"<html" not in text.lower()
+    assert not labels_path(log).exists() or not read_labels(labels_path(log))  # nothing written
+    # this machine's own names with the port, from a page of this server or from no page
+    for pos, headers in enumerate([
+        {"Host": ours, "Origin": f"http://{ours}"},
+        {"Host": f"localhost:{port}", "Origin": f"http://localhost:{port}"},
+        {"Host": f"[::1]:{port}"},
+    ]):
+        status, text = _raw(srv.url, "POST", "/api/label", headers, {"pos": pos, "action": "forward"})
+        assert status == 200, (headers, status, text)
+    status, _ = _raw(srv.url, "GET", "/", {"Host": f"LOCALHOST:{port}"})
+    assert status == 200
+    curl = shutil.which("curl")
+    if curl:  # curl from this machine, as a user would type it
+        out = subprocess.run([curl, "-s", "-f", "-X", "POST", "-H", "Content-Type: application/json", "-d",
+                              '{"pos": 3, "action": "right"}', f"{srv.url}/api/label"], capture_output=True, text=True, timeout=10)
+        assert out.returncode == 0 and json.loads(out.stdout)["step"]["gui"] == "right"
+    got = {i: r[Source.GUI].action for i, r in read_labels(labels_path(log)).items() if Source.GUI in r}
+    assert got == {0: Action.FORWARD, 1: Action.FORWARD, 2: Action.FORWARD, **({3: Action.RIGHT} if curl else {})}
+
+
+def test_host_rule() -> None:
+    from legnav.http_guard import HostRule
+
+    local = HostRule("127.0.0.1", 8000)
+    assert all(local.host_ok(h) for h in ("127.0.0.1:8000", "localhost:8000", "[::1]:8000", "LocalHost.:8000"))
+    assert not any(local.host_ok(h) for h in (None, "", "evil.example:8000", "127.0.0.1:8001", "127.0.0.1",
+                                               "192.168.1.5:8000", "127.0.0.1:8000:1", "[::1:8000", "127.0.0.1:x"))
+    assert HostRule("127.0.0.1", 80).host_ok("localhost")  # no port: 80
+    assert local.refusal("GET", "localhost:8000", "http://evil.example") is None  # a read: CORS keeps it unread
+    assert local.refusal("POST", "localhost:8000", None) is None  # curl
+    assert local.refusal("POST", "localhost:8000", "http://localhost:8000") is None
+    assert local.refusal("POST", "localhost:8000", "https://localhost:8000")[0] == 403  # type: ignore[index]
+    assert local.refusal("DELETE", "localhost:8000", "null")[0] == 403  # type: ignore[index]
+    lan = HostRule("192.168.1.5", 8000)
+    assert lan.host_ok("192.168.1.5:8000") and not lan.host_ok("192.168.1.6:8000") and lan.host_ok("localhost:8000")
+    anywhere = HostRule("0.0.0.0", 8000)
+    assert anywhere.host_ok("192.168.1.6:8000") and anywhere.host_ok("[fe80::1]:8000")  # an IP cannot be rebound
+    assert not anywhere.host_ok("evil.example:8000") and not anywhere.host_ok("192.168.1.6:8001")
+    viewer = HostRule("127.0.0.1", 9876, origin_ports=(9090,))  # the gRPC proxy beside the web viewer
+    assert viewer.refusal("POST", "127.0.0.1:9876", "http://127.0.0.1:9090") is None
+    assert not viewer.host_ok("127.0.0.1:9090")
 
 
 def test_bad_label_is_rejected(tmp_path: Path, server_factory) -> None:

@@ -13,6 +13,7 @@ import signal
 import subprocess
 import sys
 import time
+import urllib.parse
 import urllib.request
 from collections.abc import Iterator
 from pathlib import Path
@@ -77,10 +78,39 @@ def test_web_viewer_serves_on_localhost_and_stops_on_ctrl_c(served: Served) -> N
     with urllib.request.urlopen(served.url, timeout=10) as page:
         assert page.status == 200 and b"<html" in page.read(4096).lower()
     children = psutil.Process(served.proc.pid).children(recursive=True)
-    listening = [c.laddr for ch in children for c in ch.net_connections(kind="tcp") if c.status == psutil.CONN_LISTEN]
-    assert len(listening) >= 2 and {a.ip for a in listening} == {"127.0.0.1"}
+    procs = [psutil.Process(served.proc.pid), *children]
+    listening = [c.laddr for p in procs for c in p.net_connections(kind="tcp") if c.status == psutil.CONN_LISTEN]
+    assert len(listening) >= 4 and {a.ip for a in listening} == {"127.0.0.1"}  # the guards and the binary
     assert served.stop() in (0, 130)
     assert not any(ch.is_running() and ch.status() != psutil.STATUS_ZOMBIE for ch in children)
+
+
+def test_web_viewer_refuses_a_foreign_host_or_origin(served: Served) -> None:
+    """DNS rebinding: the rerun binary answers any Host, so the guards in front of it refuse
+    a page of another site (its Host, or its Origin on a post to the gRPC proxy) and let
+    this machine's own names through."""
+    from test_label_gui import _raw
+
+    web = urllib.parse.urlsplit(served.url)
+    grpc = urllib.parse.urlsplit(urllib.parse.parse_qs(web.query)["url"][0].replace("rerun+http", "http", 1))
+    page = f"{web.path}?{web.query}"
+    rpc = "/rerun.sdk_comms.v1alpha1.MessageProxyService/ReadMessages"
+    grpc_web = {"Content-Type": "application/grpc-web+proto", "X-Grpc-Web": "1"}
+    assert _raw(served.url, "GET", page, {"Host": web.netloc})[0] == 200
+    assert _raw(served.url, "GET", page, {"Host": f"localhost:{web.port}"})[0] == 200
+    status, text = _raw(served.url, "GET", page, {"Host": f"evil.example:{web.port}"})
+    assert status == 421 and b"is not this server" in text
+    empty = b"\x00\x00\x00\x00\x00"  # a gRPC-web frame of an empty request
+    status, text = _raw(grpc.geturl(), "POST", rpc, {"Host": f"evil.example:{grpc.port}", **grpc_web}, empty)
+    assert status == 421 and b"is not this server" in text
+    status, text = _raw(grpc.geturl(), "POST", rpc, {"Host": grpc.netloc, "Origin": "http://evil.example", **grpc_web}, empty)
+    assert status == 403 and b"is not a page of this server" in text
+    # the page's own origin reaches the binary (it answers a preflight and a post)
+    preflight = {"Host": grpc.netloc, "Origin": f"http://{web.netloc}", "Access-Control-Request-Method": "POST"}
+    assert _raw(grpc.geturl(), "OPTIONS", rpc, preflight)[0] == 200
+    status, _ = _raw(grpc.geturl(), "POST", rpc, {"Host": grpc.netloc, "Origin": f"http://{web.netloc}", **grpc_web}, empty,
+                     read=False)
+    assert status == 200
 
 
 def collect_sim_log(out_dir: Path, *, steps: int = 12) -> Path:

@@ -3,7 +3,9 @@
 The page (static/) asks for the steps, shows each step's frames beside the
 next step's and posts one request per keypress; a request returns only after
 its label is in the sidecar (LabelStore flushes it), so the page's "saved"
-is true even if the server is killed the next instant.
+is true even if the server is killed the next instant. A request whose Host is
+not the server's address, or a change whose Origin is another site's, is refused
+before any route runs (http_guard.py: DNS rebinding).
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel
 
 from ....errors import UsageError
+from ....http_guard import HostRule
 from ....schemas import Action
 from .store import LabelStore
 
@@ -54,8 +57,37 @@ class LabelIn(BaseModel):
     action: str
 
 
-def create_app(store: LabelStore) -> FastAPI:
-    """The app over an open store; the store is closed (sidecar finalised) at shutdown."""
+class SameOrigin:
+    """ASGI middleware: a request the rule refuses gets its status and one-line reason,
+    and never reaches the app (nothing is read from the log or written to the sidecar)."""
+
+    def __init__(self, app: Any, rule: HostRule) -> None:
+        self.app = app
+        self.rule = rule
+
+    async def __call__(self, scope: dict[str, Any], receive: Any, send: Any) -> None:
+        if scope["type"] == "http":
+            headers: dict[bytes, list[str]] = {}
+            for k, v in scope["headers"]:
+                headers.setdefault(k.lower(), []).append(v.decode("latin-1"))
+            hosts, origins = headers.get(b"host", []), headers.get(b"origin", [])
+            refused = self.rule.refusal(
+                scope["method"], hosts[0] if len(hosts) == 1 else None, origins[0] if len(origins) == 1 else
+                (None if not origins else "(several)"),
+            )
+            if refused is not None:
+                status, why = refused
+                log.info("refused %s %s: %s", scope["method"], scope.get("path", ""), why)
+                body = (why + "\n").encode()
+                await send({"type": "http.response.start", "status": status, "headers": [
+                    (b"content-type", b"text/plain; charset=utf-8"), (b"content-length", str(len(body)).encode())]})
+                await send({"type": "http.response.body", "body": body})
+                return
+        await self.app(scope, receive, send)
+
+
+def create_app(store: LabelStore, rule: HostRule) -> Any:
+    """The app over an open store, behind `rule`; the store is closed (sidecar finalised) at shutdown."""
 
     @asynccontextmanager
     async def lifespan(_app: FastAPI) -> AsyncIterator[None]:
@@ -103,7 +135,7 @@ def create_app(store: LabelStore) -> FastAPI:
         step = None if pos is None else store.state()["steps"][pos]
         return {"pos": pos, "step": step, "progress": store.progress()}
 
-    return app
+    return SameOrigin(app, rule)
 
 
 def bind(host: str, port: int) -> socket.socket:
@@ -155,7 +187,8 @@ def serve(cfg: GuiConfig) -> int:
                 for s, handler in previous.items():
                     signal.signal(s, handler)
 
-    server = _Server(uvicorn.Config(create_app(store), log_level="warning", access_log=False))
+    app = create_app(store, HostRule(cfg.host, port))
+    server = _Server(uvicorn.Config(app, log_level="warning", access_log=False))
     try:
         server.run(sockets=[sock])
     finally:
