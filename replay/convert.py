@@ -74,11 +74,14 @@ def convert(src: str | Path, dst: str | Path, options: ConvertOptions = ConvertO
         return bag_to_log(bag, dst, options)
     # A bare MCAP cut short (rosbags needs its footer): read up to the break, as info,
     # replay and recover do, through a recovered copy that goes when the conversion ends.
-    from ..schemas.log.recover import recover
+    from ..schemas.log.recover import NothingKept, recover
 
     with tempfile.TemporaryDirectory(prefix=".legnav-convert-", dir=dst.parent) as tmp:
         whole = Path(tmp) / src.name
-        recover(src, whole)
+        try:
+            recover(src, whole)
+        except NothingKept as e:
+            raise NothingKept(src, e.why, "convert") from None
         return bag_to_log(whole, dst, options)
 
 
@@ -138,6 +141,8 @@ def bag_to_log(bag: Path, out: Path, options: ConvertOptions) -> ConvertResult:
                     log.write(route.out_topic, to_legnav(route, msg, conn.msgtype, bag, options.jpeg_quality), log_time_ns=t_ns)
                 result.counts[route.out_topic] = result.counts.get(route.out_topic, 0) + 1
                 bar.update(1)
+        if not result.counts:
+            raise _nothing_converted(bag, result)
         if out.exists() and options.overwrite:
             out.unlink()
         tmp.replace(out)
@@ -203,6 +208,8 @@ def log_to_bag(log: Path, out: Path, options: ConvertOptions) -> ConvertResult:
     tmp = staging / out.name
     try:
         with LogReader(log) as reader:
+            if (why := reader.why_empty()) is not None:
+                raise LogError(log, f"nothing to convert: it {why}; nothing written")
             types = reader.topics()
             for topic, typ in types.items():
                 # types legnav does not know go too when the log embeds their ros2msg schema
@@ -227,6 +234,8 @@ def log_to_bag(log: Path, out: Path, options: ConvertOptions) -> ConvertResult:
                         bar.update(1)
             except WriterError as e:
                 raise LogError(out, f"cannot write the bag: {e}") from None
+            if not result.counts:
+                raise _nothing_converted(log, result)
         _remove_bag(out)
         tmp.rename(out)
     except OSError as e:
@@ -234,6 +243,13 @@ def log_to_bag(log: Path, out: Path, options: ConvertOptions) -> ConvertResult:
     finally:
         _remove_bag(staging)
     return result
+
+
+def _nothing_converted(src: Path, result: ConvertResult) -> LogError:
+    """No message converted is an error (the output is not left behind)."""
+    why = ("its topics were all skipped (" + "; ".join(f"{t}: {w}" for t, w in sorted(result.skipped.items())) + ")"
+           if result.skipped else "it holds no messages")
+    return LogError(src, f"nothing to convert: {why}; nothing written")
 
 
 def _remove_bag(path: Path) -> None:

@@ -17,13 +17,14 @@ import atexit
 import contextlib
 import fnmatch
 import gc
+import logging
 import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..errors import UsageError
+from ..errors import LogError, UsageError
 from ..schemas import topics
 from ..schemas.messages import NS_PER_S
 from ._rerun import blueprint as bp
@@ -34,6 +35,8 @@ from ._rerun.mapping import LogStreamer, image_camera
 from ._rerun.native import Recording
 from ._rerun.spans import SpanMapper
 from ..schemas.log.steps import DEFAULT_TOLERANCE_S
+
+_log = logging.getLogger("legnav")
 
 
 @dataclass(frozen=True)
@@ -105,16 +108,22 @@ class ReplayPlan:
 def plan_replay(paths: Sequence[str | Path], options: ReplayOptions) -> ReplayPlan:
     """Expand the log set, check `--topics` against it and gather the cameras.
 
-    Reads only the summaries, so it is quick on any log size.
+    Reads only the summaries, so it is quick on any log size. A log with no message (cut
+    short before its first whole chunk, or empty) is left out with a warning; when every
+    log is, that is the error.
     """
     logs = expand_logs(paths)
     roots = [Path(p) for p in paths]
-    names = [_display_name(log, roots) for log in logs]
     cameras: dict[str, list[str]] = {}
     matched: set[str] = set()
     total = 0
+    empty: list[tuple[Path, str]] = []
     for log in logs:
         with LogReader(log) as reader:
+            why = reader.why_empty()
+            if why is not None:
+                empty.append((log, why))
+                continue
             roles = _camera_roles(reader)
             types = reader.topics()
             log_topics = list(types)
@@ -130,6 +139,14 @@ def plan_replay(paths: Sequence[str | Path], options: ReplayOptions) -> ReplayPl
                         cameras[role].append(cam)
             counts = reader.message_counts() or {}
             total += sum(counts.get(t, 0) for t in set(shown) | {topics.STEP})
+    if len(empty) == len(logs):
+        first, why = empty[0]
+        more = f" (and the other {len(empty) - 1} logs given: none has a message)" if len(empty) > 1 else ""
+        raise LogError(first, f"nothing to replay: it {why}{more}")
+    for log, why in empty:
+        _log.warning("%s: nothing to replay: it %s; left out", log, why)
+    logs = [log for log in logs if log not in {e for e, _ in empty}]
+    names = [_display_name(log, roots) for log in logs]
     missing = [p for p in options.topics if p not in matched]
     if missing:
         raise UsageError(

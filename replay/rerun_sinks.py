@@ -37,8 +37,15 @@ _ANSI = re.compile(r"\x1b\[[0-9;]*m")
 _SOURCE = re.compile(r" at \S+\.rs:\d+")  # where in rerun's Rust sources an error was raised
 
 
+def _nothing_saved(out: Path, logs: int) -> LegnavError:
+    return LegnavError(
+        f"--save {out}: no message to replay in the {logs} log(s) (cut short before their first whole chunk, "
+        "or --topics / --from / --to keep none); nothing written")
+
+
 def replay_save(paths: Sequence[str | Path], out: str | Path, options: ReplayOptions) -> ReplayStats:
-    """Write an `.rrd` (no viewer). Several logs: one recording each, merged into one file."""
+    """Write an `.rrd` (no viewer). Several logs: one recording each, merged into one file.
+    No message from any log is an error, and leaves no file."""
     out = Path(out)
     if out.suffix != ".rrd":
         raise UsageError(f"--save {out}: the recording file must end in .rrd")
@@ -51,6 +58,8 @@ def replay_save(paths: Sequence[str | Path], out: str | Path, options: ReplayOpt
         tmp = out.with_name(out.name + ".partial")
         try:
             stats = stream_plan(plan, lambda rec: rec.save(tmp, blueprint))
+            if stats.messages == 0:
+                raise _nothing_saved(out, len(plan.logs))
         except BaseException:
             tmp.unlink(missing_ok=True)
             raise
@@ -64,6 +73,8 @@ def replay_save(paths: Sequence[str | Path], out: str | Path, options: ReplayOpt
             rec.save(parts[-1], blueprint)
 
         stats = stream_plan(plan, save_part)
+        if stats.messages == 0:
+            raise _nothing_saved(out, len(plan.logs))
         merge = subprocess.run([rerun_cli(), "rrd", "merge", "-o", str(out), *map(str, parts)], capture_output=True, text=True)
         if merge.returncode != 0:
             raise LegnavError(f"--save {out}: `rerun rrd merge` failed: {merge.stderr.strip()[-500:]}")

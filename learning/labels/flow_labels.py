@@ -13,6 +13,7 @@ camera of a step votes with its confidence. `label_demonstrations` is the comman
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -27,6 +28,8 @@ from ...schemas import Action, Role, Source
 from ...schemas.log.labels import Label, check_unlocked
 from ..data.log_kinds import require_demonstrations
 from ..options import LabelFlowOptions
+
+_log = logging.getLogger("legnav")
 
 
 @dataclass(frozen=True)
@@ -183,8 +186,9 @@ SOURCE = Source.FLOW
 
 
 def label_logs(logs: Sequence[str | Path], *, cameras: Sequence[str] | None = None, cfg: FlowConfig = FlowConfig(),
-               progress: bool = True, workers: int = 1) -> int:
-    """Flow labels beside every log (`<log>.labels.mcap`, source FLOW); returns the steps labelled.
+               progress: bool = True, workers: int = 1, per_log: dict[Path, int] | None = None) -> int:
+    """Flow labels beside every log (`<log>.labels.mcap`, source FLOW); returns the steps labelled
+    (and fills `per_log`, when given, with each log's). A log with none gets no sidecar.
     `legnav label flow`, the demo and the experiment call it (the command checks the logs first).
     `workers` > 1 computes the flow in that many processes (this process writes every sidecar)."""
     from concurrent.futures import ProcessPoolExecutor
@@ -205,6 +209,8 @@ def label_logs(logs: Sequence[str | Path], *, cameras: Sequence[str] | None = No
             if labs:
                 write_labels(path, labs, Source.FLOW)
                 total += len(labs)
+            if per_log is not None:
+                per_log[Path(path)] = len(labs)
     return total
 
 
@@ -215,4 +221,21 @@ def label_demonstrations(opts: LabelFlowOptions) -> tuple[int, int]:
     cfg = replace(FlowConfig(), **{k: v for k, v in overrides.items() if v is not None})
     logs = require_demonstrations(opts.logs, command="label flow", human_camera=True, cameras=opts.cameras)
     check_unlocked(logs)
-    return label_logs(logs, cameras=opts.cameras, cfg=cfg, progress=opts.progress), len(logs)
+    per_log: dict[Path, int] = {}
+    total = label_logs(logs, cameras=opts.cameras, cfg=cfg, progress=opts.progress, per_log=per_log)
+    unlabelled = [(log, _why_unlabelled(log)) for log in logs if not per_log.get(log)]
+    if total == 0:
+        first, why = unlabelled[0]
+        more = f" (nor any of the other {len(logs) - 1} logs)" if len(logs) > 1 else ""
+        raise LogError(first, f"label flow: no step labelled{more}: it {why}; nothing written")
+    for log, why in unlabelled:
+        _log.warning("%s: label flow: no step labelled: it %s", log, why)
+    return total, len(logs)
+
+
+def _why_unlabelled(log: Path) -> str:
+    from ...schemas.log import LogReader
+
+    with LogReader(log) as reader:
+        why = reader.why_empty()
+    return why or "has no two consecutive steps of one episode with frames of the cameras labelled"

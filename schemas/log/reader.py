@@ -129,6 +129,8 @@ class LogReader:
         self._file: IO[bytes] = open(self.path, "rb")
         self.truncated = False
         self.truncated_reason = ""
+        self.readable_messages: int | None = None
+        """Messages before the break of a truncated log (counted while opening it); None for a whole log."""
         self._schemas: dict[int, Schema] = {}
         self._channels: dict[int, Channel] = {}
         self._metadata: dict[str, dict[str, str]] = {}
@@ -156,10 +158,11 @@ class LogReader:
             except (McapError, EOFError, ValueError):
                 pass
         else:
-            # No summary: scan once for schemas, channels and metadata.
+            # No summary: scan once for schemas, channels and metadata (and count the messages).
+            self.readable_messages = 0
             for _ in self._scan(want_messages=False):
                 pass
-        if self.truncated:
+        if self.truncated and self.readable_messages != 0:  # (none readable: the command that needs one says so)
             log.warning(
                 "%s: truncated (%s); reading up to the break. `legnav recover` rewrites it.",
                 self.path,
@@ -201,6 +204,17 @@ class LogReader:
             if ch is not None:
                 counts[ch.topic] = counts.get(ch.topic, 0) + n
         return counts
+
+    def why_empty(self) -> str | None:
+        """Why this log has no message to read ("breaks off before its first whole message
+        (...)", "holds no messages"), or None when it has one. Commands that keep nothing
+        from every input say it and fail; from one input of several, warn and go on."""
+        if self.truncated:
+            if self.readable_messages == 0:
+                return f"breaks off before its first whole message ({self.truncated_reason})"
+            return None
+        counts = self.message_counts()
+        return "holds no messages" if counts is not None and not any(counts.values()) else None
 
     def undecodable(self) -> dict[str, str]:
         """type name -> why it cannot be decoded, for the types in this log."""
@@ -323,7 +337,11 @@ class LogReader:
                 self._channels[record.id] = record
             elif isinstance(record, Metadata):
                 self._metadata[record.name] = dict(record.metadata)
-            elif want_messages and isinstance(record, Message):
+            elif isinstance(record, Message):
+                if not want_messages:
+                    if self.readable_messages is not None:
+                        self.readable_messages += 1
+                    continue
                 channel = self._channels.get(record.channel_id)
                 if channel is not None:
                     yield self._schemas.get(channel.schema_id), channel, record

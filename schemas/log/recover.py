@@ -1,5 +1,6 @@
 """`legnav recover`: rewrite the readable prefix of a broken log as a valid,
-indexed log. The original is never modified."""
+indexed log. The original is never modified. A log with no whole message to keep
+(cut short before its first chunk) is an error, and no output is left."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ from pathlib import Path
 from mcap.records import Channel, Message, Metadata, Schema
 from mcap.writer import CompressionType, Writer
 
+from ...errors import LogError
 from ...outputs import check_output, replacing
 from .writer import INDEX_TYPES, finish
 from .reader import check_log_file, iter_records_until_break
@@ -21,6 +23,14 @@ class RecoverResult:
     complete: bool
     """True when the input was already complete (nothing was lost)."""
     reason: str = ""
+
+
+class NothingKept(LogError):
+    """The log holds no whole message: `why` says how (cut short, or empty)."""
+
+    def __init__(self, path: Path, why: str, doing: str = "recover") -> None:
+        self.why = why
+        super().__init__(path, f"nothing to {doing}: it {why}; nothing written")
 
 
 class _Status:
@@ -65,7 +75,9 @@ def recover(src: str | Path, dst: str | Path, *, overwrite: bool = False) -> Rec
                     channel_ids[record.channel_id] = cid
                 writer.add_message(cid, record.log_time, record.data, record.publish_time, record.sequence)
                 kept += 1
-        if not started:
-            writer.start(profile=profile, library="legnav recover")
+        if kept == 0:  # leaves `replacing`: the partial output goes with it
+            why = (f"breaks off before its first whole message ({status.truncated_reason})" if status.truncated
+                   else "holds no messages")
+            raise NothingKept(src, why)
         finish(writer)
     return RecoverResult(kept=kept, complete=not status.truncated, reason=status.truncated_reason)
