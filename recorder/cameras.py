@@ -29,6 +29,7 @@ import numpy as np
 
 from ..errors import UsageError
 from ..schemas import topics
+from .media import not_a_video, single_frame
 
 log = logging.getLogger("legnav")
 
@@ -219,10 +220,15 @@ class Camera:
             self._cap: object = _SyntheticCapture(seed, view, cfg.fps, cfg.size or (640, 480))
             self.paced = True
         else:
+            if self.is_file and (what := not_a_video(src)) is not None:  # FFmpeg would open it anyway
+                raise UsageError(f"--camera {cfg.name}={src}: {what}, not a camera or a video")
             cap = cv2.VideoCapture(int(src)) if self.is_device else cv2.VideoCapture(src)
             if not cap.isOpened():
                 what = "no such device" if self.is_device else "cannot open (not a video file or reachable stream)"
                 raise UsageError(f"--camera {cfg.name}={src}: {what}")
+            if self.is_file and single_frame(src):
+                cap.release()
+                raise UsageError(f"--camera {cfg.name}={src}: a single frame (a still image), not a camera or a video")
             if self.is_device:
                 cap.set(cv2.CAP_PROP_FOURCC, cv2.VideoWriter.fourcc(*"MJPG"))
                 if cfg.size:

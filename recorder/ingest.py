@@ -32,6 +32,7 @@ from tqdm import tqdm
 from ..errors import LogError, UsageError
 from ..schemas import CameraSpec, LogKind, LogMetadata, Role, messages, topics
 from .align import AlignConfig, MotionMeter, MotionSignal, OffsetEstimate, align, creation_time
+from .media import not_a_video, same_files
 from ..schemas.log.writer import LogWriter
 
 log = logging.getLogger("legnav")
@@ -85,6 +86,14 @@ class IngestConfig:
         unknown = sorted(set(self.mounts) - set(self.names))
         if unknown:
             raise UsageError(f"--mount {unknown[0]}: no camera of that name (names: {', '.join(self.names)})")
+        twice = same_files([Path(v) for v in self.videos])
+        if twice is not None:
+            a, b = twice
+            shown = f"{a} is given twice" if str(a) == str(b) else f"{a} and {b} are one file"
+            raise UsageError(f"ingest: {shown}; each camera needs its own video")
+        for v in self.videos:
+            if Path(v).is_file() and (what := not_a_video(v)) is not None:  # FFmpeg would open it anyway
+                raise LogError(v, f"{what}, not a video")
         if self.output.exists() and not self.overwrite:
             raise LogError(self.output, "already exists (pass --force to overwrite)")
 

@@ -12,11 +12,13 @@ from __future__ import annotations
 import math
 import threading
 import time
+from pathlib import Path
 from typing import Callable
 
 import cv2
 
 from ..errors import UsageError
+from ..recorder.media import not_a_video, single_frame
 from ..schemas import Action, CameraSpec, Role
 from .adapter import CapturedFrame, Observation, RobotAdapter
 
@@ -39,9 +41,14 @@ class CameraAdapter(RobotAdapter):
         jpeg_quality: int = 90,
     ) -> None:
         self.source = source
+        if isinstance(source, str) and Path(source).is_file() and (what := not_a_video(source)) is not None:
+            raise UsageError(f"--camera {source}: {what}, not a camera device or a video")  # FFmpeg would open it
         self._cap = cv2.VideoCapture(source)
         if not self._cap.isOpened():
             raise UsageError(f"--camera {source}: cannot open (not a camera device or readable video file)")
+        if isinstance(source, str) and Path(source).is_file() and single_frame(source):
+            self._cap.release()
+            raise UsageError(f"--camera {source}: a single frame (a still image), not a camera device or a video")
         self._is_file = isinstance(source, str) and not source.startswith("/dev/")
         self._velocity = velocity_command
         self._size = image_size

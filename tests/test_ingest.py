@@ -245,7 +245,7 @@ def test_bad_input_is_one_line(tmp_path: Path, capsys) -> None:
     o = str(tmp_path / "x.mcap")
     cases = [
         (["ingest", str(a), str(b), "--names", "head", "-o", o], "1 names for 2 videos"),
-        (["ingest", str(a), str(text), "--names", "head,chest", "-o", o], "notes.mp4: cannot open as a video"),
+        (["ingest", str(a), str(text), "--names", "head,chest", "-o", o], "notes.mp4: a text file, not a video"),
         (["ingest", str(a), str(tmp_path / "gone.mp4"), "--names", "head,chest", "-o", o], "gone.mp4: no such video"),
         (["ingest", str(a), str(b), "--names", "head,chest", "-o", o, "--offsets", "0,x"], "--offsets"),
         (["ingest", str(a), str(b), "--names", "head,chest", "-o", o, "--offsets", "0,100"], "share 0.00 s"),

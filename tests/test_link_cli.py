@@ -69,7 +69,8 @@ def _video(tmp_path: Path) -> Path:
 
     path = tmp_path / "v.avi"
     out = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 5, (32, 32))
-    out.write(np.zeros((32, 32, 3), np.uint8))
+    for i in range(5):  # one frame would be a still image, refused as a camera
+        out.write(np.full((32, 32, 3), 40 * i, np.uint8))
     out.release()
     return path
 

@@ -1,0 +1,82 @@
+"""What a file given as a camera or a video is, looked at before FFmpeg opens it.
+
+OpenCV's FFmpeg backend opens nearly anything as a video: a text file plays as a
+"tty" video of its characters, a PNG or a JPEG as a video of one frame. legnav asks
+for cameras and videos, so a file is first sniffed (its first bytes), and one that
+is plainly something else is refused in one line naming what was found. Text that
+FFmpeg plays as a stream description (an HLS playlist, an SDP file, an ffconcat
+list) passes.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+IMAGE_MAGIC: tuple[tuple[bytes, str], ...] = (
+    (b"\x89PNG\r\n\x1a\n", "PNG"),
+    (b"\xff\xd8\xff", "JPEG"),
+    (b"GIF87a", "GIF"),
+    (b"GIF89a", "GIF"),
+    (b"BM", "BMP"),
+    (b"II*\x00", "TIFF"),
+    (b"MM\x00*", "TIFF"),
+    (b"\x00\x00\x00\x0cjP  ", "JPEG 2000"),
+)
+"""Leading bytes of still-image formats (an animated GIF is still refused: legnav wants a video)."""
+STREAM_TEXT = (b"#EXTM3U", b"v=0", b"ffconcat version")
+"""Text files FFmpeg plays as streams: HLS playlists, SDP descriptions, ffconcat lists."""
+
+
+def not_a_video(path: str | Path) -> str | None:
+    """What `path` is when it is plainly not a video: "an empty file", "a text file",
+    "a still image (PNG)"; None for anything else (a video, or not a readable file:
+    the opener says what is wrong then)."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(4096)
+    except OSError:
+        return None
+    if not head:
+        return "an empty file"
+    for magic, name in IMAGE_MAGIC:
+        if head.startswith(magic):
+            return f"a still image ({name})"
+    if head.startswith(b"RIFF") and head[8:12] == b"WEBP":
+        return "a still image (WebP)"
+    if head.lstrip(b"\xef\xbb\xbf \t\r\n").startswith(STREAM_TEXT):
+        return None
+    if b"\x00" not in head:
+        try:
+            head.decode("utf-8")
+        except UnicodeDecodeError as e:
+            if e.start < len(head) - 3:  # not just a character cut at the end of the sample
+                return None
+        return "a text file"
+    return None
+
+
+def single_frame(path: str | Path) -> bool:
+    """Whether a video file holds one frame at most: a still image in a format the sniff
+    does not know, which FFmpeg's image demuxer opens as a video of one frame (its frame
+    count is not to be trusted: a second grab is). Opens a capture of its own."""
+    import cv2
+
+    cap = cv2.VideoCapture(str(path))
+    try:
+        return not (cap.isOpened() and cap.grab() and cap.grab())
+    finally:
+        cap.release()
+
+
+def same_files(paths: list[Path]) -> tuple[Path, Path] | None:
+    """The first two of `paths` that name one file (links and `..` resolved), or None."""
+    from ..outputs import same_file
+
+    for i, b in enumerate(paths):
+        for a in paths[:i]:
+            if same_file(a, b):
+                return a, b
+    return None
+
+
+__all__ = ["IMAGE_MAGIC", "STREAM_TEXT", "not_a_video", "same_files", "single_frame"]
