@@ -4,7 +4,7 @@
 `act(rgb) -> PolicyDecision`), `MPCPolicy` and `load_policy`. Importing it pulls
 in torch, so the controller imports it only when a policy is loaded; teleop-only
 drives and the benchmark's fixed policy stay light. `PolicyDecision` here is the
-same shape (action, plan, latency_s, confidence).
+same shape (action, plan, latency_s, confidence, done, arrival).
 """
 
 from __future__ import annotations
@@ -35,6 +35,10 @@ class PolicyDecision:
     plan: list[Action]
     latency_s: float
     confidence: float
+    done: bool = False
+    """The policy believes the robot is at the goal: it stops here (action STAY)."""
+    arrival: float = 0.0
+    """Its belief that the robot is at the goal, 0..1 (0 for policies that cannot tell)."""
 
 
 class FixedPolicy:

@@ -15,6 +15,8 @@
   through poses no demonstration visited, which a graph of logged places cannot.
 * The action maximises the expected exp(-cost-to-go / tau) under the belief: QMDP with a
   utility that lets the hypotheses near the goal decide (`plan_tau`).
+* It says it has arrived (`PolicyDecision.done`, action STAY) when its belief that the
+  robot is at the goal reaches `arrive_belief`; every decision carries that belief (`arrival`).
 
 It reads nothing from the simulator: the map file, the goal image and the robot's
 own images and actions are its whole input.
@@ -44,6 +46,9 @@ MOVES = (Action.FORWARD, Action.BACKWARD, Action.LEFT, Action.RIGHT)
 #: gain ~1 ms on idle cores but, on cores busy with other work, wait for each other for
 #: tens of ms (act p99 41-98 ms with two runs on two cores, 10-11 ms on one thread).
 _BLAS = ThreadpoolController()
+
+#: Float slack of the arrival test (a belief of exactly `arrive_belief` summed in another order).
+_ARRIVE_EPS = 1e-9
 
 
 @dataclass
@@ -108,6 +113,10 @@ class MapPolicyConfig:
     alike place), whose moves all cost about the same. 0: the expected cost-to-go (QMDP).
     Validation seeds 2000-5000 pooled, d = 2: NavWorld 91.0 -> 94.5 % (3: 94.0 %), OfficeWorld
     95.8 % either way; NavWorld d = 5 / 10 (seeds 2000 + 3000) 92.5 -> 93.5 % / 72 -> 72 %."""
+    arrive_belief: float = 0.5
+    """The policy declares arrival (`PolicyDecision.done`, action STAY) when its probability
+    that the robot is at the goal, the sum over the goal hypotheses of weight x belief at that
+    pose, is at least this (0..1; above 1: never)."""
     use_view_model: bool = True
     """Where the map has depth (view_model.py), compare the robot's view with the robot camera's
     view rendered at each pose from the places' point clouds: at mapped poses from the place
@@ -366,10 +375,22 @@ class MapPolicy:
         t0 = time.perf_counter()
         with _BLAS.limit(limits=1, user_api="blas"):
             action, f = self._step(obs_rgb)
+            arrival = self.arrival_probability()
+            done = arrival >= self.cfg.arrive_belief - _ARRIVE_EPS
+            if done:
+                action = Action.STAY          # it stays: a later step must not carry the belief on
+                self._last = (action, f)
         latency = time.perf_counter() - t0
         self.latencies_s.append(latency)
         b = self.filter.belief
-        return PolicyDecision(action=action, plan=[action], latency_s=latency, confidence=float(b.max()))
+        return PolicyDecision(action=action, plan=[action], latency_s=latency, confidence=float(b.max()),
+                              done=done, arrival=arrival)
+
+    def arrival_probability(self) -> float:
+        """The belief that the robot is at the goal now (0..1): the sum over the goal
+        hypotheses of each one's weight times the belief at its pose."""
+        b = self.filter.belief
+        return float(min(1.0, sum(w * b[i] for i, w in self._goal_states)))
 
     def _step(self, obs_rgb: np.ndarray) -> tuple[Action, np.ndarray]:
         """Move and reweight the belief by the last action and this view; choose the next move."""
