@@ -186,9 +186,8 @@ def _info(args: argparse.Namespace) -> int:
             "cache_file": str(world.cache.path) if world.cache.path else None,
             "realism": args.realism.to_json(),
             "success": ("the robot's state equals the goal state" if args.realism.is_exact else
-                        "the lattice state nearest the robot's true pose equals the goal state: within "
-                        f"{lat.cell_m / 2:g} m of the goal's cell centre on each axis and "
-                        f"{world.turn_deg / 2:g} deg of its heading"),
+                        f"the robot's true pose within {world.step_m / 2:g} m of the goal's position and "
+                        f"{world.turn_deg / 2:g} deg of its heading (strictly)"),
         }
     json.dump(info, sys.stdout)
     print()

@@ -9,8 +9,9 @@ ceil(1.5 x optimal distance)). The evaluation harness and the robot link's sim
 adapter drive the world through this class.
 
 Under a realism other than `exact` (realism.py) the robot has a true continuous pose
-(body.py): its state is the lattice state nearest it (within half a cell on each axis and
-half a turn), and success is judged on that state. The goal image is a photo taken at the
+(body.py), its state is the lattice state nearest it, and success is judged on the pose:
+within half a step (0.1 m) of the goal's position and half a turn of its heading (strictly;
+on the lattice that is the goal state and nothing else, so the exact sim's verdicts stand). The goal image is a photo taken at the
 goal by a person with another device and at another time of day than the robot's.
 The robot's own decision that it has arrived (`declare_arrival`) is recorded beside the
 harness's verdict: `reached` (the paper's protocol: the state was the goal at some step) and
@@ -116,10 +117,22 @@ class NavEnv:
         """The robot's true pose (x_m, y_m, yaw_rad): for metrics, never for a policy."""
         return self.body.pose
 
+    def at_goal(self) -> bool:
+        """The robot is at the goal: its state is the goal state (exact sim), or its true pose is
+        within half a step of the goal's position and half a turn of its heading."""
+        if self.goal is None:
+            return False
+        if self.realism.is_exact:
+            return self.state == self.goal
+        x, y, yaw = self.body.pose
+        gx, gy, gyaw = self.world.pose(self.goal)
+        turn = math.radians(self.world.turn_deg)
+        return math.hypot(x - gx, y - gy) < self.world.step_m / 2 and abs(math.remainder(yaw - gyaw, 2 * math.pi)) < turn / 2
+
     @property
     def stopped_at_goal(self) -> bool:
-        """The robot declared arrival while its state was the goal."""
-        return self.stopped and self.state == self.goal
+        """The robot declared arrival while it was at the goal (`at_goal`)."""
+        return self.stopped and self.success
 
     def declare_arrival(self) -> None:
         """The robot says it is at the goal: the episode ends here."""
@@ -176,7 +189,7 @@ class NavEnv:
         self.steps += 1
         self.trajectory.append(nxt)
         self.actions.append((action, blocked))
-        self.success = nxt == self.goal
+        self.success = self.at_goal()
         self.reached |= self.success
         self.done = (self.success and self.end_at_goal) or self.steps >= self.step_limit
         return StepResult(nxt, blocked, self.done, self.success)

@@ -118,7 +118,7 @@ def test_collectors_record_the_realism_and_eval_reports_both_verdicts(tmp_path: 
     assert main(["sim", "info", "--world", "navworld", "--realism", "real", "--no-disk-cache"]) == 0
     info = json.loads(capsys.readouterr().out)
     assert info["realism"]["spec"] == "real" and info["realism"]["slip"] == PROFILES["real"].slip
-    assert "nearest" in info["success"]
+    assert "0.1 m" in info["success"]
     env = NavEnv(w, "real", end_at_goal=False)
     start, goal = w.sample_task(np.random.default_rng(0), 2)
     env.reset(start, goal, key=(1,))

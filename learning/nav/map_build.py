@@ -45,6 +45,7 @@ from .features import PixelFeatures
 from .odometry import Odometry
 from .pair_labels import PairLabelConfig, predict_moves, train_pair_net, transition_views
 from .map_verify import BridgeVerifier
+from .place_links import LinkConfig, align, appearance_links, link_features, segments
 from .place_map import PlaceMap
 from .view_model import VIEW_SIZE, CameraModel, stereo_depth
 
@@ -70,14 +71,16 @@ def parse_label_sources(names: Sequence[str]) -> tuple[Source, ...]:
 
 def build_place_map(table: Any, *, world: str, labels: Sequence[Source] = (), walks: Any = None,
                     cameras: Sequence[str] | None = None, features: PixelFeatures | None = None,
-                    idm: PairLabelConfig | None = None, view_model: bool = True) -> PlaceMap:
+                    idm: PairLabelConfig | None = None, view_model: bool = True,
+                    links: LinkConfig | None = None) -> PlaceMap:
     """The map of a StepTable's human-camera steps (see the module docstring).
 
     `labels`: label sources to read from the logs (first found wins). `walks`: a StepTable
     of robot walks; when given, the transitions are labelled by pair_labels' IDM trained on
     them (refined on the human pairs where it agrees with `labels`), else by `labels`.
     `view_model`: also keep each place's depth from the rig's stereo (view_model.py), when the
-    logs' rig has two or more cameras at different heights."""
+    logs' rig has two or more cameras at different heights. `links`: how places are linked by
+    appearance where identical views do not tie the demonstrations together (place_links.py)."""
     feats = features or PixelFeatures()
     cams = list(cameras) if cameras else [c for c in table.cameras() if c != "robot"]
     if not cams:
@@ -104,7 +107,17 @@ def build_place_map(table: Any, *, world: str, labels: Sequence[Source] = (), wa
     pairs = [pairs[i] for i in labelled]
     actions, weights = actions[labelled], weights[labelled]
     pq = np.array([(place_of[a], place_of[b]) for a, b in pairs], dtype=np.int64).reshape(-1, 2)
-    coords, placed, consistent = _place(P, _edges(pq, actions, weights), odo)
+    if _largest_part(P, pq) < 0.5 * P:   # identical views do not tie the demonstrations together
+        place_of, first_step, coords, placed = _place_by_appearance(table, cams, place_of, first_step, pairs,
+                                                                    actions, weights, odo, links, info)
+        P = len(first_step)
+        pq = np.array([(place_of[a], place_of[b]) for a, b in pairs], dtype=np.int64).reshape(-1, 2)
+        both = np.flatnonzero((pq >= 0).all(axis=1))      # transitions between placed steps
+        pairs, actions, weights, pq = [pairs[i] for i in both], actions[both], weights[both], pq[both]
+        consistent = _consistent(_edges(pq, actions, weights), coords, placed, odo)
+    else:
+        info["places_by"] = "identical views"
+        coords, placed, consistent = _place(P, _edges(pq, actions, weights), odo)
     expert = np.array([int(r.action) if (r := steps[a].actions.get(Source.EXPERT)) else -1 for a, _ in pairs])
     if (expert >= 0).any():  # diagnostics only: how right the labels were
         info["label_accuracy_vs_expert"] = round(float((actions == expert)[expert >= 0].mean()), 4)
@@ -225,6 +238,70 @@ def _places(table: Any, cams: list[str]) -> tuple[np.ndarray, list[int]]:
             first_step.append(sid)
         place_of[sid] = p
     return place_of, first_step
+
+
+def _largest_part(P: int, pq: np.ndarray) -> int:
+    """Places in the largest connected part of the transition graph."""
+    parent = np.arange(P)
+
+    def root(x: int) -> int:
+        while parent[x] != x:
+            parent[x] = parent[parent[x]]
+            x = int(parent[x])
+        return x
+
+    for a, b in pq.tolist():
+        ra, rb = root(a), root(b)
+        if ra != rb:
+            parent[ra] = rb
+    roots = np.array([root(x) for x in range(P)])
+    return int(np.bincount(roots).max()) if P else 0
+
+
+def _place_by_appearance(table: Any, cams: list[str], place_of: np.ndarray, first_step: list[int],
+                         pairs: list[tuple[int, int]], actions: np.ndarray, conf: np.ndarray, odo: Odometry,
+                         cfg: LinkConfig | None, info: dict[str, Any]) -> tuple[np.ndarray, list[int], np.ndarray, np.ndarray]:
+    """Places linked by appearance and aligned by consensus (place_links.py); steps placed at one
+    pose merged into one place. Returns (place_of, first_step, coords, placed) of the merged places."""
+    cfg = cfg or LinkConfig()
+    P = len(first_step)
+    shape = table.image(first_step[0], next(c for c in cams if c in table.steps[first_step[0]].rows)).shape
+    images = {c: np.stack([table.image(sid, c) if c in table.steps[sid].rows else np.zeros(shape, np.uint8)
+                           for sid in first_step]) for c in cams}
+    feats = link_features(images, cfg.size)
+    episode_of = {name: k for k, name in enumerate(table.episode_steps())}
+    episode = np.array([episode_of[table.steps[sid].episode] for sid in first_step])
+    label = {pair: (int(a), float(p)) for pair, a, p in zip(pairs, actions, conf)}
+    chains = []
+    for ids in table.episode_steps().values():
+        ids = [i for i in ids if place_of[i] >= 0]
+        if not ids:
+            continue
+        acts, ps = zip(*[label.get((x, y), (-1, 0.0)) for x, y in zip(ids, ids[1:])]) if len(ids) > 1 else ((), ())
+        chains.append(([int(place_of[i]) for i in ids], list(acts), list(ps)))
+    segs = segments(chains, cfg)
+    links = appearance_links(feats, episode, cfg)
+    best: tuple[float, np.ndarray, np.ndarray] | None = None
+    for h0 in range(odo.n_headings):   # odometry depends on the absolute heading: try each root heading
+        coords, placed, score = align(P, segs, links, odo, cfg, h0)
+        if best is None or score > best[0]:
+            best = (score, coords, placed)
+    assert best is not None
+    _, coords, placed = best
+    # one place per pose: the first place placed there stands for the others
+    key: dict[tuple[int, int, int], int] = {}
+    merged = np.full(P, -1, np.int64)
+    rep: list[int] = []
+    for q in np.flatnonzero(placed):
+        k = (int(coords[q, 0]), int(coords[q, 1]), int(coords[q, 2]))
+        if k not in key:
+            key[k] = len(rep)
+            rep.append(int(q))
+        merged[q] = key[k]
+    new_place_of = np.where(place_of >= 0, merged[np.maximum(place_of, 0)], -1)
+    info.update({"places_by": "appearance", "links": int(len(links[0])), "segments": len(segs),
+                 "link_agreement": round(float(best[0]), 1), "steps_placed": int((new_place_of >= 0).sum())})
+    return (new_place_of, [first_step[q] for q in rep], coords[rep], np.ones(len(rep), bool))
 
 
 def _transitions(table: Any, place_of: np.ndarray, labels: Sequence[Source]) -> tuple[list[tuple[int, int]], np.ndarray, np.ndarray]:
