@@ -8,6 +8,7 @@ from typing import Any
 
 from ..flags import SEED, Duration, Float, Int, Numbers, output_folder
 from ..sim.names import WORLD_NAMES as WORLDS
+from ..sim.realism import PROFILES, REALISM_HELP, realism_flag
 
 
 def register(sub: Any) -> None:
@@ -36,6 +37,8 @@ def register(sub: Any) -> None:
                      help="chains to run: upn (the paper's FDN + IDM + UPN), map (place map + map policy), or both "
                           "(default upn,map)")
     exp.add_argument("--seed", type=SEED, default=0)
+    exp.add_argument("--realism", type=realism_flag, default=PROFILES["exact"], metavar="SPEC",
+                     help=REALISM_HELP + "; default exact (results of another go to OUT/<world>_<spec>/)")
     exp.add_argument("--device", choices=("auto", "cpu", "cuda"))
     exp.set_defaults(func=_experiment)
 
@@ -54,6 +57,8 @@ def register(sub: Any) -> None:
     demo.add_argument("-o", "--output", required=True, type=output_folder, help="folder for logs, models, report and .rrd")
     demo.add_argument("--minutes", type=Float(0, 10**5, lo_open=True), default=9.0, help="the wall time the report is measured against (default 9)")
     demo.add_argument("--seed", type=SEED, default=0)
+    demo.add_argument("--realism", type=realism_flag, default=PROFILES["real"], metavar="SPEC",
+                      help=REALISM_HELP + "; default real (exact for the deterministic sim)")
     demo.set_defaults(func=_demo)
 
 
@@ -63,7 +68,8 @@ def _experiment(args: argparse.Namespace) -> int:
     worlds = WORLDS if args.world == "both" else (args.world,)
     cfg = ExperimentConfig(budget_cpu_s=args.budget, episodes=args.episodes, seed=args.seed,
                            device=args.device, preset=args.preset, demos=args.demos, labels=args.labels,
-                           chains=tuple(c.strip() for c in args.chains.split(",") if c.strip()))
+                           chains=tuple(c.strip() for c in args.chains.split(",") if c.strip()),
+                           realism=args.realism)
     for w in worlds:
         md = run_paper(w, args.output, cfg)
         print(f"wrote {md}")
@@ -73,6 +79,6 @@ def _experiment(args: argparse.Namespace) -> int:
 def _demo(args: argparse.Namespace) -> int:
     from .demo import run_demo
 
-    md = run_demo(args.output, minutes=args.minutes, seed=args.seed)
+    md = run_demo(args.output, minutes=args.minutes, seed=args.seed, realism=args.realism)
     print(md.read_text())
     return 0

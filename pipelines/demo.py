@@ -22,6 +22,9 @@ from typing import Any
 
 from tqdm import tqdm
 
+from ..errors import UsageError
+from ..sim.realism import PROFILES, Realism
+
 
 @dataclass
 class DemoScale:
@@ -35,9 +38,11 @@ class DemoScale:
     episodes: int = 20
 
 
-def run_demo(out_dir: str | Path, *, minutes: float = 9.0, seed: int = 0, scale: DemoScale | None = None) -> Path:
+def run_demo(out_dir: str | Path, *, minutes: float = 9.0, seed: int = 0, scale: DemoScale | None = None,
+             realism: Realism | None = None) -> Path:
     """Run the demo into `out_dir`; returns `out_dir/report.md`. `minutes` is what the
-    report measures the wall time against (the stages have fixed sizes)."""
+    report measures the wall time against (the stages have fixed sizes). `realism`: the sim's
+    (default `real`); a folder made under another realism is refused, not mixed."""
     import torch
 
     from ..replay.rerun_replay import ReplayOptions
@@ -56,8 +61,14 @@ def run_demo(out_dir: str | Path, *, minutes: float = 9.0, seed: int = 0, scale:
     from ..learning.policy import OraclePolicy, RandomPolicy
 
     sc = scale or DemoScale()
+    real = realism if realism is not None else PROFILES["real"]
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    stamp = out / "realism.txt"
+    made = stamp.read_text().strip() if stamp.exists() else "exact" if (out / "stages.json").exists() else None
+    if made is not None and made != real.spec():
+        raise UsageError(f"-o {out}: made under --realism {made}, not {real.spec()}; choose another folder")
+    stamp.write_text(real.spec() + "\n")
     torch.set_num_threads(max(1, min(2, torch.get_num_threads())))
     t_wall = time.perf_counter()
     stages = Stages(out)
@@ -71,10 +82,10 @@ def run_demo(out_dir: str | Path, *, minutes: float = 9.0, seed: int = 0, scale:
     world = make_world("navworld", seed=0, image_size=64)
     human, walks, models = out / "logs" / "human", out / "logs" / "walks", out / "models"
     stage(0)
-    stages.run("demos", human, lambda: {"episodes": len(collect_demos(world, human, n=sc.demos, steps=sc.demo_steps, seed=seed, workers=2).paths)})
+    stages.run("demos", human, lambda: {"episodes": len(collect_demos(world, human, n=sc.demos, steps=sc.demo_steps, seed=seed, workers=2, realism=real).paths)})
     overall.update()
     stage(1)
-    stages.run("walks", walks, lambda: {"episodes": len(collect_walks(world, walks, n=sc.walks, seed=seed + 1).paths)})
+    stages.run("walks", walks, lambda: {"episodes": len(collect_walks(world, walks, n=sc.walks, seed=seed + 1, workers=2, realism=real).paths)})
     overall.update()
     stage(2)
     flow_done = out / "flow.done"
@@ -93,7 +104,7 @@ def run_demo(out_dir: str | Path, *, minutes: float = 9.0, seed: int = 0, scale:
     built = stages.run("map", map_path, build)
     overall.update()
     stage(4)
-    ecfg = EvalConfig(distances=sc.distances, episodes=sc.episodes, seed=1000, strips=2)
+    ecfg = EvalConfig(distances=sc.distances, episodes=sc.episodes, seed=1000, strips=2, realism=real)
     ev = out / "eval"
     reports = []
     policies: list[tuple[str, Any]] = [
@@ -114,7 +125,7 @@ def run_demo(out_dir: str | Path, *, minutes: float = 9.0, seed: int = 0, scale:
     overall.close()
     world.close()
     rerun_cmd = (f"legnav eval --world navworld --policy {map_path} --distance {','.join(map(str, sc.distances))} "
-                 f"--episodes {sc.episodes} --seed {ecfg.seed} -o {out / 'eval_again'}")
+                 f"--episodes {sc.episodes} --seed {ecfg.seed} --realism {real.spec()} -o {out / 'eval_again'}")
     return _write_report(out, reports, ecfg, stages, built.get("result") or {}, time.perf_counter() - t_wall,
                          minutes, rerun_cmd, sc)
 

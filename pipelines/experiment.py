@@ -39,6 +39,7 @@ from typing import Any
 from tqdm import tqdm
 
 from ..errors import UsageError
+from ..sim.realism import Realism
 
 #: The paper's numbers (success %, Section VI).
 PAPER: dict[str, Any] = {
@@ -78,6 +79,9 @@ class ExperimentConfig:
     """Which chains run: `upn` (the paper's FDN + IDM + UPN) and/or `map` (learning/nav)."""
     map_idm_steps: int = 1500
     """IDM steps per round of each map build."""
+    realism: Realism = dataclasses.field(default_factory=Realism)
+    """The sim's realism for data and evaluation (sim/realism.py); not exact: results go to
+    OUT/<world>_<spec>/."""
     shares: dict[str, float] = dataclasses.field(default_factory=lambda: {
         "fdn_cycle": 0.22, "fdn_cycle+triplet": 0.10, "fdn_triplet": 0.10, "idm": 0.04,
         "upn_500": 0.08, "upn_300": 0.05, "upn_100": 0.04, "upn_ct": 0.05, "upn_t": 0.05,
@@ -139,7 +143,7 @@ def run_paper(world_name: str, out_dir: str | Path, cfg: ExperimentConfig) -> Pa
     from ..learning.evaluation.evaluate import EvalConfig, evaluate_policy, write_reports
     from ..learning.policy import load_policy
 
-    root = Path(out_dir) / world_name
+    root = Path(out_dir) / (world_name if cfg.realism.is_exact else f"{world_name}_{cfg.realism.spec().replace(',', '_')}")
     root.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(max(1, min(2, torch.get_num_threads())))
     stages = Stages(root)
@@ -150,12 +154,12 @@ def run_paper(world_name: str, out_dir: str | Path, cfg: ExperimentConfig) -> Pa
     # -- 1. data ----------------------------------------------------------------------
     human, robot_demos, walks = data / "human", data / "robot_demos", data / "walks"
     stages.run("data_human", human, lambda: _collect_result(collect_demos(
-        world, human, n=n_max, steps=cfg.demo_steps, seed=cfg.seed, rig="human")))
+        world, human, n=n_max, steps=cfg.demo_steps, seed=cfg.seed, rig="human", realism=cfg.realism)))
     if "upn" in cfg.chains:  # the same tasks from the robot's camera: the same-perspective UPN bound
         stages.run("data_robot_demos", robot_demos, lambda: _collect_result(collect_demos(
-            world, robot_demos, n=n_max, steps=cfg.demo_steps, seed=cfg.seed, rig="robot")))
+            world, robot_demos, n=n_max, steps=cfg.demo_steps, seed=cfg.seed, rig="robot", realism=cfg.realism)))
     stages.run("data_walks", walks, lambda: _collect_result(collect_walks(
-        world, walks, n=cfg.walks, seed=cfg.seed + 1)))
+        world, walks, n=cfg.walks, seed=cfg.seed + 1, realism=cfg.realism)))
     demo_logs = sorted(human.glob("*.mcap"))
     demo_logs = [p for p in demo_logs if not p.name.endswith(".labels.mcap")]
 
@@ -185,7 +189,8 @@ def run_paper(world_name: str, out_dir: str | Path, cfg: ExperimentConfig) -> Pa
     reports = {}
     bar = tqdm(list(wanted.items()), desc=f"{world_name} evaluations", unit="policy")
     for name, ds in bar:
-        ecfg = EvalConfig(distances=tuple(sorted(ds)), episodes=cfg.eval_episodes, seed=cfg.eval_seed)
+        ecfg = EvalConfig(distances=tuple(sorted(ds)), episodes=cfg.eval_episodes, seed=cfg.eval_seed,
+                          realism=cfg.realism)
         out = root / "eval" / name
 
         def run_eval(name: str = name, ecfg: EvalConfig = ecfg, out: Path = out) -> dict[str, Any]:

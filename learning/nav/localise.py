@@ -35,8 +35,9 @@ class FilterConfig:
     """Prior weight of an unmapped pose next to the map (a mapped one weighs 1)."""
     reach_cells: int = 2
     """Unmapped poses further than this from any place start with no belief."""
-    blocked_same: float = 0.9995
-    """Two successive views this similar mean the move did not happen."""
+    blocked_same: float = 0.97
+    """Two successive views this similar mean the move did not happen (a wall or a slip): the same
+    pose under sensor noise scores above 0.99, a real move below 0.86."""
     register_delta: float = 0.05
     """With neighbour registration (MapPolicy): an unmapped pose scores its best mapped
     neighbour's registration with the view minus this (registration of a true neighbour

@@ -43,7 +43,7 @@ from ...schemas import OWN_SOURCES, Action, Source
 from ..data.datasets import StepTable
 from .features import PixelFeatures
 from .odometry import Odometry
-from .pair_labels import PairLabelConfig, predict_moves, train_pair_net, transition_views
+from .pair_labels import PairLabelConfig, predict_moves, train_pair_net, transition_views, unchanged_views
 from .map_verify import BridgeVerifier
 from .place_links import LinkConfig, align, appearance_links, link_features, segments
 from .place_map import PlaceMap
@@ -206,7 +206,10 @@ def _idm_labels(table: Any, walks: Any, pairs: list[tuple[int, int]], cams: list
     if not wpairs:
         raise UsageError("the walks hold no executed move with robot-camera frames before and after it")
     wa, wb = transition_views(walks, wpairs, ["robot"])
-    walk_set = (wa, wb, np.array(wacts))
+    # a commanded move whose view did not change did not happen (a slip): its label would be wrong
+    moved = unchanged_views(wa[:, 0], wb[:, 0]) < (cfg or PairLabelConfig()).slip_similarity
+    info["idm_walk_slips_dropped"] = int((~moved).sum())
+    walk_set = (wa[moved], wb[moved], np.array(wacts)[moved])
     ha, hb = transition_views(table, pairs, cams)
     net = train_pair_net([walk_set], cfg)
     actions, conf = predict_moves(net, ha, hb)

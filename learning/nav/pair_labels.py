@@ -33,6 +33,14 @@ class PairLabelConfig:
     lr: float = 2e-3
     seed: int = 0
     threads: int = 1
+    slip_similarity: float = 0.95
+    """A walk's move whose two views are this alike (cosine of mean-centred 32x32 pixels) is taken
+    for a slip and left out (real moves: below 0.86; the same pose under sensor noise: above 0.99)."""
+    jitter_px: int = 1
+    """Each training view shifted by up to this many pixels (independently), and its brightness
+    and contrast scaled by up to `jitter_gain`: a person's views are never taken exactly where the
+    lattice says, nor with the robot's camera."""
+    jitter_gain: float = 0.1
     sure: float = 0.99
     """First-round labels at least this probable (and agreeing with the logs' labels, where
     they have some) train the second round. NavWorld, 500 demos: with flow labels to agree
@@ -54,6 +62,41 @@ class PairNet(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.net(x)
+
+
+def unchanged_views(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(N,) cosine of the mean-centred pixels of each (N, H, W, 3) view pair: near 1 when the view
+    did not change (a blocked or slipped move)."""
+    x = a.astype(np.float32).reshape(len(a), -1, 3)
+    y = b.astype(np.float32).reshape(len(b), -1, 3)
+    x = (x - x.mean(axis=1, keepdims=True)).reshape(len(a), -1)
+    y = (y - y.mean(axis=1, keepdims=True)).reshape(len(b), -1)
+    return (x * y).sum(1) / (np.linalg.norm(x, axis=1) * np.linalg.norm(y, axis=1) + 1e-6)
+
+
+def _jitter(x: torch.Tensor, gen: torch.Generator, px: int, gain: float) -> torch.Tensor:
+    """(B, 6, H, W) pairs with each view shifted by up to `px` pixels and scaled in contrast and
+    brightness by up to `gain`, independently (edges repeated)."""
+    if px <= 0 and gain <= 0:
+        return x
+    B, _, H, W = x.shape
+    out = torch.empty_like(x)
+    for v in (0, 3):
+        img = x[:, v:v + 3]
+        if px > 0:
+            pad = torch.nn.functional.pad(img, (px, px, px, px), mode="replicate")
+            dx = torch.randint(0, 2 * px + 1, (B,), generator=gen)
+            dy = torch.randint(0, 2 * px + 1, (B,), generator=gen)
+            rows = (dy[:, None] + torch.arange(H)[None, :])[:, None, :, None].expand(B, 3, H, W + 2 * px)
+            img = torch.gather(pad, 2, rows)
+            cols = (dx[:, None] + torch.arange(W)[None, :])[:, None, None, :].expand(B, 3, H, W)
+            img = torch.gather(img, 3, cols)
+        if gain > 0:
+            c = 1 + (torch.rand(B, 1, 1, 1, generator=gen) * 2 - 1) * gain
+            m = (torch.rand(B, 1, 1, 1, generator=gen) * 2 - 1) * gain
+            img = img * c + m
+        out[:, v:v + 3] = img
+    return out
 
 
 def _pairs(images_a: np.ndarray, images_b: np.ndarray) -> torch.Tensor:
@@ -84,13 +127,15 @@ def train_pair_net(sets: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray]],
         raise UsageError("the IDM has no transition with a move to learn from")
     net = PairNet()
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
+    gen = torch.Generator().manual_seed(cfg.seed)
     old_threads = torch.get_num_threads()
     torch.set_num_threads(cfg.threads)
     try:
         net.train()
         for step in range(cfg.steps):
             k = rng.integers(len(Y), size=cfg.batch_size)
-            loss = nn.functional.cross_entropy(net(_pairs(A[k], B[k])), Y[k])
+            x = _jitter(_pairs(A[k], B[k]), gen, cfg.jitter_px, cfg.jitter_gain)
+            loss = nn.functional.cross_entropy(net(x), Y[k])
             opt.zero_grad()
             loss.backward()
             opt.step()
