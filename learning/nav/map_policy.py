@@ -175,6 +175,8 @@ class MapPolicy:
         self._registration = (self._neighbour_registration(cams)
                               if self.cfg.register_unmapped and self._renders is None else None)
         self._blocked = np.zeros((len(Action), self.grid.n), bool)
+        self._fails = 0
+        """Consecutive moves whose view did not change."""
         self._cost_to_go: np.ndarray | None = None
         self._goal_states: list[tuple[int, float]] = []
         self._last: tuple[Action, np.ndarray] | None = None
@@ -333,6 +335,7 @@ class MapPolicy:
         total = sum(w for _, w in picks)
         self._goal_states = [(i, w / total) for i, w in picks]
         self._blocked[:] = False
+        self._fails = 0
         self.filter.reset()
         self._last = None
         self._plan()
@@ -397,10 +400,13 @@ class MapPolicy:
         f = self.features.encode(obs_rgb)[0]
         if self._last is not None:
             action, f_prev = self._last
-            blocked = action in (Action.FORWARD, Action.BACKWARD) and float(f @ f_prev) >= self.cfg.filter.blocked_same
-            if blocked:
+            # an unchanged view: the move did not happen (a wall, or a slip); a move into a pose a
+            # person stood at (mapped) was a slip unless it fails twice in a row
+            unchanged = action != Action.STAY and float(f @ f_prev) >= self.cfg.filter.blocked_same
+            self._fails = self._fails + 1 if unchanged else 0
+            if unchanged and (self._fails >= 2 or not self._into_mapped(action)):
                 self._learn_blocked(action)
-            self.filter.move(action, blocked=blocked)
+            self.filter.move(action, blocked=unchanged)
         self.filter.observe(self.observed_similarity(f), self.unmapped_similarity(f))
         action = self._choose()
         self._last = (action, f)
@@ -454,6 +460,11 @@ class MapPolicy:
         if self.cfg.plan_tau > 0:
             return MOVES[int(np.argmax(np.exp(-(q - q.min()) / self.cfg.plan_tau) @ w))]
         return MOVES[int(np.argmin(q @ w))]
+
+    def _into_mapped(self, action: Action) -> bool:
+        """The move leads, from the belief's best pose, into a pose a demonstration stood at."""
+        nxt = int(self.grid.next[int(action)][self.filter.best()])
+        return nxt >= 0 and bool(self.grid.mapped[nxt])
 
     def _learn_blocked(self, action: Action) -> None:
         """The move did not happen: block it from the poses the robot most likely was at,
