@@ -243,9 +243,9 @@ def record(seconds: float, cameras: int, fps: float) -> dict[str, float]:
         adapter.armed = True
         t0 = time.monotonic()
         try:
-            from tqdm import tqdm
+            from legnav.progress import progress_bar
 
-            for _ in tqdm(range(int(seconds)), desc="recording", unit="s", leave=False):
+            for _ in progress_bar(range(int(seconds)), desc="recording", unit="s", leave=False):
                 time.sleep(1.0)
         finally:
             agent.close()  # stop publishing first, then let the last frames arrive

@@ -29,6 +29,7 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
+from ..progress import progress_bar
 from ..errors import LogError, UsageError
 from ..schemas import CameraSpec, LogKind, LogMetadata, Role, messages, topics
 from .align import AlignConfig, MotionMeter, MotionSignal, OffsetEstimate, align, creation_time
@@ -251,7 +252,7 @@ def ingest(cfg: IngestConfig) -> IngestResult:
     total = sum(_frame_count(p) for p in cfg.videos)
     workers = cfg.workers or min(len(cfg.videos), os.cpu_count() or 1)
     tracks: list[VideoTrack] = []
-    bar = tqdm(total=total or None, unit="frame", desc="decode", file=sys.stderr, disable=not cfg.progress)
+    bar = progress_bar(total=total or None, unit="frame", desc="decode", file=sys.stderr, disable=not cfg.progress)
     lock = threading.Lock()
 
     def one(i: int) -> VideoTrack:
@@ -401,7 +402,7 @@ def _write(
     merged = heapq.merge(step_stream, *(frames_of(i) for i in range(len(tracks))))
     n_frames_total = sum(1 for i in range(len(tracks)) for _ in frames_of(i))
     frames = 0
-    with LogWriter(cfg.output, meta, overwrite=cfg.overwrite) as writer, tqdm(
+    with LogWriter(cfg.output, meta, overwrite=cfg.overwrite) as writer, progress_bar(
         total=n_frames_total, unit="frame", desc="write", file=sys.stderr, disable=not cfg.progress
     ) as bar:
         for tc, i, k in merged:

@@ -18,8 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from tqdm import tqdm
-
+from ..progress import progress_bar
 from ..errors import LogError, UsageError
 from ..schemas import CameraSpec, LogKind, LogMetadata, Role, messages, topics
 from .cameras import Camera, CameraConfig, CameraStats, open_cameras
@@ -167,7 +166,7 @@ def record(cfg: RecordConfig) -> RecordSummary:
     cpu0 = time.process_time()
     t_start = time.monotonic()
     reported: dict[str, str] = {}
-    bar = tqdm(
+    bar = progress_bar(
         total=cfg.duration_s,
         file=sys.stderr,
         disable=not cfg.status,

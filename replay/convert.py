@@ -22,8 +22,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from tqdm import tqdm
-
+from ..progress import progress_bar
 from ..errors import LogError, UsageError
 from ..outputs import write_error
 from ..schemas.log.writer import LogWriter
@@ -263,7 +262,7 @@ def _remove_bag(path: Path) -> None:
 
 
 def _bar(total: int, desc: str, options: ConvertOptions) -> Any:
-    return tqdm(total=total or None, unit="msg", unit_scale=True, desc=desc, file=sys.stderr,
+    return progress_bar(total=total or None, unit="msg", unit_scale=True, desc=desc, file=sys.stderr,
                 disable=None if options.progress else True, dynamic_ncols=True)
 
 

@@ -15,8 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from tqdm import tqdm
-
+from ..progress import progress_bar as _progress_bar
 from ..errors import LogError
 from ..schemas import OWN_SOURCES, Action, LogMetadata, Outcome, Source, messages, topics
 from ..schemas.messages import NS_PER_S
@@ -159,5 +158,5 @@ def write_episode_log(log: Any, e: dict[str, Any]) -> None:
 
 
 def progress_bar(total: int, desc: str, progress: bool) -> Any:
-    return tqdm(total=total or None, unit="log", desc=desc, file=sys.stderr,
+    return _progress_bar(total=total or None, unit="log", desc=desc, file=sys.stderr,
                 disable=None if progress else True, dynamic_ncols=True)

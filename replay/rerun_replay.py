@@ -205,9 +205,9 @@ def _progress(plan: ReplayPlan) -> Any:
     """A tqdm bar over the plan's messages, or none (`bar` None) without `progress`."""
     if not plan.options.progress:
         return contextlib.nullcontext(None)
-    from tqdm import tqdm  # (its import is ~30 ms: not paid when nothing is shown)
+    from ..progress import progress_bar  # (tqdm's import is ~30 ms: not paid when nothing is shown)
 
-    return tqdm(total=plan.total_messages or None, unit="msg", unit_scale=True, desc="replay", file=sys.stderr, disable=None, dynamic_ncols=True)
+    return progress_bar(total=plan.total_messages or None, unit="msg", unit_scale=True, desc="replay", file=sys.stderr, disable=None, dynamic_ncols=True)
 
 
 def stream_log(

@@ -19,9 +19,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from tqdm import tqdm
 
 from ...errors import LegnavError
+from ...progress import progress_bar
 from ...schemas.log import expand_logs, read_steps
 from ...schemas.log.reader import LogReader
 from ...schemas.log.steps import ActionRecord
@@ -95,7 +95,7 @@ class StepTable:
         stores: list[FrameStore] = []
         steps: list[StepRecord] = []
         metas: list[LogMetadata | None] = []
-        bar = tqdm(logs, desc="reading logs", unit="log", disable=not progress, leave=False)
+        bar = progress_bar(logs, desc="reading logs", unit="log", disable=not progress, leave=False)
         for log_id, log in enumerate(bar):
             sha = file_sha256(log)
             with LogReader(log) as reader:

@@ -195,7 +195,7 @@ def label_logs(logs: Sequence[str | Path], *, cameras: Sequence[str] | None = No
     from contextlib import nullcontext
     from functools import partial
 
-    from tqdm import tqdm
+    from ...progress import progress_bar
 
     from ...schemas.log.labels import write_labels
 
@@ -204,7 +204,7 @@ def label_logs(logs: Sequence[str | Path], *, cameras: Sequence[str] | None = No
     total = 0
     with ProcessPoolExecutor(workers) if workers > 1 else nullcontext() as pool:
         results = pool.map(label, paths) if pool is not None else map(label, paths)
-        for path, labs in tqdm(zip(paths, results), total=len(paths), desc="flow labels", unit="log",
+        for path, labs in progress_bar(zip(paths, results), total=len(paths), desc="flow labels", unit="log",
                                disable=not progress):
             if labs:
                 write_labels(path, labs, Source.FLOW)

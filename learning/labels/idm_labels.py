@@ -13,8 +13,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import torch
-from tqdm import tqdm
 
+from ...progress import progress_bar
 from ...schemas import Action, Role, Source
 from ..data.datasets import StepTable, transitions
 from ..models.fdn import FDN
@@ -66,7 +66,7 @@ def label_idm(opts: LabelIDMOptions) -> tuple[int, int, int]:
     table = StepTable.load(opts.logs, size=fdn.cfg.image_size, cache_dir=opts.cache_dir, progress=opts.progress)
     labels = idm_labels(table, fdn, idm, cameras=opts.cameras, device=device, precision=precision, progress=opts.progress)
     total = 0
-    for log_id, path in enumerate(tqdm(table.logs, desc="writing labels", unit="log", disable=not opts.progress,
+    for log_id, path in enumerate(progress_bar(table.logs, desc="writing labels", unit="log", disable=not opts.progress,
                                        leave=False)):
         labs = labels.get(log_id, [])
         if labs:

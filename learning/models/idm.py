@@ -18,8 +18,8 @@ from typing import Any
 import numpy as np
 import torch
 from torch import nn
-from tqdm import tqdm
 
+from ...progress import progress_bar
 from ...schemas import Action
 from .device import autocast
 from .fdn import FDN, to_input
@@ -96,7 +96,7 @@ def encode_frames(
     """F(I) for each key, as (len(keys), d) float32 on the CPU; `images(keys)` -> uint8 (B, S, S, 3)."""
     fdn.eval()
     out = torch.empty(len(keys), fdn.cfg.feature_dim)
-    bar = tqdm(total=len(keys), desc="encoding frames", unit="img", disable=not progress, leave=False)
+    bar = progress_bar(total=len(keys), desc="encoding frames", unit="img", disable=not progress, leave=False)
     for k in range(0, len(keys), batch):
         chunk = keys[k : k + batch]
         x = to_input(torch.from_numpy(np.ascontiguousarray(images(chunk))), device)

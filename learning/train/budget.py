@@ -13,7 +13,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
-from tqdm import tqdm
+from ...progress import progress_bar
 
 
 @dataclass
@@ -52,9 +52,9 @@ class LoopBar:
     def __init__(self, budget: Budget, *, desc: str, initial: int = 0, disable: bool = False) -> None:
         self.budget, self.step = budget, initial
         if budget.timed:
-            self.bar = tqdm(total=100, desc=desc, unit="%", disable=disable, bar_format="{l_bar}{bar}| {n:.0f}/100 % of the time budget [{elapsed}<{remaining}{postfix}]")
+            self.bar = progress_bar(total=100, desc=desc, unit="%", disable=disable, bar_format="{l_bar}{bar}| {n:.0f}/100 % of the time budget [{elapsed}<{remaining}{postfix}]")
         else:
-            self.bar = tqdm(total=budget.steps, initial=initial, desc=desc, unit="step", disable=disable)
+            self.bar = progress_bar(total=budget.steps, initial=initial, desc=desc, unit="step", disable=disable)
 
     def update(self, steps: int = 1) -> None:
         self.step += steps

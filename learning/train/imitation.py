@@ -24,8 +24,8 @@ from typing import Any
 
 import numpy as np
 import torch
-from tqdm import tqdm
 
+from ...progress import progress_bar
 from ...errors import LegnavError
 from ...schemas import REVERSE_ACTION, Action, Role, Source
 from .budget import Budget, LoopBar
@@ -155,7 +155,7 @@ def encode_table(fdn: FDN, table: Any, cameras: Sequence[str], device: torch.dev
         rows_by_log.setdefault(table.steps[sid].log_id, []).append(i)
     feats = torch.zeros(len(keys), int(fdn.cfg.feature_dim))
     fdn_sha = file_sha256(fdn_path)
-    for log_id, rows in tqdm(rows_by_log.items(), desc="FDN features", unit="log", disable=not progress, leave=False):
+    for log_id, rows in progress_bar(rows_by_log.items(), desc="FDN features", unit="log", disable=not progress, leave=False):
         log_keys = [keys[r] for r in rows]
         key = feature_key(fdn_sha, table.stores[log_id].sha256, cameras, table.size)
         feats[rows] = torch.from_numpy(cached_features(
