@@ -22,6 +22,7 @@ from typing import Any
 
 from tqdm import tqdm
 
+from ..progress import progress_bar
 from ..errors import UsageError
 from ..sim.realism import PROFILES, Realism
 
@@ -73,7 +74,7 @@ def run_demo(out_dir: str | Path, *, minutes: float = 9.0, seed: int = 0, scale:
     t_wall = time.perf_counter()
     stages = Stages(out)
     names = ["demonstrations", "robot walks", "flow labels", "map (IDM labels)", "evaluation", "replay .rrd"]
-    overall = tqdm(total=len(names), desc="legnav demo", unit="stage", position=0)
+    overall = progress_bar(total=len(names), desc="legnav demo", unit="stage", position=0)
 
     def stage(i: int) -> None:
         overall.set_postfix_str(names[i])

@@ -36,8 +36,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from tqdm import tqdm
-
+from ..progress import progress_bar
 from ..errors import UsageError
 from ..sim.realism import Realism
 
@@ -187,7 +186,7 @@ def run_paper(world_name: str, out_dir: str | Path, cfg: ExperimentConfig) -> Pa
         for n in cfg.demos:
             wanted.setdefault(f"map_{n}", set()).add(TABLE_II_DISTANCE)
     reports = {}
-    bar = tqdm(list(wanted.items()), desc=f"{world_name} evaluations", unit="policy")
+    bar = progress_bar(list(wanted.items()), desc=f"{world_name} evaluations", unit="policy")
     for name, ds in bar:
         ecfg = EvalConfig(distances=tuple(sorted(ds)), episodes=cfg.eval_episodes, seed=cfg.eval_seed,
                           realism=cfg.realism)

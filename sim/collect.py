@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from ..progress import progress_bar
 from ..errors import LegnavError, LogError, UsageError
 from ..schemas.log import exit_on_signals
 from ..schemas import Action, Outcome, Source
@@ -200,7 +201,7 @@ def _run(world: World, job: _Job, indices: list[int], workers: int, progress: bo
     job.out_dir.mkdir(parents=True, exist_ok=True)
     result = CollectResult(workers=workers)
     t0 = time.perf_counter()
-    bar = tqdm(total=len(indices), desc=f"{job.collector} {world.name}", unit="ep", file=sys.stderr,
+    bar = progress_bar(total=len(indices), desc=f"{job.collector} {world.name}", unit="ep", file=sys.stderr,
                disable=not progress, dynamic_ncols=True)
     with bar:
         if workers <= 1:

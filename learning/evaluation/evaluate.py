@@ -33,8 +33,8 @@ from typing import Any
 
 import cv2
 import numpy as np
-from tqdm import tqdm
 
+from ...progress import progress_bar
 from ...errors import UsageError
 from ...schemas.log import LogWriter
 from ...schemas import Action, LogKind, LogMetadata, Outcome, Source, messages, topics
@@ -277,7 +277,7 @@ def evaluate_policy(
             world.sample_task(task_rng(cfg.seed, d), d)
         except UsageError as e:
             raise UsageError(f"--distance {d}: {e}") from None
-    bar = tqdm(total=total, desc=f"eval {name}", unit="ep", disable=not progress)
+    bar = progress_bar(total=total, desc=f"eval {name}", unit="ep", disable=not progress)
     for d in cfg.distances:
         rng = task_rng(cfg.seed, d)
         wanted = {True: 1 if cfg.strips > 0 else 0, False: cfg.strips - 1 if cfg.strips > 1 else 0}

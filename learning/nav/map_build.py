@@ -36,8 +36,8 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from tqdm import tqdm
 
+from ...progress import progress_bar
 from ...errors import UsageError
 from ...schemas import OWN_SOURCES, Action, Source
 from ..data.datasets import StepTable
@@ -164,7 +164,7 @@ def _place_depth(table: Any, steps: list[int], rig: dict[str, Any], info: dict[s
     S = VIEW_SIZE
     depth = np.zeros((len(steps), S * S), np.float16)
     colour = np.zeros((len(steps), S * S, 3), np.uint8)
-    for j, sid in enumerate(tqdm(steps, desc="place depth", unit="place", leave=False, disable=len(steps) < 200)):
+    for j, sid in enumerate(progress_bar(steps, desc="place depth", unit="place", leave=False, disable=len(steps) < 200)):
         present = [c for c in models if c in hi.steps[sid].rows]
         if ref not in present or len(present) < 2:
             continue

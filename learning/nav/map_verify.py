@@ -20,8 +20,8 @@ from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
-from tqdm import tqdm
 
+from ...progress import progress_bar
 from .odometry import Odometry
 from .goal_match import MOVES, masked_ncc
 from .view_model import MIN_COVERAGE, CameraModel, ViewModel
@@ -121,7 +121,7 @@ class BridgeVerifier:
         """The corrected coordinates: each bridge checked, the core's side first."""
         cut = {self._link(k): k for k in bridges(self.n, self.edges)}
         order = self._outermost_first(cut)
-        for k in tqdm(order, desc="bridges", unit="bridge", leave=False, disable=len(order) < 200):
+        for k in progress_bar(order, desc="bridges", unit="bridge", leave=False, disable=len(order) < 200):
             self._check(k)
         return self.coords
 
