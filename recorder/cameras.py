@@ -29,7 +29,7 @@ import numpy as np
 
 from ..errors import UsageError
 from ..schemas import topics
-from .media import not_a_video, single_frame
+from ..media import not_a_video, single_frame
 
 log = logging.getLogger("legnav")
 

@@ -33,7 +33,7 @@ from ..progress import progress_bar
 from ..errors import LogError, UsageError
 from ..schemas import CameraSpec, LogKind, LogMetadata, Role, messages, topics
 from .align import AlignConfig, MotionMeter, MotionSignal, OffsetEstimate, align, creation_time
-from .media import not_a_video, same_files
+from ..media import not_a_video, same_files
 from ..schemas.log.writer import LogWriter
 
 log = logging.getLogger("legnav")

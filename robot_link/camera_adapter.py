@@ -18,7 +18,7 @@ from typing import Callable
 import cv2
 
 from ..errors import UsageError
-from ..recorder.media import not_a_video, single_frame
+from ..media import not_a_video, single_frame
 from ..schemas import Action, CameraSpec, Role
 from .adapter import CapturedFrame, Observation, RobotAdapter
 

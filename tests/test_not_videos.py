@@ -13,7 +13,7 @@ import cv2
 import numpy as np
 import pytest
 
-from legnav.recorder.media import not_a_video
+from legnav.media import not_a_video
 
 
 @pytest.fixture(scope="module")

@@ -10,6 +10,7 @@ list) passes.
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 IMAGE_MAGIC: tuple[tuple[bytes, str], ...] = (
@@ -70,11 +71,15 @@ def single_frame(path: str | Path) -> bool:
 
 def same_files(paths: list[Path]) -> tuple[Path, Path] | None:
     """The first two of `paths` that name one file (links and `..` resolved), or None."""
-    from ..outputs import same_file
+    def same(a: Path, b: Path) -> bool:
+        try:
+            return os.path.samefile(a, b)
+        except OSError:  # one is missing: the same name, then
+            return a.resolve() == b.resolve()
 
     for i, b in enumerate(paths):
         for a in paths[:i]:
-            if same_file(a, b):
+            if same(a, b):
                 return a, b
     return None
 
