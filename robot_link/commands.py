@@ -26,6 +26,7 @@ DRIVE_EXAMPLE = (
 def register(sub: Any) -> None:
     from ..flags import command_group
     from ..flags import CONNECT, LISTEN, SECONDS, SEED, Float, Int, output_file
+    from ..sim.realism import PROFILES, REALISM_HELP, realism_flag
 
     period = Float(0, 60, lo_open=True)  # seconds an action or a lease lasts
 
@@ -45,6 +46,8 @@ def register(sub: Any) -> None:
     p.add_argument("--seed", type=SEED, default=0, help="world seed (--sim)")
     p.add_argument("--image-size", type=Int(64, 128), default=128, choices=(64, 128), help="frame size in pixels")
     p.add_argument("--start", metavar="IX,IY,IH", help="start state on the lattice (--sim; default the first free one)")
+    p.add_argument("--realism", type=realism_flag, default=PROFILES["exact"], metavar="SPEC",
+                   help=f"--sim: {REALISM_HELP}")
     p.add_argument("--robot-id", default="laikago", help="robot id: the key prefix legnav/<robot>/ (default laikago)")
     p.add_argument("--listen", action="append", metavar="ENDPOINT", type=LISTEN,
                    help="zenoh endpoint to listen on (repeatable; default tcp/127.0.0.1:7447 unless the config sets one)")
@@ -118,11 +121,16 @@ def _serve(args: argparse.Namespace) -> int:
         frame_rate_hz=args.frame_rate,
     )
     adapter: RobotAdapter
+    if not args.sim and not args.realism.is_exact:
+        from ..errors import UsageError
+
+        raise UsageError(f"--realism {args.realism.spec()}: only a simulated robot (--sim) has a realism")
     if args.sim:
         from .sim_adapter import make_sim_adapter
 
         adapter = make_sim_adapter(args.sim, seed=args.seed, image_size=args.image_size,
-                                   start=_parse_start(args.start), action_period_s=args.action_period_s)
+                                   start=_parse_start(args.start), action_period_s=args.action_period_s,
+                                   realism=args.realism)
     else:
         from .camera_adapter import CameraAdapter
 
