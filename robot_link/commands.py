@@ -205,6 +205,8 @@ def _drive(args: argparse.Namespace) -> int:
             _keyboard(ctl, stop, deadline, teleop)
     finally:
         ctl.close()
+    if ctl.arrival is not None:
+        print(f"the policy believes the robot is at the goal (belief {ctl.arrival:.2f}): stopped there")
     st = ctl.status
     print(f"sent {len(ctl.sent)} commands ({sum(1 for *_, s in ctl.sent if s.name == 'POLICY')} by the policy); "
           f"robot executed {st.executed if st else '?'}; frames received {ctl.frames_received}"
@@ -220,19 +222,19 @@ def _status_line(ctl: Any) -> str:
 
 def _scripted(ctl: Any, script: str, stop: threading.Event, deadline: float | None) -> None:
     for key in script:
-        if stop.is_set() or (deadline is not None and time.monotonic() >= deadline):
+        if stop.is_set() or ctl.ended.is_set() or (deadline is not None and time.monotonic() >= deadline):
             return
         if not ctl.press(key):
             return
         stop.wait(ctl.period_s)
-    while deadline is not None and not stop.is_set() and time.monotonic() < deadline:
+    while deadline is not None and not stop.is_set() and not ctl.ended.is_set() and time.monotonic() < deadline:
         stop.wait(0.1)
 
 
 def _keyboard(ctl: Any, stop: threading.Event, deadline: float | None, teleop: Any) -> None:
     print(teleop.HELP, file=sys.stderr)
     with teleop.KeyReader() as keys:
-        while not stop.is_set() and (deadline is None or time.monotonic() < deadline):
+        while not stop.is_set() and not ctl.ended.is_set() and (deadline is None or time.monotonic() < deadline):
             key = keys.read(0.2)
             if key is not None and not ctl.press(key):
                 break

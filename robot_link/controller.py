@@ -3,8 +3,12 @@
 Teleop always overrides: a key press is sent at once and holds autonomy off
 for one action period. Autonomy runs the policy on the newest robot-camera
 frame captured after the previous action ended, and sends its first action
-(source POLICY). Every frame, pose and status received and every command sent
-goes to the tap (a log of kind `robot`) when recording.
+(source POLICY). When the policy says it has arrived (`done`) the controller
+sends a STAY instead (its confidence the policy's belief that it is at the
+goal), turns autonomy off and ends the run (`ended`): the episode record's
+outcome is then SUCCESS, the policy's claim, as `y` is the operator's. Every
+frame, pose and status received and every command sent goes to the tap (a log
+of kind `robot`) when recording.
 """
 
 from __future__ import annotations
@@ -48,10 +52,15 @@ class DriveConfig:
     view_save: Path | None = None
     goal_pose: tuple[float, float, float] | None = None
     """Written into the episode record when known (sim runs)."""
+    step_limit: int | None = None
+    """Autonomy moves at most this many times; then the policy is asked once more whether it
+    has arrived, and autonomy ends (the eval harness's step limit). None: no limit."""
 
     def __post_init__(self) -> None:
         keys.check_id("robot", self.robot_id)
         keys.check_id("controller", self.controller_id)
+        if self.step_limit is not None and self.step_limit < 0:
+            raise ValueError(f"step_limit must be >= 0, got {self.step_limit}")
 
 
 class Controller:
@@ -78,6 +87,12 @@ class Controller:
         self.frames_received = 0
         self.sent: list[tuple[int, Action, Source]] = []
         self.decisions = 0
+        self.policy_moves = 0
+        """Moves autonomy has sent (a STAY for arrival is not one)."""
+        self.arrival: float | None = None
+        """The policy's belief that the robot was at the goal when it said it had arrived."""
+        self.ended = threading.Event()
+        """Autonomy ended the run: the policy said it had arrived, or its step limit was spent."""
         self.on_status: Callable[[Status], None] | None = None
         self._latest: dict[str, bytes] = {}
         self._changed = threading.Condition()
@@ -392,13 +407,31 @@ class Controller:
             log.exception("policy failed; autonomy off")
             self.autonomy = False
             return
+        done = bool(getattr(decision, "done", False))
+        arrival = float(getattr(decision, "arrival", 0.0))
+        limit = self.config.step_limit
         sent_ns = time.time_ns()
         with self._send_lock:  # checked and sent at once: `set_autonomy(False)` cannot fall between
             if not self.autonomy or time.monotonic() < self._teleop_until:
                 return  # autonomy went off or a key press came while planning: teleop wins
-            seq, data, now = self._send_locked(decision.action, Source.POLICY, float(decision.confidence))
+            if not done and limit is not None and self.policy_moves >= limit:
+                self.autonomy = False   # the last decision was only for arrival: no more moves
+                self.ended.set()
+                log.info("autonomy: step limit of %d moves spent; stopped", limit)
+                return
+            action, confidence = (Action.STAY, arrival) if done else (Action(decision.action), float(decision.confidence))
+            seq, data, now = self._send_locked(action, Source.POLICY, confidence)
             self._next_decision_ns = sent_ns + period_ns
+            if done:
+                self.autonomy = False
+                self.arrival = arrival
+                self.outcome = Outcome.SUCCESS
+            else:
+                self.policy_moves += 1
         self._tap_command(data, seq, frame.stamp_ns, now)
         self.decisions += 1
         if self.view is not None:
-            self.view.plan(frame.stamp_ns, list(decision.plan), "POLICY", float(decision.confidence))
+            self.view.plan(frame.stamp_ns, [action] if done else list(decision.plan), "POLICY", confidence)
+        if done:
+            log.info("autonomy: the policy believes the robot is at the goal (belief %.2f); stopped", arrival)
+            self.ended.set()
