@@ -3,8 +3,9 @@
 On a terminal a tqdm bar redraws itself in place. Off one (nohup, CI, a pipe: its
 stream is a file) every redraw is one more line, and a long demo wrote tens of
 thousands of them. There `progress_bar()` gives a `LineBar` instead, which writes whole
-lines as pip and cargo do: one when its stage ends, and one every `LINE_INTERVAL_S`
-(10 s) while a long stage runs, nothing else.
+lines as pip and cargo do: one when its stage ends (a `leave=False` bar, transient on a
+terminal, leaves none), and one every `LINE_INTERVAL_S` (10 s) while a long stage runs,
+nothing else.
 """
 
 from __future__ import annotations
@@ -30,9 +31,11 @@ def is_terminal(stream: IO[str] | None) -> bool:
 
 class LineBar(tqdm):  # type: ignore[type-arg]
     """A tqdm bar that writes whole lines: at most one per `LINE_INTERVAL_S` while it runs
-    (none for a stage shorter than that), and one when it closes, whatever `leave` says
-    (unless the last one already showed where it ended).
-    Nothing is erased or redrawn, so a log file reads as one line per stage."""
+    (none for a stage shorter than that), and one when it closes (unless the last one
+    already showed where it ended). A bar made with `leave=False`, which vanishes from a
+    terminal when done, writes no closing line either: an inner step of a stage shows
+    only while it runs long. Nothing is erased or redrawn, so a log file reads as one
+    line per stage."""
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         self._line_t = -float("inf")
@@ -68,7 +71,8 @@ class LineBar(tqdm):  # type: ignore[type-arg]
             super().refresh(nolock=nolock, lock_args=lock_args)
 
     def close(self) -> None:
-        if not getattr(self, "disable", True) and hasattr(self, "last_print_t") and self.n != self._line_n:
+        if (not getattr(self, "disable", True) and hasattr(self, "last_print_t") and self.n != self._line_n
+                and self.leave is not False):
             with self._lock:
                 self._ema_dt = lambda: None  # the closing line gives the overall rate
                 self.display()

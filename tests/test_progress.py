@@ -20,11 +20,15 @@ from logfactory import write_walk_log
 
 def test_a_quick_stage_off_a_terminal_is_one_line() -> None:
     out = io.StringIO()
-    for _ in progress_bar(range(50_000), desc="place depth", unit="place", file=out, leave=False):
+    for _ in progress_bar(range(50_000), desc="demos navworld", unit="ep", file=out):
         pass
     text = out.getvalue()
     assert "\r" not in text and text.count("\n") == 1, repr(text)
-    assert text.startswith("place depth: 100% 50000/50000 [")
+    assert text.startswith("demos navworld: 100% 50000/50000 [")
+    inner = io.StringIO()  # transient on a terminal (leave=False): no line when quick
+    for _ in progress_bar(range(50_000), desc="place depth", unit="place", file=inner, leave=False):
+        pass
+    assert inner.getvalue() == ""
 
 
 def test_a_long_stage_off_a_terminal_is_a_line_per_interval(monkeypatch: pytest.MonkeyPatch) -> None:
