@@ -244,26 +244,31 @@ def motion_blur(rgb: np.ndarray, length_px: float, horizontal: bool) -> np.ndarr
 
 
 def photograph(realism: Realism, rgb: np.ndarray, look: CameraLook, rng: np.random.Generator) -> bytes:
-    """The JPEG a real camera of `look` would write of the exact render `rgb`."""
-    from .render import encode_jpeg
-
+    """The JPEG a real camera of `look` would write of the exact render `rgb` (the sim's own
+    encoding, 4:4:4 at quality 90, for a device without a quality of its own)."""
     img = rgb
     if look.gain != 1.0 or look.balance != (1.0, 1.0, 1.0) or realism.noise:
         f = rgb.astype(np.float32) * (look.gain * np.array(look.balance, np.float32))
         if realism.noise:
-            f += rng.normal(0.0, realism.noise, f.shape).astype(np.float32)
+            f += np.asarray(rng.normal(0.0, realism.noise, f.shape), np.float32)
         img = np.clip(np.rint(f), 0, 255).astype(np.uint8)
     if not look.quality:
-        return encode_jpeg(img)
-    return encode_jpeg_420(img, look.quality)
+        return encode_jpeg(img, SIM_JPEG_QUALITY, chroma_420=False)
+    return encode_jpeg(img, look.quality, chroma_420=True)
 
 
-def encode_jpeg_420(rgb: np.ndarray, quality: int) -> bytes:
-    """A JPEG as almost every camera and library writes it: 4:2:0 chroma at `quality`."""
+#: The sim's own JPEG quality (sim/render.py encodes every cached view with it, 4:4:4).
+SIM_JPEG_QUALITY = 90
+
+
+def encode_jpeg(rgb: np.ndarray, quality: int, *, chroma_420: bool) -> bytes:
+    """Baseline JPEG of an RGB image at `quality`: 4:2:0 chroma as almost every camera and library
+    writes it, or full-resolution 4:4:4 (the sim's: at 64-128 px 4:2:0 smears small objects'
+    colour). Same pixels give the same bytes (libjpeg is deterministic)."""
     import cv2
 
-    params = [cv2.IMWRITE_JPEG_QUALITY, int(quality),
-              cv2.IMWRITE_JPEG_SAMPLING_FACTOR, cv2.IMWRITE_JPEG_SAMPLING_FACTOR_420]
+    params = [cv2.IMWRITE_JPEG_QUALITY, int(quality), cv2.IMWRITE_JPEG_SAMPLING_FACTOR,
+              cv2.IMWRITE_JPEG_SAMPLING_FACTOR_420 if chroma_420 else cv2.IMWRITE_JPEG_SAMPLING_FACTOR_444]
     ok, buf = cv2.imencode(".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), params)
     if not ok:
         raise RuntimeError("cv2.imencode failed to encode a JPEG")

@@ -24,16 +24,18 @@ import numpy as np
 from ..errors import UsageError
 from .meshes import box_mesh, cylinder_mesh, mesh_obj
 from .pybullet_session import connect, load_egl, pybullet, quiet_stdout
-from .realism import Lighting
+from .realism import SIM_JPEG_QUALITY, Lighting
+from .realism import encode_jpeg as encode_realistic_jpeg
 from .rig import View
 from .robot import Laikago
 from .scene import Layout, Solid
 from .textures import texture_image
 
 RENDERERS = ("tiny", "egl")
-JPEG_QUALITY = 90
+JPEG_QUALITY = SIM_JPEG_QUALITY
 #: Lighting of every render (TinyRenderer's Phong terms).
-LIGHT = {"lightColor": [1.0, 1.0, 1.0], "lightAmbientCoeff": 0.6, "lightDiffuseCoeff": 0.45,
+AMBIENT, DIFFUSE = 0.6, 0.45
+LIGHT = {"lightColor": [1.0, 1.0, 1.0], "lightAmbientCoeff": AMBIENT, "lightDiffuseCoeff": DIFFUSE,
          "lightSpecularCoeff": 0.0, "shadow": 0}
 
 
@@ -112,8 +114,8 @@ class SceneRenderer:
             a = math.radians(lighting.azimuth_deg)
             x, y, z = direction
             direction = [x * math.cos(a) - y * math.sin(a), x * math.sin(a) + y * math.cos(a), z]
-            light["lightAmbientCoeff"] = LIGHT["lightAmbientCoeff"] * lighting.level
-            light["lightDiffuseCoeff"] = LIGHT["lightDiffuseCoeff"] * lighting.level
+            light["lightAmbientCoeff"] = AMBIENT * lighting.level
+            light["lightDiffuseCoeff"] = DIFFUSE * lighting.level
         height = height or width
         vm = p.computeViewMatrix(list(view.eye), list(view.target), list(view.up), physicsClientId=self.client)
         pm = p.computeProjectionMatrixFOV(view.fov_deg, width / height, view.near_m, view.far_m,
@@ -151,17 +153,10 @@ class SceneRenderer:
 
 
 def encode_jpeg(rgb: np.ndarray) -> bytes:
-    """Baseline JPEG of an RGB image; same pixels give the same bytes (libjpeg is deterministic).
-
-    Full-resolution chroma (4:4:4): at 64-128 px, 4:2:0 smears the colour of
-    small salient objects (measured: mean error 4.2 -> 3.3 levels at 128 px,
-    7.6 -> 9.6 KB per frame)."""
-    params = [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY,
-              cv2.IMWRITE_JPEG_SAMPLING_FACTOR, cv2.IMWRITE_JPEG_SAMPLING_FACTOR_444]
-    ok, buf = cv2.imencode(".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), params)
-    if not ok:
-        raise RuntimeError("cv2.imencode failed to encode a JPEG")
-    return buf.tobytes()
+    """The sim's JPEG of an RGB image: quality 90, full-resolution chroma (4:4:4: at 64-128 px,
+    4:2:0 smears the colour of small salient objects; measured: mean error 4.2 -> 3.3 levels at
+    128 px, 7.6 -> 9.6 KB per frame). Same pixels give the same bytes."""
+    return encode_realistic_jpeg(rgb, JPEG_QUALITY, chroma_420=False)
 
 
 def decode_jpeg(data: bytes) -> np.ndarray:

@@ -61,8 +61,9 @@ class MapPolicyConfig:
     """Places the goal image may be when it matches no place exactly."""
     goal_beta: float = 200.0
     """Sharpness of the goal's match weights."""
-    exact: float = 0.9999
-    """A goal match this similar is the goal itself."""
+    exact: float = 0.99
+    """A goal match this similar is the goal itself (the same view, re-encoded: an OpenCV JPEG of a
+    map view scores 0.992-0.997)."""
     filter: FilterConfig = field(default_factory=FilterConfig)
     localise_cameras: tuple[str, ...] | None = None
     """The map cameras the robot's view is matched against; None: the one mounted nearest the
@@ -105,6 +106,9 @@ class MapPolicyConfig:
     neighbour under a warp that keeps some of the picture, which OfficeWorld's unvisited
     goals mostly lack: validation seed 2000, d = 2, unvisited goals placed 8 -> 17 of 21
     (the same 17 when every rendered pose is re-scored)."""
+    goal_render_places: int = 10
+    """... and this many places whose own views are most like it (a goal photo of a mapped place
+    by another camera, at another time: never the same bytes)."""
     goal_render_beta: float = 60.0
     """Sharpness of those candidates' weights: exp(beta * similarity)."""
     plan_tau: float = 1.5
@@ -323,7 +327,8 @@ class MapPolicy:
             picks = [(int(self.grid.place_state[order[0]]), 1.0)]
         elif self.goal_localiser is not None:
             feat = self.features.encode(goal_rgb)[0]
-            picks = self._rendered_goal(feat) if self._renders is not None and self.cfg.goal_render_candidates else []
+            picks = (self._rendered_goal(feat, sim) if self._renders is not None and self.cfg.goal_render_candidates
+                     else [])
             if not picks:
                 hyp = self.goal_localiser.hypotheses(feat)
                 idx = self.grid.index(np.array([u for u, _ in hyp]))
@@ -340,10 +345,11 @@ class MapPolicy:
         self._last = None
         self._plan()
 
-    def _rendered_goal(self, feat: np.ndarray) -> list[tuple[int, float]]:
-        """Goal hypotheses for an image no place shows: the goal localiser's best candidates
-        (registration under warps) and the unmapped poses whose rendered robot view is most
-        like it, re-scored by each human camera's view rendered there."""
+    def _rendered_goal(self, feat: np.ndarray, place_sim: np.ndarray) -> list[tuple[int, float]]:
+        """Goal hypotheses for an image no place shows exactly: the goal localiser's best candidates
+        (registration under warps), the unmapped poses whose rendered robot view is most like it
+        and the places whose views are (`goal_render_places`), all re-scored alike by each human
+        camera's view rendered there (a place's from its own picture)."""
         r = self._renders
         assert self.goal_localiser is not None and r is not None
         cfg = self.cfg
@@ -352,9 +358,11 @@ class MapPolicy:
         candidates = [int(i) for i in self.grid.index(np.array(ranked).reshape(-1, 3)) if i >= 0]
         if cfg.goal_render_nearest > 0:
             candidates += r.poses[np.argsort(-(r.pose_features @ feat))[: cfg.goal_render_nearest]].tolist()
+        own = {int(self.grid.place_state[p]): [int(p)] for p in np.argsort(-place_sim)[: cfg.goal_render_places]}
+        candidates += list(own)
         found = []
         for i in dict.fromkeys(candidates):    # once each, in order
-            srcs = r.sources.get(i)
+            srcs = own.get(i) or r.sources.get(i)
             if not srcs:
                 continue
             best = -1.0

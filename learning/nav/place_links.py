@@ -46,6 +46,9 @@ class LinkConfig:
     """Links per place: its most similar places of other demonstrations."""
     min_similarity: float = 0.8
     """A link's mean cosine over the cameras, at least."""
+    mutual: bool = False
+    """Keep a link only where each place is among the other's most similar (a look-alike that many
+    places resemble links to none of them)."""
     split_confidence: float = 0.9
     """A label less probable than this cuts its demonstration into two segments."""
     min_votes: float = 2.0
@@ -70,9 +73,9 @@ def link_features(images: dict[str, np.ndarray], size: int) -> np.ndarray:
     for c in cams:
         imgs = images[c]
         small = np.stack([cv2.resize(im, (size, size), interpolation=cv2.INTER_AREA) for im in imgs])
-        x = small.astype(np.float32).reshape(len(small), -1, 3)
-        x -= x.mean(axis=1, keepdims=True)
-        x = x.reshape(len(x), -1)
+        px = small.astype(np.float32).reshape(len(small), -1, 3)
+        px -= px.mean(axis=1, keepdims=True)
+        x = px.reshape(len(px), -1)
         x /= np.linalg.norm(x, axis=1, keepdims=True) + 1e-6
         out.append(x / np.sqrt(len(cams)))
     return np.concatenate(out, axis=1)
@@ -98,7 +101,13 @@ def appearance_links(feats: np.ndarray, episode: np.ndarray, cfg: LinkConfig,
         S.append(vals[keep])
     if not A:
         return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0)
-    return np.concatenate(A), np.concatenate(B), np.concatenate(S)
+    a, b, sim = np.concatenate(A), np.concatenate(B), np.concatenate(S)
+    if cfg.mutual:
+        pairs = set(zip(a.tolist(), b.tolist()))
+        both = np.array([(y, x) in pairs for x, y in zip(a.tolist(), b.tolist())], bool)
+        keep = both & (a < b)          # each mutual pair once
+        a, b, sim = a[keep], b[keep], sim[keep]
+    return a, b, sim
 
 
 def segments(chains: list[tuple[list[int], list[int], list[float]]], cfg: LinkConfig) -> list[Segment]:
@@ -226,7 +235,7 @@ def align(P: int, segs: list[Segment], links: tuple[np.ndarray, np.ndarray, np.n
     only = {q for q, m in member.items() if len(m) == 1}        # places of one segment can move with it
     for _ in range(cfg.refine_rounds):
         moved = 0
-        for j in np.flatnonzero(done):
+        for j in np.flatnonzero(done).tolist():
             v: dict[Pose, float] = defaultdict(float)
             for k, q in enumerate(segs[j].places):
                 for r in nbr[q]:
