@@ -72,7 +72,7 @@ class LineBar(tqdm):  # type: ignore[type-arg]
 
     def close(self) -> None:
         if (not getattr(self, "disable", True) and hasattr(self, "last_print_t") and self.n != self._line_n
-                and self.leave is not False):
+                and getattr(self, "leave", True) is not False):
             with self._lock:
                 self._ema_dt = lambda: None  # the closing line gives the overall rate
                 self.display()
