@@ -21,7 +21,7 @@ from ..schemas import Action
 from .collision import free_mask
 from .lattice import State
 from .realism import (STREAM_FRAME, STREAM_ROBOT, CameraLook, Lighting, Offset, Realism, actuate, blur_for,
-                      camera_look, motion_blur, person_path, photograph, sample_lighting, stream, turn_scale,
+                      camera_look, encode_jpeg, motion_blur, person_path, photograph, sample_lighting, stream, turn_scale,
                       wrap_yaw)
 from .render import decode_jpeg
 from .robot import laikago_footprint
@@ -74,7 +74,8 @@ class RobotBody:
 
     @property
     def exact(self) -> bool:
-        return self.realism.is_exact
+        """No knob touches the robot (realism.robot_exact): the sim's own frames and moves."""
+        return self.realism.robot_exact
 
     def reset(self, state: State, key: Key | None = None) -> None:
         w = self.world
@@ -169,7 +170,7 @@ class PersonPath:
 
     def jpeg(self, step: int, state: State, camera: str) -> bytes:
         """Step `step`'s frame of `camera`, the person standing near `state`."""
-        if self.realism.is_exact:
+        if self.realism.person_exact:
             return self.world.jpeg(state, camera)
         o = self.offsets[step] if step < len(self.offsets) else Offset()
         return self._camera.frame(self.world.pose(state), camera, step, offset=o)
@@ -182,11 +183,16 @@ class PersonPath:
 def goal_photo(world: World, realism: Realism, state: State, camera: str, key: Key) -> bytes:
     """The goal photo of `state`: a person standing there with `camera`'s mount, at another time
     of day and with another device than the robot's (each episode's own), JPEG as that device
-    writes it. The world's cached JPEG under the exact realism."""
-    if realism.is_exact:
-        return world.jpeg(state, camera)
-    key = tuple(key)
-    offset = person_path(realism, 1, *key, "goal")[0]
-    cam = _Camera(world, realism, f"goal{'/'.join(str(k) for k in key)}", (*key, "goal"),
-                  sample_lighting(realism, *key, "goal"))
-    return cam.frame(world.pose(state), camera, 0, offset=offset)
+    writes it (the world's cached JPEG where no knob touches a person's frames), then saved once
+    more at `goal_jpeg` where that knob is set."""
+    if realism.person_exact:
+        data = world.jpeg(state, camera)
+    else:
+        key = tuple(key)
+        offset = person_path(realism, 1, *key, "goal")[0]
+        cam = _Camera(world, realism, f"goal{'/'.join(str(k) for k in key)}", (*key, "goal"),
+                      sample_lighting(realism, *key, "goal"))
+        data = cam.frame(world.pose(state), camera, 0, offset=offset)
+    if realism.goal_jpeg:
+        data = encode_jpeg(decode_jpeg(data), realism.goal_jpeg, chroma_420=True)
+    return data

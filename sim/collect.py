@@ -115,7 +115,7 @@ def _demo(world: World, rec: EpisodeRecorder, job: _Job, index: int) -> tuple[in
     d = len(plan)
     rec.episode(start, goal, optimal_distance=d, step_limit=d)
     person = PersonPath(world, job.realism, d + 1, ("demos", job.seed, index))
-    frames = None if job.realism.is_exact else person.frames
+    frames = None if job.realism.person_exact else person.frames
     state = start
     for k, action in enumerate(plan):
         rec.observe(k, state, frames=frames and frames(k, state), pose=person.pose(k, state))
@@ -137,7 +137,7 @@ def _walk(world: World, rec: EpisodeRecorder, job: _Job, index: int) -> tuple[in
     rec.episode(start, start, step_limit=job.length)
     body = RobotBody(world, job.realism, ("walks", job.seed, index))
     body.reset(start)
-    exact = job.realism.is_exact
+    exact = body.exact
     blocked, k = False, 0
     while k < job.length and not blocked:
         rec.observe(k, body.state, frames=None if exact else body.jpeg, pose=body.pose)

@@ -185,7 +185,7 @@ def _info(args: argparse.Namespace) -> int:
             "rig": [c.to_json() for c in world.rig], "fingerprint": world.fingerprint,
             "cache_file": str(world.cache.path) if world.cache.path else None,
             "realism": args.realism.to_json(),
-            "success": ("the robot's state equals the goal state" if args.realism.is_exact else
+            "success": ("the robot's state equals the goal state" if args.realism.robot_exact else
                         f"the robot's true pose within {world.step_m / 2:g} m of the goal's position and "
                         f"{world.turn_deg / 2:g} deg of its heading (strictly)"),
         }

@@ -122,7 +122,7 @@ class NavEnv:
         within half a step of the goal's position and half a turn of its heading."""
         if self.goal is None:
             return False
-        if self.realism.is_exact:
+        if self.body.exact:
             return self.state == self.goal
         x, y, yaw = self.body.pose
         gx, gy, gyaw = self.world.pose(self.goal)
@@ -169,7 +169,7 @@ class NavEnv:
         """The goal state seen from the goal camera (a human perspective by default)."""
         self._require_episode()
         assert self.goal is not None
-        if self.realism.is_exact:
+        if self.realism.person_exact and not self.realism.goal_jpeg:
             return self.world.render(self.goal, self.goal_camera)
         return decode_jpeg(self.goal_jpeg)
 

@@ -20,6 +20,7 @@ breaks there. A `Realism` is a set of seeded knobs, each off by default:
 | `turn_bias` | ... and a per-episode scale error of every turn, U(-x, x) | fraction |
 | `step_error` | a step's length and sideways error (Gaussian) | m (sigma) |
 | `blur` | motion blur on the robot camera in the frame after a move | px at 128 px |
+| `goal_jpeg` | the goal photo saved once more as a 4:2:0 JPEG at this quality | 1..100 |
 
 Profiles: `exact` (every knob off: today's sim, byte for byte) and `real` (a documented
 mix, `PROFILES["real"]`). A spec names a profile and overrides knobs:
@@ -66,6 +67,9 @@ class Realism:
     turn_bias: float = 0.0
     step_error: float = 0.0
     blur: float = 0.0
+    goal_jpeg: int = 0
+    """The goal photo saved once more as a JPEG at this quality with 4:2:0 chroma, as a user saves
+    a phone photo (0: as its device wrote it)."""
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -78,6 +82,8 @@ class Realism:
             if not (1 <= self.jpeg_min <= self.jpeg_max <= 100):
                 raise UsageError(f"--realism jpeg_min={self.jpeg_min},jpeg_max={self.jpeg_max}: "
                                  "need 1 <= jpeg_min <= jpeg_max <= 100")
+        if self.goal_jpeg > 100:
+            raise UsageError(f"--realism goal_jpeg={self.goal_jpeg}: a JPEG quality, 1..100")
         if self.light_level >= 1:
             raise UsageError(f"--realism light_level={self.light_level}: a fraction below 1")
 
@@ -87,6 +93,16 @@ class Realism:
     def is_exact(self) -> bool:
         """Every knob off: the sim's cached lattice renders and exact moves."""
         return all(getattr(self, f.name) == 0 for f in fields(self) if f.name != "seed")
+
+    @property
+    def robot_exact(self) -> bool:
+        """No knob touches the robot: its frames are the world's cached views, its moves exact."""
+        return not (self.photometric or self.lighting or self.actuation)
+
+    @property
+    def person_exact(self) -> bool:
+        """No knob touches a person's frames (demonstrations, the goal photo's capture)."""
+        return not (self.photometric or self.lighting or self.person)
 
     @property
     def photometric(self) -> bool:
@@ -164,7 +180,7 @@ def parse_realism(text: str | Realism | None) -> Realism:
             num = float(val)
         except ValueError:
             raise UsageError(f"--realism {text!r}: {key}={val!r} is not a number") from None
-        values[key] = int(num) if key in ("seed", "jpeg_min", "jpeg_max") else num
+        values[key] = int(num) if key in ("seed", "jpeg_min", "jpeg_max", "goal_jpeg") else num
     return dataclasses.replace(base, **values)  # type: ignore[arg-type]
 
 

@@ -100,6 +100,21 @@ def test_each_knob_alone_changes_what_it_names(world) -> None:
     assert world.nearest_state(*body.pose) == body.state
 
 
+def test_a_knob_touches_only_what_it_names(world) -> None:
+    s = world.states()[80]
+    goal_only = parse_realism("exact,goal_jpeg=75")
+    assert goal_only.robot_exact and goal_only.person_exact and not goal_only.is_exact
+    body = RobotBody(world, goal_only, ("g",))
+    body.reset(s)
+    assert body.jpeg() == world.jpeg(s, "robot")                 # the robot is the sim's
+    photo = goal_photo(world, goal_only, s, "chest", (1,))
+    assert photo != world.jpeg(s, "chest")                       # the goal photo is re-saved ...
+    exact = world.render(s, "chest").astype(float)
+    assert 0.5 < np.abs(decode_jpeg(photo).astype(float) - exact).mean() < 10   # ... a few grey levels off
+    person_only = parse_realism("exact,person_offset=0.05")
+    assert person_only.robot_exact and not person_only.person_exact
+
+
 def test_collectors_record_the_realism_and_eval_reports_both_verdicts(tmp_path: Path, capsys) -> None:
     out = tmp_path / "demos"
     assert main(["sim", "demos", "--world", "navworld", "-n", "2", "--steps", "4", "--image-size", "32",
