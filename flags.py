@@ -23,8 +23,10 @@ from typing import Any, TypeVar
 from .errors import UsageError
 
 #: The help of every LOG argument: what is searched, and what a bad file does.
-LOGS_HELP = ("log files or folders (searched recursively); every file is checked first, and one that is "
-             "not a log stops the command before any work, naming it")
+LOGS_HELP = (
+    "log files or folders (searched recursively); every file is checked first, and one that is "
+    "not a log stops the command before any work, naming it"
+)
 
 #: Upper bound of plain counts (steps, episodes): beyond it a run cannot end.
 MAX_COUNT = 10**9
@@ -99,7 +101,9 @@ class Numbers:
         parts = [p for p in text.split(",") if p.strip()]
         if not parts or (self.count is not None and len(parts) != self.count) or len(parts) > self.max_items:
             n = f"{self.count}" if self.count is not None else f"1..{self.max_items}"
-            raise argparse.ArgumentTypeError(f"expected {n} comma-separated values, each {self.item.describe()}, got {text!r}")
+            raise argparse.ArgumentTypeError(
+                f"expected {n} comma-separated values, each {self.item.describe()}, got {text!r}"
+            )
         return tuple(self.item(p) for p in parts)
 
 
@@ -199,9 +203,16 @@ _FLAG = "legnav.flag"
 _Options = TypeVar("_Options")
 
 
-def flag(*names: str, default: Any = dataclasses.MISSING, help: str | None = None,
-         type: Callable[[str], Any] | None = None, metavar: str | None = None, nargs: str | None = None,
-         positional: bool = False, first: bool = False) -> Any:
+def flag(
+    *names: str,
+    default: Any = dataclasses.MISSING,
+    help: str | None = None,
+    type: Callable[[str], Any] | None = None,
+    metavar: str | None = None,
+    nargs: str | None = None,
+    positional: bool = False,
+    first: bool = False,
+) -> Any:
     """A dataclass field that is also a flag of the command the dataclass configures.
 
     `names` as for `add_argument` (default `--field-name`); no default makes it required; a
@@ -210,8 +221,15 @@ def flag(*names: str, default: Any = dataclasses.MISSING, help: str | None = Non
     default is written once, in the field. `first` lists the flag before the inherited ones
     (a command's own inputs). A subclass that only redeclares the field (`steps: int = 3000`,
     or `flag(help=...)`) keeps the rest of the base's flag."""
-    given = {"names": names or None, "help": help, "type": type, "metavar": metavar, "nargs": nargs,
-             "positional": positional or None, "first": first or None}
+    given = {
+        "names": names or None,
+        "help": help,
+        "type": type,
+        "metavar": metavar,
+        "nargs": nargs,
+        "positional": positional or None,
+        "first": first or None,
+    }
     return dataclasses.field(default=default, metadata={_FLAG: {k: v for k, v in given.items() if v is not None}})
 
 
@@ -277,8 +295,13 @@ def check_outputs(parser: argparse.ArgumentParser, args: argparse.Namespace) -> 
 
     actions = chosen_actions(parser, args)
     outputs = [(a, p) for a in actions if isinstance(a.type, _Output) for p in _paths(getattr(args, a.dest, None))]
-    inputs = [p for a in actions if not isinstance(a.type, _Output) and a.dest not in ("help", "version")
-              for p in _paths(getattr(args, a.dest, None)) if p.exists()]
+    inputs = [
+        p
+        for a in actions
+        if not isinstance(a.type, _Output) and a.dest not in ("help", "version")
+        for p in _paths(getattr(args, a.dest, None))
+        if p.exists()
+    ]
     for action, out in outputs:
         flag = action.option_strings[-1] if action.option_strings else action.dest
         for src in inputs:

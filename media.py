@@ -71,6 +71,7 @@ def single_frame(path: str | Path) -> bool:
 
 def same_files(paths: list[Path]) -> tuple[Path, Path] | None:
     """The first two of `paths` that name one file (links and `..` resolved), or None."""
+
     def same(a: Path, b: Path) -> bool:
         try:
             return os.path.samefile(a, b)

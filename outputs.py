@@ -119,8 +119,9 @@ def replacing_folder(path: str | Path, looks_ours: str) -> Iterator[Path]:
             yield tmp
             if path.exists():
                 if not path.is_dir() or (any(path.iterdir()) and not list(path.glob(looks_ours))):
-                    raise LogError(path, f"exists and does not look like an earlier output (no {looks_ours}); "
-                                         "not replacing it")
+                    raise LogError(
+                        path, f"exists and does not look like an earlier output (no {looks_ours}); not replacing it"
+                    )
                 remove(path)
             os.replace(tmp, path)
         except OSError as e:

@@ -71,8 +71,12 @@ class LineBar(tqdm):  # type: ignore[type-arg]
             super().refresh(nolock=nolock, lock_args=lock_args)
 
     def close(self) -> None:
-        if (not getattr(self, "disable", True) and hasattr(self, "last_print_t") and self.n != self._line_n
-                and getattr(self, "leave", True) is not False):
+        if (
+            not getattr(self, "disable", True)
+            and hasattr(self, "last_print_t")
+            and self.n != self._line_n
+            and getattr(self, "leave", True) is not False
+        ):
             with self._lock:
                 self._ema_dt = lambda: None  # the closing line gives the overall rate
                 self.display()

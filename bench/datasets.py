@@ -37,11 +37,18 @@ def _one(fmt: str, logs: Path, out: Path) -> dict:
         frames, episodes, images = r2.frames, r2.episodes, r2.frames * len(r2.cameras)  # a row holds every camera
     wall = time.perf_counter() - t
     size = sum(p.stat().st_size for p in out.rglob("*") if p.is_file())
-    return {"format": fmt, "logs": len(list(logs.glob("*[0-9].mcap"))), "episodes_written": episodes,
-            "frames": frames, "images": images, "wall_s": round(wall, 2), "frames_per_s": round(frames / wall, 1),
-            "images_per_s": round(images / wall, 1),
-            "peak_rss_mib": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
-            "output_mib": round(size / 2**20, 1)}
+    return {
+        "format": fmt,
+        "logs": len(list(logs.glob("*[0-9].mcap"))),
+        "episodes_written": episodes,
+        "frames": frames,
+        "images": images,
+        "wall_s": round(wall, 2),
+        "frames_per_s": round(frames / wall, 1),
+        "images_per_s": round(images / wall, 1),
+        "peak_rss_mib": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
+        "output_mib": round(size / 2**20, 1),
+    }
 
 
 def _subset(src: Path, n: int, into: Path) -> Path:
@@ -82,18 +89,26 @@ def main() -> None:
             subset = _subset(src, n, root / f"logs{n}")
             for fmt in args.formats:
                 out = root / f"{fmt}{n}"
-                proc = subprocess.run([sys.executable, __file__, "--one", fmt, str(subset), str(out)],
-                                      capture_output=True, text=True, check=True)
+                proc = subprocess.run(
+                    [sys.executable, __file__, "--one", fmt, str(subset), str(out)],
+                    capture_output=True,
+                    text=True,
+                    check=True,
+                )
                 row = json.loads(proc.stdout.strip().splitlines()[-1])
                 row["load_avg_1min"] = round(os.getloadavg()[0], 2)
                 rows.append(row)
                 print(json.dumps(row), flush=True)
                 subprocess.run(["rm", "-rf", str(out)], check=True)
-        print(f"\n{'format':8} {'logs':>5} {'frames':>7} {'frames/s':>9} {'images/s':>9} {'peak RSS MiB':>13} "
-              f"{'output MiB':>11}")
+        print(
+            f"\n{'format':8} {'logs':>5} {'frames':>7} {'frames/s':>9} {'images/s':>9} {'peak RSS MiB':>13} "
+            f"{'output MiB':>11}"
+        )
         for r in rows:
-            print(f"{r['format']:8} {r['logs']:>5} {r['frames']:>7} {r['frames_per_s']:>9} {r['images_per_s']:>9} "
-                  f"{r['peak_rss_mib']:>13} {r['output_mib']:>11}")
+            print(
+                f"{r['format']:8} {r['logs']:>5} {r['frames']:>7} {r['frames_per_s']:>9} {r['images_per_s']:>9} "
+                f"{r['peak_rss_mib']:>13} {r['output_mib']:>11}"
+            )
 
 
 if __name__ == "__main__":

@@ -91,7 +91,7 @@ def throughput(args: argparse.Namespace) -> dict[str, Any]:
     data_s = 0.0
     step = 1
     for r in range(args.repeats):
-        for side in (("logs", "memory") if r % 2 == 0 else ("memory", "logs")):
+        for side in ("logs", "memory") if r % 2 == 0 else ("memory", "logs"):
             t = time.perf_counter()
             for k in range(args.steps):
                 s = step + k
@@ -152,7 +152,12 @@ def navworld(args: argparse.Namespace) -> dict[str, Any]:
     work = Path(args.work)
     work.mkdir(parents=True, exist_ok=True)
     device = torch.device("cpu")
-    out: dict[str, Any] = {"part": "navworld", "budget_cpu_s_per_model": args.budget, "threads": args.threads, "k": args.k}
+    out: dict[str, Any] = {
+        "part": "navworld",
+        "budget_cpu_s_per_model": args.budget,
+        "threads": args.threads,
+        "k": args.k,
+    }
     fdns: dict[str, Path] = {}
     demo_table = None
     for loss in args.losses.split(","):
@@ -179,7 +184,9 @@ def navworld(args: argparse.Namespace) -> dict[str, Any]:
                                        device=device, precision=precision).top1
             for a, b in (("head", "waist"), ("waist", "head"), ("chest", "head"))
         }  # fmt: skip
-        recon = fdn_reconstruction(fdn, demo_table, episodes=held, cameras=["head", "chest", "waist"], device=device, precision=precision)
+        recon = fdn_reconstruction(
+            fdn, demo_table, episodes=held, cameras=["head", "chest", "waist"], device=device, precision=precision
+        )
         out[loss] = {
             "steps": payload["step"], "train_cpu_s": round(payload.get("train_cpu_s", 0), 1),
             "train_wall_s": round(payload.get("train_wall_s", 0), 1),
@@ -225,9 +232,13 @@ def navworld(args: argparse.Namespace) -> dict[str, Any]:
     held_logs = sorted({demo_table.logs[s.log_id] for s in demo_table.steps if s.episode in set(fdn_split.val)})
     acc_held = label_accuracy(held_logs, (Source.IDM, Source.FLOW))
     out["labels"] = {
-        "idm_accuracy": round(acc_all["idm"].accuracy, 4), "idm_accuracy_fdn_held_out": round(acc_held["idm"].accuracy, 4),
-        "flow_accuracy": round(acc_all["flow"].accuracy, 4), "flow_accuracy_fdn_held_out": round(acc_held["flow"].accuracy, 4),
-        "steps": acc_all["idm"].n, "idm_confusion": acc_all["idm"].confusion, "flow_confusion": acc_all["flow"].confusion,
+        "idm_accuracy": round(acc_all["idm"].accuracy, 4),
+        "idm_accuracy_fdn_held_out": round(acc_held["idm"].accuracy, 4),
+        "flow_accuracy": round(acc_all["flow"].accuracy, 4),
+        "flow_accuracy_fdn_held_out": round(acc_held["flow"].accuracy, 4),
+        "steps": acc_all["idm"].n,
+        "idm_confusion": acc_all["idm"].confusion,
+        "flow_confusion": acc_all["flow"].confusion,
         "idm_label_cpu_s": round(idm_label_cpu_s, 1), "flow_label_cpu_s": round(flow_cpu_s, 1),
     }  # fmt: skip
     out["load_avg_1min"] = round(os.getloadavg()[0], 1)

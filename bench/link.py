@@ -118,13 +118,19 @@ class Ours:
             self.t_rx = time.perf_counter()
             self.got.set()
 
-        self.agent = Agent(BenchAdapter(("robot",), frames),
-                           AgentConfig(session=SessionConfig(listen=(ep,)), frame_rate_hz=0, status_rate_hz=0.5),
-                           on_command=received).start()
+        self.agent = Agent(
+            BenchAdapter(("robot",), frames),
+            AgentConfig(session=SessionConfig(listen=(ep,)), frame_rate_hz=0, status_rate_hz=0.5),
+            on_command=received,
+        ).start()
         obs = np.zeros((128, 128, 3), np.uint8)
         kw = {} if decode else {"observation": lambda jpeg: obs}
-        self.ctl = Controller(DriveConfig(session=SessionConfig(connect=(ep,)), decide_every_s=0.0),
-                              policy=FixedPolicy(Action.FORWARD), goal_rgb=np.zeros((8, 8, 3), np.uint8), **kw).start()
+        self.ctl = Controller(
+            DriveConfig(session=SessionConfig(connect=(ep,)), decide_every_s=0.0),
+            policy=FixedPolicy(Action.FORWARD),
+            goal_rgb=np.zeros((8, 8, 3), np.uint8),
+            **kw,
+        ).start()
         self.ctl.set_autonomy(True)
 
     def trip(self, timeout_s: float = 2.0) -> float:
@@ -184,8 +190,14 @@ class Raw:
 def round_trip(trips: int, block: int, gap_s: float) -> dict[str, float]:
     frames = jpegs(16)
     frame_payload = codec.encode_frame("robot", time.time_ns(), frames[0])
-    command = codec.encode_command(action=Action.FORWARD, source=Source.POLICY, sequence=1, stamp_ns=time.time_ns(),
-                                   controller="drive", session="bench")
+    command = codec.encode_command(
+        action=Action.FORWARD,
+        source=Source.POLICY,
+        sequence=1,
+        stamp_ns=time.time_ns(),
+        controller="drive",
+        session="bench",
+    )
     ours, ours_nd, raw = Ours(frames), Ours(frames, decode=False), Raw(frame_payload, command)
     paths = {"ours": ours, "ours_nodecode": ours_nd, "raw": raw}
     times: dict[str, list[float]] = {k: [] for k in paths}

@@ -25,16 +25,20 @@ from legnav.learning.policy import MPCPolicy
 
 def _pct(xs: list[float]) -> dict[str, float]:
     a = np.array(xs) * 1e3
-    return {"p50_ms": round(float(np.percentile(a, 50)), 2), "p99_ms": round(float(np.percentile(a, 99)), 2),
-            "mean_ms": round(float(a.mean()), 2)}
+    return {
+        "p50_ms": round(float(np.percentile(a, 50)), 2),
+        "p99_ms": round(float(np.percentile(a, 99)), 2),
+        "mean_ms": round(float(a.mean()), 2),
+    }
 
 
 def measure(threads: int, replans: int, preset_name: str, inner_steps: int) -> dict:
     torch.set_num_threads(threads)
     torch.manual_seed(0)
     fdn = FDN(preset(preset_name)).eval()
-    upn = UPN(UPNConfig(feature_dim=fdn.cfg.feature_dim, image_size=fdn.cfg.image_size,
-                        mpc_inner_steps=inner_steps)).eval()
+    upn = UPN(
+        UPNConfig(feature_dim=fdn.cfg.feature_dim, image_size=fdn.cfg.image_size, mpc_inner_steps=inner_steps)
+    ).eval()
     policy = MPCPolicy(upn, fdn, device="cpu")
     rng = np.random.default_rng(0)
     size = fdn.cfg.image_size
@@ -65,10 +69,16 @@ def main() -> None:
     args = ap.parse_args()
     counts = [int(t) for t in args.threads.split(",")]
     res = {t: measure(t, args.replans, args.preset, args.inner_steps) for t in counts}
-    out = {"bench": "mpc", "preset": args.preset, "horizon": UPNConfig().horizon, "inner_steps": args.inner_steps,
-           "replans": args.replans, **{f"threads_{t}": r for t, r in res.items()},
-           "replan_share_of_act_p50": {t: round(r["replan"]["p50_ms"] / r["act"]["p50_ms"], 3) for t, r in res.items()},
-           "best_act_p99_over_target_50ms": round(min(r["act"]["p99_ms"] for r in res.values()) / 50.0, 3)}
+    out = {
+        "bench": "mpc",
+        "preset": args.preset,
+        "horizon": UPNConfig().horizon,
+        "inner_steps": args.inner_steps,
+        "replans": args.replans,
+        **{f"threads_{t}": r for t, r in res.items()},
+        "replan_share_of_act_p50": {t: round(r["replan"]["p50_ms"] / r["act"]["p50_ms"], 3) for t, r in res.items()},
+        "best_act_p99_over_target_50ms": round(min(r["act"]["p99_ms"] for r in res.values()) / 50.0, 3),
+    }
     if 1 in res and 2 in res:
         out["act_p50_ratio_2_over_1_threads"] = round(res[2]["act"]["p50_ms"] / res[1]["act"]["p50_ms"], 3)
     print(json.dumps(out))

@@ -61,23 +61,44 @@ def frames(n: int, size: int = 128) -> list[bytes]:
 
 
 def write_log(path: Path, steps: int, jpegs: list[bytes]) -> Path:
-    rig = (CameraSpec("robot", Role.ROBOT, 0.9, 10.0, 128, 128),) + tuple(CameraSpec(c, Role.HUMAN, 1.0 + 0.2 * i, 5.0 * i, 128, 128) for i, c in enumerate(CAMERAS[1:]))
+    rig = (CameraSpec("robot", Role.ROBOT, 0.9, 10.0, 128, 128),) + tuple(
+        CameraSpec(c, Role.HUMAN, 1.0 + 0.2 * i, 5.0 * i, 128, 128) for i, c in enumerate(CAMERAS[1:])
+    )
     with LogWriter(path, LogMetadata(kind=LogKind.SIM, rig=rig, world="bench", seed=0), overwrite=True) as log:
         for k in range(steps):
             t = T0 + k * S
             e, i = divmod(k, EPISODE_STEPS)
             if i == 0:
-                log.write(topics.EPISODE, messages.episode(t, e, start=(0, 0, 0), goal=(4, 0, 0), optimal_distance=EPISODE_STEPS), log_time_ns=t)
+                log.write(
+                    topics.EPISODE,
+                    messages.episode(t, e, start=(0, 0, 0), goal=(4, 0, 0), optimal_distance=EPISODE_STEPS),
+                    log_time_ns=t,
+                )
             log.write(topics.STEP, messages.step(t, k), log_time_ns=t)
             for j, cam in enumerate(CAMERAS):
                 log.write_image(cam, t, jpegs[(k * 4 + j) % len(jpegs)])
             log.write(topics.POSE, messages.pose_stamped(t, 0.2 * i, 0.0, 0.0), log_time_ns=t)
             log.write(topics.ACTION, messages.nav_action(t, k, Action(k % 5), Source.EXPERT), log_time_ns=t)
             if i == EPISODE_STEPS - 1:
-                log.write(topics.EPISODE, messages.episode(t + S // 2, e, start=(0, 0, 0), goal=(4, 0, 0), steps_taken=EPISODE_STEPS, outcome=Outcome.SUCCESS), log_time_ns=t + S // 2)
+                log.write(
+                    topics.EPISODE,
+                    messages.episode(
+                        t + S // 2,
+                        e,
+                        start=(0, 0, 0),
+                        goal=(4, 0, 0),
+                        steps_taken=EPISODE_STEPS,
+                        outcome=Outcome.SUCCESS,
+                    ),
+                    log_time_ns=t + S // 2,
+                )
     with LogWriter(labels_path(path), LogMetadata(kind=LogKind.LABELS), overwrite=True) as lab:
         for k in range(steps):
-            lab.write(topics.ACTION, messages.nav_action(T0 + k, k, Action((k * 7) % 5), Source.IDM, confidence=0.7), log_time_ns=T0 + k)
+            lab.write(
+                topics.ACTION,
+                messages.nav_action(T0 + k, k, Action((k * 7) % 5), Source.IDM, confidence=0.7),
+                log_time_ns=T0 + k,
+            )
     return path
 
 
@@ -109,17 +130,40 @@ def main() -> None:
         jpegs = frames(64)
         short = write_log(d / "short.mcap", args.steps, jpegs)
         long = write_log(d / "long.mcap", 10 * args.steps, jpegs)
-        ours = lambda log: [sys.executable, "-m", "legnav", "replay", str(log), "--save", str(d / "ours.rrd"), "--no-progress"]  # noqa: E731
+        ours = lambda log: [  # noqa: E731
+            sys.executable,
+            "-m",
+            "legnav",
+            "replay",
+            str(log),
+            "--save",
+            str(d / "ours.rrd"),
+            "--no-progress",
+        ]
         theirs = lambda log: [rerun_cli(), "mcap", "convert", str(log), "-o", str(d / "rerun.rrd")]  # noqa: E731
         # the floor: a process that only reads every message through LogReader (no rerun at all)
-        read_only = lambda log: [sys.executable, "-c", f"try:\n    from legnav.schemas.log import LogReader\nexcept ImportError:  # a checkout from before the log core moved\n    from legnav.replay import LogReader\nwith LogReader({str(log)!r}) as r:\n    sum(1 for _ in r.messages())"]  # noqa: E731
+        read_only = lambda log: [  # noqa: E731
+            sys.executable,
+            "-c",
+            "try:\n    from legnav.schemas.log import LogReader\n"
+            "except ImportError:  # a checkout from before the log core moved\n"
+            "    from legnav.replay import LogReader\n"
+            f"with LogReader({str(log)!r}) as r:\n    sum(1 for _ in r.messages())",
+        ]
         # the SDK floor: rerun's reader straight into a saved recording, nothing else
         sdk_floor = lambda log: [sys.executable, "-c", _SDK_FLOOR, str(log), str(d / "floor.rrd")]  # noqa: E731
         best: dict[str, float] = {}
         cpu: dict[str, float] = {}
         rss: dict[str, int] = {}
         plain = dict(os.environ)
-        runs = [("ours_long", ours(long), plain), ("rerun_long", theirs(long), plain), ("read_long", read_only(long), plain), ("floor_long", sdk_floor(long), plain), ("ours_short", ours(short), plain), ("rerun_short", theirs(short), plain)]
+        runs = [
+            ("ours_long", ours(long), plain),
+            ("rerun_long", theirs(long), plain),
+            ("read_long", read_only(long), plain),
+            ("floor_long", sdk_floor(long), plain),
+            ("ours_short", ours(short), plain),
+            ("rerun_short", theirs(short), plain),
+        ]
         if args.before is not None:
             runs.insert(2, ("before_long", ours(long), {**plain, "PYTHONPATH": str(args.before.resolve())}))
         for _ in range(args.repeats):

@@ -80,16 +80,27 @@ def main() -> None:
         warm_world.close()
 
     out = {
-        "bench": "sim_demos", "world": args.world, "episodes": args.n, "steps": args.steps,
-        "cameras": 3, "image_size": args.image_size, "states": len(warm_world.lattice),
-        "render_ms_per_frame": round(render_ms, 2), "world_build_s": round(build_s, 2),
-        "cold": cold, "cold_workers": {"workers": args.workers, **cold_workers}, "warm_disk": warm_disk, "warm_memory": warm_memory, "new_seed": new_seed,
+        "bench": "sim_demos",
+        "world": args.world,
+        "episodes": args.n,
+        "steps": args.steps,
+        "cameras": 3,
+        "image_size": args.image_size,
+        "states": len(warm_world.lattice),
+        "render_ms_per_frame": round(render_ms, 2),
+        "world_build_s": round(build_s, 2),
+        "cold": cold,
+        "cold_workers": {"workers": args.workers, **cold_workers},
+        "warm_disk": warm_disk,
+        "warm_memory": warm_memory,
+        "new_seed": new_seed,
         "cold_workers_vs_cold": round(cold["seconds"] / cold_workers["seconds"], 2),
         "warm_disk_vs_cold": round(cold["seconds"] / warm_disk["seconds"], 2),
         "warm_memory_vs_cold": round(cold["seconds"] / warm_memory["seconds"], 2),
         "new_seed_vs_cold": round(cold["seconds"] / new_seed["seconds"], 2),
         "log_mib": round(size_mb, 1),
-        "target_s": TARGET_S, "cold_meets_target": cold["seconds"] <= TARGET_S * args.n / 500,
+        "target_s": TARGET_S,
+        "cold_meets_target": cold["seconds"] <= TARGET_S * args.n / 500,
         "cold_workers_meets_target": cold_workers["seconds"] <= TARGET_S * args.n / 500,
     }
     print(json.dumps(out))

@@ -12,8 +12,15 @@ from typing import Any
 
 from ..flags import command_group
 from ..flags import add_flags, options_from
-from .options import (EvalFDNOptions, EvalIDMOptions, EvalLabelsOptions, LabelFlowOptions, LabelIDMOptions,
-                      TrainFDNOptions, TrainIDMOptions)
+from .options import (
+    EvalFDNOptions,
+    EvalIDMOptions,
+    EvalLabelsOptions,
+    LabelFlowOptions,
+    LabelIDMOptions,
+    TrainFDNOptions,
+    TrainIDMOptions,
+)
 
 log = logging.getLogger("legnav")
 _FMT = argparse.RawDescriptionHelpFormatter
@@ -70,7 +77,8 @@ def register(sub: Any) -> None:
             "OpenCV Farneback flow between consecutive step frames, fitted with an affine model: expansion = "
             "forward,\ncontraction = backward, horizontal shift = a turn, little flow = stay; the cameras vote. "
             "Writes\n<log>.labels.mcap beside each log (source FLOW) and never modifies the log. Refused, before "
-            "any work:\na random walk, a log with only robot cameras (unless --cameras), a log whose `label gui` is open.\n\n"
+            "any work:\na random walk, a log with only robot cameras (unless --cameras), a log whose "
+            "`label gui` is open.\n\n"
             "Example:\n  legnav label flow logs/navworld/human"
         ),
     )  # fmt: skip
@@ -99,7 +107,9 @@ def register(sub: Any) -> None:
     p.set_defaults(func=_eval_fdn)
 
     p = ev.add_parser(
-        "idm", formatter_class=_FMT, help="IDM accuracy on held-out robot walks",
+        "idm",
+        formatter_class=_FMT,
+        help="IDM accuracy on held-out robot walks",
         description="Accuracy and confusion matrix on the walks' episodes the IDM did not train on.\n\n"
         "Example:\n  legnav eval idm --fdn fdn.pt --idm idm.pt logs/navworld/robot",
     )
@@ -107,7 +117,9 @@ def register(sub: Any) -> None:
     p.set_defaults(func=_eval_idm)
 
     p = ev.add_parser(
-        "labels", formatter_class=_FMT, help="label accuracy against the EXPERT actions of sim demonstrations",
+        "labels",
+        formatter_class=_FMT,
+        help="label accuracy against the EXPERT actions of sim demonstrations",
         description="For each label source in the sidecars (gui, idm, flow): agreement with the EXPERT action "
         "of the same step,\ncoverage and the confusion matrix.\n\nExample:\n  legnav eval labels logs/navworld/human",
     )

@@ -23,14 +23,22 @@ def register(sub: Any) -> None:
             "Enter = accept the IDM/FLOW pre-fill, Z or Backspace = undo, N = next unlabelled, "
             "J/K or PageDown/PageUp = move without labelling. Each label is appended to "
             "<log>.labels.mcap (source GUI) and flushed at once; the log itself is never touched. "
-            "Reopening resumes where you left off; IDM/FLOW labels pre-fill and disagreements show.", 88)
+            "Reopening resumes where you left off; IDM/FLOW labels pre-fill and disagreements show.",
+            88,
+        )
         + f"\n\nExample:\n  {GUI_EXAMPLE}",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("log", metavar="LOG.mcap")
     p.add_argument("--port", type=PORT, default=8000, help="port to listen on (default 8000; 0 picks a free one)")
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1: this machine only)")
-    p.add_argument("--tolerance", type=Float(0, 60, lo_open=True), default=0.1, metavar="S", help="frame-to-step matching tolerance (default 0.1 s)")
+    p.add_argument(
+        "--tolerance",
+        type=Float(0, 60, lo_open=True),
+        default=0.1,
+        metavar="S",
+        help="frame-to-step matching tolerance (default 0.1 s)",
+    )
     p.set_defaults(func=_gui)
 
 

@@ -39,8 +39,12 @@ def register(sub: Any) -> None:
     p.add_argument("--labels", default="expert", help="action source: expert, idm, gui or flow (default expert)")
     p.add_argument("--steps", type=COUNT, default=3000, help="training steps (default 3000)")
     p.add_argument("--batch-size", type=_BATCH, default=32, help="windows per step through the planner (default 32)")
-    p.add_argument("--prior-batch-size", type=_BATCH, default=256,
-                   help="windows per step for the plan prior and the other cheap heads (default 256)")
+    p.add_argument(
+        "--prior-batch-size",
+        type=_BATCH,
+        default=256,
+        help="windows per step for the plan prior and the other cheap heads (default 256)",
+    )
     p.add_argument("--lr", type=LEARNING_RATE, default=1e-3)
     p.add_argument("--horizon", type=Int(1, 1000), default=10, help="longest plan H (default 10)")
     p.add_argument("--cameras", default="", help="comma-separated training cameras (default: the human ones)")
@@ -50,13 +54,23 @@ def register(sub: Any) -> None:
     p.add_argument("--seed", type=SEED, default=0)
     p.add_argument("--device", choices=("auto", "cpu", "cuda"), help="default: CUDA when present")
     p.add_argument("--cache-dir", help="decoded-frame cache (default ~/.cache/legnav/frames)")
-    p.add_argument("--learn-latent", action="store_true",
-                   help="with --fdn: plan in a learnt latent on top of the features, not in the feature space")
-    p.add_argument("--plan-prior", action="store_true",
-                   help="start the planner from a learnt plan prior instead of zeros (UPNConfig.plan_prior; "
-                        "measured best with --inner-lr 0.05,0.025 on FDN features)")
-    p.add_argument("--inner-lr", type=Numbers(Float(0, 100, lo_open=True), count=2), default=(0.5, 0.25),
-                   help="plan step size for the first and second half of the inner updates (default 0.5,0.25: UPN's)")
+    p.add_argument(
+        "--learn-latent",
+        action="store_true",
+        help="with --fdn: plan in a learnt latent on top of the features, not in the feature space",
+    )
+    p.add_argument(
+        "--plan-prior",
+        action="store_true",
+        help="start the planner from a learnt plan prior instead of zeros (UPNConfig.plan_prior; "
+        "measured best with --inner-lr 0.05,0.025 on FDN features)",
+    )
+    p.add_argument(
+        "--inner-lr",
+        type=Numbers(Float(0, 100, lo_open=True), count=2),
+        default=(0.5, 0.25),
+        help="plan step size for the first and second half of the inner updates (default 0.5,0.25: UPN's)",
+    )
     p.set_defaults(func=_train_imitation)
 
     eval_parser, _ = command_group(sub, "eval", "evaluate models and policies")
@@ -74,7 +88,11 @@ def _add_eval_options(p: argparse.ArgumentParser) -> None:
     )
     p.formatter_class = argparse.RawDescriptionHelpFormatter
     p.add_argument("--world", choices=WORLDS, help="the sim world to evaluate in")
-    p.add_argument("--policy", help="a place map (MAP.npz, `legnav map build`: the map policy), a UPN checkpoint, or `oracle` / `random` (scripted)")
+    p.add_argument(
+        "--policy",
+        help="a place map (MAP.npz, `legnav map build`: the map policy), a UPN checkpoint, or `oracle` / "
+        "`random` (scripted)",
+    )
     p.add_argument("--fdn", help="the FDN the UPN plans in (default: the one it was trained with)")
     p.add_argument("--distance", type=_distances, default=(2, 5, 10), help="optimal distances (default 2,5,10)")
     p.add_argument("--episodes", type=Int(1, 1_000_000), default=100, help="episodes per distance (default 100)")
@@ -82,8 +100,9 @@ def _add_eval_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--world-seed", type=SEED, default=0, help="world layout seed (default 0: the canonical world)")
     p.add_argument("--image-size", type=Int(64, 128), default=64, choices=(64, 128), help="render size (default 64)")
     p.add_argument("--goal-camera", default="", help="comma-separated human cameras for goals (default all)")
-    p.add_argument("--realism", type=realism_flag, default=PROFILES["exact"], metavar="SPEC",
-                   help=REALISM_HELP + "; default exact")
+    p.add_argument(
+        "--realism", type=realism_flag, default=PROFILES["exact"], metavar="SPEC", help=REALISM_HELP + "; default exact"
+    )
     p.add_argument("--name", help="policy name in the report (default: the checkpoint's stem)")
     p.add_argument("--no-record", action="store_true", help="do not write eval logs")
     p.add_argument("--device", choices=("auto", "cpu", "cuda"))
@@ -99,18 +118,32 @@ def _train_imitation(args: argparse.Namespace) -> int:
     from .train.imitation import ImitationTrainConfig, train_imitation
 
     cams = tuple(c for c in args.cameras.split(",") if c)
-    cfg = ImitationTrainConfig(steps=args.steps, batch_size=args.batch_size, prior_batch_size=args.prior_batch_size,
-                               lr=args.lr, labels=args.labels.lower(), cameras=cams, reverse=not args.no_reverse,
-                               stay=not args.no_stay, seed=args.seed)
+    cfg = ImitationTrainConfig(
+        steps=args.steps,
+        batch_size=args.batch_size,
+        prior_batch_size=args.prior_batch_size,
+        lr=args.lr,
+        labels=args.labels.lower(),
+        cameras=cams,
+        reverse=not args.no_reverse,
+        stay=not args.no_stay,
+        seed=args.seed,
+    )
     if args.output.exists() and not args.force:
         raise UsageError(f"-o {args.output}: already exists (pass --force to overwrite)")
     from .data.log_kinds import require_demonstrations
 
     require_demonstrations(args.logs, command="train imitation")
-    mcfg = UPNConfig(horizon=args.horizon, image_size=args.image_size, learn_latent=args.learn_latent,
-                     plan_prior=args.plan_prior, inner_lr=tuple(args.inner_lr))
-    result = train_imitation(args.logs, args.output, fdn_path=args.fdn, model_cfg=mcfg, cfg=cfg,
-                             device=args.device, cache_dir=args.cache_dir)
+    mcfg = UPNConfig(
+        horizon=args.horizon,
+        image_size=args.image_size,
+        learn_latent=args.learn_latent,
+        plan_prior=args.plan_prior,
+        inner_lr=tuple(args.inner_lr),
+    )
+    result = train_imitation(
+        args.logs, args.output, fdn_path=args.fdn, model_cfg=mcfg, cfg=cfg, device=args.device, cache_dir=args.cache_dir
+    )
     print(f"wrote {args.output}: " + ", ".join(f"{k}={v}" for k, v in result.items()))
     return 0
 
@@ -140,8 +173,14 @@ def _eval_policy(args: argparse.Namespace) -> int:
 
     world = make_world(args.world, seed=args.world_seed, image_size=args.image_size)
     cams = tuple(c for c in args.goal_camera.split(",") if c)
-    cfg = EvalConfig(distances=args.distance, episodes=args.episodes, seed=args.seed, goal_cameras=cams,
-                     record=not args.no_record, realism=args.realism)
+    cfg = EvalConfig(
+        distances=args.distance,
+        episodes=args.episodes,
+        seed=args.seed,
+        goal_cameras=cams,
+        record=not args.no_record,
+        realism=args.realism,
+    )
     policy, name = make_policy(args.policy, world=world, fdn=args.fdn, device=args.device, seed=args.seed)
     report = evaluate_policy(world, policy, cfg, args.output, name=args.name or name)
     md = write_reports(args.output, [report], cfg=cfg, title=f"Evaluation of {report.name} in {world.name}")

@@ -13,8 +13,20 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from ..flags import (COUNT, FRACTION, LEARNING_RATE, LOGS_HELP, SEED, THREADS, Duration, Float, Int, flag, name_list,
-                     output_file)
+from ..flags import (
+    COUNT,
+    FRACTION,
+    LEARNING_RATE,
+    LOGS_HELP,
+    SEED,
+    THREADS,
+    Duration,
+    Float,
+    Int,
+    flag,
+    name_list,
+    output_file,
+)
 
 if TYPE_CHECKING:
     import torch
@@ -46,13 +58,22 @@ class DataOptions(LogInputs):
 
     cameras: list[str] | None = _cameras("comma-separated cameras")
     """Each command redeclares it with its own default in the help."""
-    cache_dir: Path | None = flag(default=None, type=Path, metavar="DIR", help=(
-        "decoded-frame cache (default $LEGNAV_CACHE_DIR/frames or ~/.cache/legnav/frames)"))
+    cache_dir: Path | None = flag(
+        default=None,
+        type=Path,
+        metavar="DIR",
+        help=("decoded-frame cache (default $LEGNAV_CACHE_DIR/frames or ~/.cache/legnav/frames)"),
+    )
     device: str = flag(default="auto", help="auto (CUDA when present, default), cpu or cuda")
-    precision: str = flag(default="auto", help=(
-        "auto (bf16 autocast where the CPU/GPU has bf16 matrix units, else fp32), bf16 or fp32"))
-    threads: int | None = flag(default=None, type=THREADS, metavar="N", help=(
-        "CPU threads for torch (default: one per core; 1 is faster on a busy machine)"))
+    precision: str = flag(
+        default="auto", help=("auto (bf16 autocast where the CPU/GPU has bf16 matrix units, else fp32), bf16 or fp32")
+    )
+    threads: int | None = flag(
+        default=None,
+        type=THREADS,
+        metavar="N",
+        help=("CPU threads for torch (default: one per core; 1 is faster on a busy machine)"),
+    )
     progress: bool = _quiet()
 
     def torch_device(self) -> tuple[torch.device, str]:
@@ -70,24 +91,40 @@ class TrainOptions(DataOptions):
     budget, the split, the optimiser."""
 
     output: Path = flag("-o", "--output", type=output_file, metavar="MODEL.pt", help="checkpoint to write")
-    steps: int = flag(type=COUNT, help="total optimisation steps (default %(default)s); "
-                      "with --resume, train until this many")
+    steps: int = flag(
+        type=COUNT, help="total optimisation steps (default %(default)s); with --resume, train until this many"
+    )
     """With `resume`, training continues up to this step."""
     resume: bool = flag(default=False, help="continue the checkpoint at -o from its saved step")
     force: bool = flag(default=False, help="overwrite -o and start again")
-    val_fraction: float = flag(default=0.1, type=FRACTION, help=(
-        "episodes held out (default %(default)s), by a hash of the episode, saved in the checkpoint"))
+    val_fraction: float = flag(
+        default=0.1,
+        type=FRACTION,
+        help=("episodes held out (default %(default)s), by a hash of the episode, saved in the checkpoint"),
+    )
     seed: int = flag(default=0, type=SEED)
-    batch_size: int | None = flag(default=None, type=Int(1, 65536), help=(
-        "global batch (default 32, split over torchrun ranks)"))
+    batch_size: int | None = flag(
+        default=None, type=Int(1, 65536), help=("global batch (default 32, split over torchrun ranks)")
+    )
     lr: float | None = flag(default=None, type=LEARNING_RATE, help="Adam learning rate (default 0.0035, the paper's)")
-    rerun: Path | None = flag(default=None, type=output_file, metavar="OUT.rrd", help=(
-        "save loss curves (and FDN Figure 6 grids) to OUT.rrd"))
-    time_limit_s: float | None = flag("--time-limit", default=None, type=Duration(), metavar="T", help=(
-        "stop and save after this much training time (1800, 30m, 1.5h)"))
+    rerun: Path | None = flag(
+        default=None, type=output_file, metavar="OUT.rrd", help=("save loss curves (and FDN Figure 6 grids) to OUT.rrd")
+    )
+    time_limit_s: float | None = flag(
+        "--time-limit",
+        default=None,
+        type=Duration(),
+        metavar="T",
+        help=("stop and save after this much training time (1800, 30m, 1.5h)"),
+    )
     """Stop early (and save) once training has run this long (wall clock)."""
-    cpu_time_limit_s: float | None = flag("--cpu-time-limit", default=None, type=Duration(), metavar="T", help=(
-        "stop and save once training has used this much CPU time (all threads)"))
+    cpu_time_limit_s: float | None = flag(
+        "--cpu-time-limit",
+        default=None,
+        type=Duration(),
+        metavar="T",
+        help=("stop and save once training has used this much CPU time (all threads)"),
+    )
     """A budget that means the same on a busy machine; for fixed-budget benchmarks."""
     checkpoint_every: int = flag(type=COUNT, metavar="N", help="save every N steps (default %(default)s)")
     log_every: int
@@ -99,7 +136,8 @@ class TrainFDNOptions(TrainOptions):
     """Everything `legnav train fdn` takes."""
 
     cameras: list[str] | None = _cameras(
-        "comma-separated training cameras (default: the rigs' human cameras; the robot camera stays unseen, zero-shot)")
+        "comma-separated training cameras (default: the rigs' human cameras; the robot camera stays unseen, zero-shot)"
+    )
     steps: int = 1000
     checkpoint_every: int = 200
     log_every: int = 10
@@ -107,7 +145,9 @@ class TrainFDNOptions(TrainOptions):
     """With `resume`, the checkpoint's."""
     loss: str | None = flag(default=None, help="cycle (default), triplet or cycle+triplet")
     """With `resume`, the checkpoint's."""
-    figure_every: int = flag(default=100, type=COUNT, metavar="N", help="Figure 6 grid every N steps (default %(default)s)")
+    figure_every: int = flag(
+        default=100, type=COUNT, metavar="N", help="Figure 6 grid every N steps (default %(default)s)"
+    )
 
 
 @dataclass(kw_only=True)
@@ -142,12 +182,15 @@ class LabelFlowOptions(LogInputs):
     """`legnav label flow`; an unset threshold is `flow_labels.FlowConfig`'s."""
 
     cameras: list[str] | None = _cameras("comma-separated cameras (default: the human cameras)")
-    max_side: int = flag(default=128, type=Int(16, 4096), help=(
-        "downscale frames to this many pixels first (default %(default)s)"))
-    stay_fraction: float | None = flag(default=None, type=Float(0, 1, lo_open=True), help=(
-        "median flow below this fraction of the width is STAY"))
-    turn_ratio: float | None = flag(default=None, type=Float(0, 1000, lo_open=True), help=(
-        "a turn when shift > ratio x expansion"))
+    max_side: int = flag(
+        default=128, type=Int(16, 4096), help=("downscale frames to this many pixels first (default %(default)s)")
+    )
+    stay_fraction: float | None = flag(
+        default=None, type=Float(0, 1, lo_open=True), help=("median flow below this fraction of the width is STAY")
+    )
+    turn_ratio: float | None = flag(
+        default=None, type=Float(0, 1000, lo_open=True), help=("a turn when shift > ratio x expansion")
+    )
     progress: bool = _quiet()
 
 
@@ -155,16 +198,35 @@ class LabelFlowOptions(LogInputs):
 class EvalFDNOptions(DataOptions):
     """`legnav eval fdn`, and with `all_states` its proxy metrics among all states."""
 
-    fdn: Path | None = flag(default=None, type=Path, metavar="FDN.pt", first=True, help=(
-        "the FDN to evaluate (required, except with --pixels)"))
+    fdn: Path | None = flag(
+        default=None,
+        type=Path,
+        metavar="FDN.pt",
+        first=True,
+        help=("the FDN to evaluate (required, except with --pixels)"),
+    )
     all_states: bool = flag(default=False, first=True, help="proxy metrics among all states (see above)")
-    pixels: int | None = flag(default=None, type=Int(2, 256), metavar="N", first=True, help=(
-        "with --all-states: score NxN mean-centred unit-length pixels instead of --fdn"))
-    ridge: float | None = flag(default=None, type=Float(0, 1e6, lo_open=True), metavar="LAMBDA", first=True, help=(
-        "with --all-states: the probe's ridge strength (default: chosen on training episodes)"))
+    pixels: int | None = flag(
+        default=None,
+        type=Int(2, 256),
+        metavar="N",
+        first=True,
+        help=("with --all-states: score NxN mean-centred unit-length pixels instead of --fdn"),
+    )
+    ridge: float | None = flag(
+        default=None,
+        type=Float(0, 1e6, lo_open=True),
+        metavar="LAMBDA",
+        first=True,
+        help=("with --all-states: the probe's ridge strength (default: chosen on training episodes)"),
+    )
     cameras: list[str] | None = _cameras("comma-separated gallery cameras (default: the training cameras)")
-    query_camera: str | None = flag(default=None, help=(
-        "query camera (default: the robot camera if the logs have it, else each gallery camera against the others)"))
+    query_camera: str | None = flag(
+        default=None,
+        help=(
+            "query camera (default: the robot camera if the logs have it, else each gallery camera against the others)"
+        ),
+    )
     k: int = flag(default=50, type=Int(2, 100_000), help="candidates per retrieval (default %(default)s)")
     samples: int = flag(default=256, type=Int(1, 1_000_000), help="reconstruction samples (default %(default)s)")
     json: bool = _json()

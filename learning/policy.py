@@ -76,8 +76,15 @@ class MPCPolicy:
     threads (measured ~34 ms per replan with 2: docs/ARCHITECTURE.md, "Learning").
     """
 
-    def __init__(self, upn: UPN, fdn: FDN | None = None, *, device: torch.device | str = "cpu",
-                 inner_steps: int | None = None, threads: int | None = None) -> None:
+    def __init__(
+        self,
+        upn: UPN,
+        fdn: FDN | None = None,
+        *,
+        device: torch.device | str = "cpu",
+        inner_steps: int | None = None,
+        threads: int | None = None,
+    ) -> None:
         if upn.config.encoder == "features" and fdn is None:
             raise UsageError("this UPN plans in FDN features: give --fdn")
         self.upn = upn.eval()
@@ -156,8 +163,13 @@ class OraclePolicy:
         path = self.world.shortest_path(self.state, self.goal) if self.state != self.goal else []
         action = path[0] if path else Action.STAY
         self.state, _ = self.world.move(self.state, action)
-        return PolicyDecision(action=action, plan=list(path) or [Action.STAY], latency_s=time.perf_counter() - t0,
-                              done=not path, arrival=float(not path))
+        return PolicyDecision(
+            action=action,
+            plan=list(path) or [Action.STAY],
+            latency_s=time.perf_counter() - t0,
+            done=not path,
+            arrival=float(not path),
+        )
 
 
 class RandomPolicy:
@@ -177,8 +189,14 @@ class RandomPolicy:
 # -- loading -----------------------------------------------------------------------------------
 
 
-def load_policy(*, fdn_path: str | Path | None = None, upn_path: str | Path, device: str | None = None,
-                inner_steps: int | None = None, threads: int | None = 1) -> MPCPolicy:
+def load_policy(
+    *,
+    fdn_path: str | Path | None = None,
+    upn_path: str | Path,
+    device: str | None = None,
+    inner_steps: int | None = None,
+    threads: int | None = 1,
+) -> MPCPolicy:
     """The MPC policy of a trained UPN (and the FDN it plans in), on the auto-picked device.
 
     `threads`: torch intra-op threads on the CPU (default 1: the replan's ops are
@@ -196,6 +214,7 @@ def load_policy(*, fdn_path: str | Path | None = None, upn_path: str | Path, dev
     fdn = load_fdn(fdn_path, dev) if upn.config.encoder == "features" and fdn_path else None
     if fdn is not None and fdn.cfg.feature_dim != upn.config.feature_dim:
         raise CheckpointError(
-            f"{fdn_path}: FDN features are {fdn.cfg.feature_dim}-d but {upn_path} was trained on {upn.config.feature_dim}-d"
+            f"{fdn_path}: FDN features are {fdn.cfg.feature_dim}-d but {upn_path} was trained on "
+            f"{upn.config.feature_dim}-d"
         )
     return MPCPolicy(upn, fdn, device=dev, inner_steps=inner_steps, threads=threads if dev.type == "cpu" else None)

@@ -39,8 +39,14 @@ class DemoScale:
     episodes: int = 20
 
 
-def run_demo(out_dir: str | Path, *, minutes: float = 9.0, seed: int = 0, scale: DemoScale | None = None,
-             realism: Realism | None = None) -> Path:
+def run_demo(
+    out_dir: str | Path,
+    *,
+    minutes: float = 9.0,
+    seed: int = 0,
+    scale: DemoScale | None = None,
+    realism: Realism | None = None,
+) -> Path:
     """Run the demo into `out_dir`; returns `out_dir/report.md`. `minutes` is what the
     report measures the wall time against (the stages have fixed sizes). `realism`: the sim's
     (default `real`); a folder made under another realism is refused, not mixed."""
@@ -83,22 +89,43 @@ def run_demo(out_dir: str | Path, *, minutes: float = 9.0, seed: int = 0, scale:
     world = make_world("navworld", seed=0, image_size=64)
     human, walks, models = out / "logs" / "human", out / "logs" / "walks", out / "models"
     stage(0)
-    stages.run("demos", human, lambda: {"episodes": len(collect_demos(world, human, n=sc.demos, steps=sc.demo_steps, seed=seed, workers=2, realism=real).paths)})
+    stages.run(
+        "demos",
+        human,
+        lambda: {
+            "episodes": len(
+                collect_demos(world, human, n=sc.demos, steps=sc.demo_steps, seed=seed, workers=2, realism=real).paths
+            )
+        },
+    )
     overall.update()
     stage(1)
-    stages.run("walks", walks, lambda: {"episodes": len(collect_walks(world, walks, n=sc.walks, seed=seed + 1, workers=2, realism=real).paths)})
+    stages.run(
+        "walks",
+        walks,
+        lambda: {
+            "episodes": len(collect_walks(world, walks, n=sc.walks, seed=seed + 1, workers=2, realism=real).paths)
+        },
+    )
     overall.update()
     stage(2)
     flow_done = out / "flow.done"
-    stages.run("flow labels", flow_done, lambda: _touch(flow_done, {"steps": label_logs(expand_logs([human]), workers=2)}))
+    stages.run(
+        "flow labels", flow_done, lambda: _touch(flow_done, {"steps": label_logs(expand_logs([human]), workers=2)})
+    )
     overall.update()
     stage(3)
     map_path = models / "navworld.map.npz"
 
     def build() -> dict[str, Any]:
         models.mkdir(parents=True, exist_ok=True)
-        pmap = build_place_map(StepTable.load([human], size=MAP_FRAME_SIZE), world="navworld", labels=(Source.FLOW,),
-                               walks=StepTable.load([walks], size=MAP_FRAME_SIZE), idm=PairLabelConfig(steps=sc.idm_steps, seed=seed, threads=2))
+        pmap = build_place_map(
+            StepTable.load([human], size=MAP_FRAME_SIZE),
+            world="navworld",
+            labels=(Source.FLOW,),
+            walks=StepTable.load([walks], size=MAP_FRAME_SIZE),
+            idm=PairLabelConfig(steps=sc.idm_steps, seed=seed, threads=2),
+        )
         pmap.save(map_path)
         return pmap.info
 
@@ -125,10 +152,13 @@ def run_demo(out_dir: str | Path, *, minutes: float = 9.0, seed: int = 0, scale:
     overall.update()
     overall.close()
     world.close()
-    rerun_cmd = (f"legnav eval --world navworld --policy {map_path} --distance {','.join(map(str, sc.distances))} "
-                 f"--episodes {sc.episodes} --seed {ecfg.seed} --realism {real.spec()} -o {out / 'eval_again'}")
-    return _write_report(out, reports, ecfg, stages, built.get("result") or {}, time.perf_counter() - t_wall,
-                         minutes, rerun_cmd, sc)
+    rerun_cmd = (
+        f"legnav eval --world navworld --policy {map_path} --distance {','.join(map(str, sc.distances))} "
+        f"--episodes {sc.episodes} --seed {ecfg.seed} --realism {real.spec()} -o {out / 'eval_again'}"
+    )
+    return _write_report(
+        out, reports, ecfg, stages, built.get("result") or {}, time.perf_counter() - t_wall, minutes, rerun_cmd, sc
+    )
 
 
 def _touch(path: Path, result: dict[str, Any]) -> dict[str, Any]:
@@ -136,24 +166,49 @@ def _touch(path: Path, result: dict[str, Any]) -> dict[str, Any]:
     return result
 
 
-def _write_report(out: Path, reports: list[Any], ecfg: Any, stages: Any, built: dict[str, Any], wall_s: float,
-                  minutes: float, rerun_cmd: str, sc: DemoScale) -> Path:
+def _write_report(
+    out: Path,
+    reports: list[Any],
+    ecfg: Any,
+    stages: Any,
+    built: dict[str, Any],
+    wall_s: float,
+    minutes: float,
+    rerun_cmd: str,
+    sc: DemoScale,
+) -> Path:
     from ..learning.evaluation.evaluate import report_markdown
 
     body = report_markdown(reports, title="legnav demo", cfg=ecfg).replace("](strips/", "](eval/strips/")
     acc = built.get("label_accuracy_vs_expert")
-    lines = [body, "## Reproduce the map policy's row", "", "```bash", rerun_cmd, "```", "",
-             "## Pipeline", "",
-             f"Wall time {wall_s / 60:.1f} min (budget {minutes:g} min). Data: {sc.demos} human demonstrations of "
-             f"{sc.demo_steps} steps (the paper's), {sc.walks} robot random walks (for the IDM only). The map has "
-             f"{built.get('placed', '?')} places; the walk-trained IDM's labels agree with the sim's expert actions on "
-             + (f"{100 * acc:.1f} %" if acc is not None else "?") + " of the demonstrations' steps (a check only: "
-             "no expert action or pose is used to build the map or to navigate).", "",
-             "| stage | CPU s (this process; worker processes not counted) |", "|---|---|"]
+    lines = [
+        body,
+        "## Reproduce the map policy's row",
+        "",
+        "```bash",
+        rerun_cmd,
+        "```",
+        "",
+        "## Pipeline",
+        "",
+        f"Wall time {wall_s / 60:.1f} min (budget {minutes:g} min). Data: {sc.demos} human demonstrations of "
+        f"{sc.demo_steps} steps (the paper's), {sc.walks} robot random walks (for the IDM only). The map has "
+        f"{built.get('placed', '?')} places; the walk-trained IDM's labels agree with the sim's expert actions on "
+        + (f"{100 * acc:.1f} %" if acc is not None else "?")
+        + " of the demonstrations' steps (a check only: "
+        "no expert action or pose is used to build the map or to navigate).",
+        "",
+        "| stage | CPU s (this process; worker processes not counted) |",
+        "|---|---|",
+    ]
     lines += [f"| {k} | {v.get('cpu_s')} |" for k, v in stages.done.items()]
-    lines += ["", "Replay the evaluation episodes: `rerun eval.rrd`, or `legnav replay eval/logs/map`; the map: "
-              f"`legnav map show {out / 'models' / 'navworld.map.npz'}`.",
-              "The paper's own chain (FDN + IDM + UPN): `legnav experiment paper --world navworld -o results/`.", ""]
+    lines += [
+        "",
+        "Replay the evaluation episodes: `rerun eval.rrd`, or `legnav replay eval/logs/map`; the map: "
+        f"`legnav map show {out / 'models' / 'navworld.map.npz'}`.",
+        "The paper's own chain (FDN + IDM + UPN): `legnav experiment paper --world navworld -o results/`.",
+        "",
+    ]
     md = out / "report.md"
     md.write_text("\n".join(lines))
     (out / "report.json").write_text(json.dumps({"stages": stages.done, "wall_s": wall_s}, indent=1, default=str))

@@ -45,12 +45,16 @@ PAPER: dict[str, Any] = {
     "I": {"navworld": {2: 79.66, 5: 56.52, 10: 21.81}, "officeworld": {2: 78.71, 5: 54.00, 10: 26.67}},
     "II": {"navworld": {100: 21.81, 300: 23.42, 500: 25.23}, "officeworld": {100: 26.67, 300: 31.00, 500: 32.00}},
     "III": {
-        "navworld": {4: {"cycle": 54.55, "cycle+triplet": 52.63, "triplet": 8.77},
-                     10: {"cycle": 21.81, "cycle+triplet": 20.72, "triplet": 2.70}},
+        "navworld": {
+            4: {"cycle": 54.55, "cycle+triplet": 52.63, "triplet": 8.77},
+            10: {"cycle": 21.81, "cycle+triplet": 20.72, "triplet": 2.70},
+        },
         "officeworld": {10: {"cycle": 26.67, "cycle+triplet": 27.30, "triplet": 25.08}},
     },
-    "IV": {"navworld": (4, {"ours": 54.55, "UPN": 58.00, "UPN-PerspChange": 7.88}),
-           "officeworld": (10, {"ours": 26.67, "UPN": 27.00, "UPN-PerspChange": 22.00})},
+    "IV": {
+        "navworld": (4, {"ours": 54.55, "UPN": 58.00, "UPN-PerspChange": 7.88}),
+        "officeworld": (10, {"ours": 26.67, "UPN": 27.00, "UPN-PerspChange": 22.00}),
+    },
 }
 TABLE_I_DISTANCES = (2, 5, 10)
 TABLE_II_DISTANCE = 10
@@ -81,11 +85,21 @@ class ExperimentConfig:
     realism: Realism = dataclasses.field(default_factory=Realism)
     """The sim's realism for data and evaluation (sim/realism.py); not exact: results go to
     OUT/<world>_<spec>/."""
-    shares: dict[str, float] = dataclasses.field(default_factory=lambda: {
-        "fdn_cycle": 0.22, "fdn_cycle+triplet": 0.10, "fdn_triplet": 0.10, "idm": 0.04,
-        "upn_500": 0.08, "upn_300": 0.05, "upn_100": 0.04, "upn_ct": 0.05, "upn_t": 0.05,
-        "upn_robot": 0.07, "upn_persp": 0.07,
-    })
+    shares: dict[str, float] = dataclasses.field(
+        default_factory=lambda: {
+            "fdn_cycle": 0.22,
+            "fdn_cycle+triplet": 0.10,
+            "fdn_triplet": 0.10,
+            "idm": 0.04,
+            "upn_500": 0.08,
+            "upn_300": 0.05,
+            "upn_100": 0.04,
+            "upn_ct": 0.05,
+            "upn_t": 0.05,
+            "upn_robot": 0.07,
+            "upn_persp": 0.07,
+        }
+    )
     """Budget share of each training stage; evaluations take what is left."""
 
     def __post_init__(self) -> None:
@@ -123,8 +137,12 @@ class Stages:
             return self.done[name]
         t0, w0 = time.process_time(), time.perf_counter()
         result = fn()
-        self.done[name] = {"cpu_s": round(time.process_time() - t0, 1), "wall_s": round(time.perf_counter() - w0, 1),
-                           "output": str(output), "result": result if isinstance(result, (dict, list)) else None}
+        self.done[name] = {
+            "cpu_s": round(time.process_time() - t0, 1),
+            "wall_s": round(time.perf_counter() - w0, 1),
+            "output": str(output),
+            "result": result if isinstance(result, (dict, list)) else None,
+        }
         self.path.write_text(json.dumps(self.done, indent=1, default=str))
         return self.done[name]
 
@@ -142,7 +160,9 @@ def run_paper(world_name: str, out_dir: str | Path, cfg: ExperimentConfig) -> Pa
     from ..learning.evaluation.evaluate import EvalConfig, evaluate_policy, write_reports
     from ..learning.policy import load_policy
 
-    root = Path(out_dir) / (world_name if cfg.realism.is_exact else f"{world_name}_{cfg.realism.spec().replace(',', '_')}")
+    root = Path(out_dir) / (
+        world_name if cfg.realism.is_exact else f"{world_name}_{cfg.realism.spec().replace(',', '_')}"
+    )
     root.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(max(1, min(2, torch.get_num_threads())))
     stages = Stages(root)
@@ -152,13 +172,28 @@ def run_paper(world_name: str, out_dir: str | Path, cfg: ExperimentConfig) -> Pa
 
     # -- 1. data ----------------------------------------------------------------------
     human, robot_demos, walks = data / "human", data / "robot_demos", data / "walks"
-    stages.run("data_human", human, lambda: _collect_result(collect_demos(
-        world, human, n=n_max, steps=cfg.demo_steps, seed=cfg.seed, rig="human", realism=cfg.realism)))
+    stages.run(
+        "data_human",
+        human,
+        lambda: _collect_result(
+            collect_demos(world, human, n=n_max, steps=cfg.demo_steps, seed=cfg.seed, rig="human", realism=cfg.realism)
+        ),
+    )
     if "upn" in cfg.chains:  # the same tasks from the robot's camera: the same-perspective UPN bound
-        stages.run("data_robot_demos", robot_demos, lambda: _collect_result(collect_demos(
-            world, robot_demos, n=n_max, steps=cfg.demo_steps, seed=cfg.seed, rig="robot", realism=cfg.realism)))
-    stages.run("data_walks", walks, lambda: _collect_result(collect_walks(
-        world, walks, n=cfg.walks, seed=cfg.seed + 1, realism=cfg.realism)))
+        stages.run(
+            "data_robot_demos",
+            robot_demos,
+            lambda: _collect_result(
+                collect_demos(
+                    world, robot_demos, n=n_max, steps=cfg.demo_steps, seed=cfg.seed, rig="robot", realism=cfg.realism
+                )
+            ),
+        )
+    stages.run(
+        "data_walks",
+        walks,
+        lambda: _collect_result(collect_walks(world, walks, n=cfg.walks, seed=cfg.seed + 1, realism=cfg.realism)),
+    )
     demo_logs = sorted(human.glob("*.mcap"))
     demo_logs = [p for p in demo_logs if not p.name.endswith(".labels.mcap")]
 
@@ -188,8 +223,9 @@ def run_paper(world_name: str, out_dir: str | Path, cfg: ExperimentConfig) -> Pa
     reports = {}
     bar = progress_bar(list(wanted.items()), desc=f"{world_name} evaluations", unit="policy")
     for name, ds in bar:
-        ecfg = EvalConfig(distances=tuple(sorted(ds)), episodes=cfg.eval_episodes, seed=cfg.eval_seed,
-                          realism=cfg.realism)
+        ecfg = EvalConfig(
+            distances=tuple(sorted(ds)), episodes=cfg.eval_episodes, seed=cfg.eval_seed, realism=cfg.realism
+        )
         out = root / "eval" / name
 
         def run_eval(name: str = name, ecfg: EvalConfig = ecfg, out: Path = out) -> dict[str, Any]:
@@ -209,8 +245,17 @@ def run_paper(world_name: str, out_dir: str | Path, cfg: ExperimentConfig) -> Pa
     return write_tables(root, world_name, reports, stages, cfg)
 
 
-def _upn_chain(root: Path, world_name: str, stages: Stages, cfg: ExperimentConfig, human: Path, robot_demos: Path,
-               walks: Path, demo_logs: list[Path], upns: dict[str, tuple[Path, Path | None]]) -> None:
+def _upn_chain(
+    root: Path,
+    world_name: str,
+    stages: Stages,
+    cfg: ExperimentConfig,
+    human: Path,
+    robot_demos: Path,
+    walks: Path,
+    demo_logs: list[Path],
+    upns: dict[str, tuple[Path, Path | None]],
+) -> None:
     """Stages 2-4: the FDNs, the IDM and its labels, every UPN (filled into `upns`)."""
     from ..learning.models.imitation import UPNConfig
     from ..learning.train.imitation import ImitationTrainConfig, train_imitation
@@ -221,12 +266,17 @@ def _upn_chain(root: Path, world_name: str, stages: Stages, cfg: ExperimentConfi
     for loss in ("cycle", "cycle+triplet", "triplet"):
         path = root / "models" / f"fdn_{loss.replace('+', '_')}.pt"
         fdns[loss] = path
-        stages.run(f"fdn_{loss}", path, functools.partial(
-            _train_fdn, [human], path, cfg, loss=loss, limit_s=cfg.shares[f"fdn_{loss}"] * B))
+        stages.run(
+            f"fdn_{loss}",
+            path,
+            functools.partial(_train_fdn, [human], path, cfg, loss=loss, limit_s=cfg.shares[f"fdn_{loss}"] * B),
+        )
 
     # -- 3. IDM and labels -------------------------------------------------------------------
     idm_path = root / "models" / "idm.pt"
-    stages.run("idm", idm_path, lambda: _train_idm([walks], fdns["cycle"], idm_path, cfg, limit_s=cfg.shares["idm"] * B))
+    stages.run(
+        "idm", idm_path, lambda: _train_idm([walks], fdns["cycle"], idm_path, cfg, limit_s=cfg.shares["idm"] * B)
+    )
     labelled = root / "labels.done"
     if cfg.labels == "idm":
         stages.run("labels_idm", labelled, lambda: _label_idm(human, fdns["cycle"], idm_path, labelled, cfg))
@@ -238,19 +288,25 @@ def _upn_chain(root: Path, world_name: str, stages: Stages, cfg: ExperimentConfi
         upns[name] = (path, fdn)
         tcfg = ImitationTrainConfig(steps=1_000_000, labels=labels, seed=cfg.seed, time_limit_s=cfg.shares[share] * B)
         mcfg = UPNConfig(image_size=cfg.image_size)
-        stages.run(f"upn_{name}", path, lambda: train_imitation(
-            logs, path, fdn_path=fdn, model_cfg=mcfg, cfg=tcfg, device=cfg.device))
+        stages.run(
+            f"upn_{name}",
+            path,
+            lambda: train_imitation(logs, path, fdn_path=fdn, model_cfg=mcfg, cfg=tcfg, device=cfg.device),
+        )
 
     for n in sorted(cfg.demos, reverse=True):
-        upn(f"ours_{n}", demo_logs[:n], fdns["cycle"], f"upn_{n}" if f"upn_{n}" in cfg.shares else "upn_100", cfg.labels)
+        upn(
+            f"ours_{n}", demo_logs[:n], fdns["cycle"], f"upn_{n}" if f"upn_{n}" in cfg.shares else "upn_100", cfg.labels
+        )
     upn("cycle+triplet", demo_logs, fdns["cycle+triplet"], "upn_ct", cfg.labels)
     upn("triplet", demo_logs, fdns["triplet"], "upn_t", cfg.labels)
     upn("UPN", [robot_demos], None, "upn_robot", "expert")
     upn("UPN-PerspChange", demo_logs, None, "upn_persp", cfg.labels)
 
 
-def _map_chain(root: Path, world_name: str, stages: Stages, cfg: ExperimentConfig, walks: Path,
-               demo_logs: list[Path]) -> dict[str, Path]:
+def _map_chain(
+    root: Path, world_name: str, stages: Stages, cfg: ExperimentConfig, walks: Path, demo_logs: list[Path]
+) -> dict[str, Path]:
     """Stage 5: flow labels, then one place map per demonstration count from those demonstrations and the
     walks (the walk-trained IDM's labels, refined where they agree with the flow labels)."""
     from ..schemas import Source
@@ -276,9 +332,13 @@ def _map_chain(root: Path, world_name: str, stages: Stages, cfg: ExperimentConfi
         def build(n: int = n, path: Path = path) -> dict[str, Any]:
             nonlocal walk_table
             walk_table = walk_table or StepTable.load([walks], size=MAP_FRAME_SIZE)
-            pmap = build_place_map(StepTable.load(demo_logs[:n], size=MAP_FRAME_SIZE), world=world_name, labels=(Source.FLOW,),
-                                   walks=walk_table,
-                                   idm=PairLabelConfig(steps=cfg.map_idm_steps, seed=cfg.seed))
+            pmap = build_place_map(
+                StepTable.load(demo_logs[:n], size=MAP_FRAME_SIZE),
+                world=world_name,
+                labels=(Source.FLOW,),
+                walks=walk_table,
+                idm=PairLabelConfig(steps=cfg.map_idm_steps, seed=cfg.seed),
+            )
             path.parent.mkdir(parents=True, exist_ok=True)
             pmap.save(path)
             return pmap.info
@@ -293,25 +353,60 @@ def _collect_result(r: Any) -> dict[str, Any]:
     return {k: v for k, v in dataclasses.asdict(r).items() if isinstance(v, (int, float, str))}
 
 
-def _train_fdn(logs: list[Path], out: Path, cfg: ExperimentConfig, *, loss: str, limit_s: float | None = None,
-               wall_s: float | None = None) -> dict[str, Any]:
+def _train_fdn(
+    logs: list[Path],
+    out: Path,
+    cfg: ExperimentConfig,
+    *,
+    loss: str,
+    limit_s: float | None = None,
+    wall_s: float | None = None,
+) -> dict[str, Any]:
     """Stop after `limit_s` CPU seconds of training (the budget's unit: on a shared
     machine wall time overstates what the stage got), or after `wall_s` wall seconds."""
     from ..learning.train.fdn import TrainFDNOptions, train_fdn
 
-    r = train_fdn(TrainFDNOptions(logs=[str(p) for p in logs], output=out, preset=cfg.preset, loss=loss, steps=1_000_000,
-                                  seed=cfg.seed, time_limit_s=wall_s, cpu_time_limit_s=limit_s,
-                                  device=cfg.device or "auto", checkpoint_every=10**9))
+    r = train_fdn(
+        TrainFDNOptions(
+            logs=[str(p) for p in logs],
+            output=out,
+            preset=cfg.preset,
+            loss=loss,
+            steps=1_000_000,
+            seed=cfg.seed,
+            time_limit_s=wall_s,
+            cpu_time_limit_s=limit_s,
+            device=cfg.device or "auto",
+            checkpoint_every=10**9,
+        )
+    )
     return {"step": r.step, "images_per_s": r.images_per_s, "seconds": r.seconds}
 
 
-def _train_idm(logs: list[Path], fdn: Path, out: Path, cfg: ExperimentConfig, *, limit_s: float | None = None,
-               wall_s: float | None = None) -> dict[str, Any]:
+def _train_idm(
+    logs: list[Path],
+    fdn: Path,
+    out: Path,
+    cfg: ExperimentConfig,
+    *,
+    limit_s: float | None = None,
+    wall_s: float | None = None,
+) -> dict[str, Any]:
     from ..learning.train.idm import TrainIDMOptions, train_idm
 
-    r = train_idm(TrainIDMOptions(logs=[str(p) for p in logs], fdn=fdn, output=out, steps=1_000_000, seed=cfg.seed,
-                                  time_limit_s=wall_s, cpu_time_limit_s=limit_s,
-                                  device=cfg.device or "auto", checkpoint_every=10**9))
+    r = train_idm(
+        TrainIDMOptions(
+            logs=[str(p) for p in logs],
+            fdn=fdn,
+            output=out,
+            steps=1_000_000,
+            seed=cfg.seed,
+            time_limit_s=wall_s,
+            cpu_time_limit_s=limit_s,
+            device=cfg.device or "auto",
+            checkpoint_every=10**9,
+        )
+    )
     return {"step": r.step, "last": r.history[-1] if r.history else None}
 
 
@@ -359,43 +454,101 @@ def write_tables(root: Path, world: str, reports: dict[str, Any], stages: Stages
     """Tables I-IV of the paper for one world: paper's number, then ours with its 95 % interval."""
     n_max = max(cfg.demos)
     main = f"ours_{n_max}"
-    upn_part = f"FDN preset `{cfg.preset}`, {cfg.labels.upper()} labels for the UPN chain; " if "upn" in cfg.chains else ""
-    L = [f"# Paper tables reproduced in {world}", "",
-         f"Chains run: {', '.join(cfg.chains)}. {upn_part}{n_max} human demonstrations of {cfg.demo_steps} steps, "
-         f"{cfg.walks} robot walks, {cfg.eval_episodes} evaluation episodes per distance (task seed {cfg.eval_seed}). "
-         f"CPU time of the whole run: {stages.cpu_s / 3600:.2f} h (budget {cfg.budget_cpu_s / 3600:.2f} h). "
-         "Ours (UPN) = cycle FDN + UPN on all demonstrations (the paper's headline rows use 100). "
-         "Ours (map) = a place map of the same human demonstrations, labelled by a pixel IDM trained on the same "
-         "robot walks, driven by the map policy (learning/nav/); no expert action or pose is used. "
-         "Cells: paper / ours [95 % Wilson interval]; – where a chain was not run.", ""]
-    L += ["## Table I: success rate by distance", "", "| distance | " + " | ".join(map(str, TABLE_I_DISTANCES)) + " |",
-          "|---|" + "---|" * len(TABLE_I_DISTANCES)]
-    L.append(f"| {world}, ours (UPN) | " + " | ".join(f"{PAPER['I'][world][d]:.2f} % / {_ours(reports, main, d)}" for d in TABLE_I_DISTANCES) + " |")
-    L.append(f"| {world}, ours (map) | " + " | ".join(f"{PAPER['I'][world][d]:.2f} % / {_ours(reports, f'map_{n_max}', d)}" for d in TABLE_I_DISTANCES) + " |")
-    L += ["", f"## Table II: number of human demonstrations (distance {TABLE_II_DISTANCE})", "",
-          "| demos | " + " | ".join(map(str, cfg.demos)) + " |", "|---|" + "---|" * len(cfg.demos)]
+    upn_part = (
+        f"FDN preset `{cfg.preset}`, {cfg.labels.upper()} labels for the UPN chain; " if "upn" in cfg.chains else ""
+    )
+    L = [
+        f"# Paper tables reproduced in {world}",
+        "",
+        f"Chains run: {', '.join(cfg.chains)}. {upn_part}{n_max} human demonstrations of {cfg.demo_steps} steps, "
+        f"{cfg.walks} robot walks, {cfg.eval_episodes} evaluation episodes per distance (task seed {cfg.eval_seed}). "
+        f"CPU time of the whole run: {stages.cpu_s / 3600:.2f} h (budget {cfg.budget_cpu_s / 3600:.2f} h). "
+        "Ours (UPN) = cycle FDN + UPN on all demonstrations (the paper's headline rows use 100). "
+        "Ours (map) = a place map of the same human demonstrations, labelled by a pixel IDM trained on the same "
+        "robot walks, driven by the map policy (learning/nav/); no expert action or pose is used. "
+        "Cells: paper / ours [95 % Wilson interval]; – where a chain was not run.",
+        "",
+    ]
+    L += [
+        "## Table I: success rate by distance",
+        "",
+        "| distance | " + " | ".join(map(str, TABLE_I_DISTANCES)) + " |",
+        "|---|" + "---|" * len(TABLE_I_DISTANCES),
+    ]
+    L.append(
+        f"| {world}, ours (UPN) | "
+        + " | ".join(f"{PAPER['I'][world][d]:.2f} % / {_ours(reports, main, d)}" for d in TABLE_I_DISTANCES)
+        + " |"
+    )
+    L.append(
+        f"| {world}, ours (map) | "
+        + " | ".join(f"{PAPER['I'][world][d]:.2f} % / {_ours(reports, f'map_{n_max}', d)}" for d in TABLE_I_DISTANCES)
+        + " |"
+    )
+    L += [
+        "",
+        f"## Table II: number of human demonstrations (distance {TABLE_II_DISTANCE})",
+        "",
+        "| demos | " + " | ".join(map(str, cfg.demos)) + " |",
+        "|---|" + "---|" * len(cfg.demos),
+    ]
     for chain, prefix in (("UPN", "ours"), ("map", "map")):
-        L.append(f"| {world}, ours ({chain}) | " + " | ".join(
-            f"{PAPER['II'][world].get(n, float('nan')):.2f} % / {_ours(reports, f'{prefix}_{n}', TABLE_II_DISTANCE)}"
-            for n in cfg.demos) + " |")
-    L += ["", "## Table III: FDN loss", "", "The map chain localises with pixels and uses no FDN, so this table is the UPN chain's.", "",
-          "| distance | cycle (ours) | cycle+triplet | triplet |", "|---|---|---|---|"]
+        L.append(
+            f"| {world}, ours ({chain}) | "
+            + " | ".join(
+                f"{PAPER['II'][world].get(n, float('nan')):.2f} % / "
+                f"{_ours(reports, f'{prefix}_{n}', TABLE_II_DISTANCE)}"
+                for n in cfg.demos
+            )
+            + " |"
+        )
+    L += [
+        "",
+        "## Table III: FDN loss",
+        "",
+        "The map chain localises with pixels and uses no FDN, so this table is the UPN chain's.",
+        "",
+        "| distance | cycle (ours) | cycle+triplet | triplet |",
+        "|---|---|---|---|",
+    ]
     for d, row in sorted(PAPER["III"][world].items()):
         names = {"cycle": main, "cycle+triplet": "cycle+triplet", "triplet": "triplet"}
-        L.append(f"| {world}, {d} steps | " + " | ".join(f"{row[k]:.2f} % / {_ours(reports, v, d)}" for k, v in names.items()) + " |")
+        L.append(
+            f"| {world}, {d} steps | "
+            + " | ".join(f"{row[k]:.2f} % / {_ours(reports, v, d)}" for k, v in names.items())
+            + " |"
+        )
     d4, row = PAPER["IV"][world]
-    L += ["", "## Table IV: against UPN (same perspective, the upper bound) and UPN-PerspChange", "",
-          "| distance | ours (UPN) | ours (map) | UPN | UPN-PerspChange |", "|---|---|---|---|---|"]
+    L += [
+        "",
+        "## Table IV: against UPN (same perspective, the upper bound) and UPN-PerspChange",
+        "",
+        "| distance | ours (UPN) | ours (map) | UPN | UPN-PerspChange |",
+        "|---|---|---|---|---|",
+    ]
     names = {"ours": main, "map": f"map_{n_max}", "UPN": "UPN", "UPN-PerspChange": "UPN-PerspChange"}
-    L.append(f"| {world}, {d4} steps | " + " | ".join(f"{row['ours' if k == 'map' else k]:.2f} % / {_ours(reports, v, d4)}"
-                                                   for k, v in names.items()) + " |")
+    L.append(
+        f"| {world}, {d4} steps | "
+        + " | ".join(f"{row['ours' if k == 'map' else k]:.2f} % / {_ours(reports, v, d4)}" for k, v in names.items())
+        + " |"
+    )
     L += ["", "## Stages (CPU seconds)", "", "| stage | CPU s | wall s |", "|---|---|---|"]
     L += [f"| {k} | {v['cpu_s']} | {v['wall_s']} |" for k, v in stages.done.items()]
     md = root / "tables.md"
     md.write_text("\n".join(L) + "\n")
-    (root / "tables.json").write_text(json.dumps({"world": world, "paper": {k: _jsonable(v, world) for k, v in PAPER.items()},
-                                                  "ours": reports, "stages": stages.done,
-                                                  "config": dataclasses.asdict(cfg)}, indent=1, default=str))
+    (root / "tables.json").write_text(
+        json.dumps(
+            {
+                "world": world,
+                "paper": {k: _jsonable(v, world) for k, v in PAPER.items()},
+                "ours": reports,
+                "stages": stages.done,
+                "config": dataclasses.asdict(cfg),
+            },
+            indent=1,
+            default=str,
+        )
+    )
     return md
 
 

@@ -149,7 +149,7 @@ def _xcorr(a: np.ndarray, b: np.ndarray, nfft: int) -> np.ndarray:
     fa = np.fft.rfft(a, nfft)
     fb = np.fft.rfft(b, nfft)
     c = np.fft.irfft(fa * np.conj(fb), nfft)
-    return np.concatenate([c[nfft - (len(b) - 1):], c[: len(a)]])
+    return np.concatenate([c[nfft - (len(b) - 1) :], c[: len(a)]])
 
 
 def correlation_by_lag(

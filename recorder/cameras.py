@@ -123,7 +123,9 @@ class SyntheticWalk:
         rng = np.random.default_rng(seed)
         base = rng.random((pano_height // 16, pano_width // 16, 3)).astype(np.float32)
         pano = cv2.resize(base, (pano_width, pano_height), interpolation=cv2.INTER_CUBIC)
-        fine = cv2.resize(rng.random((pano_height // 4, pano_width // 4, 3)).astype(np.float32), (pano_width, pano_height))
+        fine = cv2.resize(
+            rng.random((pano_height // 4, pano_width // 4, 3)).astype(np.float32), (pano_width, pano_height)
+        )
         pano = 0.7 * pano + 0.3 * fine
         for _ in range(60):  # vertical edges: doors, shelves
             x = int(rng.integers(0, pano_width))
@@ -189,7 +191,11 @@ class _SyntheticCapture:
         return True, self.walk.render(self._t, view=self.view, size=self.size)
 
     def get(self, prop: int) -> float:
-        return {cv2.CAP_PROP_FPS: self.fps, cv2.CAP_PROP_FRAME_WIDTH: self.size[0], cv2.CAP_PROP_FRAME_HEIGHT: self.size[1]}.get(prop, 0.0)
+        return {
+            cv2.CAP_PROP_FPS: self.fps,
+            cv2.CAP_PROP_FRAME_WIDTH: self.size[0],
+            cv2.CAP_PROP_FRAME_HEIGHT: self.size[1],
+        }.get(prop, 0.0)
 
     def release(self) -> None:
         pass
@@ -240,7 +246,9 @@ class Camera:
             self.paced = self.is_file
         get = self._cap.get  # type: ignore[attr-defined]
         native_fps = float(get(cv2.CAP_PROP_FPS) or 0.0)
-        self.fps = native_fps if (self.is_file and native_fps > 0) else (native_fps if 0 < native_fps <= 240 else cfg.fps)
+        self.fps = (
+            native_fps if (self.is_file and native_fps > 0) else (native_fps if 0 < native_fps <= 240 else cfg.fps)
+        )
         src_size = (int(get(cv2.CAP_PROP_FRAME_WIDTH)), int(get(cv2.CAP_PROP_FRAME_HEIGHT)))
         self.size: tuple[int, int] = cfg.size or src_size
 

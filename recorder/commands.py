@@ -15,12 +15,13 @@ from ..flags import HERTZ, JPEG_QUALITY, SECONDS, Float, Int, Numbers, output_fi
 _HEIGHT_M = Float(0, 100)
 _PITCH_DEG = Float(-90, 90)
 #: Seconds on the first file's clock at which a video starts.
-_OFFSETS = Numbers(Float(-10**6, 10**6))
+_OFFSETS = Numbers(Float(-(10**6), 10**6))
 
 
 def _offsets(text: str) -> tuple[float, ...] | None:
     """`auto` (None: estimate them) or one offset in seconds per video."""
     return None if text.strip().lower() == "auto" else _OFFSETS(text)
+
 
 RECORD_EXAMPLE = "legnav record --camera head=0 --camera chest=2 --camera waist=4 -o walk.mcap --fps 30 --size 640x480"
 INGEST_EXAMPLE = "legnav ingest head.MP4 chest.MP4 waist.MP4 --names head,chest,waist -o walk.mcap --size 128x128"
@@ -35,29 +36,54 @@ def register(sub: Any) -> None:
             "clock and written as it comes; /step marks an observation every --step-period. A status "
             "line shows fps, drops and file size per camera; a camera that stops delivering is "
             "reported and the others go on. Ctrl-C (or SIGTERM) ends the recording and finalises "
-            "the log.", 88)
+            "the log.",
+            88,
+        )
         + f"\n\nExample:\n  {RECORD_EXAMPLE}\n"
         "  legnav record --camera head=head.mp4 --camera chest=synth:1 -o try.mcap --duration 10",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument(
-        "--camera", action="append", default=[], metavar="NAME=SOURCE", required=True,
+        "--camera",
+        action="append",
+        default=[],
+        metavar="NAME=SOURCE",
+        required=True,
         help="a camera: device index (0), video file (played at its own rate), URL, or synth:SEED; repeat per camera",
     )
     p.add_argument("-o", "--output", required=True, metavar="LOG.mcap", type=output_file)
     p.add_argument("--fps", type=HERTZ, default=30.0, help="frame rate asked of devices (default 30)")
     p.add_argument("--size", default="640x480", help="WIDTHxHEIGHT frames are stored at, or 'source' (default 640x480)")
-    p.add_argument("--step-period", type=SECONDS, default=1.0, metavar="S", help="seconds between /step marks (default 1.0)")
-    p.add_argument("--duration", type=SECONDS, default=None, metavar="S", help="stop after S seconds (default: until Ctrl-C)")
     p.add_argument(
-        "--mount", action="append", default=[], metavar="NAME=HEIGHT_M[:PITCH_DEG]",
+        "--step-period", type=SECONDS, default=1.0, metavar="S", help="seconds between /step marks (default 1.0)"
+    )
+    p.add_argument(
+        "--duration", type=SECONDS, default=None, metavar="S", help="stop after S seconds (default: until Ctrl-C)"
+    )
+    p.add_argument(
+        "--mount",
+        action="append",
+        default=[],
+        metavar="NAME=HEIGHT_M[:PITCH_DEG]",
         help="mounting of a camera for the rig metadata, e.g. head=1.65:10 (pitch: positive looks down)",
     )
     p.add_argument("--quality", type=JPEG_QUALITY, default=90, help="JPEG quality 1..100 (default 90)")
-    p.add_argument("--buffer-frames", type=Int(1, 64), default=4, metavar="N",
-                   help="frames a camera holds while the recorder is late (default 4; more rides out a busy machine)")
-    p.add_argument("--view", default=None, metavar="spawn|FILE.rrd", help="live rerun view: spawn a viewer, or stream into an .rrd file")
-    p.add_argument("--stall-timeout", type=SECONDS, default=2.0, metavar="S", help="report a camera silent this long (default 2)")
+    p.add_argument(
+        "--buffer-frames",
+        type=Int(1, 64),
+        default=4,
+        metavar="N",
+        help="frames a camera holds while the recorder is late (default 4; more rides out a busy machine)",
+    )
+    p.add_argument(
+        "--view",
+        default=None,
+        metavar="spawn|FILE.rrd",
+        help="live rerun view: spawn a viewer, or stream into an .rrd file",
+    )
+    p.add_argument(
+        "--stall-timeout", type=SECONDS, default=2.0, metavar="S", help="report a camera silent this long (default 2)"
+    )
     p.add_argument("--force", action="store_true", help="overwrite the output if it exists")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--quiet", action="store_true", help="no status line")
@@ -71,22 +97,49 @@ def register(sub: Any) -> None:
             "their motion signals (the cameras ride on one body), fall back to the files' creation "
             "times when that signal is weak, and write the frames every camera covers, resized, on "
             "/camera/<name>/image/compressed with /step at the step period. --offsets overrides the "
-            "estimate (seconds on the first file's clock at which each file starts).", 88)
+            "estimate (seconds on the first file's clock at which each file starts).",
+            88,
+        )
         + f"\n\nExample:\n  {INGEST_EXAMPLE}\n"
         "  legnav ingest a.mp4 b.mp4 --names head,chest -o walk.mcap --offsets 0,1.25",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("videos", nargs="+", metavar="VIDEO")
     p.add_argument("--names", required=True, help="camera names, comma-separated, one per video")
-    p.add_argument("-o", "--output", required=True, metavar="LOG.mcap", type=output_file,
-                   help="the log to write (never one of the videos)")
+    p.add_argument(
+        "-o",
+        "--output",
+        required=True,
+        metavar="LOG.mcap",
+        type=output_file,
+        help="the log to write (never one of the videos)",
+    )
     p.add_argument("--size", default="128x128", help="WIDTHxHEIGHT of the stored frames (default 128x128)")
-    p.add_argument("--fit", choices=("crop", "stretch"), default="crop", help="crop the centre to the aspect (default) or stretch")
-    p.add_argument("--offsets", type=_offsets, default=None, metavar="auto|A,B,C", help="auto (default) or seconds per video")
-    p.add_argument("--step-period", type=SECONDS, default=1.0, metavar="S", help="seconds between /step marks (default 1.0)")
-    p.add_argument("--fps", type=HERTZ, default=None, help="keep at most this many frames per second and camera (default: all)")
-    p.add_argument("--mount", action="append", default=[], metavar="NAME=HEIGHT_M[:PITCH_DEG]", help="camera mounting for the rig metadata")
-    p.add_argument("--min-confidence", type=Float(0, 1), default=0.3, help="below this correlation the motion signal counts as weak (default 0.3)")
+    p.add_argument(
+        "--fit", choices=("crop", "stretch"), default="crop", help="crop the centre to the aspect (default) or stretch"
+    )
+    p.add_argument(
+        "--offsets", type=_offsets, default=None, metavar="auto|A,B,C", help="auto (default) or seconds per video"
+    )
+    p.add_argument(
+        "--step-period", type=SECONDS, default=1.0, metavar="S", help="seconds between /step marks (default 1.0)"
+    )
+    p.add_argument(
+        "--fps", type=HERTZ, default=None, help="keep at most this many frames per second and camera (default: all)"
+    )
+    p.add_argument(
+        "--mount",
+        action="append",
+        default=[],
+        metavar="NAME=HEIGHT_M[:PITCH_DEG]",
+        help="camera mounting for the rig metadata",
+    )
+    p.add_argument(
+        "--min-confidence",
+        type=Float(0, 1),
+        default=0.3,
+        help="below this correlation the motion signal counts as weak (default 0.3)",
+    )
     p.add_argument("--max-lag", type=SECONDS, default=None, metavar="S", help="search offsets within ±S seconds only")
     p.add_argument("--quality", type=JPEG_QUALITY, default=90, help="JPEG quality 1..100 (default 90)")
     p.add_argument("--force", action="store_true", help="overwrite the output if it exists")
@@ -116,8 +169,7 @@ def _record(args: argparse.Namespace) -> int:
 
     size = None if args.size == "source" else parse_size(args.size)
     cams = tuple(
-        CameraConfig(name, source, fps=args.fps, size=size, jpeg_quality=args.quality,
-                     buffer_frames=args.buffer_frames)
+        CameraConfig(name, source, fps=args.fps, size=size, jpeg_quality=args.quality, buffer_frames=args.buffer_frames)
         for name, source in map(parse_camera, args.camera)
     )
     cfg = RecordConfig(
@@ -138,8 +190,10 @@ def _record(args: argparse.Namespace) -> int:
         print(json.dumps(summary.to_json()))
     else:
         state = "interrupted, log finalised" if summary.interrupted else "done"
-        print(f"{summary.path}: {summary.duration_s:.1f} s, {summary.steps} steps, "
-              f"{summary.size_bytes / 2**20:.1f} MiB ({state})")
+        print(
+            f"{summary.path}: {summary.duration_s:.1f} s, {summary.steps} steps, "
+            f"{summary.size_bytes / 2**20:.1f} MiB ({state})"
+        )
         for name, c in summary.cameras.items():
             ended = f", stopped: {c['ended']}" if c["ended"] else ""
             print(f"  {name}: {c['frames']} frames at {c['fps']:.1f} fps, {c['dropped']} dropped{ended}")
@@ -171,9 +225,13 @@ def _ingest(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(result.to_json()))
     else:
-        print(f"{result.path}: {result.steps} steps, {result.frames} frames, "
-              f"{result.window_s[1] - result.window_s[0]:.1f} s shared; {result.speed:.1f} video-s/s")
+        print(
+            f"{result.path}: {result.steps} steps, {result.frames} frames, "
+            f"{result.window_s[1] - result.window_s[0]:.1f} s shared; {result.speed:.1f} video-s/s"
+        )
         for c in result.tracks:
-            print(f"  {c['name']}: offset {c['offset_s']:+.3f} s ({c['method']}, confidence {c['confidence']:.2f}), "
-                  f"{c['fps']:g} fps {c['source_size']}")
+            print(
+                f"  {c['name']}: offset {c['offset_s']:+.3f} s ({c['method']}, confidence {c['confidence']:.2f}), "
+                f"{c['fps']:g} fps {c['source_size']}"
+            )
     return 0

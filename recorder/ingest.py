@@ -38,6 +38,7 @@ from ..schemas.log.writer import LogWriter
 
 log = logging.getLogger("legnav")
 
+
 @dataclass(frozen=True)
 class IngestConfig:
     """One `legnav ingest` run."""
@@ -66,9 +67,7 @@ class IngestConfig:
         if not self.videos:
             raise UsageError("ingest: give at least one video file")
         if len(self.names) != len(self.videos):
-            raise UsageError(
-                f"--names {','.join(self.names)!r}: {len(self.names)} names for {len(self.videos)} videos"
-            )
+            raise UsageError(f"--names {','.join(self.names)!r}: {len(self.names)} names for {len(self.videos)} videos")
         if len(set(self.names)) != len(self.names):
             raise UsageError(f"--names {','.join(self.names)!r}: each camera needs its own name")
         for n in self.names:
@@ -328,18 +327,33 @@ def _report(tr: VideoTrack, est: OffsetEstimate, cfg: IngestConfig) -> None:
     if est.method == "creation_time":
         log.warning(
             "%s (%s): motion signal weak (correlation %.2f, margin %.2f); offset %.3f s from creation times (%s)",
-            tr.path, tr.name, est.confidence, est.margin, est.offset_s, tr.creation_source,
+            tr.path,
+            tr.name,
+            est.confidence,
+            est.margin,
+            est.offset_s,
+            tr.creation_source,
         )
     elif est.method == "motion" and (est.confidence < cfg.align.min_confidence or est.margin < cfg.align.min_margin):
         log.warning(
             "%s (%s): motion signal weak (correlation %.2f) and no creation time; offset %.3f s is a guess: "
-            "check it or pass --offsets", tr.path, tr.name, est.confidence, est.offset_s,
+            "check it or pass --offsets",
+            tr.path,
+            tr.name,
+            est.confidence,
+            est.offset_s,
         )
     else:
         via = f" via {', '.join(cfg.names[i] for i in est.via)}" if est.via else ""
         log.info(
             "%s (%s): offset %+.3f s (%s%s, confidence %.2f, margin %.2f)",
-            tr.path, tr.name, est.offset_s, est.method, via, est.confidence, est.margin,
+            tr.path,
+            tr.name,
+            est.offset_s,
+            est.method,
+            via,
+            est.confidence,
+            est.margin,
         )
 
 
@@ -402,9 +416,12 @@ def _write(
     merged = heapq.merge(step_stream, *(frames_of(i) for i in range(len(tracks))))
     n_frames_total = sum(1 for i in range(len(tracks)) for _ in frames_of(i))
     frames = 0
-    with LogWriter(cfg.output, meta, overwrite=cfg.overwrite) as writer, progress_bar(
-        total=n_frames_total, unit="frame", desc="write", file=sys.stderr, disable=not cfg.progress
-    ) as bar:
+    with (
+        LogWriter(cfg.output, meta, overwrite=cfg.overwrite) as writer,
+        progress_bar(
+            total=n_frames_total, unit="frame", desc="write", file=sys.stderr, disable=not cfg.progress
+        ) as bar,
+    ):
         for tc, i, k in merged:
             t_ns = ns(tc)
             if i < 0:

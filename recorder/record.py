@@ -132,6 +132,7 @@ def _log_cut_short(path: Path, problem: str) -> LogError:
     """The error of a recording a failed write ended, whichever thread's write it was."""
     return LogError(path, f"{problem}; what reached the disk is kept, `legnav recover {path}` makes it a complete log")
 
+
 def _camera_line(cam: Camera, now: float) -> str:
     st = cam.stats
     if st.ended:
@@ -212,7 +213,9 @@ def record(cfg: RecordConfig) -> RecordSummary:
                     if now >= next_status:
                         size = cfg.output.stat().st_size if cfg.output.exists() else 0
                         lines = " | ".join(_camera_line(c, now) for c in cams)
-                        bar.set_description_str(f"rec {elapsed:6.1f} s | {lines} | {size / 2**20:.1f} MiB | steps {steps}")
+                        bar.set_description_str(
+                            f"rec {elapsed:6.1f} s | {lines} | {size / 2**20:.1f} MiB | steps {steps}"
+                        )
                         next_status = now + 0.5
                     wake = min(next_step, next_status, now + 0.1)
                     if cfg.duration_s is not None:

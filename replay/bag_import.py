@@ -26,7 +26,18 @@ RAW = "sensor_msgs/msg/Image"
 CAMERA_INFO = "sensor_msgs/msg/CameraInfo"
 POSE_TYPES = ("geometry_msgs/msg/PoseStamped", "nav_msgs/msg/Odometry", "geometry_msgs/msg/PoseWithCovarianceStamped")
 #: Trailing topic segments that name an image stream, not a camera.
-_IMAGE_SUFFIXES = {"compressed", "image", "image_raw", "image_color", "image_rect", "image_rect_color", "image_mono", "raw"}
+_IMAGE_SUFFIXES = {
+    "compressed",
+    "image",
+    "image_raw",
+    "image_color",
+    "image_rect",
+    "image_rect_color",
+    "image_mono",
+    "raw",
+}
+
+
 @dataclass(frozen=True)
 class TopicMap:
     """One `--map TOPIC=...` choice."""
@@ -36,7 +47,6 @@ class TopicMap:
     """`camera`, `pose` or `skip`."""
     camera: str = ""
     role: Role | None = None
-
 
 
 @dataclass(frozen=True)
@@ -104,7 +114,9 @@ def plan_routes(
     mapped = {m.topic: m for m in options.maps}
     for given in options.maps:
         if given.topic not in topic_types:
-            raise UsageError(f"--map {given.topic}: no such topic in the bag (topics: {', '.join(sorted(topic_types))})")
+            raise UsageError(
+                f"--map {given.topic}: no such topic in the bag (topics: {', '.join(sorted(topic_types))})"
+            )
         typ = topic_types[given.topic]
         if given.target == "camera" and typ not in (COMPRESSED, RAW):
             raise UsageError(f"--map {given.topic}=camera:{given.camera}: {given.topic} is a {typ}, not an image")
@@ -227,8 +239,11 @@ def _camera_info(stamp: int, frame: str, msg: Any) -> Any:
         binning_x=int(msg.binning_x),
         binning_y=int(msg.binning_y),
         roi=msg_class("sensor_msgs/msg/RegionOfInterest")(
-            x_offset=int(roi.x_offset), y_offset=int(roi.y_offset), height=int(roi.height),
-            width=int(roi.width), do_rectify=bool(roi.do_rectify),
+            x_offset=int(roi.x_offset),
+            y_offset=int(roi.y_offset),
+            height=int(roi.height),
+            width=int(roi.width),
+            do_rectify=bool(roi.do_rectify),
         ),
     )
 
@@ -239,7 +254,9 @@ def raw_to_jpeg(msg: Any, route: Route, bag: Path, quality: int) -> bytes:
     enc = str(msg.encoding).lower()
     channels = {"rgb8": 3, "bgr8": 3, "rgba8": 4, "bgra8": 4, "mono8": 1, "8uc1": 1, "8uc3": 3}.get(enc)
     if channels is None:
-        raise LogError(bag, f"{route.out_topic}: raw image encoding {enc!r} is not supported (rgb8, bgr8, rgba8, bgra8, mono8)")
+        raise LogError(
+            bag, f"{route.out_topic}: raw image encoding {enc!r} is not supported (rgb8, bgr8, rgba8, bgra8, mono8)"
+        )
     h, w, step = int(msg.height), int(msg.width), int(msg.step)
     rows = np.asarray(msg.data, dtype=np.uint8).reshape(h, step)[:, : w * channels]
     img: np.ndarray = rows.reshape(h, w, channels) if channels > 1 else rows.reshape(h, w)

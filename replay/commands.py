@@ -22,9 +22,13 @@ def register(sub: Any) -> None:
         help="what a log holds: kind, duration, topics, rates, gaps, cameras, metadata",
         description="Print a table per log (or --json). Example: legnav info logs/navworld/human",
     )
-    p.add_argument("logs", nargs="+", metavar="LOG",
-                   help="log files or folders (searched recursively); a file that cannot be read is reported "
-                        "as BAD (with --json: an object with its error) and the others are still shown; exit 2 if any is bad")
+    p.add_argument(
+        "logs",
+        nargs="+",
+        metavar="LOG",
+        help="log files or folders (searched recursively); a file that cannot be read is reported "
+        "as BAD (with --json: an object with its error) and the others are still shown; exit 2 if any is bad",
+    )
     p.add_argument("--json", action="store_true", help="one JSON object per log, one per line")
     p.set_defaults(func=_info)
 
@@ -95,12 +99,35 @@ def _register_replay(sub: Any) -> None:
     mode = p.add_mutually_exclusive_group()
     mode.add_argument("--save", metavar="OUT.rrd", type=output_file, help="write a recording file; no viewer")
     mode.add_argument("--web", action="store_true", help="serve the web viewer and print its URL (Ctrl-C stops)")
-    p.add_argument("--topics", action="append", metavar="T1,T2", help="only these topics (names or globs like '/camera/*'; repeatable)")
-    p.add_argument("--from", dest="from_s", type=_OFFSET_S, metavar="SECONDS", help="start of the window, seconds after each log's first message")
-    p.add_argument("--to", dest="to_s", type=_OFFSET_S, metavar="SECONDS", help="end of the window (exclusive), seconds after each log's first message")
+    p.add_argument(
+        "--topics",
+        action="append",
+        metavar="T1,T2",
+        help="only these topics (names or globs like '/camera/*'; repeatable)",
+    )
+    p.add_argument(
+        "--from",
+        dest="from_s",
+        type=_OFFSET_S,
+        metavar="SECONDS",
+        help="start of the window, seconds after each log's first message",
+    )
+    p.add_argument(
+        "--to",
+        dest="to_s",
+        type=_OFFSET_S,
+        metavar="SECONDS",
+        help="end of the window (exclusive), seconds after each log's first message",
+    )
     p.add_argument("--bind", default="127.0.0.1", help="--web: address to listen on (default 127.0.0.1)")
     p.add_argument("--web-port", type=PORT, default=9090, help="--web: HTTP port of the viewer (0: any free port)")
-    p.add_argument("--grpc-port", type=PORT, default=9876, help="gRPC port of the viewer (--web, or the native viewer: one open there is used, else one is started; 0: any free port)")
+    p.add_argument(
+        "--grpc-port",
+        type=PORT,
+        default=9876,
+        help="gRPC port of the viewer (--web, or the native viewer: one open there is used, else one is "
+        "started; 0: any free port)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_replay)
 
@@ -136,7 +163,7 @@ def _register_convert(sub: Any) -> None:
     p = sub.add_parser(
         "convert",
         help="ROS 1/2 bags to legnav logs (-o x.mcap), logs to ROS 2 bags (-o DIR), GNM and LeRobot v3.0 datasets "
-             "both ways (--to/--from gnm|lerobot)",
+        "both ways (--to/--from gnm|lerobot)",
         formatter_class=argparse.RawDescriptionHelpFormatter,
         description=(
             "A ROS 1 .bag or ROS 2 bag folder (sqlite3 or mcap) becomes a legnav log when -o ends\n"
@@ -160,40 +187,91 @@ def _register_convert(sub: Any) -> None:
             "         legnav convert lerobot/navworld -o logs/from_lerobot --from lerobot"
         ),
     )
-    p.add_argument("input", nargs="+", metavar="IN",
-                   help="a ROS 1 .bag, a ROS 2 bag folder, or a legnav .mcap log; with --to gnm|lerobot logs or "
-                        "folders of logs (several); with --from gnm|lerobot a dataset folder")
-    p.add_argument("-o", "--output", required=True, metavar="OUT", type=output_path,
-                   help="OUT.mcap (from a bag), a bag folder (from a log), a dataset folder (--to) or a folder of logs (--from)")
+    p.add_argument(
+        "input",
+        nargs="+",
+        metavar="IN",
+        help="a ROS 1 .bag, a ROS 2 bag folder, or a legnav .mcap log; with --to gnm|lerobot logs or "
+        "folders of logs (several); with --from gnm|lerobot a dataset folder",
+    )
+    p.add_argument(
+        "-o",
+        "--output",
+        required=True,
+        metavar="OUT",
+        type=output_path,
+        help="OUT.mcap (from a bag), a bag folder (from a log), a dataset folder (--to) or a folder of logs (--from)",
+    )
     fmt = p.add_mutually_exclusive_group()
-    fmt.add_argument("--to", dest="to_format", choices=["gnm", "lerobot"], help="write the logs as a dataset of this format")
-    fmt.add_argument("--from", dest="from_format", choices=["gnm", "lerobot"], help="read IN as a dataset of this format")
-    p.add_argument("--map", action="append", default=[], metavar="TOPIC=TARGET",
-                   help="TOPIC=camera:NAME[:human|robot], TOPIC=pose or TOPIC=skip (repeatable); with --from gnm "
-                        "TOPIC is a glob on trajectory names (default camera: what the export recorded, else 'camera'); "
-                        "with --from lerobot a glob on feature keys (default camera: the key after observation.images.), "
-                        "KEY=pose takes the poses from that [3] feature")
-    p.add_argument("--test-fraction", type=_FRACTION_01, default=0.2, metavar="F",
-                   help="--to gnm: share of episodes in test/traj_names.txt, by a hash of the name (default 0.2)")
-    p.add_argument("--step-m", type=_STEP_M, metavar="M",
-                   help="--to gnm: metres per forward step for dead reckoning (default: the log's step_m, else 0.2)")
-    p.add_argument("--turn-deg", type=_TURN_DEG, metavar="DEG",
-                   help="--to gnm: degrees per left/right turn for dead reckoning (default: the log's turn_deg, else 30)")
-    p.add_argument("--rate", type=HERTZ, metavar="HZ",
-                   help="--from gnm: frame rate of the dataset (default: its data_config.yaml frame_rate_hz)")
-    p.add_argument("--labels", metavar="SOURCE[,SOURCE]",
-                   help="--to lerobot: sources of the action column, the first present wins (expert, teleop, policy, "
-                        "gui, idm, flow; default auto: the log's own action, then GUI over IDM over FLOW); --from "
-                        "lerobot: the source of a foreign dataset's integer actions (default teleop)")
-    p.add_argument("--fps", type=_FPS, metavar="N",
-                   help="--to lerobot: frames per second of the dataset (default: the first log's step rate, rounded)")
-    p.add_argument("--images", action="store_true",
-                   help="--to lerobot: frames as image features holding the logged JPEG bytes unchanged (lossless, "
-                        "larger) instead of MP4 video")
+    fmt.add_argument(
+        "--to", dest="to_format", choices=["gnm", "lerobot"], help="write the logs as a dataset of this format"
+    )
+    fmt.add_argument(
+        "--from", dest="from_format", choices=["gnm", "lerobot"], help="read IN as a dataset of this format"
+    )
+    p.add_argument(
+        "--map",
+        action="append",
+        default=[],
+        metavar="TOPIC=TARGET",
+        help="TOPIC=camera:NAME[:human|robot], TOPIC=pose or TOPIC=skip (repeatable); with --from gnm "
+        "TOPIC is a glob on trajectory names (default camera: what the export recorded, else 'camera'); "
+        "with --from lerobot a glob on feature keys (default camera: the key after observation.images.), "
+        "KEY=pose takes the poses from that [3] feature",
+    )
+    p.add_argument(
+        "--test-fraction",
+        type=_FRACTION_01,
+        default=0.2,
+        metavar="F",
+        help="--to gnm: share of episodes in test/traj_names.txt, by a hash of the name (default 0.2)",
+    )
+    p.add_argument(
+        "--step-m",
+        type=_STEP_M,
+        metavar="M",
+        help="--to gnm: metres per forward step for dead reckoning (default: the log's step_m, else 0.2)",
+    )
+    p.add_argument(
+        "--turn-deg",
+        type=_TURN_DEG,
+        metavar="DEG",
+        help="--to gnm: degrees per left/right turn for dead reckoning (default: the log's turn_deg, else 30)",
+    )
+    p.add_argument(
+        "--rate",
+        type=HERTZ,
+        metavar="HZ",
+        help="--from gnm: frame rate of the dataset (default: its data_config.yaml frame_rate_hz)",
+    )
+    p.add_argument(
+        "--labels",
+        metavar="SOURCE[,SOURCE]",
+        help="--to lerobot: sources of the action column, the first present wins (expert, teleop, policy, "
+        "gui, idm, flow; default auto: the log's own action, then GUI over IDM over FLOW); --from "
+        "lerobot: the source of a foreign dataset's integer actions (default teleop)",
+    )
+    p.add_argument(
+        "--fps",
+        type=_FPS,
+        metavar="N",
+        help="--to lerobot: frames per second of the dataset (default: the first log's step rate, rounded)",
+    )
+    p.add_argument(
+        "--images",
+        action="store_true",
+        help="--to lerobot: frames as image features holding the logged JPEG bytes unchanged (lossless, "
+        "larger) instead of MP4 video",
+    )
     p.add_argument("--no-auto", action="store_true", help="convert only the --map topics (and legnav's own)")
-    p.add_argument("--kind", choices=["robot", "human", "sim", "eval"],
-                   help="kind of the log written from a bag (default: what a legnav-written bag recorded, else robot)")
-    p.add_argument("--jpeg-quality", type=JPEG_QUALITY, default=90, help="JPEG quality 1..100 for raw Image topics (default 90)")
+    p.add_argument(
+        "--kind",
+        choices=["robot", "human", "sim", "eval"],
+        help="kind of the log written from a bag (default: what a legnav-written bag recorded, else robot)",
+    )
+    p.add_argument(
+        "--jpeg-quality", type=JPEG_QUALITY, default=90, help="JPEG quality 1..100 for raw Image topics (default 90)"
+    )
     p.add_argument("--storage", default="mcap", choices=["mcap", "sqlite3"], help="storage of a bag written from a log")
     p.add_argument("--force", action="store_true", help="overwrite the output if it exists")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -235,14 +313,24 @@ def _convert_dataset(args: argparse.Namespace) -> int:
     if args.to_format:
         if args.map or args.rate is not None or args.kind:
             raise UsageError("--map, --rate and --kind are for --from; --to gnm takes logs as they are")
-        options = GnmExportOptions(test_fraction=args.test_fraction, step_m=args.step_m, turn_deg=args.turn_deg,
-                                   overwrite=args.force, progress=not args.no_progress)
+        options = GnmExportOptions(
+            test_fraction=args.test_fraction,
+            step_m=args.step_m,
+            turn_deg=args.turn_deg,
+            overwrite=args.force,
+            progress=not args.no_progress,
+        )
         print(logs_to_gnm(args.input, args.output, options).summary())
         return 0
     if len(args.input) > 1:
         raise UsageError("--from gnm takes one dataset folder")
-    imports = GnmImportOptions(maps=tuple(parse_map(m) for m in args.map), rate_hz=args.rate, kind=args.kind,
-                               overwrite=args.force, progress=not args.no_progress)
+    imports = GnmImportOptions(
+        maps=tuple(parse_map(m) for m in args.map),
+        rate_hz=args.rate,
+        kind=args.kind,
+        overwrite=args.force,
+        progress=not args.no_progress,
+    )
     print(gnm_to_logs(args.input[0], args.output, imports).summary())
     return 0
 
@@ -252,23 +340,37 @@ def _convert_lerobot(args: argparse.Namespace) -> int:
     from .convert import parse_map
     from .lerobot import LeRobotExportOptions, LeRobotImportOptions, lerobot_to_logs, logs_to_lerobot, parse_sources
 
-    gnm_only = [f for f, v in (("--test-fraction", args.test_fraction != 0.2), ("--step-m", args.step_m),
-                                ("--turn-deg", args.turn_deg), ("--rate", args.rate)) if v]
+    gnm_only = [
+        f
+        for f, v in (
+            ("--test-fraction", args.test_fraction != 0.2),
+            ("--step-m", args.step_m),
+            ("--turn-deg", args.turn_deg),
+            ("--rate", args.rate),
+        )
+        if v
+    ]
     if gnm_only:
         raise UsageError(f"{', '.join(gnm_only)}: for --to/--from gnm, not lerobot")
     labels = parse_sources(args.labels)
     if args.to_format:
         if args.map or args.kind:
             raise UsageError("--map and --kind are for --from; --to lerobot takes logs as they are")
-        options = LeRobotExportOptions(labels=labels, fps=args.fps, images=args.images, overwrite=args.force,
-                                       progress=not args.no_progress)
+        options = LeRobotExportOptions(
+            labels=labels, fps=args.fps, images=args.images, overwrite=args.force, progress=not args.no_progress
+        )
         print(logs_to_lerobot(args.input, args.output, options).summary())
         return 0
     if len(args.input) > 1:
         raise UsageError("--from lerobot takes one dataset folder")
     if args.fps or args.images:
         raise UsageError("--fps and --images are for --to lerobot (an import keeps the dataset's fps)")
-    imports = LeRobotImportOptions(maps=tuple(parse_map(m) for m in args.map), labels=labels[:1], kind=args.kind,
-                                   overwrite=args.force, progress=not args.no_progress)
+    imports = LeRobotImportOptions(
+        maps=tuple(parse_map(m) for m in args.map),
+        labels=labels[:1],
+        kind=args.kind,
+        overwrite=args.force,
+        progress=not args.no_progress,
+    )
     print(lerobot_to_logs(args.input[0], args.output, imports).summary())
     return 0

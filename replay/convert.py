@@ -31,7 +31,6 @@ from .bag_import import ConvertOptions, Route, TopicMap, camera_name, parse_map,
 from ..schemas.log.reader import MCAP_MAGIC, LogReader
 
 
-
 @dataclass
 class ConvertResult:
     output: Path
@@ -42,9 +41,11 @@ class ConvertResult:
     """Input topic -> why it was not converted."""
 
     def summary(self) -> str:
-        text = f"{self.direction}: wrote {sum(self.counts.values())} messages to {self.output} (" + ", ".join(
-            f"{t} {n}" for t, n in sorted(self.counts.items())
-        ) + ")"
+        text = (
+            f"{self.direction}: wrote {sum(self.counts.values())} messages to {self.output} ("
+            + ", ".join(f"{t} {n}" for t, n in sorted(self.counts.items()))
+            + ")"
+        )
         if self.skipped:
             text += "; skipped " + "; ".join(f"{t}: {why}" for t, why in sorted(self.skipped.items()))
         return text
@@ -61,7 +62,9 @@ def convert(src: str | Path, dst: str | Path, options: ConvertOptions = ConvertO
             is_legnav = reader.metadata is not None
             truncated = reader.truncated
         if is_legnav:
-            raise UsageError(f"{src} is already a legnav log; to write a ROS 2 bag give -o a folder name (no .mcap suffix)")
+            raise UsageError(
+                f"{src} is already a legnav log; to write a ROS 2 bag give -o a folder name (no .mcap suffix)"
+            )
         kind = "ros2"  # a bare ROS 2 MCAP file: rosbags reads it without metadata.yaml
     if not to_log and kind != "log":
         raise UsageError(f"-o {dst}: a bag converts to a legnav log, so -o must end in .mcap")
@@ -137,7 +140,11 @@ def bag_to_log(bag: Path, out: Path, options: ConvertOptions) -> ConvertResult:
                     log.write_raw(route.out_topic, bytes(raw), log_time_ns=t_ns, typename=conn.msgtype)
                 else:
                     msg = reader.deserialize(raw, conn.msgtype)
-                    log.write(route.out_topic, to_legnav(route, msg, conn.msgtype, bag, options.jpeg_quality), log_time_ns=t_ns)
+                    log.write(
+                        route.out_topic,
+                        to_legnav(route, msg, conn.msgtype, bag, options.jpeg_quality),
+                        log_time_ns=t_ns,
+                    )
                 result.counts[route.out_topic] = result.counts.get(route.out_topic, 0) + 1
                 bar.update(1)
         if not result.counts:
@@ -184,8 +191,11 @@ def _log_metadata(reader: Any, routes: dict[str, Route], bag: Path, options: Con
     extra = dict(recorded.extra) if recorded else {}
     extra["converted_from"] = str(bag)
     return LogMetadata(
-        kind=kind, rig=tuple(rig), world=recorded.world if recorded else "",
-        seed=recorded.seed if recorded else None, extra=extra,
+        kind=kind,
+        rig=tuple(rig),
+        world=recorded.world if recorded else "",
+        seed=recorded.seed if recorded else None,
+        extra=extra,
     )
 
 
@@ -246,8 +256,11 @@ def log_to_bag(log: Path, out: Path, options: ConvertOptions) -> ConvertResult:
 
 def _nothing_converted(src: Path, result: ConvertResult) -> LogError:
     """No message converted is an error (the output is not left behind)."""
-    why = ("its topics were all skipped (" + "; ".join(f"{t}: {w}" for t, w in sorted(result.skipped.items())) + ")"
-           if result.skipped else "it holds no messages")
+    why = (
+        "its topics were all skipped (" + "; ".join(f"{t}: {w}" for t, w in sorted(result.skipped.items())) + ")"
+        if result.skipped
+        else "it holds no messages"
+    )
     return LogError(src, f"nothing to convert: {why}; nothing written")
 
 
@@ -255,15 +268,24 @@ def _remove_bag(path: Path) -> None:
     """Remove a bag folder we are about to replace; refuse anything else."""
     if not path.exists():
         return
-    if path.is_dir() and ((path / "metadata.yaml").exists() or not any(path.iterdir()) or path.name.endswith(".partial")):
+    if path.is_dir() and (
+        (path / "metadata.yaml").exists() or not any(path.iterdir()) or path.name.endswith(".partial")
+    ):
         shutil.rmtree(path)
         return
     raise LogError(path, "exists and is not a ROS 2 bag folder; not removing it")
 
 
 def _bar(total: int, desc: str, options: ConvertOptions) -> Any:
-    return progress_bar(total=total or None, unit="msg", unit_scale=True, desc=desc, file=sys.stderr,
-                disable=None if options.progress else True, dynamic_ncols=True)
+    return progress_bar(
+        total=total or None,
+        unit="msg",
+        unit_scale=True,
+        desc=desc,
+        file=sys.stderr,
+        disable=None if options.progress else True,
+        dynamic_ncols=True,
+    )
 
 
 def _is_text(head: bytes) -> bool:
@@ -286,6 +308,14 @@ def bag_message_counts(bag: str | Path) -> dict[str, int]:
 
 
 __all__: Sequence[str] = [
-    "ConvertOptions", "ConvertResult", "Route", "TopicMap", "bag_message_counts", "camera_name",
-    "convert", "detect_input", "parse_map", "plan_routes",
+    "ConvertOptions",
+    "ConvertResult",
+    "Route",
+    "TopicMap",
+    "bag_message_counts",
+    "camera_name",
+    "convert",
+    "detect_input",
+    "parse_map",
+    "plan_routes",
 ]

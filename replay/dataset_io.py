@@ -77,11 +77,15 @@ def read_export_log(log: Path, skipped: dict[str, str]) -> ExportLog | None:
 def episode_record(log_time_ns: int, msg: Any) -> dict[str, Any]:
     """An /episode message as plain builtins (for a sidecar)."""
     return {
-        "log_time_ns": int(log_time_ns), "stamp_ns": messages.stamp_ns(msg), "index": int(msg.index),
+        "log_time_ns": int(log_time_ns),
+        "stamp_ns": messages.stamp_ns(msg),
+        "index": int(msg.index),
         "start": [float(msg.start.x), float(msg.start.y), float(msg.start.theta)],
         "goal": [float(msg.goal.x), float(msg.goal.y), float(msg.goal.theta)],
-        "goal_camera": str(msg.goal_camera), "optimal_distance": int(msg.optimal_distance),
-        "step_limit": int(msg.step_limit), "steps_taken": int(msg.steps_taken),
+        "goal_camera": str(msg.goal_camera),
+        "optimal_distance": int(msg.optimal_distance),
+        "step_limit": int(msg.step_limit),
+        "steps_taken": int(msg.steps_taken),
         "outcome": Outcome(int(msg.outcome)).name,
     }
 
@@ -92,7 +96,10 @@ def actions_by_source(kept: Sequence[StepView]) -> dict[str, list[dict[str, Any]
     for i, s in enumerate(kept):
         for src, rec in s.actions.items():
             out.setdefault(src.name, [None] * len(kept))[i] = {
-                "action": rec.action.name.lower(), "confidence": float(rec.confidence), "blocked": bool(rec.blocked)}
+                "action": rec.action.name.lower(),
+                "confidence": float(rec.confidence),
+                "blocked": bool(rec.blocked),
+            }
     return out
 
 
@@ -110,8 +117,12 @@ def parse_actions_by_source(raw: Any, n: int, where: Path, what: str = "") -> di
             source = Source.parse(str(name))
             if not isinstance(recs, list) or len(recs) != n:
                 raise ValueError(f"{n} entries expected")
-            out[source] = [None if r is None else (Action.parse(str(r["action"])), float(r.get("confidence", 1.0)),
-                                                   bool(r.get("blocked", False))) for r in recs]
+            out[source] = [
+                None
+                if r is None
+                else (Action.parse(str(r["action"])), float(r.get("confidence", 1.0)), bool(r.get("blocked", False)))
+                for r in recs
+            ]
         except (ValueError, TypeError, KeyError, AttributeError) as e:
             raise LogError(where, f"{what}actions of source {name!r}: {e}") from None
     return out
@@ -128,8 +139,11 @@ def write_step_actions(log: Any, t: int, idx: int, i: int, actions: dict[Source,
         if rec is None:
             continue
         if source in OWN_SOURCES:
-            log.write(topics.ACTION, messages.nav_action(t, idx, rec[0], source, confidence=rec[1], blocked=rec[2]),
-                      log_time_ns=t)
+            log.write(
+                topics.ACTION,
+                messages.nav_action(t, idx, rec[0], source, confidence=rec[1], blocked=rec[2]),
+                log_time_ns=t,
+            )
         else:
             labels.setdefault(source, []).append((idx, t, rec))
 
@@ -147,16 +161,32 @@ def write_label_sidecar(path: Path, labels: Labels) -> None:
 def write_episode_log(log: Any, e: dict[str, Any]) -> None:
     """An `episode_record` back as an /episode message."""
     t = int(e["log_time_ns"])
-    log.write(topics.EPISODE, messages.episode(
-        int(e["stamp_ns"]), int(e["index"]), start=tuple(e["start"]), goal=tuple(e["goal"]),
-        goal_camera=str(e.get("goal_camera", "")), optimal_distance=int(e.get("optimal_distance", 0)),
-        step_limit=int(e.get("step_limit", 0)), steps_taken=int(e.get("steps_taken", 0)),
-        outcome=Outcome[str(e.get("outcome", "RUNNING"))]), log_time_ns=t)
+    log.write(
+        topics.EPISODE,
+        messages.episode(
+            int(e["stamp_ns"]),
+            int(e["index"]),
+            start=tuple(e["start"]),
+            goal=tuple(e["goal"]),
+            goal_camera=str(e.get("goal_camera", "")),
+            optimal_distance=int(e.get("optimal_distance", 0)),
+            step_limit=int(e.get("step_limit", 0)),
+            steps_taken=int(e.get("steps_taken", 0)),
+            outcome=Outcome[str(e.get("outcome", "RUNNING"))],
+        ),
+        log_time_ns=t,
+    )
 
 
 # -- progress --------------------------------------------------------------------------
 
 
 def progress_bar(total: int, desc: str, progress: bool) -> Any:
-    return _progress_bar(total=total or None, unit="log", desc=desc, file=sys.stderr,
-                disable=None if progress else True, dynamic_ncols=True)
+    return _progress_bar(
+        total=total or None,
+        unit="log",
+        desc=desc,
+        file=sys.stderr,
+        disable=None if progress else True,
+        dynamic_ncols=True,
+    )

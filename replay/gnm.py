@@ -156,7 +156,9 @@ def split_of(episode_name: str, test_fraction: float) -> str:
 # -- log -> GNM ---------------------------------------------------------------
 
 
-def logs_to_gnm(inputs: Sequence[str | Path], out: str | Path, options: GnmExportOptions = GnmExportOptions()) -> GnmResult:
+def logs_to_gnm(
+    inputs: Sequence[str | Path], out: str | Path, options: GnmExportOptions = GnmExportOptions()
+) -> GnmResult:
     """Every episode and camera of the logs in `inputs` as a GNM trajectory under `out`."""
     logs = expand_logs(inputs)
     out = check_output(out, inputs, force=options.overwrite, folder=True)
@@ -179,7 +181,10 @@ def logs_to_gnm(inputs: Sequence[str | Path], out: str | Path, options: GnmExpor
                     steps_m.add(traj.step_m)
                 bar.update(1)
         if not result.trajectories:
-            raise UsageError("no trajectory to write: " + ("; ".join(f"{k}: {v}" for k, v in result.skipped.items()) or "the logs hold no steps"))
+            raise UsageError(
+                "no trajectory to write: "
+                + ("; ".join(f"{k}: {v}" for k, v in result.skipped.items()) or "the logs hold no steps")
+            )
         for split, names in splits.items():
             (staging / split).mkdir()
             (staging / split / SPLIT_FILE).write_text("".join(n + "\n" for n in sorted(names)))
@@ -218,8 +223,10 @@ class _Trajectory:
         folder.mkdir()
         for i, jpeg in enumerate(self.frames):
             (folder / f"{i}.jpg").write_bytes(jpeg)
-        traj_data = {"position": np.ascontiguousarray(self.local[:, :2], dtype=np.float64),
-                     "yaw": np.ascontiguousarray(self.local[:, 2], dtype=np.float64)}
+        traj_data = {
+            "position": np.ascontiguousarray(self.local[:, :2], dtype=np.float64),
+            "yaw": np.ascontiguousarray(self.local[:, 2], dtype=np.float64),
+        }
         with open(folder / TRAJ_DATA, "wb") as f:
             pickle.dump(traj_data, f, protocol=4)
         with open(folder / ACTIONS, "wb") as f:
@@ -265,8 +272,13 @@ def _log_trajectories(log: Path, prefix: str, options: GnmExportOptions, result:
             period = float(statistics.median(np.diff(stamps) / NS_PER_S)) if len(stamps) > 1 else None
             spec = meta.camera(cam) if meta else None
             yield _Trajectory(
-                name=name, episode_name=episode_name, position_source=source, frames=frames,
-                local=to_start_frame(world, origin), step_m=step_m, period_s=period,
+                name=name,
+                episode_name=episode_name,
+                position_source=source,
+                frames=frames,
+                local=to_start_frame(world, origin),
+                step_m=step_m,
+                period_s=period,
                 sidecar=_sidecar(log, cam, spec, kept, source, origin, episodes.get(ep, []), record, step_m, turn_deg),
             )
 
@@ -309,9 +321,18 @@ def _to_jpeg(data: bytes, log: Path, cam: str) -> bytes:
     return buf.tobytes()
 
 
-def _sidecar(log: Path, cam: str, spec: CameraSpec | None, kept: Sequence[StepView], source: str,
-             origin: list[float], episodes: list[dict[str, Any]], record: dict[str, str],
-             step_m: float, turn_deg: float) -> dict[str, Any]:
+def _sidecar(
+    log: Path,
+    cam: str,
+    spec: CameraSpec | None,
+    kept: Sequence[StepView],
+    source: str,
+    origin: list[float],
+    episodes: list[dict[str, Any]],
+    record: dict[str, str],
+    step_m: float,
+    turn_deg: float,
+) -> dict[str, Any]:
     """`actions.pkl`: plain builtins only, so `safe_pickle` (and any reader) loads it."""
     chosen = [s.action() for s in kept]
     return {
@@ -333,8 +354,9 @@ def _sidecar(log: Path, cam: str, spec: CameraSpec | None, kept: Sequence[StepVi
     }
 
 
-def _write_config(path: Path, dataset: str, periods: list[float], steps_m: set[float], result: GnmResult,
-                  options: GnmExportOptions) -> None:
+def _write_config(
+    path: Path, dataset: str, periods: list[float], steps_m: set[float], result: GnmResult, options: GnmExportOptions
+) -> None:
     rate = 1 / statistics.median(periods) if periods else None
     step_m = sorted(steps_m)[len(steps_m) // 2] if steps_m else DEFAULT_STEP_M
     entry: dict[str, Any] = {
@@ -350,9 +372,11 @@ def _write_config(path: Path, dataset: str, periods: list[float], steps_m: set[f
         entry["metric_waypoint_spacing_range"] = [min(steps_m), max(steps_m)]
     if periods and max(periods) - min(periods) > 1e-9:
         entry["frame_rate_hz_range"] = [round(1 / max(periods), 9), round(1 / min(periods), 9)]
-    text = ("# GNM data config: positions in metres in each trajectory's start frame; frames\n"
-            "# are the logs' JPEG bytes, one per step. position_source: pose = the logged /pose,\n"
-            "# actions = dead-reckoned from the step actions (metric_waypoint_spacing per forward move).\n")
+    text = (
+        "# GNM data config: positions in metres in each trajectory's start frame; frames\n"
+        "# are the logs' JPEG bytes, one per step. position_source: pose = the logged /pose,\n"
+        "# actions = dead-reckoned from the step actions (metric_waypoint_spacing per forward move).\n"
+    )
     path.write_text(text + yaml.safe_dump({dataset: entry}, sort_keys=False))
 
 
@@ -396,21 +420,29 @@ def read_trajectory(folder: Path) -> _GnmTrajectory:
     if yaw.ndim == 2 and yaw.shape[1] == 1:
         yaw = yaw[:, 0]
     if pos.ndim != 2 or pos.shape[1] != 2 or pos.shape[0] == 0 or yaw.shape != (pos.shape[0],):
-        raise LogError(pkl, f"expected 'position' N×2 and 'yaw' N with N >= 1, got position {pos.shape} and yaw {yaw.shape}")
+        raise LogError(
+            pkl, f"expected 'position' N×2 and 'yaw' N with N >= 1, got position {pos.shape} and yaw {yaw.shape}"
+        )
     if not (np.isfinite(pos).all() and np.isfinite(yaw).all()):
         raise LogError(pkl, "'position' or 'yaw' holds NaN or infinity")
     frames = [folder / f"{i}.jpg" for i in range(len(pos))]
     missing = [f for f in frames if not f.is_file()]
     if missing:
-        raise LogError(missing[0], f"missing frame ({len(missing)} of the {len(frames)} frames {TRAJ_DATA} lists are missing)")
+        raise LogError(
+            missing[0], f"missing frame ({len(missing)} of the {len(frames)} frames {TRAJ_DATA} lists are missing)"
+        )
     sidecar = None
     if (folder / ACTIONS).is_file():
         sidecar = safe_pickle.load(folder / ACTIONS)
         if not isinstance(sidecar, dict) or sidecar.get("format") != ACTIONS_FORMAT:
-            raise LogError(folder / ACTIONS, f"not an actions file legnav wrote (expected a dict with format {ACTIONS_FORMAT})")
+            raise LogError(
+                folder / ACTIONS, f"not an actions file legnav wrote (expected a dict with format {ACTIONS_FORMAT})"
+            )
         for key in ("step", "stamp_ns"):
             if len(sidecar.get(key) or []) != len(pos):
-                raise LogError(folder / ACTIONS, f"'{key}' has {len(sidecar.get(key) or [])} entries for {len(pos)} frames")
+                raise LogError(
+                    folder / ACTIONS, f"'{key}' has {len(sidecar.get(key) or [])} entries for {len(pos)} frames"
+                )
     return _GnmTrajectory(folder, np.column_stack([pos, yaw]), frames, sidecar)
 
 
@@ -439,11 +471,16 @@ def gnm_to_logs(src: str | Path, out: str | Path, options: GnmImportOptions = Gn
     config = read_config(src)
     rate = options.rate_hz or config.get("frame_rate_hz")
     if not isinstance(rate, (int, float)) or not math.isfinite(rate) or rate <= 0:
-        raise UsageError(f"{src}: the dataset records no frame rate ({CONFIG} has no frame_rate_hz); give it with --rate HZ")
+        raise UsageError(
+            f"{src}: the dataset records no frame rate ({CONFIG} has no frame_rate_hz); give it with --rate HZ"
+        )
     m: TopicMap | None
     for m in options.maps:
         if m.target == "pose":
-            raise UsageError(f"--map {m.topic}=pose: a GNM dataset's poses are its traj_data.pkl; map trajectories to camera:NAME or skip")
+            raise UsageError(
+                f"--map {m.topic}=pose: a GNM dataset's poses are its traj_data.pkl; map trajectories to "
+                "camera:NAME or skip"
+            )
         if not any(fnmatch.fnmatchcase(t.name, m.topic) for t in trajs):
             raise UsageError(f"--map {m.topic}: matches no trajectory in {src}")
     out = check_output(out, [src], force=options.overwrite, folder=True)
@@ -463,8 +500,15 @@ def gnm_to_logs(src: str | Path, out: str | Path, options: GnmImportOptions = Gn
     return result
 
 
-def _write_log(traj: _GnmTrajectory, path: Path, k: int, rate_hz: float, m: TopicMap | None,
-               config: dict[str, Any], options: GnmImportOptions) -> None:
+def _write_log(
+    traj: _GnmTrajectory,
+    path: Path,
+    k: int,
+    rate_hz: float,
+    m: TopicMap | None,
+    config: dict[str, Any],
+    options: GnmImportOptions,
+) -> None:
     from ..schemas.log.writer import LogWriter
 
     side = traj.sidecar or {}
@@ -481,9 +525,20 @@ def _write_log(traj: _GnmTrajectory, path: Path, k: int, rate_hz: float, m: Topi
     episodes = list(side.get("episodes") or [])
     if not traj.sidecar:
         start, goal = world[0], world[-1]
-        episodes = [{"log_time_ns": stamps[0], "stamp_ns": stamps[0], "index": k, "start": list(start),
-                     "goal": list(goal), "goal_camera": "", "optimal_distance": 0, "step_limit": 0,
-                     "steps_taken": 0, "outcome": "RUNNING"}]
+        episodes = [
+            {
+                "log_time_ns": stamps[0],
+                "stamp_ns": stamps[0],
+                "index": k,
+                "start": list(start),
+                "goal": list(goal),
+                "goal_camera": "",
+                "optimal_distance": 0,
+                "step_limit": 0,
+                "steps_taken": 0,
+                "outcome": "RUNNING",
+            }
+        ]
     labels: Labels = {}
     spec = meta.rig[0]
     with LogWriter(path, meta) as log:
@@ -492,8 +547,11 @@ def _write_log(traj: _GnmTrajectory, path: Path, k: int, rate_hz: float, m: Topi
             while pending and pending[0]["log_time_ns"] <= t:
                 write_episode_log(log, pending.pop(0))
             if i == 0 and spec.width and spec.height and spec.fov_deg:  # intrinsics the export's metadata kept
-                log.write(topics.camera_info_topic(cam), messages.camera_info(t, cam, spec.width, spec.height,
-                                                                              spec.fov_deg), log_time_ns=t)
+                log.write(
+                    topics.camera_info_topic(cam),
+                    messages.camera_info(t, cam, spec.width, spec.height, spec.fov_deg),
+                    log_time_ns=t,
+                )
             log.write(topics.STEP, messages.step(t, idx), log_time_ns=t)
             data = traj.frames[i].read_bytes()
             fmt = "png" if data.startswith(PNG_MAGIC) else "jpeg"
@@ -525,8 +583,14 @@ def _actions_of(traj: _GnmTrajectory) -> dict[Source, StepActions]:
     return out
 
 
-def _import_metadata(traj: _GnmTrajectory, cam: str, m: TopicMap | None, config: dict[str, Any],
-                     rate_hz: float, options: GnmImportOptions) -> LogMetadata:
+def _import_metadata(
+    traj: _GnmTrajectory,
+    cam: str,
+    m: TopicMap | None,
+    config: dict[str, Any],
+    rate_hz: float,
+    options: GnmImportOptions,
+) -> LogMetadata:
     side = traj.sidecar or {}
     recorded: LogMetadata | None = None
     if side.get("metadata"):
@@ -538,25 +602,56 @@ def _import_metadata(traj: _GnmTrajectory, cam: str, m: TopicMap | None, config:
     role = m.role if m is not None and m.role else None
     spec = recorded.camera(str(side.get("camera", ""))) if recorded else None
     if role is None:
-        role = spec.role if spec else Role(side["role"]) if side.get("role") in ("human", "robot") else (
-            Role.HUMAN if kind == LogKind.HUMAN else Role.ROBOT)
+        role = (
+            spec.role
+            if spec
+            else Role(side["role"])
+            if side.get("role") in ("human", "robot")
+            else (Role.HUMAN if kind == LogKind.HUMAN else Role.ROBOT)
+        )
     if spec is not None and spec.name == cam and spec.role == role:
         camera = spec
     else:
-        camera = CameraSpec(cam, role, **({} if spec is None else {  # type: ignore[arg-type]
-            "height_m": spec.height_m, "pitch_deg": spec.pitch_deg, "width": spec.width, "height": spec.height,
-            "fov_deg": spec.fov_deg}))
+        camera = CameraSpec(
+            cam,
+            role,
+            **(
+                {}
+                if spec is None
+                else {  # type: ignore[arg-type]
+                    "height_m": spec.height_m,
+                    "pitch_deg": spec.pitch_deg,
+                    "width": spec.width,
+                    "height": spec.height,
+                    "fov_deg": spec.fov_deg,
+                }
+            ),
+        )
     extra = dict(recorded.extra) if recorded else {}
     extra["converted_from"] = str(traj.folder)
     extra.setdefault("step_period_s", f"{1 / rate_hz:g}")
     spacing = config.get("metric_waypoint_spacing")
     if isinstance(spacing, (int, float)) and "step_m" not in extra:
         extra["step_m"] = f"{spacing:g}"
-    return LogMetadata(kind=kind, rig=(camera,), world=recorded.world if recorded else "",
-                       seed=recorded.seed if recorded else None, extra=extra)
+    return LogMetadata(
+        kind=kind,
+        rig=(camera,),
+        world=recorded.world if recorded else "",
+        seed=recorded.seed if recorded else None,
+        extra=extra,
+    )
 
 
 __all__: Sequence[str] = [
-    "GnmExportOptions", "GnmImportOptions", "GnmResult", "find_trajectories", "from_start_frame",
-    "gnm_to_logs", "logs_to_gnm", "read_config", "read_trajectory", "split_of", "to_start_frame",
+    "GnmExportOptions",
+    "GnmImportOptions",
+    "GnmResult",
+    "find_trajectories",
+    "from_start_frame",
+    "gnm_to_logs",
+    "logs_to_gnm",
+    "read_config",
+    "read_trajectory",
+    "split_of",
+    "to_start_frame",
 ]

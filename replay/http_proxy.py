@@ -96,15 +96,24 @@ class GuardedProxy:
             except (asyncio.IncompleteReadError, asyncio.LimitOverrunError, asyncio.TimeoutError, ConnectionError):
                 return
             head = _head(raw)
-            refused = (400, "not an HTTP/1.x request") if head is None else self.rule.refusal(
-                head[0], _one(head[1].get("host", [])),
-                None if not head[1].get("origin") else (_one(head[1]["origin"]) or "(several)"))
+            refused = (
+                (400, "not an HTTP/1.x request")
+                if head is None
+                else self.rule.refusal(
+                    head[0],
+                    _one(head[1].get("host", [])),
+                    None if not head[1].get("origin") else (_one(head[1]["origin"]) or "(several)"),
+                )
+            )
             if refused is not None:
                 self.refused += 1
                 status, why = refused
                 body = (why + "\n").encode()
-                client_w.write(f"HTTP/1.1 {status} {REASONS[status]}\r\nContent-Type: text/plain; charset=utf-8\r\n"
-                               f"Content-Length: {len(body)}\r\nConnection: close\r\n\r\n".encode() + body)
+                client_w.write(
+                    f"HTTP/1.1 {status} {REASONS[status]}\r\nContent-Type: text/plain; charset=utf-8\r\n"
+                    f"Content-Length: {len(body)}\r\nConnection: close\r\n\r\n".encode()
+                    + body
+                )
                 with contextlib.suppress(ConnectionError):
                     await client_w.drain()
                 return

@@ -158,8 +158,10 @@ class LeRobotResult:
     skipped: dict[str, str] = field(default_factory=dict)
 
     def summary(self) -> str:
-        text = (f"{self.direction}: wrote {self.episodes} episodes, {self.frames} frames "
-                f"({', '.join(self.cameras) or 'no camera'}, {self.fps:g} fps) to {self.output}")
+        text = (
+            f"{self.direction}: wrote {self.episodes} episodes, {self.frames} frames "
+            f"({', '.join(self.cameras) or 'no camera'}, {self.fps:g} fps) to {self.output}"
+        )
         if self.dropped_steps:
             text += f"; {self.dropped_steps} steps without a frame of every camera left out"
         if self.notes:
@@ -235,8 +237,13 @@ class _VideoOut:
         # ~6 bits a pixel (near the codec's finest quantiser) and a key frame every 2 frames,
         # as lerobot's own encoder (g=2) for quick random access while training
         bitrate = max(100_000, 6 * width * height * fps)
-        self.writer = cv2.VideoWriter(str(path), cv2.VideoWriter.fourcc(*"mp4v"), float(fps), (width, height),
-                                      [cv2.VIDEOWRITER_PROP_BITRATE, bitrate, cv2.VIDEOWRITER_PROP_GOP_SIZE, 2])
+        self.writer = cv2.VideoWriter(
+            str(path),
+            cv2.VideoWriter.fourcc(*"mp4v"),
+            float(fps),
+            (width, height),
+            [cv2.VIDEOWRITER_PROP_BITRATE, bitrate, cv2.VIDEOWRITER_PROP_GOP_SIZE, 2],
+        )
         if not self.writer.isOpened():
             raise LogError(path, "OpenCV cannot write MPEG-4 video (its FFmpeg has no mpeg4 encoder)")
         self.frames = 0
@@ -295,8 +302,14 @@ class _Writer:
         self.rates: list[float] = []
 
     # schema --------------------------------------------------------------
-    def start(self, log: Path, cameras: list[str], sizes: dict[str, tuple[int, int]], period_s: float | None,
-              meta: LogMetadata | None) -> None:
+    def start(
+        self,
+        log: Path,
+        cameras: list[str],
+        sizes: dict[str, tuple[int, int]],
+        period_s: float | None,
+        meta: LogMetadata | None,
+    ) -> None:
         self.first_log = log
         if self.fps is None:
             self.fps = max(1, round(1 / period_s)) if period_s else 1
@@ -311,12 +324,22 @@ class _Writer:
     def features(self) -> dict[str, dict[str, Any]]:
         out: dict[str, dict[str, Any]] = {}
         for c in self.cameras:
-            ft: dict[str, Any] = {"dtype": "image" if self.options.images else "video", "shape": [c.height, c.width, 3],
-                                  "names": ["height", "width", "channels"]}
+            ft: dict[str, Any] = {
+                "dtype": "image" if self.options.images else "video",
+                "shape": [c.height, c.width, 3],
+                "names": ["height", "width", "channels"],
+            }
             if not self.options.images:
-                ft["info"] = {"video.height": c.height, "video.width": c.width, "video.codec": "mpeg4",
-                              "video.pix_fmt": "yuv420p", "video.is_depth_map": False, "video.fps": self.fps,
-                              "video.channels": 3, "has_audio": False}
+                ft["info"] = {
+                    "video.height": c.height,
+                    "video.width": c.width,
+                    "video.codec": "mpeg4",
+                    "video.pix_fmt": "yuv420p",
+                    "video.is_depth_map": False,
+                    "video.fps": self.fps,
+                    "video.channels": 3,
+                    "has_audio": False,
+                }
             out[c.key] = ft
         out[STATE] = {"dtype": "float32", "shape": [3], "names": ["x", "y", "yaw"]}
         out[ACTION] = {"dtype": "int64", "shape": [1], "names": ["action"]}
@@ -326,11 +349,20 @@ class _Writer:
     def _schema(self) -> Any:
         import pyarrow as pa
 
-        cols = [(c.key, pa.struct([("bytes", pa.binary()), ("path", pa.string())])) for c in self.cameras
-                if self.options.images]
-        cols += [(STATE, pa.list_(pa.float32(), 3)), (ACTION, pa.int64()),
-                 ("timestamp", pa.float32()), ("frame_index", pa.int64()), ("episode_index", pa.int64()),
-                 ("index", pa.int64()), ("task_index", pa.int64())]
+        cols = [
+            (c.key, pa.struct([("bytes", pa.binary()), ("path", pa.string())]))
+            for c in self.cameras
+            if self.options.images
+        ]
+        cols += [
+            (STATE, pa.list_(pa.float32(), 3)),
+            (ACTION, pa.int64()),
+            ("timestamp", pa.float32()),
+            ("frame_index", pa.int64()),
+            ("episode_index", pa.int64()),
+            ("index", pa.int64()),
+            ("task_index", pa.int64()),
+        ]
         return pa.schema(cols)
 
     # episodes ------------------------------------------------------------
@@ -350,20 +382,26 @@ class _Writer:
             sq = np.zeros(3)
             lo = np.full(3, np.inf)
             hi = np.full(3, -np.inf)
-            if not self.options.images and c.video is not None and \
-                    c.video.path.stat().st_size >= VIDEO_FILE_MB * 2**20:
+            if not self.options.images and c.video is not None and c.video.path.stat().st_size >= VIDEO_FILE_MB * 2**20:
                 c.video.close()
                 c.video = None
                 c.chunk, c.file = _next_file(c.chunk, c.file)
                 c.frames_in_file = 0
             if not self.options.images and c.video is None:
-                c.video = _VideoOut(self.root / VIDEO_PATH.format(video_key=c.key, chunk_index=c.chunk,
-                                                                  file_index=c.file), self.fps, c.width, c.height)
+                c.video = _VideoOut(
+                    self.root / VIDEO_PATH.format(video_key=c.key, chunk_index=c.chunk, file_index=c.file),
+                    self.fps,
+                    c.width,
+                    c.height,
+                )
             for data in frames:
                 img = _decode(data, log, f"camera {c.name}")
                 if img.shape[:2] != (c.height, c.width):
-                    raise LogError(log, f"camera {c.name}: a frame of {img.shape[1]}x{img.shape[0]} in a dataset of "
-                                        f"{c.width}x{c.height} (the size of {self.first_log}); convert them separately")
+                    raise LogError(
+                        log,
+                        f"camera {c.name}: a frame of {img.shape[1]}x{img.shape[0]} in a dataset of "
+                        f"{c.width}x{c.height} (the size of {self.first_log}); convert them separately",
+                    )
                 px = img.reshape(-1, 3)[:, ::-1].astype(np.float64) / 255.0  # BGR -> RGB
                 sums += px.sum(0)
                 sq += (px * px).sum(0)
@@ -376,9 +414,14 @@ class _Writer:
             else:
                 t0 = c.frames_in_file / self.fps
                 c.frames_in_file += n
-                row.update({f"videos/{c.key}/chunk_index": c.chunk, f"videos/{c.key}/file_index": c.file,
-                            f"videos/{c.key}/from_timestamp": t0,
-                            f"videos/{c.key}/to_timestamp": c.frames_in_file / self.fps})
+                row.update(
+                    {
+                        f"videos/{c.key}/chunk_index": c.chunk,
+                        f"videos/{c.key}/file_index": c.file,
+                        f"videos/{c.key}/from_timestamp": t0,
+                        f"videos/{c.key}/to_timestamp": c.frames_in_file / self.fps,
+                    }
+                )
         state = np.array([s.pose if s.pose is not None else (math.nan,) * 3 for s in steps], dtype=np.float32)
         order = self.options.labels or None
         chosen = [s.action(order) for s in steps]
@@ -386,9 +429,17 @@ class _Writer:
         frame_index = np.arange(n, dtype=np.int64)
         index = frame_index + self.frames
         timestamp = (frame_index / self.fps).astype(np.float32)
-        columns.update({STATE: list(state), ACTION: action, "timestamp": timestamp, "frame_index": frame_index,
-                        "episode_index": np.full(n, ep, dtype=np.int64), "index": index,
-                        "task_index": np.zeros(n, dtype=np.int64)})
+        columns.update(
+            {
+                STATE: list(state),
+                ACTION: action,
+                "timestamp": timestamp,
+                "frame_index": frame_index,
+                "episode_index": np.full(n, ep, dtype=np.int64),
+                "index": index,
+                "task_index": np.zeros(n, dtype=np.int64),
+            }
+        )
         table = pa.Table.from_pydict({k: columns[k] for k in self._schema().names}, schema=self._schema())
         if self.data_writer is not None and self.data_bytes + table.nbytes >= DATA_FILE_MB * 2**20:
             self.data_writer.close()
@@ -401,14 +452,27 @@ class _Writer:
             self.data_writer = pq.ParquetWriter(path, table.schema, compression="snappy")
         self.data_writer.write_table(table)
         self.data_bytes += table.nbytes
-        for key, values in ((STATE, state), (ACTION, action.astype(np.float64)), ("timestamp", timestamp),
-                            ("frame_index", frame_index), ("episode_index", columns["episode_index"]),
-                            ("index", index), ("task_index", columns["task_index"])):
+        for key, values in (
+            (STATE, state),
+            (ACTION, action.astype(np.float64)),
+            ("timestamp", timestamp),
+            ("frame_index", frame_index),
+            ("episode_index", columns["episode_index"]),
+            ("index", index),
+            ("task_index", columns["task_index"]),
+        ):
             self.stats[key].add(np.asarray(values))
-        row.update({"data/chunk_index": self.data_chunk, "data/file_index": self.data_file,
-                    "dataset_from_index": self.frames, "dataset_to_index": self.frames + n,
-                    "meta/episodes/chunk_index": 0, "meta/episodes/file_index": self.episodes_file_index,
-                    SIDECAR: json.dumps(sidecar, separators=(",", ":"))})
+        row.update(
+            {
+                "data/chunk_index": self.data_chunk,
+                "data/file_index": self.data_file,
+                "dataset_from_index": self.frames,
+                "dataset_to_index": self.frames + n,
+                "meta/episodes/chunk_index": 0,
+                "meta/episodes/file_index": self.episodes_file_index,
+                SIDECAR: json.dumps(sidecar, separators=(",", ":")),
+            }
+        )
         self.episode_rows.append(row)
         if len(self.episode_rows) >= 100:
             self._flush_episodes()
@@ -450,14 +514,36 @@ class _Writer:
         self._flush_episodes()
         self.close()
         # tasks.parquet as pandas writes DataFrame({"task_index": [...]}, index=[task]) (lerobot reads it with pandas)
-        pandas_meta = {"index_columns": ["__index_level_0__"],
-                       "column_indexes": [{"name": None, "field_name": None, "pandas_type": "unicode",
-                                           "numpy_type": "object", "metadata": {"encoding": "UTF-8"}}],
-                       "columns": [{"name": "task_index", "field_name": "task_index", "pandas_type": "int64",
-                                    "numpy_type": "int64", "metadata": None},
-                                   {"name": None, "field_name": "__index_level_0__", "pandas_type": "unicode",
-                                    "numpy_type": "object", "metadata": None}],
-                       "creator": {"library": "pyarrow", "version": pa.__version__}, "pandas_version": "2.2.3"}
+        pandas_meta = {
+            "index_columns": ["__index_level_0__"],
+            "column_indexes": [
+                {
+                    "name": None,
+                    "field_name": None,
+                    "pandas_type": "unicode",
+                    "numpy_type": "object",
+                    "metadata": {"encoding": "UTF-8"},
+                }
+            ],
+            "columns": [
+                {
+                    "name": "task_index",
+                    "field_name": "task_index",
+                    "pandas_type": "int64",
+                    "numpy_type": "int64",
+                    "metadata": None,
+                },
+                {
+                    "name": None,
+                    "field_name": "__index_level_0__",
+                    "pandas_type": "unicode",
+                    "numpy_type": "object",
+                    "metadata": None,
+                },
+            ],
+            "creator": {"library": "pyarrow", "version": pa.__version__},
+            "pandas_version": "2.2.3",
+        }
         tasks = pa.table({"task_index": pa.array([0], pa.int64()), "__index_level_0__": pa.array([TASK])})
         tasks = tasks.replace_schema_metadata({b"pandas": json.dumps(pandas_meta).encode()})
         pq.write_table(tasks, self.root / TASKS)
@@ -481,16 +567,22 @@ class _Writer:
             "data_path": DATA_PATH,
             "video_path": None if self.options.images else VIDEO_PATH,
             "features": self.features(),
-            "legnav": {"written_by": "legnav convert --to lerobot",
-                       "action": {"values": {a.name.lower(): int(a) for a in Action}, "none": NO_ACTION,
-                                  "sources": [s.name for s in self.options.labels] or "auto"},
-                       "cameras": {c: self.rig[c].to_json() for c in self.result.cameras}},
+            "legnav": {
+                "written_by": "legnav convert --to lerobot",
+                "action": {
+                    "values": {a.name.lower(): int(a) for a in Action},
+                    "none": NO_ACTION,
+                    "sources": [s.name for s in self.options.labels] or "auto",
+                },
+                "cameras": {c: self.rig[c].to_json() for c in self.result.cameras},
+            },
         }
         (self.root / INFO).write_text(json.dumps(info, indent=4))
 
 
-def logs_to_lerobot(inputs: Sequence[str | Path], out: str | Path,
-                    options: LeRobotExportOptions = LeRobotExportOptions()) -> LeRobotResult:
+def logs_to_lerobot(
+    inputs: Sequence[str | Path], out: str | Path, options: LeRobotExportOptions = LeRobotExportOptions()
+) -> LeRobotResult:
     """Every episode of the logs in `inputs` as an episode of a LeRobotDataset v3.0 under `out`."""
     logs = expand_logs(inputs)
     out = check_output(out, inputs, force=options.overwrite, folder=True)
@@ -504,15 +596,19 @@ def logs_to_lerobot(inputs: Sequence[str | Path], out: str | Path,
                     _export_log(log, writer, result)
                     bar.update(1)
             if not writer.episodes:
-                raise UsageError("no episode to write: " + ("; ".join(f"{k}: {v}" for k, v in result.skipped.items())
-                                                            or "the logs hold no steps"))
+                raise UsageError(
+                    "no episode to write: "
+                    + ("; ".join(f"{k}: {v}" for k, v in result.skipped.items()) or "the logs hold no steps")
+                )
             writer.finish()
         finally:
             writer.close()
         result.episodes, result.frames = writer.episodes, writer.frames
         if writer.rates and max(writer.rates) - min(writer.rates) > 0.01 * max(writer.rates):
-            result.notes.append(f"the logs' step rates differ ({min(writer.rates):g}..{max(writer.rates):g} Hz); "
-                                f"timestamps are frame_index / {writer.fps}, the stamps are kept in {SIDECAR}")
+            result.notes.append(
+                f"the logs' step rates differ ({min(writer.rates):g}..{max(writer.rates):g} Hz); "
+                f"timestamps are frame_index / {writer.fps}, the stamps are kept in {SIDECAR}"
+            )
     return result
 
 
@@ -533,9 +629,12 @@ def _export_log(log: Path, writer: _Writer, result: LeRobotResult) -> None:
             sizes[cam] = (img.shape[1], img.shape[0])
         writer.start(log, cameras, sizes, period, meta)
     elif set(cameras) != set(writer.result.cameras):
-        raise LogError(log, f"cameras {', '.join(cameras)} differ from the dataset's {', '.join(writer.result.cameras)} "
-                            f"(those of {writer.first_log}); a LeRobot dataset has one set of cameras: convert them "
-                            "separately")
+        raise LogError(
+            log,
+            f"cameras {', '.join(cameras)} differ from the dataset's {', '.join(writer.result.cameras)} "
+            f"(those of {writer.first_log}); a LeRobot dataset has one set of cameras: convert them "
+            "separately",
+        )
     for ep, ep_steps in sorted(src.by_episode().items()):
         kept = [s for s in ep_steps if all(c in s.frames for c in writer.result.cameras)]
         result.dropped_steps += len(ep_steps) - len(kept)
@@ -545,7 +644,9 @@ def _export_log(log: Path, writer: _Writer, result: LeRobotResult) -> None:
         writer.add_episode(log, kept, _sidecar(log, kept, src.episodes.get(ep, []), src.record))
 
 
-def _sidecar(log: Path, kept: Sequence[StepView], episodes: list[dict[str, Any]], record: dict[str, str]) -> dict[str, Any]:
+def _sidecar(
+    log: Path, kept: Sequence[StepView], episodes: list[dict[str, Any]], record: dict[str, str]
+) -> dict[str, Any]:
     return {
         "format": SIDECAR_FORMAT,
         "log": log.name,
@@ -591,14 +692,18 @@ def read_info(src: Path) -> dict[str, Any]:
         raise LogError(path, "expected a JSON object")
     version = info.get("codebase_version")
     if version != CODEBASE_VERSION:
-        raise LogError(path, f"codebase_version is {version!r}; legnav reads LeRobotDataset {CODEBASE_VERSION} "
-                             "(lerobot's convert_dataset_v21_to_v30 converts older ones)")
+        raise LogError(
+            path,
+            f"codebase_version is {version!r}; legnav reads LeRobotDataset {CODEBASE_VERSION} "
+            "(lerobot's convert_dataset_v21_to_v30 converts older ones)",
+        )
     fps = info.get("fps")
     if not isinstance(fps, (int, float)) or isinstance(fps, bool) or not math.isfinite(fps) or fps <= 0:
         raise LogError(path, f"'fps' must be a positive number (got {fps!r})")
     features = info.get("features")
-    if not isinstance(features, dict) or not all(isinstance(v, dict) and "dtype" in v and "shape" in v
-                                                 for v in features.values()):
+    if not isinstance(features, dict) or not all(
+        isinstance(v, dict) and "dtype" in v and "shape" in v for v in features.values()
+    ):
         raise LogError(path, "'features' must map each key to an object with 'dtype' and 'shape'")
     if not isinstance(info.get("data_path"), str):
         raise LogError(path, "no 'data_path' template")
@@ -617,7 +722,7 @@ def _is_pose(ft: dict[str, Any]) -> bool:
 
 
 def _camera_name(key: str) -> str:
-    name = key[len(IMAGE_PREFIX):] if key.startswith(IMAGE_PREFIX) else key
+    name = key[len(IMAGE_PREFIX) :] if key.startswith(IMAGE_PREFIX) else key
     name = re.sub(r"[^A-Za-z0-9_]", "_", name) or "camera"
     return name if not name[0].isdigit() else f"camera_{name}"
 
@@ -650,12 +755,15 @@ def open_dataset(src: Path, options: LeRobotImportOptions, result: LeRobotResult
         cameras[key] = m.camera if m is not None else _camera_name(key)
         roles[key] = m.role if m is not None else None
     if len(set(cameras.values())) != len(cameras):
-        raise UsageError(f"{src}: two features map to one camera name ({sorted(cameras.values())}); name them with --map")
+        raise UsageError(
+            f"{src}: two features map to one camera name ({sorted(cameras.values())}); name them with --map"
+        )
     if not cameras:
         raise LogError(src / INFO, "no image or video feature to make cameras of")
     if pose_key is None:
-        result.notes.append(f"no /pose ({STATE} is not 3 components named x, y, yaw)" if STATE in features
-                            else f"no /pose (no {STATE})")
+        result.notes.append(
+            f"no /pose ({STATE} is not 3 components named x, y, yaw)" if STATE in features else f"no /pose (no {STATE})"
+        )
     tasks: list[str] = []
     tasks_path = src / TASKS
     if tasks_path.is_file():
@@ -678,7 +786,9 @@ def read_episodes(ds: _Dataset) -> Iterable[dict[str, Any]]:
 
     files = sorted((ds.root / EPISODES_DIR).glob("*/*.parquet"))
     if not files:
-        raise LogError(ds.root / EPISODES_DIR, "missing: no episodes parquet file (meta/episodes/chunk-*/file-*.parquet)")
+        raise LogError(
+            ds.root / EPISODES_DIR, "missing: no episodes parquet file (meta/episodes/chunk-*/file-*.parquet)"
+        )
     need = ["episode_index", "length", "data/chunk_index", "data/file_index"]
     for key, ft in ds.features.items():
         if ft["dtype"] == "video" and key in ds.cameras:
@@ -747,8 +857,9 @@ class _VideoIn:
         self.cap.release()
 
 
-def lerobot_to_logs(src: str | Path, out: str | Path,
-                    options: LeRobotImportOptions = LeRobotImportOptions()) -> LeRobotResult:
+def lerobot_to_logs(
+    src: str | Path, out: str | Path, options: LeRobotImportOptions = LeRobotImportOptions()
+) -> LeRobotResult:
     """Every episode of the LeRobotDataset v3.0 `src` as a log `episode_<k>.mcap` under `out`."""
     src = Path(src)
     result = LeRobotResult(output=Path(out), direction="LeRobot dataset v3.0 -> legnav logs")
@@ -779,8 +890,10 @@ def _field(row: dict[str, Any], key: str, where: Path, kind: type = int) -> Any:
     until its batch encoding runs) is a one-line error naming the table."""
     value = row.get(key)
     if value is None:
-        raise LogError(where, f"episode {row.get('episode_index')}: {key} is empty (was the dataset finalised, "
-                              f"its videos encoded?)")
+        raise LogError(
+            where,
+            f"episode {row.get('episode_index')}: {key} is empty (was the dataset finalised, its videos encoded?)",
+        )
     try:
         return kind(value)
     except (TypeError, ValueError):
@@ -792,16 +905,20 @@ def _episode_table(ds: _Dataset, row: dict[str, Any]) -> tuple[Path, Any]:
 
     where = ds.root / EPISODES_DIR
     ep = _field(row, "episode_index", where)
-    path = ds.root / ds.info["data_path"].format(chunk_index=_field(row, "data/chunk_index", where),
-                                                 file_index=_field(row, "data/file_index", where))
+    path = ds.root / ds.info["data_path"].format(
+        chunk_index=_field(row, "data/chunk_index", where), file_index=_field(row, "data/file_index", where)
+    )
     if not path.is_file():
         raise LogError(path, f"missing data file (episode {ep})")
     try:
         table = pq.read_table(path, filters=[("episode_index", "=", ep)])
     except (OSError, ValueError) as e:
         raise LogError(path, f"not a readable parquet file of this dataset: {e}") from None
-    need = ["frame_index", "timestamp"] + ([ds.pose_key] if ds.pose_key else []) + \
-        [k for k in ds.cameras if ds.features[k]["dtype"] == "image"]
+    need = (
+        ["frame_index", "timestamp"]
+        + ([ds.pose_key] if ds.pose_key else [])
+        + [k for k in ds.cameras if ds.features[k]["dtype"] == "image"]
+    )
     missing = [c for c in need if c not in table.column_names]
     if missing:
         raise LogError(path, f"no column {', '.join(missing)} (info.json lists it)")
@@ -822,8 +939,14 @@ def _column(table: Any, key: str, width: int, path: Path) -> np.ndarray:
     return arr
 
 
-def _import_episode(ds: _Dataset, row: dict[str, Any], staging: Path, videos: dict[Path, _VideoIn],
-                    options: LeRobotImportOptions, result: LeRobotResult) -> int:
+def _import_episode(
+    ds: _Dataset,
+    row: dict[str, Any],
+    staging: Path,
+    videos: dict[Path, _VideoIn],
+    options: LeRobotImportOptions,
+    result: LeRobotResult,
+) -> int:
     import cv2
 
     ep = int(row["episode_index"])
@@ -848,17 +971,22 @@ def _import_episode(ds: _Dataset, row: dict[str, Any], staging: Path, videos: di
             frames[cam] = got
             continue
         where = ds.root / EPISODES_DIR
-        vpath = ds.root / ds.info["video_path"].format(video_key=key,
-                                                       chunk_index=_field(row, f"videos/{key}/chunk_index", where),
-                                                       file_index=_field(row, f"videos/{key}/file_index", where))
+        vpath = ds.root / ds.info["video_path"].format(
+            video_key=key,
+            chunk_index=_field(row, f"videos/{key}/chunk_index", where),
+            file_index=_field(row, f"videos/{key}/file_index", where),
+        )
         if vpath not in videos:
             videos[vpath] = _VideoIn(vpath)
         t0 = _field(row, f"videos/{key}/from_timestamp", where, float)
         t1 = _field(row, f"videos/{key}/to_timestamp", where, float)
         decoded = videos[vpath].between(t0, t1, tol)
         if len(decoded) != n:
-            raise LogError(vpath, f"episode {ep}: {len(decoded)} frames between {t0:g} s and {t1:g} s, "
-                                  f"the data has {n} (or OpenCV's FFmpeg cannot decode this codec)")
+            raise LogError(
+                vpath,
+                f"episode {ep}: {len(decoded)} frames between {t0:g} s and {t1:g} s, "
+                f"the data has {n} (or OpenCV's FFmpeg cannot decode this codec)",
+            )
         frames[cam] = [cv2.imencode(".jpg", f, [cv2.IMWRITE_JPEG_QUALITY, 95])[1].tobytes() for f in decoded]
     poses = _column(table, ds.pose_key, 3, data_path) if ds.pose_key else None
     actions = _actions(ds, table, side, data_path, options, result)
@@ -878,13 +1006,22 @@ def _read_sidecar(row: dict[str, Any], path: Path, n: int) -> dict[str, Any] | N
         return None
     for key in ("step", "stamp_ns"):
         if len(side.get(key) or []) != n:
-            raise LogError(path, f"episode {row['episode_index']}: {SIDECAR} '{key}' has {len(side.get(key) or [])} "
-                                 f"entries for {n} frames")
+            raise LogError(
+                path,
+                f"episode {row['episode_index']}: {SIDECAR} '{key}' has {len(side.get(key) or [])} "
+                f"entries for {n} frames",
+            )
     return side
 
 
-def _actions(ds: _Dataset, table: Any, side: dict[str, Any] | None, path: Path,
-             options: LeRobotImportOptions, result: LeRobotResult) -> dict[Source, StepActions]:
+def _actions(
+    ds: _Dataset,
+    table: Any,
+    side: dict[str, Any] | None,
+    path: Path,
+    options: LeRobotImportOptions,
+    result: LeRobotResult,
+) -> dict[Source, StepActions]:
     n = table.num_rows
     out: dict[Source, StepActions] = {}
     if side is not None:
@@ -893,7 +1030,9 @@ def _actions(ds: _Dataset, table: Any, side: dict[str, Any] | None, path: Path,
     if ft is None or ACTION not in table.column_names:
         return out
     if not str(ft["dtype"]).startswith("int") or list(ft.get("shape") or []) != [1]:
-        note = f"{ACTION} ({ft['dtype']} {list(ft.get('shape') or [])}) is not a discrete navigation action; not carried"
+        note = (
+            f"{ACTION} ({ft['dtype']} {list(ft.get('shape') or [])}) is not a discrete navigation action; not carried"
+        )
         if note not in result.notes:
             result.notes.append(note)
         return out
@@ -912,9 +1051,17 @@ def _actions(ds: _Dataset, table: Any, side: dict[str, Any] | None, path: Path,
     return out
 
 
-def _write_log(ds: _Dataset, row: dict[str, Any], path: Path, n: int, frames: dict[str, list[bytes]],
-               poses: np.ndarray | None, actions: dict[Source, StepActions],
-               side: dict[str, Any] | None, options: LeRobotImportOptions) -> None:
+def _write_log(
+    ds: _Dataset,
+    row: dict[str, Any],
+    path: Path,
+    n: int,
+    frames: dict[str, list[bytes]],
+    poses: np.ndarray | None,
+    actions: dict[Source, StepActions],
+    side: dict[str, Any] | None,
+    options: LeRobotImportOptions,
+) -> None:
     from ..schemas.log.writer import LogWriter
 
     ep = int(row["episode_index"])
@@ -927,8 +1074,16 @@ def _write_log(ds: _Dataset, row: dict[str, Any], path: Path, n: int, frames: di
     if side is None:
         start = tuple(poses[0]) if poses is not None else (0.0, 0.0, 0.0)
         goal = tuple(poses[-1]) if poses is not None else (0.0, 0.0, 0.0)
-        episodes = [{"log_time_ns": stamps[0], "stamp_ns": stamps[0], "index": ep, "start": list(start),
-                     "goal": list(goal), "outcome": "RUNNING"}]
+        episodes = [
+            {
+                "log_time_ns": stamps[0],
+                "stamp_ns": stamps[0],
+                "index": ep,
+                "start": list(start),
+                "goal": list(goal),
+                "outcome": "RUNNING",
+            }
+        ]
     labels: Labels = {}
     with LogWriter(path, meta) as log:
         pending = sorted(episodes, key=lambda e: e["log_time_ns"])
@@ -938,12 +1093,17 @@ def _write_log(ds: _Dataset, row: dict[str, Any], path: Path, n: int, frames: di
             if i == 0:
                 for spec in meta.rig:
                     if spec.width and spec.height and spec.fov_deg:
-                        log.write(topics.camera_info_topic(spec.name), messages.camera_info(
-                            t, spec.name, spec.width, spec.height, spec.fov_deg), log_time_ns=t)
+                        log.write(
+                            topics.camera_info_topic(spec.name),
+                            messages.camera_info(t, spec.name, spec.width, spec.height, spec.fov_deg),
+                            log_time_ns=t,
+                        )
             log.write(topics.STEP, messages.step(t, idx), log_time_ns=t)
             for cam, seq in frames.items():
                 data = seq[i]
-                log.write_image(cam, t, data, frame_id=cam, fmt="png" if data.startswith(PNG_MAGIC) else "jpeg", log_time_ns=t)
+                log.write_image(
+                    cam, t, data, frame_id=cam, fmt="png" if data.startswith(PNG_MAGIC) else "jpeg", log_time_ns=t
+                )
             if poses is not None and has_pose[i] and np.isfinite(poses[i]).all():
                 x, y, yaw = (float(v) for v in poses[i][:3])
                 log.write(topics.POSE, messages.pose_stamped(t, x, y, yaw), log_time_ns=t)
@@ -953,8 +1113,13 @@ def _write_log(ds: _Dataset, row: dict[str, Any], path: Path, n: int, frames: di
     write_label_sidecar(path, labels)
 
 
-def _import_metadata(ds: _Dataset, row: dict[str, Any], frames: dict[str, list[bytes]], side: dict[str, Any] | None,
-                     options: LeRobotImportOptions) -> LogMetadata:
+def _import_metadata(
+    ds: _Dataset,
+    row: dict[str, Any],
+    frames: dict[str, list[bytes]],
+    side: dict[str, Any] | None,
+    options: LeRobotImportOptions,
+) -> LogMetadata:
     recorded: LogMetadata | None = None
     if side and side.get("metadata"):
         try:
@@ -971,20 +1136,46 @@ def _import_metadata(ds: _Dataset, row: dict[str, Any], frames: dict[str, list[b
             continue
         shape = list(ds.features[key].get("shape") or [0, 0, 3])
         h, w = (int(shape[0]), int(shape[1])) if len(shape) == 3 and shape[-1] in (1, 3, 4) else (0, 0)
-        rig.append(CameraSpec(cam, role, **({"width": w, "height": h} if spec is None else {
-            "height_m": spec.height_m, "pitch_deg": spec.pitch_deg, "width": spec.width, "height": spec.height,
-            "fov_deg": spec.fov_deg})))
+        rig.append(
+            CameraSpec(
+                cam,
+                role,
+                **(
+                    {"width": w, "height": h}
+                    if spec is None
+                    else {
+                        "height_m": spec.height_m,
+                        "pitch_deg": spec.pitch_deg,
+                        "width": spec.width,
+                        "height": spec.height,
+                        "fov_deg": spec.fov_deg,
+                    }
+                ),
+            )
+        )
     extra = dict(recorded.extra) if recorded else {}
     extra["converted_from"] = f"{ds.root} episode {row['episode_index']}"
     extra.setdefault("step_period_s", f"{1 / ds.fps:g}")
     tasks = [str(t) for t in row.get("tasks") or []]
     if tasks and tasks != [TASK]:
         extra.setdefault("task", "; ".join(tasks))
-    return LogMetadata(kind=kind, rig=tuple(rig), world=recorded.world if recorded else "",
-                       seed=recorded.seed if recorded else None, extra=extra)
+    return LogMetadata(
+        kind=kind,
+        rig=tuple(rig),
+        world=recorded.world if recorded else "",
+        seed=recorded.seed if recorded else None,
+        extra=extra,
+    )
 
 
 __all__: Sequence[str] = [
-    "LeRobotExportOptions", "LeRobotImportOptions", "LeRobotResult", "lerobot_to_logs", "logs_to_lerobot",
-    "open_dataset", "parse_sources", "read_episodes", "read_info",
+    "LeRobotExportOptions",
+    "LeRobotImportOptions",
+    "LeRobotResult",
+    "lerobot_to_logs",
+    "logs_to_lerobot",
+    "open_dataset",
+    "parse_sources",
+    "read_episodes",
+    "read_info",
 ]

@@ -207,7 +207,15 @@ def _progress(plan: ReplayPlan) -> Any:
         return contextlib.nullcontext(None)
     from ..progress import progress_bar  # (tqdm's import is ~30 ms: not paid when nothing is shown)
 
-    return progress_bar(total=plan.total_messages or None, unit="msg", unit_scale=True, desc="replay", file=sys.stderr, disable=None, dynamic_ncols=True)
+    return progress_bar(
+        total=plan.total_messages or None,
+        unit="msg",
+        unit_scale=True,
+        desc="replay",
+        file=sys.stderr,
+        disable=None,
+        dynamic_ncols=True,
+    )
 
 
 def stream_log(
@@ -224,7 +232,15 @@ def stream_log(
         meta = reader.metadata
         rec.send_recording_name(name)
         if meta is not None:
-            rec.send_property("legnav", {"kind": meta.kind.value, "world": meta.world, "seed": "" if meta.seed is None else str(meta.seed), "log": str(log)})
+            rec.send_property(
+                "legnav",
+                {
+                    "kind": meta.kind.value,
+                    "world": meta.world,
+                    "seed": "" if meta.seed is None else str(meta.seed),
+                    "log": str(log),
+                },
+            )
         shown = [t for t in reader.topics() if _selected(t, options.topics)]
         start_ns = _first_log_time(reader)
         window: dict[str, int] = {}
@@ -236,7 +252,8 @@ def stream_log(
                 window["end_ns"] = start_ns + int(options.to_s * NS_PER_S)
         sidecar = labels_path(log)
         with_labels = sidecar.exists() and (
-            not options.topics or any(_selected(t, options.topics) for t in topics.LABEL_TOPICS))
+            not options.topics or any(_selected(t, options.topics) for t in topics.LABEL_TOPICS)
+        )
         log_topics = reader.topics()
         # the labels are read once rerun's reader is under way (frames need none of them)
         streamer = LogStreamer(rec, _camera_roles(reader), {}, options.tolerance_s, stats, set(shown))
@@ -261,7 +278,9 @@ def stream_log(
     stats.logs += 1
 
 
-def _stream_python(streamer: LogStreamer, reader: LogReader, wanted: list[str], window: dict[str, int], bar: Any) -> None:
+def _stream_python(
+    streamer: LogStreamer, reader: LogReader, wanted: list[str], window: dict[str, int], bar: Any
+) -> None:
     """Every message through our reader: logs rerun's reader cannot open."""
     streamer.run(reader, reader.messages(wanted, **window), bar)
 

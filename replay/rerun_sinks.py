@@ -40,7 +40,8 @@ _SOURCE = re.compile(r" at \S+\.rs:\d+")  # where in rerun's Rust sources an err
 def _nothing_saved(out: Path, logs: int) -> LegnavError:
     return LegnavError(
         f"--save {out}: no message to replay in the {logs} log(s) (cut short before their first whole chunk, "
-        "or --topics / --from / --to keep none); nothing written")
+        "or --topics / --from / --to keep none); nothing written"
+    )
 
 
 def replay_save(paths: Sequence[str | Path], out: str | Path, options: ReplayOptions) -> ReplayStats:
@@ -75,7 +76,9 @@ def replay_save(paths: Sequence[str | Path], out: str | Path, options: ReplayOpt
         stats = stream_plan(plan, save_part)
         if stats.messages == 0:
             raise _nothing_saved(out, len(plan.logs))
-        merge = subprocess.run([rerun_cli(), "rrd", "merge", "-o", str(out), *map(str, parts)], capture_output=True, text=True)
+        merge = subprocess.run(
+            [rerun_cli(), "rrd", "merge", "-o", str(out), *map(str, parts)], capture_output=True, text=True
+        )
         if merge.returncode != 0:
             raise LegnavError(f"--save {out}: `rerun rrd merge` failed: {merge.stderr.strip()[-500:]}")
     return stats
@@ -146,8 +149,10 @@ class WebViewer:
         while time.monotonic() < deadline and self._proc.poll() is None:
             if _listening("127.0.0.1", grpc) and _listening("127.0.0.1", web):
                 try:  # the page may post to the gRPC proxy: its origin is the web port's
-                    for flag, port, target, siblings in (("--web-port", self.web_port, web, ()),
-                                                         ("--grpc-port", self.grpc_port, grpc, (self.web_port,))):
+                    for flag, port, target, siblings in (
+                        ("--web-port", self.web_port, web, ()),
+                        ("--grpc-port", self.grpc_port, grpc, (self.web_port,)),
+                    ):
                         rule = HostRule(self.bind, port, origin_ports=siblings)
                         self._fronts.append(GuardedProxy(self.bind, port, target, rule, flag=flag).start())
                 except BaseException:
@@ -223,14 +228,27 @@ class NativeViewer:
         if self.port and _listening("127.0.0.1", self.port):
             return self
         if not has_display():
-            raise UsageError(f"no display for the rerun viewer (DISPLAY and WAYLAND_DISPLAY are not set): {self.instead}")
+            raise UsageError(
+                f"no display for the rerun viewer (DISPLAY and WAYLAND_DISPLAY are not set): {self.instead}"
+            )
         self.port = self.port or _free_port("127.0.0.1")
         self._log = tempfile.TemporaryFile()
-        cmd = [rerun_cli(), "--port", str(self.port), "--bind", "127.0.0.1", "--memory-limit", "75%", "--expect-data-soon"]
+        cmd = [
+            rerun_cli(),
+            "--port",
+            str(self.port),
+            "--bind",
+            "127.0.0.1",
+            "--memory-limit",
+            "75%",
+            "--expect-data-soon",
+        ]
         env = {**os.environ, "RERUN_APP_ONLY": "true"}  # as rr.spawn sets it: no analytics prompt in a viewer
         if env.get("RUST_LOG"):  # (unset, the viewer logs at info level)
             env["RUST_LOG"] += ",re_renderer::context=info"  # READY is logged at info level
-        self._proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=self._log, stderr=subprocess.STDOUT, start_new_session=True, env=env)
+        self._proc = subprocess.Popen(
+            cmd, stdin=subprocess.DEVNULL, stdout=self._log, stderr=subprocess.STDOUT, start_new_session=True, env=env
+        )
         self.pid = self._proc.pid
         deadline = time.monotonic() + timeout_s
         listening_since = None
@@ -246,14 +264,18 @@ class NativeViewer:
             return self  # listening, alive, and silent about its renderer: take it as up
         self._proc.kill()
         self._proc.wait()
-        raise LegnavError(f"the rerun viewer did not listen on 127.0.0.1:{self.port} within {timeout_s:g} s: {self.instead}")
+        raise LegnavError(
+            f"the rerun viewer did not listen on 127.0.0.1:{self.port} within {timeout_s:g} s: {self.instead}"
+        )
 
     def check(self) -> None:
         """Raise, with the viewer's own reason, if the viewer started here has exited."""
         if self._proc is None or self._log is None or self._proc.poll() is None:
             return
         what = "was closed" if self.READY in _read(self._log) else f"could not start on {_display_name()}"
-        raise LegnavError(f"the rerun viewer {what} (exit {self._proc.returncode}: {_last_line(self._log)}): {self.instead}")
+        raise LegnavError(
+            f"the rerun viewer {what} (exit {self._proc.returncode}: {_last_line(self._log)}): {self.instead}"
+        )
 
 
 def has_display() -> bool:
@@ -287,8 +309,14 @@ def rerun_cli() -> str:
     import rerun_cli as pkg
 
     here = Path(pkg.__file__).parent
-    bundle = here / "Rerun.app" / "Contents" / "MacOS" / "Rerun"  # macOS wheels: the app, as the wheel's launcher prefers
-    exe = bundle if sys.platform == "darwin" and bundle.exists() else here / ("rerun.exe" if sys.platform.startswith("win") else "rerun")
+    bundle = (
+        here / "Rerun.app" / "Contents" / "MacOS" / "Rerun"
+    )  # macOS wheels: the app, as the wheel's launcher prefers
+    exe = (
+        bundle
+        if sys.platform == "darwin" and bundle.exists()
+        else here / ("rerun.exe" if sys.platform.startswith("win") else "rerun")
+    )
     found = str(exe) if exe.exists() else shutil.which("rerun")
     if not found:
         raise LegnavError("the `rerun` binary of rerun-sdk was not found; reinstall rerun-sdk")

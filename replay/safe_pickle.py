@@ -18,15 +18,22 @@ from ..errors import LogError
 
 #: (module, name) pairs a dataset pickle may use: numpy array and scalar
 #: reconstruction (numpy 1 and 2 spell the module differently), and a few builtins.
-ALLOWED: frozenset[tuple[str, str]] = frozenset({
-    *((mod, name) for mod in ("numpy.core.multiarray", "numpy._core.multiarray")
-      for name in ("_reconstruct", "scalar")),
-    ("numpy", "ndarray"), ("numpy", "dtype"),
-    ("numpy.core.numeric", "_frombuffer"), ("numpy._core.numeric", "_frombuffer"),
-    ("_codecs", "encode"),  # numpy arrays pickled with protocol 2 carry their bytes through it
-    ("collections", "OrderedDict"),
-    *(("builtins", n) for n in ("set", "frozenset", "complex", "bytearray", "slice", "range")),
-})
+ALLOWED: frozenset[tuple[str, str]] = frozenset(
+    {
+        *(
+            (mod, name)
+            for mod in ("numpy.core.multiarray", "numpy._core.multiarray")
+            for name in ("_reconstruct", "scalar")
+        ),
+        ("numpy", "ndarray"),
+        ("numpy", "dtype"),
+        ("numpy.core.numeric", "_frombuffer"),
+        ("numpy._core.numeric", "_frombuffer"),
+        ("_codecs", "encode"),  # numpy arrays pickled with protocol 2 carry their bytes through it
+        ("collections", "OrderedDict"),
+        *(("builtins", n) for n in ("set", "frozenset", "complex", "bytearray", "slice", "range")),
+    }
+)
 
 
 class RestrictedUnpickler(pickle.Unpickler):
@@ -34,7 +41,9 @@ class RestrictedUnpickler(pickle.Unpickler):
 
     def find_class(self, module: str, name: str) -> Any:
         if (module, name) not in ALLOWED:
-            raise pickle.UnpicklingError(f"refusing to load {module}.{name} (only containers and numpy arrays are allowed)")
+            raise pickle.UnpicklingError(
+                f"refusing to load {module}.{name} (only containers and numpy arrays are allowed)"
+            )
         return super().find_class(module, name)
 
 

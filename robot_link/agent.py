@@ -23,7 +23,16 @@ import zenoh
 from ..schemas import Action
 from . import keys, qos
 from .adapter import RobotAdapter
-from .codec import Command, MalformedPayload, Status, StopReason, decode_command, encode_frame, encode_pose, encode_status
+from .codec import (
+    Command,
+    MalformedPayload,
+    Status,
+    StopReason,
+    decode_command,
+    encode_frame,
+    encode_pose,
+    encode_status,
+)
 from .safety import CommandGate, SafetyConfig, Verdict, Watchdog
 from .session import DEFAULT_LISTEN, SessionConfig, open_session
 
@@ -53,7 +62,10 @@ class Agent:
     """Serve one robot on the link. `start()`, then `close()` (or use `with`)."""
 
     def __init__(
-        self, adapter: RobotAdapter, config: AgentConfig = AgentConfig(), *,
+        self,
+        adapter: RobotAdapter,
+        config: AgentConfig = AgentConfig(),
+        *,
         on_command: Callable[[Command, int], None] | None = None,
     ) -> None:
         self.adapter = adapter
@@ -107,7 +119,8 @@ class Agent:
         for key in (keys.controllers(rid), keys.protocol1_controllers(rid)):
             self._declared.append(
                 s.liveliness().declare_subscriber(
-                    key, lambda smp: q.put(("live", (str(smp.key_expr), smp.kind == zenoh.SampleKind.PUT), 0)),
+                    key,
+                    lambda smp: q.put(("live", (str(smp.key_expr), smp.kind == zenoh.SampleKind.PUT), 0)),
                     history=True,
                 )
             )
@@ -323,11 +336,18 @@ class Agent:
             log.warning(
                 "controller %s holds the protocol-1 token %s; this robot speaks protocol %d and obeys a session "
                 "only while it holds %s: its commands are counted as rejected_no_token",
-                cmd.controller, f"{keys.root(rid)}/controller/{cmd.controller}", keys.PROTOCOL_VERSION,
-                keys.controller_alive(rid, cmd.controller, cmd.session))
+                cmd.controller,
+                f"{keys.root(rid)}/controller/{cmd.controller}",
+                keys.PROTOCOL_VERSION,
+                keys.controller_alive(rid, cmd.controller, cmd.session),
+            )
         else:
-            log.warning("controller %s session %s holds no token %s: its commands are counted as rejected_no_token",
-                        cmd.controller, cmd.session, keys.controller_alive(rid, cmd.controller, cmd.session))
+            log.warning(
+                "controller %s session %s holds no token %s: its commands are counted as rejected_no_token",
+                cmd.controller,
+                cmd.session,
+                keys.controller_alive(rid, cmd.controller, cmd.session),
+            )
 
     def _on_liveliness(self, key: str, alive: bool) -> None:
         old = keys.protocol1_controller_of(self.config.robot_id, key)

@@ -22,6 +22,7 @@ from ..schemas import Action
 if TYPE_CHECKING:
     from ..learning.policy import Policy
 else:
+
     class Policy(Protocol):
         def set_goal(self, goal_rgb: np.ndarray) -> None: ...
         def act(self, obs_rgb: np.ndarray) -> Any: ...

@@ -56,8 +56,9 @@ class CameraAdapter(RobotAdapter):
         self.action_period_s = action_period_s
         self._linear = step_m / action_period_s
         self._angular = math.radians(turn_deg) / action_period_s
-        self._rig = (CameraSpec(camera, Role.ROBOT, height_m=height_m, pitch_deg=pitch_deg,
-                                width=image_size, height=image_size),)
+        self._rig = (
+            CameraSpec(camera, Role.ROBOT, height_m=height_m, pitch_deg=pitch_deg, width=image_size, height=image_size),
+        )
         self._lock = threading.Lock()  # velocity and pose
         self._cap_lock = threading.Lock()  # the capture device (a slow read never delays a command)
         self._cmd = (0.0, 0.0)

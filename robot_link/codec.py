@@ -83,7 +83,13 @@ class Command:
 
 
 def encode_command(
-    *, action: Action, source: Source, sequence: int, stamp_ns: int, controller: str, session: str,
+    *,
+    action: Action,
+    source: Source,
+    sequence: int,
+    stamp_ns: int,
+    controller: str,
+    session: str,
     confidence: float = 1.0,
 ) -> bytes:
     """legnav_msgs/NavAction: header, step, action, source, confidence, blocked."""
@@ -109,8 +115,9 @@ def decode_command(data: bytes) -> Command:
         raise MalformedPayload(f"source {source.name} is not a command source")
     controller, sep, session = frame_id.partition("/")
     if not sep or not _ID.match(controller) or not _ID.match(session):
-        raise MalformedPayload(f"header.frame_id {frame_id!r} is not '<controller>/<session>' "
-                               "(each 1-64 letters, digits, '_' or '-')")
+        raise MalformedPayload(
+            f"header.frame_id {frame_id!r} is not '<controller>/<session>' (each 1-64 letters, digits, '_' or '-')"
+        )
     return Command(action, source, step, stamp, controller, session, confidence)
 
 
@@ -124,8 +131,12 @@ _ID = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 def encode_pose(stamp_ns: int, pose: tuple[float, float, float], frame_id: str = "world") -> bytes:
     """geometry_msgs/PoseStamped of a planar pose (yaw about +z), as messages.pose_stamped."""
     x, y, yaw = pose
-    return Writer().header(stamp_ns, frame_id).f64s(
-        float(x), float(y), 0.0, 0.0, 0.0, math.sin(yaw / 2.0), math.cos(yaw / 2.0)).bytes()
+    return (
+        Writer()
+        .header(stamp_ns, frame_id)
+        .f64s(float(x), float(y), 0.0, 0.0, 0.0, math.sin(yaw / 2.0), math.cos(yaw / 2.0))
+        .bytes()
+    )
 
 
 def decode_pose(data: bytes) -> tuple[int, tuple[float, float, float]]:
@@ -171,8 +182,14 @@ def encode_status(s: Status) -> bytes:
     """legnav_msgs/RobotStatus (msg/RobotStatus.msg), field by field."""
     w = Writer().header(s.stamp_ns, "").string(s.controller).u32(s.last_sequence)
     w.u8(int(s.last_action)).u8(int(s.last_source)).u8(int(s.moving)).u8(int(s.blocked)).u8(int(s.stop_reason))
-    for v in (s.executed, s.rejected_stale, s.rejected_sequence, s.rejected_controller, s.malformed,
-              s.rejected_no_token):
+    for v in (
+        s.executed,
+        s.rejected_stale,
+        s.rejected_sequence,
+        s.rejected_controller,
+        s.malformed,
+        s.rejected_no_token,
+    ):
         w.u32(v)
     return w.bytes()
 
@@ -187,7 +204,16 @@ def decode_status(data: bytes) -> Status:
         counters = [r.u32() for _ in range(5)]
         if len(r.data) - r.pos >= 4:
             counters.append(r.u32())
-        return Status(stamp, controller, seq, Action(action), Source(source), bool(moving), bool(blocked),
-                      StopReason(reason), *counters)
+        return Status(
+            stamp,
+            controller,
+            seq,
+            Action(action),
+            Source(source),
+            bool(moving),
+            bool(blocked),
+            StopReason(reason),
+            *counters,
+        )
     except (ValueError, struct.error) as e:
         raise MalformedPayload(f"not a {STATUS_TYPE}: {e}") from None

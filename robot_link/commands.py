@@ -40,25 +40,54 @@ def register(sub: Any) -> None:
     )
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--sim", metavar="WORLD", help="simulated robot in this world (navworld, officeworld)")
-    src.add_argument("--camera", metavar="DEVICE|VIDEO",
-                     help="real robot: frames from an OpenCV device index/path or a video file; "
-                     "velocity commands are logged (the seam for a walking controller)")
+    src.add_argument(
+        "--camera",
+        metavar="DEVICE|VIDEO",
+        help="real robot: frames from an OpenCV device index/path or a video file; "
+        "velocity commands are logged (the seam for a walking controller)",
+    )
     p.add_argument("--seed", type=SEED, default=0, help="world seed (--sim)")
     p.add_argument("--image-size", type=Int(64, 128), default=128, choices=(64, 128), help="frame size in pixels")
     p.add_argument("--start", metavar="IX,IY,IH", help="start state on the lattice (--sim; default the first free one)")
-    p.add_argument("--realism", type=realism_flag, default=PROFILES["exact"], metavar="SPEC",
-                   help=f"--sim: {REALISM_HELP}")
+    p.add_argument(
+        "--realism", type=realism_flag, default=PROFILES["exact"], metavar="SPEC", help=f"--sim: {REALISM_HELP}"
+    )
     p.add_argument("--robot-id", default="laikago", help="robot id: the key prefix legnav/<robot>/ (default laikago)")
-    p.add_argument("--listen", action="append", metavar="ENDPOINT", type=LISTEN,
-                   help="zenoh endpoint to listen on (repeatable; default tcp/127.0.0.1:7447 unless the config sets one)")
-    p.add_argument("--zenoh-config", type=Path, metavar="CFG.json5", help="zenoh config: TLS, usrpwd, ACLs (see SECURITY.md)")
-    p.add_argument("--frame-rate", type=Float(0, 1000, lo_open=True), default=10.0, metavar="HZ", help="frames per second per camera")
+    p.add_argument(
+        "--listen",
+        action="append",
+        metavar="ENDPOINT",
+        type=LISTEN,
+        help="zenoh endpoint to listen on (repeatable; default tcp/127.0.0.1:7447 unless the config sets one)",
+    )
+    p.add_argument(
+        "--zenoh-config", type=Path, metavar="CFG.json5", help="zenoh config: TLS, usrpwd, ACLs (see SECURITY.md)"
+    )
+    p.add_argument(
+        "--frame-rate",
+        type=Float(0, 1000, lo_open=True),
+        default=10.0,
+        metavar="HZ",
+        help="frames per second per camera",
+    )
     p.add_argument("--action-period-s", type=period, default=1.0, help="how long one action lasts (paper: 1 s)")
-    p.add_argument("--allow-controller", action="append", default=[], metavar="ID",
-                   help="controller ids allowed to command (repeatable; default any live controller)")
+    p.add_argument(
+        "--allow-controller",
+        action="append",
+        default=[],
+        metavar="ID",
+        help="controller ids allowed to command (repeatable; default any live controller)",
+    )
     p.add_argument("--max-command-age-s", type=period, default=0.5, help="reject commands older than this")
-    p.add_argument("--command-timeout-s", type=Float(0, 1, lo_open=True), default=1.0, help="stop when commands stop for this long (<= 1)")
-    p.add_argument("--lease-s", type=period, default=1.0, help="zenoh transport lease: a dead peer is noticed after this")
+    p.add_argument(
+        "--command-timeout-s",
+        type=Float(0, 1, lo_open=True),
+        default=1.0,
+        help="stop when commands stop for this long (<= 1)",
+    )
+    p.add_argument(
+        "--lease-s", type=period, default=1.0, help="zenoh transport lease: a dead peer is noticed after this"
+    )
     p.add_argument("--duration-s", type=SECONDS, help="serve this long, then stop (default: until Ctrl-C)")
     p.set_defaults(func=_serve)
 
@@ -69,25 +98,42 @@ def register(sub: Any) -> None:
         "y goal reached, q quit. Everything that crosses the link is recorded (--record) as a log of kind "
         f"robot. Example: {DRIVE_EXAMPLE}",
     )
-    p.add_argument("--connect", action="append", metavar="ENDPOINT", type=CONNECT,
-                   help="the robot's endpoint (repeatable; default tcp/127.0.0.1:7447 unless the config sets one)")
+    p.add_argument(
+        "--connect",
+        action="append",
+        metavar="ENDPOINT",
+        type=CONNECT,
+        help="the robot's endpoint (repeatable; default tcp/127.0.0.1:7447 unless the config sets one)",
+    )
     p.add_argument("--robot-id", default="laikago", help="robot to drive (default laikago)")
     p.add_argument("--controller-id", default="drive", help="this controller's id (robots may allow only some)")
     p.add_argument("--zenoh-config", type=Path, metavar="CFG.json5", help="zenoh config: TLS, usrpwd credentials")
     p.add_argument("--goal", type=Path, metavar="GOAL.jpg", help="goal image (a human-perspective photo)")
     p.add_argument("--fdn", type=Path, metavar="FDN.pt", help="feature disentanglement network checkpoint")
-    p.add_argument("--policy", type=Path, metavar="MAP.npz|UPN.pt", help="a place map (`legnav map build`) for the map policy, or an imitation (UPN) checkpoint for the MPC policy")
+    p.add_argument(
+        "--policy",
+        type=Path,
+        metavar="MAP.npz|UPN.pt",
+        help="a place map (`legnav map build`) for the map policy, or an imitation (UPN) checkpoint for the MPC policy",
+    )
     p.add_argument("--autonomy", action="store_true", help="start with autonomy on")
     p.add_argument("--record", type=output_file, metavar="RUN.mcap", help="record the run (kind robot)")
     p.add_argument("--force", action="store_true", help="overwrite the --record file")
     p.add_argument("--view", choices=("none", "spawn"), default="none", help="spawn a live rerun viewer")
     p.add_argument("--view-save", type=output_file, metavar="VIEW.rrd", help="save the live view to a rerun file")
-    p.add_argument("--keys", metavar="SCRIPT",
-                   help="scripted keys instead of the keyboard, one per action period (e.g. 'wwad q')")
+    p.add_argument(
+        "--keys", metavar="SCRIPT", help="scripted keys instead of the keyboard, one per action period (e.g. 'wwad q')"
+    )
     p.add_argument("--duration-s", type=SECONDS, help="stop after this long")
-    p.add_argument("--connect-timeout-s", type=Float(0, 3600, lo_open=True), default=5.0, help="wait this long for the robot")
-    p.add_argument("--lease-s", type=period, default=0.5,
-                   help="zenoh transport lease: the robot notices this controller died after this")
+    p.add_argument(
+        "--connect-timeout-s", type=Float(0, 3600, lo_open=True), default=5.0, help="wait this long for the robot"
+    )
+    p.add_argument(
+        "--lease-s",
+        type=period,
+        default=0.5,
+        help="zenoh transport lease: the robot notices this controller died after this",
+    )
     p.set_defaults(func=_drive)
 
 
@@ -114,10 +160,17 @@ def _serve(args: argparse.Namespace) -> int:
 
     config = AgentConfig(
         robot_id=args.robot_id,
-        session=SessionConfig(listen=tuple(args.listen or ()), default_listen=(DEFAULT_LISTEN,),
-                              zenoh_config=args.zenoh_config, lease_s=args.lease_s),
-        safety=SafetyConfig(max_age_s=args.max_command_age_s, command_timeout_s=args.command_timeout_s,
-                            allowed_controllers=frozenset(args.allow_controller)),
+        session=SessionConfig(
+            listen=tuple(args.listen or ()),
+            default_listen=(DEFAULT_LISTEN,),
+            zenoh_config=args.zenoh_config,
+            lease_s=args.lease_s,
+        ),
+        safety=SafetyConfig(
+            max_age_s=args.max_command_age_s,
+            command_timeout_s=args.command_timeout_s,
+            allowed_controllers=frozenset(args.allow_controller),
+        ),
         frame_rate_hz=args.frame_rate,
     )
     adapter: RobotAdapter
@@ -128,15 +181,21 @@ def _serve(args: argparse.Namespace) -> int:
     if args.sim:
         from .sim_adapter import make_sim_adapter
 
-        adapter = make_sim_adapter(args.sim, seed=args.seed, image_size=args.image_size,
-                                   start=_parse_start(args.start), action_period_s=args.action_period_s,
-                                   realism=args.realism)
+        adapter = make_sim_adapter(
+            args.sim,
+            seed=args.seed,
+            image_size=args.image_size,
+            start=_parse_start(args.start),
+            action_period_s=args.action_period_s,
+            realism=args.realism,
+        )
     else:
         from .camera_adapter import CameraAdapter
 
         source: str | int = int(args.camera) if args.camera.isdigit() else args.camera
-        adapter = CameraAdapter(source, _print_velocity, image_size=args.image_size,
-                                action_period_s=args.action_period_s)
+        adapter = CameraAdapter(
+            source, _print_velocity, image_size=args.image_size, action_period_s=args.action_period_s
+        )
     stop = threading.Event()
     _on_signals(stop)
     with Agent(adapter, config) as agent:
@@ -150,9 +209,11 @@ def _serve(args: argparse.Namespace) -> int:
         if sys.stderr.isatty():
             print(file=sys.stderr)
     st = agent.status
-    print(f"served {args.robot_id}: executed {st.executed}, rejected stale {st.rejected_stale} / sequence "
-          f"{st.rejected_sequence} / controller {st.rejected_controller}, malformed {st.malformed}, "
-          f"frames {agent.frames_published}")
+    print(
+        f"served {args.robot_id}: executed {st.executed}, rejected stale {st.rejected_stale} / sequence "
+        f"{st.rejected_sequence} / controller {st.rejected_controller}, malformed {st.malformed}, "
+        f"frames {agent.frames_published}"
+    )
     return 0
 
 
@@ -186,10 +247,14 @@ def _drive(args: argparse.Namespace) -> int:
     if not connect and args.zenoh_config is None:
         connect = (DEFAULT_CONNECT,)
     config = DriveConfig(
-        robot_id=args.robot_id, controller_id=args.controller_id,
+        robot_id=args.robot_id,
+        controller_id=args.controller_id,
         session=SessionConfig(connect=connect, zenoh_config=args.zenoh_config, lease_s=args.lease_s),
-        record=args.record, overwrite=args.force, connect_timeout_s=args.connect_timeout_s,
-        view_spawn=args.view == "spawn", view_save=args.view_save,
+        record=args.record,
+        overwrite=args.force,
+        connect_timeout_s=args.connect_timeout_s,
+        view_spawn=args.view == "spawn",
+        view_save=args.view_save,
     )
     stop = threading.Event()
     ctl = Controller(config, policy=policy, goal_rgb=goal_rgb, goal_jpeg=goal_jpeg)
@@ -208,9 +273,11 @@ def _drive(args: argparse.Namespace) -> int:
     if ctl.arrival is not None:
         print(f"the policy believes the robot is at the goal (belief {ctl.arrival:.2f}): stopped there")
     st = ctl.status
-    print(f"sent {len(ctl.sent)} commands ({sum(1 for *_, s in ctl.sent if s.name == 'POLICY')} by the policy); "
-          f"robot executed {st.executed if st else '?'}; frames received {ctl.frames_received}"
-          + (f"; recorded {args.record}" if args.record else ""))
+    print(
+        f"sent {len(ctl.sent)} commands ({sum(1 for *_, s in ctl.sent if s.name == 'POLICY')} by the policy); "
+        f"robot executed {st.executed if st else '?'}; frames received {ctl.frames_received}"
+        + (f"; recorded {args.record}" if args.record else "")
+    )
     return 0
 
 

@@ -66,9 +66,15 @@ class DriveConfig:
 class Controller:
     """Drive one robot. `start()` connects (or raises LinkError), `close()` ends."""
 
-    def __init__(self, config: DriveConfig = DriveConfig(), *, policy: Policy | None = None,
-                 goal_rgb: np.ndarray | None = None, goal_jpeg: bytes | None = None,
-                 observation: Callable[[bytes], np.ndarray] = decode_rgb) -> None:
+    def __init__(
+        self,
+        config: DriveConfig = DriveConfig(),
+        *,
+        policy: Policy | None = None,
+        goal_rgb: np.ndarray | None = None,
+        goal_jpeg: bytes | None = None,
+        observation: Callable[[bytes], np.ndarray] = decode_rgb,
+    ) -> None:
         self.config = config
         self.policy = policy
         self.observation = observation
@@ -122,7 +128,9 @@ class Controller:
     def _connect(self, s: zenoh.Session, rid: str) -> None:
         cfg = self.config
         # Our token first: the robot only obeys controllers whose liveliness it sees.
-        self._declared.append(s.liveliness().declare_token(keys.controller_alive(rid, cfg.controller_id, self.session_id)))
+        self._declared.append(
+            s.liveliness().declare_token(keys.controller_alive(rid, cfg.controller_id, self.session_id))
+        )
         self._declared.append(s.liveliness().declare_subscriber(keys.alive(rid), self._on_robot_alive, history=True))
         where = ", ".join(cfg.session.connect) or "the --zenoh-config endpoints"
         if not self.robot_alive.wait(cfg.connect_timeout_s):
@@ -148,11 +156,17 @@ class Controller:
         if cfg.record is not None:
             from .tap import LinkTap
 
-            extra = {"robot_id": rid, "controller_id": cfg.controller_id, "link": where,
-                     "robot_info": json.dumps(self.robot_info)}
+            extra = {
+                "robot_id": rid,
+                "controller_id": cfg.controller_id,
+                "link": where,
+                "robot_info": json.dumps(self.robot_info),
+            }
             goal_spec = (CameraSpec("goal", Role.HUMAN),) if self.goal_jpeg else ()
             meta = LogMetadata(
-                kind=LogKind.ROBOT, rig=rig + goal_spec, world=str(self.robot_info.get("world", "")),
+                kind=LogKind.ROBOT,
+                rig=rig + goal_spec,
+                world=str(self.robot_info.get("world", "")),
                 seed=int(self.robot_info["seed"]) if str(self.robot_info.get("seed", "")).isdigit() else None,
                 extra=extra,
             )
@@ -172,7 +186,9 @@ class Controller:
         # The robot camera feeds the decision thread through a ring: one wake-up per
         # frame, never blocking zenoh, 17 s of 30 fps of slack for the tap. Other
         # cameras go straight to the tap.
-        self._robot_frames: Any = s.declare_subscriber(keys.camera(rid, self.robot_camera), zenoh.handlers.RingChannel(512))
+        self._robot_frames: Any = s.declare_subscriber(
+            keys.camera(rid, self.robot_camera), zenoh.handlers.RingChannel(512)
+        )
         for cam in rig:
             if cam.name != self.robot_camera:
                 self._declared.append(
@@ -188,8 +204,11 @@ class Controller:
         if self.tap is not None:
             if self.goal_jpeg:
                 self.tap.image("goal", time.time_ns(), self.goal_jpeg)
-            self.tap.episode(start=self.pose or (0.0, 0.0, 0.0), goal=cfg.goal_pose or (0.0, 0.0, 0.0),
-                             goal_camera="goal" if self.goal_jpeg else "")
+            self.tap.episode(
+                start=self.pose or (0.0, 0.0, 0.0),
+                goal=cfg.goal_pose or (0.0, 0.0, 0.0),
+                goal_camera="goal" if self.goal_jpeg else "",
+            )
         log.info("driving %s via %s as %s", rid, where, cfg.controller_id)
 
     def _query_info(self, s: zenoh.Session, rid: str) -> dict[str, Any]:
@@ -223,8 +242,13 @@ class Controller:
             self._session.close()
             self._session = None
         if self.tap is not None:
-            self.tap.episode(start=self._start_pose(), goal=self.config.goal_pose or (0.0, 0.0, 0.0),
-                             goal_camera="goal" if self.goal_jpeg else "", steps_taken=len(self.sent), outcome=outcome)
+            self.tap.episode(
+                start=self._start_pose(),
+                goal=self.config.goal_pose or (0.0, 0.0, 0.0),
+                goal_camera="goal" if self.goal_jpeg else "",
+                steps_taken=len(self.sent),
+                outcome=outcome,
+            )
             self.tap.close()
         if self.view is not None:
             self.view.close()
@@ -241,8 +265,9 @@ class Controller:
 
     # -- commands ------------------------------------------------------------
 
-    def send(self, action: Action, source: Source = Source.TELEOP, *, confidence: float = 1.0,
-             observed_ns: int | None = None) -> int:
+    def send(
+        self, action: Action, source: Source = Source.TELEOP, *, confidence: float = 1.0, observed_ns: int | None = None
+    ) -> int:
         """Send one command now; returns its sequence number."""
         with self._send_lock:
             seq, data, now = self._send_locked(action, source, confidence)
@@ -259,8 +284,15 @@ class Controller:
         seq = self._seq
         self._seq += 1
         now = time.time_ns()
-        data = encode_command(action=Action(action), source=source, sequence=seq, stamp_ns=now,
-                              controller=self.config.controller_id, session=self.session_id, confidence=confidence)
+        data = encode_command(
+            action=Action(action),
+            source=source,
+            sequence=seq,
+            stamp_ns=now,
+            controller=self.config.controller_id,
+            session=self.session_id,
+            confidence=confidence,
+        )
         self.sent.append((seq, Action(action), source))
         try:
             self._cmd_pub.put(data)
@@ -272,7 +304,9 @@ class Controller:
     def _tap_command(self, data: bytes, seq: int, observed_ns: int | None, sent_ns: int) -> None:
         """Record a sent command, stamped with the frame it answered (else the latest, else now)."""
         if self.tap is not None:
-            self.tap.command(data, sequence=seq, observed_ns=observed_ns or self._latest_stamp() or sent_ns, sent_ns=sent_ns)
+            self.tap.command(
+                data, sequence=seq, observed_ns=observed_ns or self._latest_stamp() or sent_ns, sent_ns=sent_ns
+            )
 
     def press(self, key: str) -> bool:
         """Handle one teleop key; False means quit."""
@@ -398,8 +432,12 @@ class Controller:
             self.view.frame(self.robot_camera, frame.stamp_ns, frame.jpeg)
             if self.status is not None:
                 self.view.status(frame.stamp_ns, self.status.line())
-        if (not self.autonomy or self.policy is None or time.monotonic() < self._teleop_until
-                or frame.stamp_ns < self._next_decision_ns):
+        if (
+            not self.autonomy
+            or self.policy is None
+            or time.monotonic() < self._teleop_until
+            or frame.stamp_ns < self._next_decision_ns
+        ):
             return
         try:
             decision = self.policy.act(self.observation(frame.jpeg))
@@ -415,11 +453,13 @@ class Controller:
             if not self.autonomy or time.monotonic() < self._teleop_until:
                 return  # autonomy went off or a key press came while planning: teleop wins
             if not done and limit is not None and self.policy_moves >= limit:
-                self.autonomy = False   # the last decision was only for arrival: no more moves
+                self.autonomy = False  # the last decision was only for arrival: no more moves
                 self.ended.set()
                 log.info("autonomy: step limit of %d moves spent; stopped", limit)
                 return
-            action, confidence = (Action.STAY, arrival) if done else (Action(decision.action), float(decision.confidence))
+            action, confidence = (
+                (Action.STAY, arrival) if done else (Action(decision.action), float(decision.confidence))
+            )
             seq, data, now = self._send_locked(action, Source.POLICY, confidence)
             self._next_decision_ns = sent_ns + period_ns
             if done:

@@ -40,7 +40,7 @@ def cameras(robot: str) -> str:
 def camera_name(robot: str, key: str) -> str | None:
     """The camera name of a frame key of `robot`, or None."""
     head = f"{root(robot)}/camera/"
-    return key[len(head):] if key.startswith(head) and "/" not in key[len(head):] else None
+    return key[len(head) :] if key.startswith(head) and "/" not in key[len(head) :] else None
 
 
 def pose(robot: str) -> str:
@@ -99,7 +99,7 @@ def ros2_topic(robot: str, key: str) -> str:
     head = f"{root(robot)}/"
     if not key.startswith(head):
         raise ValueError(f"{key!r} is not a key of robot {robot!r}")
-    parts = key[len(head):].split("/")
+    parts = key[len(head) :].split("/")
     bad = [p for p in parts if not _ROS_NAME.match(p)]
     if bad:
         raise ValueError(f"key segment {bad[0]!r} of {key!r} is not a ROS 2 name")
@@ -109,12 +109,12 @@ def ros2_topic(robot: str, key: str) -> str:
 def protocol1_controller_of(robot: str, key: str) -> str | None:
     """The controller id of a protocol-1 token key of `robot`, or None."""
     head = f"{root(robot)}/controller/"
-    rest = key[len(head):] if key.startswith(head) else ""
+    rest = key[len(head) :] if key.startswith(head) else ""
     return rest if rest and "/" not in rest else None
 
 
 def controller_of(robot: str, key: str) -> tuple[str, str] | None:
     """(controller, session) of a controller token key of `robot`, or None."""
     head = f"{root(robot)}/controller/"
-    controller, sep, session = key[len(head):].partition("/") if key.startswith(head) else ("", "", "")
+    controller, sep, session = key[len(head) :].partition("/") if key.startswith(head) else ("", "", "")
     return (controller, session) if sep and controller and session and "/" not in session else None

@@ -58,7 +58,12 @@ class SimAdapter(RobotAdapter):
     `realism`, exact by default), or a test world (exact only)."""
 
     def __init__(
-        self, world: Any, start: Any, *, cameras: tuple[str, ...] | None = None, action_period_s: float = 1.0,
+        self,
+        world: Any,
+        start: Any,
+        *,
+        cameras: tuple[str, ...] | None = None,
+        action_period_s: float = 1.0,
         realism: Realism | str | None = None,
     ) -> None:
         from ..sim.realism import parse_realism
@@ -124,8 +129,11 @@ class SimAdapter(RobotAdapter):
     def describe(self) -> dict[str, str]:
         from ..sim.realism import realism_metadata
 
-        facts = {"world": str(getattr(self.world, "name", "")), "seed": str(getattr(self.world, "seed", "")),
-                 **realism_metadata(self.realism)}
+        facts = {
+            "world": str(getattr(self.world, "name", "")),
+            "seed": str(getattr(self.world, "seed", "")),
+            **realism_metadata(self.realism),
+        }
         for name in ("step_m", "turn_deg"):  # what one move does, for a client's odometry (PROTOCOL.md §3.5)
             if hasattr(self.world, name):
                 facts[name] = f"{getattr(self.world, name):g}"
@@ -133,8 +141,13 @@ class SimAdapter(RobotAdapter):
 
 
 def make_sim_adapter(
-    world_name: str, *, seed: int = 0, image_size: int = 128, start: tuple[int, int, int] | None = None,
-    action_period_s: float = 1.0, realism: Realism | str | None = None,
+    world_name: str,
+    *,
+    seed: int = 0,
+    image_size: int = 128,
+    start: tuple[int, int, int] | None = None,
+    action_period_s: float = 1.0,
+    realism: Realism | str | None = None,
 ) -> SimAdapter:
     """`legnav robot serve --sim NAME`: the named world, starting at `start`
     (ix, iy, ih) or at its first free state, under `realism` (exact by default)."""

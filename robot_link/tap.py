@@ -68,15 +68,25 @@ class LinkTap:
         self._q.put((topics.image_topic(camera), encode_frame(camera, stamp_ns, jpeg), stamp_ns, topics.IMAGE_TYPE))
 
     def episode(
-        self, *, start: tuple[float, float, float], goal: tuple[float, float, float] = (0.0, 0.0, 0.0),
-        goal_camera: str = "", steps_taken: int = 0, outcome: Outcome = Outcome.RUNNING,
+        self,
+        *,
+        start: tuple[float, float, float],
+        goal: tuple[float, float, float] = (0.0, 0.0, 0.0),
+        goal_camera: str = "",
+        steps_taken: int = 0,
+        outcome: Outcome = Outcome.RUNNING,
     ) -> None:
         t = time.time_ns()
         if outcome == Outcome.RUNNING:
             self._episode_start_ns = t
         msg = messages.episode(
-            self._episode_start_ns or t, 0, start=start, goal=goal, goal_camera=goal_camera,
-            steps_taken=steps_taken, outcome=outcome,
+            self._episode_start_ns or t,
+            0,
+            start=start,
+            goal=goal,
+            goal_camera=goal_camera,
+            steps_taken=steps_taken,
+            outcome=outcome,
         )
         from ..schemas import serialize
 

@@ -52,8 +52,13 @@ class Source(enum.IntEnum):
 
 
 #: The action that undoes each action (moves keep the heading, so they reverse exactly).
-REVERSE_ACTION: dict[Action, Action] = {Action.FORWARD: Action.BACKWARD, Action.BACKWARD: Action.FORWARD,
-                                        Action.LEFT: Action.RIGHT, Action.RIGHT: Action.LEFT, Action.STAY: Action.STAY}
+REVERSE_ACTION: dict[Action, Action] = {
+    Action.FORWARD: Action.BACKWARD,
+    Action.BACKWARD: Action.FORWARD,
+    Action.LEFT: Action.RIGHT,
+    Action.RIGHT: Action.LEFT,
+    Action.STAY: Action.STAY,
+}
 
 #: The sources of an action a log itself records (what was done), as against labels.
 OWN_SOURCES: tuple[Source, ...] = (Source.EXPERT, Source.TELEOP, Source.POLICY)

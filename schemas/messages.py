@@ -12,9 +12,7 @@ from .typestore import msg_class
 
 
 def _time(stamp_ns: int) -> Any:
-    return msg_class("builtin_interfaces/msg/Time")(
-        sec=int(stamp_ns // NS_PER_S), nanosec=int(stamp_ns % NS_PER_S)
-    )
+    return msg_class("builtin_interfaces/msg/Time")(sec=int(stamp_ns // NS_PER_S), nanosec=int(stamp_ns % NS_PER_S))
 
 
 def header(stamp_ns: int, frame_id: str = "") -> Any:
@@ -64,9 +62,7 @@ def pose2d(x_m: float, y_m: float, yaw_rad: float) -> Any:
 def pose_stamped(stamp_ns: int, x_m: float, y_m: float, yaw_rad: float, frame_id: str = "world") -> Any:
     """A planar pose as geometry_msgs/PoseStamped (yaw about +z)."""
     geo = "geometry_msgs/msg/"
-    q = msg_class(geo + "Quaternion")(
-        x=0.0, y=0.0, z=math.sin(yaw_rad / 2.0), w=math.cos(yaw_rad / 2.0)
-    )
+    q = msg_class(geo + "Quaternion")(x=0.0, y=0.0, z=math.sin(yaw_rad / 2.0), w=math.cos(yaw_rad / 2.0))
     p = msg_class(geo + "Point")(x=float(x_m), y=float(y_m), z=0.0)
     return msg_class(topics.POSE_TYPE)(
         header=header(stamp_ns, frame_id), pose=msg_class(geo + "Pose")(position=p, orientation=q)
@@ -114,9 +110,15 @@ def camera_info(stamp_ns: int, frame_id: str, width: int, height: int, vertical_
     f = (height / 2) / math.tan(math.radians(vertical_fov_deg) / 2)
     cx, cy = width / 2, height / 2
     return msg_class(topics.CAMERA_INFO_TYPE)(
-        header=header(stamp_ns, frame_id), height=int(height), width=int(width), distortion_model="plumb_bob",
-        d=np.zeros(5), k=np.array([f, 0, cx, 0, f, cy, 0, 0, 1], dtype=np.float64),
-        r=np.eye(3).reshape(-1), p=np.array([f, 0, cx, 0, 0, f, cy, 0, 0, 0, 1, 0], dtype=np.float64),
-        binning_x=0, binning_y=0,
+        header=header(stamp_ns, frame_id),
+        height=int(height),
+        width=int(width),
+        distortion_model="plumb_bob",
+        d=np.zeros(5),
+        k=np.array([f, 0, cx, 0, f, cy, 0, 0, 1], dtype=np.float64),
+        r=np.eye(3).reshape(-1),
+        p=np.array([f, 0, cx, 0, 0, f, cy, 0, 0, 0, 1, 0], dtype=np.float64),
+        binning_x=0,
+        binning_y=0,
         roi=msg_class("sensor_msgs/msg/RegionOfInterest")(x_offset=0, y_offset=0, height=0, width=0, do_rectify=False),
     )

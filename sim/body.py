@@ -20,9 +20,25 @@ import numpy as np
 from ..schemas import Action
 from .collision import free_mask
 from .lattice import State
-from .realism import (STREAM_FRAME, STREAM_ROBOT, CameraLook, Lighting, Offset, Realism, actuate, blur_for,
-                      camera_look, encode_jpeg, motion_blur, person_path, photograph, sample_lighting, stream, turn_scale,
-                      wrap_yaw)
+from .realism import (
+    STREAM_FRAME,
+    STREAM_ROBOT,
+    CameraLook,
+    Lighting,
+    Offset,
+    Realism,
+    actuate,
+    blur_for,
+    camera_look,
+    encode_jpeg,
+    motion_blur,
+    person_path,
+    photograph,
+    sample_lighting,
+    stream,
+    turn_scale,
+    wrap_yaw,
+)
 from .render import decode_jpeg
 from .robot import laikago_footprint
 from .world import World
@@ -51,8 +67,15 @@ class _Camera:
             self._looks[camera] = camera_look(self.realism, f"{self.device}/{camera}")
         return self._looks[camera]
 
-    def frame(self, pose: tuple[float, float, float], camera: str, step: int, *, offset: Offset | None = None,
-              blur: tuple[float, bool] = (0.0, True)) -> bytes:
+    def frame(
+        self,
+        pose: tuple[float, float, float],
+        camera: str,
+        step: int,
+        *,
+        offset: Offset | None = None,
+        blur: tuple[float, bool] = (0.0, True),
+    ) -> bytes:
         raw = self.world.render_at(pose, camera, offset=offset, lighting=self.lighting)
         if blur[0]:
             raw = motion_blur(raw, *blur)
@@ -111,12 +134,12 @@ class RobotBody:
         x, y, yaw = self.pose
         s = self._state
         lattice_yaw = s.ih * lat.layout.turn_rad
-        err = yaw - lattice_yaw        # how far the robot's heading is off its lattice heading
+        err = yaw - lattice_yaw  # how far the robot's heading is off its lattice heading
         if kind == "step":
             ddx, ddy = lat.displacement[s.ih]
             sign = 1 if action == Action.FORWARD else -1
             dx, dy = sign * ddx * lat.cell_m, sign * ddy * lat.cell_m
-            c, si = math.cos(err), math.sin(err)     # the lattice move, in the robot's own frame
+            c, si = math.cos(err), math.sin(err)  # the lattice move, in the robot's own frame
             nominal = (c * dx - si * dy, si * dx + c * dy, 0.0)
         elif kind == "turn":
             nominal = (0.0, 0.0, lat.layout.turn_rad * (1 if action == Action.LEFT else -1))
@@ -190,8 +213,13 @@ def goal_photo(world: World, realism: Realism, state: State, camera: str, key: K
     else:
         key = tuple(key)
         offset = person_path(realism, 1, *key, "goal")[0]
-        cam = _Camera(world, realism, f"goal{'/'.join(str(k) for k in key)}", (*key, "goal"),
-                      sample_lighting(realism, *key, "goal"))
+        cam = _Camera(
+            world,
+            realism,
+            f"goal{'/'.join(str(k) for k in key)}",
+            (*key, "goal"),
+            sample_lighting(realism, *key, "goal"),
+        )
         data = cam.frame(world.pose(state), camera, 0, offset=offset)
     if realism.goal_jpeg:
         data = encode_jpeg(decode_jpeg(data), realism.goal_jpeg, chroma_420=True)

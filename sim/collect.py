@@ -125,8 +125,7 @@ def _demo(world: World, rec: EpisodeRecorder, job: _Job, index: int) -> tuple[in
         rec.act(k, action, source=Source.EXPERT)
         state = nxt
     rec.observe(d, state, frames=frames and frames(d, state), pose=person.pose(d, state))
-    rec.episode(start, goal, step_index=d, optimal_distance=d, step_limit=d, steps_taken=d,
-                outcome=Outcome.SUCCESS)
+    rec.episode(start, goal, step_index=d, optimal_distance=d, step_limit=d, steps_taken=d, outcome=Outcome.SUCCESS)
     return d, False
 
 
@@ -146,8 +145,14 @@ def _walk(world: World, rec: EpisodeRecorder, job: _Job, index: int) -> tuple[in
         rec.act(k, action, source=Source.EXPERT, blocked=blocked)
         k += 1
     rec.observe(k, body.state, frames=None if exact else body.jpeg, pose=body.pose)
-    rec.episode(start, start, step_index=k, step_limit=job.length, steps_taken=k,
-                outcome=Outcome.ABORTED if blocked else Outcome.SUCCESS)
+    rec.episode(
+        start,
+        start,
+        step_index=k,
+        step_limit=job.length,
+        steps_taken=k,
+        outcome=Outcome.ABORTED if blocked else Outcome.SUCCESS,
+    )
     return k, blocked
 
 
@@ -159,8 +164,16 @@ def _write_episode(world: World, job: _Job, index: int) -> tuple[Path, int, int,
     path = episode_path(job.out_dir, index)
     partial = path.with_name(path.name + ".partial")
     try:
-        with EpisodeRecorder(partial, world, job.cameras, collector=job.collector, episode_index=index,
-                             extra=dict(job.extra), overwrite=True, realism=job.realism) as rec:
+        with EpisodeRecorder(
+            partial,
+            world,
+            job.cameras,
+            collector=job.collector,
+            episode_index=index,
+            extra=dict(job.extra),
+            overwrite=True,
+            realism=job.realism,
+        ) as rec:
             steps, blocked = _EPISODES[job.collector](world, rec, job, index)
             frames = rec.frames
         partial.replace(path)
@@ -201,8 +214,14 @@ def _run(world: World, job: _Job, indices: list[int], workers: int, progress: bo
     job.out_dir.mkdir(parents=True, exist_ok=True)
     result = CollectResult(workers=workers)
     t0 = time.perf_counter()
-    bar = progress_bar(total=len(indices), desc=f"{job.collector} {world.name}", unit="ep", file=sys.stderr,
-               disable=not progress, dynamic_ncols=True)
+    bar = progress_bar(
+        total=len(indices),
+        desc=f"{job.collector} {world.name}",
+        unit="ep",
+        file=sys.stderr,
+        disable=not progress,
+        dynamic_ncols=True,
+    )
     with bar:
         if workers <= 1:
             with exit_on_signals():
@@ -221,15 +240,16 @@ def _run(world: World, job: _Job, indices: list[int], workers: int, progress: bo
     return result
 
 
-def _run_workers(world: World, job: _Job, indices: list[int], workers: int, result: CollectResult,
-                 bar: tqdm) -> None:
+def _run_workers(world: World, job: _Job, indices: list[int], workers: int, result: CollectResult, bar: tqdm) -> None:
     if world.spec is None:
         raise UsageError("--workers > 1 needs a world made by make_world (a named world)")
     world.cache.flush()  # what this process rendered already is theirs too
     ctx = multiprocessing.get_context("spawn")
     out = ctx.Queue()
-    procs = [ctx.Process(target=_worker, args=(world.spec, job, indices[w::workers], out), daemon=True)
-             for w in range(workers)]
+    procs = [
+        ctx.Process(target=_worker, args=(world.spec, job, indices[w::workers], out), daemon=True)
+        for w in range(workers)
+    ]
     for proc in procs:
         proc.start()
     totals: dict[str, int] = {}
@@ -265,9 +285,20 @@ def _run_workers(world: World, job: _Job, indices: list[int], workers: int, resu
 # -- the collectors ------------------------------------------------------------
 
 
-def collect_demos(world: World, out_dir: str | Path, *, n: int, steps: int = 20, seed: int = 0,
-                  rig: str = "human", first_episode: int = 0, force: bool = False, workers: int = 1,
-                  progress: bool = True, realism: Realism | None = None) -> CollectResult:
+def collect_demos(
+    world: World,
+    out_dir: str | Path,
+    *,
+    n: int,
+    steps: int = 20,
+    seed: int = 0,
+    rig: str = "human",
+    first_episode: int = 0,
+    force: bool = False,
+    workers: int = 1,
+    progress: bool = True,
+    realism: Realism | None = None,
+) -> CollectResult:
     """`n` expert demonstrations whose optimal path is exactly `steps` long.
 
     An episode of S steps holds S+1 `/step` messages (the observation before
@@ -285,14 +316,32 @@ def collect_demos(world: World, out_dir: str | Path, *, n: int, steps: int = 20,
             world.sample_task(episode_rng(seed, "demos", indices[0]), steps)
         except UsageError as e:
             raise UsageError(f"--steps {steps}: {e}") from None
-    job = _Job("demos", Path(out_dir), cameras, seed, steps,
-               (("sample_seed", str(seed)), ("rig_name", rig), ("steps", str(steps))), realism or PROFILES["exact"])
+    job = _Job(
+        "demos",
+        Path(out_dir),
+        cameras,
+        seed,
+        steps,
+        (("sample_seed", str(seed)), ("rig_name", rig), ("steps", str(steps))),
+        realism or PROFILES["exact"],
+    )
     return _run(world, job, indices, min(workers, max(1, len(indices))), progress)
 
 
-def collect_walks(world: World, out_dir: str | Path, *, n: int, max_steps: int = 30, seed: int = 0,
-                  rig: str = "robot", first_episode: int = 0, force: bool = False, workers: int = 1,
-                  progress: bool = True, realism: Realism | None = None) -> CollectResult:
+def collect_walks(
+    world: World,
+    out_dir: str | Path,
+    *,
+    n: int,
+    max_steps: int = 30,
+    seed: int = 0,
+    rig: str = "robot",
+    first_episode: int = 0,
+    force: bool = False,
+    workers: int = 1,
+    progress: bool = True,
+    realism: Realism | None = None,
+) -> CollectResult:
     """`n` random walks (uniform over the five actions) from random states,
     until a move is blocked or `max_steps` actions were taken.
 
@@ -306,7 +355,13 @@ def collect_walks(world: World, out_dir: str | Path, *, n: int, max_steps: int =
     if workers < 1:
         raise UsageError(f"--workers must be >= 1, got {workers}")
     indices = _check_output(Path(out_dir), first_episode, n, force)
-    job = _Job("walks", Path(out_dir), cameras, seed, max_steps,
-               (("sample_seed", str(seed)), ("rig_name", rig), ("max_steps", str(max_steps))),
-               realism or PROFILES["exact"])
+    job = _Job(
+        "walks",
+        Path(out_dir),
+        cameras,
+        seed,
+        max_steps,
+        (("sample_seed", str(seed)), ("rig_name", rig), ("max_steps", str(max_steps))),
+        realism or PROFILES["exact"],
+    )
     return _run(world, job, indices, min(workers, max(1, len(indices))), progress)

@@ -30,8 +30,9 @@ class Footprint:
         return Footprint(self.front_m + margin_m, self.back_m + margin_m, self.half_width_m + margin_m)
 
 
-def free_mask(xs: np.ndarray, ys: np.ndarray, yaw_rad: float, footprint: Footprint,
-              solids: tuple[Solid, ...]) -> np.ndarray:
+def free_mask(
+    xs: np.ndarray, ys: np.ndarray, yaw_rad: float, footprint: Footprint, solids: tuple[Solid, ...]
+) -> np.ndarray:
     """True where the robot at (xs, ys) with heading yaw_rad touches no blocking solid."""
     ux, uy = math.cos(yaw_rad), math.sin(yaw_rad)
     vx, vy = -uy, ux

@@ -11,8 +11,9 @@ adapter drive the world through this class.
 Under a realism other than `exact` (realism.py) the robot has a true continuous pose
 (body.py), its state is the lattice state nearest it, and success is judged on the pose:
 within half a step (0.1 m) of the goal's position and half a turn of its heading (strictly;
-on the lattice that is the goal state and nothing else, so the exact sim's verdicts stand). The goal image is a photo taken at the
-goal by a person with another device and at another time of day than the robot's.
+on the lattice that is the goal state and nothing else, so the exact sim's verdicts stand).
+The goal image is a photo taken at the goal by a person with another device and at another
+time of day than the robot's.
 The robot's own decision that it has arrived (`declare_arrival`) is recorded beside the
 harness's verdict: `reached` (the paper's protocol: the state was the goal at some step) and
 `stopped_at_goal` (the robot said it was there, and it was).
@@ -87,8 +88,14 @@ class NavEnv:
         self.actions: list[tuple[Action, bool]] = []
         """(action, blocked) of every step taken."""
 
-    def reset(self, start: State, goal: State, goal_camera: str = DEFAULT_GOAL_CAMERA,
-              step_limit: int | None = None, key: tuple[int | str, ...] = ()) -> np.ndarray:
+    def reset(
+        self,
+        start: State,
+        goal: State,
+        goal_camera: str = DEFAULT_GOAL_CAMERA,
+        step_limit: int | None = None,
+        key: tuple[int | str, ...] = (),
+    ) -> np.ndarray:
         """Start an episode; returns the first robot observation. `key` names the episode for
         the realism's random streams (the same key, the same frames and moves)."""
         w = self.world
@@ -127,7 +134,10 @@ class NavEnv:
         x, y, yaw = self.body.pose
         gx, gy, gyaw = self.world.pose(self.goal)
         turn = math.radians(self.world.turn_deg)
-        return math.hypot(x - gx, y - gy) < self.world.step_m / 2 and abs(math.remainder(yaw - gyaw, 2 * math.pi)) < turn / 2
+        return (
+            math.hypot(x - gx, y - gy) < self.world.step_m / 2
+            and abs(math.remainder(yaw - gyaw, 2 * math.pi)) < turn / 2
+        )
 
     @property
     def stopped_at_goal(self) -> bool:

@@ -114,5 +114,9 @@ class FrameCache:
         return len(self._memory)
 
     def stats(self) -> dict[str, int]:
-        return {"memory_hits": self.memory_hits, "disk_hits": self.disk_hits, "renders": self.misses,
-                "frames_in_memory": len(self._memory)}
+        return {
+            "memory_hits": self.memory_hits,
+            "disk_hits": self.disk_hits,
+            "renders": self.misses,
+            "frames_in_memory": len(self._memory),
+        }

@@ -84,9 +84,7 @@ class Lattice:
 
     def _lookup(self, grid: np.ndarray, targets: np.ndarray) -> np.ndarray:
         """grid value at each target, -1 where the target is off the grid."""
-        ok = (
-            (targets[:, 0] >= 0) & (targets[:, 0] < self.nx) & (targets[:, 1] >= 0) & (targets[:, 1] < self.ny)
-        )
+        ok = (targets[:, 0] >= 0) & (targets[:, 0] < self.nx) & (targets[:, 1] >= 0) & (targets[:, 1] < self.ny)
         out = np.full(len(targets), -1, dtype=np.int64)
         t = targets[ok]
         out[ok] = grid[t[:, 0], t[:, 1], t[:, 2]]

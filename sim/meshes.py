@@ -92,6 +92,6 @@ def mesh_obj(mesh: Mesh) -> str:
     lines += [f"vt {u:.6f} {v:.6f}" for u, v in uvs]
     lines += [f"vn {x:.6f} {y:.6f} {z:.6f}" for x, y, z in normals]
     for k in range(0, len(idx), 3):
-        a, b, c = (i + 1 for i in idx[k:k + 3])
+        a, b, c = (i + 1 for i in idx[k : k + 3])
         lines.append(f"f {a}/{a}/{a} {b}/{b}/{b} {c}/{c}/{c}")
     return "\n".join(lines) + "\n"

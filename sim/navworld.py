@@ -70,26 +70,32 @@ def navworld_layout(seed: int = 0) -> Layout:
         table_yellow=_spec(rng, TextureSpec("solid", ((230, 200, 40),)), jitter=jitter),
         pot=_spec(rng, TextureSpec("solid", ((170, 85, 50),)), jitter=jitter),
         leaves=_spec(rng, TextureSpec("carpet", ((40, 120, 40), (90, 170, 60))), jitter=jitter),
-        pillar_purple=_spec(rng, TextureSpec("checker", ((120, 60, 160), (200, 170, 220)), count=2),
-                            jitter=jitter),
-        poster0=TextureSpec("poster", ((245, 240, 230), (220, 40, 40), (30, 90, 200), (250, 190, 30)),
-                            seed=int(rng.integers(1 << 31)), count=4),
-        poster1=TextureSpec("poster", ((30, 30, 40), (250, 250, 250), (60, 200, 120), (250, 120, 30)),
-                            seed=int(rng.integers(1 << 31)), count=3),
+        pillar_purple=_spec(rng, TextureSpec("checker", ((120, 60, 160), (200, 170, 220)), count=2), jitter=jitter),
+        poster0=TextureSpec(
+            "poster",
+            ((245, 240, 230), (220, 40, 40), (30, 90, 200), (250, 190, 30)),
+            seed=int(rng.integers(1 << 31)),
+            count=4,
+        ),
+        poster1=TextureSpec(
+            "poster",
+            ((30, 30, 40), (250, 250, 250), (60, 200, 120), (250, 120, 30)),
+            seed=int(rng.integers(1 << 31)),
+            count=3,
+        ),
     )
 
     h, t, z = HALF_M, WALL_THICKNESS_M, WALL_HEIGHT_M
     solids: list[Solid] = [
         box("floor", (0, 0, -0.01), (h + t, h + t, 0.01), "floor", tile_m=1.0, blocks=False),
-        box("ceiling", (0, 0, z + 0.01), (h + t, h + t, 0.01), "ceiling", tile_m=1.0, blocks=False,
-            overhead=True),
+        box("ceiling", (0, 0, z + 0.01), (h + t, h + t, 0.01), "ceiling", tile_m=1.0, blocks=False, overhead=True),
     ]
     # Walls: inner faces on x = +-h, y = +-h; (centre, half extents, inward yaw for panels).
     walls = [
-        ((h + t / 2, 0.0), (t / 2, h + t, z / 2), math.pi),          # east, faces -x
-        ((0.0, h + t / 2), (h + t, t / 2, z / 2), -math.pi / 2),     # north, faces -y
-        ((-h - t / 2, 0.0), (t / 2, h + t, z / 2), 0.0),             # west, faces +x
-        ((0.0, -h - t / 2), (h + t, t / 2, z / 2), math.pi / 2),     # south, faces +y
+        ((h + t / 2, 0.0), (t / 2, h + t, z / 2), math.pi),  # east, faces -x
+        ((0.0, h + t / 2), (h + t, t / 2, z / 2), -math.pi / 2),  # north, faces -y
+        ((-h - t / 2, 0.0), (t / 2, h + t, z / 2), 0.0),  # west, faces +x
+        ((0.0, -h - t / 2), (h + t, t / 2, z / 2), math.pi / 2),  # south, faces +y
     ]
     for k, ((cx, cy), half, _) in enumerate(walls):
         solids.append(box(f"wall {k}", (cx, cy, z / 2), half, f"wall{k}", tile_m=1.2))
@@ -116,7 +122,13 @@ def navworld_layout(seed: int = 0) -> Layout:
                 solids += fu.placed(parts, x, y, yaw)
                 break
     return Layout(
-        name="navworld", seed=seed, bounds=(-h, -h, h, h), cell_m=CELL_M, turn_deg=TURN_DEG,
-        solids=tuple(solids), textures=tuple(sorted(textures.items())), light_direction=(0.4, 0.25, 1.0),
+        name="navworld",
+        seed=seed,
+        bounds=(-h, -h, h, h),
+        cell_m=CELL_M,
+        turn_deg=TURN_DEG,
+        solids=tuple(solids),
+        textures=tuple(sorted(textures.items())),
+        light_direction=(0.4, 0.25, 1.0),
         description=f"4 x 4 m room, 30 deg turns; objects: {', '.join(picks)}",
     )

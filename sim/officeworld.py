@@ -52,8 +52,14 @@ class _Builder:
         self.textures[name] = TextureSpec(kind, cols, seed=int(self.rng.integers(1 << 31)), count=count)
         return name
 
-    def wall(self, name: str, a: tuple[float, float], b: tuple[float, float], texture: str,
-             gaps: list[tuple[float, float]] | None = None) -> None:
+    def wall(
+        self,
+        name: str,
+        a: tuple[float, float],
+        b: tuple[float, float],
+        texture: str,
+        gaps: list[tuple[float, float]] | None = None,
+    ) -> None:
         """An axis-aligned wall from a to b (its centre line), with door gaps (lo, hi) along it."""
         horizontal = a[1] == b[1]
         lo, hi = sorted((a[0], b[0]) if horizontal else (a[1], b[1]))
@@ -73,7 +79,9 @@ class _Builder:
             self.solids.append(box(name, c, h, texture, tile_m=1.0))
 
 
-def _against_wall(rng: np.random.Generator, room: Rect, hx: float, hy: float, door_side: int) -> tuple[float, float, float]:
+def _against_wall(
+    rng: np.random.Generator, room: Rect, hx: float, hy: float, door_side: int
+) -> tuple[float, float, float]:
     """A pose whose piece (front +x, depth 2*hx, width 2*hy) backs onto a random wall of room.
 
     Sides: 0 east, 1 north, 2 west, 3 south; the door's side is avoided.
@@ -98,15 +106,28 @@ def _furnish(b: _Builder, kind: str, room: Rect, door_side: int, placer: fu.Plac
     # (solids, half x, half y, at a wall?, gap to keep)
     pieces: list[tuple[list[Solid], float, float, bool]] = []
     desk_chair = fu.desk(desk_top, metal) + fu.placed(fu.chair(seat, metal), 0.62, 0.0, math.pi)
-    shelf = fu.shelf(b.texture(f"shelfwood{len(b.textures)}", "wood", ((110, 75, 45), (80, 50, 30)), count=2),
-                     b.texture(f"books{len(b.textures)}", "books",
-                               ((70, 50, 35), (180, 40, 40), (40, 90, 170), (230, 190, 60), (60, 140, 80),
-                                (220, 220, 210)), count=4))
+    shelf = fu.shelf(
+        b.texture(f"shelfwood{len(b.textures)}", "wood", ((110, 75, 45), (80, 50, 30)), count=2),
+        b.texture(
+            f"books{len(b.textures)}",
+            "books",
+            ((70, 50, 35), (180, 40, 40), (40, 90, 170), (230, 190, 60), (60, 140, 80), (220, 220, 210)),
+            count=4,
+        ),
+    )
     plant = fu.plant("pot", b.texture(f"leaves{len(b.textures)}", "carpet", ((40, 120, 45), (90, 170, 60))))
     if kind == "office":
-        pieces += [(desk_chair, 0.55, 0.6, True), (shelf, 0.17, 0.45, True), (plant, 0.22, 0.22, True),
-                   (fu.cabinet(b.texture(f"cab{len(b.textures)}", "tiles", ((200, 200, 195), (120, 120, 120)),
-                                         count=2)), 0.23, 0.3, True)]
+        pieces += [
+            (desk_chair, 0.55, 0.6, True),
+            (shelf, 0.17, 0.45, True),
+            (plant, 0.22, 0.22, True),
+            (
+                fu.cabinet(b.texture(f"cab{len(b.textures)}", "tiles", ((200, 200, 195), (120, 120, 120)), count=2)),
+                0.23,
+                0.3,
+                True,
+            ),
+        ]
     elif kind == "meeting":
         x0, y0, x1, y1 = room
         table = fu.desk(desk_top, metal, width=1.4, depth=0.8)
@@ -119,13 +140,29 @@ def _furnish(b: _Builder, kind: str, room: Rect, door_side: int, placer: fu.Plac
     elif kind == "lounge":
         fabric = b.texture(f"sofa{len(b.textures)}", "carpet", ((160, 60, 50), (120, 40, 35)))
         low = fu.desk(desk_top, metal, width=0.9, depth=0.5, height=0.42)
-        pieces += [(fu.sofa(fabric), 0.4, 0.9, True), (plant, 0.22, 0.22, True), (plant, 0.22, 0.22, True),
-                   (shelf, 0.17, 0.45, True), (low, 0.25, 0.45, False)]
+        pieces += [
+            (fu.sofa(fabric), 0.4, 0.9, True),
+            (plant, 0.22, 0.22, True),
+            (plant, 0.22, 0.22, True),
+            (shelf, 0.17, 0.45, True),
+            (low, 0.25, 0.45, False),
+        ]
     else:  # open office
         pieces += [(desk_chair, 0.55, 0.6, True) for _ in range(3)]
-        pieces += [(shelf, 0.17, 0.45, True), (plant, 0.22, 0.22, True),
-                   (fu.barrel(b.texture(f"bin{len(b.textures)}", "stripes", ((40, 90, 180), (230, 230, 235)),
-                                        count=2), radius=0.2, height=0.6), 0.2, 0.2, False)]
+        pieces += [
+            (shelf, 0.17, 0.45, True),
+            (plant, 0.22, 0.22, True),
+            (
+                fu.barrel(
+                    b.texture(f"bin{len(b.textures)}", "stripes", ((40, 90, 180), (230, 230, 235)), count=2),
+                    radius=0.2,
+                    height=0.6,
+                ),
+                0.2,
+                0.2,
+                False,
+            ),
+        ]
     for parts, hx, hy, at_wall in pieces:
         for _ in range(100):
             if at_wall:
@@ -142,8 +179,12 @@ def _furnish(b: _Builder, kind: str, room: Rect, door_side: int, placer: fu.Plac
                 break
     # A poster or whiteboard on a wall without a door, 1.4 m up.
     x0, y0, x1, y1 = room
-    name = b.texture(f"panel{len(b.textures)}", "poster",
-                     ((245, 245, 240), (30, 30, 30), (200, 40, 40), (40, 90, 200)), count=int(rng.integers(2, 5)))
+    name = b.texture(
+        f"panel{len(b.textures)}",
+        "poster",
+        ((245, 245, 240), (30, 30, 30), (200, 40, 40), (40, 90, 200)),
+        count=int(rng.integers(2, 5)),
+    )
     side = int(rng.choice([s for s in range(4) if s != door_side]))
     if side in (0, 2):
         wx, wy, yaw = (x1, (y0 + y1) / 2, math.pi) if side == 0 else (x0, (y0 + y1) / 2, 0.0)
@@ -162,20 +203,36 @@ def officeworld_layout(seed: int = 0) -> Layout:
     b.textures["ceiling"] = TextureSpec("tiles", ((235, 235, 230), (200, 200, 195)), seed=4, count=2)
     corridor_floor = b.texture("corridor_floor", "tiles", ((200, 200, 195), (120, 120, 115)), count=4)
     corridor_wall = b.texture("corridor_wall", "stripes", ((225, 220, 205), (200, 190, 170)), count=6)
-    b.solids.append(box("ceiling", (0, 0, WALL_HEIGHT_M + 0.01), (X + t, Y + t, 0.01), "ceiling", tile_m=1.2,
-                        blocks=False, overhead=True))
-    b.solids.append(box("corridor floor", (0, 0, -0.01), (X + t, C, 0.01), corridor_floor, tile_m=0.6,
-                        blocks=False))
+    b.solids.append(
+        box(
+            "ceiling",
+            (0, 0, WALL_HEIGHT_M + 0.01),
+            (X + t, Y + t, 0.01),
+            "ceiling",
+            tile_m=1.2,
+            blocks=False,
+            overhead=True,
+        )
+    )
+    b.solids.append(box("corridor floor", (0, 0, -0.01), (X + t, C, 0.01), corridor_floor, tile_m=0.6, blocks=False))
     # Rooms: (x0, x1) spans on the north and south sides.
     north = [(-X, -X / 3), (-X / 3, X / 3), (X / 3, X)]
     south = [(-X, 1.0), (1.0, X)]
     kinds = list(_ROOM_KINDS) if seed == 0 else [str(k) for k in rng.permutation(list(_ROOM_KINDS))]
-    wall_looks = [("solid", ((215, 205, 185),)), ("dots", ((200, 215, 225), (120, 140, 170))),
-                  ("brick", ((170, 90, 60), (200, 195, 185))), ("stripes", ((230, 225, 200), (170, 190, 150))),
-                  ("solid", ((190, 210, 200),))]
-    floor_looks = [("carpet", ((90, 95, 130), (60, 60, 90))), ("carpet", ((140, 120, 90), (100, 85, 60))),
-                   ("wood", ((160, 120, 80), (110, 80, 50))), ("carpet", ((80, 120, 90), (50, 80, 60))),
-                   ("checker", ((200, 200, 200), (90, 90, 90)))]
+    wall_looks = [
+        ("solid", ((215, 205, 185),)),
+        ("dots", ((200, 215, 225), (120, 140, 170))),
+        ("brick", ((170, 90, 60), (200, 195, 185))),
+        ("stripes", ((230, 225, 200), (170, 190, 150))),
+        ("solid", ((190, 210, 200),)),
+    ]
+    floor_looks = [
+        ("carpet", ((90, 95, 130), (60, 60, 90))),
+        ("carpet", ((140, 120, 90), (100, 85, 60))),
+        ("wood", ((160, 120, 80), (110, 80, 50))),
+        ("carpet", ((80, 120, 90), (50, 80, 60))),
+        ("checker", ((200, 200, 200), (90, 90, 90))),
+    ]
     keep_out: list[Rect] = [(-X, -C, X, C)]  # the corridor stays clear
     rooms: list[tuple[Rect, float, int]] = []  # (room rect, door centre x, door side)
     for spans, y_wall, outer, door_side in ((north, C, Y, 3), (south, -C, -Y, 1)):
@@ -187,8 +244,14 @@ def officeworld_layout(seed: int = 0) -> Layout:
             room = (x0 + (t / 2 if x0 > -X else 0), y0, x1 - (t / 2 if x1 < X else 0), y1)
             rooms.append((room, door, door_side))
             depth = 1.3
-            keep_out.append((door - DOOR_M / 2 - 0.1, min(y_wall, y_wall + math.copysign(depth, outer)),
-                             door + DOOR_M / 2 + 0.1, max(y_wall, y_wall + math.copysign(depth, outer))))
+            keep_out.append(
+                (
+                    door - DOOR_M / 2 - 0.1,
+                    min(y_wall, y_wall + math.copysign(depth, outer)),
+                    door + DOOR_M / 2 + 0.1,
+                    max(y_wall, y_wall + math.copysign(depth, outer)),
+                )
+            )
         b.wall("corridor wall", (-X, y_wall), (X, y_wall), corridor_wall, gaps)
         for x0, _ in spans[1:]:
             b.wall("partition", (x0, y_wall), (x0, outer), "corridor_wall")
@@ -197,33 +260,67 @@ def officeworld_layout(seed: int = 0) -> Layout:
         wall_tex = b.texture(f"room{k}_wall", look[0], look[1], count=5)
         floor_tex = b.texture(f"room{k}_floor", flo[0], flo[1], count=4)
         x0, y0, x1, y1 = room
-        b.solids.append(box(f"room{k} floor", ((x0 + x1) / 2, (y0 + y1) / 2, -0.01),
-                            ((x1 - x0) / 2 + t / 2, (y1 - y0) / 2 + t / 2, 0.01), floor_tex, tile_m=0.8,
-                            blocks=False))
+        b.solids.append(
+            box(
+                f"room{k} floor",
+                ((x0 + x1) / 2, (y0 + y1) / 2, -0.01),
+                ((x1 - x0) / 2 + t / 2, (y1 - y0) / 2 + t / 2, 0.01),
+                floor_tex,
+                tile_m=0.8,
+                blocks=False,
+            )
+        )
         # The room's own wall finish: thin non-blocking skins inside its three closed walls.
         skin = 0.004
-        for sx, sy, hx, hy in ((x1 - skin, (y0 + y1) / 2, skin, (y1 - y0) / 2),
-                               (x0 + skin, (y0 + y1) / 2, skin, (y1 - y0) / 2)):
-            b.solids.append(box(f"room{k} skin", (sx, sy, WALL_HEIGHT_M / 2), (hx, hy, WALL_HEIGHT_M / 2),
-                                wall_tex, tile_m=1.0, blocks=False))
+        for sx, sy, hx, hy in (
+            (x1 - skin, (y0 + y1) / 2, skin, (y1 - y0) / 2),
+            (x0 + skin, (y0 + y1) / 2, skin, (y1 - y0) / 2),
+        ):
+            b.solids.append(
+                box(
+                    f"room{k} skin",
+                    (sx, sy, WALL_HEIGHT_M / 2),
+                    (hx, hy, WALL_HEIGHT_M / 2),
+                    wall_tex,
+                    tile_m=1.0,
+                    blocks=False,
+                )
+            )
         far_y = y1 if door_side == 3 else y0
-        b.solids.append(box(f"room{k} skin", ((x0 + x1) / 2, far_y - math.copysign(skin, far_y),
-                                              WALL_HEIGHT_M / 2), ((x1 - x0) / 2, skin, WALL_HEIGHT_M / 2),
-                            wall_tex, tile_m=1.0, blocks=False))
+        b.solids.append(
+            box(
+                f"room{k} skin",
+                ((x0 + x1) / 2, far_y - math.copysign(skin, far_y), WALL_HEIGHT_M / 2),
+                ((x1 - x0) / 2, skin, WALL_HEIGHT_M / 2),
+                wall_tex,
+                tile_m=1.0,
+                blocks=False,
+            )
+        )
         placer = fu.Placer(clearance_m=0.05, keep_out=keep_out)
         _furnish(b, kind, room, door_side, placer)
     # Outer walls (the rooms' far walls and the corridor's ends).
-    for a, c in (((-X - t / 2, -Y), (-X - t / 2, Y)), ((X + t / 2, -Y), (X + t / 2, Y)),
-                 ((-X, Y + t / 2), (X, Y + t / 2)), ((-X, -Y - t / 2), (X, -Y - t / 2))):
+    for a, c in (
+        ((-X - t / 2, -Y), (-X - t / 2, Y)),
+        ((X + t / 2, -Y), (X + t / 2, Y)),
+        ((-X, Y + t / 2), (X, Y + t / 2)),
+        ((-X, -Y - t / 2), (X, -Y - t / 2)),
+    ):
         b.wall("outer wall", a, c, corridor_wall)
     # The corridor's ends: a plant and a poster, landmarks for the long view.
     b.solids.extend(fu.placed(fu.plant("pot", "room0_floor", radius=0.2, height=1.1), X - 0.3, C - 0.3, 0.0))
-    end = b.texture("corridor_poster", "poster", ((30, 40, 60), (250, 200, 40), (240, 240, 240), (220, 60, 60)),
-                    count=3)
-    b.solids.extend(fu.placed(fu.wall_panel("corridor poster", end, width=1.0, height=0.8, z_center=1.4),
-                              -X, 0.0, 0.0))
+    end = b.texture(
+        "corridor_poster", "poster", ((30, 40, 60), (250, 200, 40), (240, 240, 240), (220, 60, 60)), count=3
+    )
+    b.solids.extend(fu.placed(fu.wall_panel("corridor poster", end, width=1.0, height=0.8, z_center=1.4), -X, 0.0, 0.0))
     return Layout(
-        name="officeworld", seed=seed, bounds=(-X, -Y, X, Y), cell_m=CELL_M, turn_deg=TURN_DEG,
-        solids=tuple(b.solids), textures=tuple(sorted(b.textures.items())), light_direction=(0.3, 0.5, 1.0),
+        name="officeworld",
+        seed=seed,
+        bounds=(-X, -Y, X, Y),
+        cell_m=CELL_M,
+        turn_deg=TURN_DEG,
+        solids=tuple(b.solids),
+        textures=tuple(sorted(b.textures.items())),
+        light_direction=(0.3, 0.5, 1.0),
         description=f"10 x 7.6 m office: corridor and rooms ({', '.join(kinds)}), 90 deg turns",
     )

@@ -80,8 +80,10 @@ class Realism:
             raise UsageError(f"--realism slip={self.slip}: a probability, 0..1")
         if self.jpeg_min or self.jpeg_max:
             if not (1 <= self.jpeg_min <= self.jpeg_max <= 100):
-                raise UsageError(f"--realism jpeg_min={self.jpeg_min},jpeg_max={self.jpeg_max}: "
-                                 "need 1 <= jpeg_min <= jpeg_max <= 100")
+                raise UsageError(
+                    f"--realism jpeg_min={self.jpeg_min},jpeg_max={self.jpeg_max}: "
+                    "need 1 <= jpeg_min <= jpeg_max <= 100"
+                )
         if self.goal_jpeg > 100:
             raise UsageError(f"--realism goal_jpeg={self.goal_jpeg}: a JPEG quality, 1..100")
         if self.light_level >= 1:
@@ -148,9 +150,23 @@ PROFILES: dict[str, Realism] = {
     #: between recordings, a person ~3 cm / ~3 deg off the lattice with ~1.5 deg of sway, one
     #: robot move in ten slipping, turns ~2 deg off with a +-5 % scale error, steps ~1 cm off,
     #: and a 2 px smear on the robot camera after each move.
-    "real": Realism(noise=3.0, gain=0.08, white_balance=0.04, jpeg_min=70, jpeg_max=95, light_azimuth=30.0,
-                    light_level=0.15, person_offset=0.03, person_heading=3.0, sway=1.5, slip=0.1,
-                    turn_error=2.0, turn_bias=0.05, step_error=0.01, blur=2.0),
+    "real": Realism(
+        noise=3.0,
+        gain=0.08,
+        white_balance=0.04,
+        jpeg_min=70,
+        jpeg_max=95,
+        light_azimuth=30.0,
+        light_level=0.15,
+        person_offset=0.03,
+        person_heading=3.0,
+        sway=1.5,
+        slip=0.1,
+        turn_error=2.0,
+        turn_bias=0.05,
+        step_error=0.01,
+        blur=2.0,
+    ),
 }
 
 _KNOBS = {f.name: f.type for f in fields(Realism)}
@@ -174,8 +190,7 @@ def parse_realism(text: str | Realism | None) -> Realism:
         key, sep, val = p.partition("=")
         key = key.strip().replace("-", "_")
         if not sep or key not in _KNOBS:
-            raise UsageError(f"--realism {text!r}: {p!r} is not KNOB=VALUE with a knob of "
-                             f"{', '.join(_KNOBS)}")
+            raise UsageError(f"--realism {text!r}: {p!r} is not KNOB=VALUE with a knob of {', '.join(_KNOBS)}")
         try:
             num = float(val)
         except ValueError:
@@ -209,9 +224,11 @@ def realism_flag(text: str) -> Realism:
         raise argparse.ArgumentTypeError(msg) from None
 
 
-REALISM_HELP = ("realism profile and knobs: exact (the deterministic sim), real (noise, JPEG, light, a person "
-                "off the lattice, slips, turn errors, blur), or PROFILE,KNOB=VALUE,... e.g. exact,slip=0.1 "
-                "(docs/REALISM.md lists the knobs)")
+REALISM_HELP = (
+    "realism profile and knobs: exact (the deterministic sim), real (noise, JPEG, light, a person "
+    "off the lattice, slips, turn errors, blur), or PROFILE,KNOB=VALUE,... e.g. exact,slip=0.1 "
+    "(docs/REALISM.md lists the knobs)"
+)
 
 
 def stream(realism: Realism, purpose: int, *key: int | str) -> np.random.Generator:
@@ -237,8 +254,11 @@ def camera_look(realism: Realism, device: str) -> CameraLook:
     """The look of the device named `device` (e.g. 'demo/head', 'robot/robot', 'goal/<episode>')."""
     rng = stream(realism, STREAM_DEVICE, device)
     gain = float(np.exp(rng.normal(0.0, realism.gain))) if realism.gain else 1.0
-    bal = tuple(float(x) for x in np.exp(rng.normal(0.0, realism.white_balance, 3))) if realism.white_balance \
+    bal = (
+        tuple(float(x) for x in np.exp(rng.normal(0.0, realism.white_balance, 3)))
+        if realism.white_balance
         else (1.0, 1.0, 1.0)
+    )
     q = int(rng.integers(realism.jpeg_min, realism.jpeg_max + 1)) if realism.jpeg_max else 0
     return CameraLook(gain, bal, q)  # type: ignore[arg-type]
 
@@ -283,8 +303,12 @@ def encode_jpeg(rgb: np.ndarray, quality: int, *, chroma_420: bool) -> bytes:
     colour). Same pixels give the same bytes (libjpeg is deterministic)."""
     import cv2
 
-    params = [cv2.IMWRITE_JPEG_QUALITY, int(quality), cv2.IMWRITE_JPEG_SAMPLING_FACTOR,
-              cv2.IMWRITE_JPEG_SAMPLING_FACTOR_420 if chroma_420 else cv2.IMWRITE_JPEG_SAMPLING_FACTOR_444]
+    params = [
+        cv2.IMWRITE_JPEG_QUALITY,
+        int(quality),
+        cv2.IMWRITE_JPEG_SAMPLING_FACTOR,
+        cv2.IMWRITE_JPEG_SAMPLING_FACTOR_420 if chroma_420 else cv2.IMWRITE_JPEG_SAMPLING_FACTOR_444,
+    ]
     ok, buf = cv2.imencode(".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), params)
     if not ok:
         raise RuntimeError("cv2.imencode failed to encode a JPEG")
@@ -310,8 +334,10 @@ def sample_lighting(realism: Realism, *key: int | str) -> Lighting:
     if not realism.lighting:
         return Lighting()
     rng = stream(realism, STREAM_LIGHT, *key)
-    return Lighting(float(rng.normal(0.0, realism.light_azimuth)),
-                    float(1.0 + rng.uniform(-realism.light_level, realism.light_level)))
+    return Lighting(
+        float(rng.normal(0.0, realism.light_azimuth)),
+        float(1.0 + rng.uniform(-realism.light_level, realism.light_level)),
+    )
 
 
 # -- the person ----------------------------------------------------------------------------------
@@ -343,8 +369,15 @@ def person_path(realism: Realism, steps: int, *key: int | str, smooth: float = 0
     fresh = math.sqrt(1.0 - smooth * smooth)
     for _ in range(steps):
         sway = rng.normal(0.0, realism.sway, 2) if realism.sway else np.zeros(2)
-        out.append(Offset(float(o[0] * realism.person_offset), float(o[1] * realism.person_offset),
-                          float(o[2] * realism.person_heading), float(sway[0]), float(sway[1])))
+        out.append(
+            Offset(
+                float(o[0] * realism.person_offset),
+                float(o[1] * realism.person_offset),
+                float(o[2] * realism.person_heading),
+                float(sway[0]),
+                float(sway[1]),
+            )
+        )
         o = smooth * o + fresh * rng.normal(0.0, 1.0, 3)
     return out
 
@@ -360,8 +393,14 @@ class MoveOutcome:
     slipped: bool
 
 
-def actuate(realism: Realism, pose: tuple[float, float, float], nominal: tuple[float, float, float],
-            action_kind: str, rng: np.random.Generator, turn_scale: float = 1.0) -> MoveOutcome:
+def actuate(
+    realism: Realism,
+    pose: tuple[float, float, float],
+    nominal: tuple[float, float, float],
+    action_kind: str,
+    rng: np.random.Generator,
+    turn_scale: float = 1.0,
+) -> MoveOutcome:
     """The true pose after a move whose exact outcome would be `pose` + `nominal` (dx, dy, dyaw),
     `action_kind` one of 'step', 'turn', 'stay'."""
     x, y, yaw = pose

@@ -34,9 +34,19 @@ def episode_t0_ns(episode_index: int) -> int:
 class EpisodeRecorder:
     """Writes one episode of a world into one MCAP log. Use as a context manager."""
 
-    def __init__(self, path: str | Path, world: World, cameras: Sequence[str], *, collector: str,
-                 episode_index: int, kind: LogKind = LogKind.SIM, extra: dict[str, str] | None = None,
-                 overwrite: bool = False, realism: Realism | None = None) -> None:
+    def __init__(
+        self,
+        path: str | Path,
+        world: World,
+        cameras: Sequence[str],
+        *,
+        collector: str,
+        episode_index: int,
+        kind: LogKind = LogKind.SIM,
+        extra: dict[str, str] | None = None,
+        overwrite: bool = False,
+        realism: Realism | None = None,
+    ) -> None:
         self.world = world
         self.cameras = tuple(cameras)
         self.episode_index = episode_index
@@ -46,9 +56,16 @@ class EpisodeRecorder:
             rig=tuple(world.camera(c) for c in self.cameras),
             world=world.name,
             seed=world.seed,
-            extra={"collector": collector, "episode": str(episode_index), "image_size": str(world.image_size),
-                   "renderer": world.renderer, "turn_deg": f"{world.turn_deg:g}", "step_m": f"{world.step_m:g}",
-                   **realism_metadata(realism), **(extra or {})},
+            extra={
+                "collector": collector,
+                "episode": str(episode_index),
+                "image_size": str(world.image_size),
+                "renderer": world.renderer,
+                "turn_deg": f"{world.turn_deg:g}",
+                "step_m": f"{world.step_m:g}",
+                **realism_metadata(realism),
+                **(extra or {}),
+            },
         )
         self.log = LogWriter(path, meta, overwrite=overwrite)
         self.frames = 0
@@ -62,18 +79,44 @@ class EpisodeRecorder:
     def _write(self, topic: str, msg: object, t_ns: int) -> None:
         self.log.write(topic, msg, log_time_ns=t_ns)
 
-    def episode(self, start: State, goal: State, *, step_index: int = 0, goal_camera: str = "",
-                optimal_distance: int = 0, step_limit: int = 0, steps_taken: int = 0,
-                outcome: Outcome = Outcome.RUNNING) -> None:
+    def episode(
+        self,
+        start: State,
+        goal: State,
+        *,
+        step_index: int = 0,
+        goal_camera: str = "",
+        optimal_distance: int = 0,
+        step_limit: int = 0,
+        steps_taken: int = 0,
+        outcome: Outcome = Outcome.RUNNING,
+    ) -> None:
         """An `/episode` message: call at the start (RUNNING) and at the end."""
         t = self.stamp_ns(step_index)
-        self._write(topics.EPISODE, messages.episode(
-            t, self.episode_index, start=self.world.pose(start), goal=self.world.pose(goal),
-            goal_camera=goal_camera, optimal_distance=optimal_distance, step_limit=step_limit,
-            steps_taken=steps_taken, outcome=outcome), t)
+        self._write(
+            topics.EPISODE,
+            messages.episode(
+                t,
+                self.episode_index,
+                start=self.world.pose(start),
+                goal=self.world.pose(goal),
+                goal_camera=goal_camera,
+                optimal_distance=optimal_distance,
+                step_limit=step_limit,
+                steps_taken=steps_taken,
+                outcome=outcome,
+            ),
+            t,
+        )
 
-    def observe(self, step_index: int, state: State, *, frames: Callable[[str], bytes] | None = None,
-                pose: tuple[float, float, float] | None = None) -> None:
+    def observe(
+        self,
+        step_index: int,
+        state: State,
+        *,
+        frames: Callable[[str], bytes] | None = None,
+        pose: tuple[float, float, float] | None = None,
+    ) -> None:
         """`/step`, each camera's frame and `/pose` of step `step_index` at `state`; `frames`
         (camera -> JPEG) and `pose` (the carrier's true pose) where the realism moves them off
         the world's cached views of the lattice state."""
@@ -81,9 +124,17 @@ class EpisodeRecorder:
         if self.last_step < 0:  # each camera's intrinsics once, before its first frame
             for cam in self.cameras:
                 spec = self.world.camera(cam)
-                self._write(topics.camera_info_topic(cam), messages.camera_info(
-                    t, cam, spec.width or self.world.image_size, spec.height or self.world.image_size,
-                    spec.fov_deg or FOV_DEG), t)
+                self._write(
+                    topics.camera_info_topic(cam),
+                    messages.camera_info(
+                        t,
+                        cam,
+                        spec.width or self.world.image_size,
+                        spec.height or self.world.image_size,
+                        spec.fov_deg or FOV_DEG,
+                    ),
+                    t,
+                )
         self._write(topics.STEP, messages.step(t, step_index), t)
         for cam in self.cameras:  # the writer's fast CompressedImage path (same CDR bytes)
             data = frames(cam) if frames is not None else self.world.jpeg(state, cam)
@@ -92,12 +143,14 @@ class EpisodeRecorder:
         self._write(topics.POSE, messages.pose_stamped(t, *(pose or self.world.pose(state))), t)
         self.last_step = step_index
 
-    def act(self, step_index: int, action: Action, *, source: Source, blocked: bool = False,
-            confidence: float = 1.0) -> None:
+    def act(
+        self, step_index: int, action: Action, *, source: Source, blocked: bool = False, confidence: float = 1.0
+    ) -> None:
         """`/action` taken from step `step_index`."""
         t = self.stamp_ns(step_index)
-        self._write(topics.ACTION, messages.nav_action(t, step_index, action, source, confidence=confidence,
-                                                       blocked=blocked), t)
+        self._write(
+            topics.ACTION, messages.nav_action(t, step_index, action, source, confidence=confidence, blocked=blocked), t
+        )
 
     def close(self) -> None:
         self.log.close()

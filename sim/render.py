@@ -35,8 +35,13 @@ RENDERERS = ("tiny", "egl")
 JPEG_QUALITY = SIM_JPEG_QUALITY
 #: Lighting of every render (TinyRenderer's Phong terms).
 AMBIENT, DIFFUSE = 0.6, 0.45
-LIGHT = {"lightColor": [1.0, 1.0, 1.0], "lightAmbientCoeff": AMBIENT, "lightDiffuseCoeff": DIFFUSE,
-         "lightSpecularCoeff": 0.0, "shadow": 0}
+LIGHT = {
+    "lightColor": [1.0, 1.0, 1.0],
+    "lightAmbientCoeff": AMBIENT,
+    "lightDiffuseCoeff": DIFFUSE,
+    "lightSpecularCoeff": 0.0,
+    "shadow": 0,
+}
 
 
 def check_renderer(renderer: str) -> str:
@@ -48,8 +53,15 @@ def check_renderer(renderer: str) -> str:
 class SceneRenderer:
     """A PyBullet DIRECT client holding one layout (and optionally the robot)."""
 
-    def __init__(self, layout: Layout, *, renderer: str = "tiny", with_robot: bool = False,
-                 overhead: bool = True, camera_height_m: float = 0.9) -> None:
+    def __init__(
+        self,
+        layout: Layout,
+        *,
+        renderer: str = "tiny",
+        with_robot: bool = False,
+        overhead: bool = True,
+        camera_height_m: float = 0.9,
+    ) -> None:
         self.layout = layout
         self.renderer = check_renderer(renderer)
         self._p = pybullet()
@@ -80,8 +92,9 @@ class SceneRenderer:
         else:
             mesh = cylinder_mesh(solid.half[0], solid.half[2], solid.tile_m)
         path.write_text(mesh_obj(mesh))
-        vs = p.createVisualShape(p.GEOM_MESH, fileName=str(path), meshScale=[1, 1, 1],
-                                 rgbaColor=[*solid.tint, 1.0], physicsClientId=c)
+        vs = p.createVisualShape(
+            p.GEOM_MESH, fileName=str(path), meshScale=[1, 1, 1], rgbaColor=[*solid.tint, 1.0], physicsClientId=c
+        )
         q = p.getQuaternionFromEuler([0.0, 0.0, solid.yaw_rad])
         body = p.createMultiBody(0, -1, vs, basePosition=list(solid.center), baseOrientation=q, physicsClientId=c)
         p.changeVisualShape(body, -1, textureUniqueId=texture, physicsClientId=c)
@@ -105,8 +118,7 @@ class SceneRenderer:
                 _, q = p.getBasePositionAndOrientation(body, physicsClientId=c)
                 p.resetBasePositionAndOrientation(body, [0.0, 0.0, -100.0], q, physicsClientId=c)
 
-    def render(self, view: View, width: int, height: int | None = None,
-               lighting: Lighting | None = None) -> np.ndarray:
+    def render(self, view: View, width: int, height: int | None = None, lighting: Lighting | None = None) -> np.ndarray:
         """(height, width, 3) uint8 RGB of `view`, lit as `lighting` says (default: the layout's)."""
         p = self._p
         light, direction = dict(LIGHT), list(self.layout.light_direction)
@@ -118,13 +130,21 @@ class SceneRenderer:
             light["lightDiffuseCoeff"] = DIFFUSE * lighting.level
         height = height or width
         vm = p.computeViewMatrix(list(view.eye), list(view.target), list(view.up), physicsClientId=self.client)
-        pm = p.computeProjectionMatrixFOV(view.fov_deg, width / height, view.near_m, view.far_m,
-                                          physicsClientId=self.client)
+        pm = p.computeProjectionMatrixFOV(
+            view.fov_deg, width / height, view.near_m, view.far_m, physicsClientId=self.client
+        )
         kind = p.ER_TINY_RENDERER if self.renderer == "tiny" else p.ER_BULLET_HARDWARE_OPENGL
         with contextlib.nullcontext() if self.renderer == "tiny" else quiet_stdout():  # EGL prints its driver
             _, _, rgba, _, _ = p.getCameraImage(
-                width, height, vm, pm, renderer=kind, flags=p.ER_NO_SEGMENTATION_MASK,
-                lightDirection=direction, physicsClientId=self.client, **light,
+                width,
+                height,
+                vm,
+                pm,
+                renderer=kind,
+                flags=p.ER_NO_SEGMENTATION_MASK,
+                lightDirection=direction,
+                physicsClientId=self.client,
+                **light,
             )
         self.renders += 1
         return np.ascontiguousarray(np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)[:, :, :3])
@@ -138,8 +158,14 @@ class SceneRenderer:
         half = max(x1 - x0, y1 - y0) / 2 + margin_m
         height = 80.0
         fov = 2 * math.degrees(math.atan(half / height))
-        view = View(eye=(cx, cy, height), target=(cx, cy, 0.0), up=(0.0, 1.0, 0.0), fov_deg=fov,
-                    near_m=height - 4.0, far_m=height + 1.0)
+        view = View(
+            eye=(cx, cy, height),
+            target=(cx, cy, 0.0),
+            up=(0.0, 1.0, 0.0),
+            fov_deg=fov,
+            near_m=height - 4.0,
+            far_m=height + 1.0,
+        )
         return view, half
 
     def close(self) -> None:

@@ -66,8 +66,9 @@ class View:
     far_m: float = FAR_M
 
 
-def camera_view(camera: CameraSpec, x_m: float, y_m: float, yaw_rad: float, *, pitch_deg: float = 0.0,
-                roll_deg: float = 0.0) -> View:
+def camera_view(
+    camera: CameraSpec, x_m: float, y_m: float, yaw_rad: float, *, pitch_deg: float = 0.0, roll_deg: float = 0.0
+) -> View:
     """The view of `camera` mounted above (x, y), looking along yaw, tilted down by its pitch
     (plus `pitch_deg`, downwards) and rolled by `roll_deg` (clockwise as the camera sees it):
     a swaying rig."""

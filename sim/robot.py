@@ -34,7 +34,7 @@ def _stand(p: Any, body: int, client: int) -> None:
         info = p.getJointInfo(body, j, physicsClientId=client)
         if info[2] != p.JOINT_REVOLUTE:
             continue
-        k = (j % 4)  # each leg: hip, upper, lower, toe(fixed)
+        k = j % 4  # each leg: hip, upper, lower, toe(fixed)
         p.resetJointState(body, j, STAND_ANGLES_RAD[k], physicsClientId=client)
 
 
@@ -87,10 +87,12 @@ class Laikago:
         _stand(p, self.body, client)
         top = body_height_m() - base_height_m()  # body top above the base origin
         mast_len = max(0.05, camera_height_m - base_height_m() - top)
-        mast = p.createVisualShape(p.GEOM_CYLINDER, radius=0.012, length=mast_len, rgbaColor=MAST_COLOR,
-                                   physicsClientId=client)
-        cam = p.createVisualShape(p.GEOM_BOX, halfExtents=[0.04, 0.05, 0.03], rgbaColor=CAMERA_COLOR,
-                                  physicsClientId=client)
+        mast = p.createVisualShape(
+            p.GEOM_CYLINDER, radius=0.012, length=mast_len, rgbaColor=MAST_COLOR, physicsClientId=client
+        )
+        cam = p.createVisualShape(
+            p.GEOM_BOX, halfExtents=[0.04, 0.05, 0.03], rgbaColor=CAMERA_COLOR, physicsClientId=client
+        )
         self._mast_z = base_height_m() + top + mast_len / 2
         self._cam_z = camera_height_m
         self.mast = p.createMultiBody(0, -1, mast, [0, 0, self._mast_z], physicsClientId=client)
@@ -102,6 +104,9 @@ class Laikago:
         q = p.getQuaternionFromEuler([0.0, 0.0, yaw_rad])
         p.resetBasePositionAndOrientation(self.body, [x_m, y_m, base_height_m()], q, physicsClientId=c)
         p.resetBasePositionAndOrientation(self.mast, [x_m, y_m, self._mast_z], q, physicsClientId=c)
-        p.resetBasePositionAndOrientation(self.camera, [x_m + 0.03 * math.cos(yaw_rad),
-                                                        y_m + 0.03 * math.sin(yaw_rad), self._cam_z], q,
-                                          physicsClientId=c)
+        p.resetBasePositionAndOrientation(
+            self.camera,
+            [x_m + 0.03 * math.cos(yaw_rad), y_m + 0.03 * math.sin(yaw_rad), self._cam_z],
+            q,
+            physicsClientId=c,
+        )

@@ -67,14 +67,13 @@ def box(name: str, center: Vec3, half: Vec3, texture: str, **kw: object) -> Soli
     return Solid("box", center, half, texture, name=name, **kw)  # type: ignore[arg-type]
 
 
-def cylinder(name: str, x: float, y: float, z_bottom: float, radius: float, height: float, texture: str,
-             **kw: object) -> Solid:
-    return Solid("cylinder", (x, y, z_bottom + height / 2), (radius, radius, height / 2), texture, name=name,
-                 **kw)  # type: ignore[arg-type]
+def cylinder(
+    name: str, x: float, y: float, z_bottom: float, radius: float, height: float, texture: str, **kw: object
+) -> Solid:
+    return Solid("cylinder", (x, y, z_bottom + height / 2), (radius, radius, height / 2), texture, name=name, **kw)  # type: ignore[arg-type]
 
 
-def on_floor(name: str, x: float, y: float, hx: float, hy: float, height: float, texture: str,
-             **kw: object) -> Solid:
+def on_floor(name: str, x: float, y: float, hx: float, hy: float, height: float, texture: str, **kw: object) -> Solid:
     """A box standing on the floor, `height` tall."""
     return box(name, (x, y, height / 2), (hx, hy, height / 2), texture, **kw)
 

@@ -109,9 +109,15 @@ def build_snapshot(world: World, *, count: int = 3, tile: int = 176, seed: int =
         _label(top, str(n + 1), (p[0] - 4, p[1] + 5))
     picture = np.hstack([grid, top])
     bar = np.full((title, picture.shape[1], 3), 25, np.uint8)
-    _label(bar, f"{world.name} (seed {world.seed}): {len(world.lattice)} states, {world.turn_deg:g} deg turns, "
-                f"{world.step_m:g} m steps, {world.image_size}x{world.image_size} views; "
-                f"map: free positions (grey dots), samples (arrows)", (8, 20), 0.45, False)
+    _label(
+        bar,
+        f"{world.name} (seed {world.seed}): {len(world.lattice)} states, {world.turn_deg:g} deg turns, "
+        f"{world.step_m:g} m steps, {world.image_size}x{world.image_size} views; "
+        f"map: free positions (grey dots), samples (arrows)",
+        (8, 20),
+        0.45,
+        False,
+    )
     return np.vstack([bar, picture])
 
 

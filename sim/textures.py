@@ -28,8 +28,13 @@ class TextureSpec:
     """Pattern repeats per image (checks, stripes, planks, bricks, shapes, books)."""
 
     def to_json(self) -> dict[str, object]:
-        return {"kind": self.kind, "colors": [list(c) for c in self.colors], "seed": self.seed,
-                "size": self.size, "count": self.count}
+        return {
+            "kind": self.kind,
+            "colors": [list(c) for c in self.colors],
+            "seed": self.seed,
+            "size": self.size,
+            "count": self.count,
+        }
 
 
 def _rgb(colors: tuple[RGB, ...], i: int) -> np.ndarray:
@@ -154,9 +159,9 @@ def _books(spec: TextureSpec, rng: np.random.Generator) -> np.ndarray:
             w = int(rng.integers(3, 9))
             color = _rgb(spec.colors, 1 + int(rng.integers(0, max(1, len(spec.colors) - 1))))
             tall = int(rng.integers(h * 6 // 10, h - 3))
-            img[top + (h - 3 - tall): s * h + h - 2, x: min(n - 3, x + w - 1)] = color * rng.uniform(0.7, 1.2)
+            img[top + (h - 3 - tall) : s * h + h - 2, x : min(n - 3, x + w - 1)] = color * rng.uniform(0.7, 1.2)
             x += w
-        img[s * h: s * h + 2, :] = _rgb(spec.colors, 0) * 0.6
+        img[s * h : s * h + 2, :] = _rgb(spec.colors, 0) * 0.6
     return img
 
 

@@ -60,8 +60,14 @@ class WorldSpec:
     cache_dir: str | None = None
 
     def build(self) -> "World":
-        return make_world(self.name, self.seed, self.image_size, renderer=self.renderer,
-                          disk_cache=self.disk_cache, cache_dir=self.cache_dir)
+        return make_world(
+            self.name,
+            self.seed,
+            self.image_size,
+            renderer=self.renderer,
+            disk_cache=self.disk_cache,
+            cache_dir=self.cache_dir,
+        )
 
 
 class World:
@@ -70,8 +76,15 @@ class World:
     robot_camera = ROBOT_CAMERA
     human_cameras = HUMAN_CAMERAS
 
-    def __init__(self, layout: Layout, *, image_size: int = 128, renderer: str = "tiny",
-                 disk_cache: bool = True, cache_dir: str | Path | None = None) -> None:
+    def __init__(
+        self,
+        layout: Layout,
+        *,
+        image_size: int = 128,
+        renderer: str = "tiny",
+        disk_cache: bool = True,
+        cache_dir: str | Path | None = None,
+    ) -> None:
         self.layout = layout
         self.name, self.seed = layout.name, layout.seed
         self.image_size = check_image_size(image_size)
@@ -84,7 +97,9 @@ class World:
         path = None
         if disk_cache:
             root = Path(cache_dir) if cache_dir is not None else default_cache_dir()
-            path = root / "sim" / f"{self.name}-seed{self.seed}-{image_size}px-{renderer}-{self.fingerprint[:16]}.sqlite"
+            path = (
+                root / "sim" / f"{self.name}-seed{self.seed}-{image_size}px-{renderer}-{self.fingerprint[:16]}.sqlite"
+            )
         self.cache = FrameCache(path)
         self._decoded: OrderedDict[tuple[str, State], np.ndarray] = OrderedDict()
         self._decoded_max = max(256, _DECODED_BUDGET_BYTES // (3 * image_size * image_size))
@@ -187,8 +202,14 @@ class World:
                 self._ego = SceneRenderer(self.layout, renderer=self.renderer)
             return self._ego.render(self.view(state, camera), self.image_size)
 
-    def render_at(self, pose: tuple[float, float, float], camera: str, *, offset: Offset | None = None,
-                  lighting: Lighting | None = None) -> np.ndarray:
+    def render_at(
+        self,
+        pose: tuple[float, float, float],
+        camera: str,
+        *,
+        offset: Offset | None = None,
+        lighting: Lighting | None = None,
+    ) -> np.ndarray:
         """The exact pixels of `camera` at a continuous pose (x_m, y_m, yaw_rad), moved by `offset`
         (a person off the lattice, a swaying rig) and lit by `lighting`: uncached, since a real
         carrier never stands at the same pose twice."""
@@ -212,12 +233,18 @@ class World:
     def overview_scene(self) -> SceneRenderer:
         """The scene with the Laikago and without ceilings, for third-person views."""
         if self._overview is None:
-            self._overview = SceneRenderer(self.layout, renderer=self.renderer, with_robot=True,
-                                           overhead=False, camera_height_m=self.camera(ROBOT_CAMERA).height_m)
+            self._overview = SceneRenderer(
+                self.layout,
+                renderer=self.renderer,
+                with_robot=True,
+                overhead=False,
+                camera_height_m=self.camera(ROBOT_CAMERA).height_m,
+            )
         return self._overview
 
-    def render_external(self, view: View, width: int, height: int | None = None,
-                        robot: State | None = None) -> np.ndarray:
+    def render_external(
+        self, view: View, width: int, height: int | None = None, robot: State | None = None
+    ) -> np.ndarray:
         """Any camera's picture of the world, with the Laikago standing at `robot` (hidden if None)."""
         with self._lock:
             scene = self.overview_scene()
@@ -227,7 +254,9 @@ class World:
                 scene.place_robot(*self.pose(robot))
             return scene.render(view, width, height)
 
-    def top_down(self, size: int, robot: State | None = None) -> tuple[np.ndarray, Callable[[float, float], tuple[int, int]]]:
+    def top_down(
+        self, size: int, robot: State | None = None
+    ) -> tuple[np.ndarray, Callable[[float, float], tuple[int, int]]]:
         """A straight-down picture of the whole world and a (x_m, y_m) -> (col, row) map."""
         scene = self.overview_scene()
         view, half = scene.top_down_view()
@@ -235,8 +264,10 @@ class World:
         cx, cy = view.eye[0], view.eye[1]
 
         def to_pixel(x_m: float, y_m: float) -> tuple[int, int]:
-            return (int(round((x_m - cx) / half * size / 2 + size / 2)),
-                    int(round(size / 2 - (y_m - cy) / half * size / 2)))
+            return (
+                int(round((x_m - cx) / half * size / 2 + size / 2)),
+                int(round(size / 2 - (y_m - cy) / half * size / 2)),
+            )
 
         return img, to_pixel
 
@@ -274,20 +305,27 @@ class World:
         self.close()
 
     def __repr__(self) -> str:
-        return (f"World({self.name!r}, seed={self.seed}, image_size={self.image_size}, "
-                f"states={len(self.lattice)}, turn_deg={self.turn_deg:g})")
+        return (
+            f"World({self.name!r}, seed={self.seed}, image_size={self.image_size}, "
+            f"states={len(self.lattice)}, turn_deg={self.turn_deg:g})"
+        )
 
 
-def make_world(name: str, seed: int = 0, image_size: int = 128, *, renderer: str = "tiny",
-               disk_cache: bool = True, cache_dir: str | Path | None = None) -> World:
+def make_world(
+    name: str,
+    seed: int = 0,
+    image_size: int = 128,
+    *,
+    renderer: str = "tiny",
+    disk_cache: bool = True,
+    cache_dir: str | Path | None = None,
+) -> World:
     """Build `navworld` or `officeworld`; seed 0 is the canonical layout."""
     builder = WORLDS.get(name)
     if builder is None:
         raise UsageError(f"--world must be one of {', '.join(WORLDS)}, got {name!r}")
     if not isinstance(seed, int) or seed < 0:
         raise UsageError(f"--world-seed must be a non-negative integer, got {seed!r}")
-    world = World(builder(seed), image_size=image_size, renderer=renderer, disk_cache=disk_cache,
-                  cache_dir=cache_dir)
-    world.spec = WorldSpec(name, seed, image_size, renderer, disk_cache,
-                           None if cache_dir is None else str(cache_dir))
+    world = World(builder(seed), image_size=image_size, renderer=renderer, disk_cache=disk_cache, cache_dir=cache_dir)
+    world.spec = WorldSpec(name, seed, image_size, renderer, disk_cache, None if cache_dir is None else str(cache_dir))
     return world

@@ -85,8 +85,16 @@ class SearchPlanner:
         return self.seqs[int(score.argmin())][0]
 
 
-def run(world: Any, planner: SearchPlanner, tasks: list[tuple[Any, Any, str]], distance: int, *, dynamics: str,
-        obs: str, goal_view: str) -> int:
+def run(
+    world: Any,
+    planner: SearchPlanner,
+    tasks: list[tuple[Any, Any, str]],
+    distance: int,
+    *,
+    dynamics: str,
+    obs: str,
+    goal_view: str,
+) -> int:
     wins = 0
     for start, goal, human in tasks:
         cam_obs = human if obs == "human" else ROBOT_CAMERA
@@ -128,9 +136,19 @@ def main() -> None:
     world = make_world(args.world)
     policy = load_policy(fdn_path=args.fdn, upn_path=args.upn, threads=1)
     planner = SearchPlanner(policy, world, args.depth)
-    out: dict[str, Any] = {"world": args.world, "episodes": args.episodes, "depth": args.depth, "fdn": args.fdn, "upn": args.upn}
+    out: dict[str, Any] = {
+        "world": args.world,
+        "episodes": args.episodes,
+        "depth": args.depth,
+        "fdn": args.fdn,
+        "upn": args.upn,
+    }
     distances = [int(d) for d in args.distances.split(",")]
-    print(f"| {args.world}, {args.episodes} episodes per distance | " + " | ".join(f"d = {d}" for d in distances) + " | CPU s |")
+    print(
+        f"| {args.world}, {args.episodes} episodes per distance | "
+        + " | ".join(f"d = {d}" for d in distances)
+        + " | CPU s |"
+    )
     print("|---|" + "---|" * (len(distances) + 1))
     tasks_by_d = {}
     for d in distances:

@@ -74,8 +74,8 @@ def windows(world, index: dict, n: int, steps: int, H: int, seed: int) -> tuple[
             states.append(world.move(states[-1], a)[0])
         for i in range(len(path)):
             for h in range(1, min(H, len(path) - i) + 1):
-                add(states[i:i + h + 1], path[i:i + h])
-                add(states[i:i + h + 1][::-1], [REVERSE_ACTION[a] for a in reversed(path[i:i + h])])
+                add(states[i : i + h + 1], path[i : i + h])
+                add(states[i : i + h + 1][::-1], [REVERSE_ACTION[a] for a in reversed(path[i : i + h])])
         for i in range(0, len(states), 5):
             k = int(rng.integers(1, H + 1))
             add([states[i]] * (k + 1), [Action.STAY] * k)
@@ -106,8 +106,9 @@ def wilson(k: int, n: int, z: float = 1.96) -> list[float]:
     return [round(max(c - h, 0.0), 3), round(min(c + h, 1.0), 3)]
 
 
-def evaluate(world, act, feats: torch.Tensor, index: dict, distances: list[int], episodes: int, seed: int,
-             *, ids: bool = False) -> dict:
+def evaluate(
+    world, act, feats: torch.Tensor, index: dict, distances: list[int], episodes: int, seed: int, *, ids: bool = False
+) -> dict:
     """Success rate per distance; `act(start, goal)` gets feature rows (or state ids with `ids`)."""
     env = NavEnv(world)
     out = {}
@@ -169,10 +170,12 @@ def fit_report(policy_actions, opt: Optimality, S, G, A, ES, EG) -> dict:
     """Training-set fit (label accuracy, optimal-action rate) and optimal-action rate on eval-task paths."""
     pred = policy_actions(S, G)
     pe = policy_actions(ES, EG)
-    return {"train_label_acc": round(float((pred == A[:, 0]).float().mean()), 4),
-            "train_label_optimal": round(float(opt(S, G, A[:, 0]).float().mean()), 4),
-            "train_opt_act": round(float(opt(S, G, pred).float().mean()), 4),
-            "evalpath_opt_act": round(float(opt(ES, EG, pe).float().mean()), 4)}
+    return {
+        "train_label_acc": round(float((pred == A[:, 0]).float().mean()), 4),
+        "train_label_optimal": round(float(opt(S, G, A[:, 0]).float().mean()), 4),
+        "train_opt_act": round(float(opt(S, G, pred).float().mean()), 4),
+        "evalpath_opt_act": round(float(opt(ES, EG, pe).float().mean()), 4),
+    }
 
 
 def lookup_check(world, feats, index, S, G, A, distances, episodes, ES, EG) -> dict:
@@ -221,13 +224,19 @@ def main() -> None:
     ap.add_argument("--bc-batch", type=int, default=256)
     ap.add_argument("--bc-lr", type=float, default=1e-3)
     ap.add_argument("--bc-cosine", action="store_true", help="cosine-decay the BC learning rate to 0")
-    ap.add_argument("--bc-features", choices=("pose", "rel", "pose+rel"), default="pose",
-                    help="BC input: start and goal pose (default); rel: goal relative to start "
-                         "(dx, dy in the start frame, cos/sin of the heading difference); pose+rel: both")
+    ap.add_argument(
+        "--bc-features",
+        choices=("pose", "rel", "pose+rel"),
+        default="pose",
+        help="BC input: start and goal pose (default); rel: goal relative to start "
+        "(dx, dy in the start frame, cos/sin of the heading difference); pose+rel: both",
+    )
     ap.add_argument("--lookup", action="store_true", help="also the window-coverage / lookup-policy check")
     ap.add_argument("--upn-steps", type=int, default=0, help="also train the repo's UPN this many steps (0: skip)")
     ap.add_argument("--plan-prior", action="store_true", help="the UPN starts its planner from a learnt plan prior")
-    ap.add_argument("--learn-latent", action="store_true", help="the UPN plans in a learnt 64-d latent (UPNConfig.learn_latent)")
+    ap.add_argument(
+        "--learn-latent", action="store_true", help="the UPN plans in a learnt 64-d latent (UPNConfig.learn_latent)"
+    )
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
     torch.set_num_threads(1)
@@ -262,15 +271,35 @@ def main() -> None:
 
         def bc_actions(si: torch.Tensor, gi: torch.Tensor) -> torch.Tensor:
             with torch.no_grad():
-                return torch.cat([bc(inp(si[j:j + 65536], gi[j:j + 65536])).argmax(-1) for j in range(0, len(si), 65536)])
+                return torch.cat(
+                    [bc(inp(si[j : j + 65536], gi[j : j + 65536])).argmax(-1) for j in range(0, len(si), 65536)]
+                )
 
         with torch.no_grad():
-            bc_rates = evaluate(world, lambda si, gi: Action(int(bc(inp(torch.tensor([si]), torch.tensor([gi]))).argmax())),
-                                feats, index, distances, args.episodes, 1000, ids=True)
-        row = {"windows": len(K), "bc": {"features": args.bc_features, "steps": args.bc_steps, "width": args.bc_width,
-                                         "depth": args.bc_depth, "lr": args.bc_lr, "cosine": args.bc_cosine},
-               "bc_success": bc_rates, "bc_train_cpu_s": round(train_s, 1),
-               "bc_cpu_s": round(time.process_time() - t0, 1)}
+            bc_rates = evaluate(
+                world,
+                lambda si, gi: Action(int(bc(inp(torch.tensor([si]), torch.tensor([gi]))).argmax())),
+                feats,
+                index,
+                distances,
+                args.episodes,
+                1000,
+                ids=True,
+            )
+        row = {
+            "windows": len(K),
+            "bc": {
+                "features": args.bc_features,
+                "steps": args.bc_steps,
+                "width": args.bc_width,
+                "depth": args.bc_depth,
+                "lr": args.bc_lr,
+                "cosine": args.bc_cosine,
+            },
+            "bc_success": bc_rates,
+            "bc_train_cpu_s": round(train_s, 1),
+            "bc_cpu_s": round(time.process_time() - t0, 1),
+        }
         optimal = Optimality(world)
         ES, EG = path_windows(world, index, distances, args.episodes, 1000)
         row["bc_fit"] = fit_report(bc_actions, optimal, S, G, A, ES, EG)
@@ -278,8 +307,11 @@ def main() -> None:
             row["lookup"] = lookup_check(world, feats, index, S, G, A, distances, args.episodes, ES, EG)
         if args.upn_steps:
             t0 = time.process_time()
-            upn = UPN(UPNConfig(feature_dim=D, horizon=H, learn_latent=args.learn_latent, latent_dim=64,
-                                plan_prior=args.plan_prior))
+            upn = UPN(
+                UPNConfig(
+                    feature_dim=D, horizon=H, learn_latent=args.learn_latent, latent_dim=64, plan_prior=args.plan_prior
+                )
+            )
             upn.set_feature_stats(feats[S])
             opt = torch.optim.Adam(upn.parameters(), 1e-3)
             for _ in range(args.upn_steps):
@@ -290,8 +322,15 @@ def main() -> None:
                 nn.utils.clip_grad_norm_(upn.parameters(), 10.0)
                 opt.step()
             upn.eval()
-            row["upn_success"] = evaluate(world, lambda z, g: upn.replan(upn.encode(z), upn.encode(g))[0][0], feats,
-                                          index, distances, args.episodes, 1000)
+            row["upn_success"] = evaluate(
+                world,
+                lambda z, g: upn.replan(upn.encode(z), upn.encode(g))[0][0],
+                feats,
+                index,
+                distances,
+                args.episodes,
+                1000,
+            )
             row["upn_cpu_s"] = round(time.process_time() - t0, 1)
         result[f"demos_{n}"] = row
         print(json.dumps({"demos": n, **row}), flush=True)

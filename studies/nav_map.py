@@ -48,11 +48,21 @@ def cmd_accuracy(a: argparse.Namespace) -> None:
     walks = StepTable.load(a.walks, size=MAP_FRAME_SIZE, progress=False) if a.walks else None
     world = make_world(a.world, image_size=64)
     t0 = time.process_time()
-    pmap = build_place_map(table, world=a.world, labels=parse_label_sources(a.labels.split(",")) if a.labels else (),
-                           walks=walks)
+    pmap = build_place_map(
+        table, world=a.world, labels=parse_label_sources(a.labels.split(",")) if a.labels else (), walks=walks
+    )
     right = world_frame(pmap, world).right
-    print(json.dumps({"labels": a.labels, "walks": bool(a.walks), "places_right": round(right, 4),
-                      "cpu_s": round(time.process_time() - t0, 1), **pmap.info}))
+    print(
+        json.dumps(
+            {
+                "labels": a.labels,
+                "walks": bool(a.walks),
+                "places_right": round(right, 4),
+                "cpu_s": round(time.process_time() - t0, 1),
+                **pmap.info,
+            }
+        )
+    )
 
 
 def cmd_noise(a: argparse.Namespace) -> None:
@@ -71,17 +81,27 @@ def cmd_noise(a: argparse.Namespace) -> None:
             s.actions[Source.IDM] = ActionRecord(act, Source.IDM, 1.0, False, e.stamp_ns, e.log_time_ns)
         for weights in ("odds", "p"):
             if weights == "p":
-                map_build._edges = lambda pq, acts, conf: [(int(p), int(x), int(q), float(w))
-                                                           for (p, q), x, w in zip(pq, acts, conf)]
+                map_build._edges = lambda pq, acts, conf: [
+                    (int(p), int(x), int(q), float(w)) for (p, q), x, w in zip(pq, acts, conf)
+                ]
             pmap = build_place_map(table, world=a.world, labels=(Source.IDM,))
             map_build._edges = odds
             right = world_frame(pmap, world).right
-            print(json.dumps({"noise": rate, "weights": weights, "places_right": round(right, 4),
-                              "consistent": pmap.info["consistent"], "labelled": pmap.info["labelled"]}))
+            print(
+                json.dumps(
+                    {
+                        "noise": rate,
+                        "weights": weights,
+                        "places_right": round(right, 4),
+                        "consistent": pmap.info["consistent"],
+                        "labelled": pmap.info["labelled"],
+                    }
+                )
+            )
 
 
 def cmd_diagnose(a: argparse.Namespace) -> None:
-    cfg = _policy_config(a.set)          # a bad --set fails before the map loads
+    cfg = _policy_config(a.set)  # a bad --set fails before the map loads
     pmap = PlaceMap.load(a.map)
     world = make_world(pmap.world, image_size=64)
     policy = MapPolicy(pmap, cfg)
@@ -94,8 +114,9 @@ def cmd_diagnose(a: argparse.Namespace) -> None:
         _print_row(policy, a, "+".join(map(str, a.seed)), pooled, a.episodes * len(a.seed), None)
 
 
-def _diagnose_seed(policy: MapPolicy, world, seed: int, distance: int,
-                   episodes: int) -> tuple[collections.Counter[str], list[int]]:
+def _diagnose_seed(
+    policy: MapPolicy, world, seed: int, distance: int, episodes: int
+) -> tuple[collections.Counter[str], list[int]]:
     """One task seed's episodes (the harness's own task stream, learning/evaluation/evaluate.py):
     counts, and the indices of the episodes that failed."""
     pmap, g = policy.map, policy.grid
@@ -129,20 +150,36 @@ def _diagnose_seed(policy: MapPolicy, world, seed: int, distance: int,
         if not env.success:  # where the failures come from, first cause first
             failed.append(k)
             unmapped = to_map(start) not in mapped
-            why = ("goal_wrong" if top_goal != goal_i else
-                   "start_wrong" + ("_unmapped" if unmapped else "_mapped") if not start_right else "other")
+            why = (
+                "goal_wrong"
+                if top_goal != goal_i
+                else "start_wrong" + ("_unmapped" if unmapped else "_mapped")
+                if not start_right
+                else "other"
+            )
             C["fail_" + why] += 1
     return C, failed
 
 
-def _print_row(policy: MapPolicy, a: argparse.Namespace, seed: str, C: collections.Counter[str], n: int,
-               failed: list[int] | None) -> None:
+def _print_row(
+    policy: MapPolicy, a: argparse.Namespace, seed: str, C: collections.Counter[str], n: int, failed: list[int] | None
+) -> None:
     lat = np.array(policy.latencies_s) * 1000
-    print(json.dumps({"map": a.map, "distance": a.distance, "seed": seed, "episodes": n,
-                      **{key: round(v / n, 3) for key, v in sorted(C.items())},
-                      "act_ms_p50": round(float(np.percentile(lat, 50)), 1),
-                      "act_ms_p99": round(float(np.percentile(lat, 99)), 1),
-                      **({"failed": failed} if failed is not None else {})}), flush=True)
+    print(
+        json.dumps(
+            {
+                "map": a.map,
+                "distance": a.distance,
+                "seed": seed,
+                "episodes": n,
+                **{key: round(v / n, 3) for key, v in sorted(C.items())},
+                "act_ms_p50": round(float(np.percentile(lat, 50)), 1),
+                "act_ms_p99": round(float(np.percentile(lat, 99)), 1),
+                **({"failed": failed} if failed is not None else {}),
+            }
+        ),
+        flush=True,
+    )
 
 
 def cmd_bridges(a: argparse.Namespace) -> None:
@@ -156,12 +193,29 @@ def cmd_bridges(a: argparse.Namespace) -> None:
     t0 = time.process_time()
     ref = pmap.info["view_reference"]
     c = pmap.cameras.index(ref)
-    v = BridgeVerifier(pmap.coords, pmap.edges, pmap.depth, pmap.colour, CameraModel(*pmap.info["camera_models"][ref]),
-                       pmap.features[:, c], pmap.odometry)
+    v = BridgeVerifier(
+        pmap.coords,
+        pmap.edges,
+        pmap.depth,
+        pmap.colour,
+        CameraModel(*pmap.info["camera_models"][ref]),
+        pmap.features[:, c],
+        pmap.odometry,
+    )
     pmap.coords = v.run()
-    print(json.dumps({"map": a.map, "bridges": v.checked, "moved": len(v.changed), "places_moved": v.places_moved,
-                      "places_right_before": round(before, 4), "places_right": round(world_frame(pmap, world).right, 4),
-                      "cpu_s": round(time.process_time() - t0, 1)}))
+    print(
+        json.dumps(
+            {
+                "map": a.map,
+                "bridges": v.checked,
+                "moved": len(v.changed),
+                "places_moved": v.places_moved,
+                "places_right_before": round(before, 4),
+                "places_right": round(world_frame(pmap, world).right, 4),
+                "cpu_s": round(time.process_time() - t0, 1),
+            }
+        )
+    )
     if a.output:
         pmap.save(a.output)
 
@@ -171,7 +225,7 @@ def _policy_config(settings: list[str]) -> MapPolicyConfig:
     cfg = MapPolicyConfig()
     for item in settings:
         key, _, text = item.partition("=")
-        target, name = (cfg.filter, key[len("filter."):]) if key.startswith("filter.") else (cfg, key)
+        target, name = (cfg.filter, key[len("filter.") :]) if key.startswith("filter.") else (cfg, key)
         if not hasattr(target, name):
             raise SystemExit(f"--set {item}: no setting {key!r}")
         kind = type(getattr(target, name))
@@ -197,8 +251,13 @@ def main() -> None:
     p.add_argument("--distance", type=int, default=5)
     p.add_argument("--episodes", type=int, default=40)
     p.add_argument("--seed", type=int, nargs="+", default=[2000], help="task seeds, each run in turn and then pooled")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="a MapPolicyConfig setting (filter.KEY for the filter's), e.g. rendered_prior=0.3")
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a MapPolicyConfig setting (filter.KEY for the filter's), e.g. rendered_prior=0.3",
+    )
     p = sub.add_parser("bridges")
     p.add_argument("map")
     p.add_argument("-o", "--output", help="save the checked map here (never over the input)")

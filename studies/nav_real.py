@@ -56,12 +56,24 @@ def cmd_knobs(a: argparse.Namespace) -> None:
     n = w.lattice.n_headings
 
     def nbrs(s):  # type: ignore[no-untyped-def]
-        return [t for dx in (-1, 0, 1) for dy in (-1, 0, 1) for dh in (-1, 0, 1) if (dx, dy, dh) != (0, 0, 0)
-                and (t := type(s)(s.ix + dx, s.iy + dy, (s.ih + dh) % n)) in free]
+        return [
+            t
+            for dx in (-1, 0, 1)
+            for dy in (-1, 0, 1)
+            for dh in (-1, 0, 1)
+            if (dx, dy, dh) != (0, 0, 0) and (t := type(s)(s.ix + dx, s.iy + dy, (s.ih + dh) % n)) in free
+        ]
 
-    for spec in ["exact,noise=3,jpeg_min=70,jpeg_max=95", "exact,gain=0.08,white_balance=0.04",
-                 "exact,light_azimuth=30", "exact,light_level=0.15", "exact,person_offset=0.03",
-                 "exact,person_heading=3", "exact,sway=1.5", "real"]:
+    for spec in [
+        "exact,noise=3,jpeg_min=70,jpeg_max=95",
+        "exact,gain=0.08,white_balance=0.04",
+        "exact,light_azimuth=30",
+        "exact,light_level=0.15",
+        "exact,person_offset=0.03",
+        "exact,person_heading=3",
+        "exact,sway=1.5",
+        "real",
+    ]:
         r = parse_realism(spec)
         wins, margins = 0, []
         for k, s in enumerate(states):
@@ -70,8 +82,16 @@ def cmd_knobs(a: argparse.Namespace) -> None:
             other = max(float(feats.encode(w.render(t, "waist"))[0] @ f) for t in nbrs(s))
             wins += same > other
             margins.append(same - other)
-        print(json.dumps({"spec": spec, "size": a.size, "same_beats_neighbours": round(wins / len(states), 3),
-                          "median_margin": round(float(np.median(margins)), 4)}))
+        print(
+            json.dumps(
+                {
+                    "spec": spec,
+                    "size": a.size,
+                    "same_beats_neighbours": round(wins / len(states), 3),
+                    "median_margin": round(float(np.median(margins)), 4),
+                }
+            )
+        )
 
 
 def cmd_slips(a: argparse.Namespace) -> None:
@@ -86,9 +106,16 @@ def cmd_slips(a: argparse.Namespace) -> None:
             va.append(t.image(x, "robot"))
             vb.append(t.image(y, "robot"))
     sims, mv = unchanged_views(np.stack(va), np.stack(vb)), np.array(moved)
-    print(json.dumps({"pairs": len(mv), "slipped": int((~mv).sum()),
-                      "slipped_cos_p1_p50": np.percentile(sims[~mv], [1, 50]).round(4).tolist() if (~mv).any() else None,
-                      "moved_cos_p50_p99_max": [round(float(np.percentile(sims[mv], q)), 4) for q in (50, 99, 100)]}))
+    print(
+        json.dumps(
+            {
+                "pairs": len(mv),
+                "slipped": int((~mv).sum()),
+                "slipped_cos_p1_p50": np.percentile(sims[~mv], [1, 50]).round(4).tolist() if (~mv).any() else None,
+                "moved_cos_p50_p99_max": [round(float(np.percentile(sims[mv], q)), 4) for q in (50, 99, 100)],
+            }
+        )
+    )
 
 
 def cmd_idm(a: argparse.Namespace) -> None:
@@ -103,9 +130,17 @@ def cmd_idm(a: argparse.Namespace) -> None:
         info: dict = {}
         t0 = time.process_time()
         acts, _ = map_build._idm_labels(t, wk, pairs, cams, given, cfg, info)
-        print(json.dumps({**st, "accuracy": round(float((acts == expert).mean()), 4),
-                          "flow_accuracy": round(float((given == expert)[given >= 0].mean()), 4),
-                          "cpu_s": round(time.process_time() - t0), **info}))
+        print(
+            json.dumps(
+                {
+                    **st,
+                    "accuracy": round(float((acts == expert).mean()), 4),
+                    "flow_accuracy": round(float((given == expert)[given >= 0].mean()), 4),
+                    "cpu_s": round(time.process_time() - t0),
+                    **info,
+                }
+            )
+        )
 
 
 def cmd_align(a: argparse.Namespace) -> None:
@@ -121,8 +156,10 @@ def cmd_align(a: argparse.Namespace) -> None:
     eps = {name: k for k, name in enumerate(t.episode_steps())}
     episode = np.array([eps[t.steps[sid].episode] for sid in first])
     label = {pair: int(x) for pair, x in zip(pairs, given)}
-    chains = [([int(place_of[i]) for i in ids], [label.get((x, y), -1) for x, y in zip(ids, ids[1:])],
-               [1.0] * (len(ids) - 1)) for ids in t.episode_steps().values()]
+    chains = [
+        ([int(place_of[i]) for i in ids], [label.get((x, y), -1) for x, y in zip(ids, ids[1:])], [1.0] * (len(ids) - 1))
+        for ids in t.episode_steps().values()
+    ]
     for st in [json.loads(s) for s in a.sets] or [{}]:
         cfg = LinkConfig(**{k: v for k, v in st.items() if k != "h0"})
         t0 = time.process_time()
@@ -132,7 +169,7 @@ def cmd_align(a: argparse.Namespace) -> None:
         runs = [align(len(feats), segs, links, odo, cfg, h0) for h0 in st.get("h0", range(n))]
         coords, placed, _ = max(runs, key=lambda r: r[2])
         best = (0, 0)
-        for k in range(0, n, n // 4):      # the lattice's rigid rotations
+        for k in range(0, n, n // 4):  # the lattice's rigid rotations
             ang = 2 * math.pi * k / n
             R = np.array([[round(math.cos(ang)), -round(math.sin(ang))], [round(math.sin(ang)), round(math.cos(ang))]])
             d = coords[:, :2] - true[:, :2] @ R.T
@@ -144,10 +181,20 @@ def cmd_align(a: argparse.Namespace) -> None:
             if right > best[0]:
                 best = (right, int(((np.abs(d - np.array(off)).max(1) <= 1) & m).sum()))
         a_, b_, _ = links
-        print(json.dumps({**{k: v for k, v in st.items() if k != "h0"}, "steps": len(feats), "links": len(a_),
-                          "links_same_state": round(float((true[a_] == true[b_]).all(1).mean()), 3) if len(a_) else 0,
-                          "steps_right": round(best[0] / len(feats), 3), "within_a_cell": round(best[1] / len(feats), 3),
-                          "placed": round(float(placed.mean()), 3), "cpu_s": round(time.process_time() - t0, 1)}))
+        print(
+            json.dumps(
+                {
+                    **{k: v for k, v in st.items() if k != "h0"},
+                    "steps": len(feats),
+                    "links": len(a_),
+                    "links_same_state": round(float((true[a_] == true[b_]).all(1).mean()), 3) if len(a_) else 0,
+                    "steps_right": round(best[0] / len(feats), 3),
+                    "within_a_cell": round(best[1] / len(feats), 3),
+                    "placed": round(float(placed.mean()), 3),
+                    "cpu_s": round(time.process_time() - t0, 1),
+                }
+            )
+        )
 
 
 def cmd_step0(a: argparse.Namespace) -> None:
@@ -177,10 +224,22 @@ def cmd_step0(a: argparse.Namespace) -> None:
             ok = got[2] == truth[2] and np.abs(got[:2] - np.array(truth[:2])).max() <= 1
             g_ok += ok and which == "g"
             s_ok += ok and which == "s"
-    print(json.dumps({"map": a.map, "realism": a.realism, "distance": a.distance, "episodes": a.episodes,
-                      "map_right_rigid": round(fr.right, 3), "goal_within_a_cell": round(g_ok / a.episodes, 3),
-                      "start_within_a_cell": round(s_ok / a.episodes, 3), "policy_build_s": round(build_s, 1),
-                      "set_goal_ms_p50": round(1e3 * float(np.median(ts))), "act_ms_p50": round(1e3 * float(np.median(ta)))}))
+    print(
+        json.dumps(
+            {
+                "map": a.map,
+                "realism": a.realism,
+                "distance": a.distance,
+                "episodes": a.episodes,
+                "map_right_rigid": round(fr.right, 3),
+                "goal_within_a_cell": round(g_ok / a.episodes, 3),
+                "start_within_a_cell": round(s_ok / a.episodes, 3),
+                "policy_build_s": round(build_s, 1),
+                "set_goal_ms_p50": round(1e3 * float(np.median(ts))),
+                "act_ms_p50": round(1e3 * float(np.median(ta))),
+            }
+        )
+    )
 
 
 def main() -> None:

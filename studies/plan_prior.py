@@ -60,8 +60,9 @@ def main() -> None:
     if not logs or not fdn.is_file():
         raise SystemExit(f"{root}: needs data/human/*.mcap and models/fdn_cycle.pt (run `legnav experiment paper`)")
     world = make_world(world_name, seed=0, image_size=64)
-    ecfg = EvalConfig(distances=tuple(int(d) for d in args.distance.split(",")), episodes=args.episodes,
-                      seed=1000, record=False)
+    ecfg = EvalConfig(
+        distances=tuple(int(d) for d in args.distance.split(",")), episodes=args.episodes, seed=1000, record=False
+    )
     rows = {}
     for name in args.variants.split(","):
         path = out / f"{name}.pt"
@@ -70,11 +71,15 @@ def main() -> None:
             train_imitation(logs, path, fdn_path=fdn, model_cfg=UPNConfig(**VARIANTS[name]), cfg=tcfg, progress=False)
         train = load_upn(path)[1].get("metrics", {})
         t0 = time.process_time()
-        rep = evaluate_policy(world, load_policy(fdn_path=fdn, upn_path=path), ecfg, out / f"eval_{name}",
-                              name=name, progress=False)
-        rows[name] = {"success": {s.distance: round(100 * s.success_rate, 1) for s in rep.summaries},
-                      "steps": train.get("steps"), "val_acc": train.get("val_acc"),
-                      "eval_cpu_s": round(time.process_time() - t0, 1)}
+        rep = evaluate_policy(
+            world, load_policy(fdn_path=fdn, upn_path=path), ecfg, out / f"eval_{name}", name=name, progress=False
+        )
+        rows[name] = {
+            "success": {s.distance: round(100 * s.success_rate, 1) for s in rep.summaries},
+            "steps": train.get("steps"),
+            "val_acc": train.get("val_acc"),
+            "eval_cpu_s": round(time.process_time() - t0, 1),
+        }
         print(name, rows[name], flush=True)
     world.close()
     print(json.dumps({"world": world_name, "episodes": args.episodes, "limit_s": args.limit, "variants": rows}))

@@ -36,8 +36,12 @@ def write_walk_log(
     """A sim-like log: `steps`+1 /step messages, one frame per camera each (except
     the (step, camera) pairs in `drop`), /pose, /action (EXPERT) and /episode."""
     rig = tuple(CameraSpec(c, Role.HUMAN, 0.6 + 0.4 * i, 5.0 * i, 32, 32) for i, c in enumerate(cameras))
-    with LogWriter(path, LogMetadata(kind=kind, rig=rig, world="test", seed=0), chunk_size_bytes=chunk_size_bytes) as log:
-        log.write(topics.EPISODE, messages.episode(T0_NS, 0, start=(0, 0, 0), goal=(0.2 * steps, 0, 0)), log_time_ns=T0_NS)
+    with LogWriter(
+        path, LogMetadata(kind=kind, rig=rig, world="test", seed=0), chunk_size_bytes=chunk_size_bytes
+    ) as log:
+        log.write(
+            topics.EPISODE, messages.episode(T0_NS, 0, start=(0, 0, 0), goal=(0.2 * steps, 0, 0)), log_time_ns=T0_NS
+        )
         for i in range(steps + 1):
             t = T0_NS + i * 1_000_000_000
             log.write(topics.STEP, messages.step(t, i), log_time_ns=t)
@@ -45,13 +49,13 @@ def write_walk_log(
                 if (i, cam) in drop:
                     continue
                 ts = t + (k - 1) * jitter_ns
-                log.write(topics.image_topic(cam), messages.compressed_image(ts, jpeg_of(i * 10 + k), cam), log_time_ns=ts)
+                log.write(
+                    topics.image_topic(cam), messages.compressed_image(ts, jpeg_of(i * 10 + k), cam), log_time_ns=ts
+                )
             log.write(topics.POSE, messages.pose_stamped(t, 0.2 * i, 0.0, 0.0), log_time_ns=t)
             if i < steps:
                 log.write(topics.ACTION, messages.nav_action(t, i, Action.FORWARD, Source.EXPERT), log_time_ns=t)
     return path
-
-
 
 
 def collect_rig_logs(root: Path, render_cache: Path) -> Path:

@@ -21,8 +21,12 @@ def small_disk(where: Path, size_kib: int) -> Iterator[Path]:
         pytest.skip("mounting a small tmpfs needs root and mount(8)")
     path = where / f"disk{size_kib}k"
     path.mkdir()
-    got = subprocess.run([mount, "-t", "tmpfs", "-o", f"size={size_kib}k", "tmpfs", str(path)],
-                         capture_output=True, text=True, timeout=30)
+    got = subprocess.run(
+        [mount, "-t", "tmpfs", "-o", f"size={size_kib}k", "tmpfs", str(path)],
+        capture_output=True,
+        text=True,
+        timeout=30,
+    )
     if got.returncode != 0:
         pytest.skip(f"cannot mount a tmpfs here: {got.stderr.strip()}")
     try:

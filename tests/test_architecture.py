@@ -124,7 +124,9 @@ def test_no_module_imports_a_private_name_of_another():
     for name, path in mods.items():
         for node in _runtime_imports(ast.parse(path.read_text(), str(path))):
             if isinstance(node, ast.ImportFrom):
-                found += [f"{name}: {a.name}" for a in node.names if a.name.startswith("_") and not a.name.startswith("__")]
+                found += [
+                    f"{name}: {a.name}" for a in node.names if a.name.startswith("_") and not a.name.startswith("__")
+                ]
     assert found == []
 
 

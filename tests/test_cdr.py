@@ -41,8 +41,14 @@ def test_peeks_give_what_rosbags_decodes() -> None:
             act = messages.nav_action(stamp, 2**31 + 5, Action.RIGHT, Source.IDM, confidence=0.3, blocked=True)
             act.header.frame_id = frame
             data, ref = _rosbags(act, topics.ACTION_TYPE)
-            assert cdr.peek_nav_action(data) == (stamp_ns(ref), ref.step, ref.action, ref.source,
-                                                 float(ref.confidence), bool(ref.blocked))
+            assert cdr.peek_nav_action(data) == (
+                stamp_ns(ref),
+                ref.step,
+                ref.action,
+                ref.source,
+                float(ref.confidence),
+                bool(ref.blocked),
+            )
 
             for yaw in YAWS:
                 data, ref = _rosbags(messages.pose_stamped(stamp, 1.5, -2.25, yaw, frame_id=frame), topics.POSE_TYPE)
@@ -58,29 +64,77 @@ def test_link_decoders_give_what_rosbags_decodes() -> None:
             data, ref = _rosbags(act, topics.ACTION_TYPE)
             c = codec.decode_command(data)
             assert (c.stamp_ns, c.controller, c.session, c.sequence, c.action, c.source, c.confidence) == (
-                stamp_ns(ref), controller, "0f", ref.step, ref.action, ref.source, float(ref.confidence))
+                stamp_ns(ref),
+                controller,
+                "0f",
+                ref.step,
+                ref.action,
+                ref.source,
+                float(ref.confidence),
+            )
 
             for yaw in YAWS:
-                data, ref = _rosbags(messages.pose_stamped(stamp, -0.5, 7.25, yaw, frame_id=controller),
-                                     topics.POSE_TYPE)
-                assert codec.decode_pose(data) == (stamp_ns(ref), (ref.pose.position.x, ref.pose.position.y, yaw_of(ref)))
+                data, ref = _rosbags(
+                    messages.pose_stamped(stamp, -0.5, 7.25, yaw, frame_id=controller), topics.POSE_TYPE
+                )
+                assert codec.decode_pose(data) == (
+                    stamp_ns(ref),
+                    (ref.pose.position.x, ref.pose.position.y, yaw_of(ref)),
+                )
 
             data, ref = _rosbags(messages.compressed_image(stamp, b"\xff\xd8jpeg", controller), topics.IMAGE_TYPE)
             f = codec.decode_frame(data)
             assert (f.camera, f.stamp_ns, f.jpeg) == (ref.header.frame_id, stamp_ns(ref), bytes(ref.data))
 
             status = msg_class(codec.STATUS_TYPE)(
-                header=messages.header(stamp, controller), controller=controller * 3, last_sequence=2**32 - 1,
-                last_action=2, last_source=1, moving=False, blocked=True, stop_reason=5, executed=9,
-                rejected_stale=1, rejected_sequence=2, rejected_controller=3, malformed=4, rejected_no_token=6)
+                header=messages.header(stamp, controller),
+                controller=controller * 3,
+                last_sequence=2**32 - 1,
+                last_action=2,
+                last_source=1,
+                moving=False,
+                blocked=True,
+                stop_reason=5,
+                executed=9,
+                rejected_stale=1,
+                rejected_sequence=2,
+                rejected_controller=3,
+                malformed=4,
+                rejected_no_token=6,
+            )
             data, ref = _rosbags(status, codec.STATUS_TYPE)
             s = codec.decode_status(data)
-            assert (s.stamp_ns, s.controller, s.last_sequence, s.last_action, s.last_source, s.moving, s.blocked,
-                    s.stop_reason, s.executed, s.rejected_stale, s.rejected_sequence, s.rejected_controller,
-                    s.malformed, s.rejected_no_token) == (
-                stamp_ns(ref), ref.controller, ref.last_sequence, ref.last_action, ref.last_source, ref.moving,
-                ref.blocked, ref.stop_reason, ref.executed, ref.rejected_stale, ref.rejected_sequence,
-                ref.rejected_controller, ref.malformed, ref.rejected_no_token)
+            assert (
+                s.stamp_ns,
+                s.controller,
+                s.last_sequence,
+                s.last_action,
+                s.last_source,
+                s.moving,
+                s.blocked,
+                s.stop_reason,
+                s.executed,
+                s.rejected_stale,
+                s.rejected_sequence,
+                s.rejected_controller,
+                s.malformed,
+                s.rejected_no_token,
+            ) == (
+                stamp_ns(ref),
+                ref.controller,
+                ref.last_sequence,
+                ref.last_action,
+                ref.last_source,
+                ref.moving,
+                ref.blocked,
+                ref.stop_reason,
+                ref.executed,
+                ref.rejected_stale,
+                ref.rejected_sequence,
+                ref.rejected_controller,
+                ref.malformed,
+                ref.rejected_no_token,
+            )
 
 
 def test_one_yaw_for_scalars_and_arrays() -> None:

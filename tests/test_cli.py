@@ -14,9 +14,7 @@ from legnav import __version__
 
 
 def legnav(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "legnav", *args], capture_output=True, text=True, timeout=120, cwd=cwd
-    )
+    return subprocess.run([sys.executable, "-m", "legnav", *args], capture_output=True, text=True, timeout=120, cwd=cwd)
 
 
 def test_help_and_version() -> None:

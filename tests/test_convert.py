@@ -61,20 +61,34 @@ def _fill_bag(writer, store, *, ros1: bool) -> dict[str, list[bytes]]:
         msg = T["sensor_msgs/msg/CompressedImage"](header=header(i), format="jpeg", data=np.frombuffer(jpeg, np.uint8))
         writer.write(c_jpeg, t, ser(msg, "sensor_msgs/msg/CompressedImage"))
         img = np.full((8, 10, 3), 40 * i % 255, np.uint8)
-        raw = T["sensor_msgs/msg/Image"](header=header(i), height=8, width=10, encoding="rgb8", is_bigendian=0, step=30, data=img.reshape(-1))
+        raw = T["sensor_msgs/msg/Image"](
+            header=header(i), height=8, width=10, encoding="rgb8", is_bigendian=0, step=30, data=img.reshape(-1)
+        )
         writer.write(c_raw, t + 1, ser(raw, "sensor_msgs/msg/Image"))
         eye = np.eye(3).reshape(-1)
         roi = T["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0, do_rectify=False)
         mats = {"D": np.zeros(5), "K": eye, "R": eye, "P": np.zeros(12)}
         info = T["sensor_msgs/msg/CameraInfo"](
-            header=header(i), height=8, width=10, distortion_model="plumb_bob", binning_x=0, binning_y=0, roi=roi,
+            header=header(i),
+            height=8,
+            width=10,
+            distortion_model="plumb_bob",
+            binning_x=0,
+            binning_y=0,
+            roi=roi,
             **{(k if ros1 else k.lower()): v for k, v in mats.items()},
         )
         writer.write(c_info, t + 2, ser(info, "sensor_msgs/msg/CameraInfo"))
-        pose = T[geo + "Pose"](position=T[geo + "Point"](x=0.5 * i, y=0.0, z=0.0), orientation=T[geo + "Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0))
-        twist = T[geo + "Twist"](linear=T[geo + "Vector3"](x=0.0, y=0.0, z=0.0), angular=T[geo + "Vector3"](x=0.0, y=0.0, z=0.0))
+        pose = T[geo + "Pose"](
+            position=T[geo + "Point"](x=0.5 * i, y=0.0, z=0.0),
+            orientation=T[geo + "Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
+        )
+        twist = T[geo + "Twist"](
+            linear=T[geo + "Vector3"](x=0.0, y=0.0, z=0.0), angular=T[geo + "Vector3"](x=0.0, y=0.0, z=0.0)
+        )
         odom = T["nav_msgs/msg/Odometry"](
-            header=header(i), child_frame_id="base",
+            header=header(i),
+            child_frame_id="base",
             pose=T[geo + "PoseWithCovariance"](pose=pose, covariance=np.zeros(36)),
             twist=T[geo + "TwistWithCovariance"](twist=twist, covariance=np.zeros(36)),
         )
@@ -174,7 +188,11 @@ def test_map_chooses_names_roles_and_pose(tmp_path: Path) -> None:
     assert set(result.counts) == {topics.image_topic("head"), topics.POSE}
     with LogReader(log) as r:
         assert r.metadata.camera("head").role.value == "human"
-    only = convert(bag, tmp_path / "only.mcap", ConvertOptions(maps=(parse_map(f"{RAW_TOPIC}=camera:rgb"),), auto=False, progress=False))
+    only = convert(
+        bag,
+        tmp_path / "only.mcap",
+        ConvertOptions(maps=(parse_map(f"{RAW_TOPIC}=camera:rgb"),), auto=False, progress=False),
+    )
     assert set(only.counts) == {topics.image_topic("rgb"), topics.camera_info_topic("rgb")}
 
 

@@ -52,7 +52,11 @@ def test_two_gloo_ranks_end_with_identical_weights(demos: Path, tmp_path: Path, 
     out = tmp_path / "out"
     out.mkdir()
     proc = subprocess.run(
-        _torchrun(str(script), str(demos), str(out), loss), env=_env(tmp_path), capture_output=True, text=True, timeout=240
+        _torchrun(str(script), str(demos), str(out), loss),
+        env=_env(tmp_path),
+        capture_output=True,
+        text=True,
+        timeout=240,
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     r0 = torch.load(out / "rank0.pt", weights_only=True)
@@ -91,7 +95,27 @@ def test_train_idm_runs_under_torchrun(demos: Path, tmp_path: Path) -> None:
     fdn, idm = tmp_path / "fdn.pt", tmp_path / "idm.pt"
     os.environ["LEGNAV_CACHE_DIR"] = str(tmp_path / "cache")
     try:
-        assert main(["train", "fdn", str(demos), "-o", str(fdn), "--preset", "tiny", "--steps", "1", "--batch-size", "8", "--threads", "1", "--quiet"]) == 0
+        assert (
+            main(
+                [
+                    "train",
+                    "fdn",
+                    str(demos),
+                    "-o",
+                    str(fdn),
+                    "--preset",
+                    "tiny",
+                    "--steps",
+                    "1",
+                    "--batch-size",
+                    "8",
+                    "--threads",
+                    "1",
+                    "--quiet",
+                ]
+            )
+            == 0
+        )
     finally:
         del os.environ["LEGNAV_CACHE_DIR"]
     cmd = _torchrun("-m", "legnav", "train", "idm", "--fdn", str(fdn), str(walks), "-o", str(idm), "--steps", "20",

@@ -44,9 +44,14 @@ def test_tables_put_the_papers_numbers_beside_ours(tmp_path: Path) -> None:
     def s(rate: float) -> dict:
         return {"success_rate": rate, "ci95": [max(0, rate - 0.2), min(1, rate + 0.2)]}
 
-    reports = {"ours_500": {"2": s(0.9), "4": s(0.6), "5": s(0.5), "10": s(0.3)}, "UPN": {"4": s(0.65)},
-               "UPN-PerspChange": {"4": s(0.1)}, "ours_100": {"10": s(0.2)},
-               "map_500": {"2": s(0.8), "4": s(0.7), "5": s(0.6), "10": s(0.4)}, "map_300": {"10": s(0.35)}}
+    reports = {
+        "ours_500": {"2": s(0.9), "4": s(0.6), "5": s(0.5), "10": s(0.3)},
+        "UPN": {"4": s(0.65)},
+        "UPN-PerspChange": {"4": s(0.1)},
+        "ours_100": {"10": s(0.2)},
+        "map_500": {"2": s(0.8), "4": s(0.7), "5": s(0.6), "10": s(0.4)},
+        "map_300": {"10": s(0.35)},
+    }
     md = write_tables(tmp_path, "navworld", reports, stages, cfg).read_text()
     for title in ("Table I", "Table II", "Table III", "Table IV"):
         assert f"## {title}" in md

@@ -35,14 +35,22 @@ def listing(folder: Path) -> list[str]:
 
 
 COMMANDS = {
-    "recover": (["recover", "cut.mcap", "-o", "fixed.mcap"], "cut.mcap: nothing to recover: it breaks off before its "
-                                                              "first whole message"),
-    "replay": (["replay", "cut.mcap", "--save", "cut.rrd", "--no-progress"], "cut.mcap: nothing to replay: it "
-                                                                           "breaks off before its first whole message"),
-    "convert": (["convert", "cut.mcap", "-o", "cut_bag"], "cut.mcap: nothing to convert: it breaks off before its "
-                                                          "first whole message"),
-    "label flow": (["label", "flow", "cut.mcap", "--quiet"], "cut.mcap: label flow: no step labelled: it breaks off "
-                                                             "before its first whole message"),
+    "recover": (
+        ["recover", "cut.mcap", "-o", "fixed.mcap"],
+        "cut.mcap: nothing to recover: it breaks off before its first whole message",
+    ),
+    "replay": (
+        ["replay", "cut.mcap", "--save", "cut.rrd", "--no-progress"],
+        "cut.mcap: nothing to replay: it breaks off before its first whole message",
+    ),
+    "convert": (
+        ["convert", "cut.mcap", "-o", "cut_bag"],
+        "cut.mcap: nothing to convert: it breaks off before its first whole message",
+    ),
+    "label flow": (
+        ["label", "flow", "cut.mcap", "--quiet"],
+        "cut.mcap: label flow: no step labelled: it breaks off before its first whole message",
+    ),
 }
 
 
@@ -61,12 +69,15 @@ def test_a_log_cut_before_its_first_chunk_is_one_line_exit_2_and_no_output(tmp_p
 
 def test_an_empty_whole_log_is_refused_as_well(tmp_path: Path) -> None:
     LogWriter(tmp_path / "empty.mcap", LogMetadata(kind=LogKind.HUMAN)).close()
-    for argv, said in ((["recover", "empty.mcap", "-o", "fixed.mcap"], "nothing to recover: it holds no messages"),
-                       (["replay", "empty.mcap", "--save", "e.rrd"], "nothing to replay: it holds no messages"),
-                       (["convert", "empty.mcap", "-o", "bag"], "nothing to convert: it holds no messages")):
+    for argv, said in (
+        (["recover", "empty.mcap", "-o", "fixed.mcap"], "nothing to recover: it holds no messages"),
+        (["replay", "empty.mcap", "--save", "e.rrd"], "nothing to replay: it holds no messages"),
+        (["convert", "empty.mcap", "-o", "bag"], "nothing to convert: it holds no messages"),
+    ):
         out = legnav(*argv, cwd=tmp_path)
         assert out.returncode == 2 and out.stderr.strip() == f"legnav: error: empty.mcap: {said}" + (
-            "; nothing written" if argv[0] != "replay" else ""), out.stderr
+            "; nothing written" if argv[0] != "replay" else ""
+        ), out.stderr
     assert listing(tmp_path) == ["empty.mcap"]
 
 
@@ -77,8 +88,10 @@ def test_a_cut_log_among_good_ones_is_warned_about_and_the_rest_is_done(tmp_path
     cut_log(logs / "b.mcap")
     out = legnav("replay", "logs", "--save", "all.rrd", "--no-progress", cwd=tmp_path)
     assert out.returncode == 0, out.stderr
-    assert out.stderr.strip() == ("legnav: warning: logs/b.mcap: nothing to replay: it breaks off before its first "
-                                  "whole message (no valid footer: the writer did not finish); left out")
+    assert out.stderr.strip() == (
+        "legnav: warning: logs/b.mcap: nothing to replay: it breaks off before its first "
+        "whole message (no valid footer: the writer did not finish); left out"
+    )
     assert out.stdout.startswith("saved all.rrd: 1 log(s), ") and (tmp_path / "all.rrd").stat().st_size > 0
     out = legnav("label", "flow", "logs", "--quiet", cwd=tmp_path)
     assert out.returncode == 0, out.stderr
@@ -100,8 +113,9 @@ def test_a_bare_ros2_mcap_cut_before_its_first_chunk_converts_to_nothing(tmp_pat
         sid = w.register_schema(topics.POSE_TYPE, "ros2msg", schema_text(topics.POSE_TYPE))
         cid = w.register_channel("/odom_pose", "cdr", sid)
         for i in range(50):
-            w.add_message(cid, log_time=i, data=serialize(messages.pose_stamped(i, i, 0, 0), topics.POSE_TYPE),
-                          publish_time=i)
+            w.add_message(
+                cid, log_time=i, data=serialize(messages.pose_stamped(i, i, 0, 0), topics.POSE_TYPE), publish_time=i
+            )
         w.finish()
     from mcap.reader import make_reader
 
@@ -111,6 +125,7 @@ def test_a_bare_ros2_mcap_cut_before_its_first_chunk_converts_to_nothing(tmp_pat
     whole.unlink()
     out = legnav("convert", "bare.mcap", "-o", "bare_log.mcap", cwd=tmp_path)
     assert out.returncode == 2, out.stderr
-    assert out.stderr.strip().startswith("legnav: error: bare.mcap: nothing to convert: it breaks off before its "
-                                         "first whole message"), out.stderr
+    assert out.stderr.strip().startswith(
+        "legnav: error: bare.mcap: nothing to convert: it breaks off before its first whole message"
+    ), out.stderr
     assert listing(tmp_path) == ["bare.mcap"]

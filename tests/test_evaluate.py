@@ -138,8 +138,26 @@ def test_mpc_executes_exactly_one_action_per_step(world, tmp_path: Path) -> None
 
 def test_cli_eval_oracle_and_errors(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     out = tmp_path / "eval"
-    assert main(["eval", "--world", "navworld", "--policy", "oracle", "--distance", "2", "--episodes", "2",
-                 "--seed", "1", "-o", str(out)]) == 0
+    assert (
+        main(
+            [
+                "eval",
+                "--world",
+                "navworld",
+                "--policy",
+                "oracle",
+                "--distance",
+                "2",
+                "--episodes",
+                "2",
+                "--seed",
+                "1",
+                "-o",
+                str(out),
+            ]
+        )
+        == 0
+    )
     assert "| oracle | reached | 100.0 %" in (out / "report.md").read_text()
     assert len(list((out / "logs").rglob("*.mcap"))) == 2
     capsys.readouterr()

@@ -19,8 +19,9 @@ from smalldisk import fill, small_disk
 
 
 def legnav(*args: str, timeout: float = 120, env: dict | None = None) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "legnav", *args], capture_output=True, text=True,
-                          timeout=timeout, env=env)
+    return subprocess.run(
+        [sys.executable, "-m", "legnav", *args], capture_output=True, text=True, timeout=timeout, env=env
+    )
 
 
 def error_line(out: subprocess.CompletedProcess) -> str:
@@ -51,8 +52,21 @@ def cache_env(tmp_path: Path) -> dict:
 def test_record_on_a_full_disk_stops_with_one_line_and_the_log_recovers(tmp_path: Path) -> None:
     with small_disk(tmp_path, 512) as disk:
         log = disk / "walk.mcap"
-        out = legnav("record", "--camera", "head=synth:1", "--camera", "chest=synth:2", "--size", "320x240",
-                     "-o", str(log), "--duration", "60", "--quiet", timeout=90)
+        out = legnav(
+            "record",
+            "--camera",
+            "head=synth:1",
+            "--camera",
+            "chest=synth:2",
+            "--size",
+            "320x240",
+            "-o",
+            str(log),
+            "--duration",
+            "60",
+            "--quiet",
+            timeout=90,
+        )
         assert out.returncode == 2, out.stderr
         line = error_line(out)
         assert str(log) in line and "disk full" in line and "legnav recover" in line, line
@@ -75,8 +89,21 @@ def test_recover_onto_a_full_disk_leaves_nothing(tmp_path: Path) -> None:
 
 def test_sim_demos_on_a_full_disk_keep_the_finished_episodes(tmp_path: Path, cache_env: dict) -> None:
     with small_disk(tmp_path, 160) as disk:
-        out = legnav("sim", "demos", "-n", "20", "--steps", "6", "--image-size", "64", "-o", str(disk / "demos"),
-                     "--quiet", env=cache_env, timeout=300)
+        out = legnav(
+            "sim",
+            "demos",
+            "-n",
+            "20",
+            "--steps",
+            "6",
+            "--image-size",
+            "64",
+            "-o",
+            str(disk / "demos"),
+            "--quiet",
+            env=cache_env,
+            timeout=300,
+        )
         assert out.returncode == 2, out.stderr
         line = error_line(out)
         assert str(disk / "demos" / "ep_") in line and ".partial" not in line and "disk full" in line, line
@@ -91,8 +118,25 @@ def test_checkpoint_on_a_full_disk_is_one_line(tmp_path: Path, monkeypatch, caps
     monkeypatch.setenv("LEGNAV_CACHE_DIR", str(tmp_path / "cache"))
     demos = ToyWorld(n=4, image_size=32).write_demos(tmp_path / "d.mcap", episodes=4, seed=0)
     with small_disk(tmp_path, 48) as disk:
-        code, err = in_process(["train", "fdn", str(demos), "-o", str(disk / "fdn.pt"), "--preset", "tiny", "--steps", "2",
-                                "--batch-size", "4", "--threads", "1", "--quiet"], capsys)
+        code, err = in_process(
+            [
+                "train",
+                "fdn",
+                str(demos),
+                "-o",
+                str(disk / "fdn.pt"),
+                "--preset",
+                "tiny",
+                "--steps",
+                "2",
+                "--batch-size",
+                "4",
+                "--threads",
+                "1",
+                "--quiet",
+            ],
+            capsys,
+        )
         errors = [line for line in err.splitlines() if line.startswith("legnav: error: ")]
         assert code == 2 and len(errors) == 1 and "Traceback" not in err, err
         assert str(disk / "fdn.pt") in errors[0] and "disk full" in errors[0], err
@@ -127,8 +171,12 @@ def test_recover_interrupted_leaves_no_temporary_file(sig: int, tmp_path: Path) 
     src = write_walk_log(tmp_path / "big.mcap", steps=3000)
     out_dir = tmp_path / "out"
     out_dir.mkdir()
-    proc = subprocess.Popen([sys.executable, "-m", "legnav", "recover", str(src), "-o", str(out_dir / "fixed.mcap")],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "legnav", "recover", str(src), "-o", str(out_dir / "fixed.mcap")],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         assert _wait_for(".fixed.mcap.tmp-*", out_dir, proc, 60), "recover never started writing"
         proc.send_signal(sig)
@@ -154,9 +202,32 @@ def test_training_interrupted_leaves_no_temporary_checkpoint(tmp_path: Path, cac
     out_dir = tmp_path / "models"
     out_dir.mkdir()
     proc = subprocess.Popen(
-        [sys.executable, "-m", "legnav", "train", "fdn", str(demos), "-o", str(out_dir / "fdn.pt"), "--preset", "tiny",
-         "--steps", "100000", "--checkpoint-every", "1", "--batch-size", "4", "--threads", "1", "--quiet"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=cache_env)
+        [
+            sys.executable,
+            "-m",
+            "legnav",
+            "train",
+            "fdn",
+            str(demos),
+            "-o",
+            str(out_dir / "fdn.pt"),
+            "--preset",
+            "tiny",
+            "--steps",
+            "100000",
+            "--checkpoint-every",
+            "1",
+            "--batch-size",
+            "4",
+            "--threads",
+            "1",
+            "--quiet",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=cache_env,
+    )
     try:
         # a first whole checkpoint, then the signal while a later one is being written
         assert _wait_for("fdn.pt", out_dir, proc, 120), "training never saved"
@@ -234,8 +305,11 @@ def test_one_bad_file_among_many(tmp_path: Path, capsys) -> None:
     assert main(["info", "--json", str(logs)]) == 2
     rows = [json_.loads(line) for line in capsys.readouterr().out.splitlines()]
     assert [("error" in r) for r in rows] == [False, True, False]
-    for argv in (["replay", str(logs), "--save", str(tmp_path / "all.rrd")], ["label", "flow", str(logs)],
-                 ["eval", "labels", str(logs)]):
+    for argv in (
+        ["replay", str(logs), "--save", str(tmp_path / "all.rrd")],
+        ["label", "flow", str(logs)],
+        ["eval", "labels", str(logs)],
+    ):
         assert main(argv) == 2, argv
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and str(logs / "b.mcap") in err and "not an MCAP file" in err, err
@@ -262,7 +336,9 @@ def test_replay_web_stopped_by_sigterm_stops_its_server(tmp_path: Path) -> None:
     served = Served(write_sim_log(tmp_path / "sim.mcap", episodes=1))
     try:
         children = psutil.Process(served.proc.pid).children(recursive=True)
-        ports = [c.laddr.port for ch in children for c in ch.net_connections(kind="tcp") if c.status == psutil.CONN_LISTEN]
+        ports = [
+            c.laddr.port for ch in children for c in ch.net_connections(kind="tcp") if c.status == psutil.CONN_LISTEN
+        ]
         assert len(ports) >= 2
         served.proc.send_signal(signal.SIGTERM)
         served.proc.wait(timeout=30)
@@ -270,7 +346,9 @@ def test_replay_web_stopped_by_sigterm_stops_its_server(tmp_path: Path) -> None:
         served.stop()
     assert served.proc.returncode != 0
     deadline = time.monotonic() + 10
-    while time.monotonic() < deadline and any(ch.is_running() and ch.status() != psutil.STATUS_ZOMBIE for ch in children):
+    while time.monotonic() < deadline and any(
+        ch.is_running() and ch.status() != psutil.STATUS_ZOMBIE for ch in children
+    ):
         time.sleep(0.1)
     assert not any(ch.is_running() and ch.status() != psutil.STATUS_ZOMBIE for ch in children)
     for port in ports:  # nobody listens there any more
@@ -281,8 +359,26 @@ def test_replay_web_stopped_by_sigterm_stops_its_server(tmp_path: Path) -> None:
 def test_an_impossible_eval_distance_names_distance(tmp_path: Path, capsys) -> None:
     from legnav.cli import main
 
-    assert main(["eval", "--world", "navworld", "--policy", "oracle", "--distance", "2,1000", "--episodes", "1",
-                 "-o", str(tmp_path / "ev")]) == 2
+    assert (
+        main(
+            [
+                "eval",
+                "--world",
+                "navworld",
+                "--policy",
+                "oracle",
+                "--distance",
+                "2,1000",
+                "--episodes",
+                "1",
+                "-o",
+                str(tmp_path / "ev"),
+            ]
+        )
+        == 2
+    )
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "--distance 1000: no start and goal 1000 steps apart" in err and "--steps" not in err, err
+    assert (
+        err.count("\n") == 1 and "--distance 1000: no start and goal 1000 steps apart" in err and "--steps" not in err
+    ), err
     assert not list((tmp_path / "ev").rglob("*.mcap"))  # refused before the first episode

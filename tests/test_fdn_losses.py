@@ -54,6 +54,7 @@ def test_cycle_loss_is_zero_for_a_perfect_reconstruction_and_positive_otherwise(
     # Targets swapped (I_j^q instead of I_i^q): positive.
     wrong, _, _ = cycle_loss(model, ip, jq, jq, jp)
     assert wrong.item() > 0.05
+
     # A model whose decoder is off by a little: positive, and proportional.
     class Off(ChannelWorld):
         def decode(self, f: torch.Tensor, g: torch.Tensor) -> torch.Tensor:

@@ -85,14 +85,18 @@ def test_rerun_recording_holds_loss_curves_and_figure6(demos: Path, tmp_path: Pa
         (["--cameras", "head,nose"], "nose"),
     ],
 )
-def test_bad_flags_are_one_line_errors(demos: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], extra: list[str], message: str) -> None:
+def test_bad_flags_are_one_line_errors(
+    demos: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], extra: list[str], message: str
+) -> None:
     code = main(["train", "fdn", str(demos), "-o", str(tmp_path / "x.pt"), "--quiet", "--threads", "1", *extra])
     err = capsys.readouterr().err.strip()
     assert code == 2 and message in err and len(err.splitlines()) == 1, err
     assert not (tmp_path / "x.pt").exists()
 
 
-def test_empty_log_set_existing_output_and_resume_without_checkpoint(demos: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_empty_log_set_existing_output_and_resume_without_checkpoint(
+    demos: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     empty = tmp_path / "empty"
     empty.mkdir()
     assert main(["train", "fdn", str(empty), "-o", str(tmp_path / "x.pt"), "--quiet"]) == 2
@@ -114,7 +118,15 @@ def test_robot_only_logs_cannot_train_an_fdn(tmp_path: Path, capsys: pytest.Capt
 
 
 def test_help_shows_an_example(capsys: pytest.CaptureFixture[str]) -> None:
-    for cmd in (["train", "fdn"], ["train", "idm"], ["label", "idm"], ["label", "flow"], ["eval", "fdn"], ["eval", "idm"], ["eval", "labels"]):
+    for cmd in (
+        ["train", "fdn"],
+        ["train", "idm"],
+        ["label", "idm"],
+        ["label", "flow"],
+        ["eval", "fdn"],
+        ["eval", "idm"],
+        ["eval", "labels"],
+    ):
         with pytest.raises(SystemExit) as e:
             main([*cmd, "--help"])
         assert e.value.code == 0
@@ -122,7 +134,9 @@ def test_help_shows_an_example(capsys: pytest.CaptureFixture[str]) -> None:
         assert f"legnav {' '.join(cmd)} " in out.split("Example:")[1], cmd
 
 
-def test_eval_fdn_reports_retrieval_and_reconstruction(demos: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_eval_fdn_reports_retrieval_and_reconstruction(
+    demos: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     import json
 
     from legnav.learning.data.datasets import Split, StepTable
@@ -132,10 +146,31 @@ def test_eval_fdn_reports_retrieval_and_reconstruction(demos: Path, tmp_path: Pa
     out = tmp_path / "m.pt"
     assert main(["train", "fdn", str(demos), "-o", str(out), "--steps", "2", "--val-fraction", "0.5", *TINY]) == 0
     capsys.readouterr()
-    assert main(["eval", "fdn", "--fdn", str(out), str(demos), "--k", "5", "--samples", "16", "--json", "--threads", "1", "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "eval",
+                "fdn",
+                "--fdn",
+                str(out),
+                str(demos),
+                "--k",
+                "5",
+                "--samples",
+                "16",
+                "--json",
+                "--threads",
+                "1",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     result = json.loads(capsys.readouterr().out)
     # The robot camera (never trained on) queries each training camera.
-    assert [(r["query"], r["gallery"]) for r in result["retrieval"]] == [("robot", c) for c in ("head", "chest", "waist")]
+    assert [(r["query"], r["gallery"]) for r in result["retrieval"]] == [
+        ("robot", c) for c in ("head", "chest", "waist")
+    ]
     for r in result["retrieval"]:
         assert 0.0 <= r["top1"] <= 1.0 and r["chance"] == 0.2 and r["states"] >= 5
     rec = result["reconstruction"]
@@ -147,7 +182,9 @@ def test_eval_fdn_reports_retrieval_and_reconstruction(demos: Path, tmp_path: Pa
     assert set(held) == set(payload["split"]["val"])
     # A camera against itself finds every state (identical features); across cameras an
     # untrained F does worse.
-    same = fdn_retrieval(fdn, table, episodes=held, query_camera="head", gallery_camera="head", k=5, device=torch.device("cpu"))
+    same = fdn_retrieval(
+        fdn, table, episodes=held, query_camera="head", gallery_camera="head", k=5, device=torch.device("cpu")
+    )
     assert same.top1 == 1.0
     assert main(["eval", "fdn", "--fdn", str(out), str(demos), "--k", "100000", "--quiet", "--threads", "1"]) == 2
     assert "distinct held-out states" in capsys.readouterr().err
@@ -155,7 +192,9 @@ def test_eval_fdn_reports_retrieval_and_reconstruction(demos: Path, tmp_path: Pa
 
 def test_a_time_budget_stops_and_saves_the_last_step(demos: Path, tmp_path: Path) -> None:
     out = tmp_path / "budget.pt"
-    assert main(["train", "fdn", str(demos), "-o", str(out), "--steps", "100000", "--cpu-time-limit", "0.5", *TINY]) == 0
+    assert (
+        main(["train", "fdn", str(demos), "-o", str(out), "--steps", "100000", "--cpu-time-limit", "0.5", *TINY]) == 0
+    )
     ckpt = load_checkpoint(out, "fdn")
     assert 1 <= ckpt["step"] < 100000
     assert ckpt["history"][-1]["step"] == ckpt["step"] and "val_loss" in ckpt["history"][-1]

@@ -61,15 +61,17 @@ def test_encode_table_reuses_each_logs_features_across_subsets(tmp_path: Path) -
     full = StepTable.load(logs, size=32, cache_dir=cache, progress=False)
     cams = full.cameras()
     plain, index = encode_table(fdn, full, cams, torch.device("cpu"), progress=False)
-    cached, index2 = encode_table(fdn, full, cams, torch.device("cpu"), fdn_path=fdn_path, cache_dir=cache,
-                                  progress=False)
+    cached, index2 = encode_table(
+        fdn, full, cams, torch.device("cpu"), fdn_path=fdn_path, cache_dir=cache, progress=False
+    )
     assert index == index2 and torch.allclose(plain, cached, atol=1e-5)
     assert len(list((cache / "features").glob("*.npy"))) == 3  # one entry per log
 
     sub = StepTable.load(logs[1:], size=32, cache_dir=cache, progress=False)
     entries = {p: p.stat().st_mtime_ns for p in (cache / "features").glob("*.npy")}
-    again, sub_index = encode_table(fdn, sub, cams, torch.device("cpu"), fdn_path=fdn_path, cache_dir=cache,
-                                    progress=False)
+    again, sub_index = encode_table(
+        fdn, sub, cams, torch.device("cpu"), fdn_path=fdn_path, cache_dir=cache, progress=False
+    )
     assert {p: p.stat().st_mtime_ns for p in (cache / "features").glob("*.npy")} == entries  # nothing re-encoded
     offset = sum(1 for sid, _ in index if full.steps[sid].log_id == 0)
     for (sid, cam), row in sub_index.items():

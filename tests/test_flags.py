@@ -22,7 +22,9 @@ NEVER = ("nan", "inf", "100000000000000000000", "1e300")
 OUTPUT_DESTS = {"output", "save", "record", "rerun", "view_save"}
 
 
-def commands(parser: argparse.ArgumentParser, path: tuple[str, ...] = ()) -> Iterator[tuple[tuple[str, ...], argparse.ArgumentParser]]:
+def commands(
+    parser: argparse.ArgumentParser, path: tuple[str, ...] = ()
+) -> Iterator[tuple[tuple[str, ...], argparse.ArgumentParser]]:
     yield path, parser
     for action in parser._actions:
         if isinstance(action, argparse._SubParsersAction):
@@ -37,8 +39,12 @@ def numeric_flags() -> list[tuple[tuple[str, ...], argparse.Action]]:
             if not a.option_strings or isinstance(a, (argparse._HelpAction, argparse._VersionAction)):
                 continue
             typed = isinstance(a.type, (Int, Float, Numbers, Endpoint))
-            plain = a.type in (int, float) or (a.type is None and isinstance(a.default, (int, float))
-                                               and not isinstance(a.default, bool) and a.nargs != 0)
+            plain = a.type in (int, float) or (
+                a.type is None
+                and isinstance(a.default, (int, float))
+                and not isinstance(a.default, bool)
+                and a.nargs != 0
+            )
             if typed or plain:
                 out.append((path, a))
     return out
@@ -54,16 +60,21 @@ def test_the_sweep_sees_every_command() -> None:
     assert len(FLAGS) > 60, len(FLAGS)
 
 
-@pytest.mark.parametrize("path, action", FLAGS, ids=lambda x: x if isinstance(x, str) else
-                         (" ".join(x) if isinstance(x, tuple) else x.option_strings[-1]))
-def test_numeric_flag_rejects_bad_values_in_one_line(path: tuple[str, ...], action: argparse.Action, capsys,
-                                                      monkeypatch) -> None:
+@pytest.mark.parametrize(
+    "path, action",
+    FLAGS,
+    ids=lambda x: x if isinstance(x, str) else (" ".join(x) if isinstance(x, tuple) else x.option_strings[-1]),
+)
+def test_numeric_flag_rejects_bad_values_in_one_line(
+    path: tuple[str, ...], action: argparse.Action, capsys, monkeypatch
+) -> None:
     import legnav.cli
 
     monkeypatch.setattr(legnav.cli, "build_parser", lambda parser=_PARSER: parser)  # parsing does not change it
     flag = action.option_strings[-1]
     assert isinstance(action.type, (Int, Float, Numbers, Endpoint)), (
-        f"legnav {' '.join(path)} {flag}: type it with a legnav.flags converter (Int, Float, ...), not {action.type}")
+        f"legnav {' '.join(path)} {flag}: type it with a legnav.flags converter (Int, Float, ...), not {action.type}"
+    )
     for value in SWEEP:
         if isinstance(action.type, Endpoint):
             value = f"tcp/127.0.0.1:{value}"
@@ -84,8 +95,12 @@ def test_numeric_flag_rejects_bad_values_in_one_line(path: tuple[str, ...], acti
 
 
 def test_a_rejected_flag_as_a_user_sees_it() -> None:
-    out = subprocess.run([sys.executable, "-m", "legnav", "sim", "demos", "-n", "99999999999999999999", "-o", "x"],
-                         capture_output=True, text=True, timeout=60)
+    out = subprocess.run(
+        [sys.executable, "-m", "legnav", "sim", "demos", "-n", "99999999999999999999", "-o", "x"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert out.returncode == 2 and out.stderr.count("\n") == 1 and "-n/--episodes" in out.stderr, out.stderr
 
 
@@ -93,7 +108,9 @@ def test_every_output_flag_is_typed_as_an_output() -> None:
     for path, parser in commands(build_parser()):
         for a in parser._actions:
             if a.dest in OUTPUT_DESTS:
-                assert isinstance(a.type, _Output), f"legnav {' '.join(path)} {a.option_strings}: type=output_file/folder/path"
+                assert isinstance(a.type, _Output), (
+                    f"legnav {' '.join(path)} {a.option_strings}: type=output_file/folder/path"
+                )
 
 
 def _inputs(tmp: Path) -> dict[str, Path]:

@@ -44,8 +44,13 @@ def load_gnm(root: Path) -> dict[str, dict]:
             n = len(data["position"])
             jpegs = [(folder / f"{i}.jpg").read_bytes() for i in range(n)]
             images = [Image.open(io.BytesIO(b)) for b in jpegs]
-            out[name] = {"split": split, "position": np.asarray(data["position"]), "yaw": np.asarray(data["yaw"]),
-                         "jpeg": jpegs, "images": images}
+            out[name] = {
+                "split": split,
+                "position": np.asarray(data["position"]),
+                "yaw": np.asarray(data["yaw"]),
+                "jpeg": jpegs,
+                "images": images,
+            }
     return out
 
 
@@ -55,19 +60,27 @@ def _local(poses: list[tuple[float, float, float]]) -> np.ndarray:
     rows = []
     for x, y, h in poses:
         dx, dy = x - x0, y - y0
-        rows.append((math.cos(-h0) * dx - math.sin(-h0) * dy, math.sin(-h0) * dx + math.cos(-h0) * dy,
-                     math.atan2(math.sin(h - h0), math.cos(h - h0))))
+        rows.append(
+            (
+                math.cos(-h0) * dx - math.sin(-h0) * dy,
+                math.sin(-h0) * dx + math.cos(-h0) * dy,
+                math.atan2(math.sin(h - h0), math.cos(h - h0)),
+            )
+        )
     return np.array(rows)
 
 
 def test_export_is_read_by_a_plain_gnm_loader(logs: Path, tmp_path: Path, capsys) -> None:
     out = tmp_path / "gnm"
-    rc, stdout, _ = run_cli(["convert", str(logs / "human"), str(logs / "robot"), "-o", str(out), "--to", "gnm",
-                          "--no-progress"], capsys)
+    rc, stdout, _ = run_cli(
+        ["convert", str(logs / "human"), str(logs / "robot"), "-o", str(out), "--to", "gnm", "--no-progress"], capsys
+    )
     assert rc == 0 and "wrote 12 trajectories" in stdout
     data = load_gnm(out)
     # names: <log stem>_<camera>, stems made unique by their folder (both folders hold ep_000000)
-    expected = {f"human_ep_00000{e}_{c}" for e in range(3) for c in HUMAN} | {f"robot_ep_00000{e}_robot" for e in range(3)}
+    expected = {f"human_ep_00000{e}_{c}" for e in range(3) for c in HUMAN} | {
+        f"robot_ep_00000{e}_robot" for e in range(3)
+    }
     assert set(data) == expected
     train = set((out / "train" / "traj_names.txt").read_text().split())
     test = set((out / "test" / "traj_names.txt").read_text().split())
@@ -97,8 +110,10 @@ def test_export_is_read_by_a_plain_gnm_loader(logs: Path, tmp_path: Path, capsys
 
 def _episodes(path: Path) -> list[tuple]:
     with LogReader(path) as r:
-        return [(m.log_time_ns, e.index, e.outcome, e.steps_taken, e.optimal_distance, e.start.x, e.goal.theta)
-                for m, e in r.decoded([topics.EPISODE])]
+        return [
+            (m.log_time_ns, e.index, e.outcome, e.steps_taken, e.optimal_distance, e.start.x, e.goal.theta)
+            for m, e in r.decoded([topics.EPISODE])
+        ]
 
 
 def test_round_trip_keeps_frames_poses_actions_and_episodes(logs: Path, tmp_path: Path, capsys) -> None:
@@ -120,8 +135,9 @@ def test_round_trip_keeps_frames_poses_actions_and_episodes(logs: Path, tmp_path
             for a, b in zip(orig, new):
                 assert b.pose[:2] == pytest.approx(a.pose[:2], abs=1e-9)
                 assert abs(math.remainder(b.pose[2] - a.pose[2], math.tau)) < 1e-9  # yaw pi and -pi are one heading
-                assert {k: (v.action, v.blocked, v.confidence) for k, v in b.actions.items()} == \
-                       {k: (v.action, v.blocked, v.confidence) for k, v in a.actions.items()}
+                assert {k: (v.action, v.blocked, v.confidence) for k, v in b.actions.items()} == {
+                    k: (v.action, v.blocked, v.confidence) for k, v in a.actions.items()
+                }
             assert _episodes(copy) == _episodes(src)
             with LogReader(copy) as r:
                 assert r.metadata.kind == kind and r.metadata.cameras() == [cam]
@@ -165,8 +181,9 @@ def test_a_log_without_pose_is_dead_reckoned_from_its_labels(logs: Path, tmp_pat
         assert topics.POSE not in r.topics() and topics.ACTION not in r.topics()  # as the walk was
     assert labels_path(copy).exists()
     new = read_steps(copy)
-    assert [(s.label().action, s.label().source, s.label().confidence) if s.label() else None for s in new] == \
-           [(s.action().action, Source.IDM, 0.75) if s.action() else None for s in orig]
+    assert [(s.label().action, s.label().source, s.label().confidence) if s.label() else None for s in new] == [
+        (s.action().action, Source.IDM, 0.75) if s.action() else None for s in orig
+    ]
 
 
 def _foreign(root: Path, n: int = 4, name: str = "traj_a") -> Path:
@@ -189,8 +206,22 @@ def test_a_foreign_dataset_imports_with_rate_and_map(tmp_path: Path, capsys) -> 
     rc, _, err = run_cli(["convert", str(ds), "-o", str(tmp_path / "x"), "--from", "gnm", "--no-progress"], capsys)
     assert rc == 2 and "--rate" in err and len(err.strip().splitlines()) == 1
     out = tmp_path / "logs"
-    rc, _, _ = run_cli(["convert", str(ds), "-o", str(out), "--from", "gnm", "--rate", "4", "--map", "traj_*=camera:front:human",
-                     "--no-progress"], capsys)
+    rc, _, _ = run_cli(
+        [
+            "convert",
+            str(ds),
+            "-o",
+            str(out),
+            "--from",
+            "gnm",
+            "--rate",
+            "4",
+            "--map",
+            "traj_*=camera:front:human",
+            "--no-progress",
+        ],
+        capsys,
+    )
     assert rc == 0
     steps = read_steps(out / "traj_a.mcap")
     with open(ds / "traj_a" / "traj_data.pkl", "rb") as f:
@@ -243,8 +274,11 @@ def test_bad_datasets_give_one_line_and_exit_2(tmp_path: Path, capsys, monkeypat
         else:
             pkl.write_bytes(pickle.dumps({"position": _Boom(), "yaw": np.zeros(4)}))
             words = [str(pkl), "refusing to load"]
-    cli_fails(["convert", str(ds), "-o", str(tmp_path / "out"), "--from", "gnm", "--rate", "1", "--no-progress"],
-           capsys, *words)
+    cli_fails(
+        ["convert", str(ds), "-o", str(tmp_path / "out"), "--from", "gnm", "--rate", "1", "--no-progress"],
+        capsys,
+        *words,
+    )
     assert not (tmp_path / "PWNED").exists()
     assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())
 
@@ -254,13 +288,22 @@ def test_outputs_never_replace_inputs(logs: Path, tmp_path: Path, capsys) -> Non
     assert run_cli(["convert", str(logs / "robot"), "-o", str(gnm), "--to", "gnm", "--no-progress"], capsys)[0] == 0
     before = sorted(p.name for p in gnm.iterdir())
     cli_fails(["convert", str(gnm), "-o", str(gnm), "--from", "gnm", "--force"], capsys, "never replaces an input")
-    cli_fails(["convert", str(logs / "robot"), "-o", str(logs), "--to", "gnm", "--force"], capsys, "never replaces an input")
+    cli_fails(
+        ["convert", str(logs / "robot"), "-o", str(logs), "--to", "gnm", "--force"], capsys, "never replaces an input"
+    )
     cli_fails(["convert", str(logs / "robot"), "-o", str(gnm), "--to", "gnm"], capsys, "already exists")
     assert sorted(p.name for p in gnm.iterdir()) == before
     # --force replaces an earlier export, never another folder
-    assert run_cli(["convert", str(logs / "robot"), "-o", str(gnm), "--to", "gnm", "--force", "--no-progress"], capsys)[0] == 0
+    assert (
+        run_cli(["convert", str(logs / "robot"), "-o", str(gnm), "--to", "gnm", "--force", "--no-progress"], capsys)[0]
+        == 0
+    )
     other = tmp_path / "mine"
     other.mkdir()
     (other / "keep.txt").write_text("x")
-    cli_fails(["convert", str(logs / "robot"), "-o", str(other), "--to", "gnm", "--force", "--no-progress"], capsys, "not replacing")
+    cli_fails(
+        ["convert", str(logs / "robot"), "-o", str(other), "--to", "gnm", "--force", "--no-progress"],
+        capsys,
+        "not replacing",
+    )
     assert (other / "keep.txt").read_text() == "x"

@@ -35,7 +35,25 @@ def trained(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     world.write_demos(root / "demos" / "a.mcap", episodes=6, seed=0)
     world.write_walks(root / "walks" / "w.mcap", episodes=60, seed=1, max_steps=12)
     fdn, idm = root / "fdn.pt", root / "idm.pt"
-    assert main(["train", "fdn", str(root / "demos"), "-o", str(fdn), "--preset", "tiny", "--steps", "5", "--batch-size", "8", *FAST]) == 0
+    assert (
+        main(
+            [
+                "train",
+                "fdn",
+                str(root / "demos"),
+                "-o",
+                str(fdn),
+                "--preset",
+                "tiny",
+                "--steps",
+                "5",
+                "--batch-size",
+                "8",
+                *FAST,
+            ]
+        )
+        == 0
+    )
     assert main(["train", "idm", "--fdn", str(fdn), str(root / "walks"), "-o", str(idm), "--steps", "300", *FAST]) == 0
     mp.undo()
     return {"root": root, "fdn": fdn, "idm": idm, "walks": root / "walks"}
@@ -47,7 +65,22 @@ def test_idm_checkpoint_and_held_out_accuracy(trained: dict[str, Path], capsys: 
     assert ckpt["fdn_sha256"] == file_sha256(trained["fdn"])
     assert ckpt["split"]["val"] and ckpt["history"][-1]["val_acc"] > 0
     capsys.readouterr()
-    assert main(["eval", "idm", "--fdn", str(trained["fdn"]), "--idm", str(trained["idm"]), str(trained["walks"]), "--json", *FAST]) == 0
+    assert (
+        main(
+            [
+                "eval",
+                "idm",
+                "--fdn",
+                str(trained["fdn"]),
+                "--idm",
+                str(trained["idm"]),
+                str(trained["walks"]),
+                "--json",
+                *FAST,
+            ]
+        )
+        == 0
+    )
     result = json.loads(capsys.readouterr().out)
     assert result["n"] > 30 and result["held_out_episodes"] == len(ckpt["split"]["val"])
     # Five actions: chance is 0.2; even a barely trained FDN's features carry the motion.
@@ -63,18 +96,44 @@ def test_resume_continues_the_idm(trained: dict[str, Path], tmp_path: Path) -> N
     assert load_checkpoint(out, "idm")["step"] == 40
 
 
-def test_an_idm_needs_the_fdn_it_was_trained_on(trained: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_an_idm_needs_the_fdn_it_was_trained_on(
+    trained: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     other = tmp_path / "other_fdn.pt"
-    assert main(["train", "fdn", str(trained["root"] / "demos"), "-o", str(other), "--preset", "tiny", "--steps", "1", "--batch-size", "8", "--seed", "3", *FAST]) == 0
+    assert (
+        main(
+            [
+                "train",
+                "fdn",
+                str(trained["root"] / "demos"),
+                "-o",
+                str(other),
+                "--preset",
+                "tiny",
+                "--steps",
+                "1",
+                "--batch-size",
+                "8",
+                "--seed",
+                "3",
+                *FAST,
+            ]
+        )
+        == 0
+    )
     capsys.readouterr()
     code = main(["eval", "idm", "--fdn", str(other), "--idm", str(trained["idm"]), str(trained["walks"]), *FAST])
     assert code == 2 and "another FDN" in capsys.readouterr().err
     # An FDN checkpoint is not an IDM checkpoint.
-    code = main(["eval", "idm", "--fdn", str(trained["fdn"]), "--idm", str(trained["fdn"]), str(trained["walks"]), *FAST])
+    code = main(
+        ["eval", "idm", "--fdn", str(trained["fdn"]), "--idm", str(trained["fdn"]), str(trained["walks"]), *FAST]
+    )
     assert code == 2 and "is a FDN checkpoint, expected IDM" in capsys.readouterr().err
 
 
-def test_demos_without_a_robot_camera_cannot_train_an_idm(trained: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_demos_without_a_robot_camera_cannot_train_an_idm(
+    trained: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     human_only = ToyWorld(n=4, image_size=32).write_demos(tmp_path / "h.mcap", episodes=2, cameras=("head", "chest"))
     code = main(["train", "idm", "--fdn", str(trained["fdn"]), str(human_only), "-o", str(tmp_path / "i.pt"), *FAST])
     assert code == 2 and "no robot camera" in capsys.readouterr().err

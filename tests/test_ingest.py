@@ -27,8 +27,14 @@ NAMES = ("head", "chest", "waist")
 FRAME_30 = 1 / 30
 
 
-def _write_video(path: Path, fps: float, size: tuple[int, int], start_s: float, seconds: float,
-                 frame_at: Callable[[float], np.ndarray]) -> Path:
+def _write_video(
+    path: Path,
+    fps: float,
+    size: tuple[int, int],
+    start_s: float,
+    seconds: float,
+    frame_at: Callable[[float], np.ndarray],
+) -> Path:
     """Frames of the walk from world time `start_s`, at `fps`, resized to `size`."""
     w = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, size)
     assert w.isOpened()
@@ -88,12 +94,30 @@ def test_sim_walk_three_rates_and_sizes_offsets_within_one_frame(tmp_path: Path,
         return lambda t: cv2.cvtColor(np.ascontiguousarray(world.render(states[index_at(t)], cam)), cv2.COLOR_RGB2BGR)
 
     # (camera, fps, size, world time of its first frame, length)
-    cut = [("head", 30.0, (128, 128), 0.0, 14.0), ("chest", 30000 / 1001, (160, 120), 1.37, 13.0),
-           ("waist", 60.0, (96, 96), 2.51, 12.0)]
+    cut = [
+        ("head", 30.0, (128, 128), 0.0, 14.0),
+        ("chest", 30000 / 1001, (160, 120), 1.37, 13.0),
+        ("waist", 60.0, (96, 96), 2.51, 12.0),
+    ]
     videos = [_write_video(tmp_path / f"{c}.mp4", fps, size, t0, n, frame(c)) for c, fps, size, t0, n in cut]
     out = tmp_path / "walk.mcap"
-    code, stdout, err = _run(capsys, "ingest", *map(str, videos), "--names", ",".join(NAMES), "-o", str(out),
-                             "--size", "128x128", "--step-period", "0.5", "--mount", "head=1.6:25", "--json", "--quiet")
+    code, stdout, err = _run(
+        capsys,
+        "ingest",
+        *map(str, videos),
+        "--names",
+        ",".join(NAMES),
+        "-o",
+        str(out),
+        "--size",
+        "128x128",
+        "--step-period",
+        "0.5",
+        "--mount",
+        "head=1.6:25",
+        "--json",
+        "--quiet",
+    )
     assert code == 0, err
     result = json.loads(stdout)
     for cam, (_, _, _, t0, _) in zip(result["cameras"], cut):
@@ -103,8 +127,15 @@ def test_sim_walk_three_rates_and_sizes_offsets_within_one_frame(tmp_path: Path,
     assert [c["fps"] for c in result["cameras"]] == [30.0, 29.97, 60.0]
 
     # Each step shows the same walk state from all three cameras: the log is aligned.
-    renders = {c: [cv2.resize(cv2.cvtColor(np.ascontiguousarray(world.render(s, c)), cv2.COLOR_RGB2BGR),
-                              (128, 128)).astype(np.float32) for s in states] for c in NAMES}
+    renders = {
+        c: [
+            cv2.resize(cv2.cvtColor(np.ascontiguousarray(world.render(s, c)), cv2.COLOR_RGB2BGR), (128, 128)).astype(
+                np.float32
+            )
+            for s in states
+        ]
+        for c in NAMES
+    }
     steps = read_steps(out)
     lo = result["window_s"][0]
     assert len(steps) == result["steps"] >= 20
@@ -142,7 +173,9 @@ def test_synthetic_walk_offsets_sizes_and_rate_cap(tmp_path: Path) -> None:
     walk = SyntheticWalk(11)
     cut = [(30.0, (192, 144), 0.0, 12.0), (30000 / 1001, (160, 90), 1.37, 10.0), (60.0, (128, 96), -0.81, 11.0)]
     videos = tuple(
-        _write_video(tmp_path / f"{n}.mp4", fps, size, 5.0 + t0, dur, lambda t, v=v, s=size: walk.render(t, view=v, size=s))
+        _write_video(
+            tmp_path / f"{n}.mp4", fps, size, 5.0 + t0, dur, lambda t, v=v, s=size: walk.render(t, view=v, size=s)
+        )
         for v, (n, (fps, size, t0, dur)) in enumerate(zip(NAMES, cut))
     )
     out = tmp_path / "walk.mcap"
@@ -150,7 +183,9 @@ def test_synthetic_walk_offsets_sizes_and_rate_cap(tmp_path: Path) -> None:
     for est, (_, _, t0, _) in zip(r.offsets, cut):
         assert abs(est.offset_s - t0) < FRAME_30, est
     assert r.offsets[1].confidence > 0.5 and r.offsets[2].confidence > 0.5
-    assert r.window_s[0] == pytest.approx(1.37, abs=0.05) and r.window_s[1] == pytest.approx(11.0 - 0.81, abs=0.1)  # kept frames only
+    assert r.window_s[0] == pytest.approx(1.37, abs=0.05) and r.window_s[1] == pytest.approx(
+        11.0 - 0.81, abs=0.1
+    )  # kept frames only
     assert r.speed > 1.0
     with LogReader(out) as log:
         stamps: dict[str, list[int]] = {}
@@ -199,12 +234,25 @@ def test_weak_signal_falls_back_to_creation_times(tmp_path: Path, caplog) -> Non
 def test_manual_offsets_override(tmp_path: Path, capsys) -> None:
     walk = SyntheticWalk(2)
     videos = [
-        _write_video(tmp_path / f"{n}.mp4", 30.0, (96, 72), 3.0, 6.0, lambda t, v=v: walk.render(t, view=v, size=(96, 72)))
+        _write_video(
+            tmp_path / f"{n}.mp4", 30.0, (96, 72), 3.0, 6.0, lambda t, v=v: walk.render(t, view=v, size=(96, 72))
+        )
         for v, n in enumerate(NAMES[:2])
     ]
     out = tmp_path / "walk.mcap"
-    code, stdout, err = _run(capsys, "ingest", *map(str, videos), "--names", "head,chest", "-o", str(out),
-                             "--offsets", "0,0.5", "--json", "--quiet")
+    code, stdout, err = _run(
+        capsys,
+        "ingest",
+        *map(str, videos),
+        "--names",
+        "head,chest",
+        "-o",
+        str(out),
+        "--offsets",
+        "0,0.5",
+        "--json",
+        "--quiet",
+    )
     assert code == 0, err
     result = json.loads(stdout)
     assert [c["method"] for c in result["cameras"]] == ["manual", "manual"]
@@ -269,11 +317,34 @@ def test_gopro_like_h264_and_hevc_with_creation_time(tmp_path: Path) -> None:
     for v, (name, codec, start, created) in enumerate(
         [("head", "libx264", 0.0, "2024-05-01T10:00:00Z"), ("chest", "libx265", 1.23, "2024-05-01T10:00:01Z")]
     ):
-        src = _write_video(tmp_path / f"{name}.avi", 60.0, (320, 180), start, 8.0,
-                           lambda t, v=v: walk.render(t, view=v, size=(320, 180)))
+        src = _write_video(
+            tmp_path / f"{name}.avi",
+            60.0,
+            (320, 180),
+            start,
+            8.0,
+            lambda t, v=v: walk.render(t, view=v, size=(320, 180)),
+        )
         dst = tmp_path / f"{name}.MP4"
-        subprocess.run(["ffmpeg", "-loglevel", "error", "-y", "-i", str(src), "-c:v", codec, "-pix_fmt", "yuv420p",
-                        "-metadata", f"creation_time={created}", str(dst)], check=True, timeout=300)
+        subprocess.run(
+            [
+                "ffmpeg",
+                "-loglevel",
+                "error",
+                "-y",
+                "-i",
+                str(src),
+                "-c:v",
+                codec,
+                "-pix_fmt",
+                "yuv420p",
+                "-metadata",
+                f"creation_time={created}",
+                str(dst),
+            ],
+            check=True,
+            timeout=300,
+        )
         made.append(dst)
     assert mp4_creation_time(made[0]) == 1714557600.0 and mp4_creation_time(made[1]) == 1714557601.0
     r = ingest(IngestConfig(tuple(made), ("head", "chest"), tmp_path / "gp.mcap", progress=False))

@@ -36,7 +36,9 @@ def write_foreign_mcap(path: Path, frames: int, *, battery: bool = True) -> Path
         w.start(profile="ros2", library="other tool")
         img = w.register_schema(topics.IMAGE_TYPE, "ros2msg", schema_text(topics.IMAGE_TYPE))
         cam = w.register_channel("/front/image_raw/compressed", "cdr", img)
-        bat = w.register_channel("/battery", "cdr", w.register_schema(BATTERY, "ros2msg", BATTERY_MSG)) if battery else 0
+        bat = (
+            w.register_channel("/battery", "cdr", w.register_schema(BATTERY, "ros2msg", BATTERY_MSG)) if battery else 0
+        )
         for i in range(frames):
             t = T0_NS + i * 100_000_000
             data = serialize(messages.compressed_image(t, jpeg_of(i), "front"), topics.IMAGE_TYPE)
@@ -83,11 +85,44 @@ def _doctor() -> list[str] | None:
 def test_logs_pass_an_independent_mcap_doctor(tmp_path: Path, capsys) -> None:
     env_cache = tmp_path / "cache"
     sim = tmp_path / "sim"
-    assert main(["sim", "demos", "-n", "1", "--steps", "2", "--image-size", "64", "-o", str(sim), "--quiet",
-                 "--cache-dir", str(env_cache)]) == 0
+    assert (
+        main(
+            [
+                "sim",
+                "demos",
+                "-n",
+                "1",
+                "--steps",
+                "2",
+                "--image-size",
+                "64",
+                "-o",
+                str(sim),
+                "--quiet",
+                "--cache-dir",
+                str(env_cache),
+            ]
+        )
+        == 0
+    )
     recorded = tmp_path / "rec.mcap"
-    assert main(["record", "--camera", "head=synth:1", "--size", "64x48", "-o", str(recorded), "--duration", "1.5",
-                 "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "record",
+                "--camera",
+                "head=synth:1",
+                "--size",
+                "64x48",
+                "-o",
+                str(recorded),
+                "--duration",
+                "1.5",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     cut = tmp_path / "cut.mcap"
     full = write_walk_log(tmp_path / "walk.mcap", steps=30, chunk_size_bytes=4096)
     cut.write_bytes(full.read_bytes()[:-2000])
@@ -96,7 +131,9 @@ def test_logs_pass_an_independent_mcap_doctor(tmp_path: Path, capsys) -> None:
     foreign_recovered = tmp_path / "foreign_recovered.mcap"  # no metadata record to index
     assert main(["recover", str(write_foreign_mcap(tmp_path / "g.mcap", 3)), "-o", str(foreign_recovered)]) == 0
     converted = tmp_path / "converted.mcap"
-    assert main(["convert", str(write_foreign_mcap(tmp_path / "f.mcap", 5)), "-o", str(converted), "--no-progress"]) == 0
+    assert (
+        main(["convert", str(write_foreign_mcap(tmp_path / "f.mcap", 5)), "-o", str(converted), "--no-progress"]) == 0
+    )
     capsys.readouterr()
     for log in [*sim.glob("*.mcap"), recorded, recovered, foreign_recovered, converted]:
         out = subprocess.run([*_doctor(), str(log)], capture_output=True, text=True, timeout=120)  # type: ignore[misc]
@@ -107,8 +144,28 @@ def test_logs_pass_an_independent_mcap_doctor(tmp_path: Path, capsys) -> None:
 def test_sim_logs_carry_camera_info(tmp_path: Path) -> None:
     """Foxglove's 3D panel projects a camera only with its CameraInfo: every sim camera has one."""
     out = tmp_path / "d"
-    assert main(["sim", "demos", "-n", "1", "--steps", "2", "--image-size", "64", "--rig", "all", "-o", str(out),
-                 "--quiet", "--cache-dir", str(tmp_path / "cache")]) == 0
+    assert (
+        main(
+            [
+                "sim",
+                "demos",
+                "-n",
+                "1",
+                "--steps",
+                "2",
+                "--image-size",
+                "64",
+                "--rig",
+                "all",
+                "-o",
+                str(out),
+                "--quiet",
+                "--cache-dir",
+                str(tmp_path / "cache"),
+            ]
+        )
+        == 0
+    )
     (log,) = out.glob("*.mcap")
     with LogReader(log) as r:
         infos = {m.topic: r.decode(m) for m in r.messages() if m.typename == topics.CAMERA_INFO_TYPE}
@@ -135,8 +192,14 @@ def test_replay_shows_image_topics_by_any_name(tmp_path: Path, capsys) -> None:
         for i in range(4):
             t = T0_NS + i * 100_000_000
             img = msg_class(topics.RAW_IMAGE_TYPE)(
-                header=messages.header(t, "usb_cam"), height=8, width=8, encoding="rgb8", is_bigendian=0, step=24,
-                data=np.full(8 * 8 * 3, 40 * i, np.uint8))
+                header=messages.header(t, "usb_cam"),
+                height=8,
+                width=8,
+                encoding="rgb8",
+                is_bigendian=0,
+                step=24,
+                data=np.full(8 * 8 * 3, 40 * i, np.uint8),
+            )
             w.add_message(cid, t, serialize(img, topics.RAW_IMAGE_TYPE), t, i)
         w.finish()
     from legnav.replay.rerun_replay import ReplayOptions
@@ -164,7 +227,9 @@ def test_action_lanes_show_each_steps_own_value(tmp_path: Path) -> None:
     out = tmp_path / "w.rrd"
     replay_save([log], out, ReplayOptions(progress=False))
     rrd = Rrd(out)
-    for lane, want in (("actions/idm", ["LEFT", "LEFT", "-", "-", "-", "-"]),
-                       ("actions/expert", ["FORWARD"] * 5 + ["-"])):
+    for lane, want in (
+        ("actions/idm", ["LEFT", "LEFT", "-", "-", "-", "-"]),
+        ("actions/expert", ["FORWARD"] * 5 + ["-"]),
+    ):
         got = dict(zip(rrd.col(lane, "step"), (s[0] for s in rrd.col(lane, "StateChange:state"))))
         assert [got.get(i) for i in range(6)] == want, (lane, got)

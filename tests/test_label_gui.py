@@ -36,7 +36,11 @@ def _write_idm_flow(log: Path, idm: dict[int, Action], flow: dict[int, Action]) 
         for src, labels in ((Source.IDM, idm), (Source.FLOW, flow)):
             for step, a in labels.items():
                 t += 1000
-                w.write(topics.ACTION, messages.nav_action(T0_NS + step * 10**9, step, a, src, confidence=0.7), log_time_ns=t)
+                w.write(
+                    topics.ACTION,
+                    messages.nav_action(T0_NS + step * 10**9, step, a, src, confidence=0.7),
+                    log_time_ns=t,
+                )
 
 
 # -- the store --------------------------------------------------------------------
@@ -71,11 +75,16 @@ def test_store_labels_undo_and_resume(tmp_path: Path) -> None:
 
 def test_store_prefills_from_idm_flow_and_keeps_them(tmp_path: Path) -> None:
     log = write_walk_log(tmp_path / "walk.mcap", steps=4)
-    _write_idm_flow(log, idm={0: Action.FORWARD, 1: Action.LEFT, 2: Action.RIGHT}, flow={1: Action.LEFT, 2: Action.STAY})
+    _write_idm_flow(
+        log, idm={0: Action.FORWARD, 1: Action.LEFT, 2: Action.RIGHT}, flow={1: Action.LEFT, 2: Action.STAY}
+    )
     with LabelStore(log) as store:
         views = store.state()["steps"]
         assert views[0]["prefill"] == "forward" and views[0]["gui"] is None
-        assert views[1]["auto"] == {"idm": {"action": "left", "confidence": 0.7}, "flow": {"action": "left", "confidence": 0.7}}
+        assert views[1]["auto"] == {
+            "idm": {"action": "left", "confidence": 0.7},
+            "flow": {"action": "left", "confidence": 0.7},
+        }
         assert not views[1]["disagree"]
         assert views[2]["disagree"]  # IDM and FLOW differ
         assert store.progress()["prefilled"] == 3
@@ -118,7 +127,10 @@ class Server:
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "legnav", "label", "gui", str(log), "--port", "0"],
-            stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, text=True,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            env=env,
+            text=True,
         )
         deadline = time.monotonic() + 30
         line = ""
@@ -210,8 +222,9 @@ def test_server_killed_loses_nothing(tmp_path: Path, server_factory) -> None:
     assert got == {0: "forward", 1: "left", 2: "right", 5: "backward"}
 
 
-def _raw(url: str, method: str, path: str, headers: dict[str, str], body: dict | bytes | None = None, *,
-         read: bool = True) -> tuple[int, bytes]:
+def _raw(
+    url: str, method: str, path: str, headers: dict[str, str], body: dict | bytes | None = None, *, read: bool = True
+) -> tuple[int, bytes]:
     """One request with exactly these headers (urllib would set Host itself); a dict body is
     sent as JSON. `read=False`: only the status (a stream's body never ends)."""
     import http.client
@@ -259,19 +272,36 @@ def test_foreign_host_or_origin_is_refused_and_nothing_written(tmp_path: Path, s
         assert (b"is not" in text or want == 400) and b"<html" not in text.lower()
     assert not labels_path(log).exists() or not read_labels(labels_path(log))  # nothing written
     # this machine's own names with the port, from a page of this server or from no page
-    for pos, headers in enumerate([
-        {"Host": ours, "Origin": f"http://{ours}"},
-        {"Host": f"localhost:{port}", "Origin": f"http://localhost:{port}"},
-        {"Host": f"[::1]:{port}"},
-    ]):
+    for pos, headers in enumerate(
+        [
+            {"Host": ours, "Origin": f"http://{ours}"},
+            {"Host": f"localhost:{port}", "Origin": f"http://localhost:{port}"},
+            {"Host": f"[::1]:{port}"},
+        ]
+    ):
         status, text = _raw(srv.url, "POST", "/api/label", headers, {"pos": pos, "action": "forward"})
         assert status == 200, (headers, status, text)
     status, _ = _raw(srv.url, "GET", "/", {"Host": f"LOCALHOST:{port}"})
     assert status == 200
     curl = shutil.which("curl")
     if curl:  # curl from this machine, as a user would type it
-        out = subprocess.run([curl, "-s", "-f", "-X", "POST", "-H", "Content-Type: application/json", "-d",
-                              '{"pos": 3, "action": "right"}', f"{srv.url}/api/label"], capture_output=True, text=True, timeout=10)
+        out = subprocess.run(
+            [
+                curl,
+                "-s",
+                "-f",
+                "-X",
+                "POST",
+                "-H",
+                "Content-Type: application/json",
+                "-d",
+                '{"pos": 3, "action": "right"}',
+                f"{srv.url}/api/label",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=10,
+        )
         assert out.returncode == 0 and json.loads(out.stdout)["step"]["gui"] == "right"
     got = {i: r[Source.GUI].action for i, r in read_labels(labels_path(log)).items() if Source.GUI in r}
     assert got == {0: Action.FORWARD, 1: Action.FORWARD, 2: Action.FORWARD, **({3: Action.RIGHT} if curl else {})}
@@ -282,8 +312,20 @@ def test_host_rule() -> None:
 
     local = HostRule("127.0.0.1", 8000)
     assert all(local.host_ok(h) for h in ("127.0.0.1:8000", "localhost:8000", "[::1]:8000", "LocalHost.:8000"))
-    assert not any(local.host_ok(h) for h in (None, "", "evil.example:8000", "127.0.0.1:8001", "127.0.0.1",
-                                               "192.168.1.5:8000", "127.0.0.1:8000:1", "[::1:8000", "127.0.0.1:x"))
+    assert not any(
+        local.host_ok(h)
+        for h in (
+            None,
+            "",
+            "evil.example:8000",
+            "127.0.0.1:8001",
+            "127.0.0.1",
+            "192.168.1.5:8000",
+            "127.0.0.1:8000:1",
+            "[::1:8000",
+            "127.0.0.1:x",
+        )
+    )
     assert HostRule("127.0.0.1", 80).host_ok("localhost")  # no port: 80
     assert local.refusal("GET", "localhost:8000", "http://evil.example") is None  # a read: CORS keeps it unread
     assert local.refusal("POST", "localhost:8000", None) is None  # curl
@@ -315,7 +357,10 @@ def test_cli_reports_bad_log(tmp_path: Path) -> None:
     bad = tmp_path / "x.mcap"
     bad.write_text("hello")
     r = subprocess.run(
-        [sys.executable, "-m", "legnav", "label", "gui", str(bad), "--port", "0"], capture_output=True, text=True, timeout=60
+        [sys.executable, "-m", "legnav", "label", "gui", str(bad), "--port", "0"],
+        capture_output=True,
+        text=True,
+        timeout=60,
     )
     assert r.returncode == 2 and "not an MCAP file" in r.stderr and "Traceback" not in r.stderr
 
@@ -343,30 +388,30 @@ def test_browser_keyboard_labelling_survives_a_kill(tmp_path: Path, server_facto
             def saved(n: int) -> None:
                 page.wait_for_function(f"document.getElementById('saved').dataset.saved === '{n}'", timeout=10000)
 
-            page.keyboard.press("w")          # step 0 forward
+            page.keyboard.press("w")  # step 0 forward
             page.keyboard.press("ArrowLeft")  # step 1 left
-            page.keyboard.press("d")          # step 2 right
-            page.keyboard.press("x")          # step 3 stay
+            page.keyboard.press("d")  # step 2 right
+            page.keyboard.press("x")  # step 3 stay
             saved(4)
             assert page.get_attribute("body", "data-pos") == "4"
             assert "IDM left" in page.inner_text("#current")  # pre-filled from IDM
-            page.keyboard.press("s")          # step 4 backward: disagrees with IDM
+            page.keyboard.press("s")  # step 4 backward: disagrees with IDM
             saved(5)
-            page.keyboard.press("z")          # undo step 4
+            page.keyboard.press("z")  # undo step 4
             saved(6)
             assert page.get_attribute("body", "data-pos") == "4"
-            page.keyboard.press("Enter")      # accept the IDM pre-fill for step 4
+            page.keyboard.press("Enter")  # accept the IDM pre-fill for step 4
             saved(7)
             cells = page.eval_on_selector_all("#timeline .cell", "cs => cs.map(c => c.dataset.gui)")
             assert cells[:5] == ["forward", "left", "right", "stay", "left"]
             assert "5 / 6 labelled" in page.inner_text("#counts")
-            page.keyboard.press("k")          # back to step 4 (no label)
-            page.keyboard.press("s")          # and relabel it backward: a disagreement
+            page.keyboard.press("k")  # back to step 4 (no label)
+            page.keyboard.press("s")  # and relabel it backward: a disagreement
             saved(8)
-            page.keyboard.press("n")          # next unlabelled: step 5
+            page.keyboard.press("n")  # next unlabelled: step 5
             assert page.get_attribute("body", "data-pos") == "5"
 
-            srv.kill()                        # the server dies without warning
+            srv.kill()  # the server dies without warning
             srv2 = server_factory(log)
             page.goto(srv2.url + "/")
             page.wait_for_selector("body[data-ready='1']", timeout=15000)

@@ -30,8 +30,12 @@ def _gui(log: Path) -> dict[int, Action]:
 
 
 def _flow(log: Path) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "legnav", "label", "flow", str(log), "--quiet"],
-                          capture_output=True, text=True, timeout=120)
+    return subprocess.run(
+        [sys.executable, "-m", "legnav", "label", "flow", str(log), "--quiet"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
 
 
 def test_label_flow_beside_an_open_gui_loses_no_acknowledged_label(tmp_path: Path, server_factory) -> None:  # noqa: F811
@@ -119,10 +123,17 @@ def test_old_sidecar_on_action_with_wall_clock_times_is_read_and_moved(tmp_path:
     log = write_walk_log(tmp_path / "walk.mcap", steps=4)
     with LogWriter(labels_path(log), LogMetadata(kind=LogKind.LABELS, extra={"labeller": "old"})) as w:
         for step, a in ((0, Action.LEFT), (1, Action.RIGHT)):
-            w.write(topics.ACTION, messages.nav_action(T0_NS + step * 10**9, step, a, Source.GUI), log_time_ns=WALL_NS + step)
+            w.write(
+                topics.ACTION,
+                messages.nav_action(T0_NS + step * 10**9, step, a, Source.GUI),
+                log_time_ns=WALL_NS + step,
+            )
         w.write(topics.ACTION, messages.nav_action(T0_NS, 0, Action.STAY, Source.GUI), log_time_ns=WALL_NS + 10)
-        w.write(topics.ACTION, messages.nav_action(T0_NS + 2 * 10**9, 2, Action.FORWARD, Source.IDM, confidence=0.9),
-                log_time_ns=WALL_NS + 11)
+        w.write(
+            topics.ACTION,
+            messages.nav_action(T0_NS + 2 * 10**9, 2, Action.FORWARD, Source.IDM, confidence=0.9),
+            log_time_ns=WALL_NS + 11,
+        )
     assert _gui(log) == {0: Action.STAY, 1: Action.RIGHT}
     with LabelStore(log) as store:
         assert store.resumed.gui_labels == 2

@@ -111,7 +111,12 @@ def test_idm_labels_with_confidence(demos: Path, tmp_path: Path, capsys: pytest.
     world = ToyWorld(n=4, image_size=32)
     walks = world.write_walks(tmp_path / "walks" / "w.mcap", episodes=20, seed=1, max_steps=10)
     fdn, idm = tmp_path / "fdn.pt", tmp_path / "idm.pt"
-    assert main(["train", "fdn", str(demos), "-o", str(fdn), "--preset", "tiny", "--steps", "2", "--batch-size", "8", *FAST]) == 0
+    assert (
+        main(
+            ["train", "fdn", str(demos), "-o", str(fdn), "--preset", "tiny", "--steps", "2", "--batch-size", "8", *FAST]
+        )
+        == 0
+    )
     assert main(["train", "idm", "--fdn", str(fdn), str(walks), "-o", str(idm), "--steps", "50", *FAST]) == 0
     before = file_sha256(demos)
     capsys.readouterr()

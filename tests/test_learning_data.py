@@ -67,7 +67,9 @@ def test_frame_cache_decodes_once_and_keys_by_content(logs: dict[str, Path], wor
     assert StepTable.load([changed], size=SIZE, cache_dir=cache, progress=False).decoded > 0
 
 
-def test_cache_dir_follows_the_environment(monkeypatch: pytest.MonkeyPatch, tmp_path: Path, logs: dict[str, Path]) -> None:
+def test_cache_dir_follows_the_environment(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path, logs: dict[str, Path]
+) -> None:
     monkeypatch.setenv("LEGNAV_CACHE_DIR", str(tmp_path))
     assert default_cache_dir() == tmp_path / "frames"
     StepTable.load([logs["walks"]], size=SIZE, progress=False)
@@ -88,7 +90,9 @@ def test_split_is_deterministic_and_by_episode(logs: dict[str, Path], tmp_path: 
     assert any(split_episodes(episodes, val_fraction=0.3, seed=s).val != a.val for s in range(1, 6))
 
 
-def test_aligned_pairs_give_the_same_state_from_two_cameras(logs: dict[str, Path], world: ToyWorld, tmp_path: Path) -> None:
+def test_aligned_pairs_give_the_same_state_from_two_cameras(
+    logs: dict[str, Path], world: ToyWorld, tmp_path: Path
+) -> None:
     table = StepTable.load([logs["demos"]], size=SIZE, cache_dir=tmp_path, progress=False)
     human = table.cameras(Role.HUMAN)
     assert human == ["head", "chest", "waist"]
@@ -105,7 +109,9 @@ def test_aligned_pairs_give_the_same_state_from_two_cameras(logs: dict[str, Path
         assert batch.state_ids[b].tolist() == [table.steps[i].state_id, table.steps[j].state_id]
 
 
-def test_transitions_are_consecutive_robot_steps_without_blocked_moves(logs: dict[str, Path], world: ToyWorld, tmp_path: Path) -> None:
+def test_transitions_are_consecutive_robot_steps_without_blocked_moves(
+    logs: dict[str, Path], world: ToyWorld, tmp_path: Path
+) -> None:
     table = StepTable.load([logs["walks"]], size=SIZE, cache_dir=tmp_path, progress=False)
     assert table.cameras(Role.ROBOT) == ["robot"]
     items = transitions(table, cameras=["robot"])
@@ -123,7 +129,9 @@ def test_transitions_are_consecutive_robot_steps_without_blocked_moves(logs: dic
 def test_imitation_windows_cover_every_horizon(logs: dict[str, Path], tmp_path: Path) -> None:
     table = StepTable.load([logs["demos"]], size=SIZE, cache_dir=tmp_path, progress=False)
     H = 3
-    windows = ImitationWindows(table, horizon=H, sources=[Source.EXPERT], start_cameras=["head", "chest"], goal_cameras=["waist"])
+    windows = ImitationWindows(
+        table, horizon=H, sources=[Source.EXPERT], start_cameras=["head", "chest"], goal_cameras=["waist"]
+    )
     expected = 0
     for ids in table.episode_steps().values():
         n_actions = len(ids) - 1

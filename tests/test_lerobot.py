@@ -63,8 +63,9 @@ def load_lerobot(root: Path) -> dict:
         rows = [r for r in pq.read_table(data).to_pylist() if r["episode_index"] == ep["episode_index"]]
         frames = {}
         for key in videos:
-            f = root / info["video_path"].format(video_key=key, chunk_index=ep[f"videos/{key}/chunk_index"],
-                                                 file_index=ep[f"videos/{key}/file_index"])
+            f = root / info["video_path"].format(
+                video_key=key, chunk_index=ep[f"videos/{key}/chunk_index"], file_index=ep[f"videos/{key}/file_index"]
+            )
             t0, t1 = ep[f"videos/{key}/from_timestamp"], ep[f"videos/{key}/to_timestamp"]
             frames[key] = [img for t, img in decoded[f"{key}:{f}"] if t0 - 1e-4 <= t < t1 - 1e-4]
         out.append({"row": ep, "rows": rows, "frames": frames})
@@ -77,7 +78,9 @@ def _image(data: bytes) -> np.ndarray:
 
 def test_export_is_read_by_a_plain_v3_loader(logs: Path, tmp_path: Path, capsys) -> None:
     out = tmp_path / "lr"
-    rc, stdout, _ = run_cli(["convert", str(logs / "human"), "-o", str(out), "--to", "lerobot", "--no-progress"], capsys)
+    rc, stdout, _ = run_cli(
+        ["convert", str(logs / "human"), "-o", str(out), "--to", "lerobot", "--no-progress"], capsys
+    )
     srcs = sorted((logs / "human").glob("ep_*[0-9].mcap"))
     steps = [read_steps(p) for p in srcs]
     total = sum(map(len, steps))
@@ -121,8 +124,23 @@ def test_export_is_read_by_a_plain_v3_loader(logs: Path, tmp_path: Path, capsys)
 def test_labels_choose_the_action_and_images_keep_the_jpeg_bytes(logs: Path, tmp_path: Path, capsys) -> None:
     out = tmp_path / "lr"
     src = logs / "human" / "ep_000000.mcap"
-    rc, _, _ = run_cli(["convert", str(src), "-o", str(out), "--to", "lerobot", "--labels", "idm", "--images",
-                     "--fps", "5", "--no-progress"], capsys)
+    rc, _, _ = run_cli(
+        [
+            "convert",
+            str(src),
+            "-o",
+            str(out),
+            "--to",
+            "lerobot",
+            "--labels",
+            "idm",
+            "--images",
+            "--fps",
+            "5",
+            "--no-progress",
+        ],
+        capsys,
+    )
     assert rc == 0
     info = json.loads((out / "meta" / "info.json").read_text())
     assert info["fps"] == 5 and info["video_path"] is None
@@ -137,8 +155,10 @@ def test_labels_choose_the_action_and_images_keep_the_jpeg_bytes(logs: Path, tmp
 
 def _episodes(path: Path) -> list[tuple]:
     with LogReader(path) as r:
-        return [(m.log_time_ns, e.index, e.outcome, e.steps_taken, e.optimal_distance, e.start.x, e.goal.theta)
-                for m, e in r.decoded([topics.EPISODE])]
+        return [
+            (m.log_time_ns, e.index, e.outcome, e.steps_taken, e.optimal_distance, e.start.x, e.goal.theta)
+            for m, e in r.decoded([topics.EPISODE])
+        ]
 
 
 @pytest.mark.parametrize("rig", ["human", "robot"])
@@ -162,8 +182,9 @@ def test_round_trip_keeps_frames_poses_actions_and_episodes(logs: Path, tmp_path
                 assert np.abs(_image(b.frames[cam].data).astype(float) - _image(a.frames[cam].data)).mean() < 12
             assert b.pose[:2] == pytest.approx(a.pose[:2], abs=1e-5)  # float32
             assert abs(math.remainder(b.pose[2] - a.pose[2], math.tau)) < 1e-5
-            assert {k: (v.action, v.blocked, v.confidence) for k, v in b.actions.items()} == \
-                   {k: (v.action, v.blocked, v.confidence) for k, v in a.actions.items()}
+            assert {k: (v.action, v.blocked, v.confidence) for k, v in b.actions.items()} == {
+                k: (v.action, v.blocked, v.confidence) for k, v in a.actions.items()
+            }
         assert _episodes(copy) == _episodes(src)
         assert labels_path(copy).exists() == labels_path(src).exists()
         with LogReader(copy) as r:
@@ -181,53 +202,102 @@ def _foreign(root: Path, images: bool = False, names: list[str] | None = None) -
     key = "observation.images.front"
     (root / "meta" / "episodes" / "chunk-000").mkdir(parents=True)
     (root / "data" / "chunk-000").mkdir(parents=True)
-    feats = {key: {"dtype": "image" if images else "video", "shape": [48, 64, 3], "names": ["height", "width", "channels"]},
-             "observation.state": {"dtype": "float32", "shape": [3], "names": names or ["x", "y", "theta"]},
-             "action": {"dtype": "int64", "shape": [1], "names": ["action"]},
-             "timestamp": {"dtype": "float32", "shape": [1], "names": None},
-             "frame_index": {"dtype": "int64", "shape": [1], "names": None},
-             "episode_index": {"dtype": "int64", "shape": [1], "names": None},
-             "index": {"dtype": "int64", "shape": [1], "names": None},
-             "task_index": {"dtype": "int64", "shape": [1], "names": None}}
-    info = {"codebase_version": "v3.0", "robot_type": None, "total_episodes": 2, "total_frames": 10, "total_tasks": 2,
-            "chunks_size": 1000, "data_files_size_in_mb": 100, "video_files_size_in_mb": 200, "fps": fps,
-            "splits": {"train": "0:2"}, "data_path": "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet",
-            "video_path": None if images else "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4",
-            "features": feats}
+    feats = {
+        key: {"dtype": "image" if images else "video", "shape": [48, 64, 3], "names": ["height", "width", "channels"]},
+        "observation.state": {"dtype": "float32", "shape": [3], "names": names or ["x", "y", "theta"]},
+        "action": {"dtype": "int64", "shape": [1], "names": ["action"]},
+        "timestamp": {"dtype": "float32", "shape": [1], "names": None},
+        "frame_index": {"dtype": "int64", "shape": [1], "names": None},
+        "episode_index": {"dtype": "int64", "shape": [1], "names": None},
+        "index": {"dtype": "int64", "shape": [1], "names": None},
+        "task_index": {"dtype": "int64", "shape": [1], "names": None},
+    }
+    info = {
+        "codebase_version": "v3.0",
+        "robot_type": None,
+        "total_episodes": 2,
+        "total_frames": 10,
+        "total_tasks": 2,
+        "chunks_size": 1000,
+        "data_files_size_in_mb": 100,
+        "video_files_size_in_mb": 200,
+        "fps": fps,
+        "splits": {"train": "0:2"},
+        "data_path": "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet",
+        "video_path": None if images else "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4",
+        "features": feats,
+    }
     (root / "meta" / "info.json").write_text(json.dumps(info, indent=4))
     pandas = {"index_columns": ["__index_level_0__"], "columns": []}
     tasks = pa.table({"task_index": [0, 1], "__index_level_0__": ["task 0", "task 1"]})
-    pq.write_table(tasks.replace_schema_metadata({b"pandas": json.dumps(pandas).encode()}), root / "meta" / "tasks.parquet")
+    pq.write_table(
+        tasks.replace_schema_metadata({b"pandas": json.dumps(pandas).encode()}), root / "meta" / "tasks.parquet"
+    )
     rows, eps, index = [], [], 0
     video = None
     if not images:
         (root / "videos" / key / "chunk-000").mkdir(parents=True)
-        video = cv2.VideoWriter(str(root / "videos" / key / "chunk-000" / "file-000.mp4"),
-                                cv2.VideoWriter.fourcc(*"mp4v"), fps, (64, 48))
+        video = cv2.VideoWriter(
+            str(root / "videos" / key / "chunk-000" / "file-000.mp4"), cv2.VideoWriter.fourcc(*"mp4v"), fps, (64, 48)
+        )
     for ep, n in enumerate(lengths):
         for i in range(n):
             img = np.zeros((48, 64, 3), np.uint8)
             img[:, : 8 * (i + 1)] = 40 * (ep + 1)
-            row = {"observation.state": [0.1 * i, float(ep), 0.2 * i], "action": i % 4, "timestamp": i / fps,
-                   "frame_index": i, "episode_index": ep, "index": index + i, "task_index": ep}
+            row = {
+                "observation.state": [0.1 * i, float(ep), 0.2 * i],
+                "action": i % 4,
+                "timestamp": i / fps,
+                "frame_index": i,
+                "episode_index": ep,
+                "index": index + i,
+                "task_index": ep,
+            }
             if images:
                 row = {key: {"bytes": cv2.imencode(".png", img)[1].tobytes(), "path": None}, **row}
             else:
                 video.write(img)
             rows.append(row)
-        eps.append({"episode_index": ep, "tasks": [f"task {ep}"], "length": n, "data/chunk_index": 0, "data/file_index": 0,
-                    "dataset_from_index": index, "dataset_to_index": index + n,
-                    **({} if images else {f"videos/{key}/chunk_index": 0, f"videos/{key}/file_index": 0,
-                                          f"videos/{key}/from_timestamp": index / fps,
-                                          f"videos/{key}/to_timestamp": (index + n) / fps}),
-                    "stats/action/mean": [1.5], "meta/episodes/chunk_index": 0, "meta/episodes/file_index": 0})
+        eps.append(
+            {
+                "episode_index": ep,
+                "tasks": [f"task {ep}"],
+                "length": n,
+                "data/chunk_index": 0,
+                "data/file_index": 0,
+                "dataset_from_index": index,
+                "dataset_to_index": index + n,
+                **(
+                    {}
+                    if images
+                    else {
+                        f"videos/{key}/chunk_index": 0,
+                        f"videos/{key}/file_index": 0,
+                        f"videos/{key}/from_timestamp": index / fps,
+                        f"videos/{key}/to_timestamp": (index + n) / fps,
+                    }
+                ),
+                "stats/action/mean": [1.5],
+                "meta/episodes/chunk_index": 0,
+                "meta/episodes/file_index": 0,
+            }
+        )
         index += n
     if video is not None:
         video.release()
     schema = [(key, pa.struct([("bytes", pa.binary()), ("path", pa.string())]))] if images else []
-    schema += [("observation.state", pa.list_(pa.float32(), 3)), ("action", pa.int64()), ("timestamp", pa.float32()),
-               ("frame_index", pa.int64()), ("episode_index", pa.int64()), ("index", pa.int64()), ("task_index", pa.int64())]
-    pq.write_table(pa.Table.from_pylist(rows, schema=pa.schema(schema)), root / "data" / "chunk-000" / "file-000.parquet")
+    schema += [
+        ("observation.state", pa.list_(pa.float32(), 3)),
+        ("action", pa.int64()),
+        ("timestamp", pa.float32()),
+        ("frame_index", pa.int64()),
+        ("episode_index", pa.int64()),
+        ("index", pa.int64()),
+        ("task_index", pa.int64()),
+    ]
+    pq.write_table(
+        pa.Table.from_pylist(rows, schema=pa.schema(schema)), root / "data" / "chunk-000" / "file-000.parquet"
+    )
     pq.write_table(pa.Table.from_pylist(eps), root / "meta" / "episodes" / "chunk-000" / "file-000.parquet")
     return root
 
@@ -244,7 +314,7 @@ def check_foreign_import(out: Path, camera: str = "front", source: Source = Sour
             assert s.action() is not None and (s.action().action, s.action().source) == (Action(i % 4), source)
             img = _image(s.frames[camera].data)
             assert img.shape == (48, 64, 3)
-            assert abs(img[:, : 8 * (i + 1)].mean() - 40 * (ep + 1)) < 8 and img[:, 8 * (i + 1) + 4:].mean() < 8
+            assert abs(img[:, : 8 * (i + 1)].mean() - 40 * (ep + 1)) < 8 and img[:, 8 * (i + 1) + 4 :].mean() < 8
         with LogReader(path) as r:
             assert r.metadata.cameras() == [camera] and r.metadata.extra["task"] == f"task {ep}"
 
@@ -263,24 +333,64 @@ def test_a_dataset_laid_out_by_lerobot_imports(tmp_path: Path, capsys, images: b
 def test_map_renames_cameras_and_a_state_not_named_like_a_pose_is_no_pose(tmp_path: Path, capsys) -> None:
     ds = _foreign(tmp_path / "own", names=["j1", "j2", "j3"])
     out = tmp_path / "logs"
-    rc, stdout, _ = run_cli(["convert", str(ds), "-o", str(out), "--from", "lerobot", "--labels", "idm",
-                          "--map", "observation.images.*=camera:eye:human", "--no-progress"], capsys)
+    rc, stdout, _ = run_cli(
+        [
+            "convert",
+            str(ds),
+            "-o",
+            str(out),
+            "--from",
+            "lerobot",
+            "--labels",
+            "idm",
+            "--map",
+            "observation.images.*=camera:eye:human",
+            "--no-progress",
+        ],
+        capsys,
+    )
     assert rc == 0 and "no /pose" in stdout
     copy = out / "episode_000000.mcap"
     with LogReader(copy) as r:
         assert topics.POSE not in r.topics() and topics.ACTION not in r.topics()
         assert r.metadata.cameras() == ["eye"] and r.metadata.rig[0].role.value == "human"
     assert [s.label().source for s in read_steps(copy)] == [Source.IDM] * 6
-    rc, _, _ = run_cli(["convert", str(ds), "-o", str(tmp_path / "p"), "--from", "lerobot", "--map",
-                     "observation.state=pose", "--no-progress"], capsys)
+    rc, _, _ = run_cli(
+        [
+            "convert",
+            str(ds),
+            "-o",
+            str(tmp_path / "p"),
+            "--from",
+            "lerobot",
+            "--map",
+            "observation.state=pose",
+            "--no-progress",
+        ],
+        capsys,
+    )
     assert rc == 0 and read_steps(tmp_path / "p" / "episode_000001.mcap")[1].pose == pytest.approx((0.1, 1.0, 0.2))
 
 
 # -- bad input: one line, exit 2 ----------------------------------------------------
 
 
-@pytest.mark.parametrize("case", ["file", "no_info", "bad_json", "version", "no_episodes", "no_data", "no_video",
-                                  "short_video", "wrong_shape", "wrong_rows", "empty_video_field"])
+@pytest.mark.parametrize(
+    "case",
+    [
+        "file",
+        "no_info",
+        "bad_json",
+        "version",
+        "no_episodes",
+        "no_data",
+        "no_video",
+        "short_video",
+        "wrong_shape",
+        "wrong_rows",
+        "empty_video_field",
+    ],
+)
 def test_bad_datasets_give_one_line_and_exit_2(tmp_path: Path, capsys, case: str) -> None:
     ds = tmp_path / "ds"
     info = ds / "meta" / "info.json"
@@ -317,8 +427,11 @@ def test_bad_datasets_give_one_line_and_exit_2(tmp_path: Path, capsys, case: str
             words = [str(video), "episode 0: 3 frames", "the data has 6"]
         elif case == "wrong_shape":
             t = pq.read_table(data)
-            t = t.set_column(t.column_names.index("observation.state"), "observation.state",
-                             pa.array([[1.0, 2.0]] * t.num_rows, pa.list_(pa.float32())))
+            t = t.set_column(
+                t.column_names.index("observation.state"),
+                "observation.state",
+                pa.array([[1.0, 2.0]] * t.num_rows, pa.list_(pa.float32())),
+            )
             pq.write_table(t, data)
             words = [str(data), "observation.state", "3 numbers", "(6, 2)"]
         elif case == "empty_video_field":  # lerobot leaves these unset until its videos are encoded
@@ -338,23 +451,36 @@ def test_bad_datasets_give_one_line_and_exit_2(tmp_path: Path, capsys, case: str
 
 def test_cli_refusals(logs: Path, tmp_path: Path, capsys) -> None:
     lr = tmp_path / "lr"
-    cli_fails(["convert", str(logs), "-o", str(lr), "--to", "lerobot", "--no-progress"], capsys,
-           "cameras", "differ", "convert them separately")
+    cli_fails(
+        ["convert", str(logs), "-o", str(lr), "--to", "lerobot", "--no-progress"],
+        capsys,
+        "cameras",
+        "differ",
+        "convert them separately",
+    )
     assert not lr.exists()
-    cli_fails(["convert", str(logs / "robot"), "-o", str(lr), "--to", "lerobot", "--labels", "bogus"], capsys,
-           "--labels bogus", "unknown action source")
+    cli_fails(
+        ["convert", str(logs / "robot"), "-o", str(lr), "--to", "lerobot", "--labels", "bogus"],
+        capsys,
+        "--labels bogus",
+        "unknown action source",
+    )
     cli_fails(["convert", str(logs / "robot"), "-o", str(lr), "--to", "lerobot", "--rate", "3"], capsys, "--rate")
     cli_fails(["convert", str(logs / "robot"), "-o", str(lr), "--to", "gnm", "--fps", "3"], capsys, "--fps")
     assert run_cli(["convert", str(logs / "robot"), "-o", str(lr), "--to", "lerobot", "--no-progress"], capsys)[0] == 0
     cli_fails(["convert", str(lr), "-o", str(lr), "--from", "lerobot", "--force"], capsys, "never replaces an input")
     cli_fails(["convert", str(logs / "robot"), "-o", str(lr), "--to", "lerobot"], capsys, "already exists")
-    cli_fails(["convert", str(lr), "-o", str(tmp_path / "x"), "--from", "lerobot", "--map", "nope*=skip"], capsys,
-           "--map nope*", "matches no feature")
+    cli_fails(
+        ["convert", str(lr), "-o", str(tmp_path / "x"), "--from", "lerobot", "--map", "nope*=skip"],
+        capsys,
+        "--map nope*",
+        "matches no feature",
+    )
 
 
 # -- the lerobot library itself (slow; a separate virtualenv with lerobot==0.4.4) ------------
 
-LEROBOT_SCRIPT = r'''
+LEROBOT_SCRIPT = r"""
 import sys, json
 import numpy as np
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
@@ -379,26 +505,36 @@ for ep, n in enumerate((6, 4)):
     for i in range(n):
         img = np.zeros((48, 64, 3), np.uint8)
         img[:, : 8 * (i + 1)] = 40 * (ep + 1)
-        own_ds.add_frame({"observation.images.front": img, "observation.state": np.array([0.1 * i, ep, 0.2 * i], np.float32),
+        own_ds.add_frame({"observation.images.front": img,
+                          "observation.state": np.array([0.1 * i, ep, 0.2 * i], np.float32),
                           "action": np.array([i % 4], np.int64), "task": f"task {ep}"})
     own_ds.save_episode()
 own_ds.finalize()
 print(json.dumps({"export_frames": ds.num_frames, "shapes": shapes,
                   "codec": own_ds.meta.features["observation.images.front"]["info"]["video.codec"]}))
-'''
+"""
 
 
 @pytest.mark.slow
 def test_the_lerobot_library_loads_our_export_and_writes_what_we_import(logs: Path, tmp_path: Path, capsys) -> None:
     python = os.environ.get("LEGNAV_LEROBOT_PYTHON")
     if not python:
-        pytest.skip("LEGNAV_LEROBOT_PYTHON is unset: point it at the python of a virtualenv with lerobot==0.4.4 (README)")
+        pytest.skip(
+            "LEGNAV_LEROBOT_PYTHON is unset: point it at the python of a virtualenv with lerobot==0.4.4 (README)"
+        )
     export, own, back = tmp_path / "export", tmp_path / "own", tmp_path / "back"
-    assert run_cli(["convert", str(logs / "human"), "-o", str(export), "--to", "lerobot", "--no-progress"], capsys)[0] == 0
+    assert (
+        run_cli(["convert", str(logs / "human"), "-o", str(export), "--to", "lerobot", "--no-progress"], capsys)[0] == 0
+    )
     info = json.loads((export / "meta" / "info.json").read_text())
     env = {**os.environ, "HF_HUB_OFFLINE": "1", "HF_DATASETS_OFFLINE": "1", "HF_HOME": str(tmp_path / "hf")}
-    proc = subprocess.run([python, "-c", LEROBOT_SCRIPT, str(export), str(own), str(info["total_frames"]),
-                           str(info["total_episodes"])], capture_output=True, text=True, env=env, timeout=600)
+    proc = subprocess.run(
+        [python, "-c", LEROBOT_SCRIPT, str(export), str(own), str(info["total_frames"]), str(info["total_episodes"])],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=600,
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     report = json.loads(proc.stdout.strip().splitlines()[-1])
     assert report["export_frames"] == info["total_frames"]

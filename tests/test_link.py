@@ -88,7 +88,13 @@ def test_teleop_drives_sim_robot_to_goal_and_the_run_replays(world: Any, tmp_pat
     # the recorded run: kind robot, one step per key with its frame, pose and TELEOP action
     with LogReader(log) as r:
         assert r.metadata is not None and r.metadata.kind == LogKind.ROBOT
-        assert r.metadata.cameras() == ["robot", ] and r.metadata.world == "navworld"
+        assert (
+            r.metadata.cameras()
+            == [
+                "robot",
+            ]
+            and r.metadata.world == "navworld"
+        )
         episodes = [msg for _, msg in r.decoded([topics.EPISODE])]
     assert [e.outcome for e in episodes] == [Outcome.RUNNING, Outcome.SUCCESS]
     assert episodes[-1].steps_taken == len(path)
@@ -115,8 +121,9 @@ def test_autonomy_sends_policy_commands_and_teleop_overrides(world: Any, tmp_pat
     policy = FixedPolicy(Action.LEFT, horizon=4)
     goal = world.render(world.states()[1], "chest")
     try:
-        with Controller(drive_config(ep, decide_every_s=0.1, view_save=tmp_path / "view.rrd"),
-                        policy=policy, goal_rgb=goal) as ctl:
+        with Controller(
+            drive_config(ep, decide_every_s=0.1, view_save=tmp_path / "view.rrd"), policy=policy, goal_rgb=goal
+        ) as ctl:
             assert policy.goal is goal
             ctl.set_autonomy(True)
             assert ctl.wait_status(lambda s: s.executed >= 3 and s.last_source == Source.POLICY, 5.0)
@@ -166,8 +173,9 @@ def test_killed_or_frozen_controller_stops_robot_within_1s(world: Any, sig: int)
     fresh = __import__("threading").Event()
     agent = serve(world, world.states()[0], ep, period_s=1.0)
     agent.on_command = lambda cmd, rx: fresh.set()
-    proc = subprocess.Popen([sys.executable, "-c", CONTROLLER_SCRIPT, ep], stdout=subprocess.PIPE,
-                            stderr=subprocess.DEVNULL, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-c", CONTROLLER_SCRIPT, ep], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True
+    )
     try:
         assert until(lambda: agent.status.executed >= 5 and agent.watchdog.moving, 20.0)
         fresh.clear()
@@ -192,8 +200,13 @@ def test_killed_or_frozen_controller_stops_robot_within_1s(world: Any, sig: int)
 
 def test_malformed_stale_replayed_and_unknown_commands_are_rejected_and_counted(world: Any) -> None:
     ep = free_endpoint()
-    agent = serve(world, world.states()[0], ep, period_s=1.0,
-                  safety=SafetyConfig(allowed_controllers=frozenset({"pilot", "intruder"}) - {"intruder"}))
+    agent = serve(
+        world,
+        world.states()[0],
+        ep,
+        period_s=1.0,
+        safety=SafetyConfig(allowed_controllers=frozenset({"pilot", "intruder"}) - {"intruder"}),
+    )
     rogue = open_session(SessionConfig(connect=(ep,)))
     try:
         token = rogue.liveliness().declare_token(keys.controller_alive("laikago", "pilot", "s1"))
@@ -201,8 +214,14 @@ def test_malformed_stale_replayed_and_unknown_commands_are_rejected_and_counted(
         assert until(lambda: ("pilot", "s1") in agent.gate.live, 3.0)
 
         def cmd(seq: int, *, age_s: float = 0.0, controller: str = "pilot", action: Action = Action.FORWARD) -> bytes:
-            return codec.encode_command(action=action, source=Source.TELEOP, sequence=seq,
-                                        stamp_ns=time.time_ns() - int(age_s * 1e9), controller=controller, session="s1")
+            return codec.encode_command(
+                action=action,
+                source=Source.TELEOP,
+                sequence=seq,
+                stamp_ns=time.time_ns() - int(age_s * 1e9),
+                controller=controller,
+                session="s1",
+            )
 
         pub.put(cmd(0))
         assert until(lambda: agent.status.executed == 1 and agent.watchdog.moving, 2.0)
@@ -216,9 +235,9 @@ def test_malformed_stale_replayed_and_unknown_commands_are_rejected_and_counted(
 
         for payload in (b"", b"\xff" * 7, cmd(1)[:-5], serialize(bad_source, topics.ACTION_TYPE)):
             pub.put(payload)
-        pub.put(cmd(2, age_s=2.0))          # stale: 2 s old
-        pub.put(cmd(3, age_s=-2.0))         # from the future
-        pub.put(cmd(0))                     # replayed sequence
+        pub.put(cmd(2, age_s=2.0))  # stale: 2 s old
+        pub.put(cmd(3, age_s=-2.0))  # from the future
+        pub.put(cmd(0))  # replayed sequence
         pub.put(cmd(4, controller="intruder"))  # not allowed (and no token: the allow list is checked first)
         assert until(lambda: agent.status.rejected_controller == 1, 2.0)
         st = agent.status
@@ -282,8 +301,9 @@ def test_camera_robot_turns_commands_into_1s_velocities(tmp_path: Path) -> None:
         out.write(np.full((48, 64, 3), 20 * i, np.uint8))
     out.release()
     calls: list[tuple[float, float, float]] = []
-    adapter = CameraAdapter(str(video), lambda v, w: calls.append((time.monotonic(), v, w)), image_size=32,
-                            action_period_s=0.4)
+    adapter = CameraAdapter(
+        str(video), lambda v, w: calls.append((time.monotonic(), v, w)), image_size=32, action_period_s=0.4
+    )
     ep = free_endpoint()
     agent = Agent(adapter, AgentConfig(session=SessionConfig(listen=(ep,)), frame_rate_hz=20)).start()
     try:
@@ -306,8 +326,11 @@ def test_autonomy_with_a_small_untrained_mpc_policy_records_policy_actions(world
     from legnav.learning.policy import MPCPolicy
 
     torch.manual_seed(0)
-    upn = UPN(UPNConfig(encoder="pixels", feature_dim=32, image_size=32, latent_dim=8, hidden_dim=16, horizon=3,
-                        mpc_inner_steps=4))
+    upn = UPN(
+        UPNConfig(
+            encoder="pixels", feature_dim=32, image_size=32, latent_dim=8, hidden_dim=16, horizon=3, mpc_inner_steps=4
+        )
+    )
     policy = MPCPolicy(upn, threads=1)
     ep, log = free_endpoint(), tmp_path / "auto.mcap"
     start, goal = world.sample_task(np.random.default_rng(1), 3)

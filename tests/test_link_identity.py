@@ -25,8 +25,9 @@ def test_a_duplicate_controller_token_does_not_delay_the_stop(world: Any) -> Non
     agent = serve(world, world.states()[0], ep, period_s=1.0)
     agent.on_command = lambda cmd, rx: fresh.set()
     other = open_session(SessionConfig(connect=(ep,)))
-    proc = subprocess.Popen([sys.executable, "-c", CONTROLLER_SCRIPT, ep], stdout=subprocess.PIPE,
-                            stderr=subprocess.DEVNULL, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-c", CONTROLLER_SCRIPT, ep], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True
+    )
     try:
         assert until(lambda: agent.status.executed >= 5 and agent.watchdog.moving, 20.0)
         (driver,) = [s for c, s in agent.gate.live if c == "drive"]
@@ -45,8 +46,16 @@ def test_a_duplicate_controller_token_does_not_delay_the_stop(world: Any) -> Non
         # the dead session's commands are not obeyed, whatever the decoy holds
         pub = other.declare_publisher(keys.cmd("laikago"))
         executed = agent.status.executed
-        pub.put(codec.encode_command(action=Action.FORWARD, source=codec.Source.TELEOP, sequence=10_000,
-                                     stamp_ns=time.time_ns(), controller="drive", session=driver))
+        pub.put(
+            codec.encode_command(
+                action=Action.FORWARD,
+                source=codec.Source.TELEOP,
+                sequence=10_000,
+                stamp_ns=time.time_ns(),
+                controller="drive",
+                session=driver,
+            )
+        )
         assert until(lambda: agent.status.rejected_no_token >= 1, 2.0) and agent.status.rejected_controller == 0
         assert agent.status.executed == executed and not agent.watchdog.moving
         decoy.undeclare()
@@ -63,8 +72,9 @@ def test_an_empty_session_id_is_malformed() -> None:
     from legnav.robot_link.codec import MalformedPayload, decode_command, encode_command
 
     for session in ("", "a/b", "x" * 65):
-        payload = encode_command(action=Action.STAY, source=codec.Source.TELEOP, sequence=0, stamp_ns=1,
-                                 controller="drive", session=session)
+        payload = encode_command(
+            action=Action.STAY, source=codec.Source.TELEOP, sequence=0, stamp_ns=1, controller="drive", session=session
+        )
         with pytest.raises(MalformedPayload):
             decode_command(payload)
 
@@ -105,8 +115,16 @@ def test_a_protocol_1_controller_is_told_why_its_commands_are_not_obeyed(world: 
         assert until(lambda: "drive" in agent._protocol1, 3.0)
         pub = old.declare_publisher(keys.cmd("laikago"))
         for seq in range(3):
-            pub.put(codec.encode_command(action=Action.FORWARD, source=codec.Source.TELEOP, sequence=seq,
-                                         stamp_ns=time.time_ns(), controller="drive", session="s1"))
+            pub.put(
+                codec.encode_command(
+                    action=Action.FORWARD,
+                    source=codec.Source.TELEOP,
+                    sequence=seq,
+                    stamp_ns=time.time_ns(),
+                    controller="drive",
+                    session="s1",
+                )
+            )
         seen: list[codec.Status] = []
 
         def told() -> bool:
@@ -165,8 +183,10 @@ def test_a_controller_refuses_a_robot_of_another_protocol() -> None:
             Controller(drive_config(ep)).start()
         stop.set()
         t.join(2.0)
-        assert str(e.value) == ("robot 'laikago' speaks link protocol 1, this controller 2 "
-                                "(robot_link/PROTOCOL.md, section 8): update the side that is behind")
+        assert str(e.value) == (
+            "robot 'laikago' speaks link protocol 1, this controller 2 "
+            "(robot_link/PROTOCOL.md, section 8): update the side that is behind"
+        )
         assert cmds.try_recv() is None
         for d in (cmds, info, alive):
             d.undeclare()

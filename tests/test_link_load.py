@@ -82,9 +82,11 @@ def test_each_recorded_step_has_the_pose_and_frame_it_was_sent_from_under_load(
             pose_ok = s.pose is not None and s.pose == pytest.approx(world.pose(state))
             frame_ok = "robot" in s.frames and s.frames["robot"].data == world.jpeg(state, "robot")
             if not (pose_ok and frame_ok and s.stamp_ns in frame_stamps):
-                wrong.append(f"session {n} step {s.index}: pose {'ok' if pose_ok else 'WRONG'}, "
-                             f"frame {'ok' if frame_ok else 'WRONG'}, stamped "
-                             f"{'at' if s.stamp_ns in frame_stamps else 'at no'} robot frame")
+                wrong.append(
+                    f"session {n} step {s.index}: pose {'ok' if pose_ok else 'WRONG'}, "
+                    f"frame {'ok' if frame_ok else 'WRONG'}, stamped "
+                    f"{'at' if s.stamp_ns in frame_stamps else 'at no'} robot frame"
+                )
     print(f"{SESSIONS} sessions under {cpu_load} busy processes in {time.monotonic() - t0:.1f} s")
     assert not wrong, f"{len(wrong)} of {2 * SESSIONS} steps recorded wrong: " + "; ".join(wrong)
 

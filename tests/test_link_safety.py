@@ -72,22 +72,47 @@ def test_safety_config_refuses_a_timeout_over_1s() -> None:
 
 
 def test_command_codec_round_trip_and_rejects_bad_payloads() -> None:
-    data = codec.encode_command(action=Action.RIGHT, source=Source.POLICY, sequence=42, stamp_ns=7 * S + 3,
-                                controller="drive", session="beef", confidence=0.25)
+    data = codec.encode_command(
+        action=Action.RIGHT,
+        source=Source.POLICY,
+        sequence=42,
+        stamp_ns=7 * S + 3,
+        controller="drive",
+        session="beef",
+        confidence=0.25,
+    )
     c = codec.decode_command(data)
     assert (c.action, c.source, c.sequence, c.stamp_ns, c.controller, c.session) == (
-        Action.RIGHT, Source.POLICY, 42, 7 * S + 3, "drive", "beef")
+        Action.RIGHT,
+        Source.POLICY,
+        42,
+        7 * S + 3,
+        "drive",
+        "beef",
+    )
     assert c.confidence == pytest.approx(0.25)
     # a command is a plain NavAction: what the log stores
-    assert serialize(messages.nav_action(7 * S + 3, 42, Action.RIGHT, Source.POLICY, confidence=0.25),
-                     topics.ACTION_TYPE) != data  # differs only by the frame_id
+    assert (
+        serialize(messages.nav_action(7 * S + 3, 42, Action.RIGHT, Source.POLICY, confidence=0.25), topics.ACTION_TYPE)
+        != data
+    )  # differs only by the frame_id
+
     def nav(action: int, source: int, frame_id: str = "drive/a") -> bytes:
         m = messages.nav_action(S, 1, Action.FORWARD, Source.TELEOP)
         m.action, m.source, m.header.frame_id = action, source, frame_id
         return serialize(m, topics.ACTION_TYPE)
 
-    for bad in (b"", b"\x00\x01\x00\x00", b"\x01" * 64, data[:-4], nav(9, 1), nav(0, 7), nav(0, int(Source.EXPERT)),
-                nav(0, 1, "no-session"), nav(0, 1, "/x")):
+    for bad in (
+        b"",
+        b"\x00\x01\x00\x00",
+        b"\x01" * 64,
+        data[:-4],
+        nav(9, 1),
+        nav(0, 7),
+        nav(0, int(Source.EXPERT)),
+        nav(0, 1, "no-session"),
+        nav(0, 1, "/x"),
+    ):
         with pytest.raises(MalformedPayload):
             codec.decode_command(bad)
 
@@ -97,10 +122,13 @@ def test_hand_rolled_cdr_equals_rosbags() -> None:
     from legnav.schemas import deserialize, msg_class
 
     stamp = 1_700_000_123 * S + 456_789
-    for seq, action, source, conf, ctl in ((0, Action.FORWARD, Source.TELEOP, 1.0, "drive"),
-                                           (2**31, Action.STAY, Source.POLICY, 0.3, "a-much-longer_id")):
-        ours = codec.encode_command(action=action, source=source, sequence=seq, stamp_ns=stamp, controller=ctl,
-                                    session="0f0f", confidence=conf)
+    for seq, action, source, conf, ctl in (
+        (0, Action.FORWARD, Source.TELEOP, 1.0, "drive"),
+        (2**31, Action.STAY, Source.POLICY, 0.3, "a-much-longer_id"),
+    ):
+        ours = codec.encode_command(
+            action=action, source=source, sequence=seq, stamp_ns=stamp, controller=ctl, session="0f0f", confidence=conf
+        )
         ref = messages.nav_action(stamp, seq, action, source, confidence=conf)
         ref.header.frame_id = f"{ctl}/0f0f"
         assert ours == serialize(ref, topics.ACTION_TYPE)
@@ -109,14 +137,38 @@ def test_hand_rolled_cdr_equals_rosbags() -> None:
         assert ours == serialize(messages.pose_stamped(stamp, *pose), topics.POSE_TYPE)
         t, back = codec.decode_pose(ours)
         assert t == stamp and back == pytest.approx(pose)
-    st = codec.Status(stamp_ns=stamp, controller="x1", last_sequence=77, last_action=Action.RIGHT,
-                      last_source=Source.POLICY, moving=True, blocked=True, stop_reason=StopReason.MALFORMED,
-                      executed=9, rejected_stale=1, rejected_sequence=2, rejected_controller=3, malformed=4,
-                      rejected_no_token=5)
+    st = codec.Status(
+        stamp_ns=stamp,
+        controller="x1",
+        last_sequence=77,
+        last_action=Action.RIGHT,
+        last_source=Source.POLICY,
+        moving=True,
+        blocked=True,
+        stop_reason=StopReason.MALFORMED,
+        executed=9,
+        rejected_stale=1,
+        rejected_sequence=2,
+        rejected_controller=3,
+        malformed=4,
+        rejected_no_token=5,
+    )
     ref = msg_class(codec.STATUS_TYPE)(
-        header=messages.header(stamp), controller="x1", last_sequence=77, last_action=3, last_source=2, moving=True,
-        blocked=True, stop_reason=4, executed=9, rejected_stale=1, rejected_sequence=2, rejected_controller=3,
-        malformed=4, rejected_no_token=5)
+        header=messages.header(stamp),
+        controller="x1",
+        last_sequence=77,
+        last_action=3,
+        last_source=2,
+        moving=True,
+        blocked=True,
+        stop_reason=4,
+        executed=9,
+        rejected_stale=1,
+        rejected_sequence=2,
+        rejected_controller=3,
+        malformed=4,
+        rejected_no_token=5,
+    )
     assert codec.encode_status(st) == serialize(ref, codec.STATUS_TYPE)
     frame = codec.encode_frame("robot", stamp, b"\xff\xd8" + bytes(range(200)))
     via_rosbags = deserialize(frame, topics.IMAGE_TYPE)
@@ -127,8 +179,17 @@ def test_hand_rolled_cdr_equals_rosbags() -> None:
 def test_frame_and_status_codecs() -> None:
     f = codec.decode_frame(codec.encode_frame("robot", 3 * S + 9, b"\xff\xd8jpeg"))
     assert (f.camera, f.stamp_ns, f.jpeg) == ("robot", 3 * S + 9, b"\xff\xd8jpeg")
-    st = codec.Status(stamp_ns=S, controller="drive", last_sequence=4, last_action=Action.LEFT, moving=True,
-                      stop_reason=StopReason.TIMEOUT, executed=5, rejected_stale=1, malformed=2)
+    st = codec.Status(
+        stamp_ns=S,
+        controller="drive",
+        last_sequence=4,
+        last_action=Action.LEFT,
+        moving=True,
+        stop_reason=StopReason.TIMEOUT,
+        executed=5,
+        rejected_stale=1,
+        malformed=2,
+    )
     assert codec.decode_status(codec.encode_status(st)) == st
     assert "malformed 2" in st.line()
     st.rejected_no_token = 3
@@ -156,8 +217,9 @@ def test_camera_adapter_reads_video_and_hands_actions_to_the_velocity_seam(tmp_p
         out.write(np.full((72, 96, 3), 40 * i, np.uint8))
     out.release()
     calls: list[tuple[float, float]] = []
-    ad = CameraAdapter(str(video), lambda v, w: calls.append((v, w)), image_size=32, step_m=0.2, turn_deg=30,
-                       action_period_s=1.0)
+    ad = CameraAdapter(
+        str(video), lambda v, w: calls.append((v, w)), image_size=32, step_m=0.2, turn_deg=30, action_period_s=1.0
+    )
     obs = [ad.capture() for _ in range(7)]  # past the end: the file loops
     assert all(len(o.frames) == 1 for o in obs)
     img = cv2.imdecode(np.frombuffer(obs[0].frames[0].jpeg, np.uint8), cv2.IMREAD_COLOR)

@@ -34,8 +34,9 @@ def free_endpoint(scheme: str = "tls") -> str:
 def lab(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
     """A lab folder: certificates, credentials, and the shipped configs."""
     monkeypatch.chdir(tmp_path)
-    subprocess.run(["sh", str(CONFIGS / "make_certs.sh"), "robot", "pilot", "viewer"], check=True,
-                   capture_output=True, timeout=60)
+    subprocess.run(
+        ["sh", str(CONFIGS / "make_certs.sh"), "robot", "pilot", "viewer"], check=True, capture_output=True, timeout=60
+    )
     (tmp_path / "credentials.txt").write_text("pilot:pilot-secret\nviewer:viewer-secret\n")
     shutil.copy(CONFIGS / "lab.json5", tmp_path / "lab.json5")
     return tmp_path
@@ -45,7 +46,9 @@ def controller_config(lab: Path, name: str, *, user: str, password: str, cert: s
     text = (CONFIGS / "lab_controller.json5").read_text()
     text = text.replace('user: "pilot"', f'user: "{user}"').replace('"change-me-pilot"', f'"{password}"')
     if cert is None:  # no client certificate at all
-        text = text.replace('connect_certificate: "pilot.pem",', "").replace('connect_private_key: "pilot-key.pem",', "")
+        text = text.replace('connect_certificate: "pilot.pem",', "").replace(
+            'connect_private_key: "pilot-key.pem",', ""
+        )
     else:
         text = text.replace('"pilot.pem"', f'"{cert}.pem"').replace('"pilot-key.pem"', f'"{cert}-key.pem"')
     path = lab / f"{name}.json5"
@@ -73,15 +76,21 @@ class FakeWorld:
 
 
 def drive(ep: str, cfg: Path, controller_id: str = "drive", timeout_s: float = 3.0) -> Controller:
-    return Controller(DriveConfig(session=SessionConfig(connect=(ep,), zenoh_config=cfg, lease_s=0.5),
-                                  controller_id=controller_id, connect_timeout_s=timeout_s)).start()
+    return Controller(
+        DriveConfig(
+            session=SessionConfig(connect=(ep,), zenoh_config=cfg, lease_s=0.5),
+            controller_id=controller_id,
+            connect_timeout_s=timeout_s,
+        )
+    ).start()
 
 
 def test_lab_acl_usrpwd_and_mtls(lab: Path) -> None:
     ep = free_endpoint()
     adapter = SimAdapter(FakeWorld(), 0, action_period_s=0.2)
-    agent = Agent(adapter, AgentConfig(session=SessionConfig(listen=(ep,), zenoh_config=lab / "lab.json5"),
-                                       frame_rate_hz=20)).start()
+    agent = Agent(
+        adapter, AgentConfig(session=SessionConfig(listen=(ep,), zenoh_config=lab / "lab.json5"), frame_rate_hz=20)
+    ).start()
     try:
         # a pilot with the right password and certificate drives
         pilot = drive(ep, controller_config(lab, "pilot", user="pilot", password="pilot-secret", cert="pilot"))
@@ -93,14 +102,19 @@ def test_lab_acl_usrpwd_and_mtls(lab: Path) -> None:
             pilot.close()
 
         # wrong password, or no client certificate: no link at all
-        for name, kw in (("wrongpw", dict(user="pilot", password="guess", cert="pilot")),
-                         ("nocert", dict(user="pilot", password="pilot-secret", cert=None))):
+        for name, kw in (
+            ("wrongpw", dict(user="pilot", password="guess", cert="pilot")),
+            ("nocert", dict(user="pilot", password="pilot-secret", cert=None)),
+        ):
             with pytest.raises(LinkError, match="no robot 'laikago'"):
                 drive(ep, controller_config(lab, name, **kw), timeout_s=1.5)  # type: ignore[arg-type]
 
         # a viewer (right password and certificate, no command permission) watches but cannot move it
-        viewer = drive(ep, controller_config(lab, "viewer", user="viewer", password="viewer-secret", cert="viewer"),
-                       controller_id="viewer")
+        viewer = drive(
+            ep,
+            controller_config(lab, "viewer", user="viewer", password="viewer-secret", cert="viewer"),
+            controller_id="viewer",
+        )
         try:
             assert viewer.wait_frame(0, 3.0) and viewer.robot_info["robot"] == "laikago"
             for _ in range(3):
@@ -111,14 +125,24 @@ def test_lab_acl_usrpwd_and_mtls(lab: Path) -> None:
             viewer.close()
         assert adapter.state == 1 and adapter.moves == 1
         st = agent.status  # the viewer's commands never reached the agent: the ACL dropped them
-        assert (st.executed, st.rejected_controller, st.rejected_stale, st.rejected_sequence, st.malformed) == (1, 0, 0, 0, 0)
+        assert (st.executed, st.rejected_controller, st.rejected_stale, st.rejected_sequence, st.malformed) == (
+            1,
+            0,
+            0,
+            0,
+            0,
+        )
         assert not any(c == "viewer" for c, _ in agent.gate.live)  # nor did its controller token
 
         # a viewer's certificate with the pilot's password is neither pilot nor viewer: the ACL
         # subjects bind the user name to the certificate's common name, so it gets nothing
         with pytest.raises(LinkError, match="no robot 'laikago'"):
-            drive(ep, controller_config(lab, "mixed", user="pilot", password="pilot-secret", cert="viewer"),
-                  controller_id="mixed", timeout_s=1.5)
+            drive(
+                ep,
+                controller_config(lab, "mixed", user="pilot", password="pilot-secret", cert="viewer"),
+                controller_id="mixed",
+                timeout_s=1.5,
+            )
         assert adapter.moves == 1 and agent.status.executed == 1
     finally:
         agent.close()

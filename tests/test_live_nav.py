@@ -91,7 +91,7 @@ class LinkBytesEnv(NavEnv):
     def goal_image(self) -> np.ndarray:
         ok, buf = cv2.imencode(".jpg", cv2.cvtColor(super().goal_image, cv2.COLOR_RGB2BGR))
         assert ok
-        return decode_rgb(buf.tobytes())   # as read_goal reads the file: OpenCV's decoder, to RGB
+        return decode_rgb(buf.tobytes())  # as read_goal reads the file: OpenCV's decoder, to RGB
 
 
 def goal_file(world: Any, task: Task, path: Path) -> Path:
@@ -105,8 +105,22 @@ def goal_file(world: Any, task: Task, path: Path) -> Path:
 def harness(world: Any, policy: MapPolicy, tasks: list[Task], env: NavEnv, name: str) -> list[EpisodeResult]:
     """The eval harness's episode (`run_episode`, what evaluate_policy runs per task) on each task."""
     cfg = EvalConfig(distances=(DISTANCE,), episodes=len(tasks), seed=TASK_SEED, record=False, strips=0)
-    return [run_episode(world, env, policy, start=t.start, goal=t.goal, distance=DISTANCE, index=i,
-                        goal_camera=t.camera, cfg=cfg, name=name, log_path=None)[0] for i, t in enumerate(tasks)]
+    return [
+        run_episode(
+            world,
+            env,
+            policy,
+            start=t.start,
+            goal=t.goal,
+            distance=DISTANCE,
+            index=i,
+            goal_camera=t.camera,
+            cfg=cfg,
+            name=name,
+            log_path=None,
+        )[0]
+        for i, t in enumerate(tasks)
+    ]
 
 
 @dataclass
@@ -122,21 +136,29 @@ class Live:
 
 def serve(world: Any) -> tuple[Agent, str]:
     ep = free_endpoint()
-    agent = Agent(SimAdapter(world, world.states()[0], action_period_s=PERIOD_S),
-                  AgentConfig(session=SessionConfig(listen=(ep,)), frame_rate_hz=20)).start()
+    agent = Agent(
+        SimAdapter(world, world.states()[0], action_period_s=PERIOD_S),
+        AgentConfig(session=SessionConfig(listen=(ep,)), frame_rate_hz=20),
+    ).start()
     return agent, ep
 
 
-def drive_live(agent: Agent, ep: str, policy: MapPolicy, world: Any, task: Task, goal: Path, limit: int,
-               record: Path) -> Live:
+def drive_live(
+    agent: Agent, ep: str, policy: MapPolicy, world: Any, task: Task, goal: Path, limit: int, record: Path
+) -> Live:
     """One episode over the link: the robot put at the start, a controller with the policy and
     the goal file, autonomy on until it ends by itself (bounded); checks its record."""
     adapter = agent.adapter
     assert isinstance(adapter, SimAdapter)
     adapter.reset(task.start)
-    executed = agent.status.executed   # the agent counts across controllers
-    cfg = DriveConfig(session=SessionConfig(connect=(ep,), lease_s=0.5), connect_timeout_s=10.0,
-                      step_limit=limit, record=record, goal_pose=world.pose(task.goal))
+    executed = agent.status.executed  # the agent counts across controllers
+    cfg = DriveConfig(
+        session=SessionConfig(connect=(ep,), lease_s=0.5),
+        connect_timeout_s=10.0,
+        step_limit=limit,
+        record=record,
+        goal_pose=world.pose(task.goal),
+    )
     ctl = Controller(cfg, policy=policy, goal_rgb=read_goal(goal), goal_jpeg=goal.read_bytes())
     ctl.start()
     try:
@@ -151,8 +173,9 @@ def drive_live(agent: Agent, ep: str, policy: MapPolicy, world: Any, task: Task,
         assert len(ctl.sent) == sent and not ctl.autonomy
         actions = [a for _, a, _ in ctl.sent]
         assert all(src == Source.POLICY for _, _, src in ctl.sent)
-        live = Live(ctl.arrival is not None, adapter.state == task.goal, [a.name for a in actions], elapsed, ended,
-                    ctl.arrival)
+        live = Live(
+            ctl.arrival is not None, adapter.state == task.goal, [a.name for a in actions], elapsed, ended, ctl.arrival
+        )
     finally:
         ctl.close()
     # the run ended by itself (the policy's arrival or its step limit), not at the time limit
@@ -183,8 +206,16 @@ def check_record(log: Path, live: Live, n_commands: int) -> None:
         assert last.confidence == pytest.approx(live.arrival, abs=1e-6)
 
 
-def compare(world: Any, policy: MapPolicy, tasks: list[Task], plain: list[EpisodeResult],
-            same_bytes: list[EpisodeResult], tmp_path: Path, *, plain_agrees: bool) -> list[Live]:
+def compare(
+    world: Any,
+    policy: MapPolicy,
+    tasks: list[Task],
+    plain: list[EpisodeResult],
+    same_bytes: list[EpisodeResult],
+    tmp_path: Path,
+    *,
+    plain_agrees: bool,
+) -> list[Live]:
     """Drive every task live. Assert the live runs agree with the harness fed the link's bytes
     (`same_bytes`) on most episodes' outcome and actions; with `plain_agrees`, also with the
     harness on the sim's own renders (`plain`) on most episodes' outcome."""
@@ -193,8 +224,19 @@ def compare(world: Any, policy: MapPolicy, tasks: list[Task], plain: list[Episod
     assert any(e.stopped for e in same_bytes), "the policy never said it had arrived: nothing to compare"
     agent, ep = serve(world)
     try:
-        lives = [drive_live(agent, ep, policy, world, t, goal_file(world, t, tmp_path / f"goal_{i}.jpg"), limit,
-                            tmp_path / f"run_{i}.mcap") for i, t in enumerate(tasks)]
+        lives = [
+            drive_live(
+                agent,
+                ep,
+                policy,
+                world,
+                t,
+                goal_file(world, t, tmp_path / f"goal_{i}.jpg"),
+                limit,
+                tmp_path / f"run_{i}.mcap",
+            )
+            for i, t in enumerate(tasks)
+        ]
     finally:
         agent.close()
 
@@ -205,9 +247,11 @@ def compare(world: Any, policy: MapPolicy, tasks: list[Task], plain: list[Episod
     agree = sum(a == b for a, b in on_bytes)
     same = sum(h.actions == lv.actions for h, lv in zip(same_bytes, lives))
     agree_plain = sum(a == b for a, b in on_renders)
-    print(f"stopped at goal (harness on the link's bytes, live): {on_bytes}, agree {agree}/{len(tasks)}, "
-          f"same actions {same}/{len(tasks)}; (harness on the sim's renders, live): {on_renders}, "
-          f"agree {agree_plain}/{len(tasks)}")
+    print(
+        f"stopped at goal (harness on the link's bytes, live): {on_bytes}, agree {agree}/{len(tasks)}, "
+        f"same actions {same}/{len(tasks)}; (harness on the sim's renders, live): {on_renders}, "
+        f"agree {agree_plain}/{len(tasks)}"
+    )
     assert agree >= len(tasks) - 1 and same >= len(tasks) - 1
     if plain_agrees:
         assert agree_plain >= len(tasks) - 1
@@ -238,8 +282,12 @@ def tiny(world: Any, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Pa
     mp.setenv("LEGNAV_CACHE_DIR", str(tmp_path_factory.getbasetemp() / "render-cache"))
     try:
         collect_demos(world, root / "human", n=70, steps=10, seed=5, progress=False)
-        pmap = build_place_map(StepTable.load([root / "human"], size=MAP_FRAME_SIZE, progress=False),
-                               world="navworld", labels=(Source.EXPERT,), view_model=False)
+        pmap = build_place_map(
+            StepTable.load([root / "human"], size=MAP_FRAME_SIZE, progress=False),
+            world="navworld",
+            labels=(Source.EXPERT,),
+            view_model=False,
+        )
     finally:
         mp.undo()
     return root / "human", pmap.save(root / "tiny.map.npz")
@@ -257,9 +305,9 @@ def tiny_tasks(world: Any, tiny: tuple[Path, Path], tiny_policy: MapPolicy) -> t
     return tasks, harness(world, tiny_policy, tasks, LinkBytesEnv(world, end_at_goal=False), "link-bytes")
 
 
-def test_live_drive_stops_where_the_harness_does(world: Any, tiny_policy: MapPolicy,
-                                                 tiny_tasks: tuple[list[Task], list[EpisodeResult]],
-                                                 tmp_path: Path) -> None:
+def test_live_drive_stops_where_the_harness_does(
+    world: Any, tiny_policy: MapPolicy, tiny_tasks: tuple[list[Task], list[EpisodeResult]], tmp_path: Path
+) -> None:
     tasks, same_bytes = tiny_tasks
     plain = harness(world, tiny_policy, tasks, NavEnv(world, end_at_goal=False), "map")
     # this map places a goal image that is a demonstration's own render exactly, and a JPEG of it
@@ -267,9 +315,13 @@ def test_live_drive_stops_where_the_harness_does(world: Any, tiny_policy: MapPol
     compare(world, tiny_policy, tasks, plain, same_bytes, tmp_path, plain_agrees=False)
 
 
-def test_drive_command_exits_at_the_goal(world: Any, tiny: tuple[Path, Path],
-                                         tiny_tasks: tuple[list[Task], list[EpisodeResult]], tmp_path: Path,
-                                         capsys: pytest.CaptureFixture[str]) -> None:
+def test_drive_command_exits_at_the_goal(
+    world: Any,
+    tiny: tuple[Path, Path],
+    tiny_tasks: tuple[list[Task], list[EpisodeResult]],
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
     """`legnav drive --autonomy` with the map, on a task where the harness stops at the goal:
     drive stops there by itself, says so and exits 0 long before --duration-s."""
     tasks, results = tiny_tasks
@@ -280,12 +332,30 @@ def test_drive_command_exits_at_the_goal(world: Any, tiny: tuple[Path, Path],
     adapter = agent.adapter
     assert isinstance(adapter, SimAdapter)
     adapter.reset(task.start)
-    handlers = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}   # drive sets its own
+    handlers = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}  # drive sets its own
     log = tmp_path / "drive.mcap"
     try:
         t0 = time.monotonic()
-        rc = main(["drive", "--connect", ep, "--goal", str(goal), "--policy", str(tiny[1]), "--autonomy",
-                   "--keys", "", "--duration-s", "60", "--connect-timeout-s", "10", "--record", str(log)])
+        rc = main(
+            [
+                "drive",
+                "--connect",
+                ep,
+                "--goal",
+                str(goal),
+                "--policy",
+                str(tiny[1]),
+                "--autonomy",
+                "--keys",
+                "",
+                "--duration-s",
+                "60",
+                "--connect-timeout-s",
+                "10",
+                "--record",
+                str(log),
+            ]
+        )
         elapsed = time.monotonic() - t0
     finally:
         for s, h in handlers.items():
@@ -306,8 +376,9 @@ def test_drive_command_exits_at_the_goal(world: Any, tiny: tuple[Path, Path],
 
 
 @pytest.mark.slow
-def test_live_drive_stops_where_evaluate_policy_does(world: Any, tmp_path_factory: pytest.TempPathFactory,
-                                                    tmp_path: Path) -> None:
+def test_live_drive_stops_where_evaluate_policy_does(
+    world: Any, tmp_path_factory: pytest.TempPathFactory, tmp_path: Path
+) -> None:
     """`legnav map build` of 150 demonstrations (view model, bridges checked: ~2 min), and
     evaluate_policy's tasks of (TASK_SEED, DISTANCE) anywhere in the world."""
     root = tmp_path_factory.mktemp("livenav")
@@ -322,11 +393,18 @@ def test_live_drive_stops_where_evaluate_policy_does(world: Any, tmp_path_factor
     policy = MapPolicy(PlaceMap.load(path))
     cfg = EvalConfig(distances=(DISTANCE,), episodes=EPISODES, seed=TASK_SEED, record=False, strips=0)
     plain = evaluate_policy(world, policy, cfg, tmp_path / "eval", name="map", progress=False).episodes
-    same_bytes = evaluate_policy(world, policy, cfg, tmp_path / "eval-bytes", name="map", progress=False,
-                                 env_factory=lambda w: LinkBytesEnv(w, end_at_goal=False)).episodes
+    same_bytes = evaluate_policy(
+        world,
+        policy,
+        cfg,
+        tmp_path / "eval-bytes",
+        name="map",
+        progress=False,
+        env_factory=lambda w: LinkBytesEnv(w, end_at_goal=False),
+    ).episodes
     rng = task_rng(TASK_SEED, DISTANCE)
     tasks = []
-    for e in plain:    # evaluate_policy's tasks, drawn as it draws them
+    for e in plain:  # evaluate_policy's tasks, drawn as it draws them
         start, goal = world.sample_task(rng, DISTANCE)
         tasks.append(Task(start, goal, world.human_cameras[int(rng.integers(len(world.human_cameras)))]))
         assert tasks[-1].camera == e.goal_camera

@@ -58,14 +58,16 @@ def _walks(world):
                 break
             chain.append((s, a, t))
             s = t
-        if ok and len(moves) == 60:          # 36 turns, 24 steps: nothing blocked
+        if ok and len(moves) == 60:  # 36 turns, 24 steps: nothing blocked
             return core, moves, chain
     raise AssertionError("no open 3x3 block in OfficeWorld")
 
 
 def test_a_wrong_turn_on_a_bridge_is_put_right_by_the_views(office):
     core, moves, chain = _walks(office)
-    places = sorted({s for s, _, _ in moves + chain} | {t for _, _, t in moves + chain}, key=lambda s: (s.ix, s.iy, s.ih))
+    places = sorted(
+        {s for s, _, _ in moves + chain} | {t for _, _, t in moves + chain}, key=lambda s: (s.ix, s.iy, s.ih)
+    )
     idx = {s: i for i, s in enumerate(places)}
     fe, odo = PixelFeatures(32), Odometry.for_world("officeworld")
     imgs = [{c: office.render(s, c) for c in RIG} for s in places]
@@ -74,11 +76,11 @@ def test_a_wrong_turn_on_a_bridge_is_put_right_by_the_views(office):
     F = fe.encode(np.stack([im["waist"] for im in imgs]))
     true = np.array([(idx[s], int(a), idx[t]) for s, a, t in moves + chain])
     wrong = true.copy()
-    turn = len(moves) + 1                                   # the dead end's LEFT, labelled RIGHT
+    turn = len(moves) + 1  # the dead end's LEFT, labelled RIGHT
     assert wrong[turn, 1] == int(Action.LEFT)
     wrong[turn, 1] = int(Action.RIGHT)
 
-    def fits(coords, edges):   # how many transitions the poses agree with
+    def fits(coords, edges):  # how many transitions the poses agree with
         return sum(bool((odo.apply(coords[p][None], a)[0] == coords[q]).all()) for p, a, q in edges)
 
     def verified(labels):
@@ -89,7 +91,7 @@ def test_a_wrong_turn_on_a_bridge_is_put_right_by_the_views(office):
         return coords.copy(), v.run(), v
 
     before, after, v = verified(wrong)
-    assert fits(before, true) == len(true) - 1               # the turn: the steps after it follow it
+    assert fits(before, true) == len(true) - 1  # the turn: the steps after it follow it
     assert fits(after, true) == len(true)
     assert [(int(k), a, b) for k, a, b in v.changed] == [(turn, int(Action.RIGHT), int(Action.LEFT))]
     # right labels stay as they are

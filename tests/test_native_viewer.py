@@ -38,9 +38,12 @@ LAVAPIPE = glob.glob("/usr/share/vulkan/icd.d/lvp_icd*.json")
 LEGNAV = Path(sys.executable).with_name("legnav")  # the venv's entry point, run by its path
 SCREEN = (1600, 1000)
 WHY_NO_WINDOW = (
-    "Xvfb is Linux's" if not sys.platform.startswith("linux")
-    else "Xvfb is not installed (apt-get install -y xvfb)" if XVFB is None
-    else "Mesa's CPU Vulkan is not installed (apt-get install -y mesa-vulkan-drivers)" if not LAVAPIPE
+    "Xvfb is Linux's"
+    if not sys.platform.startswith("linux")
+    else "Xvfb is not installed (apt-get install -y xvfb)"
+    if XVFB is None
+    else "Mesa's CPU Vulkan is not installed (apt-get install -y mesa-vulkan-drivers)"
+    if not LAVAPIPE
     else ""
 )
 needs_window = pytest.mark.skipif(bool(WHY_NO_WINDOW), reason=WHY_NO_WINDOW)
@@ -63,7 +66,9 @@ def viewers_on(port: int) -> list[psutil.Process]:
     found = []
     for proc in psutil.process_iter(["name"]):
         try:
-            if proc.info["name"] == "rerun" and any(c.status == psutil.CONN_LISTEN and c.laddr.port == port for c in proc.net_connections(kind="tcp")):
+            if proc.info["name"] == "rerun" and any(
+                c.status == psutil.CONN_LISTEN and c.laddr.port == port for c in proc.net_connections(kind="tcp")
+            ):
                 found.append(proc)
         except (psutil.NoSuchProcess, psutil.AccessDenied):
             pass
@@ -91,7 +96,18 @@ def port() -> Iterator[int]:
 def xvfb() -> Iterator[str]:
     """A fresh X display (the server picks a free number), killed afterwards."""
     read, write = os.pipe()
-    cmd = [str(XVFB), "-displayfd", str(write), "-screen", "0", f"{SCREEN[0]}x{SCREEN[1]}x24", "-extension", "Composite", "-nolisten", "tcp"]
+    cmd = [
+        str(XVFB),
+        "-displayfd",
+        str(write),
+        "-screen",
+        "0",
+        f"{SCREEN[0]}x{SCREEN[1]}x24",
+        "-extension",
+        "Composite",
+        "-nolisten",
+        "tcp",
+    ]
     log = tempfile.TemporaryFile()
     server = subprocess.Popen(cmd, pass_fds=(write,), stdout=log, stderr=subprocess.STDOUT)
     os.close(write)
@@ -201,10 +217,14 @@ def test_replay_opens_the_viewer_in_a_real_window(tmp_path: Path, xvfb: str, por
     shot = tmp_path / "replay_native.png"
     cv2.imwrite(str(shot), cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
     found = {cam: find(f, img) for cam, f in frames.items()}
-    assert all(score > 0.75 for score, _, _ in found.values()), f"camera frames not on screen: {found} (screenshot {shot})"
+    assert all(score > 0.75 for score, _, _ in found.values()), (
+        f"camera frames not on screen: {found} (screenshot {shot})"
+    )
     corners = [at for _, at, _ in found.values()]
     width = min(w for *_, w in found.values())
-    assert all(abs(a[0] - b[0]) + abs(a[1] - b[1]) > width // 2 for i, a in enumerate(corners) for b in corners[i + 1:]), found  # four panels
+    assert all(
+        abs(a[0] - b[0]) + abs(a[1] - b[1]) > width // 2 for i, a in enumerate(corners) for b in corners[i + 1 :]
+    ), found  # four panels
     if os.environ.get("LEGNAV_UPDATE_SCREENSHOT"):
         DOCS.mkdir(exist_ok=True)
         shutil.copy(shot, DOCS / "replay_native.png")
@@ -219,18 +239,30 @@ def test_replay_opens_the_viewer_in_a_real_window(tmp_path: Path, xvfb: str, por
 def test_a_viewer_that_cannot_start_is_one_line(tmp_path: Path, xvfb: str, port: int) -> None:
     """Without Vulkan the viewer falls back to GL, which Mesa's CPU GL cannot draw with: it exits."""
     log = write_sim_log(tmp_path / "sim.mcap", episodes=1, labels=False)
-    r = legnav("replay", str(log), "--grpc-port", str(port), "--no-progress", env=bare_env(DISPLAY=xvfb, VK_ICD_FILENAMES="/nonexistent.json"))
+    r = legnav(
+        "replay",
+        str(log),
+        "--grpc-port",
+        str(port),
+        "--no-progress",
+        env=bare_env(DISPLAY=xvfb, VK_ICD_FILENAMES="/nonexistent.json"),
+    )
     err = one_line_error(r)
-    assert f"the rerun viewer could not start on DISPLAY={xvfb} (exit " in err and err.endswith("use --save OUT.rrd or --web instead"), err
+    assert f"the rerun viewer could not start on DISPLAY={xvfb} (exit " in err and err.endswith(
+        "use --save OUT.rrd or --web instead"
+    ), err
     assert viewers_on(port) == []
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="off Linux a display is always there")
-def test_no_display_is_one_line(tmp_path: Path, port: int, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+def test_no_display_is_one_line(
+    tmp_path: Path, port: int, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
     log = write_sim_log(tmp_path / "sim.mcap", episodes=1, labels=False)
     r = legnav("replay", str(log), "--grpc-port", str(port), "--no-progress", env=bare_env())
     assert one_line_error(r) == (
-        "legnav: error: no display for the rerun viewer (DISPLAY and WAYLAND_DISPLAY are not set): use --save OUT.rrd or --web instead"
+        "legnav: error: no display for the rerun viewer (DISPLAY and WAYLAND_DISPLAY are not set): "
+        "use --save OUT.rrd or --web instead"
     )
     if not Path("/tmp/.X11-unix/X7731").exists():
         r = legnav("replay", str(log), "--grpc-port", str(port), "--no-progress", env=bare_env(DISPLAY=":7731"))
@@ -243,11 +275,24 @@ def test_no_display_is_one_line(tmp_path: Path, port: int, monkeypatch: pytest.M
     monkeypatch.setattr(rerun_sinks, "VIEWER_PORT", port)
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
-    argv = ["record", "--camera", "head=synth:5", "-o", str(tmp_path / "x.mcap"), "--duration", "1", "--view", "spawn", "--quiet"]
+    argv = [
+        "record",
+        "--camera",
+        "head=synth:5",
+        "-o",
+        str(tmp_path / "x.mcap"),
+        "--duration",
+        "1",
+        "--view",
+        "spawn",
+        "--quiet",
+    ]
     assert main(argv) == 2
     err = capsys.readouterr().err.strip()
-    assert err == ("legnav: error: --view spawn: cannot open the rerun view: no display for the rerun viewer "
-                   "(DISPLAY and WAYLAND_DISPLAY are not set): use --view FILE.rrd instead"), err
+    assert err == (
+        "legnav: error: --view spawn: cannot open the rerun view: no display for the rerun viewer "
+        "(DISPLAY and WAYLAND_DISPLAY are not set): use --view FILE.rrd instead"
+    ), err
 
 
 def magenta_jpeg() -> bytes:
@@ -262,7 +307,9 @@ def magenta_pixels(img: np.ndarray) -> int:
 
 
 @needs_window
-def test_record_and_drive_live_views_open_the_viewer(tmp_path: Path, xvfb: str, port: int, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_record_and_drive_live_views_open_the_viewer(
+    tmp_path: Path, xvfb: str, port: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
     """The live views of `record --view spawn` and `drive --view spawn` (with `--view-save`
     too): a frame shows in the window they start, and drive's also lands in its file."""
     from rerun.chunk import RrdReader
@@ -281,7 +328,9 @@ def test_record_and_drive_live_views_open_the_viewer(tmp_path: Path, xvfb: str, 
     img = wait_for_screen(xvfb, lambda im: magenta_pixels(im) > 5000)
     assert magenta_pixels(img) > 5000, "record's frame is not in the window"
     stop([viewer])
-    assert magenta_pixels(wait_for_screen(xvfb, lambda im: magenta_pixels(im) == 0, timeout_s=20)) == 0  # its window went with it
+    assert (
+        magenta_pixels(wait_for_screen(xvfb, lambda im: magenta_pixels(im) == 0, timeout_s=20)) == 0
+    )  # its window went with it
 
     saved = tmp_path / "drive.rrd"
     view = DriveView(robot_id="t", spawn=True, save=saved)

@@ -53,7 +53,10 @@ def test_fast_registration_equals_masked_ncc():
         m = cv2.warpPerspective(np.ones((S, S), np.float32), H, (S, S), flags=cv2.INTER_NEAREST, borderValue=0) > 0.5
         np.testing.assert_allclose(reg.scores(img, a), masked_ncc(w, m, views[rows[a]]), atol=1e-5)
     # a 90 deg turn keeps nothing of a 75 deg view: that move is left out, not scored as noise
-    assert set(ActionRegistration(views, action_warps(S, 5.0, 90.0, 1.14)).warps) == {int(Action.FORWARD), int(Action.BACKWARD)}
+    assert set(ActionRegistration(views, action_warps(S, 5.0, 90.0, 1.14)).warps) == {
+        int(Action.FORWARD),
+        int(Action.BACKWARD),
+    }
 
 
 def test_goal_with_no_mapped_neighbour_is_a_candidate(sim_logs, tmp_path):
@@ -68,7 +71,9 @@ def test_goal_with_no_mapped_neighbour_is_a_candidate(sim_logs, tmp_path):
     lonely = None
     for q in pmap.coords.tolist():  # two forward steps before a place, with nothing mapped around
         u = tuple(int(v) for v in odo.invert(odo.invert(np.array([q]), Action.FORWARD), Action.FORWARD)[0])
-        near = {tuple(odo.apply(np.array([u]), m)[0]) for m in (Action.FORWARD, Action.BACKWARD, Action.LEFT, Action.RIGHT)}
+        near = {
+            tuple(odo.apply(np.array([u]), m)[0]) for m in (Action.FORWARD, Action.BACKWARD, Action.LEFT, Action.RIGHT)
+        }
         if u not in mapped and not near & mapped:
             lonely = u
             break
@@ -119,8 +124,12 @@ def test_map_from_walk_trained_idm(sim_logs, tmp_path):
     """Labels from the pixel IDM trained on the robot walks: the map is built and says how."""
     human, walks = sim_logs
     out = tmp_path / "idm.map.npz"
-    assert main(["map", "build", str(human), "--walks", str(walks), "--labels", "none",
-                 "--idm-steps", "60", "-o", str(out)]) == 0
+    assert (
+        main(
+            ["map", "build", str(human), "--walks", str(walks), "--labels", "none", "--idm-steps", "60", "-o", str(out)]
+        )
+        == 0
+    )
     info = PlaceMap.load(out).info
     assert info["idm_walk_transitions"] > 20 and info["labelled"] == 150 * 10
     assert 0.0 <= info["label_accuracy_vs_expert"] <= 1.0 and info["idm_second_round_pairs"] >= 0
@@ -137,8 +146,24 @@ def test_walk_trained_idm_labels_human_views(sim_logs, tmp_path, monkeypatch):
     finally:
         world.close()
     out = tmp_path / "idm.map.npz"
-    assert main(["map", "build", str(human), "--walks", str(tmp_path / "walks"), "--labels", "none",
-                 "--idm-steps", "600", "-o", str(out)]) == 0
+    assert (
+        main(
+            [
+                "map",
+                "build",
+                str(human),
+                "--walks",
+                str(tmp_path / "walks"),
+                "--labels",
+                "none",
+                "--idm-steps",
+                "600",
+                "-o",
+                str(out),
+            ]
+        )
+        == 0
+    )
     assert PlaceMap.load(out).info["label_accuracy_vs_expert"] > 0.6  # chance: 0.25
 
 
@@ -150,8 +175,14 @@ def test_filter_with_actions_beats_single_frame():
     rng = np.random.default_rng(0)
     feats = rng.normal(size=(12, 16))
     feats /= np.linalg.norm(feats, axis=1, keepdims=True)
-    pmap = PlaceMap("officeworld", ["head"], coords, feats[:, None, :].astype(np.float32), np.ones((12, 1), bool),
-                    np.zeros((0, 4), np.int64))
+    pmap = PlaceMap(
+        "officeworld",
+        ["head"],
+        coords,
+        feats[:, None, :].astype(np.float32),
+        np.ones((12, 1), bool),
+        np.zeros((0, 4), np.int64),
+    )
     grid = MapGrid(pmap, margin=0)
     assert odo.apply(np.array([[0, 0, 0]]), Action.FORWARD).tolist() == [[1, 0, 0]]
 
@@ -237,7 +268,7 @@ def test_a_hypothesis_near_the_goal_decides_the_move(expert_map):
     assert D is not None
     cost = policy._step_cost()
 
-    def best(s: int) -> set[int]:   # the moves on a shortest way from s
+    def best(s: int) -> set[int]:  # the moves on a shortest way from s
         q = [cost[n] + D[n] if n >= 0 else np.inf for n in g.next[[int(a) for a in MOVES], s]]
         return {i for i, x in enumerate(q) if x == min(q)}
 
@@ -265,8 +296,15 @@ def test_the_link_and_eval_take_a_map_as_policy(tmp_path):
     feats = rng.normal(size=(5, 1, 3 * 32 * 32)).astype(np.float32)
     feats /= np.linalg.norm(feats, axis=2, keepdims=True)
     coords = np.array([[x, 0, 0] for x in range(5)])
-    path = PlaceMap("navworld", ["head"], coords, feats, np.ones((5, 1), bool), np.zeros((0, 4), np.int64),
-                    feature_spec={"kind": "pixels", "size": 32}).save(tmp_path / "tiny.map.npz")
+    path = PlaceMap(
+        "navworld",
+        ["head"],
+        coords,
+        feats,
+        np.ones((5, 1), bool),
+        np.zeros((0, 4), np.int64),
+        feature_spec={"kind": "pixels", "size": 32},
+    ).save(tmp_path / "tiny.map.npz")
     policy = load_policy(path)
     assert isinstance(policy, MapPolicy)
     policy.set_goal(np.full((64, 64, 3), 90, np.uint8))
@@ -299,6 +337,21 @@ def test_bad_maps_and_logs_are_one_line(tmp_path, capsys, sim_logs):
     good = tmp_path / "g.map.npz"
     assert main(["map", "build", str(human), "--labels", "expert", "-o", str(good)]) == 0
     capsys.readouterr()
-    assert main(["eval", "--world", "officeworld", "--policy", str(good), "--episodes", "1", "--no-record",
-                 "-o", str(tmp_path / "ev")]) == 2
+    assert (
+        main(
+            [
+                "eval",
+                "--world",
+                "officeworld",
+                "--policy",
+                str(good),
+                "--episodes",
+                "1",
+                "--no-record",
+                "-o",
+                str(tmp_path / "ev"),
+            ]
+        )
+        == 2
+    )
     assert "a map of navworld, not of officeworld" in capsys.readouterr().err

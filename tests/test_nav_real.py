@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
@@ -36,7 +34,7 @@ def _frame_errors(pmap, world) -> np.ndarray:
     true = np.array([[s.ix, s.iy, s.ih] for s in (world.nearest_state(*p) for p in pmap.true_poses)])
     n = world.lattice.n_headings
     best = None
-    for k in range(0, n, n // 4):     # the lattice's rigid rotations
+    for k in range(0, n, n // 4):  # the lattice's rigid rotations
         a = 2 * np.pi * k / n
         R = np.array([[round(np.cos(a)), -round(np.sin(a))], [round(np.sin(a)), round(np.cos(a))]])
         d = pmap.coords[:, :2] - true[:, :2] @ R.T
@@ -54,7 +52,7 @@ def _frame_errors(pmap, world) -> np.ndarray:
 
 def test_a_map_builds_from_real_logs_by_appearance(real_map) -> None:
     pmap = real_map
-    assert pmap.info["places_by"] == "appearance"            # no two real views are identical
+    assert pmap.info["places_by"] == "appearance"  # no two real views are identical
     assert pmap.info["links"] > 0 and pmap.info["steps_placed"] >= 0.9 * pmap.info["steps"]
     world = make_world("navworld", image_size=64, disk_cache=False)
     try:

@@ -37,26 +37,47 @@ def legnav(*args: str, cwd: Path) -> subprocess.CompletedProcess:
 
 
 CASES = [
-    (["record", "--camera", "a=notes.txt", "-o", "out.mcap", "--duration", "2", "--quiet"],
-     "--camera a=notes.txt: a text file, not a camera or a video"),
-    (["record", "--camera", "a=img.png", "-o", "out.mcap", "--duration", "2", "--quiet"],
-     "--camera a=img.png: a still image (PNG), not a camera or a video"),
-    (["record", "--camera", "a=walk.avi", "--camera", "b=img.ppm", "-o", "out.mcap", "--duration", "2", "--quiet"],
-     "--camera b=img.ppm: a single frame (a still image), not a camera or a video"),
-    (["record", "--camera", "a=empty.mp4", "-o", "out.mcap", "--duration", "2", "--quiet"],
-     "--camera a=empty.mp4: an empty file, not a camera or a video"),
-    (["robot", "serve", "--camera", "notes.txt", "--duration", "2"],
-     "--camera notes.txt: a text file, not a camera device or a video"),
-    (["robot", "serve", "--camera", "img.jpg", "--duration", "2"],
-     "--camera img.jpg: a still image (JPEG), not a camera device or a video"),
-    (["robot", "serve", "--camera", "img.ppm", "--duration", "2"],
-     "--camera img.ppm: a single frame (a still image), not a camera device or a video"),
-    (["ingest", "walk.avi", "walk.avi", "--names", "a,b", "-o", "out.mcap"],
-     "ingest: walk.avi is given twice; each camera needs its own video"),
-    (["ingest", "walk.avi", "../media0/walk.avi", "--names", "a,b", "-o", "out.mcap"],
-     "ingest: walk.avi and ../media0/walk.avi are one file; each camera needs its own video"),
+    (
+        ["record", "--camera", "a=notes.txt", "-o", "out.mcap", "--duration", "2", "--quiet"],
+        "--camera a=notes.txt: a text file, not a camera or a video",
+    ),
+    (
+        ["record", "--camera", "a=img.png", "-o", "out.mcap", "--duration", "2", "--quiet"],
+        "--camera a=img.png: a still image (PNG), not a camera or a video",
+    ),
+    (
+        ["record", "--camera", "a=walk.avi", "--camera", "b=img.ppm", "-o", "out.mcap", "--duration", "2", "--quiet"],
+        "--camera b=img.ppm: a single frame (a still image), not a camera or a video",
+    ),
+    (
+        ["record", "--camera", "a=empty.mp4", "-o", "out.mcap", "--duration", "2", "--quiet"],
+        "--camera a=empty.mp4: an empty file, not a camera or a video",
+    ),
+    (
+        ["robot", "serve", "--camera", "notes.txt", "--duration", "2"],
+        "--camera notes.txt: a text file, not a camera device or a video",
+    ),
+    (
+        ["robot", "serve", "--camera", "img.jpg", "--duration", "2"],
+        "--camera img.jpg: a still image (JPEG), not a camera device or a video",
+    ),
+    (
+        ["robot", "serve", "--camera", "img.ppm", "--duration", "2"],
+        "--camera img.ppm: a single frame (a still image), not a camera device or a video",
+    ),
+    (
+        ["ingest", "walk.avi", "walk.avi", "--names", "a,b", "-o", "out.mcap"],
+        "ingest: walk.avi is given twice; each camera needs its own video",
+    ),
+    (
+        ["ingest", "walk.avi", "../media0/walk.avi", "--names", "a,b", "-o", "out.mcap"],
+        "ingest: walk.avi and ../media0/walk.avi are one file; each camera needs its own video",
+    ),
     (["ingest", "walk.avi", "notes.txt", "--names", "a,b", "-o", "out.mcap"], "notes.txt: a text file, not a video"),
-    (["ingest", "img.png", "walk.avi", "--names", "a,b", "-o", "out.mcap"], "img.png: a still image (PNG), not a video"),
+    (
+        ["ingest", "img.png", "walk.avi", "--names", "a,b", "-o", "out.mcap"],
+        "img.png: a still image (PNG), not a video",
+    ),
 ]
 
 
@@ -73,8 +94,9 @@ def test_a_file_that_is_not_a_video_is_refused_in_one_line(files: Path, argv: li
 
 
 def test_a_real_video_still_records(files: Path, tmp_path: Path) -> None:
-    out = legnav("record", "--camera", "a=walk.avi", "-o", str(tmp_path / "r.mcap"), "--duration", "1", "--quiet",
-                 cwd=files)
+    out = legnav(
+        "record", "--camera", "a=walk.avi", "-o", str(tmp_path / "r.mcap"), "--duration", "1", "--quiet", cwd=files
+    )
     assert out.returncode == 0, out.stderr
     assert (tmp_path / "r.mcap").stat().st_size > 0
 

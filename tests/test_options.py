@@ -18,32 +18,70 @@ from legnav.learning import options as o
 LOG = ["x.mcap"]
 CASES: list[tuple[tuple[str, ...], type, list[str], dict[str, Any]]] = [
     (("train", "fdn"), o.TrainFDNOptions, [*LOG, "-o", "m.pt"], {"logs": LOG, "output": Path("m.pt")}),
-    (("train", "idm"), o.TrainIDMOptions, ["--fdn", "f.pt", *LOG, "-o", "m.pt"],
-     {"logs": LOG, "fdn": Path("f.pt"), "output": Path("m.pt")}),
-    (("label", "idm"), o.LabelIDMOptions, ["--fdn", "f.pt", "--idm", "i.pt", *LOG],
-     {"logs": LOG, "fdn": Path("f.pt"), "idm": Path("i.pt")}),
+    (
+        ("train", "idm"),
+        o.TrainIDMOptions,
+        ["--fdn", "f.pt", *LOG, "-o", "m.pt"],
+        {"logs": LOG, "fdn": Path("f.pt"), "output": Path("m.pt")},
+    ),
+    (
+        ("label", "idm"),
+        o.LabelIDMOptions,
+        ["--fdn", "f.pt", "--idm", "i.pt", *LOG],
+        {"logs": LOG, "fdn": Path("f.pt"), "idm": Path("i.pt")},
+    ),
     (("label", "flow"), o.LabelFlowOptions, LOG, {"logs": LOG}),
     (("eval", "fdn"), o.EvalFDNOptions, LOG, {"logs": LOG}),
-    (("eval", "idm"), o.EvalIDMOptions, ["--fdn", "f.pt", "--idm", "i.pt", *LOG],
-     {"logs": LOG, "fdn": Path("f.pt"), "idm": Path("i.pt")}),
+    (
+        ("eval", "idm"),
+        o.EvalIDMOptions,
+        ["--fdn", "f.pt", "--idm", "i.pt", *LOG],
+        {"logs": LOG, "fdn": Path("f.pt"), "idm": Path("i.pt")},
+    ),
     (("eval", "labels"), o.EvalLabelsOptions, LOG, {"logs": LOG}),
 ]
 
 
 @pytest.mark.parametrize("path, cls, argv, given", CASES, ids=lambda x: " ".join(x) if isinstance(x, tuple) else None)
-def test_only_the_required_flags_give_the_options_defaults(path: tuple[str, ...], cls: type, argv: list[str],
-                                                          given: dict[str, Any]) -> None:
+def test_only_the_required_flags_give_the_options_defaults(
+    path: tuple[str, ...], cls: type, argv: list[str], given: dict[str, Any]
+) -> None:
     args = build_parser().parse_args([*path, *argv])
     assert options_from(cls, args) == cls(**given)
 
 
 def test_every_flag_is_typed_and_read_back() -> None:
     args = build_parser().parse_args(
-        ["train", "idm", "--fdn", "f.pt", *LOG, "-o", "m.pt", "--cameras", "a, b,", "--quiet", "--steps", "9",
-         "--time-limit", "2m", "--checkpoint-every", "3", "--hidden", "8"])
+        [
+            "train",
+            "idm",
+            "--fdn",
+            "f.pt",
+            *LOG,
+            "-o",
+            "m.pt",
+            "--cameras",
+            "a, b,",
+            "--quiet",
+            "--steps",
+            "9",
+            "--time-limit",
+            "2m",
+            "--checkpoint-every",
+            "3",
+            "--hidden",
+            "8",
+        ]
+    )
     opts = options_from(o.TrainIDMOptions, args)
     assert (opts.cameras, opts.progress, opts.steps, opts.time_limit_s, opts.checkpoint_every, opts.hidden) == (
-        ["a", "b"], False, 9, 120.0, 3, 8)
+        ["a", "b"],
+        False,
+        9,
+        120.0,
+        3,
+        8,
+    )
     assert opts.log_every == 50  # not a flag: the class's default
 
 

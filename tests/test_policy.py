@@ -30,8 +30,15 @@ def trained(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     fdn = FDN(preset("tiny"))
     fdn_path = save_checkpoint(root / "fdn.pt", "fdn", {"config": fdn.cfg.to_dict(), "model": fdn.state_dict()})
     upn_path = root / "upn.pt"
-    result = train_imitation([demos.parent], upn_path, fdn_path=fdn_path, model_cfg=UPNConfig(horizon=4, hidden_dim=32),
-                             cfg=ImitationTrainConfig(steps=15, batch_size=8), cache_dir=root / "cache", progress=False)
+    result = train_imitation(
+        [demos.parent],
+        upn_path,
+        fdn_path=fdn_path,
+        model_cfg=UPNConfig(horizon=4, hidden_dim=32),
+        cfg=ImitationTrainConfig(steps=15, batch_size=8),
+        cache_dir=root / "cache",
+        progress=False,
+    )
     return {"root": root, "fdn": fdn_path, "upn": upn_path, "demos": demos, "result": result}  # type: ignore[dict-item]
 
 
@@ -87,16 +94,54 @@ def test_random_policy_is_seeded_and_uniform() -> None:
 
 
 def test_cli_train_imitation_errors_and_pixels(trained: dict, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
-    assert main(["train", "imitation", str(trained["demos"]), "-o", str(tmp_path / "u.pt"), "--labels", "idm",
-                 "--steps", "2", "--cache-dir", str(trained["root"] / "cache")]) == 2
+    assert (
+        main(
+            [
+                "train",
+                "imitation",
+                str(trained["demos"]),
+                "-o",
+                str(tmp_path / "u.pt"),
+                "--labels",
+                "idm",
+                "--steps",
+                "2",
+                "--cache-dir",
+                str(trained["root"] / "cache"),
+            ]
+        )
+        == 2
+    )
     assert "no imitation windows with idm actions" in capsys.readouterr().err
     assert main(["train", "imitation", str(tmp_path / "missing"), "-o", str(tmp_path / "u.pt")]) == 2
     assert "no such file" in capsys.readouterr().err
     assert main(["train", "imitation", str(trained["demos"]), "-o", str(tmp_path / "u.pt"), "--inner-lr", "0.5"]) == 2
     assert "argument --inner-lr: expected 2 comma-separated values" in capsys.readouterr().err
-    assert main(["train", "imitation", str(trained["demos"]), "-o", str(tmp_path / "px.pt"), "--steps", "3",
-                 "--image-size", "32", "--horizon", "3", "--cache-dir", str(trained["root"] / "cache"),
-                 "--plan-prior", "--inner-lr", "0.05,0.025", "--prior-batch-size", "16"]) == 0
+    assert (
+        main(
+            [
+                "train",
+                "imitation",
+                str(trained["demos"]),
+                "-o",
+                str(tmp_path / "px.pt"),
+                "--steps",
+                "3",
+                "--image-size",
+                "32",
+                "--horizon",
+                "3",
+                "--cache-dir",
+                str(trained["root"] / "cache"),
+                "--plan-prior",
+                "--inner-lr",
+                "0.05,0.025",
+                "--prior-batch-size",
+                "16",
+            ]
+        )
+        == 0
+    )
     model, _ = load_upn(tmp_path / "px.pt")
     assert model.config.encoder == "pixels"
     assert model.config.plan_prior and model.prior is not None and model.config.inner_lr == (0.05, 0.025)

@@ -67,8 +67,9 @@ def test_on_a_terminal_it_is_tqdm_and_disable_none_keeps_its_meaning() -> None:
 def test_label_flow_through_a_pipe_writes_one_progress_line(tmp_path: Path) -> None:
     for i in range(3):
         write_walk_log(tmp_path / f"walk{i}.mcap", steps=4)
-    out = subprocess.run([sys.executable, "-m", "legnav", "label", "flow", str(tmp_path)], capture_output=True,
-                         text=True, timeout=120)
+    out = subprocess.run(
+        [sys.executable, "-m", "legnav", "label", "flow", str(tmp_path)], capture_output=True, text=True, timeout=120
+    )
     assert out.returncode == 0, out.stderr
     assert "\r" not in out.stderr
     assert [line.split(" [")[0] for line in out.stderr.splitlines()] == ["flow labels: 100% 3/3"], out.stderr

@@ -76,17 +76,20 @@ def _write_labels(log: Path, labels: list[tuple[int, int, Source, int]]) -> None
 def test_labels_merge_gui_over_idm_over_flow_newest_wins(walk_log) -> None:
     path = walk_log(steps=4)
     before = path.read_bytes()
-    _write_labels(path, [
-        (0, 0, Source.FLOW, Action.LEFT),
-        (1, 0, Source.IDM, Action.RIGHT),
-        (2, 1, Source.FLOW, Action.STAY),
-        (3, 2, Source.GUI, Action.BACKWARD),
-        (4, 2, Source.IDM, Action.LEFT),
-        (5, 2, Source.GUI, Action.FORWARD),  # newer GUI label of step 2
-        (6, 3, Source.GUI, Action.LEFT),
-        (7, 3, Source.GUI, NO_ACTION),  # undo
-        (8, 3, Source.FLOW, Action.RIGHT),
-    ])
+    _write_labels(
+        path,
+        [
+            (0, 0, Source.FLOW, Action.LEFT),
+            (1, 0, Source.IDM, Action.RIGHT),
+            (2, 1, Source.FLOW, Action.STAY),
+            (3, 2, Source.GUI, Action.BACKWARD),
+            (4, 2, Source.IDM, Action.LEFT),
+            (5, 2, Source.GUI, Action.FORWARD),  # newer GUI label of step 2
+            (6, 3, Source.GUI, Action.LEFT),
+            (7, 3, Source.GUI, NO_ACTION),  # undo
+            (8, 3, Source.FLOW, Action.RIGHT),
+        ],
+    )
     steps = read_steps(path)
     assert steps[0].label().source is Source.IDM and steps[0].label().action is Action.RIGHT
     assert steps[1].label().action is Action.STAY and steps[1].label().source is Source.FLOW
@@ -126,11 +129,28 @@ def test_rosbag2_mcap_from_rosbags_opens_with_foreign_types_decoded(tmp_path: Pa
         gauge = w.add_connection("/gauge", "acme_msgs/msg/Gauge", typestore=store)
         for i in range(3):
             t = T0_NS + i
-            hdr = store.types["std_msgs/msg/Header"](stamp=store.types["builtin_interfaces/msg/Time"](sec=1, nanosec=i), frame_id="")
+            hdr = store.types["std_msgs/msg/Header"](
+                stamp=store.types["builtin_interfaces/msg/Time"](sec=1, nanosec=i), frame_id=""
+            )
             import numpy as np
 
-            w.write(img, t, store.serialize_cdr(store.types["sensor_msgs/msg/CompressedImage"](header=hdr, format="jpeg", data=np.zeros(4, np.uint8)), "sensor_msgs/msg/CompressedImage"))
-            w.write(gauge, t, store.serialize_cdr(store.types["acme_msgs/msg/Gauge"](header=hdr, level=float(i), note="ok"), "acme_msgs/msg/Gauge"))
+            w.write(
+                img,
+                t,
+                store.serialize_cdr(
+                    store.types["sensor_msgs/msg/CompressedImage"](
+                        header=hdr, format="jpeg", data=np.zeros(4, np.uint8)
+                    ),
+                    "sensor_msgs/msg/CompressedImage",
+                ),
+            )
+            w.write(
+                gauge,
+                t,
+                store.serialize_cdr(
+                    store.types["acme_msgs/msg/Gauge"](header=hdr, level=float(i), note="ok"), "acme_msgs/msg/Gauge"
+                ),
+            )
     (mcap_file,) = expand_logs([bag])
     with LogReader(mcap_file) as r:
         assert r.metadata is None

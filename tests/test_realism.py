@@ -62,15 +62,15 @@ def test_realistic_frames_are_seeded_and_differ_from_the_exact_ones(world) -> No
     a = PersonPath(world, real, 4, ("demos", 0, 7))
     b = PersonPath(world, real, 4, ("demos", 0, 7))
     c = PersonPath(world, real, 4, ("demos", 0, 8))
-    assert a.jpeg(2, s, "waist") == b.jpeg(2, s, "waist")       # same key, same bytes
-    assert a.jpeg(2, s, "waist") != c.jpeg(2, s, "waist")       # another episode, another frame
-    assert a.jpeg(2, s, "waist") != a.jpeg(3, s, "waist")       # another step, new noise and offset
+    assert a.jpeg(2, s, "waist") == b.jpeg(2, s, "waist")  # same key, same bytes
+    assert a.jpeg(2, s, "waist") != c.jpeg(2, s, "waist")  # another episode, another frame
+    assert a.jpeg(2, s, "waist") != a.jpeg(3, s, "waist")  # another step, new noise and offset
     other_seed = PersonPath(world, dataclasses.replace(real, seed=1), 4, ("demos", 0, 7))
     assert other_seed.jpeg(2, s, "waist") != a.jpeg(2, s, "waist")
     exact = world.render(s, "waist").astype(float)
     got = decode_jpeg(a.jpeg(2, s, "waist")).astype(float)
-    assert 1.0 < np.abs(got - exact).mean() < 60.0               # changed, but still the same place
-    assert a.pose(2, s) != world.pose(s)                         # the person is off the lattice
+    assert 1.0 < np.abs(got - exact).mean() < 60.0  # changed, but still the same place
+    assert a.pose(2, s) != world.pose(s)  # the person is off the lattice
 
 
 def test_each_knob_alone_changes_what_it_names(world) -> None:
@@ -82,8 +82,14 @@ def test_each_knob_alone_changes_what_it_names(world) -> None:
         body.reset(s)
         return decode_jpeg(body.jpeg()).astype(float)
 
-    for knob in ("noise=8", "gain=0.3", "white_balance=0.2", "jpeg_min=70,jpeg_max=70", "light_azimuth=60",
-                 "light_level=0.4"):
+    for knob in (
+        "noise=8",
+        "gain=0.3",
+        "white_balance=0.2",
+        "jpeg_min=70,jpeg_max=70",
+        "light_azimuth=60",
+        "light_level=0.4",
+    ):
         assert np.abs(robot_frame(parse_realism("exact," + knob)) - base).mean() > 0.3, knob
     # slips: about the knob's share of moves do nothing, and a slipped move is not reported blocked
     free = {(q.ix, q.iy, q.ih) for q in world.states()}
@@ -106,19 +112,40 @@ def test_a_knob_touches_only_what_it_names(world) -> None:
     assert goal_only.robot_exact and goal_only.person_exact and not goal_only.is_exact
     body = RobotBody(world, goal_only, ("g",))
     body.reset(s)
-    assert body.jpeg() == world.jpeg(s, "robot")                 # the robot is the sim's
+    assert body.jpeg() == world.jpeg(s, "robot")  # the robot is the sim's
     photo = goal_photo(world, goal_only, s, "chest", (1,))
-    assert photo != world.jpeg(s, "chest")                       # the goal photo is re-saved ...
+    assert photo != world.jpeg(s, "chest")  # the goal photo is re-saved ...
     exact = world.render(s, "chest").astype(float)
-    assert 0.5 < np.abs(decode_jpeg(photo).astype(float) - exact).mean() < 10   # ... a few grey levels off
+    assert 0.5 < np.abs(decode_jpeg(photo).astype(float) - exact).mean() < 10  # ... a few grey levels off
     person_only = parse_realism("exact,person_offset=0.05")
     assert person_only.robot_exact and not person_only.person_exact
 
 
 def test_collectors_record_the_realism_and_eval_reports_both_verdicts(tmp_path: Path, capsys) -> None:
     out = tmp_path / "demos"
-    assert main(["sim", "demos", "--world", "navworld", "-n", "2", "--steps", "4", "--image-size", "32",
-                 "--no-disk-cache", "--realism", "real,seed=5", "-o", str(out), "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "sim",
+                "demos",
+                "--world",
+                "navworld",
+                "-n",
+                "2",
+                "--steps",
+                "4",
+                "--image-size",
+                "32",
+                "--no-disk-cache",
+                "--realism",
+                "real,seed=5",
+                "-o",
+                str(out),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     logs = sorted(out.glob("*.mcap"))
     with LogReader(logs[0]) as r:
         meta = r.metadata
@@ -128,7 +155,7 @@ def test_collectors_record_the_realism_and_eval_reports_both_verdicts(tmp_path: 
     poses = np.array([s.pose for s in steps])
     w = make_world("navworld", seed=0, image_size=32, disk_cache=False)
     lattice = np.array([w.pose(w.nearest_state(*p)) for p in poses])
-    assert np.abs(poses[:, :2] - lattice[:, :2]).max() > 1e-3      # recorded where the person stood
+    assert np.abs(poses[:, :2] - lattice[:, :2]).max() > 1e-3  # recorded where the person stood
     capsys.readouterr()
     assert main(["sim", "info", "--world", "navworld", "--realism", "real", "--no-disk-cache"]) == 0
     info = json.loads(capsys.readouterr().out)

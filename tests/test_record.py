@@ -41,9 +41,27 @@ def test_record_three_file_cameras_one_dies(tmp_path: Path) -> None:
     waist = _video(tmp_path / "waist.mp4", 4.0, view=2)
     out = tmp_path / "walk.mcap"
     r = _legnav(
-        "record", "--camera", f"head={head}", "--camera", f"chest={chest}", "--camera", f"waist={waist}",
-        "-o", str(out), "--size", "160x120", "--step-period", "0.5", "--duration", "2.5",
-        "--mount", "head=1.65:20", "--mount", "waist=0.9", "--json", "--quiet",
+        "record",
+        "--camera",
+        f"head={head}",
+        "--camera",
+        f"chest={chest}",
+        "--camera",
+        f"waist={waist}",
+        "-o",
+        str(out),
+        "--size",
+        "160x120",
+        "--step-period",
+        "0.5",
+        "--duration",
+        "2.5",
+        "--mount",
+        "head=1.65:20",
+        "--mount",
+        "waist=0.9",
+        "--json",
+        "--quiet",
     )
     assert r.returncode == 0, r.stderr
     summary = json.loads(r.stdout)
@@ -93,9 +111,26 @@ def test_record_three_file_cameras_one_dies(tmp_path: Path) -> None:
 def test_signal_finalises_the_log(tmp_path: Path, sig: signal.Signals) -> None:
     out = tmp_path / "walk.mcap"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "legnav", "record", "--camera", "head=synth:3", "--camera", "chest=synth:3",
-         "--size", "64x48", "-o", str(out), "--step-period", "0.2", "--quiet"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        [
+            sys.executable,
+            "-m",
+            "legnav",
+            "record",
+            "--camera",
+            "head=synth:3",
+            "--camera",
+            "chest=synth:3",
+            "--size",
+            "64x48",
+            "-o",
+            str(out),
+            "--step-period",
+            "0.2",
+            "--quiet",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
     )
     try:
         deadline = time.monotonic() + 30
@@ -127,7 +162,9 @@ def test_live_view_streams_into_rerun(tmp_path: Path) -> None:
 
     out, rrd = tmp_path / "walk.mcap", tmp_path / "live.rrd"
     cams = tuple(CameraConfig(n, "synth:5", size=(64, 48)) for n in ("head", "chest"))
-    summary = record(RecordConfig(out, cams, step_period_s=0.25, duration_s=1.0, view=str(rrd), view_hz=10, status=False))
+    summary = record(
+        RecordConfig(out, cams, step_period_s=0.25, duration_s=1.0, view=str(rrd), view_hz=10, status=False)
+    )
     assert summary.dropped == 0 and summary.steps == 4
     blobs: dict[str, int] = {}
     for chunk in RrdReader(rrd).stream().to_chunks():

@@ -23,7 +23,9 @@ _CONTAINERS = {bp.HORIZONTAL: rrb.Horizontal, bp.VERTICAL: rrb.Vertical, bp.GRID
 def _sdk(node: bp.View | bp.Container) -> Any:
     """The same tree as `rerun.blueprint` objects."""
     if isinstance(node, bp.View):
-        cls = {"2D": rrb.Spatial2DView, "StateTimeline": rrb.StateTimelineView, "TextLog": rrb.TextLogView}[node.view_class]
+        cls = {"2D": rrb.Spatial2DView, "StateTimeline": rrb.StateTimelineView, "TextLog": rrb.TextLogView}[
+            node.view_class
+        ]
         return cls(origin=node.origin, name=node.name, contents=list(node.contents))
     kw: dict[str, Any] = {"name": node.name}
     if node.row_shares is not None:
@@ -42,7 +44,10 @@ def _tree(path: Path) -> Any:
     rows: dict[str, dict[str, Any]] = {}
     for chunk in reader.stream(store=store).to_chunks():
         batch = chunk.to_record_batch()
-        assert sorted(f.name for f in batch.schema if f.metadata and f.metadata.get(b"rerun:kind") == b"index") == ["blueprint", "log_time"]
+        assert sorted(f.name for f in batch.schema if f.metadata and f.metadata.get(b"rerun:kind") == b"index") == [
+            "blueprint",
+            "log_time",
+        ]
         assert batch.column("blueprint").to_pylist() == [0]
         for f in batch.schema:
             meta = f.metadata or {}
@@ -108,4 +113,6 @@ def test_layout_has_a_view_per_camera() -> None:
                 walk(i)
 
     walk(layout.root)
-    assert sorted(origins) == sorted(["cameras/robot/robot", "cameras/human/head", "cameras/human/chest", "map", "/", "events"])
+    assert sorted(origins) == sorted(
+        ["cameras/robot/robot", "cameras/human/head", "cameras/human/chest", "map", "/", "events"]
+    )

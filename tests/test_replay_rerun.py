@@ -26,7 +26,9 @@ CAMERAS = ("robot", "head", "chest", "waist")
 S = 1_000_000_000
 
 
-def write_sim_log(path: Path, *, steps: int = 4, episodes: int = 2, lead_ns: int = 20_000_000, labels: bool = True) -> Path:
+def write_sim_log(
+    path: Path, *, steps: int = 4, episodes: int = 2, lead_ns: int = 20_000_000, labels: bool = True
+) -> Path:
     """A sim-like log: robot + 3 human cameras whose frames arrive `lead_ns` before
     their /step, /pose, /action (EXPERT, step 1 of each episode blocked), /episode
     start and end; and a labels sidecar where IDM disagrees at step 2."""
@@ -38,7 +40,11 @@ def write_sim_log(path: Path, *, steps: int = 4, episodes: int = 2, lead_ns: int
         for e in range(episodes):
             t = T0_NS + k * S
             goal = (0.2 * steps, 0.1 * e, 0.0)
-            log.write(topics.EPISODE, messages.episode(t, e, start=(0, 0, 0), goal=goal, goal_camera="chest", optimal_distance=steps), log_time_ns=t)
+            log.write(
+                topics.EPISODE,
+                messages.episode(t, e, start=(0, 0, 0), goal=goal, goal_camera="chest", optimal_distance=steps),
+                log_time_ns=t,
+            )
             for i in range(steps):
                 t = T0_NS + k * S
                 for j, cam in enumerate(CAMERAS):
@@ -46,11 +52,17 @@ def write_sim_log(path: Path, *, steps: int = 4, episodes: int = 2, lead_ns: int
                 log.write(topics.STEP, messages.step(t, k), log_time_ns=t)
                 log.write(topics.POSE, messages.pose_stamped(t, 0.2 * i, 0.1 * e, 0.3 * i), log_time_ns=t)
                 action = Action.FORWARD if i % 2 == 0 else Action.LEFT
-                log.write(topics.ACTION, messages.nav_action(t, k, action, Source.EXPERT, blocked=i == 1), log_time_ns=t)
+                log.write(
+                    topics.ACTION, messages.nav_action(t, k, action, Source.EXPERT, blocked=i == 1), log_time_ns=t
+                )
                 k += 1
             t = T0_NS + k * S - S // 2
             outcome = Outcome.SUCCESS if e == 0 else Outcome.FAILURE
-            log.write(topics.EPISODE, messages.episode(t, e, start=(0, 0, 0), goal=goal, steps_taken=steps, outcome=outcome), log_time_ns=t)
+            log.write(
+                topics.EPISODE,
+                messages.episode(t, e, start=(0, 0, 0), goal=goal, steps_taken=steps, outcome=outcome),
+                log_time_ns=t,
+            )
     if labels:
         with LogWriter(labels_path(path), LogMetadata(kind=LogKind.LABELS)) as lab:
             for s in range(k):
@@ -125,11 +137,20 @@ def test_sim_log_replays_to_rrd(tmp_path: Path) -> None:
     assert rrd.col("actions/expert", "step") == list(range(8))
     idm = [s[0] for s in rrd.col("actions/idm", "StateChange:state")]
     assert idm[2] == "RIGHT" and idm.count("LEFT") == 4
-    agreement = dict(zip(rrd.col("actions/agreement", "step"), (s[0] for s in rrd.col("actions/agreement", "StateChange:state"))))
-    assert agreement[2] == "disagree: EXPERT=FORWARD IDM=RIGHT" and all(v == "agree" for k, v in agreement.items() if k != 2)
+    agreement = dict(
+        zip(rrd.col("actions/agreement", "step"), (s[0] for s in rrd.col("actions/agreement", "StateChange:state")))
+    )
+    assert agreement[2] == "disagree: EXPERT=FORWARD IDM=RIGHT" and all(
+        v == "agree" for k, v in agreement.items() if k != 2
+    )
 
     # episode outcomes, each episode findable in the event log and on the episode timeline
-    assert [s[0] for s in rrd.col("episode/outcome", "StateChange:state")] == ["RUNNING", "SUCCESS", "RUNNING", "FAILURE"]
+    assert [s[0] for s in rrd.col("episode/outcome", "StateChange:state")] == [
+        "RUNNING",
+        "SUCCESS",
+        "RUNNING",
+        "FAILURE",
+    ]
     assert rrd.col("episode/outcome", "episode") == [0, 0, 1, 1]
     texts = [t[0] if isinstance(t, list) else t for t in rrd.col("events", "TextLog:text")]
     assert any(t.startswith("episode 1 starts") for t in texts) and "episode 1 FAILURE after 4 steps" in texts
@@ -186,7 +207,10 @@ def test_bad_input_fails_with_one_line(tmp_path: Path, capsys, monkeypatch) -> N
         (["replay", str(log), "--save", str(tmp_path / "x.rrd"), "--topics", "/nope"], "--topics /nope: no such topic"),
         (["replay", str(tmp_path / "missing.mcap"), "--save", str(tmp_path / "x.rrd")], "missing.mcap: no such file"),
         (["replay", str(log), "--save", str(tmp_path / "x.txt")], "must end in .rrd"),
-        (["replay", str(log), "--save", str(tmp_path / "x.rrd"), "--from", "3", "--to", "2"], "--to (2.0) must be after --from"),
+        (
+            ["replay", str(log), "--save", str(tmp_path / "x.rrd"), "--from", "3", "--to", "2"],
+            "--to (2.0) must be after --from",
+        ),
     ]
     notes = tmp_path / "notes.mcap"
     notes.write_text("not a log")
@@ -205,7 +229,9 @@ def test_bad_input_fails_with_one_line(tmp_path: Path, capsys, monkeypatch) -> N
 
 
 def test_replay_help_shows_an_example() -> None:
-    out = subprocess.run([sys.executable, "-m", "legnav", "replay", "--help"], capture_output=True, text=True, timeout=60)
+    out = subprocess.run(
+        [sys.executable, "-m", "legnav", "replay", "--help"], capture_output=True, text=True, timeout=60
+    )
     assert out.returncode == 0 and "Example: legnav replay" in out.stdout and "--save" in out.stdout
 
 
@@ -215,7 +241,23 @@ def test_real_sim_log_replays(tmp_path: Path) -> None:
     if not hasattr(sim, "make_world"):
         pytest.skip("legnav.sim has no make_world yet")
     out_dir = tmp_path / "demos"
-    argv = ["sim", "demos", "--world", "navworld", "-n", "2", "--steps", "3", "--image-size", "64", "--rig", "all", "--quiet", "-o", str(out_dir)]
+    argv = [
+        "sim",
+        "demos",
+        "--world",
+        "navworld",
+        "-n",
+        "2",
+        "--steps",
+        "3",
+        "--image-size",
+        "64",
+        "--rig",
+        "all",
+        "--quiet",
+        "-o",
+        str(out_dir),
+    ]
     try:
         rc = main(argv)
     except SystemExit:  # argparse: no `sim demos` sub-command yet
@@ -243,7 +285,11 @@ def test_cdr_peeks_read_what_rosbags_decodes() -> None:
             data = cdr.encode_compressed_image(T0_NS + 123, jpeg_of(3), frame, fmt)
             view = cdr.peek_compressed_image(data)
             msg = deserialize(data, topics.IMAGE_TYPE)
-            assert view is not None and (view.stamp_ns, view.format, bytes(view.data)) == (T0_NS + 123, fmt, bytes(msg.data))
+            assert view is not None and (view.stamp_ns, view.format, bytes(view.data)) == (
+                T0_NS + 123,
+                fmt,
+                bytes(msg.data),
+            )
         step = serialize(messages.step(T0_NS + 7, 42), topics.STEP_TYPE)
         assert cdr.peek_step(step) == (T0_NS + 7, 42)
         act = messages.nav_action(T0_NS + 9, 17, Action.RIGHT, Source.IDM, confidence=0.25, blocked=True)
@@ -268,7 +314,9 @@ def _semantic(rrd: Rrd) -> dict[str, dict[str, list[Any]]]:
             return [norm(x) for x in v]
         return v
 
-    return {e: {n: norm(v) for n, v in cols.items()} for e, cols in rrd.cols.items() if e != "/__properties"}  # (wall-clock start)
+    return {
+        e: {n: norm(v) for n, v in cols.items()} for e, cols in rrd.cols.items() if e != "/__properties"
+    }  # (wall-clock start)
 
 
 def test_rerun_reader_path_equals_the_python_path(tmp_path: Path, monkeypatch) -> None:
@@ -329,7 +377,9 @@ def test_span_mapping_hands_over_to_the_message_path_exactly(tmp_path: Path, mon
             w.write(topics.POSE, messages.pose_stamped(t + 1_000_000, 0.05 * k, 0.01 * k, 0.1 * k), log_time_ns=t)
             w.write(topics.ACTION, messages.nav_action(t, k, Action(k % 4), Source.EXPERT), log_time_ns=t)
             if k % 3 == 0:
-                w.write(topics.ACTION, messages.nav_action(t, k, Action.LEFT, Source.GUI, confidence=0.4), log_time_ns=t + 1)
+                w.write(
+                    topics.ACTION, messages.nav_action(t, k, Action.LEFT, Source.GUI, confidence=0.4), log_time_ns=t + 1
+                )
             if k == 61:
                 w.write(topics.ACTION, messages.nav_action(t, k - 1, NO_ACTION, Source.EXPERT), log_time_ns=t + 2)
     fast, slow = tmp_path / "fast.rrd", tmp_path / "slow.rrd"
@@ -364,7 +414,9 @@ def test_span_nearest_step_is_the_streamers() -> None:
     query[:50] = stamps[rng.integers(0, 600, size=50)] + 75  # equally near two steps
     got = nearest_known(stamps, indexes, known, query, tol_ns=120)
     for k, q, g in zip(known.tolist(), query.tolist(), got.tolist()):
-        fake = types.SimpleNamespace(recent_steps=deque(zip(stamps[:k].tolist(), indexes[:k].tolist()), maxlen=RECENT_STEPS), tol_ns=120)
+        fake = types.SimpleNamespace(
+            recent_steps=deque(zip(stamps[:k].tolist(), indexes[:k].tolist()), maxlen=RECENT_STEPS), tol_ns=120
+        )
         want = LogStreamer._nearest_step(fake, q)
         assert g == (-1 if want is None else want), (k, q)
 
@@ -377,9 +429,17 @@ def test_rerun_labels_reader_equals_read_labels(tmp_path: Path) -> None:
     sidecar = tmp_path / "x.labels.mcap"
     with LogWriter(sidecar, LogMetadata(kind=LogKind.LABELS)) as lab:
         for s in range(6):
-            lab.write(topics.ACTION, messages.nav_action(T0_NS + s, s, Action.LEFT, Source.IDM, confidence=0.6), log_time_ns=T0_NS + 100 + s)
+            lab.write(
+                topics.ACTION,
+                messages.nav_action(T0_NS + s, s, Action.LEFT, Source.IDM, confidence=0.6),
+                log_time_ns=T0_NS + 100 + s,
+            )
         # a newer label overrides, an older one does not, NO_ACTION retracts, a GUI label joins
-        lab.write(topics.ACTION, messages.nav_action(T0_NS, 1, Action.RIGHT, Source.IDM, blocked=True), log_time_ns=T0_NS + 500)
+        lab.write(
+            topics.ACTION,
+            messages.nav_action(T0_NS, 1, Action.RIGHT, Source.IDM, blocked=True),
+            log_time_ns=T0_NS + 500,
+        )
         lab.write(topics.ACTION, messages.nav_action(T0_NS, 2, Action.RIGHT, Source.IDM), log_time_ns=T0_NS + 1)
         lab.write(topics.ACTION, messages.nav_action(T0_NS, 3, NO_ACTION, Source.IDM), log_time_ns=T0_NS + 600)
         lab.write(topics.ACTION, messages.nav_action(T0_NS, 4, Action.FORWARD, Source.GUI), log_time_ns=T0_NS + 700)
@@ -411,14 +471,32 @@ def test_rerun_labels_reader_without_retractions_equals_read_labels(tmp_path: Pa
     sidecar = tmp_path / "y.labels.mcap"
     with LogWriter(sidecar, LogMetadata(kind=LogKind.LABELS)) as lab:
         for s in range(8):
-            lab.write(topics.ACTION, messages.nav_action(T0_NS + s, s, Action(s % 5), Source.IDM, confidence=0.25 + s / 10), log_time_ns=T0_NS + 100 + s)
-        lab.write(topics.ACTION, messages.nav_action(T0_NS, 1, Action.RIGHT, Source.IDM, blocked=True), log_time_ns=T0_NS + 500)  # newer
-        lab.write(topics.ACTION, messages.nav_action(T0_NS, 2, Action.STAY, Source.IDM), log_time_ns=T0_NS + 1)  # older: loses
+            lab.write(
+                topics.ACTION,
+                messages.nav_action(T0_NS + s, s, Action(s % 5), Source.IDM, confidence=0.25 + s / 10),
+                log_time_ns=T0_NS + 100 + s,
+            )
+        lab.write(
+            topics.ACTION,
+            messages.nav_action(T0_NS, 1, Action.RIGHT, Source.IDM, blocked=True),
+            log_time_ns=T0_NS + 500,
+        )  # newer
+        lab.write(
+            topics.ACTION, messages.nav_action(T0_NS, 2, Action.STAY, Source.IDM), log_time_ns=T0_NS + 1
+        )  # older: loses
         lab.write(topics.ACTION, messages.nav_action(T0_NS, 4, Action.FORWARD, Source.GUI), log_time_ns=T0_NS + 700)
-        lab.write(topics.ACTION, messages.nav_action(T0_NS, 4, Action.BACKWARD, Source.FLOW, confidence=0.5), log_time_ns=T0_NS + 700)
+        lab.write(
+            topics.ACTION,
+            messages.nav_action(T0_NS, 4, Action.BACKWARD, Source.FLOW, confidence=0.5),
+            log_time_ns=T0_NS + 700,
+        )
     got, want = rerun_rows.read_labels(sidecar), read_labels(sidecar)
     assert got == want
-    assert got[1][Source.IDM].action == Action.RIGHT and got[1][Source.IDM].blocked and got[2][Source.IDM].action == Action.LEFT
+    assert (
+        got[1][Source.IDM].action == Action.RIGHT
+        and got[1][Source.IDM].blocked
+        and got[2][Source.IDM].action == Action.LEFT
+    )
     assert set(got[4]) == {Source.IDM, Source.GUI, Source.FLOW} and got[7][Source.IDM].confidence == pytest.approx(0.95)
 
 

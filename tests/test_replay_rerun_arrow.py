@@ -19,7 +19,10 @@ _RNG = np.random.default_rng(7)
 _ROWS = {
     "clear": {"recursive": [False, True, False]},
     "state": {"state": ["FORWARD", "LEFT (blocked)", "disagree: EXPERT=FORWARD IDM=RIGHT", "", "STAY"]},
-    "text": {"text": ["step 0: EXPERT FORWARD p=0.70", "episode 1 FAILURE after 4 steps", "é ✓"], "level": ["INFO", "WARN", "DEBUG"]},
+    "text": {
+        "text": ["step 0: EXPERT FORWARD p=0.70", "episode 1 FAILURE after 4 steps", "é ✓"],
+        "level": ["INFO", "WARN", "DEBUG"],
+    },
     "marker": {
         "position": [(0.2, -0.1), (-3.5, 7.25), (1e-3, 0.0), (0.0, 0.0)],
         "vector": [(0.125, 0.0), (0.0, -0.125), (-0.1, 0.05), (0.15, 0.0)],
@@ -82,7 +85,11 @@ def test_properties_equal_reruns_any_values(tmp_path) -> None:
             if chunk.entity_path == "/__properties/legnav":
                 assert chunk.is_static
                 batch = chunk.to_record_batch()
-                out += [(f.name, str(f.type), dict(f.metadata or {}), batch.column(f.name).to_pylist()) for f in batch.schema if not f.name.startswith("rerun.controls")]
+                out += [
+                    (f.name, str(f.type), dict(f.metadata or {}), batch.column(f.name).to_pylist())
+                    for f in batch.schema
+                    if not f.name.startswith("rerun.controls")
+                ]
         return sorted(out, key=lambda x: x[0])
 
     got = props(tmp_path / "ours.rrd")

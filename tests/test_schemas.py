@@ -37,8 +37,17 @@ def test_every_legnav_message_round_trips() -> None:
     assert (act.step, Action(act.action), Source(act.source), act.blocked) == (3, Action.LEFT, Source.IDM, True)
     assert act.confidence == pytest.approx(0.25)
     ep = _roundtrip(
-        messages.episode(9, 2, start=(0.2, 0.4, math.pi / 2), goal=(1.0, -0.2, 0.0), goal_camera="chest",
-                         optimal_distance=5, step_limit=8, steps_taken=6, outcome=Outcome.SUCCESS),
+        messages.episode(
+            9,
+            2,
+            start=(0.2, 0.4, math.pi / 2),
+            goal=(1.0, -0.2, 0.0),
+            goal_camera="chest",
+            optimal_distance=5,
+            step_limit=8,
+            steps_taken=6,
+            outcome=Outcome.SUCCESS,
+        ),
         topics.EPISODE_TYPE,
     )
     assert ep.goal_camera == "chest" and ep.start.theta == pytest.approx(math.pi / 2)
@@ -52,10 +61,17 @@ def test_standard_messages_round_trip() -> None:
     assert messages.yaw_of(pose) == pytest.approx(0.75)
     info_cls = msg_class(topics.CAMERA_INFO_TYPE)
     info = info_cls(
-        header=messages.header(1), height=64, width=64, distortion_model="plumb_bob",
-        d=np.zeros(5), k=np.eye(3).ravel(), r=np.eye(3).ravel(), p=np.zeros(12),
-        binning_x=0, binning_y=0, roi=msg_class("sensor_msgs/msg/RegionOfInterest")(
-            x_offset=0, y_offset=0, height=0, width=0, do_rectify=False),
+        header=messages.header(1),
+        height=64,
+        width=64,
+        distortion_model="plumb_bob",
+        d=np.zeros(5),
+        k=np.eye(3).ravel(),
+        r=np.eye(3).ravel(),
+        p=np.zeros(12),
+        binning_x=0,
+        binning_y=0,
+        roi=msg_class("sensor_msgs/msg/RegionOfInterest")(x_offset=0, y_offset=0, height=0, width=0, do_rectify=False),
     )
     back = _roundtrip(info, topics.CAMERA_INFO_TYPE)
     assert back.width == 64 and back.k[0] == 1.0
@@ -98,7 +114,9 @@ def test_topic_helpers() -> None:
         Action.parse("jump")
 
 
-@pytest.mark.parametrize("frame_id,fmt,n", [("", "jpeg", 0), ("head", "jpeg", 5000), ("abc", "png", 7), ("robot_cam", "jpeg", 1)])
+@pytest.mark.parametrize(
+    "frame_id,fmt,n", [("", "jpeg", 0), ("head", "jpeg", 5000), ("abc", "png", 7), ("robot_cam", "jpeg", 1)]
+)
 def test_fast_image_cdr_equals_rosbags(frame_id: str, fmt: str, n: int) -> None:
     from legnav.schemas.cdr import encode_compressed_image
 

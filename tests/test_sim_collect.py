@@ -36,8 +36,24 @@ def _payloads(path: Path) -> list[tuple[str, int, bytes]]:
 
 def test_demos_cli_logs_open_in_info_with_expected_topics_and_counts(tmp_path, capsys) -> None:
     out = tmp_path / "human"
-    argv = ["sim", "demos", "--world", "navworld", "-n", "3", "--steps", "4", "--seed", "0",
-            "--image-size", "64", "-o", str(out), "--quiet", "--json"]
+    argv = [
+        "sim",
+        "demos",
+        "--world",
+        "navworld",
+        "-n",
+        "3",
+        "--steps",
+        "4",
+        "--seed",
+        "0",
+        "--image-size",
+        "64",
+        "-o",
+        str(out),
+        "--quiet",
+        "--json",
+    ]
     assert main(argv) == 0
     summary = json.loads(capsys.readouterr().out)
     assert summary["episodes"] == 3 and summary["steps"] == 12 and summary["frames"] == 3 * 5 * 3
@@ -47,8 +63,14 @@ def test_demos_cli_logs_open_in_info_with_expected_topics_and_counts(tmp_path, c
     for path in logs:
         info = _info(path, capsys)
         counts = {t["topic"]: t["count"] for t in info["topics"]}
-        assert counts == {"/step": 5, "/pose": 5, "/action": 4, "/episode": 2,
-                          **{topics.image_topic(c): 5 for c in HUMAN}, **{topics.camera_info_topic(c): 1 for c in HUMAN}}
+        assert counts == {
+            "/step": 5,
+            "/pose": 5,
+            "/action": 4,
+            "/episode": 2,
+            **{topics.image_topic(c): 5 for c in HUMAN},
+            **{topics.camera_info_topic(c): 1 for c in HUMAN},
+        }
         assert info["complete"] and info["kind"] == "sim" and info["cameras"] == sorted(HUMAN)
         rec = info["metadata"]["legnav"]
         assert rec["world"] == "navworld" and rec["seed"] == "0" and rec["collector"] == "demos"
@@ -173,10 +195,18 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys) -> None:
     assert main([*base, "--force"]) == 0
     for argv, message in (
         (["sim", "demos", "-n", "1", "--world", "mars", "-o", str(tmp_path / "x")], "--world must be one of"),
-        (["sim", "demos", "-n", "1", "--steps", "0", "-o", str(tmp_path / "x")], "argument --steps: expected an integer in 1..3599"),
-        (["sim", "demos", "-n", "1", "--steps", "400", "--image-size", "64", "-o", str(tmp_path / "x")],
-         "--steps 400: no start and goal 400 steps apart in navworld"),
-        (["sim", "walks", "-n", "1", "--max-steps", "0", "-o", str(tmp_path / "x")], "argument --max-steps: expected an integer"),
+        (
+            ["sim", "demos", "-n", "1", "--steps", "0", "-o", str(tmp_path / "x")],
+            "argument --steps: expected an integer in 1..3599",
+        ),
+        (
+            ["sim", "demos", "-n", "1", "--steps", "400", "--image-size", "64", "-o", str(tmp_path / "x")],
+            "--steps 400: no start and goal 400 steps apart in navworld",
+        ),
+        (
+            ["sim", "walks", "-n", "1", "--max-steps", "0", "-o", str(tmp_path / "x")],
+            "argument --max-steps: expected an integer",
+        ),
         (["sim", "snapshot", "-o", str(tmp_path / "x.gif")], "use a .png or .jpg"),
     ):
         capsys.readouterr()
@@ -190,8 +220,25 @@ def test_snapshot_and_info_commands(tmp_path, capsys) -> None:
     import cv2
 
     png = tmp_path / "nav.png"
-    assert main(["sim", "snapshot", "--world", "navworld", "--image-size", "64", "--tile", "64", "--states", "2",
-                 "-o", str(png)]) == 0
+    assert (
+        main(
+            [
+                "sim",
+                "snapshot",
+                "--world",
+                "navworld",
+                "--image-size",
+                "64",
+                "--tile",
+                "64",
+                "--states",
+                "2",
+                "-o",
+                str(png),
+            ]
+        )
+        == 0
+    )
     img = cv2.imread(str(png))
     assert img is not None and img.shape[1] > 5 * 64 and img.std() > 10
     capsys.readouterr()
@@ -203,8 +250,9 @@ def test_snapshot_and_info_commands(tmp_path, capsys) -> None:
 
 def test_every_sim_command_has_help_with_an_example() -> None:
     for cmd in ("demos", "walks", "snapshot", "info"):
-        out = subprocess.run([sys.executable, "-m", "legnav", "sim", cmd, "--help"], capture_output=True,
-                             text=True, timeout=60)
+        out = subprocess.run(
+            [sys.executable, "-m", "legnav", "sim", cmd, "--help"], capture_output=True, text=True, timeout=60
+        )
         assert out.returncode == 0 and "Example:" in out.stdout and f"legnav sim {cmd}" in out.stdout
 
 
@@ -214,9 +262,27 @@ def test_a_terminated_collector_leaves_only_whole_episodes(tmp_path) -> None:
     import time
 
     out = tmp_path / "demos"
-    proc = subprocess.Popen([sys.executable, "-m", "legnav", "sim", "demos", "-n", "200", "--steps", "10",
-                             "--image-size", "64", "--no-disk-cache", "--quiet", "-o", str(out)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "legnav",
+            "sim",
+            "demos",
+            "-n",
+            "200",
+            "--steps",
+            "10",
+            "--image-size",
+            "64",
+            "--no-disk-cache",
+            "--quiet",
+            "-o",
+            str(out),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
     try:
         deadline = time.monotonic() + 60
         while not (out / "ep_000002.mcap").exists():

@@ -38,8 +38,9 @@ def test_following_the_expert_succeeds_in_exactly_d_steps(world) -> None:
 
 def test_position_without_heading_is_not_success(world) -> None:
     env = NavEnv(world)
-    start = next(s for s in world.states()[500:]
-                 if not world.move(s, Action.LEFT)[1] and not world.move(s, Action.RIGHT)[1])
+    start = next(
+        s for s in world.states()[500:] if not world.move(s, Action.LEFT)[1] and not world.move(s, Action.RIGHT)[1]
+    )
     goal, _ = world.move(start, Action.LEFT)
     env.reset(start, goal, step_limit=3)
     r = env.act(Action.RIGHT)  # turning away: right position, wrong heading

@@ -21,8 +21,10 @@ MOVES = (Action.FORWARD, Action.BACKWARD, Action.LEFT, Action.RIGHT, Action.STAY
 def tiny_layout(turn_deg: float = 30.0, cell_m: float = 0.1) -> Layout:
     """A 2.2 x 1.8 m room with a pillar: a few hundred states."""
     hx, hy, z = 1.1, 0.9, 1.5
-    tex = (("wall", TextureSpec("checker", ((200, 60, 60), (240, 240, 240)), count=4)),
-           ("floor", TextureSpec("solid", ((120, 120, 120),))))
+    tex = (
+        ("wall", TextureSpec("checker", ((200, 60, 60), (240, 240, 240)), count=4)),
+        ("floor", TextureSpec("solid", ((120, 120, 120),))),
+    )
     solids = (
         box("floor", (0, 0, -0.01), (hx, hy, 0.01), "floor", blocks=False),
         box("e", (hx + 0.05, 0, z / 2), (0.05, hy + 0.1, z / 2), "wall"),
@@ -146,8 +148,9 @@ def test_moves_are_reversible_and_stay_stays(nav: World) -> None:
 
 def test_lattice_geometry(nav: World) -> None:
     assert nav.turn_deg == 30 and nav.step_m == 0.2 and nav.lattice.n_headings == 12
-    s = next(s for s in nav.states()
-             if s.ih == 1 and not nav.move(s, Action.FORWARD)[1] and not nav.move(s, Action.LEFT)[1])
+    s = next(
+        s for s in nav.states() if s.ih == 1 and not nav.move(s, Action.FORWARD)[1] and not nav.move(s, Action.LEFT)[1]
+    )
     (x0, y0, yaw0), (x1, y1, yaw1) = nav.pose(s), nav.pose(nav.move(s, Action.FORWARD)[0])
     assert yaw0 == yaw1 == pytest.approx(math.radians(30))
     assert 0.2 <= math.hypot(x1 - x0, y1 - y0) <= 0.23  # diagonal snapped to the 0.1 m lattice

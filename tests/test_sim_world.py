@@ -80,7 +80,7 @@ def test_frames_differ_across_cameras_and_steps(nav) -> None:
         assert img.std() > 5  # not a blank frame
     names = list(views)
     for i, a in enumerate(names):
-        for b in names[i + 1:]:
+        for b in names[i + 1 :]:
             assert _diff(views[a], views[b]) > 2, (a, b)
     nxt, _ = nav.move(start, nav.shortest_path(start, goal)[0])
     assert _diff(nav.render(nxt, "chest"), views["chest"]) > 2
@@ -140,8 +140,10 @@ def test_officeworld_is_larger_richer_and_turns_90() -> None:
     nav, office = (make_world(n, image_size=64, disk_cache=False) for n in ("navworld", "officeworld"))
     try:
         assert office.turn_deg == 90 and office.lattice.n_headings == 4
+
         def area(w):
             return (w.layout.bounds[2] - w.layout.bounds[0]) * (w.layout.bounds[3] - w.layout.bounds[1])
+
         assert area(office) > 3 * area(nav)
         assert len(office.layout.textures) > len(nav.layout.textures)
         assert len(office.layout.solids) > 3 * len(nav.layout.solids)

@@ -15,9 +15,22 @@ ROOT = Path(__file__).resolve().parents[1]
 def test_mypy_is_clean(tmp_path: Path) -> None:
     (tmp_path / "legnav").symlink_to(ROOT, target_is_directory=True)
     run = subprocess.run(
-        [sys.executable, "-m", "mypy", "-p", "legnav", "--config-file", str(ROOT / "pyproject.toml"),
-         "--cache-dir", str(tmp_path / "cache"), "--no-error-summary"],
-        cwd=tmp_path, capture_output=True, text=True, timeout=600,
+        [
+            sys.executable,
+            "-m",
+            "mypy",
+            "-p",
+            "legnav",
+            "--config-file",
+            str(ROOT / "pyproject.toml"),
+            "--cache-dir",
+            str(tmp_path / "cache"),
+            "--no-error-summary",
+        ],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=600,
     )
     assert run.returncode == 0, run.stdout[-4000:] + run.stderr[-2000:]
     assert "legnav" not in run.stdout  # no error names a module

@@ -40,7 +40,7 @@ def test_depth_renders_the_robot_view_better_than_the_human_view_and_one_move_aw
     own, plain, moved, other = [], [], [], []
     for _ in range(12):
         s = states[int(rng.integers(len(states)))]
-        q, blocked = world.move(s, Action.LEFT)   # q: the place the robot's pose s turns into
+        q, blocked = world.move(s, Action.LEFT)  # q: the place the robot's pose s turns into
         depth, colour = _place(world, q)
         assert depth.shape == (64 * 64,) and 0.2 < depth.min() and depth.max() <= 25.1
         # the lattice pose is the map frame here (cells of the world's own grid)
@@ -55,5 +55,5 @@ def test_depth_renders_the_robot_view_better_than_the_human_view_and_one_move_aw
         moved.append(float(f_s @ robot_s))
         far = states[int(rng.integers(len(states)))]
         other.append(float(f_s @ fe.encode(world.render(far, "robot"))[0]))
-    assert np.mean(own) > np.mean(plain) + 0.05       # the robot's camera sits lower and pitched: rendering it helps
-    assert np.mean(moved) > 0.6 and np.mean(moved) > np.mean(other) + 0.3   # a pose no view was taken at
+    assert np.mean(own) > np.mean(plain) + 0.05  # the robot's camera sits lower and pitched: rendering it helps
+    assert np.mean(moved) > 0.6 and np.mean(moved) > np.mean(other) + 0.3  # a pose no view was taken at

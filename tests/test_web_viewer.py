@@ -34,7 +34,19 @@ class Served:
     """A running `legnav replay --web` process and the URL it printed."""
 
     def __init__(self, log: Path) -> None:
-        cmd = [sys.executable, "-m", "legnav", "replay", str(log), "--web", "--web-port", "0", "--grpc-port", "0", "--no-progress"]
+        cmd = [
+            sys.executable,
+            "-m",
+            "legnav",
+            "replay",
+            str(log),
+            "--web",
+            "--web-port",
+            "0",
+            "--grpc-port",
+            "0",
+            "--no-progress",
+        ]
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         self.url = ""
         self.lines: list[str] = []
@@ -50,7 +62,9 @@ class Served:
             if line.startswith("serving"):
                 return
         self.stop()
-        raise AssertionError(f"replay --web did not come up: {self.lines} {self.proc.stderr.read() if self.proc.stderr else ''}")
+        raise AssertionError(
+            f"replay --web did not come up: {self.lines} {self.proc.stderr.read() if self.proc.stderr else ''}"
+        )
 
     def stop(self) -> int:
         if self.proc.poll() is None:
@@ -103,13 +117,21 @@ def test_web_viewer_refuses_a_foreign_host_or_origin(served: Served) -> None:
     empty = b"\x00\x00\x00\x00\x00"  # a gRPC-web frame of an empty request
     status, text = _raw(grpc.geturl(), "POST", rpc, {"Host": f"evil.example:{grpc.port}", **grpc_web}, empty)
     assert status == 421 and b"is not this server" in text
-    status, text = _raw(grpc.geturl(), "POST", rpc, {"Host": grpc.netloc, "Origin": "http://evil.example", **grpc_web}, empty)
+    status, text = _raw(
+        grpc.geturl(), "POST", rpc, {"Host": grpc.netloc, "Origin": "http://evil.example", **grpc_web}, empty
+    )
     assert status == 403 and b"is not a page of this server" in text
     # the page's own origin reaches the binary (it answers a preflight and a post)
     preflight = {"Host": grpc.netloc, "Origin": f"http://{web.netloc}", "Access-Control-Request-Method": "POST"}
     assert _raw(grpc.geturl(), "OPTIONS", rpc, preflight)[0] == 200
-    status, _ = _raw(grpc.geturl(), "POST", rpc, {"Host": grpc.netloc, "Origin": f"http://{web.netloc}", **grpc_web}, empty,
-                     read=False)
+    status, _ = _raw(
+        grpc.geturl(),
+        "POST",
+        rpc,
+        {"Host": grpc.netloc, "Origin": f"http://{web.netloc}", **grpc_web},
+        empty,
+        read=False,
+    )
     assert status == 200
 
 
@@ -119,7 +141,23 @@ def collect_sim_log(out_dir: Path, *, steps: int = 12) -> Path:
     agreement lane has something to show."""
     from legnav.cli import main
 
-    argv = ["sim", "demos", "--world", "navworld", "-n", "1", "--steps", str(steps), "--rig", "all", "--image-size", "128", "--quiet", "-o", str(out_dir)]
+    argv = [
+        "sim",
+        "demos",
+        "--world",
+        "navworld",
+        "-n",
+        "1",
+        "--steps",
+        str(steps),
+        "--rig",
+        "all",
+        "--image-size",
+        "128",
+        "--quiet",
+        "-o",
+        str(out_dir),
+    ]
     try:
         rc = main(argv)
     except SystemExit:
@@ -135,7 +173,11 @@ def collect_sim_log(out_dir: Path, *, steps: int = 12) -> Path:
             if own is None:
                 continue
             label = Action(int(rng.integers(5))) if rng.random() < 0.2 else own.action
-            lab.write(topics.ACTION, messages.nav_action(t + step.index, step.index, label, Source.IDM, confidence=0.6), log_time_ns=t + step.index)
+            lab.write(
+                topics.ACTION,
+                messages.nav_action(t + step.index, step.index, label, Source.IDM, confidence=0.6),
+                log_time_ns=t + step.index,
+            )
     return log
 
 
@@ -153,7 +195,13 @@ def test_screenshot_of_a_sim_log_in_headless_chromium(tmp_path: Path) -> None:
         with playwright.sync_playwright() as p:
             browser = p.chromium.launch(
                 executable_path=CHROMIUM,
-                args=["--no-sandbox", "--use-gl=angle", "--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--disable-background-networking"],
+                args=[
+                    "--no-sandbox",
+                    "--use-gl=angle",
+                    "--use-angle=swiftshader",
+                    "--enable-unsafe-swiftshader",
+                    "--disable-background-networking",
+                ],
             )
             page = browser.new_page(viewport={"width": 1600, "height": 1000})
             page.goto(served.url + "&renderer=webgl", timeout=60_000)

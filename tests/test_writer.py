@@ -97,7 +97,9 @@ def test_write_after_close_is_an_error(tmp_path: Path) -> None:
 
 def test_idle_chunk_is_flushed_within_the_period(tmp_path: Path) -> None:
     flushed: list[int] = []
-    with LogWriter(tmp_path / "idle.mcap", LogMetadata(kind=LogKind.SIM), flush_period_s=0.2, on_flush=flushed.append) as log:
+    with LogWriter(
+        tmp_path / "idle.mcap", LogMetadata(kind=LogKind.SIM), flush_period_s=0.2, on_flush=flushed.append
+    ) as log:
         log.write(topics.STEP, messages.step(1, 0), log_time_ns=1)
         deadline = time.monotonic() + 3.0
         while not flushed and time.monotonic() < deadline:
@@ -170,7 +172,10 @@ def test_sigkill_then_recover_keeps_every_flushed_message(tmp_path: Path) -> Non
     fixed = tmp_path / "fixed.mcap"
     before = path.read_bytes()
     out = subprocess.run(
-        [sys.executable, "-m", "legnav", "recover", str(path), "-o", str(fixed)], capture_output=True, text=True, timeout=60
+        [sys.executable, "-m", "legnav", "recover", str(path), "-o", str(fixed)],
+        capture_output=True,
+        text=True,
+        timeout=60,
     )
     assert out.returncode == 0, out.stderr
     kept = int(out.stdout.split()[1])

@@ -29,9 +29,7 @@ _MOVES = [
      int(math.copysign(math.floor(abs(math.sin(a)) + 0.5), math.sin(a))))
     for a in (2 * math.pi * k / _HEADINGS for k in range(_HEADINGS))
 ]  # fmt: skip
-_WALL_COLOURS = np.array(
-    [[200, 60, 50], [60, 170, 70], [50, 80, 200], [210, 190, 60]], dtype=np.float32
-)
+_WALL_COLOURS = np.array([[200, 60, 50], [60, 170, 70], [50, 80, 200], [210, 190, 60]], dtype=np.float32)
 
 # Aperiodic textures (fixed seed): optical flow and retrieval need non-repeating detail.
 _TEX = np.random.default_rng(1234).uniform(0.35, 1.0, size=(4, 64, 8)).astype(np.float32)
@@ -209,8 +207,13 @@ class ToyWorld:
                 log.write(
                     topics.EPISODE,
                     messages.episode(
-                        t0, e, start=self.pose(start), goal=self.pose(states[-1]),
-                        goal_camera=cameras[0], optimal_distance=len(actions), step_limit=len(actions),
+                        t0,
+                        e,
+                        start=self.pose(start),
+                        goal=self.pose(states[-1]),
+                        goal_camera=cameras[0],
+                        optimal_distance=len(actions),
+                        step_limit=len(actions),
                     ),
                     log_time_ns=t0,
                 )
@@ -219,7 +222,9 @@ class ToyWorld:
                     log.write(topics.STEP, messages.step(t, step), log_time_ns=t)
                     log.write(topics.POSE, messages.pose_stamped(t, *self.pose(s)), log_time_ns=t)
                     for cam in cameras:
-                        log.write(topics.image_topic(cam), messages.compressed_image(t, self.jpeg(s, cam), cam), log_time_ns=t)
+                        log.write(
+                            topics.image_topic(cam), messages.compressed_image(t, self.jpeg(s, cam), cam), log_time_ns=t
+                        )
                     if k < len(actions):
                         msg = messages.nav_action(t, step, actions[k], source, blocked=blocked_flags[k])
                         log.write(topics.ACTION, msg, log_time_ns=t + 1)
@@ -227,7 +232,13 @@ class ToyWorld:
         return path
 
     def write_demos(
-        self, path: str | Path, *, episodes: int, seed: int = 0, min_len: int = 3, cameras: tuple[str, ...] | None = None
+        self,
+        path: str | Path,
+        *,
+        episodes: int,
+        seed: int = 0,
+        min_len: int = 3,
+        cameras: tuple[str, ...] | None = None,
     ) -> Path:
         """Expert (shortest-path) demonstrations seen by every camera of the rig."""
         rng = np.random.default_rng(seed)
@@ -257,6 +268,11 @@ class ToyWorld:
                     break
             eps.append((start, acts))
         return self.write_episodes(
-            path, eps, cameras=(self.robot_camera,), kind=LogKind.SIM, source=Source.EXPERT, seed=seed,
+            path,
+            eps,
+            cameras=(self.robot_camera,),
+            kind=LogKind.SIM,
+            source=Source.EXPERT,
+            seed=seed,
             collector="walks",
         )

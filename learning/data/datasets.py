@@ -29,7 +29,6 @@ from ...schemas import OWN_SOURCES, Action, LogMetadata, Role, Source
 from ...schemas.log.frame_cache import FrameStore, file_sha256, open_frames
 
 
-
 @dataclass
 class StepRecord:
     """One step of a log set, without pixels."""
@@ -122,8 +121,10 @@ class StepTable:
         table = cls(logs, stores, steps, metas)
         if not table.cameras():  # every learner needs frames; say so before a message lists no camera
             names = ", ".join(map(str, logs[:3])) + (f" and {len(logs) - 3} more" if len(logs) > 3 else "")
-            raise LegnavError(f"{names}: no camera frames at any step (no /camera/NAME/image/compressed topic "
-                              f"with frames near a /step)")
+            raise LegnavError(
+                f"{names}: no camera frames at any step (no /camera/NAME/image/compressed topic "
+                f"with frames near a /step)"
+            )
         return table
 
     # -- what it holds ---------------------------------------------------------

@@ -34,8 +34,9 @@ def feature_key(fdn_sha256: str, log_sha256: str, cameras: Sequence[str], size: 
     return h.hexdigest()
 
 
-def cached_features(key: str, rows: int, compute: Callable[[], np.ndarray],
-                    cache_dir: str | Path | None = None) -> np.ndarray:
+def cached_features(
+    key: str, rows: int, compute: Callable[[], np.ndarray], cache_dir: str | Path | None = None
+) -> np.ndarray:
     """Features stored under `key` if a whole entry with `rows` rows exists, else
     `compute()` (an (rows, d) array), stored for next time."""
     root = (Path(cache_dir) if cache_dir is not None else default_cache_dir()) / "features"

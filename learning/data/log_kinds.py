@@ -15,8 +15,9 @@ from ...schemas import Role, topics
 DEMONSTRATIONS = "demonstrations (`legnav sim demos`, `record`, `ingest`, or a driven robot run)"
 
 
-def require_demonstrations(paths: Iterable[str | Path], *, command: str, human_camera: bool = False,
-                           cameras: Sequence[str] | None = None) -> list[Path]:
+def require_demonstrations(
+    paths: Iterable[str | Path], *, command: str, human_camera: bool = False, cameras: Sequence[str] | None = None
+) -> list[Path]:
     """The logs of `paths`; LogError naming the first that is a random walk (`sim walks`
     records its random actions with source EXPERT, and `collector: walks` in its
     metadata), or, with `human_camera` and no `cameras` chosen, whose recorded
@@ -29,11 +30,17 @@ def require_demonstrations(paths: Iterable[str | Path], *, command: str, human_c
         if meta is None:
             continue
         if meta.extra.get("collector") == "walks":
-            raise LogError(log, f"is a random walk (`legnav sim walks`: random actions, recorded as EXPERT), "
-                                f"not a demonstration; {command} expects {DEMONSTRATIONS}")
+            raise LogError(
+                log,
+                f"is a random walk (`legnav sim walks`: random actions, recorded as EXPERT), "
+                f"not a demonstration; {command} expects {DEMONSTRATIONS}",
+            )
         rig = [c for c in meta.rig if c.name in seen]
         if human_camera and not cameras and rig and not any(c.role == Role.HUMAN for c in rig):
             found = ", ".join(f"{c.name} ({c.role.value})" for c in rig)
-            raise LogError(log, f"has no human camera (it has {found}); {command} labels human "
-                                f"demonstrations: pass --cameras to label these cameras anyway")
+            raise LogError(
+                log,
+                f"has no human camera (it has {found}); {command} labels human "
+                f"demonstrations: pass --cameras to label these cameras anyway",
+            )
     return logs

@@ -147,8 +147,13 @@ def _episode_metadata(world: Any, cfg: EvalConfig, name: str, d: int, i: int, go
         rig=rig,
         world=world.name,
         seed=cfg.seed,
-        extra={"policy": name, "distance": str(d), "episode": str(i), "goal_camera": goal_camera,
-               **realism_metadata(cfg.realism)},
+        extra={
+            "policy": name,
+            "distance": str(d),
+            "episode": str(i),
+            "goal_camera": goal_camera,
+            **realism_metadata(cfg.realism),
+        },
     )
 
 
@@ -179,13 +184,22 @@ def run_episode(
     goal_img = env.goal_image
     policy.set_goal(goal_img)
     robot = world.robot_camera
-    log = LogWriter(log_path, _episode_metadata(world, cfg, name, distance, index, goal_camera), overwrite=True) if log_path else None
+    log = (
+        LogWriter(log_path, _episode_metadata(world, cfg, name, distance, index, goal_camera), overwrite=True)
+        if log_path
+        else None
+    )
     actions: list[str] = []
     latencies: list[float] = []
     frames: list[np.ndarray] = []
     try:
-        ep = dict(start=world.pose(start), goal=world.pose(goal), goal_camera=goal_camera,
-                  optimal_distance=distance, step_limit=limit)
+        ep = dict(
+            start=world.pose(start),
+            goal=world.pose(goal),
+            goal_camera=goal_camera,
+            optimal_distance=distance,
+            step_limit=limit,
+        )
         if log:
             log.write(topics.EPISODE, messages.episode(T0_NS, index, **ep), log_time_ns=T0_NS)
             log.write_image(goal_camera, T0_NS, env.goal_jpeg)
@@ -205,21 +219,28 @@ def run_episode(
                 frames.append(obs)
             decision = policy.act(obs)
             latencies.append(float(decision.latency_s))
-            if getattr(decision, "done", False):   # the robot's own "I am there": STAY, and the episode ends
+            if getattr(decision, "done", False):  # the robot's own "I am there": STAY, and the episode ends
                 env.declare_arrival()
                 actions.append(Action.STAY.name)
                 if log:
-                    msg = messages.nav_action(t, k, Action.STAY, Source.POLICY,
-                                              confidence=float(getattr(decision, "arrival", 1.0)))
+                    msg = messages.nav_action(
+                        t, k, Action.STAY, Source.POLICY, confidence=float(getattr(decision, "arrival", 1.0))
+                    )
                     log.write(topics.ACTION, msg, log_time_ns=t + 1)
                 break
-            if env.done:      # the last observation was only for the arrival decision
+            if env.done:  # the last observation was only for the arrival decision
                 break
             result = env.act(decision.action)
             actions.append(Action(decision.action).name)
             if log:
-                msg = messages.nav_action(t, k, decision.action, Source.POLICY,
-                                          confidence=float(decision.confidence), blocked=bool(result.blocked))
+                msg = messages.nav_action(
+                    t,
+                    k,
+                    decision.action,
+                    Source.POLICY,
+                    confidence=float(decision.confidence),
+                    blocked=bool(result.blocked),
+                )
                 log.write(topics.ACTION, msg, log_time_ns=t + 1)
             k += 1
             if k > limit + 1:  # a misbehaving env must not loop forever
@@ -230,15 +251,34 @@ def run_episode(
         success = bool(env.reached)
         if log:
             t_end = T0_NS + k * NS_PER_STEP + 2
-            log.write(topics.EPISODE, messages.episode(
-                t_end, index, **ep, steps_taken=len(actions),
-                outcome=Outcome.SUCCESS if success else Outcome.FAILURE), log_time_ns=t_end)
+            log.write(
+                topics.EPISODE,
+                messages.episode(
+                    t_end,
+                    index,
+                    **ep,
+                    steps_taken=len(actions),
+                    outcome=Outcome.SUCCESS if success else Outcome.FAILURE,
+                ),
+                log_time_ns=t_end,
+            )
     finally:
         if log:
             log.close()
-    res = EpisodeResult(distance, index, goal_camera, success, env.steps, limit, actions, latencies,
-                        str(log_path) if log_path else None, stopped=bool(env.stopped),
-                        stopped_at_goal=bool(env.stopped_at_goal), slips=int(env.body.slips))
+    res = EpisodeResult(
+        distance,
+        index,
+        goal_camera,
+        success,
+        env.steps,
+        limit,
+        actions,
+        latencies,
+        str(log_path) if log_path else None,
+        stopped=bool(env.stopped),
+        stopped_at_goal=bool(env.stopped_at_goal),
+        slips=int(env.body.slips),
+    )
     return res, frames
 
 
@@ -262,6 +302,7 @@ def evaluate_policy(
 
         def env_factory(w: Any) -> Any:
             return NavEnv(w, cfg.realism, end_at_goal=False)
+
     out = Path(out_dir)
     cams = cfg.goal_cameras or tuple(world.human_cameras)
     unknown = [c for c in cams if c not in {s.name for s in world.rig}]
@@ -287,8 +328,20 @@ def evaluate_policy(
             cam = cams[int(rng.integers(len(cams)))]
             log_path = out / "logs" / name / f"d{d:02d}" / f"ep_{i:04d}.mcap" if cfg.record else None
             keep = any(wanted.values())
-            res, frames = run_episode(world, env, policy, start=start, goal=goal, distance=d, index=i,
-                                      goal_camera=cam, cfg=cfg, name=name, log_path=log_path, keep_frames=keep)
+            res, frames = run_episode(
+                world,
+                env,
+                policy,
+                start=start,
+                goal=goal,
+                distance=d,
+                index=i,
+                goal_camera=cam,
+                cfg=cfg,
+                name=name,
+                log_path=log_path,
+                keep_frames=keep,
+            )
             episodes.append(res)
             wins += res.success
             if keep and wanted[res.success] > 0:
@@ -299,8 +352,9 @@ def evaluate_policy(
             stops += res.stopped_at_goal
             bar.set_postfix(d=d, reached=f"{wins}/{i + 1}", stopped=f"{stops}/{i + 1}")
     bar.close()
-    report = PolicyReport(name, world.name, summarise(episodes, cfg.distances), episodes, strips,
-                          round(time.perf_counter() - t0, 2))
+    report = PolicyReport(
+        name, world.name, summarise(episodes, cfg.distances), episodes, strips, round(time.perf_counter() - t0, 2)
+    )
     return report
 
 
@@ -311,28 +365,32 @@ def summarise(episodes: Sequence[EpisodeResult], distances: Sequence[int]) -> li
         wins = [e for e in eps if e.success]
         stops = sum(e.stopped_at_goal for e in eps)
         lat = np.array([x for e in eps for x in e.latency_s], float)
-        out.append(DistanceSummary(
-            distance=d,
-            episodes=len(eps),
-            successes=len(wins),
-            success_rate=len(wins) / len(eps) if eps else 0.0,
-            ci95=wilson_interval(len(wins), len(eps)),
-            mean_steps_success=float(np.mean([e.steps for e in wins])) if wins else None,
-            latency_p50_ms=float(np.percentile(lat, 50) * 1e3) if lat.size else None,
-            latency_p99_ms=float(np.percentile(lat, 99) * 1e3) if lat.size else None,
-            stopped_at_goal=stops,
-            stopped_rate=stops / len(eps) if eps else 0.0,
-            stopped_ci95=wilson_interval(stops, len(eps)),
-            stopped_elsewhere=sum(e.stopped and not e.stopped_at_goal for e in eps),
-        ))
+        out.append(
+            DistanceSummary(
+                distance=d,
+                episodes=len(eps),
+                successes=len(wins),
+                success_rate=len(wins) / len(eps) if eps else 0.0,
+                ci95=wilson_interval(len(wins), len(eps)),
+                mean_steps_success=float(np.mean([e.steps for e in wins])) if wins else None,
+                latency_p50_ms=float(np.percentile(lat, 50) * 1e3) if lat.size else None,
+                latency_p99_ms=float(np.percentile(lat, 99) * 1e3) if lat.size else None,
+                stopped_at_goal=stops,
+                stopped_rate=stops / len(eps) if eps else 0.0,
+                stopped_ci95=wilson_interval(stops, len(eps)),
+                stopped_elsewhere=sum(e.stopped and not e.stopped_at_goal for e in eps),
+            )
+        )
     return out
 
 
 def write_strip(path: Path, frames: Sequence[np.ndarray], *, size: int = 96, gap: int = 4) -> Path:
     """Figure 7: the robot's frames through an episode, a gap, then the goal image (last)."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    tiles = [cv2.resize(f, (size, size), interpolation=cv2.INTER_AREA if f.shape[0] > size else cv2.INTER_NEAREST)
-             for f in frames]
+    tiles = [
+        cv2.resize(f, (size, size), interpolation=cv2.INTER_AREA if f.shape[0] > size else cv2.INTER_NEAREST)
+        for f in frames
+    ]
     sep = np.full((size, gap, 3), 255, np.uint8)
     row: list[np.ndarray] = []
     for k, t in enumerate(tiles):
@@ -350,20 +408,30 @@ def _pct(x: float) -> str:
     return f"{100 * x:.1f} %"
 
 
-def report_markdown(reports: Sequence[PolicyReport], *, title: str = "Evaluation", cfg: EvalConfig | None = None) -> str:
+def report_markdown(
+    reports: Sequence[PolicyReport], *, title: str = "Evaluation", cfg: EvalConfig | None = None
+) -> str:
     """One success-rate table (policies x distances, with 95 % intervals), then the strips."""
     distances = sorted({s.distance for r in reports for s in r.summaries})
     lines = [f"# {title}", ""]
     if cfg is not None:
-        lines += [f"World `{reports[0].world if reports else '?'}`, {cfg.episodes} episodes per distance, "
-                  f"task seed {cfg.seed}, realism `{cfg.realism.spec()}`, step limit ceil({cfg.step_limit_factor}·d), "
-                  "success = robot state equals the goal state (position and heading; off the lattice: the nearest "
-                  "lattice state); goal image from a human camera, observations from the robot camera.", ""]
+        lines += [
+            f"World `{reports[0].world if reports else '?'}`, {cfg.episodes} episodes per distance, "
+            f"task seed {cfg.seed}, realism `{cfg.realism.spec()}`, step limit ceil({cfg.step_limit_factor}·d), "
+            "success = robot state equals the goal state (position and heading; off the lattice: the nearest "
+            "lattice state); goal image from a human camera, observations from the robot camera.",
+            "",
+        ]
     lines.append("| policy | verdict | " + " | ".join(f"d = {d}" for d in distances) + " | act p50 / p99 (ms) |")
     lines.append("|---" * (len(distances) + 3) + "|")
     for r in reports:
         lat = [x for x in r.summaries if x.latency_p99_ms is not None]
-        lat_cell = f"{np.median([x.latency_p50_ms for x in lat]):.1f} / {max(x.latency_p99_ms for x in lat if x.latency_p99_ms is not None):.1f}" if lat else ""
+        lat_cell = (
+            f"{np.median([x.latency_p50_ms for x in lat]):.1f} / "
+            f"{max(x.latency_p99_ms for x in lat if x.latency_p99_ms is not None):.1f}"
+            if lat
+            else ""
+        )
         for verdict in ("reached", "stopped at goal"):
             cells = []
             for d in distances:
@@ -371,12 +439,21 @@ def report_markdown(reports: Sequence[PolicyReport], *, title: str = "Evaluation
                 if s is None:
                     cells.append("")
                     continue
-                n, rate, ci = ((s.successes, s.success_rate, s.ci95) if verdict == "reached"
-                               else (s.stopped_at_goal, s.stopped_rate, s.stopped_ci95))
+                n, rate, ci = (
+                    (s.successes, s.success_rate, s.ci95)
+                    if verdict == "reached"
+                    else (s.stopped_at_goal, s.stopped_rate, s.stopped_ci95)
+                )
                 cells.append(f"{_pct(rate)} [{100 * ci[0]:.0f}–{100 * ci[1]:.0f}] ({n}/{s.episodes})")
-            lines.append(f"| {r.name} | {verdict} | " + " | ".join(cells) + f" | {lat_cell if verdict == 'reached' else ''} |")
-    lines += ["", "Success rate [95 % Wilson interval] (successes/episodes). *reached*: the state was the goal at "
-              "some step (the paper's protocol); *stopped at goal*: the policy itself declared arrival there.", ""]
+            lines.append(
+                f"| {r.name} | {verdict} | " + " | ".join(cells) + f" | {lat_cell if verdict == 'reached' else ''} |"
+            )
+    lines += [
+        "",
+        "Success rate [95 % Wilson interval] (successes/episodes). *reached*: the state was the goal at "
+        "some step (the paper's protocol); *stopped at goal*: the policy itself declared arrival there.",
+        "",
+    ]
     strips = [(r.name, s) for r in reports for s in r.strips]
     if strips:
         lines += ["## Episodes (robot frames, then the goal image)", ""]
@@ -386,16 +463,29 @@ def report_markdown(reports: Sequence[PolicyReport], *, title: str = "Evaluation
     return "\n".join(lines)
 
 
-def write_reports(out_dir: str | Path, reports: Sequence[PolicyReport], *, cfg: EvalConfig, title: str = "Evaluation",
-                  extra: Mapping[str, Any] | None = None) -> Path:
+def write_reports(
+    out_dir: str | Path,
+    reports: Sequence[PolicyReport],
+    *,
+    cfg: EvalConfig,
+    title: str = "Evaluation",
+    extra: Mapping[str, Any] | None = None,
+) -> Path:
     """`report.md` and `report.json` under `out_dir`; returns the markdown path."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     data = {
         "config": {**asdict(cfg), "realism": cfg.realism.to_json()},
-        "policies": {r.name: {"world": r.world, "wall_s": r.wall_s, "strips": r.strips,
-                              "summaries": [asdict(s) for s in r.summaries],
-                              "episodes": [asdict(e) for e in r.episodes]} for r in reports},
+        "policies": {
+            r.name: {
+                "world": r.world,
+                "wall_s": r.wall_s,
+                "strips": r.strips,
+                "summaries": [asdict(s) for s in r.summaries],
+                "episodes": [asdict(e) for e in r.episodes],
+            }
+            for r in reports
+        },
         **(extra or {}),
     }
     (out / "report.json").write_text(json.dumps(data, indent=1))

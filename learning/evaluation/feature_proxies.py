@@ -118,9 +118,7 @@ class StateIndex:
 
     def __init__(self, world: Any, table: StepTable) -> None:
         self.world = world
-        self.state_of: list[Any] = [
-            world.nearest_state(*s.pose) if s.pose is not None else None for s in table.steps
-        ]
+        self.state_of: list[Any] = [world.nearest_state(*s.pose) if s.pose is not None else None for s in table.steps]
         self._ids: dict[Any, int] = {}
         self.ids = np.array([-1 if st is None else self._id(st) for st in self.state_of], np.int64)
 
@@ -142,11 +140,14 @@ def world_for(table: StepTable) -> Any:
 
     names = {(m.world, m.seed or 0) for m in table.metadata if m is not None and m.world}
     if not names:
-        raise UsageError("the logs name no sim world in their metadata; --all-states needs sim logs "
-                         "(legnav sim demos --rig all)")
+        raise UsageError(
+            "the logs name no sim world in their metadata; --all-states needs sim logs (legnav sim demos --rig all)"
+        )
     if len(names) > 1:
-        raise UsageError(f"the logs come from several worlds ({', '.join(f'{n} seed {s}' for n, s in sorted(names))}); "
-                         "give logs of one world")
+        raise UsageError(
+            f"the logs come from several worlds ({', '.join(f'{n} seed {s}' for n, s in sorted(names))}); "
+            "give logs of one world"
+        )
     name, seed = names.pop()
     return make_world(name, seed, image_size=64, disk_cache=False)
 
@@ -183,8 +184,13 @@ def all_states_retrieval(
         other.setdefault(s, set()).add(e)
     for i, (s, e) in enumerate(zip(query_states.tolist(), query_episodes.tolist())):
         covered[i] = bool(other.get(s, set()) - {e})
-    return {"exact": float(exact.mean()), "one_move": float(one.mean()), "covered": float(covered.mean()),
-            "queries": n, "gallery": len(gallery)}
+    return {
+        "exact": float(exact.mean()),
+        "one_move": float(one.mean()),
+        "covered": float(covered.mean()),
+        "queries": n,
+        "gallery": len(gallery),
+    }
 
 
 # -- pose probe ---------------------------------------------------------------------------
@@ -303,11 +309,15 @@ def all_states_report(
         if c not in have:
             raise UsageError(f"camera {c!r} is not in the logs (they have {', '.join(have) or 'none'})")
     if not robots:
-        raise UsageError(f"the logs have no robot camera (cameras: {', '.join(have) or 'none'}); "
-                         "--all-states needs logs recorded with every camera (legnav sim demos --rig all)")
+        raise UsageError(
+            f"the logs have no robot camera (cameras: {', '.join(have) or 'none'}); "
+            "--all-states needs logs recorded with every camera (legnav sim demos --rig all)"
+        )
     if not humans:
-        raise UsageError(f"the logs have no human camera (cameras: {', '.join(have) or 'none'}); "
-                         "--all-states needs logs recorded with every camera (legnav sim demos --rig all)")
+        raise UsageError(
+            f"the logs have no human camera (cameras: {', '.join(have) or 'none'}); "
+            "--all-states needs logs recorded with every camera (legnav sim demos --rig all)"
+        )
     robot = robots[0]
     if not any(s.pose is not None for s in table.steps):
         raise UsageError("the logs record no /pose; --all-states scores states by pose (sim logs)")
@@ -342,8 +352,13 @@ def all_states_report(
 
     train = ~is_held
     hq = np.isin(cam_arr, humans) & is_held
-    probe = pose_probe(feats[train], poses[train], {robot: (feats[q], poses[q]), "human": (feats[hq], poses[hq])},
-                       train_groups=eps[train], ridge=ridge)
+    probe = pose_probe(
+        feats[train],
+        poses[train],
+        {robot: (feats[q], poses[q]), "human": (feats[hq], poses[hq])},
+        train_groups=eps[train],
+        ridge=ridge,
+    )
     return {
         "robot_camera": robot, "human_cameras": humans, "held_out_episodes": len(held),
         "episodes": len(episodes), "dim": int(feats.shape[1]),
@@ -379,13 +394,18 @@ def eval_all_states(opts: EvalFDNOptions) -> dict[str, Any]:
         table = StepTable.load(opts.logs, size=fdn.cfg.image_size, cache_dir=opts.cache_dir, progress=opts.progress)
         held = Split.from_dict(payload["split"]).held_out(default_held_out(table.episodes()))
         if not held:
-            raise UsageError(f"{opts.fdn} trained on every held-out episode (index % 5 == 0) of these logs; "
-                             "train it on the others")
+            raise UsageError(
+                f"{opts.fdn} trained on every held-out episode (index % 5 == 0) of these logs; train it on the others"
+            )
         encode = fdn_encoder(fdn, device=device, precision=precision)
         name = f"{opts.fdn} ({payload.get('preset')}, {fdn.cfg.loss} loss)"
         hist = payload.get("history") or []
-        train = {"step": payload.get("step"), "cpu_s": payload.get("train_cpu_s"), "wall_s": payload.get("train_wall_s"),
-                 "img_per_s": hist[-1].get("img_s") if hist else None}
+        train = {
+            "step": payload.get("step"),
+            "cpu_s": payload.get("train_cpu_s"),
+            "wall_s": payload.get("train_wall_s"),
+            "img_per_s": hist[-1].get("img_s") if hist else None,
+        }
         if train["img_per_s"] is None:
             train = None
     report = all_states_report(table, encode, held_out=held, ridge=opts.ridge, human_cameras=opts.cameras)
@@ -403,18 +423,24 @@ def format_report(name: str, r: dict[str, Any]) -> str:
     ]
     if r.get("train"):
         t = r["train"]
-        lines.append(f"training: {t.get('img_per_s', float('nan')):.1f} img/s, step {t.get('step')}, "
-                     f"{t.get('cpu_s', float('nan')):.0f} CPU s")
+        lines.append(
+            f"training: {t.get('img_per_s', float('nan')):.1f} img/s, step {t.get('step')}, "
+            f"{t.get('cpu_s', float('nan')):.0f} CPU s"
+        )
     lines.append(f"{r['robot_camera']} -> human nearest neighbour among all other episodes' states:")
     lines.append(f"  {'gallery':<8} {'exact':>6} {'1-move':>7} {'covered':>8} {'queries':>8} {'gallery n':>10}")
     for cam, m in r["retrieval"].items():
-        lines.append(f"  {cam:<8} {m['exact']:>6.3f} {m['one_move']:>7.3f} {m['covered']:>8.3f} "
-                     f"{m['queries']:>8} {m['gallery']:>10}")
+        lines.append(
+            f"  {cam:<8} {m['exact']:>6.3f} {m['one_move']:>7.3f} {m['covered']:>8.3f} "
+            f"{m['queries']:>8} {m['gallery']:>10}"
+        )
     p = r["probe"]
     lines.append(f"linear pose probe (ridge {p['ridge']:g}, fit on {p['train_rows']} training frames of every camera):")
     lines.append(f"  {'held-out':<8} {'R2 x':>6} {'R2 y':>6} {'R2 yaw':>7} {'med pos m':>10} {'med yaw deg':>12}")
     for cam in (r["robot_camera"], "human"):
         m = p[cam]
-        lines.append(f"  {cam:<8} {m['r2_x']:>6.3f} {m['r2_y']:>6.3f} {m['r2_heading']:>7.3f} "
-                     f"{m['median_position_error_m']:>10.3f} {m['median_heading_error_deg']:>12.1f}")
+        lines.append(
+            f"  {cam:<8} {m['r2_x']:>6.3f} {m['r2_y']:>6.3f} {m['r2_heading']:>7.3f} "
+            f"{m['median_position_error_m']:>10.3f} {m['median_heading_error_deg']:>12.1f}"
+        )
     return "\n".join(lines)

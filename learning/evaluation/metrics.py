@@ -78,8 +78,18 @@ def fdn_retrieval(
             f"only {len(sids)} distinct held-out states seen by both {query_camera} and {gallery_camera}; "
             f"need K={k} (give more held-out logs or a smaller --k)"
         )
-    q = F.normalize(encode_frames(fdn, table.gather, [(s, query_camera) for s in sids], device=device, precision=precision, progress=False), dim=1)
-    g = F.normalize(encode_frames(fdn, table.gather, [(s, gallery_camera) for s in sids], device=device, precision=precision, progress=False), dim=1)
+    q = F.normalize(
+        encode_frames(
+            fdn, table.gather, [(s, query_camera) for s in sids], device=device, precision=precision, progress=False
+        ),
+        dim=1,
+    )
+    g = F.normalize(
+        encode_frames(
+            fdn, table.gather, [(s, gallery_camera) for s in sids], device=device, precision=precision, progress=False
+        ),
+        dim=1,
+    )
     rng = np.random.default_rng(seed)
     n_rounds = rounds or min(200, max(1, math.ceil(4 * len(sids) / k)))
     hits = total = 0
@@ -122,7 +132,12 @@ def fdn_reconstruction(
         copy += float((ip - iq).abs().mean()) / 2 * m
         other += float((jq - iq).abs().mean()) / 2 * m
         count += m
-    return {"l1": err / count, "copy_state_image_l1": copy / count, "copy_perspective_image_l1": other / count, "samples": count}
+    return {
+        "l1": err / count,
+        "copy_state_image_l1": copy / count,
+        "copy_perspective_image_l1": other / count,
+        "samples": count,
+    }
 
 
 @dataclass
@@ -166,7 +181,9 @@ def idm_accuracy(
     return _classification(enc.actions.tolist(), pred.tolist())
 
 
-def label_accuracy(paths: Iterable[str | Path], sources: Sequence[Source] = (Source.GUI, Source.IDM, Source.FLOW)) -> dict[str, Classification]:
+def label_accuracy(
+    paths: Iterable[str | Path], sources: Sequence[Source] = (Source.GUI, Source.IDM, Source.FLOW)
+) -> dict[str, Classification]:
     """source name -> agreement of its labels with the EXPERT action of the same step."""
     true: dict[Source, list[int]] = {s: [] for s in sources}
     pred: dict[Source, list[int]] = {s: [] for s in sources}
@@ -224,10 +241,14 @@ def eval_fdn(opts: EvalFDNOptions) -> dict[str, Any]:
             raise UsageError(f"camera {c!r} is not in the logs (they have {', '.join(have)})")
     pairs = [(query, g) for g in gallery] if query else [(a, b) for a in gallery for b in gallery if a != b]
     results = [
-        fdn_retrieval(fdn, table, episodes=held, query_camera=q, gallery_camera=g, k=opts.k, device=device, precision=precision)
+        fdn_retrieval(
+            fdn, table, episodes=held, query_camera=q, gallery_camera=g, k=opts.k, device=device, precision=precision
+        )
         for q, g in pairs
     ]
-    recon = fdn_reconstruction(fdn, table, episodes=held, cameras=gallery, n=opts.samples, device=device, precision=precision)
+    recon = fdn_reconstruction(
+        fdn, table, episodes=held, cameras=gallery, n=opts.samples, device=device, precision=precision
+    )
     return {
         "fdn": str(opts.fdn), "loss": fdn.cfg.loss, "held_out_episodes": len(held), "k": opts.k,
         "retrieval": [{"query": r.query_camera, "gallery": r.gallery_camera, "top1": r.top1, "queries": r.queries,
@@ -240,10 +261,14 @@ def eval_fdn(opts: EvalFDNOptions) -> dict[str, Any]:
 def format_fdn_eval(r: dict[str, Any]) -> str:
     """The stdout of `legnav eval fdn` without --json."""
     recon = r["reconstruction"]
-    lines = [f"{r['fdn']} ({r['loss']} loss), {r['held_out_episodes']} held-out episodes",
-             f"top-1 retrieval among K={r['k']} states (chance {1 / r['k']:.3f}):"]
-    lines += [f"  {m['query']:>8} -> {m['gallery']:<8} {m['top1']:.3f}  ({m['queries']} queries over {m['states']} states)"
-              for m in r["retrieval"]]
+    lines = [
+        f"{r['fdn']} ({r['loss']} loss), {r['held_out_episodes']} held-out episodes",
+        f"top-1 retrieval among K={r['k']} states (chance {1 / r['k']:.3f}):",
+    ]
+    lines += [
+        f"  {m['query']:>8} -> {m['gallery']:<8} {m['top1']:.3f}  ({m['queries']} queries over {m['states']} states)"
+        for m in r["retrieval"]
+    ]
     lines.append(f"  mean {r['mean_top1']:.3f}")
     lines.append(
         f"reconstruction L1 (pixels in [0,1]): {recon['l1']:.4f}; copying I_i^p: {recon['copy_state_image_l1']:.4f}; "
@@ -267,8 +292,10 @@ def eval_idm(opts: EvalIDMOptions) -> dict[str, Any]:
 def format_idm_eval(r: dict[str, Any]) -> str:
     """The stdout of `legnav eval idm` without --json."""
     c = Classification(r["accuracy"], r["n"], r["confusion"], r["coverage"])
-    return (f"{r['idm']}: accuracy {c.accuracy:.3f} on {c.n} held-out transitions ({r['held_out_episodes']} episodes)\n"
-            + format_confusion(c))
+    return (
+        f"{r['idm']}: accuracy {c.accuracy:.3f} on {c.n} held-out transitions ({r['held_out_episodes']} episodes)\n"
+        + format_confusion(c)
+    )
 
 
 def eval_labels(opts: EvalLabelsOptions) -> dict[str, dict[str, Any]]:

@@ -83,9 +83,7 @@ def _farneback(a: np.ndarray, b: np.ndarray, shift_px: int) -> np.ndarray:
     h, w = a.shape
     init = np.zeros((h, w, 2), np.float32)
     init[..., 0] = shift_px
-    return cv2.calcOpticalFlowFarneback(
-        a, b, init, 0.5, 4, max(9, w // 8) | 1, 3, 5, 1.1, cv2.OPTFLOW_USE_INITIAL_FLOW
-    )
+    return cv2.calcOpticalFlowFarneback(a, b, init, 0.5, 4, max(9, w // 8) | 1, 3, 5, 1.1, cv2.OPTFLOW_USE_INITIAL_FLOW)
 
 
 def warp_error(a: np.ndarray, b: np.ndarray, flow: np.ndarray) -> float:
@@ -146,7 +144,9 @@ def vote(per_camera: Sequence[tuple[Action, float]]) -> tuple[Action, float]:
     return Action(best), float(score[best] / max(score.sum(), 1e-9))
 
 
-def flow_labels(log: str | Path, *, cameras: Sequence[str] | None = None, cfg: FlowConfig = FlowConfig()) -> list[Label]:
+def flow_labels(
+    log: str | Path, *, cameras: Sequence[str] | None = None, cfg: FlowConfig = FlowConfig()
+) -> list[Label]:
     """A label for every step followed by another step of the same episode."""
     log = Path(log)
     steps = read_steps(log, cameras=cameras)
@@ -185,8 +185,15 @@ def flow_labels(log: str | Path, *, cameras: Sequence[str] | None = None, cfg: F
 SOURCE = Source.FLOW
 
 
-def label_logs(logs: Sequence[str | Path], *, cameras: Sequence[str] | None = None, cfg: FlowConfig = FlowConfig(),
-               progress: bool = True, workers: int = 1, per_log: dict[Path, int] | None = None) -> int:
+def label_logs(
+    logs: Sequence[str | Path],
+    *,
+    cameras: Sequence[str] | None = None,
+    cfg: FlowConfig = FlowConfig(),
+    progress: bool = True,
+    workers: int = 1,
+    per_log: dict[Path, int] | None = None,
+) -> int:
     """Flow labels beside every log (`<log>.labels.mcap`, source FLOW); returns the steps labelled
     (and fills `per_log`, when given, with each log's). A log with none gets no sidecar.
     `legnav label flow`, the demo and the experiment call it (the command checks the logs first).
@@ -204,8 +211,9 @@ def label_logs(logs: Sequence[str | Path], *, cameras: Sequence[str] | None = No
     total = 0
     with ProcessPoolExecutor(workers) if workers > 1 else nullcontext() as pool:
         results = pool.map(label, paths) if pool is not None else map(label, paths)
-        for path, labs in progress_bar(zip(paths, results), total=len(paths), desc="flow labels", unit="log",
-                               disable=not progress):
+        for path, labs in progress_bar(
+            zip(paths, results), total=len(paths), desc="flow labels", unit="log", disable=not progress
+        ):
             if labs:
                 write_labels(path, labs, Source.FLOW)
                 total += len(labs)
@@ -217,7 +225,11 @@ def label_logs(logs: Sequence[str | Path], *, cameras: Sequence[str] | None = No
 def label_demonstrations(opts: LabelFlowOptions) -> tuple[int, int]:
     """`legnav label flow`: (steps labelled, logs). Refused before any work (a random walk, a log
     without a human camera, a log whose `label gui` is open); an unset threshold is FlowConfig's."""
-    overrides: dict[str, Any] = {"max_side": opts.max_side, "stay_fraction": opts.stay_fraction, "turn_ratio": opts.turn_ratio}
+    overrides: dict[str, Any] = {
+        "max_side": opts.max_side,
+        "stay_fraction": opts.stay_fraction,
+        "turn_ratio": opts.turn_ratio,
+    }
     cfg = replace(FlowConfig(), **{k: v for k, v in overrides.items() if v is not None})
     logs = require_demonstrations(opts.logs, command="label flow", human_camera=True, cameras=opts.cameras)
     check_unlocked(logs)

@@ -52,9 +52,7 @@ def idm_labels(
     for sid, total in summed.items():
         mean = total / counts[sid]
         s = table.steps[sid]
-        out.setdefault(s.log_id, []).append(
-            Label(s.index, s.stamp_ns, Action(int(mean.argmax())), float(mean.max()))
-        )
+        out.setdefault(s.log_id, []).append(Label(s.index, s.stamp_ns, Action(int(mean.argmax())), float(mean.max())))
     return out
 
 
@@ -64,10 +62,13 @@ def label_idm(opts: LabelIDMOptions) -> tuple[int, int, int]:
     check_unlocked(require_demonstrations(opts.logs, command="label idm", human_camera=True, cameras=opts.cameras))
     fdn, idm, _, device, precision = load_fdn_and_idm(opts)
     table = StepTable.load(opts.logs, size=fdn.cfg.image_size, cache_dir=opts.cache_dir, progress=opts.progress)
-    labels = idm_labels(table, fdn, idm, cameras=opts.cameras, device=device, precision=precision, progress=opts.progress)
+    labels = idm_labels(
+        table, fdn, idm, cameras=opts.cameras, device=device, precision=precision, progress=opts.progress
+    )
     total = 0
-    for log_id, path in enumerate(progress_bar(table.logs, desc="writing labels", unit="log", disable=not opts.progress,
-                                       leave=False)):
+    for log_id, path in enumerate(
+        progress_bar(table.logs, desc="writing labels", unit="log", disable=not opts.progress, leave=False)
+    ):
         labs = labels.get(log_id, [])
         if labs:
             write_labels(path, labs, Source.IDM, log_sha256=table.stores[log_id].sha256)

@@ -47,7 +47,9 @@ def load_checkpoint(path: str | Path, kind: str) -> dict[str, Any]:
     try:
         data = torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError:  # torch's many-line text about weights_only
-        raise CheckpointError(f"{path}: not a legnav checkpoint (it holds objects other than tensors and plain data)") from None
+        raise CheckpointError(
+            f"{path}: not a legnav checkpoint (it holds objects other than tensors and plain data)"
+        ) from None
     except Exception as e:  # zip and runtime errors of a damaged file
         raise CheckpointError(f"{path}: not a legnav checkpoint (torch cannot read it: {type(e).__name__})") from None
     if not isinstance(data, dict) or "kind" not in data:

@@ -127,7 +127,11 @@ class Decoder(nn.Module):
         self.fc = nn.Linear(2 * cfg.feature_dim, 4 * c * self.start * self.start)
         layers: list[nn.Module] = [*_norm_act(4 * c)]
         if self.start < side:
-            layers += [nn.Upsample(size=(side, side), mode="nearest"), nn.Conv2d(4 * c, 4 * c, 3, padding=1), *_norm_act(4 * c)]
+            layers += [
+                nn.Upsample(size=(side, side), mode="nearest"),
+                nn.Conv2d(4 * c, 4 * c, 3, padding=1),
+                *_norm_act(4 * c),
+            ]
         layers += [ResBlock(4 * c) for _ in range(cfg.n_blocks)]
         layers += [nn.ConvTranspose2d(4 * c, 2 * c, 3, stride=2, padding=1, output_padding=1), *_norm_act(2 * c)]
         layers += [nn.ConvTranspose2d(2 * c, c, 3, stride=2, padding=1, output_padding=1), *_norm_act(c)]

@@ -237,9 +237,7 @@ class UPN(nn.Module):
         B, H = z0.shape[0], cfg.horizon
         if init_logits is None:
             init_logits = self.prior_logits(z0, z_goal)
-        logits = (
-            init_logits.clone() if init_logits is not None else torch.zeros(B, H, N_ACTIONS, device=z0.device)
-        )
+        logits = init_logits.clone() if init_logits is not None else torch.zeros(B, H, N_ACTIONS, device=z0.device)
         if not logits.requires_grad:
             logits.requires_grad_(True)
         b = torch.arange(B, device=z0.device)
@@ -264,8 +262,14 @@ class UPN(nn.Module):
         return self.horizon_head(torch.cat([z0, z_goal], dim=-1))
 
     def imitation_loss(
-        self, start: Tensor, goal: Tensor, actions: Tensor, horizon: Tensor, distance: Tensor | None = None,
-        *, plan_samples: int | None = None,
+        self,
+        start: Tensor,
+        goal: Tensor,
+        actions: Tensor,
+        horizon: Tensor,
+        distance: Tensor | None = None,
+        *,
+        plan_samples: int | None = None,
     ) -> tuple[Tensor, dict[str, float]]:
         """Outer loss on a batch of windows: start/goal inputs (B, ...), expert actions
         (B, H) long (anything past the horizon is ignored), horizon (B,) in 1..H, and
@@ -283,8 +287,9 @@ class UPN(nn.Module):
         n = z0.shape[0] if plan_samples is None else max(1, min(plan_samples, z0.shape[0]))
         mask = horizon_mask(horizon, cfg.horizon)  # (B, H) bool
         prior = self.prior_logits(z0, zg)
-        logits, plan_losses = self.plan(z0[:n], zg[:n], horizon[:n], create_graph=True,
-                                        init_logits=None if prior is None else prior[:n])
+        logits, plan_losses = self.plan(
+            z0[:n], zg[:n], horizon[:n], create_graph=True, init_logits=None if prior is None else prior[:n]
+        )
         ce = masked_cross_entropy(logits, actions[:n], mask[:n])
         loss = ce
         prior_ce = torch.zeros((), device=z0.device)

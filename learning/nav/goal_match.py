@@ -113,10 +113,12 @@ def zoom_matrix(size: int, z: float, cy: float) -> np.ndarray:
 def action_warps(size: int, pitch_deg: float, turn_deg: float, step_zoom: float) -> dict[int, np.ndarray]:
     """3x3 pixel maps from a camera's view to its view after each move."""
     cy = horizon_row(size, pitch_deg)
-    return {int(Action.LEFT): turn_homography(size, pitch_deg, turn_deg),
-            int(Action.RIGHT): turn_homography(size, pitch_deg, -turn_deg),
-            int(Action.FORWARD): zoom_matrix(size, step_zoom, cy),
-            int(Action.BACKWARD): zoom_matrix(size, 1.0 / step_zoom, cy)}
+    return {
+        int(Action.LEFT): turn_homography(size, pitch_deg, turn_deg),
+        int(Action.RIGHT): turn_homography(size, pitch_deg, -turn_deg),
+        int(Action.FORWARD): zoom_matrix(size, step_zoom, cy),
+        int(Action.BACKWARD): zoom_matrix(size, 1.0 / step_zoom, cy),
+    }
 
 
 def warp_mask(H: np.ndarray, size: int) -> np.ndarray:
@@ -157,8 +159,9 @@ class ActionRegistration:
     normalised over each mask once, at construction, and a query costs one warp and one
     matrix-vector product per action (~2 ms for 3 500 places, against ~0.3 s unprepared)."""
 
-    def __init__(self, views: np.ndarray, warps: dict[int, np.ndarray],
-                 rows: dict[int, np.ndarray] | None = None) -> None:
+    def __init__(
+        self, views: np.ndarray, warps: dict[int, np.ndarray], rows: dict[int, np.ndarray] | None = None
+    ) -> None:
         """`views` (N, S, S, 3); `rows[action]`: the views that action is scored against
         (default all), so a caller that needs few pays for few."""
         n, S = len(views), views.shape[1]
@@ -169,7 +172,7 @@ class ActionRegistration:
         self._idx: dict[int, np.ndarray] = {}
         self._views: dict[int, np.ndarray] = {}
         for a, H in warps.items():
-            if not keeps_overlap(H, S):   # e.g. a 90 deg turn: the views share nothing
+            if not keeps_overlap(H, S):  # e.g. a 90 deg turn: the views share nothing
                 continue
             idx = np.flatnonzero(warp_mask(H, S).ravel())
             self.warps[a] = H
@@ -184,8 +187,13 @@ class ActionRegistration:
         """(len(rows[action]),) NCC of `img` warped by the action with those views, over the
         warp's mask (only for the actions in `warps`: those whose warp keeps enough)."""
         S = self.size
-        w = cv2.warpPerspective(np.asarray(img, np.float32).reshape(S, S, 3), self.warps[action], (S, S),
-                                flags=cv2.INTER_LINEAR, borderValue=0)
+        w = cv2.warpPerspective(
+            np.asarray(img, np.float32).reshape(S, S, 3),
+            self.warps[action],
+            (S, S),
+            flags=cv2.INTER_LINEAR,
+            borderValue=0,
+        )
         g = w.reshape(-1, 3)[self._idx[action]]
         g = (g - g.mean(axis=0)).ravel()
         g /= np.linalg.norm(g) + 1e-9
@@ -233,8 +241,11 @@ class GoalLocaliser:
                 # references: place pairs two moves apart, both mapped
                 src = [i for i, p in enumerate(before.tolist()) if tuple(p) in self.pose_place]
                 for c, cam in enumerate(self.map.cameras):
-                    pairs = [(self.pose_place[tuple(before[i])], i) for i in src
-                             if self.map.has_view[i, c] and self.map.has_view[self.pose_place[tuple(before[i])], c]]
+                    pairs = [
+                        (self.pose_place[tuple(before[i])], i)
+                        for i in src
+                        if self.map.has_view[i, c] and self.map.has_view[self.pose_place[tuple(before[i])], c]
+                    ]
                     if not pairs:
                         continue
                     pick = rng.choice(len(pairs), min(len(pairs), self.cfg.two_step_calibration), replace=False)
@@ -242,7 +253,10 @@ class GoalLocaliser:
                     if int(a1) not in W or int(a2) not in W or not keeps_overlap(W[int(a2)] @ W[int(a1)], self.size):
                         continue
                     H = W[int(a2)] @ W[int(a1)]
-                    sc = [masked_ncc(*self.warp(self.views[pairs[j][0], c], H), self.views[pairs[j][1], c][None])[0] for j in pick]
+                    sc = [
+                        masked_ncc(*self.warp(self.views[pairs[j][0], c], H), self.views[pairs[j][1], c][None])[0]
+                        for j in pick
+                    ]
                     self._two_ref[(c, int(a1), int(a2))] = float(np.mean(sc)) - self.cfg.margin
 
     def _calibrate(self) -> dict[tuple[int, int], float]:
@@ -312,9 +326,9 @@ class GoalLocaliser:
         for c in range(len(self.map.cameras)):
             acc = np.zeros(n)
             for a in MOVES:
-                if (c, int(a)) not in reg:   # this camera's warp for the move registers nothing
+                if (c, int(a)) not in reg:  # this camera's warp for the move registers nothing
                     continue
-                k = self._before[int(a)]      # q = odo(u, a)
+                k = self._before[int(a)]  # q = odo(u, a)
                 ok = k >= 0
                 np.add.at(acc, k[ok], (reg[(c, int(a))] - self.reference(c, int(a)))[ok])
                 touched[k[ok]] = True

@@ -116,8 +116,9 @@ class BeliefFilter:
         if unmapped_sim is None:
             out = np.full(g.n, s_un, dtype=np.float64)
         else:
-            out = np.where(np.isfinite(unmapped_sim), unmapped_sim - self.cfg.register_delta,
-                           s_un - self.cfg.unregistered_drop).astype(np.float64)
+            out = np.where(
+                np.isfinite(unmapped_sim), unmapped_sim - self.cfg.register_delta, s_un - self.cfg.unregistered_drop
+            ).astype(np.float64)
         out[g.mapped] = -np.inf
         if g.places_unique:
             out[g.place_state] = place_sim

@@ -50,9 +50,14 @@ from .place_map import PlaceMap
 from .view_model import VIEW_SIZE, CameraModel, stereo_depth
 
 
-
-LABEL_SOURCES = {"gui": Source.GUI, "idm": Source.IDM, "flow": Source.FLOW, "expert": Source.EXPERT,
-                 "teleop": Source.TELEOP, "policy": Source.POLICY}
+LABEL_SOURCES = {
+    "gui": Source.GUI,
+    "idm": Source.IDM,
+    "flow": Source.FLOW,
+    "expert": Source.EXPERT,
+    "teleop": Source.TELEOP,
+    "policy": Source.POLICY,
+}
 
 
 #: Frames are decoded at this size to build a map (`StepTable.load(..., size=MAP_FRAME_SIZE)`):
@@ -69,10 +74,18 @@ def parse_label_sources(names: Sequence[str]) -> tuple[Source, ...]:
     return tuple(out)
 
 
-def build_place_map(table: Any, *, world: str, labels: Sequence[Source] = (), walks: Any = None,
-                    cameras: Sequence[str] | None = None, features: PixelFeatures | None = None,
-                    idm: PairLabelConfig | None = None, view_model: bool = True,
-                    links: LinkConfig | None = None) -> PlaceMap:
+def build_place_map(
+    table: Any,
+    *,
+    world: str,
+    labels: Sequence[Source] = (),
+    walks: Any = None,
+    cameras: Sequence[str] | None = None,
+    features: PixelFeatures | None = None,
+    idm: PairLabelConfig | None = None,
+    view_model: bool = True,
+    links: LinkConfig | None = None,
+) -> PlaceMap:
     """The map of a StepTable's human-camera steps (see the module docstring).
 
     `labels`: label sources to read from the logs (first found wins). `walks`: a StepTable
@@ -100,19 +113,22 @@ def build_place_map(table: Any, *, world: str, labels: Sequence[Source] = (), wa
     else:
         if (given < 0).all():
             names = ", ".join(s.name for s in labels) or "no"
-            raise UsageError(f"the logs have {names} labels and no --walks were given: label them first "
-                             "(legnav label ...) or give the robot walks to train the IDM on")
+            raise UsageError(
+                f"the logs have {names} labels and no --walks were given: label them first "
+                "(legnav label ...) or give the robot walks to train the IDM on"
+            )
         actions = given
     labelled = np.flatnonzero(actions >= 0)
     pairs = [pairs[i] for i in labelled]
     actions, weights = actions[labelled], weights[labelled]
     pq = np.array([(place_of[a], place_of[b]) for a, b in pairs], dtype=np.int64).reshape(-1, 2)
-    if _largest_part(P, pq) < 0.5 * P:   # identical views do not tie the demonstrations together
-        place_of, first_step, coords, placed = _place_by_appearance(table, cams, place_of, first_step, pairs,
-                                                                    actions, weights, odo, links, info)
+    if _largest_part(P, pq) < 0.5 * P:  # identical views do not tie the demonstrations together
+        place_of, first_step, coords, placed = _place_by_appearance(
+            table, cams, place_of, first_step, pairs, actions, weights, odo, links, info
+        )
         P = len(first_step)
         pq = np.array([(place_of[a], place_of[b]) for a, b in pairs], dtype=np.int64).reshape(-1, 2)
-        both = np.flatnonzero((pq >= 0).all(axis=1))      # transitions between placed steps
+        both = np.flatnonzero((pq >= 0).all(axis=1))  # transitions between placed steps
         pairs, actions, weights, pq = [pairs[i] for i in both], actions[both], weights[both], pq[both]
         consistent = _consistent(_edges(pq, actions, weights), coords, placed, odo)
     else:
@@ -124,8 +140,10 @@ def build_place_map(table: Any, *, world: str, labels: Sequence[Source] = (), wa
     keep = np.flatnonzero(placed)
     remap = np.full(P, -1, dtype=np.int64)
     remap[keep] = np.arange(len(keep))
-    edges = np.array([(remap[p], a, remap[q], int(ok)) for (p, q), a, ok in zip(pq, actions, consistent)
-                      if placed[p] and placed[q]], dtype=np.int64).reshape(-1, 4)
+    edges = np.array(
+        [(remap[p], a, remap[q], int(ok)) for (p, q), a, ok in zip(pq, actions, consistent) if placed[p] and placed[q]],
+        dtype=np.int64,
+    ).reshape(-1, 4)
     F = np.zeros((len(keep), len(cams), feats.dim), np.float32)
     has = np.zeros((len(keep), len(cams)), bool)
     for c, cam in enumerate(cams):
@@ -136,7 +154,7 @@ def build_place_map(table: Any, *, world: str, labels: Sequence[Source] = (), wa
     true = None
     if all(steps[first_step[p]].pose is not None for p in keep):
         true = np.array([steps[first_step[p]].pose for p in keep], dtype=np.float64)
-    rig = {c.name: c for meta in table.metadata if meta for c in meta.rig if c.name in cams}   # the logs' cameras
+    rig = {c.name: c for meta in table.metadata if meta for c in meta.rig if c.name in cams}  # the logs' cameras
     heights = {name: c.height_m for name, c in rig.items()}
     depth = colour = None
     coords = coords[keep]
@@ -144,14 +162,36 @@ def build_place_map(table: Any, *, world: str, labels: Sequence[Source] = (), wa
         depth, colour = _place_depth(table, [first_step[p] for p in keep], rig, info)
     if depth is not None and colour is not None:
         coords, edges = _check_bridges(coords, edges, depth, colour, F, cams, odo, info)
-    info.update({"camera_heights_m": heights, "steps": int((place_of >= 0).sum()), "places": int(P), "placed": int(len(keep)),
-                 "labelled": len(pairs), "consistent": int(edges[:, 3].sum()),
-                 "episodes": len(table.episode_steps()), "logs": len(table.logs)})
-    return PlaceMap(world=world, cameras=cams, coords=coords, features=F, has_view=has, edges=edges,
-                    feature_spec=feats.spec(), info=info, true_poses=true, depth=depth, colour=colour)
+    info.update(
+        {
+            "camera_heights_m": heights,
+            "steps": int((place_of >= 0).sum()),
+            "places": int(P),
+            "placed": int(len(keep)),
+            "labelled": len(pairs),
+            "consistent": int(edges[:, 3].sum()),
+            "episodes": len(table.episode_steps()),
+            "logs": len(table.logs),
+        }
+    )
+    return PlaceMap(
+        world=world,
+        cameras=cams,
+        coords=coords,
+        features=F,
+        has_view=has,
+        edges=edges,
+        feature_spec=feats.spec(),
+        info=info,
+        true_poses=true,
+        depth=depth,
+        colour=colour,
+    )
 
 
-def _place_depth(table: Any, steps: list[int], rig: dict[str, Any], info: dict[str, Any]) -> tuple[np.ndarray | None, np.ndarray | None]:
+def _place_depth(
+    table: Any, steps: list[int], rig: dict[str, Any], info: dict[str, Any]
+) -> tuple[np.ndarray | None, np.ndarray | None]:
     """Each place's depth and reference picture at VIEW_SIZE (the step's frames decoded again at
     that size); (None, None) when the logs' rig has no two cameras at different heights."""
     models = {name: CameraModel(c.height_m, c.pitch_deg, c.fov_deg or 75.0) for name, c in rig.items()}
@@ -164,7 +204,9 @@ def _place_depth(table: Any, steps: list[int], rig: dict[str, Any], info: dict[s
     S = VIEW_SIZE
     depth = np.zeros((len(steps), S * S), np.float16)
     colour = np.zeros((len(steps), S * S, 3), np.uint8)
-    for j, sid in enumerate(progress_bar(steps, desc="place depth", unit="place", leave=False, disable=len(steps) < 200)):
+    for j, sid in enumerate(
+        progress_bar(steps, desc="place depth", unit="place", leave=False, disable=len(steps) < 200)
+    ):
         present = [c for c in models if c in hi.steps[sid].rows]
         if ref not in present or len(present) < 2:
             continue
@@ -176,31 +218,55 @@ def _place_depth(table: Any, steps: list[int], rig: dict[str, Any], info: dict[s
     return depth, colour
 
 
-def _check_bridges(coords: np.ndarray, edges: np.ndarray, depth: np.ndarray, colour: np.ndarray, F: np.ndarray,
-                   cams: list[str], odo: Odometry, info: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
+def _check_bridges(
+    coords: np.ndarray,
+    edges: np.ndarray,
+    depth: np.ndarray,
+    colour: np.ndarray,
+    F: np.ndarray,
+    cams: list[str],
+    odo: Odometry,
+    info: dict[str, Any],
+) -> tuple[np.ndarray, np.ndarray]:
     """The parts hanging on one transition re-placed by their views (map_verify.py); the
     edges' consistency flags redone for the new poses."""
     ref = info["view_reference"]
-    verifier = BridgeVerifier(coords, edges, depth, colour, CameraModel(*info["camera_models"][ref]),
-                              F[:, cams.index(ref)], odo)
+    verifier = BridgeVerifier(
+        coords, edges, depth, colour, CameraModel(*info["camera_models"][ref]), F[:, cams.index(ref)], odo
+    )
     coords = verifier.run()
-    info["bridges"] = {"checked": verifier.checked, "moved": len(verifier.changed),
-                       "places_moved": verifier.places_moved}
+    info["bridges"] = {
+        "checked": verifier.checked,
+        "moved": len(verifier.changed),
+        "places_moved": verifier.places_moved,
+    }
     ok = _consistent([(int(p), int(a), int(q), 1.0) for p, a, q, _ in edges], coords, np.ones(len(coords), bool), odo)
     edges = edges.copy()
     edges[:, 3] = ok
     return coords, edges
 
 
-def _idm_labels(table: Any, walks: Any, pairs: list[tuple[int, int]], cams: list[str], given: np.ndarray,
-                cfg: PairLabelConfig | None, info: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
+def _idm_labels(
+    table: Any,
+    walks: Any,
+    pairs: list[tuple[int, int]],
+    cams: list[str],
+    given: np.ndarray,
+    cfg: PairLabelConfig | None,
+    info: dict[str, Any],
+) -> tuple[np.ndarray, np.ndarray]:
     """Label `pairs` with the pixel IDM trained on the walks, refined where `given` agrees."""
     wpairs, wacts = [], []
     for ids in walks.episode_steps().values():
         for a, b in zip(ids, ids[1:]):
             rec = walks.steps[a].action(OWN_SOURCES)
-            if rec is not None and not rec.blocked and rec.action != Action.STAY and "robot" in walks.steps[a].rows \
-                    and "robot" in walks.steps[b].rows:
+            if (
+                rec is not None
+                and not rec.blocked
+                and rec.action != Action.STAY
+                and "robot" in walks.steps[a].rows
+                and "robot" in walks.steps[b].rows
+            ):
                 wpairs.append((a, b))
                 wacts.append(int(rec.action))
     if not wpairs:
@@ -261,16 +327,29 @@ def _largest_part(P: int, pq: np.ndarray) -> int:
     return int(np.bincount(roots).max()) if P else 0
 
 
-def _place_by_appearance(table: Any, cams: list[str], place_of: np.ndarray, first_step: list[int],
-                         pairs: list[tuple[int, int]], actions: np.ndarray, conf: np.ndarray, odo: Odometry,
-                         cfg: LinkConfig | None, info: dict[str, Any]) -> tuple[np.ndarray, list[int], np.ndarray, np.ndarray]:
+def _place_by_appearance(
+    table: Any,
+    cams: list[str],
+    place_of: np.ndarray,
+    first_step: list[int],
+    pairs: list[tuple[int, int]],
+    actions: np.ndarray,
+    conf: np.ndarray,
+    odo: Odometry,
+    cfg: LinkConfig | None,
+    info: dict[str, Any],
+) -> tuple[np.ndarray, list[int], np.ndarray, np.ndarray]:
     """Places linked by appearance and aligned by consensus (place_links.py); steps placed at one
     pose merged into one place. Returns (place_of, first_step, coords, placed) of the merged places."""
     cfg = cfg or LinkConfig()
     P = len(first_step)
     shape = table.image(first_step[0], next(c for c in cams if c in table.steps[first_step[0]].rows)).shape
-    images = {c: np.stack([table.image(sid, c) if c in table.steps[sid].rows else np.zeros(shape, np.uint8)
-                           for sid in first_step]) for c in cams}
+    images = {
+        c: np.stack(
+            [table.image(sid, c) if c in table.steps[sid].rows else np.zeros(shape, np.uint8) for sid in first_step]
+        )
+        for c in cams
+    }
     feats = link_features(images, cfg.size)
     episode_of = {name: k for k, name in enumerate(table.episode_steps())}
     episode = np.array([episode_of[table.steps[sid].episode] for sid in first_step])
@@ -285,7 +364,7 @@ def _place_by_appearance(table: Any, cams: list[str], place_of: np.ndarray, firs
     segs = segments(chains, cfg)
     links = appearance_links(feats, episode, cfg)
     best: tuple[float, np.ndarray, np.ndarray] | None = None
-    for h0 in range(odo.n_headings):   # odometry depends on the absolute heading: try each root heading
+    for h0 in range(odo.n_headings):  # odometry depends on the absolute heading: try each root heading
         coords, placed, score = align(P, segs, links, odo, cfg, h0)
         if best is None or score > best[0]:
             best = (score, coords, placed)
@@ -302,12 +381,21 @@ def _place_by_appearance(table: Any, cams: list[str], place_of: np.ndarray, firs
             rep.append(int(q))
         merged[q] = key[k]
     new_place_of = np.where(place_of >= 0, merged[np.maximum(place_of, 0)], -1)
-    info.update({"places_by": "appearance", "links": int(len(links[0])), "segments": len(segs),
-                 "link_agreement": round(float(best[0]), 1), "steps_placed": int((new_place_of >= 0).sum())})
+    info.update(
+        {
+            "places_by": "appearance",
+            "links": int(len(links[0])),
+            "segments": len(segs),
+            "link_agreement": round(float(best[0]), 1),
+            "steps_placed": int((new_place_of >= 0).sum()),
+        }
+    )
     return (new_place_of, [first_step[q] for q in rep], coords[rep], np.ones(len(rep), bool))
 
 
-def _transitions(table: Any, place_of: np.ndarray, labels: Sequence[Source]) -> tuple[list[tuple[int, int]], np.ndarray, np.ndarray]:
+def _transitions(
+    table: Any, place_of: np.ndarray, labels: Sequence[Source]
+) -> tuple[list[tuple[int, int]], np.ndarray, np.ndarray]:
     """Consecutive step pairs of every episode (both with human views, the move not blocked),
     each one's label from `labels` (-1 without one) and its confidence."""
     pairs: list[tuple[int, int]] = []
@@ -335,11 +423,13 @@ def _edges(pq: np.ndarray, actions: np.ndarray, confidence: np.ndarray) -> list[
     return [(int(a_), int(b), int(c), float(w)) for (a_, c), b, w in zip(pq, actions, odds)]
 
 
-def _place(P: int, edges: list[tuple[int, int, int, float]], odo: Odometry) -> tuple[np.ndarray, np.ndarray, list[bool]]:
+def _place(
+    P: int, edges: list[tuple[int, int, int, float]], odo: Odometry
+) -> tuple[np.ndarray, np.ndarray, list[bool]]:
     """Coordinates for the largest connected part, trying every root heading."""
     adj: list[list[tuple[int, int, bool, float]]] = [[] for _ in range(P)]
     for p, a, q, w in edges:
-        adj[p].append((q, a, True, w))   # forward: q = odo(p, a)
+        adj[p].append((q, a, True, w))  # forward: q = odo(p, a)
         adj[q].append((p, a, False, w))  # backward: p = odo^-1(q, a)
     degree = np.array([len(n) for n in adj])
     root = int(np.argmax(degree))
@@ -355,8 +445,9 @@ def _place(P: int, edges: list[tuple[int, int, int, float]], odo: Odometry) -> t
     return coords, placed, _consistent(edges, coords, placed, odo)
 
 
-def _grow(P: int, adj: list[list[tuple[int, int, bool, float]]], odo: Odometry, root: int,
-          h0: int) -> tuple[np.ndarray, np.ndarray]:
+def _grow(
+    P: int, adj: list[list[tuple[int, int, bool, float]]], odo: Odometry, root: int, h0: int
+) -> tuple[np.ndarray, np.ndarray]:
     coords = np.zeros((P, 3), dtype=np.int64)
     placed = np.zeros(P, dtype=bool)
     votes: dict[int, dict[tuple[int, int, int], float]] = defaultdict(lambda: defaultdict(float))
@@ -380,8 +471,9 @@ def _grow(P: int, adj: list[list[tuple[int, int, bool, float]]], odo: Odometry, 
     return coords, placed
 
 
-def _consistent(edges: list[tuple[int, int, int, float]], coords: np.ndarray, placed: np.ndarray,
-                odo: Odometry) -> list[bool]:
+def _consistent(
+    edges: list[tuple[int, int, int, float]], coords: np.ndarray, placed: np.ndarray, odo: Odometry
+) -> list[bool]:
     if not edges:
         return []
     e = np.array([(p, a, q) for p, a, q, _ in edges], dtype=np.int64)

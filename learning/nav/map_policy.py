@@ -160,24 +160,28 @@ class MapPolicy:
         self.cfg = cfg or MapPolicyConfig()
         self.grid = MapGrid(pmap)
         rendering = self.cfg.use_view_model and pmap.depth is not None
-        fcfg = (replace(self.cfg.filter, unmapped_prior=self.cfg.rendered_prior, register_delta=self.cfg.rendered_delta)
-                if rendering else self.cfg.filter)
+        fcfg = (
+            replace(self.cfg.filter, unmapped_prior=self.cfg.rendered_prior, register_delta=self.cfg.rendered_delta)
+            if rendering
+            else self.cfg.filter
+        )
         self.filter = BeliefFilter(self.grid, fcfg)
         self.features = features_from_spec(pmap.feature_spec)
         F, has = pmap.features, pmap.has_view
         self.goal_localiser = GoalLocaliser(pmap, self.cfg.goal_match, self.grid) if self.cfg.goal_match else None
-        self._views = F[has]                      # (V, D) every human view of the map
-        self._view_place = np.nonzero(has)[0]     # its place
+        self._views = F[has]  # (V, D) every human view of the map
+        self._view_place = np.nonzero(has)[0]  # its place
         cams = self._localise_cameras()
         obs = has & np.isin(np.array(pmap.cameras), cams)[None, :]
         self._renders = self._render_robot_views() if rendering else None
-        if self._renders is not None:   # a place with a rendered robot view is matched by it alone
+        if self._renders is not None:  # a place with a rendered robot view is matched by it alone
             obs[self._renders.places] = False
-        self._obs_views, self._obs_view_place = F[obs], np.nonzero(obs)[0]   # what robot views are matched to
+        self._obs_views, self._obs_view_place = F[obs], np.nonzero(obs)[0]  # what robot views are matched to
         # one localisation camera: one view per place, so a plain assignment takes the max
         self._obs_unique = len(np.unique(self._obs_view_place)) == len(self._obs_view_place)
-        self._registration = (self._neighbour_registration(cams)
-                              if self.cfg.register_unmapped and self._renders is None else None)
+        self._registration = (
+            self._neighbour_registration(cams) if self.cfg.register_unmapped and self._renders is None else None
+        )
         self._blocked = np.zeros((len(Action), self.grid.n), bool)
         self._fails = 0
         """Consecutive moves whose view did not change."""
@@ -208,8 +212,12 @@ class MapPolicy:
         cam = cams[0]
         c = pm.cameras.index(cam)
         size = self.features.size
-        warps = action_warps(size, CAMERA_PITCH_DEG.get(cam, 0.0), pm.odometry.turn_deg,
-                             (self.cfg.goal_match or GoalMatchConfig()).step_zoom)
+        warps = action_warps(
+            size,
+            CAMERA_PITCH_DEG.get(cam, 0.0),
+            pm.odometry.turn_deg,
+            (self.cfg.goal_match or GoalMatchConfig()).step_zoom,
+        )
         rows, before = {}, {}
         for m in MOVES:
             u = g.index(pm.odometry.invert(pm.coords, m))
@@ -242,7 +250,7 @@ class MapPolicy:
         for _ in range(cfg.render_moves):
             last = reach[-1]
             reach.append(np.where(last[None] >= 0, g.next[list(MOVES)][:, np.maximum(last, 0)], -1).reshape(-1))
-        within = np.concatenate([r.reshape(-1, len(unmapped)) for r in reach[1:]], axis=0).T   # (unmapped, K)
+        within = np.concatenate([r.reshape(-1, len(unmapped)) for r in reach[1:]], axis=0).T  # (unmapped, K)
         near = np.where(within >= 0, place_at[np.maximum(within, 0)], -1)
         near = np.where((near >= 0) & has_depth[np.maximum(near, 0)], near, -1)
         near = np.concatenate([near, self._side_sources(unmapped, place_at, has_depth)], axis=1)
@@ -257,22 +265,33 @@ class MapPolicy:
             if f is not None:
                 poses.append(u)
                 uf.append(f)
-        humans = [CameraModel(*pm.info["camera_models"][c]) for c in pm.cameras if c in pm.info.get("camera_models", {})]
+        humans = [
+            CameraModel(*pm.info["camera_models"][c]) for c in pm.cameras if c in pm.info.get("camera_models", {})
+        ]
         D = self.features.dim
-        return _Renders(vm, sources, humans, np.array(places, np.int64), np.array(pf, np.float32).reshape(-1, D),
-                        np.array(poses, np.int64), np.array(uf, np.float32).reshape(-1, D))
+        return _Renders(
+            vm,
+            sources,
+            humans,
+            np.array(places, np.int64),
+            np.array(pf, np.float32).reshape(-1, D),
+            np.array(poses, np.int64),
+            np.array(uf, np.float32).reshape(-1, D),
+        )
 
     def _side_sources(self, unmapped: np.ndarray, place_at: np.ndarray, has_depth: np.ndarray) -> np.ndarray:
         """(unmapped, render_radius_places) the nearest places with depth at the same heading
         within `render_radius_cells` of each unmapped pose; -1 where fewer."""
         R, k = self.cfg.render_radius_cells, self.cfg.render_radius_places
-        offsets = sorted(((dx, dy) for dx in range(-R, R + 1) for dy in range(-R, R + 1)
-                          if 0 < dx * dx + dy * dy <= R * R), key=lambda o: o[0] ** 2 + o[1] ** 2)
+        offsets = sorted(
+            ((dx, dy) for dx in range(-R, R + 1) for dy in range(-R, R + 1) if 0 < dx * dx + dy * dy <= R * R),
+            key=lambda o: o[0] ** 2 + o[1] ** 2,
+        )
         if not offsets or k <= 0:
             return np.full((len(unmapped), 0), -1, np.int64)
         poses = self.grid.poses[unmapped]
         found = np.full((len(unmapped), len(offsets)), -1, np.int64)
-        for j, (dx, dy) in enumerate(offsets):            # nearest first
+        for j, (dx, dy) in enumerate(offsets):  # nearest first
             i = self.grid.index(poses + np.array([dx, dy, 0]))
             q = np.where(i >= 0, place_at[np.maximum(i, 0)], -1)
             found[:, j] = np.where((q >= 0) & has_depth[np.maximum(q, 0)], q, -1)
@@ -293,7 +312,7 @@ class MapPolicy:
         reg, before = self._registration
         img = f.reshape(reg.size, reg.size, 3)
         out = np.full(self.grid.n, -np.inf)
-        for m in reg.warps:   # one move leads from each pose to one pose: u is unique
+        for m in reg.warps:  # one move leads from each pose to one pose: u is unique
             u = before[m]
             out[u] = np.maximum(out[u], reg.scores(img, m))
         return out
@@ -312,7 +331,7 @@ class MapPolicy:
             out[self._obs_view_place] = self._obs_views @ f
         else:
             np.maximum.at(out, self._obs_view_place, self._obs_views @ f)
-        if self._renders is not None:   # the robot's own view rendered at the place, where it could be
+        if self._renders is not None:  # the robot's own view rendered at the place, where it could be
             out[self._renders.places] = self._renders.place_features @ f
         return out
 
@@ -327,8 +346,9 @@ class MapPolicy:
             picks = [(int(self.grid.place_state[order[0]]), 1.0)]
         elif self.goal_localiser is not None:
             feat = self.features.encode(goal_rgb)[0]
-            picks = (self._rendered_goal(feat, sim) if self._renders is not None and self.cfg.goal_render_candidates
-                     else [])
+            picks = (
+                self._rendered_goal(feat, sim) if self._renders is not None and self.cfg.goal_render_candidates else []
+            )
             if not picks:
                 hyp = self.goal_localiser.hypotheses(feat)
                 idx = self.grid.index(np.array([u for u, _ in hyp]))
@@ -361,12 +381,12 @@ class MapPolicy:
         own = {int(self.grid.place_state[p]): [int(p)] for p in np.argsort(-place_sim)[: cfg.goal_render_places]}
         candidates += list(own)
         found = []
-        for i in dict.fromkeys(candidates):    # once each, in order
+        for i in dict.fromkeys(candidates):  # once each, in order
             srcs = own.get(i) or r.sources.get(i)
             if not srcs:
                 continue
             best = -1.0
-            cloud = r.model.cloud(srcs)        # one cloud for every human camera
+            cloud = r.model.cloud(srcs)  # one cloud for every human camera
             for cam in r.human_cameras:
                 f = r.model.feature(self.grid.poses[i], cloud, cam, self.features.size)
                 if f is not None:
@@ -389,13 +409,14 @@ class MapPolicy:
             arrival = self.arrival_probability()
             done = arrival >= self.cfg.arrive_belief - _ARRIVE_EPS
             if done:
-                action = Action.STAY          # it stays: a later step must not carry the belief on
+                action = Action.STAY  # it stays: a later step must not carry the belief on
                 self._last = (action, f)
         latency = time.perf_counter() - t0
         self.latencies_s.append(latency)
         b = self.filter.belief
-        return PolicyDecision(action=action, plan=[action], latency_s=latency, confidence=float(b.max()),
-                              done=done, arrival=arrival)
+        return PolicyDecision(
+            action=action, plan=[action], latency_s=latency, confidence=float(b.max()), done=done, arrival=arrival
+        )
 
     def arrival_probability(self) -> float:
         """The belief that the robot is at the goal now (0..1): the sum over the goal
@@ -439,7 +460,7 @@ class MapPolicy:
         big = 1e6
         D = np.full(g.n, big)
         D[goal] = 0.0
-        nxt = g.next[list(MOVES)]                       # (4, n)
+        nxt = g.next[list(MOVES)]  # (4, n)
         valid = (nxt >= 0) & ~self._blocked[list(MOVES)]
         step = np.where(valid, cost[np.where(nxt >= 0, nxt, 0)], big)
         for _ in range(4 * (g.nx + g.ny) * g.nh):

@@ -97,21 +97,30 @@ def _adjacency(n: int, edges: np.ndarray) -> list[list[tuple[int, int]]]:
 class BridgeVerifier:
     """Re-places the parts of a map that hang on one transition, by their views."""
 
-    def __init__(self, coords: np.ndarray, edges: np.ndarray, depth: np.ndarray, colour: np.ndarray,
-                 camera: CameraModel, features: np.ndarray, odometry: Odometry, cfg: VerifyConfig | None = None) -> None:
+    def __init__(
+        self,
+        coords: np.ndarray,
+        edges: np.ndarray,
+        depth: np.ndarray,
+        colour: np.ndarray,
+        camera: CameraModel,
+        features: np.ndarray,
+        odometry: Odometry,
+        cfg: VerifyConfig | None = None,
+    ) -> None:
         """`edges` (E, 4): from, action, to, consistent; `depth`, `colour` and `camera`: the
         places' view model (view_model.py); `features` (P, D): each place's reference-camera
         feature (zero rows: none)."""
         self.coords = np.array(coords, np.int64, copy=True)
         self.edges = np.asarray(edges, np.int64)
-        self.vm = ViewModel(self.coords, depth, colour, camera, odometry)   # renders follow the parts as they move
+        self.vm = ViewModel(self.coords, depth, colour, camera, odometry)  # renders follow the parts as they move
         self.F, self.odo = features, odometry
         self.cfg = cfg or VerifyConfig()
         self.size = int(round(np.sqrt(features.shape[1] / 3)))
         self.n = len(self.coords)
         self.adj = _adjacency(self.n, self.edges)
         self.has_depth = depth[:, 0] > 0
-        self._at = {tuple(c): i for i, c in enumerate(self.coords.tolist())}   # pose -> place
+        self._at = {tuple(c): i for i, c in enumerate(self.coords.tolist())}  # pose -> place
         self.changed: list[tuple[int, int, int]] = []
         """(edge row, label's move, chosen move) per bridge whose part moved."""
         self.places_moved = 0
@@ -179,7 +188,7 @@ class BridgeVerifier:
 
     def _check(self, k: int) -> None:
         p, a, q = (int(x) for x in self.edges[k, :3])
-        part_p, part_q = self._part(p, k), self._part(q, k)    # each capped at max_part + 1
+        part_p, part_q = self._part(p, k), self._part(q, k)  # each capped at max_part + 1
         outer, forward = (p, True) if len(part_p) > len(part_q) else (q, False)
         part = part_q if forward else part_p
         if len(part) > self.cfg.max_part:

@@ -39,12 +39,16 @@ def show_map(pmap: PlaceMap, *, save: Path | None = None) -> None:
         rr.connect_grpc(viewer.url)
     xy, yaw = map_positions(pmap)
     n = pmap.odometry.n_headings
-    colors = np.array([[int(255 * c) for c in colorsys.hsv_to_rgb((h % n) / n, 0.8, 0.9)] for h in pmap.coords[:, 2]],
-                      dtype=np.uint8)
+    colors = np.array(
+        [[int(255 * c) for c in colorsys.hsv_to_rgb((h % n) / n, 0.8, 0.9)] for h in pmap.coords[:, 2]], dtype=np.uint8
+    )
     rr.log("map/places", rr.Points2D(xy, colors=colors, radii=0.015), static=True)
     step = pmap.odometry.step_m * 0.4
-    rr.log("map/headings", rr.Arrows2D(origins=xy, vectors=np.stack([np.cos(yaw), np.sin(yaw)], 1) * step,
-                                       colors=colors), static=True)
+    rr.log(
+        "map/headings",
+        rr.Arrows2D(origins=xy, vectors=np.stack([np.cos(yaw), np.sin(yaw)], 1) * step, colors=colors),
+        static=True,
+    )
     if len(pmap.edges):
         e = pmap.edges
         strips = np.stack([xy[e[:, 0]], xy[e[:, 2]]], axis=1)

@@ -24,6 +24,7 @@ KINEMATICS: dict[str, tuple[float, float, float]] = {
     "officeworld": (0.2, 90.0, 0.2),
 }
 
+
 @dataclass(frozen=True)
 class Odometry:
     """Lattice dead reckoning: poses are integer (ix, iy, ih) in some map frame."""
@@ -47,8 +48,9 @@ class Odometry:
         """(n_headings, 2) cells moved by FORWARD at each heading."""
         k = self.step_m / self.cell_m
         t = math.radians(self.turn_deg)
-        return np.array([(round(k * math.cos(h * t)), round(k * math.sin(h * t))) for h in range(self.n_headings)],
-                        dtype=np.int64)
+        return np.array(
+            [(round(k * math.cos(h * t)), round(k * math.sin(h * t))) for h in range(self.n_headings)], dtype=np.int64
+        )
 
     def apply(self, poses: np.ndarray, action: Action | int) -> np.ndarray:
         """(N, 3) poses after `action` (vectorised); STAY keeps them."""

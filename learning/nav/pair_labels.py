@@ -54,10 +54,16 @@ class PairNet(nn.Module):
     def __init__(self) -> None:
         super().__init__()
         self.net = nn.Sequential(
-            nn.Conv2d(6, 32, 3, stride=2, padding=1), nn.ReLU(),
-            nn.Conv2d(32, 64, 3, stride=2, padding=1), nn.ReLU(),
-            nn.Conv2d(64, 64, 3, stride=2, padding=1), nn.ReLU(),
-            nn.Flatten(), nn.Linear(64 * 4 * 4, 128), nn.ReLU(), nn.Linear(128, len(CLASSES)),
+            nn.Conv2d(6, 32, 3, stride=2, padding=1),
+            nn.ReLU(),
+            nn.Conv2d(32, 64, 3, stride=2, padding=1),
+            nn.ReLU(),
+            nn.Conv2d(64, 64, 3, stride=2, padding=1),
+            nn.ReLU(),
+            nn.Flatten(),
+            nn.Linear(64 * 4 * 4, 128),
+            nn.ReLU(),
+            nn.Linear(128, len(CLASSES)),
         )
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -82,7 +88,7 @@ def _jitter(x: torch.Tensor, gen: torch.Generator, px: int, gain: float) -> torc
     B, _, H, W = x.shape
     out = torch.empty_like(x)
     for v in (0, 3):
-        img = x[:, v:v + 3]
+        img = x[:, v : v + 3]
         if px > 0:
             pad = torch.nn.functional.pad(img, (px, px, px, px), mode="replicate")
             dx = torch.randint(0, 2 * px + 1, (B,), generator=gen)
@@ -95,7 +101,7 @@ def _jitter(x: torch.Tensor, gen: torch.Generator, px: int, gain: float) -> torc
             c = 1 + (torch.rand(B, 1, 1, 1, generator=gen) * 2 - 1) * gain
             m = (torch.rand(B, 1, 1, 1, generator=gen) * 2 - 1) * gain
             img = img * c + m
-        out[:, v:v + 3] = img
+        out[:, v : v + 3] = img
     return out
 
 
@@ -105,8 +111,9 @@ def _pairs(images_a: np.ndarray, images_b: np.ndarray) -> torch.Tensor:
     return torch.from_numpy(x).permute(0, 3, 1, 2).float().div_(127.5).sub_(1.0)
 
 
-def train_pair_net(sets: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray]],
-                   cfg: PairLabelConfig | None = None) -> PairNet:
+def train_pair_net(
+    sets: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray]], cfg: PairLabelConfig | None = None
+) -> PairNet:
     """Train on (views_a, views_b, actions) sets: views (E, C, 32, 32, 3) uint8 of each
     transition's C cameras, actions (E,) Action ints; a batch draws rows and cameras
     uniformly from all sets together."""
@@ -153,7 +160,7 @@ def predict_moves(net: PairNet, views_a: np.ndarray, views_b: np.ndarray) -> tup
     fa, fb = views_a.reshape(E * C, *views_a.shape[2:]), views_b.reshape(E * C, *views_b.shape[2:])
     logp = np.zeros((E, len(CLASSES)))
     for s in range(0, E * C, 4096):
-        out = torch.log_softmax(net(_pairs(fa[s:s + 4096], fb[s:s + 4096])), dim=1).numpy()
+        out = torch.log_softmax(net(_pairs(fa[s : s + 4096], fb[s : s + 4096])), dim=1).numpy()
         np.add.at(logp, np.arange(s, s + len(out)) // C, out)
     p = np.exp(logp - logp.max(1, keepdims=True))
     p /= p.sum(1, keepdims=True)
@@ -161,7 +168,9 @@ def predict_moves(net: PairNet, views_a: np.ndarray, views_b: np.ndarray) -> tup
     return np.array([int(CLASSES[k]) for k in best], dtype=np.int64), p[np.arange(E), best]
 
 
-def transition_views(table: object, pairs: Sequence[tuple[int, int]], cameras: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
+def transition_views(
+    table: object, pairs: Sequence[tuple[int, int]], cameras: Sequence[str]
+) -> tuple[np.ndarray, np.ndarray]:
     """(E, C, H, W, 3) views of each (step a, step b) pair's two steps."""
     a = np.stack([np.stack([table.image(i, c) for c in cameras]) for i, _ in pairs])  # type: ignore[attr-defined]
     b = np.stack([np.stack([table.image(j, c) for c in cameras]) for _, j in pairs])  # type: ignore[attr-defined]

@@ -81,16 +81,17 @@ def link_features(images: dict[str, np.ndarray], size: int) -> np.ndarray:
     return np.concatenate(out, axis=1)
 
 
-def appearance_links(feats: np.ndarray, episode: np.ndarray, cfg: LinkConfig,
-                     chunk: int = 1024) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def appearance_links(
+    feats: np.ndarray, episode: np.ndarray, cfg: LinkConfig, chunk: int = 1024
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(a, b, similarity): each place a's `neighbours` most similar places b of other episodes,
     at least `min_similarity` alike."""
     P = len(feats)
     A, B, S = [], [], []
     k = min(cfg.neighbours, max(P - 1, 1))
     for s in range(0, P, chunk):
-        sim = feats[s:s + chunk] @ feats.T
-        sim[episode[s:s + chunk, None] == episode[None, :]] = -np.inf
+        sim = feats[s : s + chunk] @ feats.T
+        sim[episode[s : s + chunk, None] == episode[None, :]] = -np.inf
         top = np.argpartition(-sim, k - 1, axis=1)[:, :k] if P > k else np.argsort(-sim, axis=1)[:, :k]
         rows = np.repeat(np.arange(s, s + len(sim)), top.shape[1])
         cols = top.ravel()
@@ -105,7 +106,7 @@ def appearance_links(feats: np.ndarray, episode: np.ndarray, cfg: LinkConfig,
     if cfg.mutual:
         pairs = set(zip(a.tolist(), b.tolist()))
         both = np.array([(y, x) in pairs for x, y in zip(a.tolist(), b.tolist())], bool)
-        keep = both & (a < b)          # each mutual pair once
+        keep = both & (a < b)  # each mutual pair once
         a, b, sim = a[keep], b[keep], sim[keep]
     return a, b, sim
 
@@ -134,8 +135,8 @@ class _Chains:
     def __init__(self, segs: list[Segment], odo: Odometry) -> None:
         n = odo.n_headings
         disp = odo.displacement
-        self.turns: list[np.ndarray] = []      # (K + 1,) heading of step k relative to the first
-        self.xy: list[np.ndarray] = []         # (n, K + 1, 2) cells from the first, per first heading
+        self.turns: list[np.ndarray] = []  # (K + 1,) heading of step k relative to the first
+        self.xy: list[np.ndarray] = []  # (n, K + 1, 2) cells from the first, per first heading
         for seg in segs:
             r = [0]
             sign = []
@@ -144,8 +145,8 @@ class _Chains:
                 sign.append(1 if act == Action.FORWARD else -1 if act == Action.BACKWARD else 0)
                 r.append(r[-1] + (1 if act == Action.LEFT else -1 if act == Action.RIGHT else 0))
             rel = np.array(r, np.int64)
-            h = (np.arange(n)[:, None] + rel[None, :-1]) % n               # (n, K) heading before each move
-            moves = disp[h] * np.array(sign, np.int64).reshape(1, -1, 1)    # (n, K, 2)
+            h = (np.arange(n)[:, None] + rel[None, :-1]) % n  # (n, K) heading before each move
+            moves = disp[h] * np.array(sign, np.int64).reshape(1, -1, 1)  # (n, K, 2)
             xy = np.concatenate([np.zeros((n, 1, 2), np.int64), np.cumsum(moves, axis=1)], axis=1)
             self.turns.append(rel)
             self.xy.append(xy)
@@ -176,19 +177,25 @@ def _mode(votes: dict[Pose, float]) -> tuple[Pose, float]:
     return best, score
 
 
-def align(P: int, segs: list[Segment], links: tuple[np.ndarray, np.ndarray, np.ndarray], odo: Odometry,
-          cfg: LinkConfig, root_heading: int) -> tuple[np.ndarray, np.ndarray, float]:
+def align(
+    P: int,
+    segs: list[Segment],
+    links: tuple[np.ndarray, np.ndarray, np.ndarray],
+    odo: Odometry,
+    cfg: LinkConfig,
+    root_heading: int,
+) -> tuple[np.ndarray, np.ndarray, float]:
     """(coords (P, 3), placed (P,), agreement) of every place: segments placed by consensus from
     the best-linked one, which starts at (0, 0, root_heading), then each re-placed at the mode of
     the votes of all its links (`refine_rounds` times), so an early misplacement does not carry
     into every segment placed after it."""
     a, b, _s = links
     chains = _Chains(segs, odo)
-    member: dict[int, list[tuple[int, int]]] = defaultdict(list)   # place -> (segment, position)
+    member: dict[int, list[tuple[int, int]]] = defaultdict(list)  # place -> (segment, position)
     for j, seg in enumerate(segs):
         for k, q in enumerate(seg.places):
             member[q].append((j, k))
-    nbr: dict[int, list[int]] = defaultdict(list)                  # place -> linked places
+    nbr: dict[int, list[int]] = defaultdict(list)  # place -> linked places
     for x, y in zip(a.tolist(), b.tolist()):
         nbr[x].append(y)
         nbr[y].append(x)
@@ -212,7 +219,7 @@ def align(P: int, segs: list[Segment], links: tuple[np.ndarray, np.ndarray, np.n
                 continue
             coords[q] = pose
             placed[q] = True
-            for j2, k2 in member[q]:             # the same place in another segment: a sure vote
+            for j2, k2 in member[q]:  # the same place in another segment: a sure vote
                 if not done[j2]:
                     vote(j2, k2, pose, 10.0)
             for r in nbr[q]:
@@ -226,13 +233,13 @@ def align(P: int, segs: list[Segment], links: tuple[np.ndarray, np.ndarray, np.n
         neg, j = heapq.heappop(heap)
         if done[j]:
             continue
-        if max(votes[j].values()) + 1e-9 < -neg:      # a stale entry: a fresher one is in the heap
+        if max(votes[j].values()) + 1e-9 < -neg:  # a stale entry: a fresher one is in the heap
             continue
         start, score = _mode(votes[j])
         if votes[j][start] < cfg.min_votes and score < cfg.min_votes:
             continue
         place(j, start)
-    only = {q for q, m in member.items() if len(m) == 1}        # places of one segment can move with it
+    only = {q for q, m in member.items() if len(m) == 1}  # places of one segment can move with it
     for _ in range(cfg.refine_rounds):
         moved = 0
         for j in np.flatnonzero(done).tolist():
@@ -253,8 +260,14 @@ def align(P: int, segs: list[Segment], links: tuple[np.ndarray, np.ndarray, np.n
     return coords, placed, agreement(coords, placed, links, segs, chains, done)
 
 
-def agreement(coords: np.ndarray, placed: np.ndarray, links: tuple[np.ndarray, np.ndarray, np.ndarray],
-              segs: list[Segment], chains: _Chains, done: np.ndarray) -> float:
+def agreement(
+    coords: np.ndarray,
+    placed: np.ndarray,
+    links: tuple[np.ndarray, np.ndarray, np.ndarray],
+    segs: list[Segment],
+    chains: _Chains,
+    done: np.ndarray,
+) -> float:
     """How well a placement fits its evidence: links whose two places landed within a cell at one
     heading, plus ten for every place a second segment passes through where that segment's chain
     puts it (a root heading the odometry does not fit distorts the chains and loses both)."""

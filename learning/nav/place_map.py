@@ -63,10 +63,20 @@ class PlaceMap:
         path = Path(path)
         if path.suffix != ".npz":
             raise UsageError(f"{path}: a map is saved as .npz")
-        meta = {"format": MAP_FORMAT, "world": self.world, "cameras": self.cameras,
-                "feature_spec": self.feature_spec, "info": self.info}
-        arrays: dict[str, Any] = dict(coords=self.coords, features=self.features, has_view=self.has_view, edges=self.edges,
-                      meta=np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8))
+        meta = {
+            "format": MAP_FORMAT,
+            "world": self.world,
+            "cameras": self.cameras,
+            "feature_spec": self.feature_spec,
+            "info": self.info,
+        }
+        arrays: dict[str, Any] = dict(
+            coords=self.coords,
+            features=self.features,
+            has_view=self.has_view,
+            edges=self.edges,
+            meta=np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8),
+        )
         for name in ("true_poses", "depth", "colour"):
             if getattr(self, name) is not None:
                 arrays[name] = getattr(self, name)
@@ -88,18 +98,35 @@ class PlaceMap:
         if meta.get("format") != MAP_FORMAT:
             raise MapError(f"{path}: map format {meta.get('format')!r}, this legnav reads {MAP_FORMAT}")
         try:
-            pmap = cls(world=meta["world"], cameras=list(meta["cameras"]), coords=arrays["coords"],
-                       features=arrays["features"], has_view=arrays["has_view"], edges=arrays["edges"],
-                       feature_spec=meta.get("feature_spec", {}), info=meta.get("info", {}),
-                       true_poses=arrays.get("true_poses"), depth=arrays.get("depth"), colour=arrays.get("colour"))
+            pmap = cls(
+                world=meta["world"],
+                cameras=list(meta["cameras"]),
+                coords=arrays["coords"],
+                features=arrays["features"],
+                has_view=arrays["has_view"],
+                edges=arrays["edges"],
+                feature_spec=meta.get("feature_spec", {}),
+                info=meta.get("info", {}),
+                true_poses=arrays.get("true_poses"),
+                depth=arrays.get("depth"),
+                colour=arrays.get("colour"),
+            )
         except KeyError as e:
             raise MapError(f"{path}: map lacks {e}") from None
         P = len(pmap.coords)
-        if pmap.coords.shape != (P, 3) or pmap.features.shape[:2] != (P, len(pmap.cameras)) \
-                or pmap.has_view.shape != (P, len(pmap.cameras)) or pmap.edges.ndim != 2 or P == 0:
+        if (
+            pmap.coords.shape != (P, 3)
+            or pmap.features.shape[:2] != (P, len(pmap.cameras))
+            or pmap.has_view.shape != (P, len(pmap.cameras))
+            or pmap.edges.ndim != 2
+            or P == 0
+        ):
             raise MapError(f"{path}: map arrays disagree in shape (places {P}, cameras {len(pmap.cameras)})")
         d, col = pmap.depth, pmap.colour
-        if (d is None) != (col is None) or (d is not None and col is not None and (
-                d.ndim != 2 or len(d) != P or col.shape != (*d.shape, 3) or "view_reference" not in pmap.info)):
+        if (d is None) != (col is None) or (
+            d is not None
+            and col is not None
+            and (d.ndim != 2 or len(d) != P or col.shape != (*d.shape, 3) or "view_reference" not in pmap.info)
+        ):
             raise MapError(f"{path}: the map's view model (depth, colour, info.view_reference) is incomplete")
         return pmap

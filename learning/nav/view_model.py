@@ -52,9 +52,9 @@ class CameraModel:
         """Centre (3,) and world-to-camera rotation (3, 3) (x right, y down, z forward)."""
         p = math.radians(self.pitch_deg)
         f0, f1, f2 = math.cos(yaw) * math.cos(p), math.sin(yaw) * math.cos(p), -math.sin(p)
-        n = math.sqrt(f1 * f1 + f0 * f0)            # as np.linalg.norm sums it: the same bits
-        r0, r1 = f1 / n, -f0 / n                   # right = forward x up, written out (np.cross costs ~30 us)
-        down = (-f2 * r1, f2 * r0, f0 * r1 - f1 * r0)   # forward x right
+        n = math.sqrt(f1 * f1 + f0 * f0)  # as np.linalg.norm sums it: the same bits
+        r0, r1 = f1 / n, -f0 / n  # right = forward x up, written out (np.cross costs ~30 us)
+        down = (-f2 * r1, f2 * r0, f0 * r1 - f1 * r0)  # forward x right
         return np.array([x_m, y_m, self.height_m]), np.array([[r0, r1, 0.0], down, [f0, f1, f2]])
 
 
@@ -78,7 +78,7 @@ def stereo_depth(images: dict[str, np.ndarray], cams: dict[str, CameraModel], re
     S = ref.shape[0]
     rc = cams[reference]
     C, R = rc.pose(0.0, 0.0, 0.0)
-    rays = _rays(S, rc) @ R                      # world directions
+    rays = _rays(S, rc) @ R  # world directions
     flat = ref.reshape(-1, 3)
     cost = np.zeros((len(SWEEP_DEPTHS), S * S), np.float32)
     for name, img in images.items():
@@ -89,10 +89,16 @@ def stereo_depth(images: dict[str, np.ndarray], cams: dict[str, CameraModel], re
         other = np.asarray(img, np.float32)
         for k, t in enumerate(SWEEP_DEPTHS):
             uv, z = _project(C + t * rays, Co, Ro, K)
-            smp = cv2.remap(other, uv[:, 0].astype(np.float32).reshape(S, S), uv[:, 1].astype(np.float32).reshape(S, S),
-                            cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=(-1e3, -1e3, -1e3)).reshape(-1, 3)
+            smp = cv2.remap(
+                other,
+                uv[:, 0].astype(np.float32).reshape(S, S),
+                uv[:, 1].astype(np.float32).reshape(S, S),
+                cv2.INTER_LINEAR,
+                borderMode=cv2.BORDER_CONSTANT,
+                borderValue=(-1e3, -1e3, -1e3),
+            ).reshape(-1, 3)
             err = np.abs(smp - flat).sum(axis=1)
-            err[(z <= 0) | (smp[:, 0] < -100)] = 200.0    # behind the camera or outside its picture
+            err[(z <= 0) | (smp[:, 0] < -100)] = 200.0  # behind the camera or outside its picture
             cost[k] += cv2.boxFilter(err.reshape(S, S), -1, (5, 5)).ravel()
     return SWEEP_DEPTHS[np.argmin(cost, axis=0)].astype(np.float32)
 
@@ -100,8 +106,9 @@ def stereo_depth(images: dict[str, np.ndarray], cams: dict[str, CameraModel], re
 class ViewModel:
     """Coloured point clouds of a map's places, rendered into any camera at any lattice pose."""
 
-    def __init__(self, coords: np.ndarray, depth: np.ndarray, colour: np.ndarray, reference: CameraModel,
-                 odometry: Odometry) -> None:
+    def __init__(
+        self, coords: np.ndarray, depth: np.ndarray, colour: np.ndarray, reference: CameraModel, odometry: Odometry
+    ) -> None:
         """`depth` (P, S*S) and `colour` (P, S*S, 3): the reference camera's picture of each place."""
         self.coords, self.depth, self.colour = coords, depth, colour
         self.size = int(round(math.sqrt(depth.shape[1])))
@@ -123,8 +130,9 @@ class ViewModel:
         X = np.concatenate([self.points(p) for p in places])
         return X, np.concatenate([self.colour[p] for p in places]).astype(np.float32)
 
-    def render(self, pose: np.ndarray, cloud: tuple[np.ndarray, np.ndarray], camera: CameraModel,
-               out_size: int) -> tuple[np.ndarray, np.ndarray]:
+    def render(
+        self, pose: np.ndarray, cloud: tuple[np.ndarray, np.ndarray], camera: CameraModel, out_size: int
+    ) -> tuple[np.ndarray, np.ndarray]:
         """(out_size, out_size, 3) float32 picture of `camera` at `pose` from a `cloud`, nearest
         point first, and its (out_size, out_size) bool mask of covered pixels."""
         S = self.size
@@ -133,12 +141,12 @@ class ViewModel:
         uv, z = _project(X, C, R, camera.intrinsics(S))
         u, v = np.round(uv[:, 0]).astype(np.int64), np.round(uv[:, 1]).astype(np.int64)
         ok = (z > 0.05) & (u >= 0) & (u < S) & (v >= 0) & (v < S)
-        order = np.argsort(-z[ok])                   # far first: the nearest point is written last
+        order = np.argsort(-z[ok])  # far first: the nearest point is written last
         img = np.zeros((S, S, 3), np.float32)
         hit = np.zeros((S, S), np.uint8)
         img[v[ok][order], u[ok][order]] = col[ok][order]
         hit[v[ok][order], u[ok][order]] = 1
-        grown = cv2.dilate(hit, np.ones((3, 3), np.uint8)) > 0      # close one-pixel cracks
+        grown = cv2.dilate(hit, np.ones((3, 3), np.uint8)) > 0  # close one-pixel cracks
         hole = grown & (hit == 0)
         img[hole] = cv2.dilate(img, np.ones((3, 3), np.uint8))[hole]
         if out_size != S:
@@ -147,8 +155,9 @@ class ViewModel:
             return np.asarray(small, np.float32), np.asarray(cover, bool)
         return img, grown
 
-    def feature(self, pose: np.ndarray, cloud: tuple[np.ndarray, np.ndarray], camera: CameraModel,
-                size: int) -> np.ndarray | None:
+    def feature(
+        self, pose: np.ndarray, cloud: tuple[np.ndarray, np.ndarray], camera: CameraModel, size: int
+    ) -> np.ndarray | None:
         """The rendered view as a pixel feature (features.PixelFeatures: channels mean-centred,
         unit length) over its covered pixels, zero elsewhere; None if it covers too little."""
         img, mask = self.render(pose, cloud, camera, size)

@@ -52,7 +52,13 @@ class LoopBar:
     def __init__(self, budget: Budget, *, desc: str, initial: int = 0, disable: bool = False) -> None:
         self.budget, self.step = budget, initial
         if budget.timed:
-            self.bar = progress_bar(total=100, desc=desc, unit="%", disable=disable, bar_format="{l_bar}{bar}| {n:.0f}/100 % of the time budget [{elapsed}<{remaining}{postfix}]")
+            self.bar = progress_bar(
+                total=100,
+                desc=desc,
+                unit="%",
+                disable=disable,
+                bar_format="{l_bar}{bar}| {n:.0f}/100 % of the time budget [{elapsed}<{remaining}{postfix}]",
+            )
         else:
             self.bar = progress_bar(total=budget.steps, initial=initial, desc=desc, unit="step", disable=disable)
 

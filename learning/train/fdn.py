@@ -51,9 +51,12 @@ class FDNObjective(nn.Module):
         out = fdn_loss(self.fdn, x, ids, kind=cfg.loss, margin=cfg.triplet_margin, triplet_weight=cfg.triplet_weight)
         zero = out.loss.detach() * 0
         pred = out.pred_iq if out.pred_iq is not None else x[:, 0] * 0
-        return out.loss, (out.cycle if out.cycle is not None else zero), (
-            out.triplet if out.triplet is not None else zero
-        ), pred
+        return (
+            out.loss,
+            (out.cycle if out.cycle is not None else zero),
+            (out.triplet if out.triplet is not None else zero),
+            pred,
+        )
 
 
 def _config_and_state(opts: TrainFDNOptions) -> tuple[FDNConfig, dict[str, Any] | None]:
@@ -154,7 +157,9 @@ def train_fdn(opts: TrainFDNOptions) -> TrainResult:
         from .training_view import TrainingView
 
         view = TrainingView(opts.rerun, application="legnav_train_fdn")
-    val_batch = val_set.batch(list(range(min(len(val_set), 64))), np.random.default_rng(opts.seed)) if len(val_set) else None
+    val_batch = (
+        val_set.batch(list(range(min(len(val_set), 64))), np.random.default_rng(opts.seed)) if len(val_set) else None
+    )
 
     # -- loop -----------------------------------------------------------------------
     log.info(
@@ -188,7 +193,13 @@ def train_fdn(opts: TrainFDNOptions) -> TrainResult:
                 bar.update(1)
                 bar.set_postfix(loss=f"{loss.item():.4f}", img_s=f"{rate:.1f}")
                 if done % opts.log_every == 0 or last:
-                    row = {"step": done, "loss": loss.item(), "cycle": cycle.item(), "triplet": triplet.item(), "img_s": rate}
+                    row = {
+                        "step": done,
+                        "loss": loss.item(),
+                        "cycle": cycle.item(),
+                        "triplet": triplet.item(),
+                        "img_s": rate,
+                    }
                     if val_batch is not None and (done % (opts.log_every * 10) == 0 or last):
                         row["val_loss"] = validation_loss(fdn, val_batch, device, precision)
                     history.append(row)
@@ -252,8 +263,8 @@ def validation_loss(fdn: FDN, batch: Any, device: torch.device, precision: str) 
     x = to_input(torch.from_numpy(batch.images), device)
     ids = torch.from_numpy(batch.state_ids).to(device)
     with autocast(device, precision):
-        out = fdn_loss(fdn, x, ids, kind=fdn.cfg.loss, margin=fdn.cfg.triplet_margin, triplet_weight=fdn.cfg.triplet_weight)
+        out = fdn_loss(
+            fdn, x, ids, kind=fdn.cfg.loss, margin=fdn.cfg.triplet_margin, triplet_weight=fdn.cfg.triplet_weight
+        )
     fdn.train(was_training)
     return float(out.loss.float().item())
-
-

@@ -94,7 +94,9 @@ def train_idm(opts: TrainIDMOptions) -> IDMTrainResult:
     # -- data ---------------------------------------------------------------------
     if info.enabled and not info.is_main:
         barrier(info)
-    table = StepTable.load(opts.logs, size=fdn.cfg.image_size, cache_dir=opts.cache_dir, progress=opts.progress and info.is_main)
+    table = StepTable.load(
+        opts.logs, size=fdn.cfg.image_size, cache_dir=opts.cache_dir, progress=opts.progress and info.is_main
+    )
     if info.enabled and info.is_main:
         barrier(info)
     if resumed is not None:
@@ -110,7 +112,8 @@ def train_idm(opts: TrainIDMOptions) -> IDMTrainResult:
         )  # fmt: skip
     if not cameras:
         raise LegnavError(
-            f"no robot camera in {' '.join(opts.logs)} (cameras: {', '.join(table.cameras()) or 'none'}); pass --cameras"
+            f"no robot camera in {' '.join(opts.logs)} (cameras: {', '.join(table.cameras()) or 'none'}); "
+            "pass --cameras"
         )
     if cfg.batch_size % info.world_size:
         raise UsageError(f"batch size {cfg.batch_size} does not split over {info.world_size} ranks")
@@ -120,7 +123,11 @@ def train_idm(opts: TrainIDMOptions) -> IDMTrainResult:
         raise LegnavError(f"no consecutive steps with an action seen by {', '.join(cameras)} in {' '.join(opts.logs)}")
     show = opts.progress and info.is_main
     train_enc = encode_transitions(fdn, table, train_items, device=device, precision=precision, progress=show)
-    val_enc = encode_transitions(fdn, table, val_items, device=device, precision=precision, progress=show) if val_items else None
+    val_enc = (
+        encode_transitions(fdn, table, val_items, device=device, precision=precision, progress=show)
+        if val_items
+        else None
+    )
 
     # -- model ----------------------------------------------------------------------
     torch.manual_seed(opts.seed)

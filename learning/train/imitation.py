@@ -88,7 +88,9 @@ class TrainWindow:
     actions: tuple[Action, ...]
 
 
-def build_windows(table: Any, episodes: Sequence[str], *, horizon: int, cfg: ImitationTrainConfig, cameras: Sequence[str]) -> list[TrainWindow]:
+def build_windows(
+    table: Any, episodes: Sequence[str], *, horizon: int, cfg: ImitationTrainConfig, cameras: Sequence[str]
+) -> list[TrainWindow]:
     """Imitation windows of `episodes` plus the augmentations."""
     from ..data.datasets import ImitationWindows
 
@@ -123,20 +125,30 @@ def table_keys(table: Any, cameras: Sequence[str]) -> list[tuple[int, str]]:
 
 
 @torch.no_grad()
-def encode_frames(fdn: FDN, table: Any, keys: Sequence[tuple[int, str]], device: torch.device, *,
-                  batch: int = 64) -> torch.Tensor:
+def encode_frames(
+    fdn: FDN, table: Any, keys: Sequence[tuple[int, str]], device: torch.device, *, batch: int = 64
+) -> torch.Tensor:
     """F(I) of the frames `keys` ((step id, camera) pairs): (N, d) float32 on the CPU."""
     from ..models.fdn import to_input
 
     fdn.eval()
-    feats = [fdn.state(to_input(torch.from_numpy(table.gather(keys[i : i + batch])), device)).float().cpu()
-             for i in range(0, len(keys), batch)]
+    feats = [
+        fdn.state(to_input(torch.from_numpy(table.gather(keys[i : i + batch])), device)).float().cpu()
+        for i in range(0, len(keys), batch)
+    ]
     return torch.cat(feats) if feats else torch.zeros(0, int(fdn.cfg.feature_dim))
 
 
-def encode_table(fdn: FDN, table: Any, cameras: Sequence[str], device: torch.device, *,
-                 fdn_path: str | Path | None = None, cache_dir: str | Path | None = None,
-                 progress: bool = True) -> tuple[torch.Tensor, dict[tuple[int, str], int]]:
+def encode_table(
+    fdn: FDN,
+    table: Any,
+    cameras: Sequence[str],
+    device: torch.device,
+    *,
+    fdn_path: str | Path | None = None,
+    cache_dir: str | Path | None = None,
+    progress: bool = True,
+) -> tuple[torch.Tensor, dict[tuple[int, str], int]]:
     """F(I) of every (step, camera) frame of `cameras`: (N, d) features and the index.
 
     With `fdn_path` each log's features are kept on disk (feature_cache), so models
@@ -155,19 +167,31 @@ def encode_table(fdn: FDN, table: Any, cameras: Sequence[str], device: torch.dev
         rows_by_log.setdefault(table.steps[sid].log_id, []).append(i)
     feats = torch.zeros(len(keys), int(fdn.cfg.feature_dim))
     fdn_sha = file_sha256(fdn_path)
-    for log_id, rows in progress_bar(rows_by_log.items(), desc="FDN features", unit="log", disable=not progress, leave=False):
+    for log_id, rows in progress_bar(
+        rows_by_log.items(), desc="FDN features", unit="log", disable=not progress, leave=False
+    ):
         log_keys = [keys[r] for r in rows]
         key = feature_key(fdn_sha, table.stores[log_id].sha256, cameras, table.size)
-        feats[rows] = torch.from_numpy(cached_features(
-            key, len(rows), lambda: encode_frames(fdn, table, log_keys, device).numpy(), cache_dir=cache_dir))
+        feats[rows] = torch.from_numpy(
+            cached_features(
+                key, len(rows), lambda: encode_frames(fdn, table, log_keys, device).numpy(), cache_dir=cache_dir
+            )
+        )
     return feats, index
 
 
 class _Batches:
     """Draws batches of windows as tensors (features or images)."""
 
-    def __init__(self, windows: list[TrainWindow], table: Any, cameras: Sequence[str], H: int,
-                 feats: torch.Tensor | None, index: dict[tuple[int, str], int] | None) -> None:
+    def __init__(
+        self,
+        windows: list[TrainWindow],
+        table: Any,
+        cameras: Sequence[str],
+        H: int,
+        feats: torch.Tensor | None,
+        index: dict[tuple[int, str], int] | None,
+    ) -> None:
         self.windows, self.table, self.cameras, self.H = windows, table, list(cameras), H
         self.feats, self.index = feats, index
 
@@ -175,7 +199,9 @@ class _Batches:
         cams = [c for c in self.cameras if c in self.table.steps[sid].rows]
         return cams[int(rng.integers(len(cams)))]
 
-    def draw(self, ks: Sequence[int] | np.ndarray, rng: np.random.Generator, device: torch.device) -> tuple[torch.Tensor, ...]:
+    def draw(
+        self, ks: Sequence[int] | np.ndarray, rng: np.random.Generator, device: torch.device
+    ) -> tuple[torch.Tensor, ...]:
         ws = [self.windows[int(k)] for k in ks]
         starts = [(w.start, self._cam(w.start, rng)) for w in ws]
         goals = [(w.goal, self._cam(w.goal, rng)) for w in ws]
@@ -187,7 +213,9 @@ class _Batches:
             s = self.feats[[self.index[k] for k in starts]]
             g = self.feats[[self.index[k] for k in goals]]
         else:
-            s, g = (torch.from_numpy(self.table.gather(k)).permute(0, 3, 1, 2).float().div_(255.0) for k in (starts, goals))
+            s, g = (
+                torch.from_numpy(self.table.gather(k)).permute(0, 3, 1, 2).float().div_(255.0) for k in (starts, goals)
+            )
         return s.to(device), g.to(device), actions.to(device), horizon.to(device)
 
 
@@ -215,14 +243,24 @@ def train_imitation(
     if cfg.threads is not None and dev.type == "cpu":
         torch.set_num_threads(cfg.threads)
     try:
-        return _train(paths, out, fdn_path=fdn_path, model_cfg=model_cfg, cfg=cfg, dev=dev, cache_dir=cache_dir,
-                      progress=progress)
+        return _train(
+            paths, out, fdn_path=fdn_path, model_cfg=model_cfg, cfg=cfg, dev=dev, cache_dir=cache_dir, progress=progress
+        )
     finally:
         torch.set_num_threads(threads_before)
 
 
-def _train(paths: Sequence[str | Path], out: str | Path, *, fdn_path: str | Path | None, model_cfg: UPNConfig | None,
-           cfg: ImitationTrainConfig, dev: torch.device, cache_dir: str | Path | None, progress: bool) -> dict[str, Any]:
+def _train(
+    paths: Sequence[str | Path],
+    out: str | Path,
+    *,
+    fdn_path: str | Path | None,
+    model_cfg: UPNConfig | None,
+    cfg: ImitationTrainConfig,
+    dev: torch.device,
+    cache_dir: str | Path | None,
+    progress: bool,
+) -> dict[str, Any]:
     from ..data.datasets import StepTable, split_episodes
     from ..models.fdn import load_frozen_fdn as load_fdn
 
@@ -234,7 +272,9 @@ def _train(paths: Sequence[str | Path], out: str | Path, *, fdn_path: str | Path
     fdn = load_fdn(fdn_path, dev) if fdn_path is not None else None
     base = model_cfg or UPNConfig()
     if fdn is not None:
-        mcfg = dataclasses.replace(base, encoder="features", feature_dim=fdn.cfg.feature_dim, image_size=fdn.cfg.image_size)
+        mcfg = dataclasses.replace(
+            base, encoder="features", feature_dim=fdn.cfg.feature_dim, image_size=fdn.cfg.image_size
+        )
     else:
         mcfg = dataclasses.replace(base, encoder="pixels")
     table = StepTable.load(paths, size=mcfg.image_size, cache_dir=cache_dir, progress=progress)
@@ -245,7 +285,8 @@ def _train(paths: Sequence[str | Path], out: str | Path, *, fdn_path: str | Path
     val_w = build_windows(table, split.val, horizon=mcfg.horizon, cfg=val_cfg, cameras=cameras) if split.val else []
     if not train_w:
         raise LegnavError(
-            f"no imitation windows with {cfg.labels} actions seen by {', '.join(cameras)} in {', '.join(map(str, paths))}"
+            f"no imitation windows with {cfg.labels} actions seen by {', '.join(cameras)} in "
+            f"{', '.join(map(str, paths))}"
             + (" (label the demonstrations first: `legnav label idm ...`)" if cfg.labels != "expert" else "")
         )
     feats = index = None
@@ -289,7 +330,9 @@ def _train(paths: Sequence[str | Path], out: str | Path, *, fdn_path: str | Path
     result: dict[str, Any] = {f"train_{k}": round(v, 4) for k, v in ema.items()}
     if val_batches is not None:
         result["val_acc"] = round(evaluate_windows(model, val_batches, dev, seed=cfg.seed), 4)
-    result.update(steps=steps_done, windows=len(train_w), val_windows=len(val_w), cpu_s=round(time.process_time() - t0, 1))
+    result.update(
+        steps=steps_done, windows=len(train_w), val_windows=len(val_w), cpu_s=round(time.process_time() - t0, 1)
+    )
     save_upn(out, model, cfg, split=split.to_dict(), fdn_path=fdn_path, cameras=cameras, metrics=result)
     return result
 

@@ -27,7 +27,12 @@ Layout = list[tuple[Any, pa.ListType]]
 
 _VEC2 = pa.list_(pa.field("item", pa.float32(), nullable=False), 2)
 _STRIP = pa.list_(pa.field("item", _VEC2, nullable=False))
-_COLOR, _RADIUS, _TEXT, _POS = (pa.uint32(), "Color"), (pa.float32(), "Radius"), (pa.string(), "Text"), (_VEC2, "Position2D")
+_COLOR, _RADIUS, _TEXT, _POS = (
+    (pa.uint32(), "Color"),
+    (pa.float32(), "Radius"),
+    (pa.string(), "Text"),
+    (_VEC2, "Position2D"),
+)
 
 _Components = list[tuple[str, tuple[pa.DataType, str]]]
 #: Per kind, its archetypes' components in rerun's order: (name, (Arrow value type, component type)).
@@ -40,13 +45,20 @@ _SPEC: dict[str, list[tuple[str, _Components]]] = {
         ("Arrows2D", [("vectors", (_VEC2, "Vector2D")), ("origins", _POS), ("radii", _RADIUS), ("colors", _COLOR)]),
     ],
     "strip": [("LineStrips2D", [("strips", (_STRIP, "LineStrip2D")), ("radii", _RADIUS), ("colors", _COLOR)])],
-    "box": [("Boxes2D", [("half_sizes", (_VEC2, "HalfSize2D")), ("centers", _POS), ("colors", _COLOR), ("radii", _RADIUS)])],
+    "box": [
+        ("Boxes2D", [("half_sizes", (_VEC2, "HalfSize2D")), ("centers", _POS), ("colors", _COLOR), ("radii", _RADIUS)])
+    ],
 }
 
 
 def _layout(groups: list[tuple[str, _Components]]) -> Layout:
     return [
-        (ComponentDescriptor(f"{arch}:{name}", archetype=f"rerun.archetypes.{arch}", component_type=f"rerun.components.{ctype}"), pa.list_(dtype))
+        (
+            ComponentDescriptor(
+                f"{arch}:{name}", archetype=f"rerun.archetypes.{arch}", component_type=f"rerun.components.{ctype}"
+            ),
+            pa.list_(dtype),
+        )
         for arch, components in groups
         for name, (dtype, ctype) in components
     ]
@@ -104,7 +116,11 @@ def _strips(strips: Sequence[np.ndarray], list_type: pa.ListType) -> pa.Array:
     lengths = np.fromiter((len(s) for s in strips), dtype=np.int32, count=len(strips))
     offsets = np.zeros(len(strips) + 1, dtype=np.int32)
     np.cumsum(lengths, out=offsets[1:])
-    flat = pa.array(np.concatenate(strips).astype(np.float32, copy=False).reshape(-1)) if len(strips) else pa.array([], pa.float32())
+    flat = (
+        pa.array(np.concatenate(strips).astype(np.float32, copy=False).reshape(-1))
+        if len(strips)
+        else pa.array([], pa.float32())
+    )
     points = pa.FixedSizeListArray.from_arrays(flat, type=strip_type.value_type)
     return _one_per_row(pa.ListArray.from_arrays(pa.array(offsets), points, type=strip_type), list_type)
 
@@ -112,7 +128,9 @@ def _strips(strips: Sequence[np.ndarray], list_type: pa.ListType) -> pa.Array:
 def _values(kind: str, f: dict[str, list[Any]]) -> dict[str, Callable[[pa.ListType], pa.Array]]:
     """Per component identifier, how to build its column from the rows' fields."""
     if kind == "clear":
-        return {"Clear:is_recursive": lambda t: _constant("recursive", f["recursive"], t, lambda v: pa.array(v, pa.bool_()))}
+        return {
+            "Clear:is_recursive": lambda t: _constant("recursive", f["recursive"], t, lambda v: pa.array(v, pa.bool_()))
+        }
     if kind == "state":
         return {"StateChange:state": lambda t: _one_per_row(pa.array(f["state"], pa.string()), t)}
     if kind == "text":

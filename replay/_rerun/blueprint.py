@@ -114,7 +114,9 @@ class Layout:
 
         def put(entity: str, archetype: str, components: list[tuple[str, str, pa.DataType, list[Any] | None]]) -> None:
             cols = {
-                ComponentDescriptor(f"{archetype}:{name}", archetype=_archetype(archetype), component_type=ctype): pa.array([values], pa.list_(dtype))
+                ComponentDescriptor(
+                    f"{archetype}:{name}", archetype=_archetype(archetype), component_type=ctype
+                ): pa.array([values], pa.list_(dtype))
                 for name, ctype, dtype, values in components
                 if values is not None
             }
@@ -122,27 +124,67 @@ class Layout:
 
         def walk(node: View | Container) -> None:
             if isinstance(node, View):
-                put(f"{node.path}/ViewContents", "ViewContents", [("query", "rerun.blueprint.components.QueryExpression", pa.string(), list(node.contents))])
-                put(node.path, "ViewBlueprint", [
-                    ("class_identifier", "rerun.blueprint.components.ViewClass", pa.string(), [node.view_class]),
-                    ("display_name", "rerun.components.Name", pa.string(), [node.name]),
-                    ("space_origin", "rerun.blueprint.components.ViewOrigin", pa.string(), [node.origin]),
-                ])
+                put(
+                    f"{node.path}/ViewContents",
+                    "ViewContents",
+                    [("query", "rerun.blueprint.components.QueryExpression", pa.string(), list(node.contents))],
+                )
+                put(
+                    node.path,
+                    "ViewBlueprint",
+                    [
+                        ("class_identifier", "rerun.blueprint.components.ViewClass", pa.string(), [node.view_class]),
+                        ("display_name", "rerun.components.Name", pa.string(), [node.name]),
+                        ("space_origin", "rerun.blueprint.components.ViewOrigin", pa.string(), [node.origin]),
+                    ],
+                )
                 return
             for item in node.items:
                 walk(item)
-            put(node.path, "ContainerBlueprint", [
-                ("container_kind", "rerun.blueprint.components.ContainerKind", pa.uint8(), [node.kind]),
-                ("display_name", "rerun.components.Name", pa.string(), None if node.name is None else [node.name]),
-                ("contents", "rerun.blueprint.components.IncludedContent", pa.string(), [item.path for item in node.items]),
-                ("col_shares", "rerun.blueprint.components.ColumnShare", pa.float32(), None if node.column_shares is None else list(node.column_shares)),
-                ("row_shares", "rerun.blueprint.components.RowShare", pa.float32(), None if node.row_shares is None else list(node.row_shares)),
-                ("grid_columns", "rerun.blueprint.components.GridColumns", pa.uint32(), None if node.grid_columns is None else [node.grid_columns]),
-            ])
+            put(
+                node.path,
+                "ContainerBlueprint",
+                [
+                    ("container_kind", "rerun.blueprint.components.ContainerKind", pa.uint8(), [node.kind]),
+                    ("display_name", "rerun.components.Name", pa.string(), None if node.name is None else [node.name]),
+                    (
+                        "contents",
+                        "rerun.blueprint.components.IncludedContent",
+                        pa.string(),
+                        [item.path for item in node.items],
+                    ),
+                    (
+                        "col_shares",
+                        "rerun.blueprint.components.ColumnShare",
+                        pa.float32(),
+                        None if node.column_shares is None else list(node.column_shares),
+                    ),
+                    (
+                        "row_shares",
+                        "rerun.blueprint.components.RowShare",
+                        pa.float32(),
+                        None if node.row_shares is None else list(node.row_shares),
+                    ),
+                    (
+                        "grid_columns",
+                        "rerun.blueprint.components.GridColumns",
+                        pa.uint32(),
+                        None if node.grid_columns is None else [node.grid_columns],
+                    ),
+                ],
+            )
 
         walk(self.root)
-        put("viewport", "ViewportBlueprint", [("root_container", "rerun.blueprint.components.RootContainer", _UUID, [self.root.id.bytes])])
-        put("time_panel", "TimePanelBlueprint", [("timeline", "rerun.blueprint.components.TimelineName", pa.string(), [self.timeline])])
+        put(
+            "viewport",
+            "ViewportBlueprint",
+            [("root_container", "rerun.blueprint.components.RootContainer", _UUID, [self.root.id.bytes])],
+        )
+        put(
+            "time_panel",
+            "TimePanelBlueprint",
+            [("timeline", "rerun.blueprint.components.TimelineName", pa.string(), [self.timeline])],
+        )
         for panel in self.collapsed:
             put(panel, "PanelBlueprint", [("state", "rerun.blueprint.components.PanelState", pa.uint8(), [COLLAPSED])])
         return out
@@ -166,14 +208,18 @@ def build_blueprint(cameras: Mapping[str, Sequence[str]]) -> Layout:
     other = [View("2D", camera_entity(OTHER, c), c) for c in cameras.get(OTHER, ())]
     top_down = View("2D", MAP, "map (top-down, +x right, +y up)")
 
-    left: View | Container = Container(VERTICAL, [*robot, top_down], row_shares=[1] * len(robot) + [1.3]) if robot else top_down
+    left: View | Container = (
+        Container(VERTICAL, [*robot, top_down], row_shares=[1] * len(robot) + [1.3]) if robot else top_down
+    )
     right_parts: list[View | Container] = []
     if human:
         right_parts.append(Container(GRID, human, name="human cameras", grid_columns=2 if len(human) > 1 else 1))
     if other:
         right_parts.append(Container(GRID, other, name="other cameras", grid_columns=2 if len(other) > 1 else 1))
     upper = Container(HORIZONTAL, [left, *right_parts]) if right_parts else left
-    lanes = View("StateTimeline", "/", "actions by source, labeller agreement, outcome", contents=(f"{ACTIONS}/**", f"{OUTCOME}"))
+    lanes = View(
+        "StateTimeline", "/", "actions by source, labeller agreement, outcome", contents=(f"{ACTIONS}/**", f"{OUTCOME}")
+    )
     events = View("TextLog", EVENTS, "events (click to jump)")
     lower = Container(HORIZONTAL, [lanes, events], column_shares=[3, 2])
     # the views need the room; both side panels open with one click

@@ -59,7 +59,9 @@ class StepClock:
     tol_ns: int
 
     @classmethod
-    def from_arrays(cls, steps: list[tuple[np.ndarray, np.ndarray]], episodes: list[tuple[np.ndarray, np.ndarray]], tol_ns: int) -> "StepClock":
+    def from_arrays(
+        cls, steps: list[tuple[np.ndarray, np.ndarray]], episodes: list[tuple[np.ndarray, np.ndarray]], tol_ns: int
+    ) -> "StepClock":
         def cat(parts: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
             if not parts:
                 return np.zeros(0, np.int64), np.zeros(0, np.int64)
@@ -136,7 +138,9 @@ def _media_types(blob: pa.ListArray) -> pa.Array:
     return pa.array([["image/png" if p else "image/jpeg"] for p in png.tolist()], type=pa.list_(pa.string()))
 
 
-def _rebuilt(log_ns: np.ndarray, stamps: np.ndarray, blob: pa.Array, blob_field: pa.Field, clock: StepClock, entity: str) -> list[Any]:
+def _rebuilt(
+    log_ns: np.ndarray, stamps: np.ndarray, blob: pa.Array, blob_field: pa.Field, clock: StepClock, entity: str
+) -> list[Any]:
     """Chunks on our entity path and timelines, split where a row has no step or episode."""
     steps = clock.steps(stamps)
     episodes = clock.episodes(log_ns)
@@ -213,7 +217,12 @@ def first_log_time(log: Path) -> int | None:
 
 
 def open_frames(
-    log: Path, image_topics: Iterable[str], *, small: Iterable[str] = (), with_episodes: bool = True, recover: bool = False
+    log: Path,
+    image_topics: Iterable[str],
+    *,
+    small: Iterable[str] = (),
+    with_episodes: bool = True,
+    recover: bool = False,
 ) -> FrameSource | None:
     """These image (and small) topics for rerun's reader; None when there are
     none or it cannot open the log (the caller then reads them in Python)."""
@@ -222,7 +231,9 @@ def open_frames(
     if not wanted and not small:
         return None
     try:
-        first, last = mcap_reader(log, decoders=list(DECODERS), include_topic_regex=["^$"], recover=recover).time_bounds()
+        first, last = mcap_reader(
+            log, decoders=list(DECODERS), include_topic_regex=["^$"], recover=recover
+        ).time_bounds()
     except Exception:  # noqa: BLE001 - whatever rerun's reader refuses, the Python path reads
         return None
     return FrameSource(log, wanted, int(first), int(last), with_episodes, recover, small)
@@ -241,11 +252,15 @@ class _Clock:
     def add(self, topic: str, batch: pa.RecordBatch) -> None:
         if topic == topics.STEP and (msgs := rerun_rows.message_struct(batch, topics.STEP_TYPE)) is not None:
             stamp = msgs.field("header").field("stamp")
-            ns = stamp.field("sec").to_numpy().astype(np.int64) * NS_PER_S + stamp.field("nanosec").to_numpy().astype(np.int64)
+            ns = stamp.field("sec").to_numpy().astype(np.int64) * NS_PER_S + stamp.field("nanosec").to_numpy().astype(
+                np.int64
+            )
             self.steps.append((ns, msgs.field("index").to_numpy().astype(np.int64)))
             self.added += len(ns)
         elif topic == topics.EPISODE and (msgs := rerun_rows.message_struct(batch, topics.EPISODE_TYPE)) is not None:
-            self.episodes.append((_ns(batch.column("message_log_time")), msgs.field("index").to_numpy().astype(np.int64)))
+            self.episodes.append(
+                (_ns(batch.column("message_log_time")), msgs.field("index").to_numpy().astype(np.int64))
+            )
 
     def snapshot(self) -> StepClock:
         """Everything read so far, as a clock; then forget all but the newest
@@ -253,7 +268,11 @@ class _Clock:
         clock = StepClock.from_arrays(self.steps, self.episodes, self.tol_ns)
         keep, self.added = max(KEEP_STEPS, self.added), 0
         self.steps = [(clock.step_stamps[-keep:], clock.step_indexes[-keep:])] if len(clock.step_stamps) else []
-        self.episodes = [(clock.episode_times[-KEEP_EPISODES:], clock.episode_indexes[-KEEP_EPISODES:])] if len(clock.episode_times) else []
+        self.episodes = (
+            [(clock.episode_times[-KEEP_EPISODES:], clock.episode_indexes[-KEEP_EPISODES:])]
+            if len(clock.episode_times)
+            else []
+        )
         return clock
 
 
@@ -287,7 +306,20 @@ def stream_frames(
             done = ahead.pop(0)
             if k + PREFETCH < len(spans):
                 ahead.append(pool.submit(_collect, source, *spans[k + PREFETCH]))
-            carry = _span(rec, done.result(), k + 1 == len(spans), end, carry, by_path, clock, small_topics, delay_ns, stats, bar, small)
+            carry = _span(
+                rec,
+                done.result(),
+                k + 1 == len(spans),
+                end,
+                carry,
+                by_path,
+                clock,
+                small_topics,
+                delay_ns,
+                stats,
+                bar,
+                small,
+            )
             del done
             if k % FLUSH_SPANS == FLUSH_SPANS - 1:
                 rec.flush()  # the file sink's queue is unbounded: let it catch up now and then
@@ -303,7 +335,11 @@ def _collect(source: FrameSource, start: int, end: int) -> list[tuple[str, pa.Re
     chunks: half the CPU of converting every small one and concatenating the
     batches here (0.57 vs 1.0-1.4 s on that log).
     """
-    store = source.reader(start, end).stream(start_time_ns=None, end_time_ns=None).collect(max_bytes=COMPACT_BYTES, max_rows=COMPACT_ROWS, max_rows_if_unsorted=COMPACT_ROWS)
+    store = (
+        source.reader(start, end)
+        .stream(start_time_ns=None, end_time_ns=None)
+        .collect(max_bytes=COMPACT_BYTES, max_rows=COMPACT_ROWS, max_rows_if_unsorted=COMPACT_ROWS)
+    )
     return [(chunk.entity_path, chunk.to_record_batch()) for chunk in store.stream().to_chunks() if not chunk.is_static]
 
 
@@ -360,12 +396,16 @@ def _span(
     return next_carry
 
 
-def _frames(batch: pa.RecordBatch, log_ns: np.ndarray, target: tuple[str, str], clock: StepClock, stats: Any, bar: Any) -> list[Any]:
+def _frames(
+    batch: pa.RecordBatch, log_ns: np.ndarray, target: tuple[str, str], clock: StepClock, stats: Any, bar: Any
+) -> list[Any]:
     """One camera's frames as chunks on its entity and our timelines (counted as sent)."""
     camera, entity = target
     stamp_col = "ros2_timestamp" if "ros2_timestamp" in batch.schema.names else "message_log_time"
     blob_i = batch.schema.get_field_index(BLOB)
-    out = _rebuilt(log_ns, _ns(batch.column(stamp_col)), batch.column(blob_i), batch.schema.field(blob_i), clock, entity)
+    out = _rebuilt(
+        log_ns, _ns(batch.column(stamp_col)), batch.column(blob_i), batch.schema.field(blob_i), clock, entity
+    )
     n = batch.num_rows
     stats.frames[camera] = stats.frames.get(camera, 0) + n
     stats.messages += n
@@ -380,7 +420,16 @@ class FrameWorker(threading.Thread):
     small topics, whose chunks (when the source has any) it hands over span by
     span through `spans()`. Counts its own stats; `finish` merges them."""
 
-    def __init__(self, rec: Recording, source: FrameSource, entities: dict[str, tuple[str, str]], window: dict[str, int], *, tol_ns: int, bar: Any = None) -> None:
+    def __init__(
+        self,
+        rec: Recording,
+        source: FrameSource,
+        entities: dict[str, tuple[str, str]],
+        window: dict[str, int],
+        *,
+        tol_ns: int,
+        bar: Any = None,
+    ) -> None:
         super().__init__(name="legnav-replay-frames", daemon=True)
         self.args = (rec, source, entities, window, tol_ns)
         self.bar = bar

@@ -69,7 +69,9 @@ def _marker(f: dict[str, list[Any]]) -> Any:
     rr = _rr()
     return [
         *rr.Points2D.columns(positions=pos, radii=radii, colors=colors, labels=f["label"]),
-        *rr.Arrows2D.columns(origins=pos, vectors=np.asarray(f["vector"], dtype=np.float32), colors=colors, radii=radii / 5),
+        *rr.Arrows2D.columns(
+            origins=pos, vectors=np.asarray(f["vector"], dtype=np.float32), colors=colors, radii=radii / 5
+        ),
     ]
 
 
@@ -84,7 +86,9 @@ def _strip(f: dict[str, list[Any]]) -> Any:
     flat = pa.array(np.concatenate(strips).astype(np.float32, copy=False).reshape(-1))
     points = pa.FixedSizeListArray.from_arrays(flat, type=dtype.value_type)
     batch = pa.ListArray.from_arrays(pa.array(offsets), points, type=dtype)
-    return rr.LineStrips2D.columns(strips=batch, colors=np.asarray(f["color"], dtype=np.uint8), radii=np.asarray(f["radius"], dtype=np.float32))
+    return rr.LineStrips2D.columns(
+        strips=batch, colors=np.asarray(f["color"], dtype=np.uint8), radii=np.asarray(f["radius"], dtype=np.float32)
+    )
 
 
 def _clear(f: dict[str, list[Any]]) -> Any:
@@ -184,7 +188,11 @@ class ColumnBatcher:
             self._ready.append(rerun_arrow.chunk(entity, timelines, rerun_arrow.columns(kind, rows.fields)))
         else:
             rr = _rr()
-            indexes = [rr.TimeColumn(bp.LOG_TIME, timestamp=np.asarray(rows.log_time_ns, dtype=np.int64).astype("datetime64[ns]"))]
+            indexes = [
+                rr.TimeColumn(
+                    bp.LOG_TIME, timestamp=np.asarray(rows.log_time_ns, dtype=np.int64).astype("datetime64[ns]")
+                )
+            ]
             if rows.step:
                 indexes.append(rr.TimeColumn(bp.STEP, sequence=np.asarray(rows.step, dtype=np.int64)))
             if rows.episode:

@@ -116,7 +116,12 @@ class LogStreamer:
             # min corner and size, in float32 as `rr.Boxes2D(mins=..., sizes=...)` turns them into a box
             mins = np.asarray([x0 - pad, -y1 - pad], dtype=np.float32)
             half = np.asarray([x1 - x0 + 2 * pad, y1 - y0 + 2 * pad], dtype=np.float32) / 2.0
-            box: dict[str, list[Any]] = {"half_size": [half], "center": [mins + half], "color": [(90, 90, 90)], "radius": [0.01]}
+            box: dict[str, list[Any]] = {
+                "half_size": [half],
+                "center": [mins + half],
+                "color": [(90, 90, 90)],
+                "radius": [0.01],
+            }
             self.rec.send_chunks([rerun_arrow.chunk(bp.MAP_EXTENT, {}, rerun_arrow.columns("box", box))])
 
     def _emit(self, log_time_ns: int, topic: str, typename: str, msg: Any) -> None:
@@ -220,14 +225,23 @@ class LogStreamer:
         """(camera, entity path) of an image topic, None for other topics; cached per topic."""
         if topic not in self.entities:
             camera = image_camera(topic, self.types.get(topic, ""))
-            self.entities[topic] = None if camera is None else (camera, bp.camera_entity(self.roles.get(camera, bp.OTHER), camera))
+            self.entities[topic] = (
+                None if camera is None else (camera, bp.camera_entity(self.roles.get(camera, bp.OTHER), camera))
+            )
         return self.entities[topic]
 
     def _on_frame(self, log_time_ns: int, camera_entity: tuple[str, str], msg: Any) -> None:
         camera, entity = camera_entity
         media = "image/png" if "png" in msg.format.lower() else "image/jpeg"
         blob = bytes(msg.data)
-        self.out.add(entity, "image", self._times(log_time_ns, self._nearest_step(msg.stamp_ns)), nbytes=len(blob), blob=blob, media_type=media)
+        self.out.add(
+            entity,
+            "image",
+            self._times(log_time_ns, self._nearest_step(msg.stamp_ns)),
+            nbytes=len(blob),
+            blob=blob,
+            media_type=media,
+        )
         self.stats.frames[camera] = self.stats.frames.get(camera, 0) + 1
 
     def _on_pose(self, log_time_ns: int, msg: Any) -> None:
@@ -250,8 +264,14 @@ class LogStreamer:
         """A dot and a heading arrow at (x, y, yaw), drawn with +y up."""
         length = 2.5 * radius
         self.out.add(
-            entity, "marker", times, position=(x, -y), vector=(length * math.cos(yaw), -length * math.sin(yaw)),
-            color=COLORS[what], radius=radius, label=what,
+            entity,
+            "marker",
+            times,
+            position=(x, -y),
+            vector=(length * math.cos(yaw), -length * math.sin(yaw)),
+            color=COLORS[what],
+            radius=radius,
+            label=what,
         )
 
     def _grow_extent(self, x: float, y: float) -> None:
@@ -324,6 +344,7 @@ def image_camera(topic: str, typename: str) -> str | None:
         camera = camera_name(topic)
     return camera
 
+
 _PEEKS = {
     topics.IMAGE_TYPE: cdr.peek_compressed_image,
     topics.STEP_TYPE: cdr.peek_step,
@@ -355,14 +376,18 @@ def _peek(reader: LogReader, m: LogMessage) -> Any:
     if m.typename == topics.STEP_TYPE:
         return cdr.StepPeek(stamp_ns(msg), int(msg.index))
     if m.typename == topics.ACTION_TYPE:
-        return cdr.ActionPeek(stamp_ns(msg), int(msg.step), int(msg.action), int(msg.source), float(msg.confidence), bool(msg.blocked))
+        return cdr.ActionPeek(
+            stamp_ns(msg), int(msg.step), int(msg.action), int(msg.source), float(msg.confidence), bool(msg.blocked)
+        )
     if hasattr(msg, "pose") and hasattr(getattr(msg, "pose"), "position"):  # PoseStamped by another definition
         p = msg.pose
         return cdr.PosePeek(stamp_ns(msg), float(p.position.x), float(p.position.y), yaw_of(p))
     return msg
 
 
-def episode_text(index: int, outcome: Outcome, msg: Any, start: tuple[float, float, float], goal: tuple[float, float, float]) -> tuple[str, str]:
+def episode_text(
+    index: int, outcome: Outcome, msg: Any, start: tuple[float, float, float], goal: tuple[float, float, float]
+) -> tuple[str, str]:
     """The event log's line (and level) for an episode record."""
     if outcome == Outcome.RUNNING:
         text = (
@@ -372,7 +397,9 @@ def episode_text(index: int, outcome: Outcome, msg: Any, start: tuple[float, flo
             + (f", limit {msg.step_limit}" if msg.step_limit else "")
         )
         return text, "INFO"
-    text = f"episode {index} {outcome.name} after {msg.steps_taken} steps" + (f" (optimal {msg.optimal_distance})" if msg.optimal_distance else "")
+    text = f"episode {index} {outcome.name} after {msg.steps_taken} steps" + (
+        f" (optimal {msg.optimal_distance})" if msg.optimal_distance else ""
+    )
     return text, "INFO" if outcome == Outcome.SUCCESS else "WARN"
 
 

@@ -91,12 +91,22 @@ class Recording:
 def blueprint_storage(application_id: str, chunks: list[Any]) -> Any:
     """Blueprint chunks as the in-memory blueprint that a sink takes as its
     default (as `rerun.blueprint.create_in_memory_blueprint` makes it)."""
-    stream = rb.new_blueprint(application_id=application_id, make_default=False, make_thread_default=False, default_enabled=True)
+    stream = rb.new_blueprint(
+        application_id=application_id, make_default=False, make_thread_default=False, default_enabled=True
+    )
     rb.send_chunks(chunks, recording=stream)
     return rb.memory_recording(recording=stream)
 
 
-def mcap_reader(path: str | Path, *, decoders: list[str], include_topic_regex: list[str], start_time_ns: int | None = None, end_time_ns: int | None = None, recover: bool = False) -> Any:
+def mcap_reader(
+    path: str | Path,
+    *,
+    decoders: list[str],
+    include_topic_regex: list[str],
+    start_time_ns: int | None = None,
+    end_time_ns: int | None = None,
+    recover: bool = False,
+) -> Any:
     """rerun's MCAP reader (`rerun.chunk.McapReader` is a thin wrapper of this)."""
     return McapReaderInternal(
         str(path),

@@ -69,7 +69,9 @@ def message_struct(batch: pa.RecordBatch, typename: str) -> pa.StructArray | Non
 
 def _stamps(msgs: pa.StructArray) -> np.ndarray:
     stamp = msgs.field("header").field("stamp")
-    return stamp.field("sec").to_numpy().astype(np.int64) * NS_PER_S + stamp.field("nanosec").to_numpy().astype(np.int64)
+    return stamp.field("sec").to_numpy().astype(np.int64) * NS_PER_S + stamp.field("nanosec").to_numpy().astype(
+        np.int64
+    )
 
 
 def _log_ns(batch: pa.RecordBatch) -> np.ndarray:
@@ -79,8 +81,21 @@ def _log_ns(batch: pa.RecordBatch) -> np.ndarray:
 #: Kind codes of `SpanTable` rows.
 STEP, POSE, ACTION, EPISODE = 0, 1, 2, 3
 COLUMNS = ("t", "rank", "kind", "stamp", "a", "b", "c", "x", "y", "yaw", "conf", "blocked", "obj")
-_DTYPES = {"t": np.int64, "rank": np.int8, "kind": np.int8, "stamp": np.int64, "a": np.int64, "b": np.int64, "c": np.int64,
-           "x": np.float64, "y": np.float64, "yaw": np.float64, "conf": np.float64, "blocked": np.bool_, "obj": object}
+_DTYPES = {
+    "t": np.int64,
+    "rank": np.int8,
+    "kind": np.int8,
+    "stamp": np.int64,
+    "a": np.int64,
+    "b": np.int64,
+    "c": np.int64,
+    "x": np.float64,
+    "y": np.float64,
+    "yaw": np.float64,
+    "conf": np.float64,
+    "blocked": np.bool_,
+    "obj": object,
+}
 
 
 def table(topic: str, batch: pa.RecordBatch) -> dict[str, np.ndarray] | None:
@@ -106,7 +121,9 @@ def table(topic: str, batch: pa.RecordBatch) -> dict[str, np.ndarray] | None:
             obj = np.empty(n, dtype=object)
             obj[:] = [Fields(v) for v in msgs.to_pylist()]
             cols["obj"] = obj
-            cols["rank"] = np.array([_EPISODE_START if m.outcome == Outcome.RUNNING.value else _EPISODE_END for m in obj], dtype=np.int8)
+            cols["rank"] = np.array(
+                [_EPISODE_START if m.outcome == Outcome.RUNNING.value else _EPISODE_END for m in obj], dtype=np.int8
+            )
         cols["stamp"] = _stamps(msgs)
         if topic == topics.STEP:
             cols["a"] = msgs.field("index").to_numpy()
@@ -117,7 +134,13 @@ def table(topic: str, batch: pa.RecordBatch) -> dict[str, np.ndarray] | None:
             cols["yaw"] = cdr.quaternion_yaw(qx, qy, qz, qw, np.arctan2)
             cols["x"], cols["y"] = pos.field("x").to_numpy(), pos.field("y").to_numpy()
         elif topic == topics.ACTION:
-            for name, f in (("a", "step"), ("b", "action"), ("c", "source"), ("conf", "confidence"), ("blocked", "blocked")):
+            for name, f in (
+                ("a", "step"),
+                ("b", "action"),
+                ("c", "source"),
+                ("conf", "confidence"),
+                ("blocked", "blocked"),
+            ):
                 cols[name] = msgs.field(f).to_numpy(zero_copy_only=False)
     kind = {topics.STEP: STEP, topics.POSE: POSE, topics.ACTION: ACTION, topics.EPISODE: EPISODE}[topic]
     cols["kind"] = np.full(n, kind, dtype=np.int8)

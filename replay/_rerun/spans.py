@@ -29,7 +29,20 @@ import pyarrow as pa
 from ...schemas import NO_ACTION, Action, Outcome
 from . import blueprint as bp
 from . import rows as rerun_rows
-from .mapping import ACTION_NAME, ACTION_TEXT, COLORS, LANE, SOURCE_NAME, SOURCES, NO_STRIP, NO_VALUE, RECENT_STEPS, TRAJECTORY_PIECE, LogStreamer, episode_text
+from .mapping import (
+    ACTION_NAME,
+    ACTION_TEXT,
+    COLORS,
+    LANE,
+    SOURCE_NAME,
+    SOURCES,
+    NO_STRIP,
+    NO_VALUE,
+    RECENT_STEPS,
+    TRAJECTORY_PIECE,
+    LogStreamer,
+    episode_text,
+)
 from .rows import ACTION, POSE, STEP
 
 _STATE = ("state",)
@@ -40,7 +53,9 @@ _ACTIONS = {int(a): a for a in Action}
 _ROBOT_RADIUS = 0.05
 
 
-def nearest_known(stamps: np.ndarray, indexes: np.ndarray, known: np.ndarray, query: np.ndarray, tol_ns: int, keep: int = RECENT_STEPS) -> np.ndarray:
+def nearest_known(
+    stamps: np.ndarray, indexes: np.ndarray, known: np.ndarray, query: np.ndarray, tol_ns: int, keep: int = RECENT_STEPS
+) -> np.ndarray:
     """For each query stamp, the index of the nearest step stamp within `tol_ns`
     among steps `[known - keep, known)` (stamps non-decreasing), -1 if none;
     on a tie the later step wins (`LogStreamer._nearest_step` over its recent steps)."""
@@ -174,7 +189,15 @@ class SpanMapper:
         cache: dict[tuple[str, str, bool, bool], Any] = {}
         out = s.out
 
-        def put(entity: str, kind: str, names: tuple[str, ...], tt: int, st: int | None, ep: int | None, values: tuple[Any, ...]) -> None:
+        def put(
+            entity: str,
+            kind: str,
+            names: tuple[str, ...],
+            tt: int,
+            st: int | None,
+            ep: int | None,
+            values: tuple[Any, ...],
+        ) -> None:
             key = (entity, kind, st is not None, ep is not None)
             r = cache.get(key)
             if r is None:
@@ -240,11 +263,21 @@ class SpanMapper:
                 self._agreement[key] = verdict
             put(bp.AGREEMENT, "state", _STATE, log_time_ns, index, episode, (verdict[0],))
             if verdict[1] is not None:
-                put(bp.EVENTS, "text", _TEXT, log_time_ns, index, episode, (f"step {index}: sources disagree: {verdict[1]}", "WARN"))
+                put(
+                    bp.EVENTS,
+                    "text",
+                    _TEXT,
+                    log_time_ns,
+                    index,
+                    episode,
+                    (f"step {index}: sources disagree: {verdict[1]}", "WARN"),
+                )
                 n_disagree += 1
 
         cols = [w[c].tolist() for c in ("t", "kind", "a", "b", "c", "x", "y", "conf", "blocked", "obj")]
-        for tt, kind, a, b, c, x, y, conf, blocked, obj, st, ux, uy in zip(*cols, near.tolist(), vx.tolist(), vy.tolist()):
+        for tt, kind, a, b, c, x, y, conf, blocked, obj, st, ux, uy in zip(
+            *cols, near.tolist(), vx.tolist(), vy.tolist()
+        ):
             if kind == STEP:
                 if open_step is not None:
                     close(*open_step)
@@ -277,7 +310,15 @@ class SpanMapper:
                 own_sources.add(source)
                 put(LANE[source], "state", _STATE, tt, a, episode, (ACTION_TEXT[action, bool(blocked)],))
                 extra = (" (blocked)" if blocked else "") + (f" p={conf:.2f}" if conf < 1.0 else "")
-                put(bp.EVENTS, "text", _TEXT, tt, a, episode, (f"step {a}: {SOURCE_NAME[source]} {ACTION_NAME[action]}{extra}", "INFO"))
+                put(
+                    bp.EVENTS,
+                    "text",
+                    _TEXT,
+                    tt,
+                    a,
+                    episode,
+                    (f"step {a}: {SOURCE_NAME[source]} {ACTION_NAME[action]}{extra}", "INFO"),
+                )
                 n_actions += 1
             else:
                 msg = obj
@@ -297,9 +338,20 @@ class SpanMapper:
                 text, level = episode_text(index, outcome, msg, begin, goal)
                 s._grow_extent(goal[0], goal[1])
                 s._grow_extent(begin[0], begin[1])
-                for entity, (px, py, yaw), what, radius in ((bp.GOAL, goal, "goal", 0.06), (bp.START, begin, "start", 0.04)):
+                for entity, (px, py, yaw), what, radius in (
+                    (bp.GOAL, goal, "goal", 0.06),
+                    (bp.START, begin, "start", 0.04),
+                ):
                     ln = 2.5 * radius
-                    put(entity, "marker", _MARKER, tt, step, episode, ((px, -py), (ln * math.cos(yaw), -ln * math.sin(yaw)), COLORS[what], radius, what))
+                    put(
+                        entity,
+                        "marker",
+                        _MARKER,
+                        tt,
+                        step,
+                        episode,
+                        ((px, -py), (ln * math.cos(yaw), -ln * math.sin(yaw)), COLORS[what], radius, what),
+                    )
                 put(bp.OUTCOME, "state", _STATE, tt, step, episode, (outcome.name,))
                 put(bp.EVENTS, "text", _TEXT, tt, step, episode, (text, level))
                 n_episodes += 1

@@ -134,7 +134,9 @@ def _build(
             img = decode_frame(frame.data, size)
             if img is None:
                 tmp.unlink(missing_ok=True)
-                raise LogError(log, f"step {step_index}, camera {cam!r}: frame is not a decodable image ({frame.format})")
+                raise LogError(
+                    log, f"step {step_index}, camera {cam!r}: frame is not a decodable image ({frame.format})"
+                )
             out[r] = img
             rows[(step_index, cam)] = r
         out.flush()

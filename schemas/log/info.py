@@ -66,7 +66,8 @@ def format_info(info: dict[str, Any]) -> str:
         f"{info['path']}",
         f"  kind       {info['kind'] or '(not a legnav log)'}"
         + ("" if info["complete"] else "   ** TRUNCATED: run `legnav recover` **"),
-        f"  duration   {info['duration_s']:.3f} s   messages {info['message_count']}   size {_human_bytes(info['size_bytes'])}",
+        f"  duration   {info['duration_s']:.3f} s   messages {info['message_count']}   "
+        f"size {_human_bytes(info['size_bytes'])}",
     ]
     rig = {c["name"]: c for c in info["rig"]}
     if info["cameras"] or rig:
@@ -85,7 +86,9 @@ def format_info(info: dict[str, Any]) -> str:
         rows.append((t["topic"], t["type"], str(t["count"]), rate, gaps))
     widths = [max(len(r[i]) for r in rows) for i in range(5)]
     for k, r in enumerate(rows):
-        lines.append("  " + "  ".join(c.ljust(widths[i]) if i != 2 else c.rjust(widths[i]) for i, c in enumerate(r)).rstrip())
+        lines.append(
+            "  " + "  ".join(c.ljust(widths[i]) if i != 2 else c.rjust(widths[i]) for i, c in enumerate(r)).rstrip()
+        )
         if k == 0:
             lines.append("  " + "  ".join("-" * w for w in widths))
     for typename, why in info["undecodable_types"].items():

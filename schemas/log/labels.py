@@ -70,8 +70,11 @@ def lock_labels(log: str | Path, *, wait_s: float = LOCK_WAIT_S) -> int:
     fd = os.open(log, os.O_RDONLY)
     if not _try_lock(fd, wait_s):
         os.close(fd)
-        raise LogError(log, "is open in another labeller (`legnav label gui`, `label idm` or `label flow`); "
-                            "close it, then run this again")
+        raise LogError(
+            log,
+            "is open in another labeller (`legnav label gui`, `label idm` or `label flow`); "
+            "close it, then run this again",
+        )
     return fd
 
 
@@ -148,12 +151,14 @@ def read_sidecar(sidecar: Path) -> Sidecar:
 def step_log_times(log: Path) -> dict[int, int]:
     """step index -> log time of its `/step` message."""
     with LogReader(log) as reader:
-        return {int(msg.index): m.log_time_ns for m, msg in reader.decoded([topics.STEP])
-                if m.typename == topics.STEP_TYPE}
+        return {
+            int(msg.index): m.log_time_ns for m, msg in reader.decoded([topics.STEP]) if m.typename == topics.STEP_TYPE
+        }
 
 
-def open_rewrite(sidecar: Path, metadata: LogMetadata, old: Sidecar, events: Sequence[Event],
-                 step_times: dict[int, int]) -> LogWriter:
+def open_rewrite(
+    sidecar: Path, metadata: LogMetadata, old: Sidecar, events: Sequence[Event], step_times: dict[int, int]
+) -> LogWriter:
     """Write `old`'s other messages and `events` (in order, each at its step's log
     time) to a new sidecar and swap it in; returns the writer, open for appends.
     Call only while holding `labelling(log)`."""
@@ -188,8 +193,12 @@ def label_metadata(log: Path, old: Sidecar, source: Source, log_sha256: str | No
     extra = dict(old.metadata.extra) if old.metadata else {}
     extra.update(labels_for=log.name, log_sha256=log_sha256 or file_sha256(log))
     extra[f"labelled_by_{source.name.lower()}"] = time.strftime("%Y-%m-%dT%H:%M:%S%z")
-    return LogMetadata(kind=LogKind.LABELS, world=log_meta.world if log_meta else "",
-                       seed=log_meta.seed if log_meta else None, extra=extra)
+    return LogMetadata(
+        kind=LogKind.LABELS,
+        world=log_meta.world if log_meta else "",
+        seed=log_meta.seed if log_meta else None,
+        extra=extra,
+    )
 
 
 def write_labels(log: str | Path, labels: Sequence[Label], source: Source, *, log_sha256: str | None = None) -> Path:
@@ -201,12 +210,18 @@ def write_labels(log: str | Path, labels: Sequence[Label], source: Source, *, lo
         old = read_sidecar(sidecar)
         kept = [e for e in old.events if e.source != source]
         new = [
-            Event(lab.step_index, source, int(lab.action), lab.stamp_ns,
-                  serialize(messages.nav_action(lab.stamp_ns, lab.step_index, lab.action, source,
-                                                confidence=lab.confidence), topics.ACTION_TYPE))
+            Event(
+                lab.step_index,
+                source,
+                int(lab.action),
+                lab.stamp_ns,
+                serialize(
+                    messages.nav_action(lab.stamp_ns, lab.step_index, lab.action, source, confidence=lab.confidence),
+                    topics.ACTION_TYPE,
+                ),
+            )
             for lab in sorted(labels, key=lambda x: x.step_index)
         ]
         meta = label_metadata(log, old, source, log_sha256)
         open_rewrite(sidecar, meta, old, kept + new, step_log_times(log)).close()
     return sidecar
-

@@ -286,9 +286,7 @@ class LogReader:
                 continue
             yield self._wrap(schema, channel, msg)
 
-    def decoded(
-        self, topics: Iterable[str] | None = None, **window: int | None
-    ) -> Iterator[tuple[LogMessage, Any]]:
+    def decoded(self, topics: Iterable[str] | None = None, **window: int | None) -> Iterator[tuple[LogMessage, Any]]:
         """(message, decoded message) pairs; undecodable types are skipped."""
         for m in self.messages(topics, **window):
             if self.can_decode(m.typename):
@@ -301,8 +299,12 @@ class LogReader:
         older = self._is_older.get(typename)
         if older is None:
             schema = next((s for s in self._schemas.values() if s.name == typename), None)
-            older = (schema is not None and schema.encoding == "ros2msg" and schema.data != schema_text(typename)
-                     and self._older.register(typename, schema))
+            older = (
+                schema is not None
+                and schema.encoding == "ros2msg"
+                and schema.data != schema_text(typename)
+                and self._older.register(typename, schema)
+            )
             self._is_older[typename] = older
         return older
 

@@ -76,8 +76,11 @@ def recover(src: str | Path, dst: str | Path, *, overwrite: bool = False) -> Rec
                 writer.add_message(cid, record.log_time, record.data, record.publish_time, record.sequence)
                 kept += 1
         if kept == 0:  # leaves `replacing`: the partial output goes with it
-            why = (f"breaks off before its first whole message ({status.truncated_reason})" if status.truncated
-                   else "holds no messages")
+            why = (
+                f"breaks off before its first whole message ({status.truncated_reason})"
+                if status.truncated
+                else "holds no messages"
+            )
             raise NothingKept(src, why)
         finish(writer)
     return RecoverResult(kept=kept, complete=not status.truncated, reason=status.truncated_reason)

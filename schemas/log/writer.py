@@ -104,14 +104,22 @@ class LogWriter:
         self.write_raw(topic, serialize(msg, typename), log_time_ns=log_time_ns, typename=typename)
 
     def write_image(
-        self, camera: str, stamp_ns: int, jpeg: bytes, *, frame_id: str = "", fmt: str = "jpeg",
+        self,
+        camera: str,
+        stamp_ns: int,
+        jpeg: bytes,
+        *,
+        frame_id: str = "",
+        fmt: str = "jpeg",
         log_time_ns: int | None = None,
     ) -> None:
         """Append one camera frame (CompressedImage) on the camera's topic; the fast
         path every camera source uses (no message object is built)."""
         topic = self._image_topics.get(camera) or self._image_topics.setdefault(camera, topics.image_topic(camera))
         data = encode_compressed_image(int(stamp_ns), jpeg, frame_id or camera, fmt)
-        self.write_raw(topic, data, log_time_ns=stamp_ns if log_time_ns is None else log_time_ns, typename=topics.IMAGE_TYPE)
+        self.write_raw(
+            topic, data, log_time_ns=stamp_ns if log_time_ns is None else log_time_ns, typename=topics.IMAGE_TYPE
+        )
 
     def write_raw(
         self, topic: str, data: bytes, *, log_time_ns: int | None = None, typename: str | None = None

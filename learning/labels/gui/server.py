@@ -72,15 +72,24 @@ class SameOrigin:
                 headers.setdefault(k.lower(), []).append(v.decode("latin-1"))
             hosts, origins = headers.get(b"host", []), headers.get(b"origin", [])
             refused = self.rule.refusal(
-                scope["method"], hosts[0] if len(hosts) == 1 else None, origins[0] if len(origins) == 1 else
-                (None if not origins else "(several)"),
+                scope["method"],
+                hosts[0] if len(hosts) == 1 else None,
+                origins[0] if len(origins) == 1 else (None if not origins else "(several)"),
             )
             if refused is not None:
                 status, why = refused
                 log.info("refused %s %s: %s", scope["method"], scope.get("path", ""), why)
                 body = (why + "\n").encode()
-                await send({"type": "http.response.start", "status": status, "headers": [
-                    (b"content-type", b"text/plain; charset=utf-8"), (b"content-length", str(len(body)).encode())]})
+                await send(
+                    {
+                        "type": "http.response.start",
+                        "status": status,
+                        "headers": [
+                            (b"content-type", b"text/plain; charset=utf-8"),
+                            (b"content-length", str(len(body)).encode()),
+                        ],
+                    }
+                )
                 await send({"type": "http.response.body", "body": body})
                 return
         await self.app(scope, receive, send)
@@ -172,6 +181,7 @@ def serve(cfg: GuiConfig) -> int:
         f"{prog['labelled']}/{prog['labelable']} labelled; labels go to {store.sidecar}; Ctrl-C stops)",
         flush=True,
     )
+
     class _Server(uvicorn.Server):
         @contextlib.contextmanager
         def capture_signals(self) -> Iterator[None]:

@@ -98,7 +98,10 @@ class LabelStore:
         self.resumed = Resumed(old.count, len(self._gui), old.truncated)
         if old.count:
             log.info(
-                "%s: resumed %d GUI label(s) from %d message(s)%s", self.sidecar, len(self._gui), old.count,
+                "%s: resumed %d GUI label(s) from %d message(s)%s",
+                self.sidecar,
+                len(self._gui),
+                old.count,
                 " (it was cut short; rewritten complete)" if old.truncated else "",
             )
         return writer
@@ -194,7 +197,9 @@ class LabelStore:
             "last": pos == len(self.steps) - 1,
             "cameras": sorted(s.frames),
             "gui": gui.name.lower() if gui is not None else None,
-            "auto": {k: {"action": r.action.name.lower(), "confidence": round(r.confidence, 3)} for k, r in auto.items()},
+            "auto": {
+                k: {"action": r.action.name.lower(), "confidence": round(r.confidence, 3)} for k, r in auto.items()
+            },
             "own": None if own is None else {"action": own.action.name.lower(), "source": own.source.name.lower()},
             "prefill": prefill.name.lower() if prefill is not None else None,
             "disagree": disagree,
