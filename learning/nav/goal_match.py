@@ -213,6 +213,7 @@ class GoalLocaliser:
         self.views = pmap.features.reshape(len(pmap), len(pmap.cameras), self.size, self.size, 3)
         self.pose_place = {tuple(c): i for i, c in enumerate(pmap.coords.tolist())}
         self.warps = {cam: self._warps(cam) for cam in pmap.cameras}
+        self._registrations: list[ActionRegistration] | None = None
         self.true_mean = self._calibrate() if self.cfg.margin >= 0 else {}
         #: per move a, the grid pose u with odo(u, a) = each place (-1 off the grid)
         self._before = {int(a): self.grid.index(self.odo.invert(pmap.coords, a)) for a in MOVES}
@@ -288,12 +289,15 @@ class GoalLocaliser:
         """(camera, action) -> (P,) score of 'place q's view is the goal after action a'."""
         img = feat.reshape(self.size, self.size, 3)
         has = self.map.has_view
+        if self._registrations is None:  # each view centred over each warp's mask once (masked_ncc, prepared)
+            self._registrations = [
+                ActionRegistration(self.views[:, c], self.warps[cam]) for c, cam in enumerate(self.map.cameras)
+            ]
         out = {}
         for c, cam in enumerate(self.map.cameras):
-            for a, H in self.warps[cam].items():
-                w, m = self.warp(img, H)
-                s = masked_ncc(w, m, self.views[:, c])
-                out[(c, a)] = np.where(has[:, c], s, -1.0)
+            reg = self._registrations[c]
+            for a in self.warps[cam]:
+                out[(c, a)] = np.where(has[:, c], reg.scores(img, a), -1.0)
         return out
 
     def hypotheses(self, feat: np.ndarray) -> list[tuple[tuple[int, int, int], float]]:
