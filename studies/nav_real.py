@@ -17,6 +17,8 @@
   lattice frame; one row per LinkConfig override (JSON; "h0": [...] limits the root headings).
 * `step0`: `legnav eval`'s tasks under a realism, the goal hypothesis and the start belief after
   the first view against the truth (within a cell, same heading), and the times.
+* `tolerance`: an eval run's reached / stopped-at-goal counts re-scored from its logged poses at
+  other success radii.
 Poses are read for scoring only. Each prints JSON lines.
 """
 
@@ -242,6 +244,49 @@ def cmd_step0(a: argparse.Namespace) -> None:
     )
 
 
+def cmd_tolerance(a: argparse.Namespace) -> None:
+    """Reached and stopped-at-goal re-scored from eval logs at other success radii (poses are logged)."""
+    from pathlib import Path
+
+    from legnav.schemas import topics
+    from legnav.schemas.log import LogReader, read_steps
+
+    turn = math.radians(a.turn_deg)
+    for d in sorted(Path(a.eval_logs).iterdir()):
+        rows = []
+        for p in sorted(d.glob("*.mcap")):
+            with LogReader(p) as r:
+                eps = [m for _, m in r.decoded([topics.EPISODE])]
+            if len(eps) < 2:
+                continue
+            steps = read_steps(p)
+            gx, gy, gyaw = _pose_of(eps[0], "goal")
+            poses = [s.pose for s in steps if s.pose is not None]
+            last = steps[-1].action([Source.POLICY]) if steps else None
+            stopped = last is not None and last.action == Action.STAY
+            rows.append((poses, stopped, (gx, gy, gyaw)))
+        out = {"distance": d.name, "episodes": len(rows)}
+        for radius in a.radius:
+
+            def near(pose: tuple[float, float, float], g: tuple[float, float, float]) -> bool:
+                return (
+                    math.hypot(pose[0] - g[0], pose[1] - g[1]) < radius
+                    and abs(math.remainder(pose[2] - g[2], 2 * math.pi)) < turn / 2
+                )
+
+            reached = sum(any(near(q, g) for q in poses) for poses, _, g in rows)
+            stop = sum(st and bool(poses) and near(poses[-1], g) for poses, st, g in rows)
+            out[f"reached@{radius:g}m"] = reached
+            out[f"stopped@{radius:g}m"] = stop
+        print(json.dumps(out))
+
+
+def _pose_of(ep: object, which: str) -> tuple[float, float, float]:
+    """(x, y, yaw) of an /episode message's start or goal pose."""
+    msg = getattr(ep, which)  # geometry_msgs/Pose2D
+    return float(msg.x), float(msg.y), float(msg.theta)
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -264,8 +309,19 @@ def main() -> None:
     q.add_argument("--distance", type=int, default=2)
     q.add_argument("--episodes", type=int, default=12)
     q.add_argument("--seed", type=int, default=2000)
+    q = sub.add_parser("tolerance")
+    q.add_argument("eval_logs", help="an eval run's logs/<policy>/ folder (one d?? folder per distance)")
+    q.add_argument("--radius", type=float, nargs="+", default=[0.1, 0.2])
+    q.add_argument("--turn-deg", type=float, default=30.0)
     a = p.parse_args()
-    {"knobs": cmd_knobs, "slips": cmd_slips, "idm": cmd_idm, "align": cmd_align, "step0": cmd_step0}[a.cmd](a)
+    {
+        "knobs": cmd_knobs,
+        "slips": cmd_slips,
+        "idm": cmd_idm,
+        "align": cmd_align,
+        "step0": cmd_step0,
+        "tolerance": cmd_tolerance,
+    }[a.cmd](a)
 
 
 if __name__ == "__main__":
