@@ -43,7 +43,7 @@ import numpy as np
 from ..errors import UsageError
 
 #: Stream purposes (the second element of every key).
-STREAM_DEVICE, STREAM_LIGHT, STREAM_PERSON, STREAM_ROBOT, STREAM_FRAME, STREAM_GOAL = 1, 2, 3, 4, 5, 6
+STREAM_DEVICE, STREAM_LIGHT, STREAM_PERSON, STREAM_ROBOT, STREAM_FRAME = 1, 2, 3, 4, 5
 
 
 @dataclass(frozen=True)

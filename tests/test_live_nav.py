@@ -206,7 +206,7 @@ def check_record(log: Path, live: Live, n_commands: int) -> None:
         assert last.confidence == pytest.approx(live.arrival, abs=1e-6)
 
 
-def compare(
+def check_live_matches_harness(
     world: Any,
     policy: MapPolicy,
     tasks: list[Task],
@@ -312,7 +312,7 @@ def test_live_drive_stops_where_the_harness_does(
     plain = harness(world, tiny_policy, tasks, NavEnv(world, end_at_goal=False), "map")
     # this map places a goal image that is a demonstration's own render exactly, and a JPEG of it
     # (the goal file) only approximately: the harness on the sim's renders is not the comparison
-    compare(world, tiny_policy, tasks, plain, same_bytes, tmp_path, plain_agrees=False)
+    check_live_matches_harness(world, tiny_policy, tasks, plain, same_bytes, tmp_path, plain_agrees=False)
 
 
 def test_drive_command_exits_at_the_goal(
@@ -408,7 +408,7 @@ def test_live_drive_stops_where_evaluate_policy_does(
         start, goal = world.sample_task(rng, DISTANCE)
         tasks.append(Task(start, goal, world.human_cameras[int(rng.integers(len(world.human_cameras)))]))
         assert tasks[-1].camera == e.goal_camera
-    compare(world, policy, tasks, plain, same_bytes, tmp_path, plain_agrees=True)
+    check_live_matches_harness(world, policy, tasks, plain, same_bytes, tmp_path, plain_agrees=True)
 
 
 def test_arrival_is_the_goal_hypotheses_belief(world: Any, tiny_policy: MapPolicy) -> None:
