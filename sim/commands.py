@@ -204,23 +204,25 @@ def _summary(kind: str, args: argparse.Namespace, result: Any) -> int:
     return 0
 
 
+def _collect_options(args: argparse.Namespace) -> dict[str, Any]:
+    """The flags `sim demos` and `sim walks` share, as the collectors' keyword arguments."""
+    return dict(
+        n=args.episodes,
+        seed=args.seed,
+        rig=args.rig,
+        first_episode=args.first_episode,
+        force=args.force,
+        workers=args.workers,
+        progress=not args.quiet,
+        realism=args.realism,
+    )
+
+
 def _demos(args: argparse.Namespace) -> int:
     from .collect import collect_demos
 
     with _make_world(args) as world:
-        result = collect_demos(
-            world,
-            args.output,
-            n=args.episodes,
-            steps=args.steps,
-            seed=args.seed,
-            rig=args.rig,
-            first_episode=args.first_episode,
-            force=args.force,
-            workers=args.workers,
-            progress=not args.quiet,
-            realism=args.realism,
-        )
+        result = collect_demos(world, args.output, steps=args.steps, **_collect_options(args))
         return _summary("demos", args, result)
 
 
@@ -228,19 +230,7 @@ def _walks(args: argparse.Namespace) -> int:
     from .collect import collect_walks
 
     with _make_world(args) as world:
-        result = collect_walks(
-            world,
-            args.output,
-            n=args.episodes,
-            max_steps=args.max_steps,
-            seed=args.seed,
-            rig=args.rig,
-            first_episode=args.first_episode,
-            force=args.force,
-            workers=args.workers,
-            progress=not args.quiet,
-            realism=args.realism,
-        )
+        result = collect_walks(world, args.output, max_steps=args.max_steps, **_collect_options(args))
         return _summary("walks", args, result)
 
 
