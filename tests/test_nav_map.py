@@ -355,3 +355,29 @@ def test_bad_maps_and_logs_are_one_line(tmp_path, capsys, sim_logs):
         == 2
     )
     assert "a map of navworld, not of officeworld" in capsys.readouterr().err
+
+
+def test_a_pose_with_every_move_blocked_still_plans():
+    """Slips taken for walls can block every move from the poses the robot believes in: the
+    planner must still choose a move (their cost-to-go stays finite, no NaN utility)."""
+    rng = np.random.default_rng(0)
+    feats = PixelFeatures(32)
+    images = rng.integers(0, 256, size=(5, 32, 32, 3), dtype=np.uint8)
+    pmap = PlaceMap(
+        "officeworld",
+        ["waist"],
+        np.array([[x, 0, 0] for x in range(5)]),
+        feats.encode(images)[:, None, :],
+        np.ones((5, 1), bool),
+        np.zeros((0, 4), np.int64),
+        feature_spec=feats.spec(),
+    )
+    policy = MapPolicy(pmap)
+    policy.set_goal(images[4])
+    policy.act(images[0])
+    for a in MOVES:  # every move from the believed pose found blocked
+        policy._learn_blocked(a)
+    D = policy._cost_to_go
+    assert D is not None and np.isfinite(D).all()
+    with np.errstate(invalid="raise"):
+        assert policy._choose() in MOVES

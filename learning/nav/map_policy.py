@@ -507,8 +507,10 @@ class MapPolicy:
         assert D is not None
         nxt = g.next[list(MOVES)][:, likely]
         ok = (nxt >= 0) & ~self._blocked[list(MOVES)][:, likely]
-        via = np.where(ok, cost[np.where(ok, nxt, 0)] + D[np.where(ok, nxt, 0)], np.inf)
-        D[likely] = np.maximum(D[likely], via.min(axis=0))
+        via = np.where(ok, cost[np.where(ok, nxt, 0)] + D[np.where(ok, nxt, 0)], np.inf).min(axis=0)
+        # a pose with every move blocked keeps its cost: an infinite one would make the utilities NaN
+        keep = np.isfinite(via)
+        D[likely[keep]] = np.maximum(D[likely[keep]], via[keep])
 
 
 def load_map_policy(path: str | Path, *, world: str | None = None, cfg: MapPolicyConfig | None = None) -> MapPolicy:
