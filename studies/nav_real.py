@@ -5,6 +5,8 @@
     python studies/nav_real.py idm logs/real/human logs/real/walks '{}' '{"jitter_px": 0}'
     python studies/nav_real.py align logs/real/human '{}' '{"neighbours": 4}'
     python studies/nav_real.py step0 real.map.npz --realism real --distance 2 --episodes 12
+    python studies/nav_real.py ceiling --realism real --seed 1000 --episodes 100
+    python studies/nav_real.py goalreg real.map.npz --realism real --episodes 30
 
 * `knobs`: per realism knob alone, how often a person's view of a state is more like the exact view
   of that state than like every neighbour's (a cell, a turn), 150 states, the waist camera.
@@ -17,6 +19,11 @@
   lattice frame; one row per LinkConfig override (JSON; "h0": [...] limits the root headings).
 * `step0`: `legnav eval`'s tasks under a realism, the goal hypothesis and the start belief after
   the first view against the truth (within a cell, same heading), and the times.
+* `ceiling`: the share of `legnav eval`'s tasks whose goal photo was taken nearer the goal cell than
+  any other cell: the most a robot moving on the lattice can stop at the goal, whatever it sees.
+* `goalreg`: the goal hypothesis at the goal cell itself and within a cell, with the goal photo
+  compared to each candidate's rendered human views plainly and under a search over small camera
+  rotations (the photo warped by K R K^-1 over yaw / pitch / roll grids, masked NCC).
 * `tolerance`: an eval run's reached / stopped-at-goal counts re-scored from its logged poses at
   other success radii.
 Poses are read for scoring only. Each prints JSON lines.
@@ -45,8 +52,12 @@ from legnav.learning.nav.place_map import PlaceMap
 from legnav.schemas import OWN_SOURCES, Action, Source
 from legnav.sim import NavEnv, make_world
 from legnav.sim.body import PersonPath
-from legnav.sim.realism import parse_realism
+from legnav.sim.realism import parse_realism, person_path
 from legnav.sim.render import decode_jpeg
+
+
+#: The human rig's cameras: (pitch down, field of view) in degrees, as sim/rig.py mounts them.
+_CAMERAS = {"head": (25.0, 75.0), "chest": (15.0, 75.0), "waist": (5.0, 75.0)}
 
 
 def cmd_knobs(a: argparse.Namespace) -> None:
@@ -167,7 +178,8 @@ def cmd_align(a: argparse.Namespace) -> None:
         t0 = time.process_time()
         feats = link_features(images, cfg.size)
         segs = segments(chains, cfg)
-        links = appearance_links(feats, episode, cfg)
+        models = {c: _CAMERAS[c] for c in cams}
+        links = appearance_links(feats, episode, cfg, rerank=(images, models))
         runs = [align(len(feats), segs, links, odo, cfg, h0) for h0 in st.get("h0", range(n))]
         coords, placed, _ = max(runs, key=lambda r: r[2])
         best = (0, 0)
@@ -208,7 +220,7 @@ def cmd_step0(a: argparse.Namespace) -> None:
     build_s = time.perf_counter() - t0
     env = NavEnv(w, a.realism, end_at_goal=False)
     rng = task_rng(a.seed, a.distance)
-    g_ok = s_ok = 0
+    g_ok = s_ok = g_at = s_at = 0
     ts, ta = [], []
     for i in range(a.episodes):
         start, goal = w.sample_task(rng, a.distance)
@@ -224,8 +236,11 @@ def cmd_step0(a: argparse.Namespace) -> None:
         sp = pol.grid.poses[pol.filter.best()]
         for got, truth, which in ((gp, fr.to_map(goal), "g"), (sp, fr.to_map(start), "s")):
             ok = got[2] == truth[2] and np.abs(got[:2] - np.array(truth[:2])).max() <= 1
+            at = ok and bool((got[:2] == np.array(truth[:2])).all())
             g_ok += ok and which == "g"
             s_ok += ok and which == "s"
+            g_at += at and which == "g"
+            s_at += at and which == "s"
     print(
         json.dumps(
             {
@@ -236,9 +251,150 @@ def cmd_step0(a: argparse.Namespace) -> None:
                 "map_right_rigid": round(fr.right, 3),
                 "goal_within_a_cell": round(g_ok / a.episodes, 3),
                 "start_within_a_cell": round(s_ok / a.episodes, 3),
+                "goal_at_its_cell": round(g_at / a.episodes, 3),
+                "start_at_its_cell": round(s_at / a.episodes, 3),
                 "policy_build_s": round(build_s, 1),
                 "set_goal_ms_p50": round(1e3 * float(np.median(ts))),
                 "act_ms_p50": round(1e3 * float(np.median(ta))),
+            }
+        )
+    )
+
+
+def cmd_ceiling(a: argparse.Namespace) -> None:
+    """Per distance: the share of eval tasks whose goal photo's person stood nearer the goal cell
+    than any other (and within half a turn of its heading)."""
+    w = make_world(a.world, image_size=64)
+    r = parse_realism(a.realism)
+    half = w.lattice.cell_m / 2
+    for d in a.distance:
+        rng = task_rng(a.seed, d)
+        ok = 0
+        for i in range(a.episodes):
+            w.sample_task(rng, d)
+            rng.integers(len(w.human_cameras))  # the goal camera, drawn as legnav eval draws it
+            o = person_path(r, 1, "eval", a.seed, d, i, "goal")[0]
+            ok += abs(o.dx_m) < half and abs(o.dy_m) < half and abs(o.dyaw_deg) < w.turn_deg / 2
+        print(
+            json.dumps(
+                {
+                    "world": a.world,
+                    "realism": a.realism,
+                    "seed": a.seed,
+                    "distance": d,
+                    "episodes": a.episodes,
+                    "goal_photo_nearest_its_cell": round(ok / a.episodes, 3),
+                }
+            )
+        )
+
+
+def _rotation_warps(cam: object, size: int, yaws: list[float], tilts: list[float]) -> np.ndarray:
+    """(K, 3, 3) pixel maps from a photo taken by `cam` turned by (yaw, pitch, roll) in degrees
+    to the view of the same camera unturned: pure rotations, exact whatever the depth."""
+    from legnav.learning.nav.goal_match import _rotation
+
+    K = cam.intrinsics(size)  # type: ignore[attr-defined]
+    p = math.radians(cam.pitch_deg)  # type: ignore[attr-defined]
+    R0 = _rotation(0.0, p)
+    out = []
+    for dy in yaws:
+        for dp in tilts:
+            for dr in tilts:
+                c, s = math.cos(math.radians(dr)), math.sin(math.radians(dr))
+                roll = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
+                R1 = roll @ _rotation(math.radians(dy), p + math.radians(dp))
+                out.append(K @ R0 @ R1.T @ np.linalg.inv(K))
+    return np.array(out)
+
+
+def _masked_ncc_many(G: np.ndarray, GM: np.ndarray, r: np.ndarray, m: np.ndarray) -> np.ndarray:
+    """(K,) NCC of K warped photos G (K, n, 3) with masks GM (K, n) against one render r (n, 3) with
+    mask m (n,), channels centred over each pair's common mask; -1 where it covers under 30 %."""
+    A = GM * m[None]
+    cnt = A.sum(1, keepdims=True) + 1e-9
+    gc = (G - (np.einsum("kn,knc->kc", A, G) / cnt)[:, None]) * A[..., None]
+    rc = (r[None] - ((A @ r) / cnt)[:, None]) * A[..., None]
+    out = (gc * rc).sum((1, 2)) / (np.sqrt((gc * gc).sum((1, 2)) * (rc * rc).sum((1, 2))) + 1e-9)
+    out[A.mean(1) < 0.3] = -1.0
+    return out
+
+
+def cmd_goalreg(a: argparse.Namespace) -> None:
+    import cv2
+
+    pmap = PlaceMap.load(a.map)
+    w = make_world(pmap.world, image_size=64)
+    fr = world_frame(pmap, w)
+    pol = MapPolicy(pmap)
+    r = pol._renders
+    if r is None or pol.goal_localiser is None:
+        raise SystemExit(f"{a.map}: goalreg needs a map with depth (a view model)")
+    env = NavEnv(w, a.realism, end_at_goal=False)
+    rng = task_rng(a.seed, a.distance)
+    S, cfg = pol.features.size, pol.cfg
+    grids = {
+        "plain": ([0.0], [0.0]),
+        "yaw +-6": ([-6.0, -4.0, -2.0, 0.0, 2.0, 4.0, 6.0], [0.0]),
+        "yaw +-6, tilt +-2": ([-6.0, -4.0, -2.0, 0.0, 2.0, 4.0, 6.0], [-2.0, 0.0, 2.0]),
+    }
+    warps = {
+        (g, c): _rotation_warps(cam, S, *grid) for g, grid in grids.items() for c, cam in enumerate(r.human_cameras)
+    }
+    hits = collections.Counter()
+    for i in range(a.episodes):
+        start, goal = w.sample_task(rng, a.distance)
+        cam = w.human_cameras[int(rng.integers(len(w.human_cameras)))]
+        env.reset(start, goal, goal_camera=cam, key=("eval", a.seed, a.distance, i))
+        img = env.goal_image
+        truth = np.array(fr.to_map(goal))
+        pol.set_goal(img)
+        tops = {"policy": pol.grid.poses[max(pol._goal_states, key=lambda x: x[1])[0]]}
+        # the candidates MapPolicy._rendered_goal re-scores, each scored here by every grid
+        feat = pol.features.encode(img)[0]
+        sim = pol.place_similarity(img)
+        scores = pol.goal_localiser.candidate_scores(feat)
+        ranked = sorted(scores, key=lambda u: -scores[u])[: cfg.goal_render_candidates]
+        cands = [int(x) for x in pol.grid.index(np.array(ranked).reshape(-1, 3)) if x >= 0]
+        cands += r.poses[np.argsort(-(r.pose_features @ feat))[: cfg.goal_render_nearest]].tolist()
+        own = {int(pol.grid.place_state[p]): [int(p)] for p in np.argsort(-sim)[: cfg.goal_render_places]}
+        cands = list(dict.fromkeys(cands + list(own)))
+        small = cv2.resize(img, (S, S), interpolation=cv2.INTER_AREA).astype(np.float32)
+        warped = {}
+        for key, Hs in warps.items():
+            G = np.stack([cv2.warpPerspective(small, H, (S, S)) for H in Hs]).reshape(len(Hs), -1, 3)
+            ones = np.ones((S, S), np.float32)
+            M = np.stack([cv2.warpPerspective(ones, H, (S, S), flags=cv2.INTER_NEAREST) for H in Hs])
+            warped[key] = (G, (M.reshape(len(Hs), -1) > 0.5).astype(np.float32))
+        best = {g: (-2.0, -1) for g in grids}
+        for u in cands:
+            srcs = own.get(u) or r.sources.get(u)
+            if not srcs:
+                continue
+            cloud = r.model.cloud(srcs)
+            for c, hc in enumerate(r.human_cameras):
+                view, mask = r.model.render(pol.grid.poses[u], cloud, hc, S)
+                if mask.mean() < 0.3:
+                    continue
+                for g in grids:
+                    x = float(
+                        _masked_ncc_many(*warped[(g, c)], view.reshape(-1, 3), mask.ravel().astype(np.float32)).max()
+                    )
+                    best[g] = max(best[g], (x, u))
+        tops.update({g: pol.grid.poses[u] for g, (_, u) in best.items() if u >= 0})
+        hits["truth among the candidates"] += any((pol.grid.poses[u] == truth).all() for u in cands)
+        for name, got in tops.items():
+            hits[f"{name}: at its cell"] += bool((got == truth).all())
+            hits[f"{name}: within a cell"] += bool(got[2] == truth[2] and np.abs(got[:2] - truth[:2]).max() <= 1)
+    print(
+        json.dumps(
+            {
+                "map": a.map,
+                "realism": a.realism,
+                "seed": a.seed,
+                "distance": a.distance,
+                "episodes": a.episodes,
+                **{k: round(v / a.episodes, 3) for k, v in hits.items()},
             }
         )
     )
@@ -309,6 +465,18 @@ def main() -> None:
     q.add_argument("--distance", type=int, default=2)
     q.add_argument("--episodes", type=int, default=12)
     q.add_argument("--seed", type=int, default=2000)
+    q = sub.add_parser("ceiling")
+    q.add_argument("--world", default="navworld")
+    q.add_argument("--realism", default="real")
+    q.add_argument("--distance", type=int, nargs="+", default=[2, 5, 10])
+    q.add_argument("--episodes", type=int, default=100)
+    q.add_argument("--seed", type=int, default=1000)
+    q = sub.add_parser("goalreg")
+    q.add_argument("map")
+    q.add_argument("--realism", default="real")
+    q.add_argument("--distance", type=int, default=2)
+    q.add_argument("--episodes", type=int, default=30)
+    q.add_argument("--seed", type=int, default=2000)
     q = sub.add_parser("tolerance")
     q.add_argument("eval_logs", help="an eval run's logs/<policy>/ folder (one d?? folder per distance)")
     q.add_argument("--radius", type=float, nargs="+", default=[0.1, 0.2])
@@ -320,6 +488,8 @@ def main() -> None:
         "idm": cmd_idm,
         "align": cmd_align,
         "step0": cmd_step0,
+        "ceiling": cmd_ceiling,
+        "goalreg": cmd_goalreg,
         "tolerance": cmd_tolerance,
     }[a.cmd](a)
 
