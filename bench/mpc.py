@@ -20,7 +20,7 @@ import torch
 
 from legnav.learning.models.fdn import FDN, preset, to_input
 from legnav.learning.models.imitation import UPN, UPNConfig
-from legnav.learning.policy import MPCPolicy
+from legnav.learning.models.mpc import MPCPolicy
 
 
 def _pct(xs: list[float]) -> dict[str, float]:

@@ -148,23 +148,6 @@ def _train_imitation(args: argparse.Namespace) -> int:
     return 0
 
 
-def make_policy(spec: str, *, world: Any, fdn: str | None, device: str | None, seed: int) -> tuple[Any, str]:
-    """`oracle`, `random`, a place map (.npz, the map policy) or a UPN checkpoint -> (policy, default name)."""
-    from pathlib import Path
-
-    from .policy import OraclePolicy, RandomPolicy, load_policy
-
-    if spec == "oracle":
-        return OraclePolicy(world), "oracle"
-    if spec == "random":
-        return RandomPolicy(seed), "random"
-    if spec.endswith(".npz"):
-        from .nav.map_policy import load_map_policy
-
-        return load_map_policy(spec, world=world.name), Path(spec).name.removesuffix(".npz")
-    return load_policy(fdn_path=fdn, upn_path=spec, device=device), Path(spec).stem
-
-
 def _eval_policy(args: argparse.Namespace) -> int:
     if not args.world or not args.policy or not args.output:
         raise UsageError("`legnav eval` needs --world, --policy and -o (or a sub-command: `legnav eval --help`)")
@@ -181,8 +164,10 @@ def _eval_policy(args: argparse.Namespace) -> int:
         record=not args.no_record,
         realism=args.realism,
     )
-    policy, name = make_policy(args.policy, world=world, fdn=args.fdn, device=args.device, seed=args.seed)
-    report = evaluate_policy(world, policy, cfg, args.output, name=args.name or name)
+    from .policy import load_policy, policy_name
+
+    policy = load_policy(args.policy, fdn=args.fdn, world=world, device=args.device, seed=args.seed)
+    report = evaluate_policy(world, policy, cfg, args.output, name=args.name or policy_name(args.policy))
     md = write_reports(args.output, [report], cfg=cfg, title=f"Evaluation of {report.name} in {world.name}")
     print(md.read_text().split("\n\nSuccess rate")[0])
     print(f"\nwrote {md} and {md.with_suffix('.json')}")

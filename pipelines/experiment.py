@@ -229,13 +229,8 @@ def run_paper(world_name: str, out_dir: str | Path, cfg: ExperimentConfig) -> Pa
         out = root / "eval" / name
 
         def run_eval(name: str = name, ecfg: EvalConfig = ecfg, out: Path = out) -> dict[str, Any]:
-            if name in maps:
-                from ..learning.nav.map_policy import load_map_policy
-
-                policy: Any = load_map_policy(maps[name], world=world_name)
-            else:
-                path, fdn = upns[name]
-                policy = load_policy(fdn_path=fdn, upn_path=path, device=cfg.device)
+            path, fdn = (maps[name], None) if name in maps else upns[name]
+            policy = load_policy(path, fdn=fdn, world=world, device=cfg.device)
             rep = evaluate_policy(world, policy, ecfg, out, name=name, progress=False)
             write_reports(out, [rep], cfg=ecfg, title=f"{name} in {world_name}")
             return {str(s.distance): dataclasses.asdict(s) for s in rep.summaries}

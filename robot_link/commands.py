@@ -238,9 +238,12 @@ def _drive(args: argparse.Namespace) -> int:
         goal_rgb = read_goal(args.goal)
         goal_jpeg = args.goal.read_bytes()
     if args.policy is not None:
-        from .autonomy import load_policy
+        from ..learning.policy import load_policy
 
-        policy = load_policy(args.policy, args.fdn)
+        for flag, path in (("--policy", args.policy), ("--fdn", args.fdn)):
+            if path is not None and not Path(path).is_file():
+                raise UsageError(f"{flag} {path}: no such checkpoint file")
+        policy = load_policy(args.policy, fdn=args.fdn)
     if args.autonomy and policy is None:
         raise UsageError("--autonomy needs --goal and --policy")
     connect = tuple(args.connect or ())

@@ -16,7 +16,14 @@ SKIP = {"tests", "bench", "studies", "build", "docs", ".venv", ".ci", ".git"}
 #: Training code: the training loops' package.
 TRAINING = "legnav.learning.train"
 #: What runs a trained model: none of it may reach training code.
-INFERENCE_ROOTS = ("legnav.learning.policy", "legnav.learning.evaluation.evaluate", "legnav.learning.nav.map_policy")
+INFERENCE_ROOTS = (
+    "legnav.learning.policy",
+    "legnav.learning.models.mpc",
+    "legnav.learning.evaluation.evaluate",
+    "legnav.learning.nav.map_policy",
+)
+#: Modules whose import must not import torch: the policy seam and what the robot link needs of it.
+TORCH_FREE = ("legnav.learning.policy", "legnav.learning.decision", "legnav.robot_link.autonomy")
 
 
 def _modules() -> dict[str, Path]:
@@ -182,3 +189,14 @@ def test_each_folder_imports_only_the_layers_below_it():
 
 def test_the_layer_check_sees_an_upward_import():
     assert _folder("legnav.schemas.log.reader") == "schemas" and "learning" not in MAY_IMPORT["schemas"]
+
+
+def test_the_policy_seam_imports_no_torch():
+    """A teleop-only drive and the link's fixed policy load without torch (a fresh interpreter)."""
+    import subprocess
+    import sys
+
+    for module in TORCH_FREE:
+        code = f"import sys, {module}; assert 'torch' not in sys.modules, 'torch imported'"
+        run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+        assert run.returncode == 0, f"{module}: {run.stderr.strip().splitlines()[-1:]}"

@@ -121,7 +121,7 @@ def test_mpc_executes_exactly_one_action_per_step(world, tmp_path: Path) -> None
     fdn_path = save_checkpoint(tmp_path / "fdn.pt", "fdn", {"config": fdn.cfg.to_dict(), "model": fdn.state_dict()})
     upn = UPN(UPNConfig(feature_dim=32, image_size=32, horizon=4, hidden_dim=32))
     save_upn(tmp_path / "upn.pt", upn, ImitationTrainConfig(), fdn_path=fdn_path)
-    policy = load_policy(fdn_path=fdn_path, upn_path=tmp_path / "upn.pt", device="cpu")
+    policy = load_policy(tmp_path / "upn.pt", fdn=fdn_path, device="cpu")
     cfg = EvalConfig(distances=(3,), episodes=2, seed=3)
     report = evaluate_policy(world, policy, cfg, tmp_path / "eval", name="mpc", progress=False)
     total_steps = sum(e.steps for e in report.episodes)

@@ -323,7 +323,7 @@ def test_autonomy_with_a_small_untrained_mpc_policy_records_policy_actions(world
     import torch
 
     from legnav.learning.models.imitation import UPN, UPNConfig
-    from legnav.learning.policy import MPCPolicy
+    from legnav.learning.models.mpc import MPCPolicy
 
     torch.manual_seed(0)
     upn = UPN(

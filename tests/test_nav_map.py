@@ -289,8 +289,7 @@ def test_a_hypothesis_near_the_goal_decides_the_move(expert_map):
 
 def test_the_link_and_eval_take_a_map_as_policy(tmp_path):
     """`legnav drive --policy MAP.npz` and `legnav eval --policy MAP.npz` load the map policy."""
-    from legnav.learning.imitation_commands import make_policy
-    from legnav.robot_link.autonomy import load_policy
+    from legnav.learning.policy import load_policy
 
     rng = np.random.default_rng(1)
     feats = rng.normal(size=(5, 1, 3 * 32 * 32)).astype(np.float32)
@@ -313,7 +312,7 @@ def test_the_link_and_eval_take_a_map_as_policy(tmp_path):
     class _World:
         name = "navworld"
 
-    assert isinstance(make_policy(str(path), world=_World(), fdn=None, device=None, seed=0)[0], MapPolicy)
+    assert isinstance(load_policy(str(path), world=_World()), MapPolicy)
 
 
 def test_bad_maps_and_logs_are_one_line(tmp_path, capsys, sim_logs):

@@ -14,7 +14,8 @@ from legnav.errors import CheckpointError, UsageError
 from legnav.learning.models.checkpoint import save_checkpoint
 from legnav.learning.models.fdn import FDN, preset
 from legnav.learning.models.imitation import UPNConfig
-from legnav.learning.policy import MPCPolicy, Policy, PolicyDecision, RandomPolicy, load_policy
+from legnav.learning.models.mpc import MPCPolicy
+from legnav.learning.policy import Policy, PolicyDecision, RandomPolicy, load_policy
 from toy_world import ToyState, ToyWorld
 from legnav.learning.models.imitation import load_upn
 from legnav.learning.train.imitation import ImitationTrainConfig, train_imitation
@@ -53,7 +54,7 @@ def test_training_writes_a_loadable_checkpoint(trained: dict) -> None:
 
 
 def test_mpc_executes_the_first_action_of_a_full_replan_each_step(trained: dict) -> None:
-    policy = load_policy(fdn_path=trained["fdn"], upn_path=trained["upn"], device="cpu")
+    policy = load_policy(trained["upn"], fdn=trained["fdn"], device="cpu")
     assert isinstance(policy, MPCPolicy) and isinstance(policy, Policy)
     world = ToyWorld(n=4, image_size=32)
     s, goal = ToyState(0, 0, 0), ToyState(2, 1, 3)
@@ -70,17 +71,17 @@ def test_mpc_executes_the_first_action_of_a_full_replan_each_step(trained: dict)
 
 
 def test_bad_inputs_are_clear_errors(trained: dict, tmp_path: Path) -> None:
-    policy = load_policy(fdn_path=trained["fdn"], upn_path=trained["upn"], device="cpu")
+    policy = load_policy(trained["upn"], fdn=trained["fdn"], device="cpu")
     with pytest.raises(UsageError, match="before set_goal"):
         policy.act(np.zeros((32, 32, 3), np.uint8))
     with pytest.raises(UsageError, match="uint8 RGB"):
         policy.set_goal(np.zeros((32, 32), np.float32))
     with pytest.raises(CheckpointError):
-        load_policy(upn_path=trained["fdn"])  # an FDN is not a UPN
+        load_policy(trained["fdn"])  # an FDN is not a UPN
     bad = tmp_path / "junk.pt"
     bad.write_bytes(b"not a checkpoint")
     with pytest.raises(CheckpointError):
-        load_policy(upn_path=bad)
+        load_policy(bad)
 
 
 def test_random_policy_is_seeded_and_uniform() -> None:
@@ -145,6 +146,6 @@ def test_cli_train_imitation_errors_and_pixels(trained: dict, tmp_path: Path, ca
     model, _ = load_upn(tmp_path / "px.pt")
     assert model.config.encoder == "pixels"
     assert model.config.plan_prior and model.prior is not None and model.config.inner_lr == (0.05, 0.025)
-    policy = load_policy(upn_path=tmp_path / "px.pt")
+    policy = load_policy(tmp_path / "px.pt")
     policy.set_goal(np.zeros((32, 32, 3), np.uint8))
     assert len(policy.act(np.zeros((32, 32, 3), np.uint8)).plan) == 3

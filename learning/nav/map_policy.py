@@ -33,7 +33,7 @@ from threadpoolctl import ThreadpoolController
 
 from ...errors import UsageError
 from ...schemas import Action
-from ..policy import PolicyDecision, check_image
+from ..decision import PolicyDecision, check_image
 from .features import features_from_spec
 from .goal_match import CAMERA_PITCH_DEG, ActionRegistration, GoalLocaliser, GoalMatchConfig, action_warps
 from .localise import BeliefFilter, FilterConfig, MapGrid
