@@ -210,6 +210,7 @@ def flag(
     type: Callable[[str], Any] | None = None,
     metavar: str | None = None,
     nargs: str | None = None,
+    choices: tuple[Any, ...] | None = None,
     positional: bool = False,
     first: bool = False,
 ) -> Any:
@@ -227,6 +228,7 @@ def flag(
         "type": type,
         "metavar": metavar,
         "nargs": nargs,
+        "choices": choices,
         "positional": positional or None,
         "first": first or None,
     }
@@ -250,7 +252,7 @@ def _flag_fields(cls: type) -> list[tuple[dataclasses.Field[Any], dict[str, Any]
 def add_flags(parser: argparse.ArgumentParser, cls: type) -> None:
     """One argument per flag field of the options dataclass `cls`, stored under the field's name."""
     for f, spec in _flag_fields(cls):
-        kw = {k: spec[k] for k in ("help", "type", "metavar", "nargs") if k in spec}
+        kw = {k: spec[k] for k in ("help", "type", "metavar", "nargs", "choices") if k in spec}
         names = spec.get("names") or ("--" + f.name.replace("_", "-"),)
         if spec.get("positional"):
             parser.add_argument(f.name, **kw)
@@ -258,7 +260,8 @@ def add_flags(parser: argparse.ArgumentParser, cls: type) -> None:
             parser.add_argument(*names, dest=f.name, action="store_false" if f.default else "store_true", **kw)
         else:
             # argparse would name the value after the flag (--time-limit: TIME_LIMIT), not the field
-            kw.setdefault("metavar", names[-1].lstrip("-").replace("-", "_").upper())
+            if "choices" not in kw:  # a choice flag shows its choices, as argparse's own
+                kw.setdefault("metavar", names[-1].lstrip("-").replace("-", "_").upper())
             required = f.default is dataclasses.MISSING
             parser.add_argument(*names, dest=f.name, required=required, default=None if required else f.default, **kw)
 

@@ -14,6 +14,7 @@ The paper's own chain (FDN, IDM labels, UPN with MPC) is `legnav experiment pape
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 from dataclasses import dataclass
@@ -22,53 +23,83 @@ from typing import Any
 
 from tqdm import tqdm
 
-from ..progress import progress_bar
 from ..errors import UsageError
-from ..sim.realism import PROFILES, Realism
+from ..flags import SEED, Float, flag, output_folder
+from ..progress import progress_bar
+from ..sim.realism import PROFILES, REALISM_HELP, Realism, realism_flag
+from .experiment import ExperimentConfig
+from .stages import Stages, demos_stage, flow_labels_stage, map_stage, save_config, walks_stage
+
+#: The demo: the experiment's map chain in NavWorld at a size that fits ~10 minutes on a loaded 2-core
+#: CPU, its map policy evaluated beside the oracle and a random policy.
+DEMO = ExperimentConfig(
+    chains=("map",),
+    demos=(500,),
+    demo_steps=20,
+    walks=200,
+    map_idm_steps=1000,
+    distances=(2, 5),
+    episodes=20,
+    realism=PROFILES["real"],
+    workers=2,
+    threads=2,
+)
 
 
 @dataclass
-class DemoScale:
-    """How big the demo is; the defaults fit ~10 minutes on a loaded 2-core CPU."""
+class DemoOptions:
+    """The flags of `legnav demo`."""
 
-    demos: int = 500
-    demo_steps: int = 20
-    walks: int = 200
-    idm_steps: int = 1000
-    distances: tuple[int, ...] = (2, 5)
-    episodes: int = 20
+    output: Path = flag("-o", "--output", type=output_folder, help="folder for logs, models, report and .rrd")
+    minutes: float = flag(
+        default=9.0,
+        type=Float(0, 10**5, lo_open=True),
+        help="the wall time the report is measured against (default 9)",
+    )
+    """Wall minutes the report measures the run against (the stages have fixed sizes)."""
+    seed: int = flag(
+        default=0,
+        type=SEED,
+        help="seed of the data, of the world layout (0: the canonical world) and, added to 1000, of the "
+        "evaluation tasks (default 0)",
+    )
+    realism: Realism = flag(
+        default=PROFILES["real"],
+        type=realism_flag,
+        metavar="SPEC",
+        help=REALISM_HELP + "; default real (exact for the deterministic sim)",
+    )
+
+    def config(self, preset: ExperimentConfig = DEMO) -> ExperimentConfig:
+        """`preset` with this seed (data, world, evaluation tasks) and realism."""
+        return demo_config(preset, seed=self.seed, realism=self.realism)
 
 
-def run_demo(
-    out_dir: str | Path,
-    *,
-    minutes: float = 9.0,
-    seed: int = 0,
-    scale: DemoScale | None = None,
-    realism: Realism | None = None,
-) -> Path:
+def demo_config(preset: ExperimentConfig = DEMO, *, seed: int = 0, realism: Realism | None = None) -> ExperimentConfig:
+    """`preset` under `seed`: the data's and the world's seed, and the evaluation tasks' `preset.eval_seed + seed`."""
+    return dataclasses.replace(
+        preset,
+        seed=seed,
+        world_seed=seed,
+        eval_seed=DEMO.eval_seed + seed,
+        realism=realism if realism is not None else preset.realism,
+    )
+
+
+def run_demo(out_dir: str | Path, cfg: ExperimentConfig = DEMO, *, minutes: float = 9.0) -> Path:
     """Run the demo into `out_dir`; returns `out_dir/report.md`. `minutes` is what the
-    report measures the wall time against (the stages have fixed sizes). `realism`: the sim's
-    (default `real`); a folder made under another realism is refused, not mixed."""
+    report measures the wall time against (the stages have fixed sizes). A folder made under
+    another realism is refused, not mixed."""
     import torch
 
     from ..replay.rerun_replay import ReplayOptions
     from ..replay.rerun_sinks import replay_save
     from ..sim import make_world
-    from ..sim.collect import collect_demos, collect_walks
     from ..schemas.log import expand_logs
-    from ..schemas import Source
-    from ..learning.data.datasets import StepTable
     from ..learning.evaluation.evaluate import EvalConfig, evaluate_policy, write_reports
-    from .experiment import Stages
-    from ..learning.labels.flow_labels import label_logs
-    from ..learning.nav.map_build import MAP_FRAME_SIZE, build_place_map
-    from ..learning.nav.map_policy import load_map_policy
-    from ..learning.nav.pair_labels import PairLabelConfig
-    from ..learning.policy import OraclePolicy, RandomPolicy
+    from ..learning.policy import load_policy
 
-    sc = scale or DemoScale()
-    real = realism if realism is not None else PROFILES["real"]
+    real = cfg.realism
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     stamp = out / "realism.txt"
@@ -76,6 +107,7 @@ def run_demo(
     if made is not None and made != real.spec():
         raise UsageError(f"-o {out}: made under --realism {made}, not {real.spec()}; choose another folder")
     stamp.write_text(real.spec() + "\n")
+    save_config(out / "config.json", cfg)
     torch.set_num_threads(max(1, min(2, torch.get_num_threads())))
     t_wall = time.perf_counter()
     stages = Stages(out)
@@ -86,59 +118,31 @@ def run_demo(
         overall.set_postfix_str(names[i])
         tqdm.write(f"[{i + 1}/{len(names)}] {names[i]}")
 
-    world = make_world("navworld", seed=0, image_size=64)
+    world = make_world("navworld", seed=cfg.world_seed, image_size=cfg.image_size)
     human, walks, models = out / "logs" / "human", out / "logs" / "walks", out / "models"
     stage(0)
-    stages.run(
-        "demos",
-        human,
-        lambda: {
-            "episodes": len(
-                collect_demos(world, human, n=sc.demos, steps=sc.demo_steps, seed=seed, workers=2, realism=real).paths
-            )
-        },
-    )
+    demos_stage(stages, "demos", human, world, cfg, n=max(cfg.demos))
     overall.update()
     stage(1)
-    stages.run(
-        "walks",
-        walks,
-        lambda: {
-            "episodes": len(collect_walks(world, walks, n=sc.walks, seed=seed + 1, workers=2, realism=real).paths)
-        },
-    )
+    walks_stage(stages, "walks", walks, world, cfg)
     overall.update()
     stage(2)
-    flow_done = out / "flow.done"
-    stages.run(
-        "flow labels", flow_done, lambda: _touch(flow_done, {"steps": label_logs(expand_logs([human]), workers=2)})
-    )
+    flow_labels_stage(stages, "flow labels", out / "flow.done", expand_logs([human]), cfg)
     overall.update()
     stage(3)
     map_path = models / "navworld.map.npz"
-
-    def build() -> dict[str, Any]:
-        models.mkdir(parents=True, exist_ok=True)
-        pmap = build_place_map(
-            StepTable.load([human], size=MAP_FRAME_SIZE),
-            world="navworld",
-            labels=(Source.FLOW,),
-            walks=StepTable.load([walks], size=MAP_FRAME_SIZE),
-            idm=PairLabelConfig(steps=sc.idm_steps, seed=seed, threads=2),
-        )
-        pmap.save(map_path)
-        return pmap.info
-
-    built = stages.run("map", map_path, build)
+    built = map_stage(stages, "map", map_path, "navworld", [human], walks, cfg)
     overall.update()
     stage(4)
-    ecfg = EvalConfig(distances=sc.distances, episodes=sc.episodes, seed=1000, strips=2, realism=real)
+    ecfg = EvalConfig(
+        distances=cfg.distances or (2, 5), episodes=cfg.eval_episodes, seed=cfg.eval_seed, strips=2, realism=real
+    )
     ev = out / "eval"
     reports = []
-    policies: list[tuple[str, Any]] = [
-        ("map", load_map_policy(map_path, world="navworld")),
-        ("oracle", OraclePolicy(world)),
-        ("random", RandomPolicy(seed)),
+    policies = [
+        ("map", load_policy(map_path, world=world)),
+        ("oracle", load_policy("oracle", world=world)),
+        ("random", load_policy("random", seed=cfg.seed)),
     ]
     t_eval = time.process_time()
     for name, policy in policies:
@@ -153,17 +157,14 @@ def run_demo(
     overall.close()
     world.close()
     rerun_cmd = (
-        f"legnav eval --world navworld --policy {map_path} --distance {','.join(map(str, sc.distances))} "
-        f"--episodes {sc.episodes} --seed {ecfg.seed} --realism {real.spec()} -o {out / 'eval_again'}"
+        f"legnav eval --world navworld --policy {map_path} --distance {','.join(map(str, ecfg.distances))} "
+        f"--episodes {ecfg.episodes} --seed {ecfg.seed} "
+        + (f"--world-seed {cfg.world_seed} " if cfg.world_seed else "")
+        + f"--realism {real.spec()} -o {out / 'eval_again'}"
     )
     return _write_report(
-        out, reports, ecfg, stages, built.get("result") or {}, time.perf_counter() - t_wall, minutes, rerun_cmd, sc
+        out, reports, ecfg, stages, built.get("result") or {}, time.perf_counter() - t_wall, minutes, rerun_cmd, cfg
     )
-
-
-def _touch(path: Path, result: dict[str, Any]) -> dict[str, Any]:
-    path.write_text(json.dumps(result))
-    return result
 
 
 def _write_report(
@@ -175,7 +176,7 @@ def _write_report(
     wall_s: float,
     minutes: float,
     rerun_cmd: str,
-    sc: DemoScale,
+    cfg: ExperimentConfig,
 ) -> Path:
     from ..learning.evaluation.evaluate import report_markdown
 
@@ -191,8 +192,8 @@ def _write_report(
         "",
         "## Pipeline",
         "",
-        f"Wall time {wall_s / 60:.1f} min (budget {minutes:g} min). Data: {sc.demos} human demonstrations of "
-        f"{sc.demo_steps} steps (the paper's), {sc.walks} robot random walks (for the IDM only). The map has "
+        f"Wall time {wall_s / 60:.1f} min (budget {minutes:g} min). Data: {max(cfg.demos)} human demonstrations of "
+        f"{cfg.demo_steps} steps (the paper's), {cfg.walks} robot random walks (for the IDM only). The map has "
         f"{built.get('placed', '?')} places; the walk-trained IDM's labels agree with the sim's expert actions on "
         + (f"{100 * acc:.1f} %" if acc is not None else "?")
         + " of the demonstrations' steps (a check only: "

@@ -17,7 +17,9 @@ Stages, each resumable (skipped when its output exists) and timed in CPU seconds
    walks, driven by the map policy;
 6. every evaluation (robot camera, human-camera goals, same tasks for every policy).
 
-`chains` picks what runs: the paper's UPN chain (stages 2-4), the map chain (5), or both.
+`chains` picks what runs: the paper's UPN chain (stages 2-4), the map chain (5), or both. The
+stages are pipelines/stages.py's; `legnav demo` is this chain's preset `pipelines.demo.DEMO`, and
+every run saves its resolved configuration as `config.json` in its folder.
 
 Training stages get fixed shares of the budget (their loops stop at their limit);
 the evaluations take what is left. Deviation, stated in the tables: our main model
@@ -29,16 +31,16 @@ from __future__ import annotations
 import dataclasses
 import functools
 import json
-import re
-import time
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ..progress import progress_bar
 from ..errors import UsageError
-from ..sim.realism import Realism
+from ..flags import SEED, Duration, Int, Numbers, flag, name_list, output_folder
+from ..progress import progress_bar
+from ..sim.names import WORLD_NAMES
+from ..sim.realism import PROFILES, REALISM_HELP, Realism, realism_flag
+from .stages import Stages, demos_stage, flow_labels_stage, map_stage, save_config, walks_stage
 
 #: The paper's numbers (success %, Section VI).
 PAPER: dict[str, Any] = {
@@ -60,29 +62,69 @@ TABLE_I_DISTANCES = (2, 5, 10)
 TABLE_II_DISTANCE = 10
 
 
+def _chains(text: str) -> tuple[str, ...]:
+    return tuple(name_list(text))
+
+
 @dataclass
 class ExperimentConfig:
-    """Scale and budget of `legnav experiment paper` for one world."""
+    """Scale, seeds and budget of `legnav experiment paper` for one world (its flags are the fields
+    with a flag; `legnav demo` is the preset `pipelines.demo.DEMO`)."""
 
-    budget_cpu_s: float = 7200.0
-    preset: str = "cpu"
+    budget_cpu_s: float = flag(
+        "--budget",
+        default=7200.0,
+        type=Duration(),
+        help="CPU time for the whole run per world, e.g. 90m, 2h (default 2h)",
+    )
+    """CPU seconds for the whole run in one world."""
+    preset: str = flag(default="cpu", help="FDN preset: cpu (default), paper, or tiny for smoke runs")
     """FDN preset (docs/ARCHITECTURE.md, "Learning"): cpu, or tiny for smoke runs."""
-    demos: tuple[int, ...] = (100, 300, 500)
+    demos: tuple[int, ...] = flag(
+        default=(100, 300, 500),
+        type=Numbers(Int(1, 1_000_000)),
+        help="demonstration counts of Table II; the largest trains the main model (default 100,300,500)",
+    )
     """Demonstration counts of Table II; the largest trains the main model."""
     demo_steps: int = 20
+    """Optimal path length of every demonstration, in steps."""
     walks: int = 200
-    episodes: int | None = None
+    """Robot random walks (the IDMs' training data)."""
+    episodes: int | None = flag(
+        default=None, type=Int(1, 1_000_000), help="evaluation episodes per distance (default: from the budget)"
+    )
     """Evaluation episodes per distance; default 100 (30 under a one-hour budget)."""
-    labels: str = "idm"
+    distances: tuple[int, ...] | None = None
+    """Distances (steps) every policy is evaluated at; None: each paper table's."""
+    labels: str = flag(default="idm", choices=("idm", "expert"), help="demonstration labels (default idm)")
     image_size: int = 64
-    seed: int = 0
+    """Render size of the sim, pixels."""
+    seed: int = flag(default=0, type=SEED)
+    """Seed of the data (walks: seed + 1) and of every training run."""
+    world_seed: int = 0
+    """Layout and texture seed of the world (0: the canonical world)."""
     eval_seed: int = 1000
-    device: str | None = None
-    chains: tuple[str, ...] = ("upn", "map")
+    """Task seed of the evaluations (`legnav eval --seed`)."""
+    device: str | None = flag(default=None, choices=("auto", "cpu", "cuda"))
+    chains: tuple[str, ...] = flag(
+        default=("upn", "map"),
+        type=_chains,
+        help="chains to run: upn (the paper's FDN + IDM + UPN), map (place map + map policy), or both "
+        "(default upn,map)",
+    )
     """Which chains run: `upn` (the paper's FDN + IDM + UPN) and/or `map` (learning/nav)."""
     map_idm_steps: int = 1500
     """IDM steps per round of each map build."""
-    realism: Realism = dataclasses.field(default_factory=Realism)
+    workers: int = 1
+    """Collector and flow-label processes (their outputs are the same for any number)."""
+    threads: int = 1
+    """Torch intra-op threads of each map build's IDM."""
+    realism: Realism = flag(
+        default=PROFILES["exact"],
+        type=realism_flag,
+        metavar="SPEC",
+        help=REALISM_HELP + "; default exact (results of another go to OUT/<world>_<spec>/)",
+    )
     """The sim's realism for data and evaluation (sim/realism.py); not exact: results go to
     OUT/<world>_<spec>/."""
     shares: dict[str, float] = dataclasses.field(
@@ -116,39 +158,18 @@ class ExperimentConfig:
         return self.episodes or (100 if self.budget_cpu_s >= 3600 else 30)
 
 
-def parse_budget(text: str) -> float:
-    """`2h`, `90m`, `45s`, `1.5h` or plain seconds -> CPU seconds."""
-    m = re.fullmatch(r"\s*([0-9]*\.?[0-9]+)\s*([hms]?)\s*", text.lower())
-    if not m:
-        raise UsageError(f"--budget must look like 2h, 90m or 600s, got {text!r}")
-    return float(m.group(1)) * {"h": 3600, "m": 60, "s": 1, "": 1}[m.group(2)]
+@dataclass(kw_only=True)
+class ExperimentOptions(ExperimentConfig):
+    """The flags of `legnav experiment`: the configuration, the experiment, its worlds and folder."""
 
+    name: str = flag(positional=True, first=True, choices=("paper",), help="the experiment (paper: Tables I-IV)")
+    world: str = flag(default="navworld", first=True, choices=(*WORLD_NAMES, "both"))
+    """One world, or `both`: each in turn."""
+    output: Path = flag("-o", "--output", first=True, type=output_folder, help="results folder")
 
-class Stages:
-    """Runs named stages once, recording their CPU time in `stages.json`."""
-
-    def __init__(self, root: Path) -> None:
-        self.root = root
-        self.path = root / "stages.json"
-        self.done: dict[str, dict[str, Any]] = json.loads(self.path.read_text()) if self.path.exists() else {}
-
-    def run(self, name: str, output: Path, fn: Callable[[], Any]) -> dict[str, Any]:
-        if name in self.done and output.exists():
-            return self.done[name]
-        t0, w0 = time.process_time(), time.perf_counter()
-        result = fn()
-        self.done[name] = {
-            "cpu_s": round(time.process_time() - t0, 1),
-            "wall_s": round(time.perf_counter() - w0, 1),
-            "output": str(output),
-            "result": result if isinstance(result, (dict, list)) else None,
-        }
-        self.path.write_text(json.dumps(self.done, indent=1, default=str))
-        return self.done[name]
-
-    @property
-    def cpu_s(self) -> float:
-        return sum(v["cpu_s"] for v in self.done.values())
+    def config(self) -> ExperimentConfig:
+        """The configuration alone (what runs and is saved)."""
+        return ExperimentConfig(**{f.name: getattr(self, f.name) for f in dataclasses.fields(ExperimentConfig)})
 
 
 def run_paper(world_name: str, out_dir: str | Path, cfg: ExperimentConfig) -> Path:
@@ -156,7 +177,6 @@ def run_paper(world_name: str, out_dir: str | Path, cfg: ExperimentConfig) -> Pa
     import torch
 
     from ..sim import make_world
-    from ..sim.collect import collect_demos, collect_walks
     from ..learning.evaluation.evaluate import EvalConfig, evaluate_policy, write_reports
     from ..learning.policy import load_policy
 
@@ -164,36 +184,19 @@ def run_paper(world_name: str, out_dir: str | Path, cfg: ExperimentConfig) -> Pa
         world_name if cfg.realism.is_exact else f"{world_name}_{cfg.realism.spec().replace(',', '_')}"
     )
     root.mkdir(parents=True, exist_ok=True)
+    save_config(root / "config.json", cfg)
     torch.set_num_threads(max(1, min(2, torch.get_num_threads())))
     stages = Stages(root)
-    world = make_world(world_name, seed=0, image_size=cfg.image_size)
+    world = make_world(world_name, seed=cfg.world_seed, image_size=cfg.image_size)
     n_max = max(cfg.demos)
     data = root / "data"
 
     # -- 1. data ----------------------------------------------------------------------
     human, robot_demos, walks = data / "human", data / "robot_demos", data / "walks"
-    stages.run(
-        "data_human",
-        human,
-        lambda: _collect_result(
-            collect_demos(world, human, n=n_max, steps=cfg.demo_steps, seed=cfg.seed, rig="human", realism=cfg.realism)
-        ),
-    )
+    demos_stage(stages, "data_human", human, world, cfg, n=n_max, rig="human")
     if "upn" in cfg.chains:  # the same tasks from the robot's camera: the same-perspective UPN bound
-        stages.run(
-            "data_robot_demos",
-            robot_demos,
-            lambda: _collect_result(
-                collect_demos(
-                    world, robot_demos, n=n_max, steps=cfg.demo_steps, seed=cfg.seed, rig="robot", realism=cfg.realism
-                )
-            ),
-        )
-    stages.run(
-        "data_walks",
-        walks,
-        lambda: _collect_result(collect_walks(world, walks, n=cfg.walks, seed=cfg.seed + 1, realism=cfg.realism)),
-    )
+        demos_stage(stages, "data_robot_demos", robot_demos, world, cfg, n=n_max, rig="robot")
+    walks_stage(stages, "data_walks", walks, world, cfg)
     demo_logs = sorted(human.glob("*.mcap"))
     demo_logs = [p for p in demo_logs if not p.name.endswith(".labels.mcap")]
 
@@ -224,7 +227,10 @@ def run_paper(world_name: str, out_dir: str | Path, cfg: ExperimentConfig) -> Pa
     bar = progress_bar(list(wanted.items()), desc=f"{world_name} evaluations", unit="policy")
     for name, ds in bar:
         ecfg = EvalConfig(
-            distances=tuple(sorted(ds)), episodes=cfg.eval_episodes, seed=cfg.eval_seed, realism=cfg.realism
+            distances=cfg.distances or tuple(sorted(ds)),
+            episodes=cfg.eval_episodes,
+            seed=cfg.eval_seed,
+            realism=cfg.realism,
         )
         out = root / "eval" / name
 
@@ -304,48 +310,23 @@ def _map_chain(
 ) -> dict[str, Path]:
     """Stage 5: flow labels, then one place map per demonstration count from those demonstrations and the
     walks (the walk-trained IDM's labels, refined where they agree with the flow labels)."""
-    from ..schemas import Source
     from ..learning.data.datasets import StepTable
-    from ..learning.labels.flow_labels import label_logs
-    from ..learning.nav.map_build import MAP_FRAME_SIZE, build_place_map
-    from ..learning.nav.pair_labels import PairLabelConfig
+    from ..learning.nav.map_build import MAP_FRAME_SIZE
 
-    flow_done = root / "flow.done"
-
-    def flow() -> dict[str, Any]:
-        result = {"steps": label_logs(demo_logs)}
-        flow_done.write_text(json.dumps(result))
-        return result
-
-    stages.run("labels_flow", flow_done, flow)
+    flow_labels_stage(stages, "labels_flow", root / "flow.done", demo_logs, cfg)
     maps: dict[str, Path] = {}
     walk_table = None
+
+    def walk_steps() -> Any:
+        nonlocal walk_table
+        walk_table = walk_table or StepTable.load([walks], size=MAP_FRAME_SIZE)
+        return walk_table
+
     for n in sorted(cfg.demos, reverse=True):
         path = root / "models" / f"map_{n}.npz"
         maps[f"map_{n}"] = path
-
-        def build(n: int = n, path: Path = path) -> dict[str, Any]:
-            nonlocal walk_table
-            walk_table = walk_table or StepTable.load([walks], size=MAP_FRAME_SIZE)
-            pmap = build_place_map(
-                StepTable.load(demo_logs[:n], size=MAP_FRAME_SIZE),
-                world=world_name,
-                labels=(Source.FLOW,),
-                walks=walk_table,
-                idm=PairLabelConfig(steps=cfg.map_idm_steps, seed=cfg.seed),
-            )
-            path.parent.mkdir(parents=True, exist_ok=True)
-            pmap.save(path)
-            return pmap.info
-
-        stages.run(f"map_{n}", path, build)
+        map_stage(stages, f"map_{n}", path, world_name, demo_logs[:n], walks, cfg, walk_table=walk_steps)
     return maps
-
-
-def _collect_result(r: Any) -> dict[str, Any]:
-    if not dataclasses.is_dataclass(r) or isinstance(r, type):
-        return {}
-    return {k: v for k, v in dataclasses.asdict(r).items() if isinstance(v, (int, float, str))}
 
 
 def _train_fdn(

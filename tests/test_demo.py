@@ -9,8 +9,10 @@ from pathlib import Path
 import pytest
 
 from legnav.cli import main
-from legnav.errors import UsageError
-from legnav.pipelines.experiment import PAPER, ExperimentConfig, Stages, parse_budget, write_tables
+from legnav.flags import options_from
+from legnav.pipelines.demo import DEMO, DemoOptions
+from legnav.pipelines.experiment import PAPER, ExperimentConfig, ExperimentOptions, write_tables
+from legnav.pipelines.stages import Stages, save_config
 
 
 @pytest.mark.parametrize(
@@ -29,11 +31,34 @@ def test_help_shows_a_real_example(argv: list[str], example: str, capsys: pytest
     assert example in capsys.readouterr().out
 
 
-def test_budget_parsing() -> None:
-    assert parse_budget("2h") == 7200 and parse_budget("90m") == 5400 and parse_budget("45") == 45
-    with pytest.raises(UsageError, match="--budget"):
-        parse_budget("two hours")
+def test_a_bad_budget_is_exit_2() -> None:
     assert main(["experiment", "paper", "--world", "navworld", "-o", "/tmp/x", "--budget", "soon"]) == 2
+
+
+def _parse(argv: list[str]):
+    from legnav.cli import build_parser
+
+    return build_parser().parse_args(argv)
+
+
+def test_experiment_flags_are_the_config_fields() -> None:
+    args = _parse(["experiment", "paper", "-o", "r", "--budget", "90m", "--chains", "map", "--demos", "5,3"])
+    opts = options_from(ExperimentOptions, args)
+    cfg = opts.config()
+    assert type(cfg) is ExperimentConfig and opts.world == "navworld" and opts.output == Path("r")
+    assert cfg.budget_cpu_s == 5400 and cfg.chains == ("map",) and cfg.demos == (3, 5)
+    assert cfg.world_seed == 0 and cfg.eval_seed == 1000 and cfg.realism.is_exact
+    assert main(["experiment", "paper", "-o", "/tmp/x", "--chains", ","]) == 2
+
+
+def test_demo_seed_reaches_the_world_and_the_evaluation_tasks(tmp_path: Path) -> None:
+    default = options_from(DemoOptions, _parse(["demo", "-o", "d"])).config()
+    assert default == DEMO and (default.seed, default.world_seed, default.eval_seed) == (0, 0, 1000)
+    cfg = options_from(DemoOptions, _parse(["demo", "-o", "d", "--seed", "3", "--realism", "exact"])).config()
+    assert (cfg.seed, cfg.world_seed, cfg.eval_seed) == (3, 3, 1003) and cfg.realism.is_exact
+    assert cfg.demos == DEMO.demos and cfg.distances == DEMO.distances
+    saved = json.loads(save_config(tmp_path / "config.json", cfg).read_text())
+    assert saved["world_seed"] == 3 and saved["eval_seed"] == 1003 and saved["realism_spec"] == "exact"
 
 
 def test_tables_put_the_papers_numbers_beside_ours(tmp_path: Path) -> None:
@@ -68,10 +93,12 @@ def test_tables_put_the_papers_numbers_beside_ours(tmp_path: Path) -> None:
 def test_demo_runs_end_to_end_at_tiny_scale(tmp_path: Path) -> None:
     from rerun.chunk import RrdReader  # noqa: F401 - read the .rrd back below
 
-    from legnav.pipelines.demo import DemoScale, run_demo
+    import dataclasses
 
-    scale = DemoScale(demos=30, demo_steps=6, walks=10, idm_steps=40, distances=(1, 2), episodes=3)
-    md = run_demo(tmp_path / "demo", minutes=0.5, scale=scale).read_text()
+    from legnav.pipelines.demo import run_demo
+
+    cfg = dataclasses.replace(DEMO, demos=(30,), demo_steps=6, walks=10, map_idm_steps=40, distances=(1, 2), episodes=3)
+    md = run_demo(tmp_path / "demo", cfg, minutes=0.5).read_text()
     assert "| map |" in md and "| oracle | 100.0 %" in md and "| random |" in md
     out = tmp_path / "demo"
     assert (out / "eval.rrd").stat().st_size > 1000
@@ -79,3 +106,4 @@ def test_demo_runs_end_to_end_at_tiny_scale(tmp_path: Path) -> None:
     assert (out / "models" / "navworld.map.npz").is_file()
     cmd = next(line for line in md.splitlines() if line.startswith("legnav eval --world navworld --policy"))
     assert "--episodes 3 --seed 1000" in cmd and "--distance 1,2" in cmd
+    assert json.loads((out / "config.json").read_text())["demos"] == [30]
