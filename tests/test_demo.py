@@ -99,7 +99,7 @@ def test_demo_runs_end_to_end_at_tiny_scale(tmp_path: Path) -> None:
 
     cfg = dataclasses.replace(DEMO, demos=(30,), demo_steps=6, walks=10, map_idm_steps=40, distances=(1, 2), episodes=3)
     md = run_demo(tmp_path / "demo", cfg, minutes=0.5).read_text()
-    assert "| map |" in md and "| oracle | 100.0 %" in md and "| random |" in md
+    assert "| map | reached |" in md and "| oracle | reached | 100.0 %" in md and "| random | reached |" in md
     out = tmp_path / "demo"
     assert (out / "eval.rrd").stat().st_size > 1000
     assert len(list((out / "eval" / "logs" / "map").rglob("*.mcap"))) == 6
