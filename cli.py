@@ -21,6 +21,7 @@ from .schemas.log.signals import exit_on_signals
 #: Modules with a `register(subparsers)` function, in `--help` order.
 COMMAND_MODULES = [
     "legnav.replay.commands",
+    "legnav.convert.commands",
     "legnav.recorder.commands",
     "legnav.sim.commands",
     "legnav.learning.commands",

@@ -25,8 +25,8 @@ from pathlib import Path
 
 def _one(fmt: str, logs: Path, out: Path) -> dict:
     """Runs in the child: one export, timed."""
-    from legnav.replay.gnm import GnmExportOptions, logs_to_gnm
-    from legnav.replay.lerobot import LeRobotExportOptions, logs_to_lerobot
+    from legnav.convert.gnm import GnmExportOptions, logs_to_gnm
+    from legnav.convert.lerobot_export import LeRobotExportOptions, logs_to_lerobot
 
     t = time.perf_counter()
     if fmt == "gnm":

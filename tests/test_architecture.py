@@ -151,7 +151,8 @@ BASE = {"legnav", "legnav.errors", "legnav.flags", "legnav.outputs", "legnav.laz
 MAY_IMPORT = {
     "schemas": set(),
     "recorder": {"schemas", "replay"},
-    "replay": {"schemas"},
+    "convert": {"schemas"},
+    "replay": {"schemas", "convert"},
     "sim": {"schemas"},
     "learning": {"schemas", "replay", "sim"},
     "robot_link": {"schemas", "replay", "sim", "learning"},

@@ -221,7 +221,7 @@ def test_a_run_recorded_under_protocol_1_still_decodes_its_status(tmp_path: Any)
     # and it goes to a ROS 2 bag under that definition
     from rosbags.rosbag2 import Reader as BagReader
 
-    from legnav.replay.convert import convert
+    from legnav.convert.bags import convert
 
     convert(path, tmp_path / "old_bag")
     with BagReader(tmp_path / "old_bag") as bag:

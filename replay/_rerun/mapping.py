@@ -339,7 +339,7 @@ def image_camera(topic: str, typename: str) -> str | None:
     (`/front/image_raw/compressed` -> `front`); None for any other topic."""
     camera = topics.camera_of(topic)
     if camera is None and typename in IMAGE_TYPES:
-        from ..bag_import import camera_name
+        from ...convert.bag_import import camera_name
 
         camera = camera_name(topic)
     return camera
@@ -366,7 +366,7 @@ def _peek(reader: LogReader, m: LogMessage) -> Any:
         return cdr.ImageView(stamp_ns(msg), str(msg.format), memoryview(msg.data.tobytes()))
     if m.typename == topics.RAW_IMAGE_TYPE:  # raw pixels: shown as JPEG, as `legnav convert` stores them
         from ...errors import LogError
-        from ..bag_import import Route, raw_to_jpeg
+        from ...convert.bag_import import Route, raw_to_jpeg
 
         try:
             jpeg = raw_to_jpeg(msg, Route(m.topic, "raw"), m.log, 90)

@@ -3,7 +3,7 @@
 Detection by message type (cameras from image topics, the pose from a pose or
 odometry topic, camera_info beside a camera), overridden by `--map`; then each
 bag message (ROS 1 or ROS 2, any typestore) is rebuilt as the legnav message of
-its route, JPEG bytes copied unchanged. `convert` does the reading and writing.
+its route, JPEG bytes copied unchanged. `bags` does the reading and writing.
 """
 
 from __future__ import annotations
