@@ -27,10 +27,6 @@ class NotALogError(LogError):
     """Missing, empty, or not an MCAP file."""
 
 
-class TruncatedLogError(LogError):
-    """The file ends mid-record (a crashed recorder); `legnav recover` fixes it."""
-
-
 class SchemaError(LogError):
     """A message whose schema legnav cannot decode."""
 

@@ -59,11 +59,6 @@ def connect() -> int:
     return client
 
 
-def egl_available() -> bool:
-    """Whether pybullet ships the EGL renderer plugin (a GL driver is still needed)."""
-    return importlib.util.find_spec("eglRenderer") is not None
-
-
 def load_egl(client: int) -> None:
     """Switch `client` to the hardware (EGL) renderer, or raise UsageError why not."""
     p = pybullet()

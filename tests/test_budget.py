@@ -8,7 +8,7 @@ import time
 import pytest
 
 from legnav.learning.train.budget import Budget, LoopBar
-from legnav.learning.models.idm import cosine_lr, cosine_lr_at
+from legnav.learning.models.idm import cosine_lr_at
 
 
 def test_fraction_follows_the_nearest_bound() -> None:
@@ -40,8 +40,9 @@ def test_bar_counts_time_when_timed(capsys) -> None:
     steps.close()
 
 
-def test_cosine_at_fraction_is_the_step_schedule() -> None:
-    for step in (0, 250, 500, 1000):
-        assert cosine_lr_at(1.0, step / 1000, 0.1) == pytest.approx(cosine_lr(1.0, step, 1000, 0.1))
+def test_cosine_schedule_runs_from_base_to_its_final_fraction() -> None:
+    assert cosine_lr_at(1.0, 0.0, 0.1) == pytest.approx(1.0)
+    assert cosine_lr_at(1.0, 0.5, 0.1) == pytest.approx(0.55)  # halfway down the cosine
     assert cosine_lr_at(1.0, 1.0, 0.1) == pytest.approx(0.1)
+    assert cosine_lr_at(1.0, -1.0, 0.1) == pytest.approx(1.0)  # clamped before the start
     assert cosine_lr_at(1.0, 2.0, 0.1) == pytest.approx(0.1)  # clamped past the end

@@ -196,13 +196,12 @@ def test_bad_arguments_raise_usage_errors() -> None:
 @pytest.mark.slow
 def test_egl_renderer_draws_the_same_world(tmp_path) -> None:
     """The EGL (hardware GL) path, in a subprocess since a GL driver can crash the process."""
+    import importlib.util
     import json
     import subprocess
     import sys
 
-    from legnav.sim.pybullet_session import egl_available
-
-    if not egl_available():
+    if importlib.util.find_spec("eglRenderer") is None:  # as `pybullet_session.load_egl` looks it up
         pytest.skip("this pybullet build has no EGL plugin")
     code = (
         "import json, numpy as np\n"

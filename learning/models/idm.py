@@ -27,11 +27,6 @@ from .fdn import FDN, to_input
 N_ACTIONS = len(Action)
 
 
-def cosine_lr(base: float, step: int, total: int, final_fraction: float) -> float:
-    """The learning rate at `step` of `total` (a pure function: resume-safe)."""
-    return cosine_lr_at(base, step / max(total, 1), final_fraction)
-
-
 def cosine_lr_at(base: float, fraction: float, final_fraction: float) -> float:
     """The learning rate `fraction` (0..1) of the way through training."""
     t = min(max(fraction, 0.0), 1.0)

@@ -15,7 +15,6 @@ same plan from any perspective pair.
 from __future__ import annotations
 
 import dataclasses
-import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -369,8 +368,3 @@ def save_upn(path: str | Path, model: UPN, cfg: ImitationTrainConfig, **extra: A
         **extra,
     }
     return save_checkpoint(path, "upn", payload)
-
-
-def steps_for_budget(cpu_s: float, *, step_cost_s: float = 0.05) -> int:
-    """Training steps that fit a CPU-seconds budget (measured cost per step)."""
-    return max(1, int(math.floor(cpu_s / step_cost_s)))

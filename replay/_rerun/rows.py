@@ -205,13 +205,6 @@ def _poses(batch: pa.RecordBatch) -> tuple[np.ndarray, np.ndarray, np.ndarray, n
     return stamps, p[:, 0].copy(), p[:, 1].copy(), yaw
 
 
-def in_log_order(chunks: list[list[Row]]) -> list[Row]:
-    """One span's rows in log-time order, ties in the writers' order."""
-    merged = [r for rows_ in chunks for r in rows_]
-    merged.sort(key=lambda r: (r[0], r[1]))  # stable: a topic's own order stays
-    return merged
-
-
 def read_labels(sidecar: Path) -> dict[int, dict[Source, ActionRecord]]:
     """`steps.read_labels` of a labels sidecar, read by rerun's reflection
     decoder (rosbags' decoder costs ~50 µs a label); the same rules apply
