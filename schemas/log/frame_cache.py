@@ -32,9 +32,15 @@ CACHE_ENV = "LEGNAV_CACHE_DIR"
 CACHE_VERSION = 1
 
 
-def default_cache_dir() -> Path:
+def cache_root() -> Path:
+    """legnav's cache folder: `$LEGNAV_CACHE_DIR`, else `~/.cache/legnav`."""
     env = os.environ.get(CACHE_ENV)
-    return (Path(env) if env else Path.home() / ".cache" / "legnav") / "frames"
+    return Path(env) if env else Path.home() / ".cache" / "legnav"
+
+
+def default_cache_dir() -> Path:
+    """The decoded-frame store: `frames/` under `cache_root()`."""
+    return cache_root() / "frames"
 
 
 def file_sha256(path: str | Path) -> str:
