@@ -179,9 +179,8 @@ class SceneRenderer:
 
 
 def encode_jpeg(rgb: np.ndarray) -> bytes:
-    """The sim's JPEG of an RGB image: quality 90, full-resolution chroma (4:4:4: at 64-128 px,
-    4:2:0 smears the colour of small salient objects; measured: mean error 4.2 -> 3.3 levels at
-    128 px, 7.6 -> 9.6 KB per frame). Same pixels give the same bytes."""
+    """The sim's JPEG of an RGB image: quality 90 (of 100), full-resolution chroma (4:4:4: at
+    64-128 px, 4:2:0 smears the colour of small salient objects). Same pixels give the same bytes."""
     return encode_realistic_jpeg(rgb, JPEG_QUALITY, chroma_420=False)
 
 

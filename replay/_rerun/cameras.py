@@ -1,7 +1,7 @@
 """Camera frames straight from rerun's own MCAP reader: the replay's bulk path.
 
 Frames are most of a log's bytes. Reading, peeking and re-sending each JPEG
-from Python cost ~4x what `rerun mcap convert` spends on the whole log, so the
+from Python costs ~4x what `rerun mcap convert` spends on the whole log, so the
 camera topics never reach Python as messages: rerun's Rust reader decodes them
 into chunks of `EncodedImage` blobs, and per chunk (a dozen rows or more) we
 only compute our timelines with numpy (`step` by nearest header stamp within

@@ -293,9 +293,9 @@ class LogReader:
                 yield m, self.decode(m)
 
     def _older_definition(self, typename: str) -> bool:
-        """Whether this log defines a legnav type otherwise than legnav does now (written
-        before the type changed, as RobotStatus gained a field in link protocol 2): such
-        messages are decoded by the log's own definition."""
+        """Whether this log defines a legnav type otherwise than this legnav does (a log of an
+        earlier link protocol: RobotStatus has one field more from protocol 2 on): such messages
+        are decoded by the log's own definition."""
         older = self._is_older.get(typename)
         if older is None:
             schema = next((s for s in self._schemas.values() if s.name == typename), None)
