@@ -43,6 +43,7 @@ def test_wheel_holds_the_package_and_imports(tmp_path: Path) -> None:
         "legnav/learning/models/fdn.py",
         "legnav/learning/labels/gui/static/index.html",
         "legnav/replay/_rerun/native.py",
+        "legnav/convert/lerobot_export.py",
         "legnav/pipelines/demo.py",
         "legnav/robot_link/__init__.py",
     ):
@@ -55,7 +56,7 @@ def test_wheel_holds_the_package_and_imports(tmp_path: Path) -> None:
         timeout=300,
     )
     probe = (
-        "import legnav, legnav.recorder, legnav.replay, legnav.schemas; "
+        "import legnav, legnav.recorder, legnav.replay, legnav.convert, legnav.schemas; "
         "from legnav.schemas import typestore; typestore(); print(legnav.__file__)"
     )
     out = subprocess.run(
