@@ -12,7 +12,6 @@ view and a fresh render are the same bytes.
 from __future__ import annotations
 
 import logging
-import os
 import sqlite3
 import weakref
 from pathlib import Path
@@ -21,13 +20,7 @@ from .lattice import State
 
 log = logging.getLogger("legnav")
 
-CACHE_ENV = "LEGNAV_CACHE_DIR"
 _FLUSH_EVERY = 256
-
-
-def default_cache_dir() -> Path:
-    root = os.environ.get(CACHE_ENV)
-    return Path(root) if root else Path.home() / ".cache" / "legnav"
 
 
 def _flush(conn: sqlite3.Connection | None, pending: list[tuple[str, int, int, int, bytes]]) -> None:

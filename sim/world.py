@@ -29,7 +29,8 @@ import numpy as np
 from ..errors import UsageError
 from ..schemas import Action, CameraSpec
 from .names import WORLD_NAMES
-from .frame_cache import FrameCache, default_cache_dir
+from ..schemas.log.frame_cache import cache_root
+from .frame_cache import FrameCache
 from .lattice import Lattice, State
 from .navworld import navworld_layout
 from .officeworld import officeworld_layout
@@ -96,7 +97,7 @@ class World:
         self.fingerprint = self._fingerprint()
         path = None
         if disk_cache:
-            root = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+            root = Path(cache_dir) if cache_dir is not None else cache_root()
             path = (
                 root / "sim" / f"{self.name}-seed{self.seed}-{image_size}px-{renderer}-{self.fingerprint[:16]}.sqlite"
             )

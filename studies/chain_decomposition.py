@@ -35,7 +35,8 @@ import torch.nn.functional as F
 
 from legnav.learning.evaluation.evaluate import task_rng, wilson_interval
 from legnav.learning.models.imitation import N_ACTIONS
-from legnav.learning.policy import MPCPolicy, load_policy
+from legnav.learning.models.mpc import MPCPolicy
+from legnav.learning.policy import load_policy
 from legnav.schemas import Action
 from legnav.sim import make_world
 from legnav.sim.rig import ROBOT_CAMERA
@@ -134,7 +135,7 @@ def main() -> None:
     args = ap.parse_args()
     torch.set_num_threads(1)
     world = make_world(args.world)
-    policy = load_policy(fdn_path=args.fdn, upn_path=args.upn, threads=1)
+    policy = load_policy(args.upn, fdn=args.fdn, threads=1)
     planner = SearchPlanner(policy, world, args.depth)
     out: dict[str, Any] = {
         "world": args.world,

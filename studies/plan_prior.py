@@ -71,9 +71,7 @@ def main() -> None:
             train_imitation(logs, path, fdn_path=fdn, model_cfg=UPNConfig(**VARIANTS[name]), cfg=tcfg, progress=False)
         train = load_upn(path)[1].get("metrics", {})
         t0 = time.process_time()
-        rep = evaluate_policy(
-            world, load_policy(fdn_path=fdn, upn_path=path), ecfg, out / f"eval_{name}", name=name, progress=False
-        )
+        rep = evaluate_policy(world, load_policy(path, fdn=fdn), ecfg, out / f"eval_{name}", name=name, progress=False)
         rows[name] = {
             "success": {s.distance: round(100 * s.success_rate, 1) for s in rep.summaries},
             "steps": train.get("steps"),
