@@ -311,7 +311,7 @@ def _map_chain(
     """Stage 5: flow labels, then one place map per demonstration count from those demonstrations and the
     walks (the walk-trained IDM's labels, refined where they agree with the flow labels)."""
     from ..learning.data.datasets import StepTable
-    from ..learning.nav.map_build import MAP_FRAME_SIZE
+    from ..learning.nav.mapping.map_build import MAP_FRAME_SIZE
 
     flow_labels_stage(stages, "labels_flow", root / "flow.done", demo_logs, cfg)
     maps: dict[str, Path] = {}

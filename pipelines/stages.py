@@ -128,8 +128,8 @@ def map_stage(
     `walks` (refined where it agrees with the flow labels). `walk_table`: the walks' step table
     when a pipeline builds several maps from one set of walks."""
     from ..learning.data.datasets import StepTable
-    from ..learning.nav.map_build import MAP_FRAME_SIZE, build_place_map
-    from ..learning.nav.pair_labels import PairLabelConfig
+    from ..learning.nav.mapping.map_build import MAP_FRAME_SIZE, build_place_map
+    from ..learning.train.pair_net import PairLabelConfig
     from ..schemas import Source
 
     def build() -> dict[str, Any]:

@@ -31,10 +31,10 @@ import numpy as np
 
 from legnav.learning.data.datasets import StepTable
 from legnav.learning.evaluation.evaluate import task_rng
-from legnav.learning.nav import map_build
-from legnav.learning.nav.map_build import MAP_FRAME_SIZE, build_place_map, parse_label_sources
-from legnav.learning.nav.map_frame import world_frame
-from legnav.learning.nav.map_verify import BridgeVerifier
+from legnav.learning.nav.mapping import map_build
+from legnav.learning.nav.mapping.map_build import MAP_FRAME_SIZE, build_place_map, parse_label_sources
+from legnav.learning.nav.mapping.map_frame import world_frame
+from legnav.learning.nav.mapping.map_verify import BridgeVerifier
 from legnav.learning.nav.map_policy import MapPolicy, MapPolicyConfig
 from legnav.learning.nav.place_map import PlaceMap
 from legnav.learning.nav.view_model import CameraModel

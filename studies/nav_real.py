@@ -14,7 +14,7 @@
   (the logged pose did not change) against real ones.
 * `idm`: the walk-trained pixel IDM's labels of the demonstrations against the expert's actions,
   one row per PairLabelConfig override (JSON).
-* `align`: places by appearance (learning/nav/place_links.py) with the expert's labels, scored
+* `align`: places by appearance (learning/nav/mapping/place_links.py) with the expert's labels, scored
   against the logged poses: steps at their state, and within a cell, under the best rigid
   lattice frame; one row per LinkConfig override (JSON; "h0": [...] limits the root headings).
 * `step0`: `legnav eval`'s tasks under a realism, the goal hypothesis and the start belief after
@@ -41,13 +41,14 @@ import numpy as np
 
 from legnav.learning.data.datasets import StepTable
 from legnav.learning.evaluation.evaluate import task_rng
-from legnav.learning.nav import map_build
+from legnav.learning.nav.mapping import map_build
 from legnav.learning.nav.features import PixelFeatures
-from legnav.learning.nav.map_frame import world_frame
+from legnav.learning.nav.mapping.map_frame import world_frame
 from legnav.learning.nav.map_policy import MapPolicy
 from legnav.learning.nav.odometry import Odometry
-from legnav.learning.nav.pair_labels import PairLabelConfig, unchanged_views
-from legnav.learning.nav.place_links import LinkConfig, align, appearance_links, link_features, segments
+from legnav.learning.nav.mapping.pair_labels import unchanged_views
+from legnav.learning.train.pair_net import PairLabelConfig
+from legnav.learning.nav.mapping.place_links import LinkConfig, align, appearance_links, link_features, segments
 from legnav.learning.nav.place_map import PlaceMap
 from legnav.schemas import OWN_SOURCES, Action, Source
 from legnav.sim import NavEnv, make_world

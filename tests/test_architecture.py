@@ -152,6 +152,43 @@ def test_inference_imports_no_training_code():
     assert training == [], f"inference reaches training code: {training}"
 
 
+#: The map chain's two halves: what builds a map once (MAPPING) and what runs at every step (the
+#: rest of learning/nav/ but its commands, which run both).
+MAPPING = "legnav.learning.nav.mapping"
+MAP_CHAIN_COMMANDS = "legnav.learning.nav.commands"
+
+
+def _reaches(graph: dict[str, set[str]], roots: list[str]) -> set[str]:
+    seen: set[str] = set()
+    todo = list(roots)
+    while todo:
+        m = todo.pop()
+        if m not in seen:
+            seen.add(m)
+            todo.extend(graph[m])
+    return seen
+
+
+def test_the_map_chain_at_run_time_imports_none_of_its_build():
+    graph = import_graph()
+    run = [
+        m
+        for m in graph
+        if m.startswith("legnav.learning.nav.")
+        and not (m == MAPPING or m.startswith(MAPPING + "."))
+        and m != MAP_CHAIN_COMMANDS
+    ]
+    assert "legnav.learning.nav.map_policy" in run and len(run) >= 6
+    build = sorted(m for m in _reaches(graph, run) if m == MAPPING or m.startswith(MAPPING + "."))
+    assert build == [], f"the map chain's run-time modules reach its build modules: {build}"
+
+
+def test_the_run_time_check_sees_a_build_import():
+    graph = {"legnav.learning.nav.map_policy": {"legnav.learning.nav.mapping.map_build"}}
+    graph["legnav.learning.nav.mapping.map_build"] = set()
+    assert "legnav.learning.nav.mapping.map_build" in _reaches(graph, ["legnav.learning.nav.map_policy"])
+
+
 #: What each folder may import (docs/ARCHITECTURE.md, "What each folder may import"): a folder
 #: imports the base modules and the folders listed, nothing above them.
 BASE = {"legnav", "legnav.errors", "legnav.flags", "legnav.outputs", "legnav.lazy"}

@@ -27,7 +27,7 @@ import pytest
 from legnav.cli import main
 from legnav.learning.data.datasets import StepTable
 from legnav.learning.evaluation.evaluate import EpisodeResult, EvalConfig, evaluate_policy, run_episode, task_rng
-from legnav.learning.nav.map_build import MAP_FRAME_SIZE, build_place_map
+from legnav.learning.nav.mapping.map_build import MAP_FRAME_SIZE, build_place_map
 from legnav.learning.nav.map_policy import MapPolicy
 from legnav.learning.nav.place_map import PlaceMap
 from legnav.robot_link.agent import Agent, AgentConfig

@@ -1,4 +1,4 @@
-"""Bridges checked by views (learning/nav/map_verify.py), on real OfficeWorld renders: a dead-end
+"""Bridges checked by views (learning/nav/mapping/map_verify.py), on real OfficeWorld renders: a dead-end
 stretch placed facing backwards by one wrong turn label is put back where its pictures fit."""
 
 from __future__ import annotations
@@ -7,10 +7,11 @@ import numpy as np
 import pytest
 
 from legnav.learning.nav.features import PixelFeatures
-from legnav.learning.nav.map_build import _place
-from legnav.learning.nav.map_verify import BridgeVerifier, bridges
+from legnav.learning.nav.mapping.map_build import _place
+from legnav.learning.nav.mapping.map_verify import BridgeVerifier, bridges
 from legnav.learning.nav.odometry import Odometry
-from legnav.learning.nav.view_model import CameraModel, stereo_depth
+from legnav.learning.nav.mapping.stereo import stereo_depth
+from legnav.learning.nav.view_model import CameraModel
 from legnav.schemas import Action
 from legnav.sim import make_world
 

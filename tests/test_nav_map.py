@@ -9,12 +9,13 @@ import pytest
 
 from legnav.cli import main
 from legnav.learning.nav.goal_match import ActionRegistration, GoalLocaliser, GoalMatchConfig, action_warps, masked_ncc
-from legnav.learning.nav.map_frame import world_frame
+from legnav.learning.nav.mapping.map_frame import world_frame
 from legnav.learning.nav.localise import BeliefFilter, FilterConfig, MapGrid
 from legnav.learning.nav.map_policy import MOVES, MapPolicy
 from legnav.learning.nav.features import PixelFeatures
 from legnav.learning.nav.odometry import Odometry
 from legnav.learning.nav.place_map import PlaceMap
+from legnav.learning.nav.view_model import CameraModel
 from legnav.schemas import Action
 from legnav.sim import NavEnv, make_world
 from legnav.sim.collect import collect_demos, collect_walks
@@ -44,7 +45,7 @@ def test_fast_registration_equals_masked_ncc():
     rng = np.random.default_rng(0)
     S = 16
     views = rng.random((30, S, S, 3)).astype(np.float32)
-    warps = action_warps(S, 5.0, 30.0, 1.14)
+    warps = action_warps(S, CameraModel(0.75, 5.0, 75.0), 30.0, 1.14)
     rows = {a: rng.choice(30, 12, replace=False) for a in warps}
     reg = ActionRegistration(views, warps, rows)
     img = rng.random((S, S, 3)).astype(np.float32)
@@ -53,7 +54,7 @@ def test_fast_registration_equals_masked_ncc():
         m = cv2.warpPerspective(np.ones((S, S), np.float32), H, (S, S), flags=cv2.INTER_NEAREST, borderValue=0) > 0.5
         np.testing.assert_allclose(reg.scores(img, a), masked_ncc(w, m, views[rows[a]]), atol=1e-5)
     # a 90 deg turn keeps nothing of a 75 deg view: that move is left out, not scored as noise
-    assert set(ActionRegistration(views, action_warps(S, 5.0, 90.0, 1.14)).warps) == {
+    assert set(ActionRegistration(views, action_warps(S, CameraModel(0.75, 5.0, 75.0), 90.0, 1.14)).warps) == {
         int(Action.FORWARD),
         int(Action.BACKWARD),
     }

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from legnav.learning.data.datasets import StepTable
-from legnav.learning.nav.map_build import MAP_FRAME_SIZE, build_place_map
+from legnav.learning.nav.mapping.map_build import MAP_FRAME_SIZE, build_place_map
 from legnav.learning.nav.map_policy import MapPolicy, MapPolicyConfig
 from legnav.schemas import Source
 from legnav.sim import NavEnv, make_world
@@ -72,7 +72,7 @@ def test_the_robot_localises_on_a_real_map(real_map) -> None:
     world = make_world("navworld", image_size=64, disk_cache=False)
     env = NavEnv(world, "real", end_at_goal=False)
     try:
-        from legnav.learning.nav.map_frame import world_frame
+        from legnav.learning.nav.mapping.map_frame import world_frame
 
         frame = world_frame(pmap, world)
         mapped = [tuple(c) for c in pmap.coords.tolist()]

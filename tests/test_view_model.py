@@ -8,7 +8,8 @@ import pytest
 
 from legnav.learning.nav.features import PixelFeatures
 from legnav.learning.nav.odometry import Odometry
-from legnav.learning.nav.view_model import CameraModel, ViewModel, stereo_depth
+from legnav.learning.nav.mapping.stereo import stereo_depth
+from legnav.learning.nav.view_model import CameraModel, ViewModel
 from legnav.schemas import Action
 from legnav.sim import make_world
 

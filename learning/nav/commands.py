@@ -75,8 +75,8 @@ def _build(args: argparse.Namespace) -> int:
     from ..data.datasets import StepTable
     from ...schemas.log import expand_logs
     from ...schemas.log.reader import LogReader
-    from .map_build import MAP_FRAME_SIZE, build_place_map, parse_label_sources
-    from .pair_labels import PairLabelConfig
+    from .mapping.map_build import MAP_FRAME_SIZE, build_place_map, parse_label_sources
+    from ..train.pair_net import PairLabelConfig
 
     if args.output.suffix != ".npz":
         raise UsageError(f"-o {args.output}: a map is written as .npz")

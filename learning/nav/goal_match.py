@@ -34,14 +34,11 @@ import numpy as np
 from ...schemas import REVERSE_ACTION, Action
 from .features import features_from_spec
 from .localise import MapGrid
-from .odometry import Odometry
+from .odometry import MOVES, Odometry
 from .place_map import PlaceMap
+from .view_model import CameraModel
 
-MOVES = (Action.FORWARD, Action.BACKWARD, Action.LEFT, Action.RIGHT)
 
-#: Pitch (deg, down) of each human camera and the common field of view, as sim/rig.py builds them.
-CAMERA_PITCH_DEG: dict[str, float] = {"head": 25.0, "chest": 15.0, "waist": 5.0}
-FOV_DEG = 75.0
 #: A warp that keeps less than this share of the picture registers nothing.
 MIN_OVERLAP = 0.15
 
@@ -69,10 +66,7 @@ class GoalMatchConfig:
     fifth of the goals no demonstration visited), by their two-move neighbours' views
     under the composed warps."""
     two_step_penalty: float = 0.3
-    """Subtracted from a two-move score: a pose with a mapped neighbour is the likelier goal.
-    Unvisited goals found (validation seeds 2000 / 3000): 0.62 / 0.60 without two-move
-    scores; with them 0.71 / 0.65 at this penalty, 0.58 / - at 0, 0.67 / - at 0.1,
-    - / 0.62 at 0.2 and 0.4, 0.67 / - at 0.6."""
+    """Subtracted from a two-move score: a pose with a mapped neighbour is the likelier goal."""
     two_step_calibration: int = 60
     """Two-move place pairs per camera and move pair used to calibrate those references."""
     step_zoom: float = 1.14
@@ -89,7 +83,7 @@ def _rotation(yaw: float, pitch: float) -> np.ndarray:
     return np.stack([r, d, f])
 
 
-def turn_homography(size: int, pitch_deg: float, turn_deg: float, fov_deg: float = FOV_DEG) -> np.ndarray:
+def turn_homography(size: int, pitch_deg: float, turn_deg: float, fov_deg: float) -> np.ndarray:
     """Pixel map from a view to the view after turning the camera left by turn_deg."""
     fpx = (size / 2) / math.tan(math.radians(fov_deg) / 2)
     c = (size - 1) / 2
@@ -99,7 +93,7 @@ def turn_homography(size: int, pitch_deg: float, turn_deg: float, fov_deg: float
     return K @ R2 @ R1.T @ np.linalg.inv(K)
 
 
-def horizon_row(size: int, pitch_deg: float, fov_deg: float = FOV_DEG) -> float:
+def horizon_row(size: int, pitch_deg: float, fov_deg: float) -> float:
     """Image row of the horizon: where a step straight ahead expands the picture from."""
     fpx = (size / 2) / math.tan(math.radians(fov_deg) / 2)
     return (size - 1) / 2 - fpx * math.tan(math.radians(pitch_deg))
@@ -110,12 +104,13 @@ def zoom_matrix(size: int, z: float, cy: float) -> np.ndarray:
     return np.array([[z, 0, (1 - z) * c], [0, z, (1 - z) * cy], [0, 0, 1.0]])
 
 
-def action_warps(size: int, pitch_deg: float, turn_deg: float, step_zoom: float) -> dict[int, np.ndarray]:
+def action_warps(size: int, camera: CameraModel, turn_deg: float, step_zoom: float) -> dict[int, np.ndarray]:
     """3x3 pixel maps from a camera's view to its view after each move."""
-    cy = horizon_row(size, pitch_deg)
+    pitch, fov = camera.pitch_deg, camera.fov_deg
+    cy = horizon_row(size, pitch, fov)
     return {
-        int(Action.LEFT): turn_homography(size, pitch_deg, turn_deg),
-        int(Action.RIGHT): turn_homography(size, pitch_deg, -turn_deg),
+        int(Action.LEFT): turn_homography(size, pitch, turn_deg, fov),
+        int(Action.RIGHT): turn_homography(size, pitch, -turn_deg, fov),
         int(Action.FORWARD): zoom_matrix(size, step_zoom, cy),
         int(Action.BACKWARD): zoom_matrix(size, 1.0 / step_zoom, cy),
     }
@@ -277,7 +272,7 @@ class GoalLocaliser:
 
     def _warps(self, cam: str) -> dict[int, np.ndarray]:
         """The camera's move warps that keep enough of the picture to register."""
-        warps = action_warps(self.size, CAMERA_PITCH_DEG.get(cam, 0.0), self.odo.turn_deg, self.cfg.step_zoom)
+        warps = action_warps(self.size, self.map.camera_model(cam), self.odo.turn_deg, self.cfg.step_zoom)
         return {a: H for a, H in warps.items() if keeps_overlap(H, self.size)}
 
     def warp(self, img: np.ndarray, H: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -35,16 +35,15 @@ from ...errors import UsageError
 from ...schemas import Action
 from ..decision import PolicyDecision, check_image
 from .features import features_from_spec
-from .goal_match import CAMERA_PITCH_DEG, ActionRegistration, GoalLocaliser, GoalMatchConfig, action_warps
+from .goal_match import ActionRegistration, GoalLocaliser, GoalMatchConfig, action_warps
 from .localise import BeliefFilter, FilterConfig, MapGrid
+from .odometry import MOVES
 from .place_map import PlaceMap
 from .view_model import CameraModel, ViewModel
 
-MOVES = (Action.FORWARD, Action.BACKWARD, Action.LEFT, Action.RIGHT)
 
-#: A step's products are a few matrix-vector products of ~10^7 multiply-adds: BLAS threads
-#: gain ~1 ms on idle cores but, on cores busy with other work, wait for each other for
-#: tens of ms (act p99 41-98 ms with two runs on two cores, 10-11 ms on one thread).
+#: A step's products are a few matrix-vector products of ~10^7 multiply-adds: one BLAS thread
+#: is as fast on idle cores and never waits for another on busy ones (studies/RESULTS.md).
 _BLAS = ThreadpoolController()
 
 #: Float slack of the arrival test (a belief of exactly `arrive_belief` summed in another order).
@@ -62,61 +61,47 @@ class MapPolicyConfig:
     goal_beta: float = 200.0
     """Sharpness of the goal's match weights."""
     exact: float = 0.99
-    """A goal match this similar is the goal itself (the same view, re-encoded: an OpenCV JPEG of a
-    map view scores 0.992-0.997)."""
+    """A goal match this similar (cosine) is the goal itself: the same view, re-encoded."""
     filter: FilterConfig = field(default_factory=FilterConfig)
     localise_cameras: tuple[str, ...] | None = None
     """The map cameras the robot's view is matched against; None: the one mounted nearest the
-    robot camera's height (the map records its cameras' heights), else all. NavWorld, step-0
-    start localisation (validation seeds 2000 / 3000): all three 0.56 / 0.61, waist alone
-    0.60 / 0.64, chest 0.35, head 0.22 — a far perspective mostly adds wrong matches."""
+    robot camera's height (the map records its cameras' heights), else all."""
     robot_camera_height_m: float = 0.9
     """The robot's camera mount (the Laikago's mast, sim/rig.py)."""
     robot_camera_pitch_deg: float = 10.0
     """... its downward pitch, and its field of view."""
     robot_camera_fov_deg: float = 75.0
     render_moves: int = 2
-    """An unmapped pose's view is rendered from the places this many moves away or fewer.
-    NavWorld, step-0 start localisation (validation seed 2000, 150 tasks): unvisited starts
-    0.46 from one move, 0.72 from two (a policy takes 36 s instead of 12 s to build; three
-    moves: 114 s)."""
+    """An unmapped pose's view is rendered from the places this many moves away or fewer."""
     render_radius_cells: int = 2
     """... and from the places at the same heading within this many lattice cells (Euclidean),
     the `render_radius_places` nearest: a person who walked one or two cells to the side saw
     nearly what the robot sees, and in OfficeWorld (90 deg turns of a 75 deg view) no turn
-    neighbour shares any of it. Validation seed 2000, d = 2: OfficeWorld 70 -> 92 % (with
-    `goal_render_nearest`; unvisited starts found at step 0 from 11 to 23 of 25), NavWorld 86 -> 89 %;
-    0 turns this off. OfficeWorld 87 % at 1 cell, NavWorld 87 % at 4 cells (a policy takes 44 s
-    instead of 34 s to build)."""
+    neighbour shares any of it. 0: none."""
     render_radius_places: int = 4
     rendered_delta: float = 0.0
-    """What an unmapped pose's rendered similarity loses against a mapped pose's (it replaces
-    the filter's register_delta, the warps' one): unvisited starts 0.30 at 0.05, 0.46 at 0 and -0.03."""
+    """What an unmapped pose's rendered similarity loses against a mapped pose's (cosine; it
+    replaces the filter's `register_delta`, the warps' one)."""
     goal_render_candidates: int = 20
     """For a goal image no place shows: re-score this many of the goal localiser's candidates
     by the human cameras' views rendered there (0: the localiser's own scores)."""
     rendered_prior: float = 1.0
     """With a view model, the filter's prior weight of an unmapped pose (a mapped one weighs 1;
-    `filter.unmapped_prior` without): its rendered view is evidence as good as a place's.
-    Validation seed 2000, d = 2: NavWorld 89 -> 92 % (unvisited starts found at step 0: 38 ->
-    41 of 44) at 1.0 and at 1.5, 90 % at 0.6; OfficeWorld 92 % at 0.3, 1.0 and 1.5."""
+    `filter.unmapped_prior` without): its rendered view is evidence as good as a place's."""
     goal_render_nearest: int = 60
     """... and this many more: the unmapped poses whose rendered robot view is most like the
     goal image (one product over all of them). The localiser's candidates need a mapped
     neighbour under a warp that keeps some of the picture, which OfficeWorld's unvisited
-    goals mostly lack: validation seed 2000, d = 2, unvisited goals placed 8 -> 17 of 21
-    (the same 17 when every rendered pose is re-scored)."""
+    goals mostly lack."""
     goal_render_places: int = 10
     """... and this many places whose own views are most like it (a goal photo of a mapped place
     by another camera, at another time: never the same bytes)."""
     goal_render_beta: float = 60.0
     """Sharpness of those candidates' weights: exp(beta * similarity)."""
     plan_tau: float = 1.5
-    """The action maximises the expected exp(-cost-to-go / plan_tau) under the belief: a pose
-    hypothesis near the goal, where one wrong move costs the episode, outweighs a far one (a look-
-    alike place), whose moves all cost about the same. 0: the expected cost-to-go (QMDP).
-    Validation seeds 2000-5000 pooled, d = 2: NavWorld 91.0 -> 94.5 % (3: 94.0 %), OfficeWorld
-    95.8 % either way; NavWorld d = 5 / 10 (seeds 2000 + 3000) 92.5 -> 93.5 % / 72 -> 72 %."""
+    """The action maximises the expected exp(-cost-to-go / plan_tau) under the belief (moves): a
+    pose hypothesis near the goal, where one wrong move costs the episode, outweighs a far one (a
+    look-alike place), whose moves all cost about the same. 0: the expected cost-to-go (QMDP)."""
     arrive_belief: float = 0.5
     """The policy declares arrival (`PolicyDecision.done`, action STAY) when its probability
     that the robot is at the goal, the sum over the goal hypotheses of weight x belief at that
@@ -132,8 +117,7 @@ class MapPolicyConfig:
     register_unmapped: bool = True
     """Score the robot's view at unmapped poses by registering it with their mapped
     neighbours' views (the goal localiser's warps, on the localisation camera): a start no
-    demonstration passed can then be found. NavWorld, step-0 start localisation
-    (validation seed 2000): 0.60 without, 0.70 with."""
+    demonstration passed can then be found."""
 
 
 @dataclass
@@ -214,7 +198,7 @@ class MapPolicy:
         size = self.features.size
         warps = action_warps(
             size,
-            CAMERA_PITCH_DEG.get(cam, 0.0),
+            pm.camera_model(cam),
             pm.odometry.turn_deg,
             (self.cfg.goal_match or GoalMatchConfig()).step_zoom,
         )

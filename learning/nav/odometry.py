@@ -18,6 +18,9 @@ import numpy as np
 from ...errors import UsageError
 from ...schemas import REVERSE_ACTION, Action
 
+#: The lattice moves (STAY aside), in the order plans and tables index them.
+MOVES = (Action.FORWARD, Action.BACKWARD, Action.LEFT, Action.RIGHT)
+
 #: (step_m, turn_deg, cell_m) of each world's robot, as sim/ builds them.
 KINEMATICS: dict[str, tuple[float, float, float]] = {
     "navworld": (0.2, 30.0, 0.1),

@@ -17,6 +17,7 @@ import numpy as np
 from ...errors import LegnavError, UsageError
 from ...outputs import replacing
 from .odometry import Odometry
+from .view_model import CameraModel
 
 MAP_FORMAT = 1
 
@@ -55,6 +56,12 @@ class PlaceMap:
 
     def __len__(self) -> int:
         return len(self.coords)
+
+    def camera_model(self, name: str) -> CameraModel:
+        """Camera `name` of the rig the map's logs were recorded with (height, pitch, field of
+        view); a level camera with a 75 deg field of view where the map records none."""
+        m = (self.info.get("camera_models") or {}).get(name)
+        return CameraModel(*m) if m else CameraModel(0.0, 0.0, 75.0)
 
     # -- files ---------------------------------------------------------------------------
 

@@ -8,9 +8,8 @@ coloured points in the map frame, and any camera at any nearby pose can be rende
 (a z-buffered splat): the robot's camera (lower, pitched differently) at the place itself, or
 at a pose no person stood on, from the clouds of the places nearby.
 
-This replaces image warps (a turn's homography, a step's zoom) where a map has depth: on
-NavWorld's validation tasks (seed 2000, 150 starts) the robot's first view finds its start 0.88
-of the time instead of 0.69, an unvisited start 0.72 instead of 0.37 (docs/NAVIGATION.md).
+Where a map has depth this takes the place of image warps (a turn's homography, a step's zoom):
+it finds the robot's start more often, an unvisited one twice as often (docs/NAVIGATION.md).
 
 Camera models (height, pitch, field of view) come from the logs' rig (the human cameras) and
 from the robot's own mount; poses come from the map's lattice (odometry cell size and turn).
@@ -26,11 +25,6 @@ import numpy as np
 
 from .odometry import Odometry
 
-#: Frames are decoded at this size for depth: at 32 px a 0.5 m baseline gives under 1 px of
-#: disparity beyond 10 m; at 64 px twice that.
-VIEW_SIZE = 64
-#: Distances (m) the plane sweep tries along each ray.
-SWEEP_DEPTHS = np.geomspace(0.25, 25.0, 40)
 #: A rendered view must cover this share of the picture to be compared at all.
 MIN_COVERAGE = 0.3
 
@@ -58,49 +52,17 @@ class CameraModel:
         return np.array([x_m, y_m, self.height_m]), np.array([[r0, r1, 0.0], down, [f0, f1, f2]])
 
 
-def _rays(size: int, cam: CameraModel) -> np.ndarray:
+def rays(size: int, cam: CameraModel) -> np.ndarray:
     """(size*size, 3) camera-frame rays with z = 1, row-major pixels."""
     u, v = np.meshgrid(np.arange(size), np.arange(size))
     pix = np.stack([u.ravel(), v.ravel(), np.ones(size * size)])
     return (np.linalg.inv(cam.intrinsics(size)) @ pix).T
 
 
-def _project(X: np.ndarray, C: np.ndarray, R: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def project(X: np.ndarray, C: np.ndarray, R: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     Xc = (X - C) @ R.T
     p = Xc @ K.T
     return p[:, :2] / np.maximum(p[:, 2:3], 1e-6), Xc[:, 2]
-
-
-def stereo_depth(images: dict[str, np.ndarray], cams: dict[str, CameraModel], reference: str) -> np.ndarray:
-    """(S*S,) float32 distance along the reference camera's optical axis for each of its pixels:
-    the sweep depth where the other cameras' colours agree best (5x5 box-summed absolute error)."""
-    ref = np.asarray(images[reference], np.float32)
-    S = ref.shape[0]
-    rc = cams[reference]
-    C, R = rc.pose(0.0, 0.0, 0.0)
-    rays = _rays(S, rc) @ R  # world directions
-    flat = ref.reshape(-1, 3)
-    cost = np.zeros((len(SWEEP_DEPTHS), S * S), np.float32)
-    for name, img in images.items():
-        if name == reference:
-            continue
-        Co, Ro = cams[name].pose(0.0, 0.0, 0.0)
-        K = cams[name].intrinsics(S)
-        other = np.asarray(img, np.float32)
-        for k, t in enumerate(SWEEP_DEPTHS):
-            uv, z = _project(C + t * rays, Co, Ro, K)
-            smp = cv2.remap(
-                other,
-                uv[:, 0].astype(np.float32).reshape(S, S),
-                uv[:, 1].astype(np.float32).reshape(S, S),
-                cv2.INTER_LINEAR,
-                borderMode=cv2.BORDER_CONSTANT,
-                borderValue=(-1e3, -1e3, -1e3),
-            ).reshape(-1, 3)
-            err = np.abs(smp - flat).sum(axis=1)
-            err[(z <= 0) | (smp[:, 0] < -100)] = 200.0  # behind the camera or outside its picture
-            cost[k] += cv2.boxFilter(err.reshape(S, S), -1, (5, 5)).ravel()
-    return SWEEP_DEPTHS[np.argmin(cost, axis=0)].astype(np.float32)
 
 
 class ViewModel:
@@ -113,7 +75,7 @@ class ViewModel:
         self.coords, self.depth, self.colour = coords, depth, colour
         self.size = int(round(math.sqrt(depth.shape[1])))
         self.reference, self.odo = reference, odometry
-        self._rays = _rays(self.size, reference)
+        self._rays = rays(self.size, reference)
 
     def _metric(self, pose: np.ndarray) -> tuple[float, float, float]:
         x, y, h = (int(v) for v in pose)
@@ -138,7 +100,7 @@ class ViewModel:
         S = self.size
         X, col = cloud
         C, R = camera.pose(*self._metric(pose))
-        uv, z = _project(X, C, R, camera.intrinsics(S))
+        uv, z = project(X, C, R, camera.intrinsics(S))
         u, v = np.round(uv[:, 0]).astype(np.int64), np.round(uv[:, 1]).astype(np.int64)
         ok = (z > 0.05) & (u >= 0) & (u < S) & (v >= 0) & (v < S)
         order = np.argsort(-z[ok])  # far first: the nearest point is written last

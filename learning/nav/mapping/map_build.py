@@ -37,17 +37,19 @@ from typing import Any
 
 import numpy as np
 
-from ...progress import progress_bar
-from ...errors import UsageError
-from ...schemas import OWN_SOURCES, Action, Source
-from ..data.datasets import StepTable
-from .features import PixelFeatures
-from .odometry import Odometry
-from .pair_labels import PairLabelConfig, predict_moves, train_pair_net, transition_views, unchanged_views
+from ....progress import progress_bar
+from ....errors import UsageError
+from ....schemas import OWN_SOURCES, Action, Source
+from ...data.datasets import StepTable
+from ..features import PixelFeatures
+from ..odometry import Odometry
+from ...train.pair_net import PairLabelConfig, train_pair_net
+from .pair_labels import predict_moves, transition_views, unchanged_views
 from .map_verify import BridgeVerifier
 from .place_links import LinkConfig, align, appearance_links, link_features, segments
-from .place_map import PlaceMap
-from .view_model import VIEW_SIZE, CameraModel, stereo_depth
+from ..place_map import PlaceMap
+from ..view_model import CameraModel
+from .stereo import VIEW_SIZE, stereo_depth
 
 
 LABEL_SOURCES = {
@@ -195,6 +197,7 @@ def _place_depth(
     """Each place's depth and reference picture at VIEW_SIZE (the step's frames decoded again at
     that size); (None, None) when the logs' rig has no two cameras at different heights."""
     models = {name: CameraModel(c.height_m, c.pitch_deg, c.fov_deg or 75.0) for name, c in rig.items()}
+    info["camera_models"] = {c: [m.height_m, m.pitch_deg, m.fov_deg] for c, m in models.items()}
     if len({m.height_m for m in models.values()}) < 2:
         return None, None
     ref = min(models, key=lambda c: models[c].height_m)
@@ -214,7 +217,6 @@ def _place_depth(
         depth[j] = stereo_depth(imgs, {c: models[c] for c in present}, ref)
         colour[j] = imgs[ref].reshape(-1, 3)
     info["view_reference"] = ref
-    info["camera_models"] = {c: [m.height_m, m.pitch_deg, m.fov_deg] for c, m in models.items()}
     return depth, colour
 
 
@@ -416,8 +418,7 @@ def _transitions(
 
 def _edges(pq: np.ndarray, actions: np.ndarray, confidence: np.ndarray) -> list[tuple[int, int, int, float]]:
     """Transitions with their votes' weight: the label's odds p / (1 - p), so a sure
-    label outweighs any number of doubtful ones and the map grows through sure ones first
-    (NavWorld, IDM labels 98.9 % right: 97.6 % of places right with odds, 86.9 % with p)."""
+    label outweighs any number of doubtful ones and the map grows through sure ones first."""
     p = np.clip(confidence, 1e-6, 1 - 1e-12)
     odds = p / (1 - p)
     return [(int(a_), int(b), int(c), float(w)) for (a_, c), b, w in zip(pq, actions, odds)]

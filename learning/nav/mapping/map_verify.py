@@ -21,10 +21,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ...progress import progress_bar
-from .odometry import Odometry
-from .goal_match import MOVES, masked_ncc
-from .view_model import MIN_COVERAGE, CameraModel, ViewModel
+from ....progress import progress_bar
+from ..goal_match import masked_ncc
+from ..odometry import MOVES, Odometry
+from ..view_model import MIN_COVERAGE, CameraModel, ViewModel
 
 
 @dataclass

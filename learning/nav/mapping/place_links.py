@@ -31,8 +31,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from ...schemas import Action
-from .odometry import Odometry
+from ....schemas import Action
+from ..odometry import Odometry
 
 Pose = tuple[int, int, int]
 

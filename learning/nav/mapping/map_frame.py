@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from .place_map import PlaceMap
+from ..place_map import PlaceMap
 
 
 @dataclass(frozen=True)
