@@ -16,7 +16,7 @@ from typing import NoReturn
 from . import __version__
 from .errors import LegnavError
 from .flags import check_outputs
-from .schemas.log.signals import exit_on_signals
+from .log.signals import exit_on_signals
 
 #: Modules with a `register(subparsers)` function, in `--help` order.
 COMMAND_MODULES = [

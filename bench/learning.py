@@ -137,14 +137,14 @@ def _ensure_data(data: Path) -> tuple[Path, Path]:
 
 def navworld(args: argparse.Namespace) -> dict[str, Any]:
     from legnav.learning.labels.idm_labels import idm_labels
-    from legnav.schemas.log.labels import write_labels
+    from legnav.log.labels import write_labels
     from legnav.learning.labels.flow_labels import flow_labels
     from legnav.learning.evaluation.metrics import fdn_reconstruction, fdn_retrieval, idm_accuracy, label_accuracy
     from legnav.learning.models.fdn import load_fdn
     from legnav.learning.train.fdn import TrainFDNOptions, train_fdn
     from legnav.learning.train.idm import TrainIDMOptions, load_idm, train_idm
     from legnav.learning.data.datasets import Split
-    from legnav.schemas.log import expand_logs
+    from legnav.log import expand_logs
     from legnav.schemas import Source
 
     torch.set_num_threads(args.threads)

@@ -38,7 +38,7 @@ import cv2
 import numpy as np
 import zenoh
 
-from legnav.schemas.log import LogReader
+from legnav.log import LogReader
 from legnav.robot_link import codec, qos
 from legnav.robot_link.adapter import CapturedFrame, Observation, RobotAdapter
 from legnav.robot_link.agent import Agent, AgentConfig

@@ -18,8 +18,8 @@ from pathlib import Path
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
-from legnav.schemas.log import LogWriter
-from legnav.schemas.log import LogReader
+from legnav.log import LogWriter
+from legnav.log import LogReader
 from legnav.schemas import LogKind, LogMetadata, messages, schema_text, serialize, topics
 
 PAYLOAD = os.urandom(5000)

@@ -30,7 +30,7 @@ import cv2
 from legnav.recorder.cameras import CameraConfig, SyntheticWalk
 from legnav.recorder.ingest import IngestConfig, ingest
 from legnav.recorder.record import RecordConfig, record
-from legnav.schemas.log import LogReader
+from legnav.log import LogReader
 from legnav.schemas import messages, topics
 
 NAMES = ("head", "chest", "waist")

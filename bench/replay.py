@@ -36,8 +36,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from legnav.schemas.log import LogWriter
-from legnav.schemas.log import labels_path
+from legnav.log import LogWriter
+from legnav.log import labels_path
 from legnav.replay.rerun_sinks import rerun_cli
 from legnav.schemas import Action, CameraSpec, LogKind, LogMetadata, Outcome, Role, Source, messages, topics
 
@@ -145,7 +145,7 @@ def main() -> None:
         read_only = lambda log: [  # noqa: E731
             sys.executable,
             "-c",
-            "try:\n    from legnav.schemas.log import LogReader\n"
+            "try:\n    from legnav.log import LogReader\n"
             "except ImportError:  # a checkout from before the log core moved\n"
             "    from legnav.replay import LogReader\n"
             f"with LogReader({str(log)!r}) as r:\n    sum(1 for _ in r.messages())",
@@ -235,7 +235,7 @@ def _rerun_version() -> str:
 
 
 def _messages(log: Path):
-    from legnav.schemas.log import LogReader
+    from legnav.log import LogReader
 
     with LogReader(log) as r:
         yield from r.messages()

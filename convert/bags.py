@@ -25,10 +25,10 @@ from typing import Any
 from ..progress import progress_bar
 from ..errors import LogError, UsageError
 from ..outputs import write_error
-from ..schemas.log.writer import LogWriter
+from ..log.writer import LogWriter
 from ..schemas import RECORD_NAME, CameraSpec, LogKind, LogMetadata, Role, typestore
 from .bag_import import ConvertOptions, Route, TopicMap, camera_name, parse_map, plan_routes, to_legnav
-from ..schemas.log.reader import MCAP_MAGIC, LogReader
+from ..log.reader import MCAP_MAGIC, LogReader
 
 
 @dataclass
@@ -76,7 +76,7 @@ def convert(src: str | Path, dst: str | Path, options: ConvertOptions = ConvertO
         return bag_to_log(bag, dst, options)
     # A bare MCAP cut short (rosbags needs its footer): read up to the break, as info,
     # replay and recover do, through a recovered copy that goes when the conversion ends.
-    from ..schemas.log.recover import NothingKept, recover
+    from ..log.recover import NothingKept, recover
 
     with tempfile.TemporaryDirectory(prefix=".legnav-convert-", dir=dst.parent) as tmp:
         whole = Path(tmp) / src.name

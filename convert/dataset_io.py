@@ -19,8 +19,8 @@ from ..progress import progress_bar as _progress_bar
 from ..errors import LogError
 from ..schemas import OWN_SOURCES, Action, LogMetadata, Outcome, Source, messages, topics
 from ..schemas.messages import NS_PER_S
-from ..schemas.log.reader import LogReader
-from ..schemas.log.steps import StepView, read_steps
+from ..log.reader import LogReader
+from ..log.steps import StepView, read_steps
 
 #: Stamp of the first frame of an episode that records none (a dataset from elsewhere).
 T0_NS = 1_700_000_000 * NS_PER_S
@@ -152,7 +152,7 @@ def write_label_sidecar(path: Path, labels: Labels) -> None:
     """The collected labels as the log's label sidecar (one source after another)."""
     if not labels:
         return
-    from ..schemas.log.labels import Label, write_labels
+    from ..log.labels import Label, write_labels
 
     for source, entries in labels.items():
         write_labels(path, [Label(idx, t, rec[0], rec[1]) for idx, t, rec in entries], source)

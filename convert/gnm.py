@@ -58,8 +58,8 @@ from .dataset_io import (
     write_label_sidecar,
     write_step_actions,
 )
-from ..schemas.log.logset import expand_logs
-from ..schemas.log.steps import StepView
+from ..log.logset import expand_logs
+from ..log.steps import StepView
 
 TRAJ_DATA = "traj_data.pkl"
 ACTIONS = "actions.pkl"
@@ -509,7 +509,7 @@ def _write_log(
     config: dict[str, Any],
     options: GnmImportOptions,
 ) -> None:
-    from ..schemas.log.writer import LogWriter
+    from ..log.writer import LogWriter
 
     side = traj.sidecar or {}
     n = len(traj.frames)

@@ -28,8 +28,8 @@ from ..errors import LogError, UsageError
 from ..outputs import check_output, replacing_folder
 from ..schemas import Action, CameraSpec, LogMetadata, Role, Source
 from ..schemas.messages import NS_PER_S
-from ..schemas.log.logset import expand_logs
-from ..schemas.log.steps import StepView
+from ..log.logset import expand_logs
+from ..log.steps import StepView
 from .dataset_io import actions_by_source, progress_bar, read_export_log
 from .lerobot_format import (
     CODEBASE_VERSION,

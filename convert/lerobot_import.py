@@ -468,7 +468,7 @@ def _write_log(
     side: dict[str, Any] | None,
     options: LeRobotImportOptions,
 ) -> None:
-    from ..schemas.log.writer import LogWriter
+    from ..log.writer import LogWriter
 
     ep = int(row["episode_index"])
     meta = _import_metadata(ds, row, frames, side, options)

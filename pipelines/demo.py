@@ -95,7 +95,7 @@ def run_demo(out_dir: str | Path, cfg: ExperimentConfig = DEMO, *, minutes: floa
     from ..replay.rerun_replay import ReplayOptions
     from ..replay.rerun_sinks import replay_save
     from ..sim import make_world
-    from ..schemas.log import expand_logs
+    from ..log import expand_logs
     from ..learning.evaluation.evaluate import EvalConfig, evaluate_policy, write_reports
     from ..learning.policy import load_policy
 

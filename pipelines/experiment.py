@@ -393,7 +393,7 @@ def _label_idm(demos: Path, fdn_path: Path, idm_path: Path, marker: Path, cfg: E
     from ..learning.data.datasets import StepTable
     from ..learning.models.device import pick_device
     from ..learning.labels.idm_labels import idm_labels
-    from ..schemas.log.labels import write_labels
+    from ..log.labels import write_labels
     from ..learning.models.fdn import load_fdn
     from ..learning.train.idm import load_idm
 

@@ -34,7 +34,7 @@ from ..errors import LogError, UsageError
 from ..schemas import CameraSpec, LogKind, LogMetadata, Role, messages, topics
 from .align import AlignConfig, MotionMeter, MotionSignal, OffsetEstimate, align, creation_time
 from ..media import not_a_video, same_files
-from ..schemas.log.writer import LogWriter
+from ..log.writer import LogWriter
 
 log = logging.getLogger("legnav")
 

@@ -22,8 +22,8 @@ from ..progress import progress_bar
 from ..errors import LogError, UsageError
 from ..schemas import CameraSpec, LogKind, LogMetadata, Role, messages, topics
 from .cameras import Camera, CameraConfig, CameraStats, open_cameras
-from ..schemas.log.signals import exit_on_signals
-from ..schemas.log.writer import LogWriter
+from ..log.signals import exit_on_signals
+from ..log.writer import LogWriter
 
 log = logging.getLogger("legnav")
 

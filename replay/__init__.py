@@ -1,2 +1,2 @@
 """Replay: logs in rerun (native viewer, web viewer, .rrd). Reading logs is the log core's
-(`legnav.schemas.log`); conversion to and from ROS bags, GNM and LeRobot is `legnav.convert`'s."""
+(`legnav.log`); conversion to and from ROS bags, GNM and LeRobot is `legnav.convert`'s."""

@@ -43,8 +43,8 @@ def register(sub: Any) -> None:
 
 def _info(args: argparse.Namespace) -> int:
     from ..errors import LegnavError
-    from ..schemas.log.info import format_info, log_info
-    from ..schemas.log.logset import expand_logs
+    from ..log.info import format_info, log_info
+    from ..log.logset import expand_logs
 
     bad: list[LegnavError] = []
     for i, path in enumerate(expand_logs(args.logs, check=False)):
@@ -69,7 +69,7 @@ def _info(args: argparse.Namespace) -> int:
 
 
 def _recover(args: argparse.Namespace) -> int:
-    from ..schemas.log.recover import recover
+    from ..log.recover import recover
 
     result = recover(args.log, args.output, overwrite=args.force)
     state = "input was complete" if result.complete else f"input broke off: {result.reason}"

@@ -29,12 +29,12 @@ from ..schemas import topics
 from ..schemas.messages import NS_PER_S
 from ._rerun import blueprint as bp
 from ._rerun import cameras as rerun_cameras, rows as rerun_rows
-from ..schemas.log.logset import expand_logs, labels_path
-from ..schemas.log.reader import LogReader
+from ..log.logset import expand_logs, labels_path
+from ..log.reader import LogReader
 from ._rerun.mapping import LogStreamer, image_camera
 from ._rerun.native import Recording
 from ._rerun.spans import SpanMapper
-from ..schemas.log.steps import DEFAULT_TOLERANCE_S
+from ..log.steps import DEFAULT_TOLERANCE_S
 
 _log = logging.getLogger("legnav")
 

@@ -15,7 +15,7 @@ import threading
 import time
 from pathlib import Path
 
-from ..schemas.log import LogWriter
+from ..log import LogWriter
 from ..schemas import LogMetadata, Outcome, messages, topics
 from .codec import STATUS_TYPE
 

@@ -28,7 +28,7 @@ from tqdm import tqdm
 
 from ..progress import progress_bar
 from ..errors import LegnavError, LogError, UsageError
-from ..schemas.log import exit_on_signals
+from ..log import exit_on_signals
 from ..schemas import Action, Outcome, Source
 from .body import PersonPath, RobotBody
 from .lattice import ACTIONS

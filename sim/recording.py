@@ -14,7 +14,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from ..schemas.log import LogWriter
+from ..log import LogWriter
 from ..schemas import Action, LogKind, LogMetadata, Outcome, Source, messages, topics
 from ..schemas.messages import NS_PER_S
 from .lattice import State

@@ -29,7 +29,7 @@ import numpy as np
 from ..errors import UsageError
 from ..schemas import Action, CameraSpec
 from .names import WORLD_NAMES
-from ..schemas.log.frame_cache import cache_root
+from ..log.frame_cache import cache_root
 from .frame_cache import FrameCache
 from .lattice import Lattice, State
 from .navworld import navworld_layout

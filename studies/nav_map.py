@@ -38,7 +38,7 @@ from legnav.learning.nav.mapping.map_verify import BridgeVerifier
 from legnav.learning.nav.map_policy import MapPolicy, MapPolicyConfig
 from legnav.learning.nav.place_map import PlaceMap
 from legnav.learning.nav.view_model import CameraModel
-from legnav.schemas.log.steps import ActionRecord
+from legnav.log.steps import ActionRecord
 from legnav.schemas import Action, Source
 from legnav.sim import NavEnv, make_world
 

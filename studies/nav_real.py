@@ -406,7 +406,7 @@ def cmd_tolerance(a: argparse.Namespace) -> None:
     from pathlib import Path
 
     from legnav.schemas import topics
-    from legnav.schemas.log import LogReader, read_steps
+    from legnav.log import LogReader, read_steps
 
     turn = math.radians(a.turn_deg)
     for d in sorted(Path(a.eval_logs).iterdir()):

@@ -7,7 +7,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from legnav.schemas.log import LogWriter
+from legnav.log import LogWriter
 from legnav.schemas import Action, CameraSpec, LogKind, LogMetadata, Role, Source, messages, topics
 
 T0_NS = 1_700_000_000 * 1_000_000_000

@@ -194,13 +194,14 @@ def test_the_run_time_check_sees_a_build_import():
 BASE = {"legnav", "legnav.errors", "legnav.flags", "legnav.outputs", "legnav.lazy"}
 MAY_IMPORT = {
     "schemas": set(),
-    "recorder": {"schemas", "replay"},
-    "convert": {"schemas"},
-    "replay": {"schemas", "convert"},
-    "sim": {"schemas"},
-    "learning": {"schemas", "replay", "sim"},
-    "robot_link": {"schemas", "replay", "sim", "learning"},
-    "pipelines": {"schemas", "replay", "sim", "learning"},
+    "log": {"schemas"},
+    "recorder": {"schemas", "log", "replay"},
+    "convert": {"schemas", "log"},
+    "replay": {"schemas", "log", "convert"},
+    "sim": {"schemas", "log"},
+    "learning": {"schemas", "log", "replay", "sim"},
+    "robot_link": {"schemas", "log", "replay", "sim", "learning"},
+    "pipelines": {"schemas", "log", "replay", "sim", "learning"},
 }
 
 
@@ -226,7 +227,8 @@ def test_each_folder_imports_only_the_layers_below_it():
 
 
 def test_the_layer_check_sees_an_upward_import():
-    assert _folder("legnav.schemas.log.reader") == "schemas" and "learning" not in MAY_IMPORT["schemas"]
+    assert _folder("legnav.log.reader") == "log" and "learning" not in MAY_IMPORT["log"]
+    assert _folder("legnav.schemas.cdr") == "schemas" and "log" not in MAY_IMPORT["schemas"]
 
 
 def test_the_policy_seam_imports_no_torch():

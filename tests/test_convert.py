@@ -16,7 +16,7 @@ from rosbags.typesys import Stores, get_typestore
 
 from legnav.cli import main
 from legnav.errors import LegnavError, LogError, UsageError
-from legnav.schemas.log import LogReader, read_steps
+from legnav.log import LogReader, read_steps
 from legnav.convert.bags import (
     ConvertOptions,
     bag_message_counts,

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from legnav.schemas.log import LogReader, LogWriter
+from legnav.log import LogReader, LogWriter
 from legnav.schemas import LogKind, LogMetadata
 from logfactory import write_walk_log
 

@@ -20,7 +20,7 @@ from legnav.learning.models.fdn import FDN, preset
 from legnav.learning.models.imitation import UPN, UPNConfig
 from legnav.learning.policy import OraclePolicy, RandomPolicy, load_policy
 from legnav.learning.train.imitation import ImitationTrainConfig, save_upn
-from legnav.schemas.log import LogReader, read_steps
+from legnav.log import LogReader, read_steps
 from legnav.schemas import Action, LogKind, Outcome, Source, topics
 from legnav.sim import make_world
 

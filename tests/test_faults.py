@@ -188,7 +188,7 @@ def test_recover_interrupted_leaves_no_temporary_file(sig: int, tmp_path: Path) 
     left = sorted(p.name for p in out_dir.iterdir())
     if proc.returncode == 0:  # the signal came as the last bytes went out: then the output is whole
         assert left == ["fixed.mcap"]
-        from legnav.schemas.log import LogReader
+        from legnav.log import LogReader
 
         with LogReader(out_dir / "fixed.mcap") as fixed, LogReader(src) as original:
             assert fixed.message_counts() == original.message_counts()

@@ -14,9 +14,9 @@ import pytest
 import yaml
 from PIL import Image
 
-from legnav.schemas.log.labels import Label, write_labels
-from legnav.schemas.log.writer import LogWriter
-from legnav.schemas.log import LogReader, labels_path, read_steps
+from legnav.log.labels import Label, write_labels
+from legnav.log.writer import LogWriter
+from legnav.log import LogReader, labels_path, read_steps
 from legnav.schemas import Source, topics
 from logfactory import cli_fails, collect_rig_logs, run_cli
 

@@ -11,7 +11,7 @@ import torch
 
 from legnav.cli import main
 from legnav.learning.models.checkpoint import load_checkpoint
-from legnav.schemas.log.frame_cache import file_sha256
+from legnav.log.frame_cache import file_sha256
 from legnav.learning.models.idm import IDM, IDMConfig
 from toy_world import ToyWorld
 

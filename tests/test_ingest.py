@@ -20,7 +20,7 @@ from legnav.cli import main
 from legnav.recorder.cameras import SyntheticWalk
 from legnav.recorder.align import mp4_creation_time
 from legnav.recorder.ingest import IngestConfig, ingest
-from legnav.schemas.log import LogReader, read_steps
+from legnav.log import LogReader, read_steps
 from legnav.schemas import LogKind, messages, topics
 
 NAMES = ("head", "chest", "waist")

@@ -16,7 +16,7 @@ from mcap.writer import Writer
 from rosbags.highlevel import AnyReader
 
 from legnav.cli import main
-from legnav.schemas.log import LogReader
+from legnav.log import LogReader
 from legnav.schemas import schema_text, serialize, messages, topics
 from logfactory import T0_NS, jpeg_of, write_walk_log
 
@@ -214,8 +214,8 @@ def test_replay_shows_image_topics_by_any_name(tmp_path: Path, capsys) -> None:
 def test_action_lanes_show_each_steps_own_value(tmp_path: Path) -> None:
     """A lane does not keep showing an earlier step's action or label on a step that has
     none of its source (a label undone, the last step of an episode)."""
-    from legnav.schemas.log.labels import Label, write_labels
-    from legnav.schemas.log import read_steps
+    from legnav.log.labels import Label, write_labels
+    from legnav.log import read_steps
     from legnav.replay.rerun_replay import ReplayOptions
     from legnav.replay.rerun_sinks import replay_save
     from legnav.schemas import Action, Source

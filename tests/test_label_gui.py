@@ -20,9 +20,9 @@ from pathlib import Path
 import pytest
 
 from legnav.learning.labels.gui.store import LabelStore
-from legnav.schemas.log import LogWriter
-from legnav.schemas.log import LogReader, labels_path, read_steps
-from legnav.schemas.log.steps import read_labels
+from legnav.log import LogWriter
+from legnav.log import LogReader, labels_path, read_steps
+from legnav.log.steps import read_labels
 from legnav.schemas import Action, LogKind, LogMetadata, Source, messages, topics
 from logfactory import T0_NS, write_walk_log
 

@@ -14,10 +14,10 @@ import pytest
 
 from legnav.errors import LogError
 from legnav.learning.labels.gui.store import LabelStore
-from legnav.schemas.log.labels import Label, write_labels
-from legnav.schemas.log import LogWriter
-from legnav.schemas.log import LogReader, labels_path, read_steps
-from legnav.schemas.log.steps import read_labels
+from legnav.log.labels import Label, write_labels
+from legnav.log import LogWriter
+from legnav.log import LogReader, labels_path, read_steps
+from legnav.log.steps import read_labels
 from legnav.schemas import Action, LogKind, LogMetadata, Source, messages, topics
 from logfactory import T0_NS, write_walk_log
 from test_label_gui import Server, server_factory  # noqa: F401 - the fixture

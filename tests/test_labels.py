@@ -13,10 +13,10 @@ import torch
 
 from legnav.cli import main
 from legnav.learning.labels.flow_labels import classify, measure
-from legnav.schemas.log.frame_cache import file_sha256
-from legnav.schemas.log.labels import Label, write_labels
+from legnav.log.frame_cache import file_sha256
+from legnav.log.labels import Label, write_labels
 from toy_world import ToyWorld
-from legnav.schemas.log import LogReader, labels_path, read_steps
+from legnav.log import LogReader, labels_path, read_steps
 from legnav.schemas import Action, LogKind, Source, topics
 
 FAST = ["--threads", "1", "--quiet"]

@@ -16,9 +16,9 @@ from legnav.learning.data.datasets import (
     split_episodes,
     transitions,
 )
-from legnav.schemas.log.frame_cache import decode_frame, default_cache_dir
+from legnav.log.frame_cache import decode_frame, default_cache_dir
 from toy_world import ToyState, ToyWorld
-from legnav.schemas.log import read_steps
+from legnav.log import read_steps
 from legnav.schemas import Action, Role, Source
 
 SIZE = 32

@@ -18,8 +18,8 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from legnav.schemas.log.labels import Label, write_labels
-from legnav.schemas.log import LogReader, labels_path, read_steps
+from legnav.log.labels import Label, write_labels
+from legnav.log import LogReader, labels_path, read_steps
 from legnav.schemas import Action, Source, topics
 from logfactory import cli_fails, collect_rig_logs, run_cli
 

@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 import zenoh
 
-from legnav.schemas.log.reader import LogReader
-from legnav.schemas.log.steps import read_steps
+from legnav.log.reader import LogReader
+from legnav.log.steps import read_steps
 from legnav.robot_link import codec, keys
 from legnav.robot_link.agent import Agent, AgentConfig
 from legnav.robot_link.autonomy import FixedPolicy

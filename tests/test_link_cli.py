@@ -213,7 +213,7 @@ def test_keyboard_teleop_in_a_real_terminal(tmp_path: Path) -> None:
     """`legnav drive` in a tmux pane reads raw keys: w, a, then q."""
     import os
 
-    from legnav.schemas.log.steps import read_steps
+    from legnav.log.steps import read_steps
     from legnav.robot_link.agent import Agent, AgentConfig
     from legnav.robot_link.session import SessionConfig
     from legnav.robot_link.sim_adapter import SimAdapter

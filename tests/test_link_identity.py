@@ -200,7 +200,7 @@ def test_a_run_recorded_under_protocol_1_still_decodes_its_status(tmp_path: Any)
     from mcap.writer import Writer
 
     from legnav.schemas import schema_text
-    from legnav.schemas.log import LogReader
+    from legnav.log import LogReader
 
     text = schema_text(codec.STATUS_TYPE).decode()
     old_text = "\n".join(line for line in text.splitlines() if not line.startswith("uint32 rejected_no_token"))

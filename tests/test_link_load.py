@@ -21,8 +21,8 @@ from test_link import KEY_OF, drive_config, free_endpoint, serve
 
 from legnav.robot_link.controller import Controller
 from legnav.schemas import Action, LogKind, Source, topics
-from legnav.schemas.log.reader import LogReader
-from legnav.schemas.log.steps import read_steps
+from legnav.log.reader import LogReader
+from legnav.log.steps import read_steps
 from legnav.schemas.messages import stamp_ns
 
 SESSIONS = 40
@@ -99,7 +99,7 @@ def test_a_robot_log_step_takes_the_newest_pose_and_frame_at_or_before_it(tmp_pa
     from logfactory import T0_NS, jpeg_of
 
     from legnav.schemas import LogMetadata, messages
-    from legnav.schemas.log import LogWriter
+    from legnav.log import LogWriter
 
     log, t = tmp_path / "run.mcap", T0_NS
     before, after = t - 40_000_000, t + 2_000_000

@@ -36,8 +36,8 @@ from legnav.robot_link.controller import Controller, DriveConfig
 from legnav.robot_link.session import SessionConfig
 from legnav.robot_link.sim_adapter import SimAdapter, make_sim_adapter
 from legnav.schemas import Action, Outcome, Source, topics
-from legnav.schemas.log.reader import LogReader
-from legnav.schemas.log.steps import read_steps
+from legnav.log.reader import LogReader
+from legnav.log.steps import read_steps
 from legnav.sim import NavEnv, make_world
 from legnav.sim.collect import collect_demos
 

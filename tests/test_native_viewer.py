@@ -147,7 +147,7 @@ def grab(display: str) -> np.ndarray:
 
 def last_frames(log: Path) -> dict[str, np.ndarray]:
     """Each camera's last frame in `log`, grey: what the viewer shows at the end of the timeline."""
-    from legnav.schemas.log import LogReader
+    from legnav.log import LogReader
     from legnav.schemas import topics
 
     last: dict[str, bytes] = {}

@@ -233,7 +233,7 @@ def test_map_policy_reaches_goals_a_demo_passed(sim_logs, expert_map):
         assert beside <= set(srcs)
         beside_found += bool(beside)
     assert beside_found > 100
-    from legnav.schemas.log import read_steps
+    from legnav.log import read_steps
 
     world = make_world("navworld", image_size=64)
     try:

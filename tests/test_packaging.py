@@ -35,8 +35,8 @@ def test_wheel_holds_the_package_and_imports(tmp_path: Path) -> None:
     for must in (
         "legnav/__init__.py",
         "legnav/cli.py",
-        "legnav/schemas/log/writer.py",
-        "legnav/schemas/log/reader.py",
+        "legnav/log/writer.py",
+        "legnav/log/reader.py",
         "legnav/schemas/msg/NavAction.msg",
         "legnav/sim/__init__.py",
         "legnav/learning/__init__.py",
@@ -49,6 +49,13 @@ def test_wheel_holds_the_package_and_imports(tmp_path: Path) -> None:
     ):
         assert must in names, must
     assert not any(n.startswith("legnav/tests/") for n in names)
+    # every folder of the package with an __init__.py is in the wheel: pyproject's list is whole
+    outside = {"tests", "bench", "studies", "build", "docs"}
+    for init in ROOT.rglob("__init__.py"):
+        rel = init.relative_to(ROOT)
+        if rel.parts[0] in outside or any(p.startswith(".") for p in rel.parts):
+            continue
+        assert f"legnav/{rel.as_posix()}" in names, f"{rel.parent}/ is missing from pyproject's package list"
     site = tmp_path / "site"
     subprocess.run(
         [sys.executable, "-m", "pip", "install", "--no-deps", "-q", "--target", str(site), str(wheel)],

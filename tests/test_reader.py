@@ -12,8 +12,8 @@ from rosbags.rosbag2 import Writer as BagWriter
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from legnav.errors import NotALogError
-from legnav.schemas.log import LogWriter
-from legnav.schemas.log import LogReader, LogSet, expand_logs, labels_path, read_steps
+from legnav.log import LogWriter
+from legnav.log import LogReader, LogSet, expand_logs, labels_path, read_steps
 from legnav.schemas import NO_ACTION, Action, LogKind, LogMetadata, Source, messages, topics
 
 from logfactory import T0_NS

@@ -12,7 +12,7 @@ import pytest
 from legnav.cli import main
 from legnav.errors import UsageError
 from legnav.schemas import Action
-from legnav.schemas.log import LogReader, read_steps
+from legnav.log import LogReader, read_steps
 from legnav.sim import NavEnv, make_world
 from legnav.sim.body import PersonPath, RobotBody, goal_photo
 from legnav.sim.realism import PROFILES, Realism, parse_realism, realism_of

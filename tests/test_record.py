@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from legnav.recorder.cameras import SyntheticWalk
-from legnav.schemas.log import LogReader, read_steps
+from legnav.log import LogReader, read_steps
 from legnav.schemas import LogKind, Role, messages, topics
 
 SIZE = (160, 120)

@@ -16,8 +16,8 @@ from rerun.chunk import RrdReader
 
 from legnav.cli import main
 from legnav.errors import UsageError
-from legnav.schemas.log import LogWriter
-from legnav.schemas.log import labels_path
+from legnav.log import LogWriter
+from legnav.log import labels_path
 from legnav.replay.rerun_replay import ReplayOptions
 from legnav.replay.rerun_sinks import replay_save
 from legnav.schemas import Action, CameraSpec, LogKind, LogMetadata, Outcome, Role, Source, messages, topics
@@ -423,7 +423,7 @@ def test_span_nearest_step_is_the_streamers() -> None:
 
 def test_rerun_labels_reader_equals_read_labels(tmp_path: Path) -> None:
     from legnav.replay._rerun import rows as rerun_rows
-    from legnav.schemas.log.steps import read_labels
+    from legnav.log.steps import read_labels
     from legnav.schemas import NO_ACTION
 
     sidecar = tmp_path / "x.labels.mcap"
@@ -466,7 +466,7 @@ def test_rerun_labels_reader_without_retractions_equals_read_labels(tmp_path: Pa
     """The quick path of `rerun_rows.read_labels` (no NO_ACTION in the sidecar): the
     newest label per step and source wins, written in or out of log-time order."""
     from legnav.replay._rerun import rows as rerun_rows
-    from legnav.schemas.log.steps import read_labels
+    from legnav.log.steps import read_labels
 
     sidecar = tmp_path / "y.labels.mcap"
     with LogWriter(sidecar, LogMetadata(kind=LogKind.LABELS)) as lab:

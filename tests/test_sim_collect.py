@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from legnav.cli import main
-from legnav.schemas.log import LogReader, read_steps
+from legnav.log import LogReader, read_steps
 from legnav.schemas import Action, LogKind, Outcome, Source, topics
 from legnav.sim import make_world
 from legnav.sim.collect import collect_demos, collect_walks

@@ -22,8 +22,8 @@ import numpy as np
 import pytest
 from test_replay_rerun import write_sim_log
 
-from legnav.schemas.log import LogWriter
-from legnav.schemas.log import labels_path, read_steps
+from legnav.log import LogWriter
+from legnav.log import labels_path, read_steps
 from legnav.schemas import Action, LogKind, LogMetadata, Source, messages, topics
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"

@@ -16,8 +16,8 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
 from legnav.errors import LogError
-from legnav.schemas.log import LogWriter
-from legnav.schemas.log import LogReader
+from legnav.log import LogWriter
+from legnav.log import LogReader
 from legnav.schemas import LogKind, LogMetadata, messages, topics
 
 from logfactory import T0_NS, jpeg_of
@@ -110,8 +110,8 @@ def test_idle_chunk_is_flushed_within_the_period(tmp_path: Path) -> None:
 CHILD = textwrap.dedent(
     """
     import sys, threading, time
-    from legnav.schemas.log import LogWriter
-    from legnav.schemas.log import exit_on_signals
+    from legnav.log import LogWriter
+    from legnav.log import exit_on_signals
     from legnav.schemas import LogMetadata, messages, topics
     jpg = bytes(range(256)) * 20
     stop = threading.Event()

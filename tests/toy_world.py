@@ -18,7 +18,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from legnav.schemas.log import LogWriter
+from legnav.log import LogWriter
 from legnav.schemas import Action, CameraSpec, LogKind, LogMetadata, Role, Source, messages, topics
 
 NS_PER_STEP = 1_000_000_000  # a deterministic clock: 1 s per step, like the sim

@@ -22,11 +22,11 @@ import numpy as np
 
 from ...errors import LegnavError
 from ...progress import progress_bar
-from ...schemas.log import expand_logs, read_steps
-from ...schemas.log.reader import LogReader
-from ...schemas.log.steps import ActionRecord
+from ...log import expand_logs, read_steps
+from ...log.reader import LogReader
+from ...log.steps import ActionRecord
 from ...schemas import OWN_SOURCES, Action, LogMetadata, Role, Source
-from ...schemas.log.frame_cache import FrameStore, file_sha256, open_frames
+from ...log.frame_cache import FrameStore, file_sha256, open_frames
 
 
 @dataclass

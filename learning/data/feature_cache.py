@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ...schemas.log.frame_cache import default_cache_dir
+from ...log.frame_cache import default_cache_dir
 
 
 def feature_key(fdn_sha256: str, log_sha256: str, cameras: Sequence[str], size: int) -> str:

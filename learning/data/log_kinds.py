@@ -8,7 +8,7 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 
 from ...errors import LogError
-from ...schemas.log import LogReader, expand_logs
+from ...log import LogReader, expand_logs
 from ...schemas import Role, topics
 
 #: What a demonstration is, for the messages.

@@ -36,7 +36,7 @@ import numpy as np
 
 from ...progress import progress_bar
 from ...errors import UsageError
-from ...schemas.log import LogWriter
+from ...log import LogWriter
 from ...schemas import Action, LogKind, LogMetadata, Outcome, Source, messages, topics
 from ...sim.realism import Realism, realism_metadata
 from ..policy import Policy

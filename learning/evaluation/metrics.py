@@ -25,7 +25,7 @@ import torch
 import torch.nn.functional as F
 
 from ...errors import LegnavError, UsageError
-from ...schemas.log import expand_logs, read_steps
+from ...log import expand_logs, read_steps
 from ...schemas import LABEL_PRIORITY, Action, Role, Source
 from ..data.datasets import AlignedPairs, Split, StepTable, transitions
 from ..models.device import autocast

@@ -23,9 +23,9 @@ import cv2
 import numpy as np
 
 from ...errors import LogError
-from ...schemas.log import read_steps
+from ...log import read_steps
 from ...schemas import Action, Role, Source
-from ...schemas.log.labels import Label, check_unlocked
+from ...log.labels import Label, check_unlocked
 from ..data.log_kinds import require_demonstrations
 from ..options import LabelFlowOptions
 
@@ -151,7 +151,7 @@ def flow_labels(
     log = Path(log)
     steps = read_steps(log, cameras=cameras)
     if cameras is None:
-        from ...schemas.log import LogReader
+        from ...log import LogReader
 
         with LogReader(log) as r:
             meta = r.metadata
@@ -204,7 +204,7 @@ def label_logs(
 
     from ...progress import progress_bar
 
-    from ...schemas.log.labels import write_labels
+    from ...log.labels import write_labels
 
     paths = list(logs)
     label = partial(flow_labels, cameras=cameras, cfg=cfg)
@@ -246,7 +246,7 @@ def label_demonstrations(opts: LabelFlowOptions) -> tuple[int, int]:
 
 
 def _why_unlabelled(log: Path) -> str:
-    from ...schemas.log import LogReader
+    from ...log import LogReader
 
     with LogReader(log) as reader:
         why = reader.why_empty()

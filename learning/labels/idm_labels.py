@@ -19,7 +19,7 @@ from ...schemas import Action, Role, Source
 from ..data.datasets import StepTable, transitions
 from ..models.fdn import FDN
 from ..models.idm import IDM
-from ...schemas.log.labels import Label, check_unlocked, write_labels
+from ...log.labels import Label, check_unlocked, write_labels
 from ..data.log_kinds import require_demonstrations
 from ..options import LabelIDMOptions
 from ..train.idm import encode_transitions, load_fdn_and_idm, predict

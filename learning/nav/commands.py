@@ -73,8 +73,8 @@ def register(sub: Any) -> None:
 
 def _build(args: argparse.Namespace) -> int:
     from ..data.datasets import StepTable
-    from ...schemas.log import expand_logs
-    from ...schemas.log.reader import LogReader
+    from ...log import expand_logs
+    from ...log.reader import LogReader
     from .mapping.map_build import MAP_FRAME_SIZE, build_place_map, parse_label_sources
     from ..train.pair_net import PairLabelConfig
 

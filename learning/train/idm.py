@@ -25,7 +25,7 @@ from ..data.datasets import Split, StepTable, Transition, split_episodes, transi
 from ..models.device import autocast, pick_device, resolve_precision, set_threads
 from .distributed import StepBatches, barrier, current, init_distributed
 from ..models.fdn import FDN
-from ...schemas.log.frame_cache import file_sha256
+from ...log.frame_cache import file_sha256
 from ..models.idm import IDM, IDMConfig, cosine_lr_at, encode_frames
 from ..models.fdn import load_fdn
 from ..options import IDMInputs, TrainIDMOptions  # declared with the other commands' options (light, for the CLI)

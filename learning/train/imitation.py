@@ -155,7 +155,7 @@ def encode_table(
     100 / 300 / 500 demonstrations), encode each frame once.
     """
     from ..data.feature_cache import cached_features, feature_key
-    from ...schemas.log.frame_cache import file_sha256
+    from ...log.frame_cache import file_sha256
 
     keys = table_keys(table, cameras)
     index = {k: i for i, k in enumerate(keys)}

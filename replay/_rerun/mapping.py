@@ -19,10 +19,10 @@ from ...schemas import NO_ACTION, Action, Outcome, Source, cdr, topics
 from ...schemas.messages import NS_PER_S, stamp_ns, yaw_of
 from . import blueprint as bp
 from . import arrow as rerun_arrow
-from ...schemas.log.reader import LogMessage, LogReader
+from ...log.reader import LogMessage, LogReader
 from .columns import ColumnBatcher, Times
 from .native import Recording
-from ...schemas.log.steps import ActionRecord
+from ...log.steps import ActionRecord
 
 #: Points per trajectory line strip; a new strip starts when one is full, so a
 #: pose costs O(1) however long the episode (the strips stay visible together).

@@ -19,8 +19,8 @@ import pyarrow as pa
 
 from ...schemas import Action, Outcome, Source, cdr, topics
 from ...schemas.messages import NS_PER_S
-from ...schemas.log import steps
-from ...schemas.log.steps import ActionRecord
+from ...log import steps
+from ...log.steps import ActionRecord
 
 #: The small topics this path reads, and the type each must have.
 TYPES = {

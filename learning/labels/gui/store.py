@@ -22,12 +22,12 @@ from pathlib import Path
 from typing import Any
 
 from ....errors import LogError
-from ....schemas.log import LogWriter
-from ....schemas.log import LogReader, check_log_file, labels_path, read_steps
-from ....schemas.log.logset import is_labels_file
-from ....schemas.log.steps import StepView
+from ....log import LogWriter
+from ....log import LogReader, check_log_file, labels_path, read_steps
+from ....log.logset import is_labels_file
+from ....log.steps import StepView
 from ....schemas import NO_ACTION, OWN_SOURCES, Action, LogKind, LogMetadata, Source, messages, topics
-from ....schemas.log.labels import lock_labels, open_rewrite, read_sidecar
+from ....log.labels import lock_labels, open_rewrite, read_sidecar
 
 log = logging.getLogger("legnav")
 

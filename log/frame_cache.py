@@ -25,7 +25,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ...errors import LogError
+from ..errors import LogError
 from . import StepView, read_steps
 
 CACHE_ENV = "LEGNAV_CACHE_DIR"

@@ -6,7 +6,7 @@ import heapq
 from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 
-from ...errors import LegnavError, NotALogError
+from ..errors import LegnavError, NotALogError
 from .reader import LogMessage, LogReader, check_log_file
 
 LABELS_SUFFIX = ".labels.mcap"

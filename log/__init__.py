@@ -4,7 +4,7 @@
 per-step views (a step's frames, pose and actions), the label sidecar (`<log>.labels.mcap`),
 `recover` and `info`. recorder/, replay/, sim/, learning/ and robot_link/ all use it."""
 
-from ...lazy import lazy_exports
+from ..lazy import lazy_exports
 
 _EXPORTS = {
     "LogWriter": ".writer",

@@ -20,10 +20,10 @@ from typing import Any, BinaryIO, Callable
 
 from mcap.writer import CompressionType, IndexType, Writer
 
-from ...errors import LogError
-from ...outputs import write_error
-from .. import RECORD_NAME, LogMetadata, schema_text, serialize, topics
-from ..cdr import encode_compressed_image
+from ..errors import LogError
+from ..outputs import write_error
+from ..schemas import RECORD_NAME, LogMetadata, schema_text, serialize, topics
+from ..schemas.cdr import encode_compressed_image
 
 PROFILE = "ros2"
 LIBRARY = "legnav"

@@ -19,8 +19,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .. import LABEL_PRIORITY, NO_ACTION, Action, LogKind, Source, topics
-from ..messages import stamp_ns, yaw_of
+from ..schemas import LABEL_PRIORITY, NO_ACTION, Action, LogKind, Source, topics
+from ..schemas.messages import stamp_ns, yaw_of
 from .logset import expand_logs, labels_path
 from .reader import LogReader
 

@@ -6,7 +6,7 @@ import statistics
 from pathlib import Path
 from typing import Any
 
-from .. import topics
+from ..schemas import topics
 from .reader import LogReader
 
 #: A gap is an interval between consecutive messages of one topic longer than

@@ -10,8 +10,8 @@ from pathlib import Path
 from mcap.records import Channel, Message, Metadata, Schema
 from mcap.writer import CompressionType, Writer
 
-from ...errors import LogError
-from ...outputs import check_output, replacing
+from ..errors import LogError
+from ..outputs import check_output, replacing
 from .writer import INDEX_TYPES, finish
 from .reader import check_log_file, iter_records_until_break
 

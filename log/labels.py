@@ -28,13 +28,13 @@ from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ...errors import LogError
-from ...outputs import remove, temp_path, write_error
+from ..errors import LogError
+from ..outputs import remove, temp_path, write_error
 from . import LogWriter
 from . import LogReader, labels_path
 from .reader import LogMessage, check_log_file
-from .. import RECORD_NAME, Action, LogKind, LogMetadata, Source, messages, serialize, topics
-from ..messages import stamp_ns
+from ..schemas import RECORD_NAME, Action, LogKind, LogMetadata, Source, messages, serialize, topics
+from ..schemas.messages import stamp_ns
 from .frame_cache import file_sha256
 
 #: How long a labeller waits for another one's short rewrite before giving up.

@@ -20,8 +20,8 @@ from mcap.records import Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-from ...errors import LogError, NotALogError, SchemaError
-from .. import RECORD_NAME, LogMetadata, schema_text, typestore
+from ..errors import LogError, NotALogError, SchemaError
+from ..schemas import RECORD_NAME, LogMetadata, schema_text, typestore
 
 log = logging.getLogger("legnav")
 
