@@ -1,7 +1,7 @@
 """`legnav replay --web`: the rerun web viewer served on 127.0.0.1, and (slow) a
 headless-Chromium screenshot of it showing a simulated log.
 
-`LEGNAV_UPDATE_SCREENSHOT=1 python -m pytest -m slow tests/test_web_viewer.py`
+`LEGNAV_UPDATE_SCREENSHOT=1 python -m pytest -m slow tests/replay/test_web_viewer.py`
 also copies the screenshot to docs/replay_web.png.
 """
 
@@ -26,7 +26,7 @@ from legnav.schemas.log import LogWriter
 from legnav.schemas.log import labels_path, read_steps
 from legnav.schemas import Action, LogKind, LogMetadata, Source, messages, topics
 
-DOCS = Path(__file__).resolve().parents[1] / "docs"
+DOCS = Path(__file__).resolve().parents[2] / "docs"
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 
 

@@ -7,7 +7,7 @@ the same viewer.
 The window is Xvfb's (`-extension Composite`: with compositing on, the viewer's
 window reads back black) rendered by Mesa's CPU Vulkan (`mesa-vulkan-drivers`;
 rerun's GL path fails on it), screenshotted with Pillow's X grab.
-`LEGNAV_UPDATE_SCREENSHOT=1 python -m pytest tests/test_native_viewer.py` also
+`LEGNAV_UPDATE_SCREENSHOT=1 python -m pytest tests/replay/test_native_viewer.py` also
 copies the replay screenshot to docs/replay_native.png.
 """
 

@@ -20,7 +20,7 @@ from legnav.robot_link.session import SessionConfig, build_config
 from legnav.robot_link.sim_adapter import SimAdapter
 from legnav.schemas import Action
 
-CONFIGS = Path(__file__).resolve().parents[1] / "robot_link" / "configs"
+CONFIGS = Path(__file__).resolve().parents[2] / "robot_link" / "configs"
 pytestmark = pytest.mark.skipif(shutil.which("openssl") is None, reason="needs openssl to make certificates")
 
 
