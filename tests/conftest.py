@@ -1,4 +1,4 @@
-"""Shared fixtures: small real logs written with the real LogWriter."""
+"""Shared fixtures (small real logs written with the real LogWriter) and the grouping of tests under -n."""
 
 from __future__ import annotations
 
@@ -18,3 +18,25 @@ def walk_log(tmp_path: Path) -> Callable[..., Path]:
         return write_walk_log(tmp_path / name, **kwargs)  # type: ignore[arg-type]
 
     return make
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Under `-n` (pytest-xdist, `--dist loadgroup`), a module- or session-scoped fixture is built once per
+    worker that runs a test using it: the tests of a module that use one go to one worker (an
+    `xdist_group` of the module), unless they name their own group."""
+    here = Path(__file__).resolve().parent
+    for item in items:
+        if item.get_closest_marker("xdist_group") is not None:
+            continue
+        info = getattr(item, "_fixtureinfo", None)
+        if info is None:
+            continue
+        shared = any(  # pytest's own (tmp_path_factory, ...) are cheap: only the fixtures written here count
+            defs
+            and defs[-1].scope in ("module", "package", "session")
+            and here in Path(defs[-1].func.__code__.co_filename).resolve().parents
+            for defs in info.name2fixturedefs.values()
+        )
+        if shared:
+            item.add_marker(pytest.mark.xdist_group(item.nodeid.split("::", 1)[0]))

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import shutil
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -38,6 +40,26 @@ def sim_logs(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     return root / "human", root / "walks"
 
 
+#: The tests that read the expert-label map share one build of it (one worker under -n).
+expert_group = pytest.mark.xdist_group("nav_map_expert")
+
+
+@dataclass
+class Build:
+    """One `legnav map build` run: its exit code and the map it wrote."""
+
+    code: int
+    out: Path
+
+
+@pytest.fixture(scope="module")
+def expert_build(sim_logs, tmp_path_factory: pytest.TempPathFactory) -> Build:
+    """`legnav map build` of the demos with their expert labels (and the rig's depth), once for the
+    tests that build exactly that map; each asserts its exit code."""
+    out = tmp_path_factory.mktemp("expert-map") / "p.map.npz"
+    return Build(main(["map", "build", str(sim_logs[0]), "--labels", "expert", "-o", str(out)]), out)
+
+
 def test_fast_registration_equals_masked_ncc():
     """The precomputed per-move registration gives the plain masked NCC, on the rows asked for."""
     import cv2
@@ -60,12 +82,12 @@ def test_fast_registration_equals_masked_ncc():
     }
 
 
-def test_goal_with_no_mapped_neighbour_is_a_candidate(sim_logs, tmp_path):
+@expert_group
+def test_goal_with_no_mapped_neighbour_is_a_candidate(expert_build):
     """An unvisited goal none of whose one-move neighbours is mapped is still scored, by its
     two-move neighbours (and not without them)."""
-    human, _ = sim_logs
-    out = tmp_path / "g.map.npz"
-    assert main(["map", "build", str(human), "--labels", "expert", "-o", str(out)]) == 0
+    out = expert_build.out
+    assert expert_build.code == 0
     pmap = PlaceMap.load(out)
     odo = pmap.odometry
     mapped = {tuple(c) for c in pmap.coords.tolist()}
@@ -89,10 +111,12 @@ def test_goal_with_no_mapped_neighbour_is_a_candidate(sim_logs, tmp_path):
     assert lonely not in GoalLocaliser(pmap, GoalMatchConfig(two_step=False)).candidate_scores(feat)
 
 
-def test_map_builds_from_logs_and_loads_back(sim_logs, tmp_path, capsys):
+@expert_group
+def test_map_builds_from_logs_and_loads_back(sim_logs, expert_build, tmp_path, capsys):
     human, _ = sim_logs
     out = tmp_path / "nav.map.npz"
-    assert main(["map", "build", str(human), "--labels", "expert", "-o", str(out)]) == 0
+    assert expert_build.code == 0  # `legnav map build ... -o OUT` (the module's one build of it)
+    shutil.copyfile(expert_build.out, out)
     pmap = PlaceMap.load(out)
     assert pmap.world == "navworld" and pmap.cameras == ["head", "chest", "waist"]
     assert 0.5 * pmap.info["places"] < len(pmap) <= 150 * 11  # the largest connected part is most of it
@@ -209,13 +233,13 @@ def test_filter_with_actions_beats_single_frame():
 
 
 @pytest.fixture(scope="module")
-def expert_map(sim_logs, tmp_path_factory: pytest.TempPathFactory) -> Path:
+def expert_map(expert_build: Build) -> Path:
     """`legnav map build` of the demos with their expert labels (and the rig's depth)."""
-    out = tmp_path_factory.mktemp("expert-map") / "p.map.npz"
-    assert main(["map", "build", str(sim_logs[0]), "--labels", "expert", "-o", str(out)]) == 0
-    return out
+    assert expert_build.code == 0
+    return expert_build.out
 
 
+@expert_group
 def test_map_policy_reaches_goals_a_demo_passed(sim_logs, expert_map):
     """Start and goal two steps apart on demonstrated paths: the map policy gets there."""
     human, _ = sim_logs
@@ -258,6 +282,7 @@ def test_map_policy_reaches_goals_a_demo_passed(sim_logs, expert_map):
         world.close()
 
 
+@expert_group
 def test_a_hypothesis_near_the_goal_decides_the_move(expert_map):
     """Belief 0.3 on a pose two moves from the goal, 0.7 on a far one whose best move is another:
     the expected cost-to-go follows the far pose, the exp(-cost / tau) utility the near one."""
@@ -316,7 +341,8 @@ def test_the_link_and_eval_take_a_map_as_policy(tmp_path):
     assert isinstance(load_policy(str(path), world=_World()), MapPolicy)
 
 
-def test_bad_maps_and_logs_are_one_line(tmp_path, capsys, sim_logs):
+@expert_group
+def test_bad_maps_and_logs_are_one_line(tmp_path, capsys, sim_logs, expert_build):
     bad = tmp_path / "bad.npz"
     bad.write_bytes(b"not a map at all")
     assert main(["map", "info", str(bad)]) == 2
@@ -334,8 +360,8 @@ def test_bad_maps_and_logs_are_one_line(tmp_path, capsys, sim_logs):
     assert "label them first" in capsys.readouterr().err
     assert main(["map", "build", str(human), "--walks", str(human), "-o", str(tmp_path / "m.npz")]) == 2
     assert "robot" in capsys.readouterr().err
-    good = tmp_path / "g.map.npz"
-    assert main(["map", "build", str(human), "--labels", "expert", "-o", str(good)]) == 0
+    good = expert_build.out
+    assert expert_build.code == 0
     capsys.readouterr()
     assert (
         main(
