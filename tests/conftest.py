@@ -7,6 +7,7 @@ from typing import Callable
 
 import pytest
 
+import workers  # noqa: F401 - first: under -n, the threads each worker may use
 from logfactory import write_walk_log
 
 
