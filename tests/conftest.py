@@ -21,6 +21,11 @@ def walk_log(tmp_path: Path) -> Callable[..., Path]:
     return make
 
 
+#: The longest files (two map builds of ~60 s, one of ~25 s, mypy on the package ~35 s), run first: under
+#: -n the short tests then fill both workers to the end instead of one long test ending the run alone.
+LONG_FIRST = ("tests/learning/nav/test_nav_map.py", "tests/learning/nav/test_nav_real.py", "tests/test_types.py")
+
+
 @pytest.hookimpl(tryfirst=True)
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     """Under `-n` (pytest-xdist, `--dist loadgroup`), a module- or session-scoped fixture is built once per
@@ -41,3 +46,5 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
         )
         if shared:
             item.add_marker(pytest.mark.xdist_group(item.nodeid.split("::", 1)[0]))
+    rank = {path: i for i, path in enumerate(LONG_FIRST)}
+    items.sort(key=lambda item: rank.get(item.nodeid.split("::", 1)[0], len(rank)))
