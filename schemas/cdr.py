@@ -4,8 +4,8 @@ rosbags builds nested message objects (10-80 µs a message). The recorder writes
 thousands of frames a second, the robot link codes every frame, command, pose
 and status, and replay touches every message of a log, so these paths code the
 few layouts they need here: a `Writer` and a `Reader` with CDR's alignment, one
-image encoder and the replay peeks. `tests/test_schemas.py`,
-`tests/test_link_safety.py` and `tests/test_replay_rerun.py` check every
+image encoder and the replay peeks. `tests/schemas/test_schemas.py`,
+`tests/robot_link/test_link_safety.py` and `tests/replay/test_replay_rerun.py` check every
 encoder byte for byte against rosbags and every decoder against its output.
 """
 

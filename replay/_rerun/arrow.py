@@ -6,7 +6,7 @@ and convert their input in Python, ~150-400 µs a call; a 10 000-step log sends
 they cost about half a second, and importing them costs another half (all of
 rerun's Python layer). Here the same arrays are built with pyarrow from the
 batcher's lists, with the component descriptors and Arrow types rerun's own
-builders give (`LAYOUTS`; `tests/test_replay_rerun_arrow.py` checks
+builders give (`LAYOUTS`; `tests/replay/test_replay_rerun_arrow.py` checks
 descriptors, types and values against them, so a rerun upgrade that changes
 one fails there), become the chunks `rr.send_columns` would make, and go to
 rerun a span's worth at a time.

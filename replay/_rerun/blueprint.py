@@ -6,7 +6,7 @@ event log. `rerun_replay` logs to exactly the paths named here.
 
 The layout is a small tree (`View`, `Container`, `Layout`) that becomes rerun's
 blueprint chunks in Arrow (`Layout.chunks`), the ones `rerun.blueprint` would
-log for the same tree (`tests/test_replay_blueprint.py` checks it against
+log for the same tree (`tests/replay/test_replay_blueprint.py` checks it against
 `rerun.blueprint`): building them with the SDK would import all of rerun's
 Python layer (~0.5 s of CPU) for twenty rows.
 """
