@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import signal
 from pathlib import Path
 from typing import Callable
 
@@ -9,6 +10,11 @@ import pytest
 
 import workers  # noqa: F401 - first: under -n, the threads each worker may use
 from logfactory import write_walk_log
+
+# A suite started in the background (`... &` from a script) inherits SIGINT ignored, and so would every
+# process a test starts: the tests that stop one with Ctrl-C need SIGINT as a terminal delivers it.
+if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 @pytest.fixture
