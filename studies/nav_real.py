@@ -33,10 +33,12 @@ from __future__ import annotations
 
 import argparse
 import collections
+import dataclasses
 import json
 import math
 import time
 
+import cv2
 import numpy as np
 
 from legnav.learning.data.datasets import StepTable
@@ -174,13 +176,16 @@ def cmd_align(a: argparse.Namespace) -> None:
         ([int(place_of[i]) for i in ids], [label.get((x, y), -1) for x, y in zip(ids, ids[1:])], [1.0] * (len(ids) - 1))
         for ids in t.episode_steps().values()
     ]
+    study_keys = ("h0", "rerank", "rerank_yaw_deg", "rerank_tilt_deg")
     for st in [json.loads(s) for s in a.sets] or [{}]:
-        cfg = LinkConfig(**{k: v for k, v in st.items() if k != "h0"})
+        cfg = LinkConfig(**{k: v for k, v in st.items() if k not in study_keys})
         t0 = time.process_time()
         feats = link_features(images, cfg.size)
         segs = segments(chains, cfg)
-        models = {c: _CAMERAS[c] for c in cams}
-        links = appearance_links(feats, episode, cfg, rerank=(images, models))
+        if st.get("rerank"):
+            links = _reranked_links(feats, episode, cfg, images, {c: _CAMERAS[c] for c in cams}, st)
+        else:
+            links = appearance_links(feats, episode, cfg)
         runs = [align(len(feats), segs, links, odo, cfg, h0) for h0 in st.get("h0", range(n))]
         coords, placed, _ = max(runs, key=lambda r: r[2])
         best = (0, 0)
@@ -210,6 +215,28 @@ def cmd_align(a: argparse.Namespace) -> None:
                 }
             )
         )
+
+
+def _reranked_links(
+    feats: np.ndarray,
+    episode: np.ndarray,
+    cfg: LinkConfig,
+    images: dict[str, np.ndarray],
+    cams: dict[str, tuple[float, float]],
+    st: dict,  # type: ignore[type-arg]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each place's `rerank` most similar places (appearance_links) re-scored by
+    `rotation_similarity`, the best `cfg.neighbours` of them kept as its links."""
+    wide = dataclasses.replace(cfg, neighbours=int(st["rerank"]))
+    a, b, _ = appearance_links(feats, episode, wide)
+    yaws = tuple(st.get("rerank_yaw_deg", (-6.0, -4.0, -2.0, 0.0, 2.0, 4.0, 6.0)))
+    score = rotation_similarity(images, cams, a, b, yaws, tuple(st.get("rerank_tilt_deg", (0.0,))))
+    order = np.lexsort((-score, a))  # by place, best re-score first
+    a, b, score = a[order], b[order], score[order]
+    first = np.r_[0, np.flatnonzero(np.diff(a)) + 1]
+    rank = np.arange(len(a)) - np.repeat(first, np.diff(np.r_[first, len(a)]))
+    keep = rank < cfg.neighbours
+    return a[keep], b[keep], score[keep]
 
 
 def cmd_step0(a: argparse.Namespace) -> None:
@@ -290,23 +317,71 @@ def cmd_ceiling(a: argparse.Namespace) -> None:
         )
 
 
-def _rotation_warps(cam: object, size: int, yaws: list[float], tilts: list[float]) -> np.ndarray:
-    """(K, 3, 3) pixel maps from a photo taken by `cam` turned by (yaw, pitch, roll) in degrees
-    to the view of the same camera unturned: pure rotations, exact whatever the depth."""
-    from legnav.learning.nav.goal_match import _rotation
+def rotation_warps(
+    cam: tuple[float, float], size: int, yaws: tuple[float, ...], tilts: tuple[float, ...]
+) -> np.ndarray:
+    """(K, 3, 3) pixel maps from a picture taken by camera `cam` (pitch down, field of view; deg)
+    on a rig turned by (yaw, pitch, roll) to the picture of the unturned camera: a pure rotation,
+    exact at any depth (H = K R0 R1^T K^-1), for every yaw and every (pitch, roll) of `tilts`."""
+    pitch, fov = (math.radians(x) for x in cam)
+    f = (size / 2) / math.tan(fov / 2)
+    c = (size - 1) / 2
+    K = np.array([[f, 0, c], [0, f, c], [0, 0, 1.0]])
 
-    K = cam.intrinsics(size)  # type: ignore[attr-defined]
-    p = math.radians(cam.pitch_deg)  # type: ignore[attr-defined]
-    R0 = _rotation(0.0, p)
-    out = []
-    for dy in yaws:
-        for dp in tilts:
-            for dr in tilts:
-                c, s = math.cos(math.radians(dr)), math.sin(math.radians(dr))
-                roll = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
-                R1 = roll @ _rotation(math.radians(dy), p + math.radians(dp))
-                out.append(K @ R0 @ R1.T @ np.linalg.inv(K))
+    def rot(yaw: float, p: float, roll: float) -> np.ndarray:  # world -> camera (x right, y down, z forward)
+        fw = np.array([math.cos(yaw) * math.cos(p), math.sin(yaw) * math.cos(p), -math.sin(p)])
+        r = np.cross(fw, [0.0, 0.0, 1.0])
+        r /= np.linalg.norm(r)
+        R = np.stack([r, np.cross(fw, r), fw])
+        cr, sr = math.cos(roll), math.sin(roll)
+        return np.array([[cr, -sr, 0], [sr, cr, 0], [0, 0, 1.0]]) @ R
+
+    R0 = rot(0.0, pitch, 0.0)
+    out = [
+        K @ R0 @ rot(math.radians(y), pitch + math.radians(t), math.radians(r)).T @ np.linalg.inv(K)
+        for y in yaws
+        for t in tilts
+        for r in tilts
+    ]
     return np.array(out)
+
+
+def rotation_similarity(
+    images: dict[str, np.ndarray],
+    cams: dict[str, tuple[float, float]],
+    a: np.ndarray,
+    b: np.ndarray,
+    yaws: tuple[float, ...],
+    tilts: tuple[float, ...],
+    chunk: int = 4096,
+) -> np.ndarray:
+    """(N,) for each pair (a[i], b[i]): the best over the rig's small rotations of the cameras'
+    mean normalised cross-correlation of a's pictures, turned, with b's, over the pixels a turn
+    keeps. `images`: camera -> (P, S, S, 3) uint8; `cams`: camera -> (pitch, fov) in degrees."""
+    best = np.full(len(a), -np.inf)
+    names = sorted(images)
+    S = next(iter(images.values())).shape[1]
+    warps = {c: rotation_warps(cams[c], S, yaws, tilts) for c in names}
+    ones = np.ones((S, S), np.float32)
+    for k in range(len(warps[names[0]])):
+        total = np.zeros(len(a))
+        for c in names:
+            H = warps[c][k]
+            m = cv2.warpPerspective(ones, H, (S, S), flags=cv2.INTER_NEAREST).ravel() > 0.5
+            imgs = images[c].astype(np.float32)
+
+            def unit(x: np.ndarray) -> np.ndarray:  # (N, S*S, 3) -> centred over the mask, unit length
+                x = x[:, m]
+                x = x - x.mean(axis=1, keepdims=True)
+                x = x.reshape(len(x), -1)
+                return x / (np.linalg.norm(x, axis=1, keepdims=True) + 1e-6)
+
+            turned = unit(np.stack([cv2.warpPerspective(im, H, (S, S)) for im in imgs]).reshape(len(imgs), -1, 3))
+            plain = unit(imgs.reshape(len(imgs), -1, 3))
+            for s in range(0, len(a), chunk):
+                total[s : s + chunk] += np.einsum("nd,nd->n", turned[a[s : s + chunk]], plain[b[s : s + chunk]])
+        best = np.maximum(best, total / len(names))
+    return best
 
 
 def _masked_ncc_many(G: np.ndarray, GM: np.ndarray, r: np.ndarray, m: np.ndarray) -> np.ndarray:
@@ -322,7 +397,6 @@ def _masked_ncc_many(G: np.ndarray, GM: np.ndarray, r: np.ndarray, m: np.ndarray
 
 
 def cmd_goalreg(a: argparse.Namespace) -> None:
-    import cv2
 
     pmap = PlaceMap.load(a.map)
     w = make_world(pmap.world, image_size=64)
@@ -340,7 +414,9 @@ def cmd_goalreg(a: argparse.Namespace) -> None:
         "yaw +-6, tilt +-2": ([-6.0, -4.0, -2.0, 0.0, 2.0, 4.0, 6.0], [-2.0, 0.0, 2.0]),
     }
     warps = {
-        (g, c): _rotation_warps(cam, S, *grid) for g, grid in grids.items() for c, cam in enumerate(r.human_cameras)
+        (g, c): rotation_warps((cam.pitch_deg, cam.fov_deg), S, *grid)
+        for g, grid in grids.items()
+        for c, cam in enumerate(r.human_cameras)
     }
     hits = collections.Counter()
     for i in range(a.episodes):

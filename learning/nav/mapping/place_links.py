@@ -24,7 +24,6 @@ Nothing reads a pose from the logs: the links are pictures, the chain is labels.
 from __future__ import annotations
 
 import heapq
-import math
 from collections import defaultdict
 from dataclasses import dataclass
 
@@ -56,15 +55,6 @@ class LinkConfig:
     """Votes a segment's mode needs before the segment is placed (one link is 1)."""
     refine_rounds: int = 5
     """Rounds of re-placing every segment at the mode of all its links' votes."""
-    rerank: int = 0
-    """If > 0: each place's this many most similar places are re-scored with the rig turned by
-    small rotations (`rerank_yaw_deg`, `rerank_tilt_deg`), and the best `neighbours` of them kept.
-    Two people a few degrees apart in heading see pictures shifted as by a side step; a rotation
-    search takes that shift out, so what is left tells the cells apart. 0: plain similarity."""
-    rerank_yaw_deg: tuple[float, ...] = (-6.0, -4.0, -2.0, 0.0, 2.0, 4.0, 6.0)
-    """Rig turns (deg, about the vertical) tried by the re-scoring."""
-    rerank_tilt_deg: tuple[float, ...] = (0.0,)
-    """Rig pitches (deg, each with the same rolls) tried by the re-scoring."""
 
 
 @dataclass
@@ -91,86 +81,14 @@ def link_features(images: dict[str, np.ndarray], size: int) -> np.ndarray:
     return np.concatenate(out, axis=1)
 
 
-def rotation_warps(
-    cam: tuple[float, float], size: int, yaws: tuple[float, ...], tilts: tuple[float, ...]
-) -> np.ndarray:
-    """(K, 3, 3) pixel maps from a picture taken by camera `cam` (pitch down, field of view; deg)
-    on a rig turned by (yaw, pitch, roll) to the picture of the unturned camera: a pure rotation,
-    exact at any depth (H = K R0 R1^T K^-1), for every yaw and every (pitch, roll) of `tilts`."""
-    pitch, fov = (math.radians(x) for x in cam)
-    f = (size / 2) / math.tan(fov / 2)
-    c = (size - 1) / 2
-    K = np.array([[f, 0, c], [0, f, c], [0, 0, 1.0]])
-
-    def rot(yaw: float, p: float, roll: float) -> np.ndarray:  # world -> camera (x right, y down, z forward)
-        fw = np.array([math.cos(yaw) * math.cos(p), math.sin(yaw) * math.cos(p), -math.sin(p)])
-        r = np.cross(fw, [0.0, 0.0, 1.0])
-        r /= np.linalg.norm(r)
-        R = np.stack([r, np.cross(fw, r), fw])
-        cr, sr = math.cos(roll), math.sin(roll)
-        return np.array([[cr, -sr, 0], [sr, cr, 0], [0, 0, 1.0]]) @ R
-
-    R0 = rot(0.0, pitch, 0.0)
-    out = [
-        K @ R0 @ rot(math.radians(y), pitch + math.radians(t), math.radians(r)).T @ np.linalg.inv(K)
-        for y in yaws
-        for t in tilts
-        for r in tilts
-    ]
-    return np.array(out)
-
-
-def rotation_similarity(
-    images: dict[str, np.ndarray],
-    cams: dict[str, tuple[float, float]],
-    a: np.ndarray,
-    b: np.ndarray,
-    cfg: LinkConfig,
-    chunk: int = 4096,
-) -> np.ndarray:
-    """(N,) for each pair (a[i], b[i]): the best over the rig's small rotations of the cameras'
-    mean normalised cross-correlation of a's pictures, turned, with b's, over the pixels a turn
-    keeps. `images`: camera -> (P, S, S, 3) uint8; `cams`: camera -> (pitch, fov) in degrees."""
-    best = np.full(len(a), -np.inf)
-    names = sorted(images)
-    S = next(iter(images.values())).shape[1]
-    warps = {c: rotation_warps(cams[c], S, cfg.rerank_yaw_deg, cfg.rerank_tilt_deg) for c in names}
-    ones = np.ones((S, S), np.float32)
-    for k in range(len(warps[names[0]])):
-        total = np.zeros(len(a))
-        for c in names:
-            H = warps[c][k]
-            m = cv2.warpPerspective(ones, H, (S, S), flags=cv2.INTER_NEAREST).ravel() > 0.5
-            imgs = images[c].astype(np.float32)
-
-            def unit(x: np.ndarray) -> np.ndarray:  # (N, S*S, 3) -> centred over the mask, unit length
-                x = x[:, m]
-                x = x - x.mean(axis=1, keepdims=True)
-                x = x.reshape(len(x), -1)
-                return x / (np.linalg.norm(x, axis=1, keepdims=True) + 1e-6)
-
-            turned = unit(np.stack([cv2.warpPerspective(im, H, (S, S)) for im in imgs]).reshape(len(imgs), -1, 3))
-            plain = unit(imgs.reshape(len(imgs), -1, 3))
-            for s in range(0, len(a), chunk):
-                total[s : s + chunk] += np.einsum("nd,nd->n", turned[a[s : s + chunk]], plain[b[s : s + chunk]])
-        best = np.maximum(best, total / len(names))
-    return best
-
-
 def appearance_links(
-    feats: np.ndarray,
-    episode: np.ndarray,
-    cfg: LinkConfig,
-    chunk: int = 1024,
-    rerank: tuple[dict[str, np.ndarray], dict[str, tuple[float, float]]] | None = None,
+    feats: np.ndarray, episode: np.ndarray, cfg: LinkConfig, chunk: int = 1024
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(a, b, similarity): each place a's `neighbours` most similar places b of other episodes,
-    at least `min_similarity` alike. With `cfg.rerank` and `rerank` (the places' pictures per
-    camera and each camera's (pitch, fov)), the `cfg.rerank` most similar are re-scored by
-    `rotation_similarity` and the best `neighbours` of them kept (similarity: the re-score)."""
+    at least `min_similarity` alike."""
     P = len(feats)
     A, B, S = [], [], []
-    k = min(cfg.rerank if cfg.rerank > 0 and rerank is not None else cfg.neighbours, max(P - 1, 1))
+    k = min(cfg.neighbours, max(P - 1, 1))
     for s in range(0, P, chunk):
         sim = feats[s : s + chunk] @ feats.T
         sim[episode[s : s + chunk, None] == episode[None, :]] = -np.inf
@@ -185,14 +103,6 @@ def appearance_links(
     if not A:
         return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0)
     a, b, sim = np.concatenate(A), np.concatenate(B), np.concatenate(S)
-    if cfg.rerank > 0 and rerank is not None and len(a):
-        score = rotation_similarity(*rerank, a, b, cfg)
-        order = np.lexsort((-score, a))  # by place, best re-score first
-        a, b, score = a[order], b[order], score[order]
-        first = np.r_[0, np.flatnonzero(np.diff(a)) + 1]
-        rank = np.arange(len(a)) - np.repeat(first, np.diff(np.r_[first, len(a)]))
-        keep = rank < cfg.neighbours
-        a, b, sim = a[keep], b[keep], score[keep]
     if cfg.mutual:
         pairs = set(zip(a.tolist(), b.tolist()))
         both = np.array([(y, x) in pairs for x, y in zip(a.tolist(), b.tolist())], bool)
