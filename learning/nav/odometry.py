@@ -10,6 +10,7 @@ it to dead-reckon labelled actions and executed ones.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -46,14 +47,16 @@ class Odometry:
     def n_headings(self) -> int:
         return int(round(360.0 / self.turn_deg))
 
-    @property
+    @functools.cached_property
     def displacement(self) -> np.ndarray:
-        """(n_headings, 2) cells moved by FORWARD at each heading."""
+        """(n_headings, 2) cells moved by FORWARD at each heading (computed once: apply runs per pose)."""
         k = self.step_m / self.cell_m
         t = math.radians(self.turn_deg)
-        return np.array(
+        table = np.array(
             [(round(k * math.cos(h * t)), round(k * math.sin(h * t))) for h in range(self.n_headings)], dtype=np.int64
         )
+        table.flags.writeable = False  # shared by every caller
+        return table
 
     def apply(self, poses: np.ndarray, action: Action | int) -> np.ndarray:
         """(N, 3) poses after `action` (vectorised); STAY keeps them."""

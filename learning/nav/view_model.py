@@ -18,6 +18,7 @@ from the robot's own mount; poses come from the map's lattice (odometry cell siz
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import cv2
@@ -27,6 +28,8 @@ from .odometry import Odometry
 
 #: A rendered view must cover this share of the picture to be compared at all.
 MIN_COVERAGE = 0.3
+#: Places whose point clouds a ViewModel keeps (each S*S*3 float64: 98 kB at 64 px).
+POINTS_CACHED = 256
 
 
 @dataclass(frozen=True)
@@ -60,9 +63,22 @@ def rays(size: int, cam: CameraModel) -> np.ndarray:
 
 
 def project(X: np.ndarray, C: np.ndarray, R: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    Xc = (X - C) @ R.T
-    p = Xc @ K.T
-    return p[:, :2] / np.maximum(p[:, 2:3], 1e-6), Xc[:, 2]
+    """World points (N, 3) into a camera at centre C, rotation R, intrinsics K: pixel
+    coordinates (N, 2) and depth along the optical axis (N,)."""
+    u, v, z = _project(X, C, R, K)
+    return np.stack([u, v], axis=1), z
+
+
+def _project(X: np.ndarray, C: np.ndarray, R: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    # cv2.transform applies a small matrix to every point five times faster than numpy's
+    # (N, 3) @ (3, 3) (which goes through a general matrix product); the sums may differ in the
+    # last bit.
+    pts = np.ascontiguousarray(X, np.float64).reshape(-1, 1, 3)
+    Rt = np.hstack([R, -(R @ np.asarray(C, np.float64))[:, None]])
+    Xc = cv2.transform(pts, Rt).reshape(-1, 3)
+    p = cv2.transform(Xc.reshape(-1, 1, 3), np.asarray(K, np.float64)).reshape(-1, 3)
+    w = np.maximum(p[:, 2], 1e-6)
+    return p[:, 0] / w, p[:, 1] / w, Xc[:, 2]
 
 
 class ViewModel:
@@ -76,15 +92,33 @@ class ViewModel:
         self.size = int(round(math.sqrt(depth.shape[1])))
         self.reference, self.odo = reference, odometry
         self._rays = rays(self.size, reference)
+        self._points: OrderedDict[tuple[int, ...], np.ndarray] = OrderedDict()
 
     def _metric(self, pose: np.ndarray) -> tuple[float, float, float]:
         x, y, h = (int(v) for v in pose)
         return x * self.odo.cell_m, y * self.odo.cell_m, h * math.radians(self.odo.turn_deg)
 
     def points(self, place: int) -> np.ndarray:
-        """(S*S, 3) the place's reference pixels in the map frame (metres)."""
+        """(S*S, 3) the place's reference pixels in the map frame (metres). The last
+        `POINTS_CACHED` asked for are kept (the places near a pose are asked for again for the
+        poses beside it), keyed by the place's pose too: a map being verified moves its places."""
+        key = (place, *(int(c) for c in self.coords[place]))
+        cached = self._points.get(key)
+        if cached is not None:
+            self._points.move_to_end(key)
+            return cached
         C, R = self.reference.pose(*self._metric(self.coords[place]))
-        return C + (self.depth[place].astype(np.float32)[:, None] * self._rays) @ R
+        d = self.depth[place].astype(np.float32)
+        ray = np.empty(self._rays.shape)
+        for j in range(3):  # d[:, None] * rays, a column at a time (the same bits, faster)
+            np.multiply(d, self._rays[:, j], out=ray[:, j])
+        X = ray @ R
+        for j in range(3):
+            X[:, j] += C[j]
+        self._points[key] = X
+        if len(self._points) > POINTS_CACHED:
+            self._points.popitem(last=False)
+        return X
 
     def cloud(self, places: list[int]) -> tuple[np.ndarray, np.ndarray]:
         """The places' points (N, 3) in the map frame and their colours (N, 3) float32: what
@@ -100,14 +134,19 @@ class ViewModel:
         S = self.size
         X, col = cloud
         C, R = camera.pose(*self._metric(pose))
-        uv, z = project(X, C, R, camera.intrinsics(S))
-        u, v = np.round(uv[:, 0]).astype(np.int64), np.round(uv[:, 1]).astype(np.int64)
-        ok = (z > 0.05) & (u >= 0) & (u < S) & (v >= 0) & (v < S)
-        order = np.argsort(-z[ok])  # far first: the nearest point is written last
+        fu, fv, z = _project(X, C, R, camera.intrinsics(S))
+        u, v = np.round(fu).astype(np.int64), np.round(fv).astype(np.int64)
+        sel = np.flatnonzero((z > 0.05) & (u >= 0) & (u < S) & (v >= 0) & (v < S))
+        pix = v[sel] * S + u[sel]
+        near = np.full(S * S, np.inf)  # a z-buffer: each pixel shows its nearest point
+        np.minimum.at(near, pix, z[sel])
+        front = z[sel] == near[pix]
+        sel, pix = sel[front], pix[front]
         img = np.zeros((S, S, 3), np.float32)
         hit = np.zeros((S, S), np.uint8)
-        img[v[ok][order], u[ok][order]] = col[ok][order]
-        hit[v[ok][order], u[ok][order]] = 1
+        rgb = np.dtype((np.void, 12))  # a pixel's three float32 moved as one item: 2.5x faster
+        img.reshape(-1).view(rgb)[pix] = np.ascontiguousarray(col, np.float32).view(rgb).ravel()[sel]
+        hit.reshape(-1)[pix] = 1
         grown = cv2.dilate(hit, np.ones((3, 3), np.uint8)) > 0  # close one-pixel cracks
         hole = grown & (hit == 0)
         img[hole] = cv2.dilate(img, np.ones((3, 3), np.uint8))[hole]

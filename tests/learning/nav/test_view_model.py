@@ -58,3 +58,40 @@ def test_depth_renders_the_robot_view_better_than_the_human_view_and_one_move_aw
         other.append(float(f_s @ fe.encode(world.render(far, "robot"))[0]))
     assert np.mean(own) > np.mean(plain) + 0.05  # the robot's camera sits lower and pitched: rendering it helps
     assert np.mean(moved) > 0.6 and np.mean(moved) > np.mean(other) + 0.3  # a pose no view was taken at
+
+
+def _wall_place(depth_m: float, colour: int) -> tuple[np.ndarray, np.ndarray]:
+    """A place whose reference camera sees a flat wall `depth_m` ahead, all one grey."""
+    return np.full((1, 64 * 64), depth_m, np.float16), np.full((1, 64 * 64, 3), colour, np.uint8)
+
+
+def test_the_nearest_of_two_places_hides_the_farther():
+    """Two places at one pose, a wall at 2 m (grey 200) and one at 6 m (grey 50): rendered from that
+    pose the near wall covers the far one, whichever place comes first in the cloud."""
+    odo = Odometry.for_world("navworld")
+    (d1, c1), (d2, c2) = _wall_place(2.0, 200), _wall_place(6.0, 50)
+    coords = np.zeros((2, 3), np.int64)
+    vm = ViewModel(coords, np.concatenate([d1, d2]), np.concatenate([c1, c2]), RIG["waist"], odo)
+    for order in ([0, 1], [1, 0]):
+        img, mask = vm.render(coords[0], vm.cloud(order), RIG["waist"], 64)
+        assert mask.mean() > 0.9
+        assert np.allclose(img[mask], 200.0)
+
+
+def test_a_moved_place_renders_from_its_new_pose():
+    """The bridge check moves places in the coordinates a ViewModel reads: the points it keeps
+    for a place follow it, so the render equals a fresh model's at the new pose."""
+    odo = Odometry.for_world("navworld")
+    rng = np.random.default_rng(0)
+    depth = rng.uniform(1.0, 8.0, (1, 64 * 64)).astype(np.float16)
+    colour = rng.integers(0, 255, (1, 64 * 64, 3), dtype=np.uint8)
+    coords = np.array([[0, 0, 0]], np.int64)
+    vm = ViewModel(coords, depth, colour, RIG["waist"], odo)
+    view = np.array([1, 0, 0])
+    before, _ = vm.render(view, vm.cloud([0]), RIG["waist"], 64)
+    coords[0] = [0, 1, 1]  # moved in place, as map_verify moves a part
+    after, _ = vm.render(view, vm.cloud([0]), RIG["waist"], 64)
+    fresh = ViewModel(coords.copy(), depth, colour, RIG["waist"], odo)
+    expected, _ = fresh.render(view, fresh.cloud([0]), RIG["waist"], 64)
+    assert not np.array_equal(before, after)
+    assert np.array_equal(after, expected)
