@@ -70,13 +70,13 @@ def project(X: np.ndarray, C: np.ndarray, R: np.ndarray, K: np.ndarray) -> tuple
 
 
 def _project(X: np.ndarray, C: np.ndarray, R: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    # cv2.transform applies a small matrix to every point five times faster than numpy's
-    # (N, 3) @ (3, 3) (which goes through a general matrix product); the sums may differ in the
-    # last bit.
-    pts = np.ascontiguousarray(X, np.float64).reshape(-1, 1, 3)
-    Rt = np.hstack([R, -(R @ np.asarray(C, np.float64))[:, None]])
-    Xc = cv2.transform(pts, Rt).reshape(-1, 3)
-    p = cv2.transform(Xc.reshape(-1, 1, 3), np.asarray(K, np.float64)).reshape(-1, 3)
+    # X - C and the division a column at a time: numpy broadcasts over an axis of length 3
+    # several times slower than it runs the 1-D operations, and every bit is the same.
+    A = np.empty(X.shape, np.result_type(X, C))
+    for j in range(3):
+        np.subtract(X[:, j], C[j], out=A[:, j])
+    Xc = A @ R.T
+    p = Xc @ K.T
     w = np.maximum(p[:, 2], 1e-6)
     return p[:, 0] / w, p[:, 1] / w, Xc[:, 2]
 
@@ -137,11 +137,8 @@ class ViewModel:
         fu, fv, z = _project(X, C, R, camera.intrinsics(S))
         u, v = np.round(fu).astype(np.int64), np.round(fv).astype(np.int64)
         sel = np.flatnonzero((z > 0.05) & (u >= 0) & (u < S) & (v >= 0) & (v < S))
+        sel = sel[np.argsort(-z[sel])]  # far first: the nearest point is written last
         pix = v[sel] * S + u[sel]
-        near = np.full(S * S, np.inf)  # a z-buffer: each pixel shows its nearest point
-        np.minimum.at(near, pix, z[sel])
-        front = z[sel] == near[pix]
-        sel, pix = sel[front], pix[front]
         img = np.zeros((S, S, 3), np.float32)
         hit = np.zeros((S, S), np.uint8)
         rgb = np.dtype((np.void, 12))  # a pixel's three float32 moved as one item: 2.5x faster
