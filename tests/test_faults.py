@@ -331,7 +331,8 @@ def test_replay_web_stopped_by_sigterm_stops_its_server(tmp_path: Path) -> None:
 
     import psutil
 
-    from test_web_viewer import Served, write_sim_log
+    from servers import Served
+    from simlogs import write_sim_log
 
     served = Served(write_sim_log(tmp_path / "sim.mcap", episodes=1))
     try:

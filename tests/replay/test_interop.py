@@ -219,7 +219,7 @@ def test_action_lanes_show_each_steps_own_value(tmp_path: Path) -> None:
     from legnav.replay.rerun_replay import ReplayOptions
     from legnav.replay.rerun_sinks import replay_save
     from legnav.schemas import Action, Source
-    from test_replay_rerun import Rrd
+    from simlogs import Rrd
 
     log = write_walk_log(tmp_path / "walk.mcap", steps=5)  # EXPERT on steps 0-4, none on 5
     steps = read_steps(log, with_frames=False)

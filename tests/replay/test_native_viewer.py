@@ -29,10 +29,10 @@ import cv2
 import numpy as np
 import psutil
 import pytest
-from test_link_cli import free_port
-from test_replay_rerun import write_sim_log
-from test_web_viewer import DOCS, collect_sim_log
+from linkrig import free_port
+from simlogs import collect_sim_log, write_sim_log
 
+DOCS = Path(__file__).resolve().parents[2] / "docs"
 XVFB = shutil.which("Xvfb")
 LAVAPIPE = glob.glob("/usr/share/vulkan/icd.d/lvp_icd*.json")
 LEGNAV = Path(sys.executable).with_name("legnav")  # the venv's entry point, run by its path

@@ -9,10 +9,6 @@ from __future__ import annotations
 
 import os
 import shutil
-import signal
-import subprocess
-import sys
-import time
 import urllib.parse
 import urllib.request
 from collections.abc import Iterator
@@ -20,61 +16,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_replay_rerun import write_sim_log
+from servers import Served, raw_request
+from simlogs import collect_sim_log, write_sim_log
 
-from legnav.log import LogWriter
-from legnav.log import labels_path, read_steps
-from legnav.schemas import Action, LogKind, LogMetadata, Source, messages, topics
 
 DOCS = Path(__file__).resolve().parents[2] / "docs"
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
-
-
-class Served:
-    """A running `legnav replay --web` process and the URL it printed."""
-
-    def __init__(self, log: Path) -> None:
-        cmd = [
-            sys.executable,
-            "-m",
-            "legnav",
-            "replay",
-            str(log),
-            "--web",
-            "--web-port",
-            "0",
-            "--grpc-port",
-            "0",
-            "--no-progress",
-        ]
-        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        self.url = ""
-        self.lines: list[str] = []
-        deadline = time.monotonic() + 90
-        assert self.proc.stdout is not None
-        while time.monotonic() < deadline:
-            line = self.proc.stdout.readline()
-            if not line:
-                break
-            self.lines.append(line.strip())
-            if line.startswith("web viewer: "):
-                self.url = line.split(": ", 1)[1].strip()
-            if line.startswith("serving"):
-                return
-        self.stop()
-        raise AssertionError(
-            f"replay --web did not come up: {self.lines} {self.proc.stderr.read() if self.proc.stderr else ''}"
-        )
-
-    def stop(self) -> int:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-            try:
-                self.proc.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-        return self.proc.returncode
 
 
 @pytest.fixture
@@ -103,28 +50,26 @@ def test_web_viewer_refuses_a_foreign_host_or_origin(served: Served) -> None:
     """DNS rebinding: the rerun binary answers any Host, so the guards in front of it refuse
     a page of another site (its Host, or its Origin on a post to the gRPC proxy) and let
     this machine's own names through."""
-    from test_label_gui import _raw
-
     web = urllib.parse.urlsplit(served.url)
     grpc = urllib.parse.urlsplit(urllib.parse.parse_qs(web.query)["url"][0].replace("rerun+http", "http", 1))
     page = f"{web.path}?{web.query}"
     rpc = "/rerun.sdk_comms.v1alpha1.MessageProxyService/ReadMessages"
     grpc_web = {"Content-Type": "application/grpc-web+proto", "X-Grpc-Web": "1"}
-    assert _raw(served.url, "GET", page, {"Host": web.netloc})[0] == 200
-    assert _raw(served.url, "GET", page, {"Host": f"localhost:{web.port}"})[0] == 200
-    status, text = _raw(served.url, "GET", page, {"Host": f"evil.example:{web.port}"})
+    assert raw_request(served.url, "GET", page, {"Host": web.netloc})[0] == 200
+    assert raw_request(served.url, "GET", page, {"Host": f"localhost:{web.port}"})[0] == 200
+    status, text = raw_request(served.url, "GET", page, {"Host": f"evil.example:{web.port}"})
     assert status == 421 and b"is not this server" in text
     empty = b"\x00\x00\x00\x00\x00"  # a gRPC-web frame of an empty request
-    status, text = _raw(grpc.geturl(), "POST", rpc, {"Host": f"evil.example:{grpc.port}", **grpc_web}, empty)
+    status, text = raw_request(grpc.geturl(), "POST", rpc, {"Host": f"evil.example:{grpc.port}", **grpc_web}, empty)
     assert status == 421 and b"is not this server" in text
-    status, text = _raw(
+    status, text = raw_request(
         grpc.geturl(), "POST", rpc, {"Host": grpc.netloc, "Origin": "http://evil.example", **grpc_web}, empty
     )
     assert status == 403 and b"is not a page of this server" in text
     # the page's own origin reaches the binary (it answers a preflight and a post)
     preflight = {"Host": grpc.netloc, "Origin": f"http://{web.netloc}", "Access-Control-Request-Method": "POST"}
-    assert _raw(grpc.geturl(), "OPTIONS", rpc, preflight)[0] == 200
-    status, _ = _raw(
+    assert raw_request(grpc.geturl(), "OPTIONS", rpc, preflight)[0] == 200
+    status, _ = raw_request(
         grpc.geturl(),
         "POST",
         rpc,
@@ -133,52 +78,6 @@ def test_web_viewer_refuses_a_foreign_host_or_origin(served: Served) -> None:
         read=False,
     )
     assert status == 200
-
-
-def collect_sim_log(out_dir: Path, *, steps: int = 12) -> Path:
-    """One expert demo from the real simulation (`legnav sim demos`, all four cameras), with
-    a stand-in labeller's sidecar (the expert's actions, 1 in 5 replaced) so the
-    agreement lane has something to show."""
-    from legnav.cli import main
-
-    argv = [
-        "sim",
-        "demos",
-        "--world",
-        "navworld",
-        "-n",
-        "1",
-        "--steps",
-        str(steps),
-        "--rig",
-        "all",
-        "--image-size",
-        "128",
-        "--quiet",
-        "-o",
-        str(out_dir),
-    ]
-    try:
-        rc = main(argv)
-    except SystemExit:
-        rc = -1
-    if rc != 0:
-        raise ImportError("`legnav sim demos` is not available")
-    log = sorted(out_dir.glob("*.mcap"))[0]
-    rng = np.random.default_rng(0)
-    t = 2_000_000_000 * 10**9
-    with LogWriter(labels_path(log), LogMetadata(kind=LogKind.LABELS)) as lab:
-        for step in read_steps(log, with_frames=False):
-            own = step.action()
-            if own is None:
-                continue
-            label = Action(int(rng.integers(5))) if rng.random() < 0.2 else own.action
-            lab.write(
-                topics.ACTION,
-                messages.nav_action(t + step.index, step.index, label, Source.IDM, confidence=0.6),
-                log_time_ns=t + step.index,
-            )
-    return log
 
 
 @pytest.mark.slow

@@ -5,12 +5,11 @@ commands, and the recorded run replaying. Every wait is bounded."""
 from __future__ import annotations
 
 import signal
-import socket
 import subprocess
 import sys
 import time
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import pytest
@@ -21,46 +20,12 @@ from legnav.log.steps import read_steps
 from legnav.robot_link import codec, keys
 from legnav.robot_link.agent import Agent, AgentConfig
 from legnav.robot_link.autonomy import FixedPolicy
-from legnav.robot_link.controller import Controller, DriveConfig
+from legnav.robot_link.controller import Controller
 from legnav.robot_link.safety import SafetyConfig
 from legnav.robot_link.session import SessionConfig, open_session
-from legnav.robot_link.sim_adapter import SimAdapter
 from legnav.schemas import Action, LogKind, Outcome, Source, messages, topics
 from legnav.schemas.messages import stamp_ns
-
-KEY_OF = {Action.FORWARD: "w", Action.BACKWARD: "s", Action.LEFT: "a", Action.RIGHT: "d", Action.STAY: " "}
-
-
-def free_endpoint() -> str:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
-
-
-def until(predicate: Callable[[], bool], timeout_s: float, step_s: float = 0.01) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(step_s)
-    return predicate()
-
-
-@pytest.fixture(scope="module")
-def world() -> Any:
-    from legnav.sim import make_world
-
-    return make_world("navworld", seed=0, image_size=64)
-
-
-def serve(world: Any, start: Any, ep: str, *, period_s: float = 0.2, **agent_kw: Any) -> Agent:
-    safety = agent_kw.pop("safety", SafetyConfig())
-    cfg = AgentConfig(session=SessionConfig(listen=(ep,)), safety=safety, frame_rate_hz=20, **agent_kw)
-    return Agent(SimAdapter(world, start, action_period_s=period_s), cfg).start()
-
-
-def drive_config(ep: str, **kw: Any) -> DriveConfig:
-    return DriveConfig(session=SessionConfig(connect=(ep,), lease_s=0.5), connect_timeout_s=5.0, **kw)
+from linkrig import CONTROLLER_SCRIPT, KEY_OF, drive_config, free_endpoint, serve, until
 
 
 def test_teleop_drives_sim_robot_to_goal_and_the_run_replays(world: Any, tmp_path: Path) -> None:
@@ -150,19 +115,6 @@ def test_autonomy_sends_policy_commands_and_teleop_overrides(world: Any, tmp_pat
 
     entities = {c.entity_path for c in RrdReader(tmp_path / "view.rrd").stream().to_chunks()}
     assert {"/robot/robot", "/goal", "/plan"} <= entities
-
-
-CONTROLLER_SCRIPT = r"""
-import sys, time
-from legnav.robot_link.controller import Controller, DriveConfig
-from legnav.robot_link.session import SessionConfig
-from legnav.schemas import Action
-ctl = Controller(DriveConfig(session=SessionConfig(connect=(sys.argv[1],), lease_s=0.5))).start()
-print("connected", flush=True)
-for _ in range(300):  # hold FORWARD, as a held key would
-    ctl.send(Action.FORWARD)
-    time.sleep(0.1)
-"""
 
 
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGSTOP], ids=["killed", "frozen"])

@@ -16,7 +16,7 @@ import pytest
 from legnav.robot_link import codec, keys
 from legnav.robot_link.session import SessionConfig, open_session
 from legnav.schemas import Action
-from test_link import CONTROLLER_SCRIPT, free_endpoint, serve, until, world  # noqa: F401 - the fixture
+from linkrig import CONTROLLER_SCRIPT, drive_config, free_endpoint, serve, until
 
 
 def test_a_duplicate_controller_token_does_not_delay_the_stop(world: Any) -> None:  # noqa: F811
@@ -158,7 +158,6 @@ def test_a_controller_refuses_a_robot_of_another_protocol() -> None:
 
     from legnav.errors import LinkError
     from legnav.robot_link.controller import Controller
-    from test_link import drive_config
 
     ep = free_endpoint()
     robot = open_session(SessionConfig(listen=(ep,)))

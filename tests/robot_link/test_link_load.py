@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from test_link import KEY_OF, drive_config, free_endpoint, serve
+from linkrig import KEY_OF, drive_config, free_endpoint, serve
 
 from legnav.robot_link.controller import Controller
 from legnav.schemas import Action, LogKind, Source, topics

@@ -4,17 +4,11 @@ server killed and restarted, and the page driven by keyboard in headless Chromiu
 from __future__ import annotations
 
 import json
-import os
-import re
-import select
 import shutil
-import signal
 import subprocess
 import sys
-import time
 import urllib.parse
 import urllib.request
-from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -25,6 +19,7 @@ from legnav.log import LogReader, labels_path, read_steps
 from legnav.log.steps import read_labels
 from legnav.schemas import Action, LogKind, LogMetadata, Source, messages, topics
 from logfactory import T0_NS, write_walk_log
+from servers import raw_request
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 
@@ -120,80 +115,6 @@ def test_store_rejects_bad_logs_and_a_second_gui(tmp_path: Path) -> None:
 # -- the real server ------------------------------------------------------------------
 
 
-class Server:
-    """`legnav label gui` in a subprocess on a free 127.0.0.1 port."""
-
-    def __init__(self, log: Path) -> None:
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "legnav", "label", "gui", str(log), "--port", "0"],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            env=env,
-            text=True,
-        )
-        deadline = time.monotonic() + 30
-        line = ""
-        while time.monotonic() < deadline and self.proc.poll() is None:
-            ready, _, _ = select.select([self.proc.stdout], [], [], 0.5)
-            if ready:
-                line = self.proc.stdout.readline()  # type: ignore[union-attr]
-                if "http://" in line:
-                    break
-        m = re.search(r"http://127\.0\.0\.1:(\d+)/", line)
-        if not m:
-            self.proc.kill()
-            raise AssertionError(f"server did not start: {line!r} {self.proc.stderr.read()}")  # type: ignore[union-attr]
-        self.url = f"http://127.0.0.1:{m.group(1)}"
-        for _ in range(100):  # the URL is printed just before uvicorn accepts
-            try:
-                self.get("/api/state")
-                break
-            except OSError:
-                time.sleep(0.05)
-
-    def get(self, path: str) -> dict:
-        with urllib.request.urlopen(self.url + path, timeout=5) as r:
-            return json.loads(r.read())
-
-    def post(self, path: str, body: dict) -> dict:
-        req = urllib.request.Request(
-            self.url + path, data=json.dumps(body).encode(), headers={"Content-Type": "application/json"}
-        )
-        with urllib.request.urlopen(req, timeout=5) as r:
-            return json.loads(r.read())
-
-    def kill(self) -> None:
-        self.proc.send_signal(signal.SIGKILL)
-        self.proc.wait(timeout=10)
-
-    def stop(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(timeout=5)
-        for f in (self.proc.stdout, self.proc.stderr):
-            if f:
-                f.close()
-
-
-@pytest.fixture
-def server_factory() -> Iterator:
-    started: list[Server] = []
-
-    def start(log: Path) -> Server:
-        s = Server(log)
-        started.append(s)
-        return s
-
-    yield start
-    for s in started:
-        s.stop()
-
-
 def test_server_killed_loses_nothing(tmp_path: Path, server_factory) -> None:
     log = write_walk_log(tmp_path / "walk.mcap", steps=6)
     srv = server_factory(log)
@@ -222,30 +143,6 @@ def test_server_killed_loses_nothing(tmp_path: Path, server_factory) -> None:
     assert got == {0: "forward", 1: "left", 2: "right", 5: "backward"}
 
 
-def _raw(
-    url: str, method: str, path: str, headers: dict[str, str], body: dict | bytes | None = None, *, read: bool = True
-) -> tuple[int, bytes]:
-    """One request with exactly these headers (urllib would set Host itself); a dict body is
-    sent as JSON. `read=False`: only the status (a stream's body never ends)."""
-    import http.client
-
-    netloc = urllib.parse.urlsplit(url).netloc
-    conn = http.client.HTTPConnection(netloc, timeout=5)
-    try:
-        data = json.dumps(body).encode() if isinstance(body, dict) else body
-        extra = {} if data is None else {"Content-Length": str(len(data))}
-        if isinstance(body, dict):
-            extra["Content-Type"] = "application/json"
-        conn.putrequest(method, path, skip_host=True, skip_accept_encoding=True)
-        for k, v in {**headers, **extra}.items():
-            conn.putheader(k, v)
-        conn.endheaders(data)
-        r = conn.getresponse()
-        return r.status, r.read() if read else b""
-    finally:
-        conn.close()
-
-
 def test_foreign_host_or_origin_is_refused_and_nothing_written(tmp_path: Path, server_factory) -> None:
     """DNS rebinding: a page on another site that points its name at 127.0.0.1 reaches the
     server with its own Host and Origin. Those get 421 / 403 and change nothing; this
@@ -267,7 +164,7 @@ def test_foreign_host_or_origin_is_refused_and_nothing_written(tmp_path: Path, s
         ("POST", "/api/undo", {"Host": ours, "Origin": "null"}, {}, 403),
     ]
     for method, path, headers, body, want in refused:
-        status, text = _raw(srv.url, method, path, headers, body)
+        status, text = raw_request(srv.url, method, path, headers, body)
         assert status == want, (method, path, headers, status, text)
         assert (b"is not" in text or want == 400) and b"<html" not in text.lower()
     assert not labels_path(log).exists() or not read_labels(labels_path(log))  # nothing written
@@ -279,9 +176,9 @@ def test_foreign_host_or_origin_is_refused_and_nothing_written(tmp_path: Path, s
             {"Host": f"[::1]:{port}"},
         ]
     ):
-        status, text = _raw(srv.url, "POST", "/api/label", headers, {"pos": pos, "action": "forward"})
+        status, text = raw_request(srv.url, "POST", "/api/label", headers, {"pos": pos, "action": "forward"})
         assert status == 200, (headers, status, text)
-    status, _ = _raw(srv.url, "GET", "/", {"Host": f"LOCALHOST:{port}"})
+    status, _ = raw_request(srv.url, "GET", "/", {"Host": f"LOCALHOST:{port}"})
     assert status == 200
     curl = shutil.which("curl")
     if curl:  # curl from this machine, as a user would type it

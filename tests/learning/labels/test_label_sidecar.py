@@ -20,7 +20,6 @@ from legnav.log import LogReader, labels_path, read_steps
 from legnav.log.steps import read_labels
 from legnav.schemas import Action, LogKind, LogMetadata, Source, messages, topics
 from logfactory import T0_NS, write_walk_log
-from test_label_gui import Server, server_factory  # noqa: F401 - the fixture
 
 WALL_NS = 1_750_000_000 * 10**9  # a wall clock far from the log's T0, as old sidecars used
 
