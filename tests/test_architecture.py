@@ -240,3 +240,29 @@ def test_the_policy_seam_imports_no_torch():
         code = f"import sys, {module}; assert 'torch' not in sys.modules, 'torch imported'"
         run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
         assert run.returncode == 0, f"{module}: {run.stderr.strip().splitlines()[-1:]}"
+
+
+def _test_module_imports(source: str) -> list[str]:
+    """The test modules (`test_*`) a file's source imports, at any depth."""
+    names = []
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            names.append(node.module)
+        elif isinstance(node, ast.Import):
+            names.extend(a.name for a in node.names)
+    return [n for n in names if n.split(".")[-1].startswith("test_")]
+
+
+def test_no_test_module_imports_another():
+    """What tests share lives in tests/'s helper modules and conftest.py files, not in another test."""
+    found = {
+        str(p.relative_to(ROOT)): bad
+        for p in sorted((ROOT / "tests").rglob("test_*.py"))
+        if (bad := _test_module_imports(p.read_text()))
+    }
+    assert found == {}
+
+
+def test_the_test_import_check_sees_one():
+    assert _test_module_imports("def f():\n    from test_link import serve\n") == ["test_link"]
+    assert _test_module_imports("from linkrig import serve\nimport json\n") == []
