@@ -14,11 +14,10 @@ from __future__ import annotations
 
 import math
 import signal
-import socket
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import cv2
 import numpy as np
@@ -40,6 +39,7 @@ from legnav.log.reader import LogReader
 from legnav.log.steps import read_steps
 from legnav.sim import NavEnv, make_world
 from legnav.sim.collect import collect_demos
+from linkrig import free_endpoint
 
 DISTANCE = 2
 EPISODES = 4
@@ -48,21 +48,6 @@ PERIOD_S = 0.3
 """The robot's action period: the controller decides on a frame taken this long after its
 last command, so a loaded machine still executes each move before the next frame is judged."""
 EPISODE_TIME_LIMIT_S = 30.0
-
-
-def free_endpoint() -> str:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
-
-
-def until(predicate: Callable[[], bool], timeout_s: float, step_s: float = 0.01) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(step_s)
-    return predicate()
 
 
 @pytest.fixture(scope="module")
