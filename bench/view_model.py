@@ -3,7 +3,8 @@ each by the product and by a plain numpy reference of the same maths, side by si
 
 The references are the textbook forms the product's code replaced: broadcasts over an axis of
 length 3, a pixel's colour moved as three items, one projection and one remap per sweep depth at
-every place, a place's point cloud made again each time it is drawn. The product does the same
+every place, a place's point cloud made again each time it is drawn, the bridge check's scores
+rendered again for every placement and its neighbours found by odometry's array calls. The product does the same
 arithmetic in another order of loops, so every output is bit-identical. The map build and the
 map policy are run twice, once with the references patched in, on the same logs.
 
@@ -32,7 +33,10 @@ from legnav.learning.data.datasets import StepTable
 from legnav.learning.nav import view_model
 from legnav.learning.nav.map_policy import MapPolicy
 from legnav.learning.nav.mapping import map_build, stereo
+from legnav.learning.nav.goal_match import masked_ncc
 from legnav.learning.nav.mapping.map_build import MAP_FRAME_SIZE, build_place_map
+from legnav.learning.nav.mapping.map_verify import BridgeVerifier
+from legnav.learning.nav.odometry import MOVES
 from legnav.learning.nav.place_map import PlaceMap
 from legnav.learning.nav.view_model import CameraModel, ViewModel, rays
 from legnav.schemas import Source
@@ -105,16 +109,54 @@ def _reference_stereo(images: dict[str, np.ndarray], cams: dict[str, CameraModel
     return stereo.SWEEP_DEPTHS[np.argmin(cost, axis=0)].astype(np.float32)
 
 
+def _reference_score(self: BridgeVerifier, poses: np.ndarray, part: list[int]) -> float:
+    cfg = self.cfg
+    inside = set(part)
+    total = 0.0
+    for pose, place in zip(poses[: cfg.places], part[: cfg.places]):
+        if not self.F[place].any():
+            continue
+        srcs = _reference_sources(self, pose, inside)
+        if not srcs:
+            continue
+        img, mask = self.vm.render(pose, self.vm.cloud(srcs), self.vm.reference, self.size)
+        if mask.mean() < view_model.MIN_COVERAGE:
+            continue
+        view = self.F[place].reshape(1, self.size, self.size, 3)
+        total += float(masked_ncc(img, mask, view)[0]) - cfg.floor
+    return total
+
+
+def _reference_sources(self: BridgeVerifier, pose: np.ndarray, inside: set[int]) -> list[int]:
+    key = self._at
+    R = self.cfg.radius_cells
+    near = []
+    for dx in range(-R, R + 1):
+        for dy in range(-R, R + 1):
+            if dx * dx + dy * dy <= R * R:
+                q = key.get((int(pose[0]) + dx, int(pose[1]) + dy, int(pose[2])))
+                if q is not None and q not in inside:
+                    near.append((dx * dx + dy * dy, q))
+    out = [q for _, q in sorted(near)[: self.cfg.radius_places]]
+    for m in MOVES:
+        for nb in (self.odo.apply(pose[None], m)[0], self.odo.invert(pose[None], m)[0]):
+            q = key.get(tuple(int(x) for x in nb))
+            if q is not None and q not in inside and q not in out:
+                out.append(q)
+    return [q for q in out if self.has_depth[q]]
+
+
 @contextmanager
 def _references() -> Iterator[None]:
     """The view model and the plane sweep replaced by the references, wherever the product calls them."""
-    saved = (ViewModel.render, ViewModel.points, map_build.stereo_depth)
+    saved = (ViewModel.render, ViewModel.points, map_build.stereo_depth, BridgeVerifier._score)
     ViewModel.render, ViewModel.points = _reference_render, _reference_points  # type: ignore[method-assign]
     map_build.stereo_depth = _reference_stereo
+    BridgeVerifier._score = _reference_score  # type: ignore[method-assign]
     try:
         yield
     finally:
-        ViewModel.render, ViewModel.points, map_build.stereo_depth = saved  # type: ignore[method-assign]
+        ViewModel.render, ViewModel.points, map_build.stereo_depth, BridgeVerifier._score = saved  # type: ignore[method-assign]
 
 
 def _timed(fn: Callable[[], Any]) -> tuple[float, Any]:

@@ -125,6 +125,8 @@ class BridgeVerifier:
         """(edge row, label's move, chosen move) per bridge whose part moved."""
         self.places_moved = 0
         self.checked = 0
+        self._forward = [tuple(d) for d in odometry.displacement.tolist()]
+        self._scores: dict[tuple[int, ...], float] = {}
 
     def run(self) -> np.ndarray:
         """The corrected coordinates: each bridge checked, the core's side first."""
@@ -254,11 +256,19 @@ class BridgeVerifier:
             srcs = self._sources(pose, inside)
             if not srcs:
                 continue
-            img, mask = self.vm.render(pose, self.vm.cloud(srcs), self.vm.reference, self.size)
-            if mask.mean() < MIN_COVERAGE:
-                continue
-            view = self.F[place].reshape(1, self.size, self.size, 3)
-            total += float(masked_ncc(img, mask, view)[0]) - cfg.floor
+            # the neighbouring bridges' placements put the same places at the same poses, beside
+            # the same sources, again: a score is kept while its sources stay where they were
+            key = (place, *pose.tolist(), *srcs, *self.coords[srcs].ravel().tolist())
+            score = self._scores.get(key)
+            if score is None:
+                img, mask = self.vm.render(pose, self.vm.cloud(srcs), self.vm.reference, self.size)
+                if mask.mean() < MIN_COVERAGE:
+                    score = self._scores[key] = np.nan
+                else:
+                    view = self.F[place].reshape(1, self.size, self.size, 3)
+                    score = self._scores[key] = float(masked_ncc(img, mask, view)[0]) - cfg.floor
+            if not np.isnan(score):
+                total += score
         return total
 
     def _sources(self, pose: np.ndarray, inside: set[int]) -> list[int]:
@@ -273,9 +283,12 @@ class BridgeVerifier:
                     if q is not None and q not in inside:
                         near.append((dx * dx + dy * dy, q))
         out = [q for _, q in sorted(near)[: self.cfg.radius_places]]
-        for m in MOVES:
-            for nb in (self.odo.apply(pose[None], m)[0], self.odo.invert(pose[None], m)[0]):
-                q = key.get(tuple(int(x) for x in nb))
-                if q is not None and q not in inside and q not in out:
-                    out.append(q)
+        x, y, h = (int(v) for v in pose)
+        dx, dy = self._forward[h % len(self._forward)]
+        n = self.odo.n_headings
+        # one move away, as odometry's apply and invert of each move give them, in that order
+        for nb in ((x + dx, y + dy, h), (x - dx, y - dy, h), (x, y, (h + 1) % n), (x, y, (h - 1) % n)):
+            q = key.get(nb)
+            if q is not None and q not in inside and q not in out:
+                out.append(q)
         return [q for q in out if self.has_depth[q]]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
@@ -38,10 +39,6 @@ def sim_logs(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
         world.close()
         mp.undo()
     return root / "human", root / "walks"
-
-
-#: The tests that read the expert-label map share one build of it (one worker under -n).
-expert_group = pytest.mark.xdist_group("nav_map_expert")
 
 
 @dataclass
@@ -82,7 +79,6 @@ def test_fast_registration_equals_masked_ncc():
     }
 
 
-@expert_group
 def test_goal_with_no_mapped_neighbour_is_a_candidate(expert_build):
     """An unvisited goal none of whose one-move neighbours is mapped is still scored, by its
     two-move neighbours (and not without them)."""
@@ -111,7 +107,6 @@ def test_goal_with_no_mapped_neighbour_is_a_candidate(expert_build):
     assert lonely not in GoalLocaliser(pmap, GoalMatchConfig(two_step=False)).candidate_scores(feat)
 
 
-@expert_group
 def test_map_builds_from_logs_and_loads_back(sim_logs, expert_build, tmp_path, capsys):
     human, _ = sim_logs
     out = tmp_path / "nav.map.npz"
@@ -239,11 +234,22 @@ def expert_map(expert_build: Build) -> Path:
     return expert_build.out
 
 
-@expert_group
-def test_map_policy_reaches_goals_a_demo_passed(sim_logs, expert_map):
+@pytest.fixture(scope="module")
+def started_expert_policy(expert_map: Path) -> MapPolicy:
+    """The map policy on the expert map, started once: its start-up renders every unmapped pose's view."""
+    return MapPolicy(PlaceMap.load(expert_map))
+
+
+@pytest.fixture
+def expert_policy(started_expert_policy: MapPolicy) -> MapPolicy:
+    """A copy of it for each test, so that one test's goals and beliefs are not another's."""
+    return copy.deepcopy(started_expert_policy)
+
+
+def test_map_policy_reaches_goals_a_demo_passed(sim_logs, expert_policy):
     """Start and goal two steps apart on demonstrated paths: the map policy gets there."""
     human, _ = sim_logs
-    policy = MapPolicy(PlaceMap.load(expert_map))
+    policy = expert_policy
     # an unmapped pose is rendered also from the places beside it at its heading, nearest first
     g, pm = policy.grid, policy.map
     assert pm.depth is not None
@@ -282,11 +288,10 @@ def test_map_policy_reaches_goals_a_demo_passed(sim_logs, expert_map):
         world.close()
 
 
-@expert_group
-def test_a_hypothesis_near_the_goal_decides_the_move(expert_map):
+def test_a_hypothesis_near_the_goal_decides_the_move(expert_policy):
     """Belief 0.3 on a pose two moves from the goal, 0.7 on a far one whose best move is another:
     the expected cost-to-go follows the far pose, the exp(-cost / tau) utility the near one."""
-    policy = MapPolicy(PlaceMap.load(expert_map))
+    policy = expert_policy
     g = policy.grid
     policy._goal_states = [(int(g.place_state[0]), 1.0)]
     policy._plan()
@@ -341,7 +346,6 @@ def test_the_link_and_eval_take_a_map_as_policy(tmp_path):
     assert isinstance(load_policy(str(path), world=_World()), MapPolicy)
 
 
-@expert_group
 def test_bad_maps_and_logs_are_one_line(tmp_path, capsys, sim_logs, expert_build):
     bad = tmp_path / "bad.npz"
     bad.write_bytes(b"not a map at all")
