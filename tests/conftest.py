@@ -27,8 +27,9 @@ def walk_log(tmp_path: Path) -> Callable[..., Path]:
     return make
 
 
-#: The longest files (two map builds of ~60 s, one of ~25 s, mypy on the package ~35 s), run first: under
-#: -n the short tests then fill both workers to the end instead of one long test ending the run alone.
+#: The longest files (two map builds of ~35 s and the map policy's start, the `real` map ~30 s, mypy on the
+#: package ~40 s), run first: under -n the short tests then fill the workers to the end instead of one long
+#: test ending the run alone.
 LONG_FIRST = ("tests/learning/nav/test_nav_map.py", "tests/learning/nav/test_nav_real.py", "tests/test_types.py")
 
 

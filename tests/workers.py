@@ -1,5 +1,5 @@
 """Under `-n` (pytest-xdist), each worker takes its share of the cores for the math libraries
-(torch, OpenBLAS, OpenCV), so that two workers on two cores do not each run a thread per core.
+(torch, OpenBLAS, OpenCV), so that the workers on two cores do not each run a thread per core.
 Imported by conftest.py before anything imports numpy, cv2 or torch."""
 
 from __future__ import annotations
