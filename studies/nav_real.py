@@ -52,6 +52,7 @@ from legnav.learning.nav.mapping.pair_labels import unchanged_views
 from legnav.learning.train.pair_net import PairLabelConfig
 from legnav.learning.nav.mapping.place_links import LinkConfig, align, appearance_links, link_features, segments
 from legnav.learning.nav.place_map import PlaceMap
+from legnav.learning.nav.view_model import CameraModel
 from legnav.schemas import OWN_SOURCES, Action, Source
 from legnav.sim import NavEnv, make_world
 from legnav.sim.body import PersonPath
@@ -323,26 +324,16 @@ def rotation_warps(
     """(K, 3, 3) pixel maps from a picture taken by camera `cam` (pitch down, field of view; deg)
     on a rig turned by (yaw, pitch, roll) to the picture of the unturned camera: a pure rotation,
     exact at any depth (H = K R0 R1^T K^-1), for every yaw and every (pitch, roll) of `tilts`."""
-    pitch, fov = (math.radians(x) for x in cam)
-    f = (size / 2) / math.tan(fov / 2)
-    c = (size - 1) / 2
-    K = np.array([[f, 0, c], [0, f, c], [0, 0, 1.0]])
+    pitch, fov = cam
+    K = CameraModel(0.0, pitch, fov).intrinsics(size)
 
-    def rot(yaw: float, p: float, roll: float) -> np.ndarray:  # world -> camera (x right, y down, z forward)
-        fw = np.array([math.cos(yaw) * math.cos(p), math.sin(yaw) * math.cos(p), -math.sin(p)])
-        r = np.cross(fw, [0.0, 0.0, 1.0])
-        r /= np.linalg.norm(r)
-        R = np.stack([r, np.cross(fw, r), fw])
-        cr, sr = math.cos(roll), math.sin(roll)
+    def rot(yaw: float, tilt: float, roll: float) -> np.ndarray:  # world -> camera, rolled about its axis
+        cr, sr = math.cos(math.radians(roll)), math.sin(math.radians(roll))
+        R = CameraModel(0.0, pitch + tilt, fov).pose(0.0, 0.0, math.radians(yaw))[1]
         return np.array([[cr, -sr, 0], [sr, cr, 0], [0, 0, 1.0]]) @ R
 
-    R0 = rot(0.0, pitch, 0.0)
-    out = [
-        K @ R0 @ rot(math.radians(y), pitch + math.radians(t), math.radians(r)).T @ np.linalg.inv(K)
-        for y in yaws
-        for t in tilts
-        for r in tilts
-    ]
+    R0 = rot(0.0, 0.0, 0.0)
+    out = [K @ R0 @ rot(y, t, r).T @ np.linalg.inv(K) for y in yaws for t in tilts for r in tilts]
     return np.array(out)
 
 

@@ -17,6 +17,18 @@ import urllib.request
 from pathlib import Path
 
 
+def stop_process(proc: subprocess.Popen, sig: int, timeout_s: float) -> int:  # type: ignore[type-arg]
+    """Send `sig` and wait up to `timeout_s`; then kill it. Its exit code."""
+    if proc.poll() is None:
+        proc.send_signal(sig)
+        try:
+            proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=5)
+    return int(proc.returncode)
+
+
 class Served:
     """A running `legnav replay --web` process and the URL it printed."""
 
@@ -54,14 +66,8 @@ class Served:
         )
 
     def stop(self) -> int:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-            try:
-                self.proc.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-        return self.proc.returncode
+        """Ctrl-C, as a user stops it."""
+        return stop_process(self.proc, signal.SIGINT, 20)
 
 
 class Server:
@@ -112,13 +118,7 @@ class Server:
         self.proc.wait(timeout=10)
 
     def stop(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(timeout=5)
+        stop_process(self.proc, signal.SIGTERM, 10)
         for f in (self.proc.stdout, self.proc.stderr):
             if f:
                 f.close()

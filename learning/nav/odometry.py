@@ -58,6 +58,17 @@ class Odometry:
         table.flags.writeable = False  # shared by every caller
         return table
 
+    @functools.cached_property
+    def _forward_cells(self) -> list[tuple[int, int]]:
+        return [(int(dx), int(dy)) for dx, dy in self.displacement.tolist()]
+
+    def neighbours(self, x: int, y: int, h: int) -> tuple[tuple[int, int, int], ...]:
+        """The poses FORWARD, BACKWARD, LEFT and RIGHT lead to from (x, y, h), as `apply` gives
+        them, in plain ints: for loops over one pose at a time, where an array call costs more."""
+        n = self.n_headings
+        dx, dy = self._forward_cells[h % n]
+        return ((x + dx, y + dy, h), (x - dx, y - dy, h), (x, y, (h + 1) % n), (x, y, (h - 1) % n))
+
     def apply(self, poses: np.ndarray, action: Action | int) -> np.ndarray:
         """(N, 3) poses after `action` (vectorised); STAY keeps them."""
         p = np.array(poses, dtype=np.int64, copy=True).reshape(-1, 3)

@@ -125,8 +125,8 @@ class BridgeVerifier:
         """(edge row, label's move, chosen move) per bridge whose part moved."""
         self.places_moved = 0
         self.checked = 0
-        self._forward = [tuple(d) for d in odometry.displacement.tolist()]
-        self._scores: dict[tuple[int, ...], float] = {}
+        self._scores: dict[tuple[int, ...], float | None] = {}
+        """A place's score at a pose from some sources, by the sources' poses too (None: too little covered)."""
 
     def run(self) -> np.ndarray:
         """The corrected coordinates: each bridge checked, the core's side first."""
@@ -259,17 +259,21 @@ class BridgeVerifier:
             # the neighbouring bridges' placements put the same places at the same poses, beside
             # the same sources, again: a score is kept while its sources stay where they were
             key = (place, *pose.tolist(), *srcs, *self.coords[srcs].ravel().tolist())
-            score = self._scores.get(key)
-            if score is None:
-                img, mask = self.vm.render(pose, self.vm.cloud(srcs), self.vm.reference, self.size)
-                if mask.mean() < MIN_COVERAGE:
-                    score = self._scores[key] = np.nan
-                else:
-                    view = self.F[place].reshape(1, self.size, self.size, 3)
-                    score = self._scores[key] = float(masked_ncc(img, mask, view)[0]) - cfg.floor
-            if not np.isnan(score):
+            if key not in self._scores:
+                self._scores[key] = self._rendered_score(place, pose, srcs)
+            score = self._scores[key]
+            if score is not None:
                 total += score
         return total
+
+    def _rendered_score(self, place: int, pose: np.ndarray, srcs: list[int]) -> float | None:
+        """The place's picture against the view rendered at `pose` from `srcs`, less the floor;
+        None where the render covers too little to compare."""
+        img, mask = self.vm.render(pose, self.vm.cloud(srcs), self.vm.reference, self.size)
+        if mask.mean() < MIN_COVERAGE:
+            return None
+        view = self.F[place].reshape(1, self.size, self.size, 3)
+        return float(masked_ncc(img, mask, view)[0]) - self.cfg.floor
 
     def _sources(self, pose: np.ndarray, inside: set[int]) -> list[int]:
         """Outside places with depth at the pose's heading near it, and one move away."""
@@ -283,11 +287,7 @@ class BridgeVerifier:
                     if q is not None and q not in inside:
                         near.append((dx * dx + dy * dy, q))
         out = [q for _, q in sorted(near)[: self.cfg.radius_places]]
-        x, y, h = (int(v) for v in pose)
-        dx, dy = self._forward[h % len(self._forward)]
-        n = self.odo.n_headings
-        # one move away, as odometry's apply and invert of each move give them, in that order
-        for nb in ((x + dx, y + dy, h), (x - dx, y - dy, h), (x, y, (h + 1) % n), (x, y, (h - 1) % n)):
+        for nb in self.odo.neighbours(*(int(v) for v in pose)):  # one move away
             q = key.get(nb)
             if q is not None and q not in inside and q not in out:
                 out.append(q)
