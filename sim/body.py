@@ -203,6 +203,17 @@ class PersonPath:
         return lambda camera: self.jpeg(step, state, camera)
 
 
+def goal_photo_pose(world: World, realism: Realism, state: State, key: Key) -> tuple[float, float, float]:
+    """Where the goal photo of `state` was taken: the person's true pose (x_m, y_m, yaw_rad), off the
+    lattice by the person knobs. Under the photo-pose protocol this, not the lattice state, is the
+    goal (env.py)."""
+    x, y, yaw = world.pose(state)
+    if realism.person_exact:
+        return (x, y, yaw)
+    o = person_path(realism, 1, *tuple(key), "goal")[0]
+    return (x + o.dx_m, y + o.dy_m, wrap_yaw(yaw + math.radians(o.dyaw_deg)))
+
+
 def goal_photo(world: World, realism: Realism, state: State, camera: str, key: Key) -> bytes:
     """The goal photo of `state`: a person standing there with `camera`'s mount, at another time
     of day and with another device than the robot's (each episode's own), JPEG as that device

@@ -10,6 +10,7 @@ from typing import Any
 
 from ..flags import command_group
 from ..flags import SEED, Int, output_file, output_folder
+from .env import SUCCESS_RADII_M, success_definition
 from .realism import PROFILES, REALISM_HELP, realism_flag
 
 #: Episode numbers fit the six digits of ep_NNNNNN.mcap.
@@ -275,12 +276,8 @@ def _info(args: argparse.Namespace) -> int:
             "fingerprint": world.fingerprint,
             "cache_file": str(world.cache.path) if world.cache.path else None,
             "realism": args.realism.to_json(),
-            "success": (
-                "the robot's state equals the goal state"
-                if args.realism.robot_exact
-                else f"the robot's true pose within {world.step_m / 2:g} m of the goal's position and "
-                f"{world.turn_deg / 2:g} deg of its heading (strictly)"
-            ),
+            "success": success_definition(args.realism),
+            "success_radii_m": list(SUCCESS_RADII_M),
         }
     json.dump(info, sys.stdout)
     print()

@@ -8,14 +8,22 @@ the goal state, position and heading, within the step limit (default
 ceil(1.5 x optimal distance)). The evaluation harness and the robot link's sim
 adapter drive the world through this class.
 
-Under a realism other than `exact` (realism.py) the robot has a true continuous pose
-(body.py), its state is the lattice state nearest it, and success is judged on the pose:
-within half a step (0.1 m) of the goal's position and half a turn of its heading (strictly;
-on the lattice that is the goal state and nothing else, so the exact sim's verdicts stand).
-The goal image is a photo taken at the goal by a person with another device and at another
-time of day than the robot's.
-The robot's own decision that it has arrived (`declare_arrival`) is recorded beside the
-harness's verdict: `reached` (the paper's protocol: the state was the goal at some step) and
+Under a realism other than `exact` (realism.py) the robot has a true continuous pose (body.py)
+and success follows the photo-pose protocol, the field's habit (a distance threshold plus the
+agent's own STOP, as Habitat's PointNav and ImageNav do):
+
+* **the goal is where the goal photo was taken**: the person's true position and heading, off the
+  lattice by the person knobs (`goal_pose`);
+* **at the goal**: the robot's true position within one step (`world.step_m`, 0.2 m, strictly) of
+  the photo's position and its heading within half a turn (15 deg in NavWorld, 45 deg in
+  OfficeWorld) of the photo's heading (`at_goal`, any radius for re-scoring: `pose_at_goal`);
+* **the strict verdict** (`at_goal_state`): within half a step (0.1 m) of the goal *state*'s pose
+  and half a turn of its heading, the protocol before the photo-pose one, kept as a second row.
+
+Under `exact` (every knob off) success is the goal state, by state equality.
+The goal image is a photo taken at the goal by a person with another device and at another time of
+day than the robot's. The robot's own decision that it has arrived (`declare_arrival`) is recorded
+beside the harness's verdict: `reached` (the paper's protocol: at the goal at some step) and
 `stopped_at_goal` (the robot said it was there, and it was).
 
     >>> env = NavEnv(world)
@@ -34,7 +42,7 @@ import numpy as np
 
 from ..errors import UsageError
 from ..schemas import Action
-from .body import RobotBody, goal_photo
+from .body import RobotBody, goal_photo, goal_photo_pose
 from .lattice import State
 from .realism import Realism, parse_realism
 from .render import decode_jpeg
@@ -43,6 +51,28 @@ from .world import World
 
 DEFAULT_GOAL_CAMERA = "chest"
 STEP_LIMIT_FACTOR = 1.5
+SUCCESS_RADII_M = (0.1, 0.15, 0.2, 0.3)
+"""The radii every report re-scores both verdicts at (the protocol's own is one step, 0.2 m)."""
+
+
+def success_definition(realism: Realism) -> str:
+    """What success means under `realism`, in words (every report and `legnav sim info` say it)."""
+    if realism.is_exact:
+        return "the robot's state equals the goal state (position and heading)"
+    return (
+        "the robot stopped within one step (0.2 m, strictly) of where the goal photo was taken and half a turn "
+        "of its heading (the photo-pose protocol)"
+    )
+
+
+def pose_at_goal(
+    pose: tuple[float, float, float], goal: tuple[float, float, float], *, radius_m: float, half_turn_rad: float
+) -> bool:
+    """`pose` is within `radius_m` of `goal`'s position and `half_turn_rad` of its heading (both strictly)."""
+    return bool(
+        math.hypot(pose[0] - goal[0], pose[1] - goal[1]) < radius_m
+        and abs(math.remainder(pose[2] - goal[2], 2 * math.pi)) < half_turn_rad
+    )
 
 
 @dataclass(frozen=True)
@@ -85,6 +115,12 @@ class NavEnv:
         self.success = False
         self.trajectory: list[State] = []
         """Every state of the episode so far, start first."""
+        self.poses: list[tuple[float, float, float]] = []
+        """The robot's true pose at every step so far, start first (for metrics, never for a policy)."""
+        self.goal_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        """Where the goal photo was taken (the goal under the photo-pose protocol)."""
+        self.reached_state = False
+        """The strict verdict held at some step: within half a step of the goal state."""
         self.actions: list[tuple[Action, bool]] = []
         """(action, blocked) of every step taken."""
 
@@ -114,7 +150,10 @@ class NavEnv:
         self._goal_jpeg: bytes | None = None
         self.state, self.steps, self.step_limit, self.optimal_distance = start, 0, int(step_limit), d
         self.trajectory, self.actions = [start], []
-        self.success = self.reached = start == goal
+        self.poses = [self.body.pose]
+        self.goal_pose = goal_photo_pose(w, self.realism, goal, self.key)
+        self.success = self.reached = self.at_goal()
+        self.reached_state = self.at_goal_state()
         self.stopped = False
         self.done = (self.success and self.end_at_goal) or self.step_limit == 0
         return self.observe()
@@ -124,25 +163,54 @@ class NavEnv:
         """The robot's true pose (x_m, y_m, yaw_rad): for metrics, never for a policy."""
         return self.body.pose
 
-    def at_goal(self) -> bool:
-        """The robot is at the goal: its state is the goal state (exact sim), or its true pose is
-        within half a step of the goal's position and half a turn of its heading."""
+    @property
+    def half_turn_rad(self) -> float:
+        return math.radians(self.world.turn_deg) / 2
+
+    def at_goal(self, radius_m: float | None = None) -> bool:
+        """The robot is at the goal: its state is the goal state (exact sim), or its true pose is within
+        `radius_m` (default one step) of where the goal photo was taken and half a turn of its heading."""
         if self.goal is None:
             return False
-        if self.body.exact:
+        if self.realism.is_exact:
             return self.state == self.goal
-        x, y, yaw = self.body.pose
-        gx, gy, gyaw = self.world.pose(self.goal)
-        turn = math.radians(self.world.turn_deg)
-        return (
-            math.hypot(x - gx, y - gy) < self.world.step_m / 2
-            and abs(math.remainder(yaw - gyaw, 2 * math.pi)) < turn / 2
+        r = self.world.step_m if radius_m is None else radius_m
+        return pose_at_goal(self.body.pose, self.goal_pose, radius_m=r, half_turn_rad=self.half_turn_rad)
+
+    def at_goal_state(self) -> bool:
+        """The strict verdict: the state is the goal state (exact sim), or the true pose is within half a
+        step of the goal *state*'s pose and half a turn of its heading."""
+        if self.goal is None:
+            return False
+        if self.realism.is_exact:
+            return self.state == self.goal
+        return pose_at_goal(
+            self.body.pose, self.world.pose(self.goal), radius_m=self.world.step_m / 2, half_turn_rad=self.half_turn_rad
         )
 
     @property
     def stopped_at_goal(self) -> bool:
         """The robot declared arrival while it was at the goal (`at_goal`)."""
         return self.stopped and self.success
+
+    @property
+    def stopped_at_goal_state(self) -> bool:
+        """The robot declared arrival while the strict verdict held (`at_goal_state`)."""
+        return self.stopped and self.at_goal_state()
+
+    def verdicts(self, radii_m: tuple[float, ...] = SUCCESS_RADII_M) -> dict[str, dict[str, bool]]:
+        """Both verdicts of this episode so far re-scored at each radius (heading within half a turn):
+        {"0.2": {"reached": ..., "stopped": ...}, ...}. Under `exact` every radius is the goal state."""
+        out: dict[str, dict[str, bool]] = {}
+        for r in radii_m:
+            if self.realism.is_exact:
+                reached, here = self.reached, self.success
+            else:
+                half = self.half_turn_rad
+                hits = [pose_at_goal(p, self.goal_pose, radius_m=r, half_turn_rad=half) for p in self.poses]
+                reached, here = any(hits), bool(hits and hits[-1])
+            out[f"{r:g}"] = {"reached": reached, "stopped": self.stopped and here}
+        return out
 
     def declare_arrival(self) -> None:
         """The robot says it is at the goal: the episode ends here."""
@@ -198,8 +266,10 @@ class NavEnv:
         self.state = nxt
         self.steps += 1
         self.trajectory.append(nxt)
+        self.poses.append(self.body.pose)
         self.actions.append((action, blocked))
         self.success = self.at_goal()
         self.reached |= self.success
+        self.reached_state |= self.at_goal_state()
         self.done = (self.success and self.end_at_goal) or self.steps >= self.step_limit
         return StepResult(nxt, blocked, self.done, self.success)

@@ -2,16 +2,19 @@
 
 For each distance d, `episodes` tasks with start and goal at *exactly* optimal
 distance d (`world.sample_task`), the goal image from a human camera, the robot's
-own camera as observation, a limit of ceil(1.5 d) steps, success when the robot's
-state equals the goal state (position and heading). Tasks depend only on (seed, d),
-so every policy evaluated with the same seed faces the same tasks.
+own camera as observation, a limit of ceil(1.5 d) steps. Tasks depend only on (seed, d),
+so every policy evaluated with the same seed faces the same tasks. Success follows sim/env.py:
+in the exact sim the robot's state equals the goal state; under a realism the goal is where the
+goal photo was taken, and the robot is there within one step (0.2 m, strictly) and half a turn
+(the photo-pose protocol), with the strict verdict (within half a step of the goal state) beside it
+and both re-scored at 0.1, 0.15, 0.2 and 0.3 m in `report.json`.
 
 Two verdicts per episode: **reached** (the paper's protocol: the state was the goal at some
 step within the limit) and **stopped at the goal** (the policy itself said it had arrived,
 `PolicyDecision.done`, and the state was the goal then). The episode runs until the policy
 stops or the limit, so one run gives both; a policy that never stops can only reach.
 Under a realism (sim/realism.py) the world's frames, moves and goal photos are the
-realism's, and the state is the lattice state nearest the robot's true pose.
+realism's.
 
 Every episode is recorded as a log of kind `eval` (robot frames, poses, the
 policy's actions with their confidence, the goal image on the goal camera's topic,
@@ -38,6 +41,7 @@ from ...progress import progress_bar
 from ...errors import UsageError
 from ...log import LogWriter
 from ...schemas import Action, LogKind, LogMetadata, Outcome, Source, messages, topics
+from ...sim.env import SUCCESS_RADII_M, success_definition
 from ...sim.realism import Realism, realism_metadata
 from ..policy import Policy
 
@@ -87,6 +91,16 @@ class EpisodeResult:
     stopped_at_goal: bool = False
     """... and the state was the goal then."""
     slips: int = 0
+    reached_state: bool = False
+    """The strict verdict held at some step: within half a step of the goal state (exact: the goal state)."""
+    stopped_at_goal_state: bool = False
+    """The policy declared arrival while the strict verdict held."""
+    goal_pose: tuple[float, float, float] | None = None
+    """Where the goal photo was taken (x_m, y_m, yaw_rad): the goal under the photo-pose protocol."""
+    final_pose: tuple[float, float, float] | None = None
+    """The robot's true pose when the episode ended."""
+    verdicts: dict[str, dict[str, bool]] = field(default_factory=dict)
+    """Both verdicts re-scored at each radius of SUCCESS_RADII_M ("0.2" -> {"reached", "stopped"})."""
 
 
 @dataclass
@@ -103,6 +117,12 @@ class DistanceSummary:
     stopped_rate: float = 0.0
     stopped_ci95: tuple[float, float] = (0.0, 1.0)
     stopped_elsewhere: int = 0
+    reached_state: int = 0
+    stopped_at_goal_state: int = 0
+    stopped_state_rate: float = 0.0
+    stopped_state_ci95: tuple[float, float] = (0.0, 1.0)
+    by_radius: dict[str, dict[str, int]] = field(default_factory=dict)
+    """Episodes reached / stopped within each radius ("0.2" -> {"reached": n, "stopped": n})."""
 
 
 @dataclass
@@ -278,6 +298,11 @@ def run_episode(
         stopped=bool(env.stopped),
         stopped_at_goal=bool(env.stopped_at_goal),
         slips=int(env.body.slips),
+        reached_state=bool(env.reached_state),
+        stopped_at_goal_state=bool(env.stopped_at_goal_state),
+        goal_pose=tuple(round(float(v), 4) for v in env.goal_pose),  # type: ignore[arg-type]
+        final_pose=tuple(round(float(v), 4) for v in env.pose),  # type: ignore[arg-type]
+        verdicts=env.verdicts(),
     )
     return res, frames
 
@@ -379,6 +404,14 @@ def summarise(episodes: Sequence[EpisodeResult], distances: Sequence[int]) -> li
                 stopped_rate=stops / len(eps) if eps else 0.0,
                 stopped_ci95=wilson_interval(stops, len(eps)),
                 stopped_elsewhere=sum(e.stopped and not e.stopped_at_goal for e in eps),
+                reached_state=sum(e.reached_state for e in eps),
+                stopped_at_goal_state=sum(e.stopped_at_goal_state for e in eps),
+                stopped_state_rate=sum(e.stopped_at_goal_state for e in eps) / len(eps) if eps else 0.0,
+                stopped_state_ci95=wilson_interval(sum(e.stopped_at_goal_state for e in eps), len(eps)),
+                by_radius={
+                    r: {v: sum(bool(e.verdicts.get(r, {}).get(v)) for e in eps) for v in ("reached", "stopped")}
+                    for r in sorted({r for e in eps for r in e.verdicts}, key=float)
+                },
             )
         )
     return out
@@ -418,8 +451,8 @@ def report_markdown(
         lines += [
             f"World `{reports[0].world if reports else '?'}`, {cfg.episodes} episodes per distance, "
             f"task seed {cfg.seed}, realism `{cfg.realism.spec()}`, step limit ceil({cfg.step_limit_factor}·d), "
-            "success = robot state equals the goal state (position and heading; off the lattice: the nearest "
-            "lattice state); goal image from a human camera, observations from the robot camera.",
+            f"success = {success_definition(cfg.realism)}; goal image from a human camera, observations from "
+            "the robot camera.",
             "",
         ]
     lines.append("| policy | verdict | " + " | ".join(f"d = {d}" for d in distances) + " | act p50 / p99 (ms) |")
@@ -432,26 +465,28 @@ def report_markdown(
             if lat
             else ""
         )
-        for verdict in ("reached", "stopped at goal"):
+        for verdict in ("reached", "stopped at goal", "stopped at goal state (strict)"):
             cells = []
             for d in distances:
                 s = next((x for x in r.summaries if x.distance == d), None)
                 if s is None:
                     cells.append("")
                     continue
-                n, rate, ci = (
-                    (s.successes, s.success_rate, s.ci95)
-                    if verdict == "reached"
-                    else (s.stopped_at_goal, s.stopped_rate, s.stopped_ci95)
-                )
+                n, rate, ci = {
+                    "reached": (s.successes, s.success_rate, s.ci95),
+                    "stopped at goal": (s.stopped_at_goal, s.stopped_rate, s.stopped_ci95),
+                }.get(verdict, (s.stopped_at_goal_state, s.stopped_state_rate, s.stopped_state_ci95))
                 cells.append(f"{_pct(rate)} [{100 * ci[0]:.0f}–{100 * ci[1]:.0f}] ({n}/{s.episodes})")
             lines.append(
                 f"| {r.name} | {verdict} | " + " | ".join(cells) + f" | {lat_cell if verdict == 'reached' else ''} |"
             )
     lines += [
         "",
-        "Success rate [95 % Wilson interval] (successes/episodes). *reached*: the state was the goal at "
-        "some step (the paper's protocol); *stopped at goal*: the policy itself declared arrival there.",
+        "Success rate [95 % Wilson interval] (successes/episodes). *reached*: at the goal at some step (the "
+        "paper's protocol); *stopped at goal*: the policy itself declared arrival there; *strict*: it declared "
+        "arrival within half a step of the goal state. `report.json` re-scores both verdicts at "
+        + ", ".join(f"{r:g}" for r in SUCCESS_RADII_M)
+        + " m (`by_radius`).",
         "",
     ]
     strips = [(r.name, s) for r in reports for s in r.strips]

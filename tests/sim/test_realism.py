@@ -14,7 +14,8 @@ from legnav.errors import UsageError
 from legnav.schemas import Action
 from legnav.log import LogReader, read_steps
 from legnav.sim import NavEnv, make_world
-from legnav.sim.body import PersonPath, RobotBody, goal_photo
+from legnav.sim.body import PersonPath, RobotBody, goal_photo, goal_photo_pose
+from legnav.sim.env import pose_at_goal
 from legnav.sim.realism import PROFILES, Realism, parse_realism, realism_of
 from legnav.sim.render import decode_jpeg
 
@@ -160,9 +161,38 @@ def test_collectors_record_the_realism_and_eval_reports_both_verdicts(tmp_path: 
     assert main(["sim", "info", "--world", "navworld", "--realism", "real", "--no-disk-cache"]) == 0
     info = json.loads(capsys.readouterr().out)
     assert info["realism"]["spec"] == "real" and info["realism"]["slip"] == PROFILES["real"].slip
-    assert "0.1 m" in info["success"]
+    assert "0.2 m" in info["success"] and "goal photo was taken" in info["success"]
+    assert info["success_radii_m"] == [0.1, 0.15, 0.2, 0.3]
     env = NavEnv(w, "real", end_at_goal=False)
     start, goal = w.sample_task(np.random.default_rng(0), 2)
     env.reset(start, goal, key=(1,))
     assert env.goal_jpeg == env.goal_jpeg and env.goal_jpeg != w.jpeg(goal, "chest")
     w.close()
+
+
+def test_the_goal_is_where_the_photo_was_taken_and_the_radius_is_strict(world) -> None:
+    """The photo-pose protocol: the goal is the person's true pose; a pose just inside one step and half
+    a turn of it is at the goal, one just outside is not; `exact` keeps the goal state."""
+    start, goal = world.sample_task(np.random.default_rng(3), 2)
+    real = parse_realism("real")
+    photo = goal_photo_pose(world, real, goal, (7,))
+    gx, gy, gyaw = world.pose(goal)
+    assert 1e-4 < np.hypot(photo[0] - gx, photo[1] - gy) < 0.2  # the person stood off the cell
+    assert goal_photo_pose(world, parse_realism("exact"), goal, (7,)) == world.pose(goal)
+    half = np.radians(world.turn_deg) / 2
+    cases = ((0.199, 0.0, True), (0.201, 0.0, False), (0.0, half - 1e-3, True), (0.0, half + 1e-6, False))
+    for dist, dyaw, inside in cases:
+        pose = (photo[0] + dist, photo[1], photo[2] + dyaw)
+        assert pose_at_goal(pose, photo, radius_m=world.step_m, half_turn_rad=half) is inside, (dist, dyaw)
+    env = NavEnv(world, "real", end_at_goal=False)
+    env.reset(start, goal, key=(7,))
+    assert env.goal_pose == photo  # the env's goal is the same photo's pose
+    env.body.pose = (photo[0] + 0.15, photo[1], photo[2])  # place the robot by hand: inside 0.2, outside 0.1
+    assert env.at_goal() and not env.at_goal(radius_m=0.1)
+    env.body.pose = (photo[0], photo[1] - 0.25, photo[2])
+    assert not env.at_goal() and env.at_goal(radius_m=0.3)
+    env.body.pose = (photo[0], photo[1], photo[2] + half + 0.01)
+    assert not env.at_goal(radius_m=0.3)  # heading half a turn off fails at any radius
+    ex = NavEnv(world, "exact", end_at_goal=False)
+    ex.reset(start, goal)
+    assert not ex.at_goal() and ex.goal_pose == world.pose(goal)
