@@ -12,10 +12,9 @@ import json
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
-if TYPE_CHECKING:
-    from .experiment import ExperimentConfig
+from .config import ExperimentConfig
 
 
 class Stages:
