@@ -27,7 +27,7 @@ from ..errors import UsageError
 from ..flags import SEED, Float, flag, output_folder
 from ..progress import progress_bar
 from ..sim.realism import PROFILES, REALISM_HELP, Realism, realism_flag
-from .experiment import ExperimentConfig
+from .config import ExperimentConfig
 from .stages import Stages, demos_stage, flow_labels_stage, map_stage, save_config, walks_stage
 
 #: The demo: the experiment's map chain in NavWorld at a size that fits ~10 minutes on a loaded 2-core
