@@ -24,6 +24,7 @@ own images and actions are its whole input.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -34,6 +35,8 @@ from threadpoolctl import ThreadpoolController
 from ...errors import UsageError
 from ...schemas import Action
 from ..decision import PolicyDecision, check_image
+from .arrival import ApproachConfig, GoalFix, GoalOffset, move_pose
+from .registration import relative
 from .features import features_from_spec
 from .goal_match import ActionRegistration, GoalLocaliser, GoalMatchConfig, action_warps
 from .localise import BeliefFilter, FilterConfig, MapGrid
@@ -114,6 +117,10 @@ class MapPolicyConfig:
     goal_match: GoalMatchConfig | None = field(default_factory=GoalMatchConfig)
     """Locate a goal no place shows by registering it with its would-be neighbours'
     views (goal_match.py); None: the best plain matches' places."""
+    approach: ApproachConfig | None = field(default_factory=ApproachConfig)
+    """The last metre in continuous poses (arrival.py): where the map has depth, the goal photo and the
+    robot's view registered against the same keyframes decide the stop and the last move; None: the
+    belief on the lattice alone."""
     register_unmapped: bool = True
     """Score the robot's view at unmapped poses by registering it with their mapped
     neighbours' views (the goal localiser's warps, on the localisation camera): a start no
@@ -173,6 +180,12 @@ class MapPolicy:
         self._goal_states: list[tuple[int, float]] = []
         self._last: tuple[Action, np.ndarray] | None = None
         self.latencies_s: list[float] = []
+        self.fix = GoalFix(pmap, self.cfg.approach) if self.cfg.approach and pmap.depth is not None else None
+        self.last_offset: GoalOffset | None = None
+        """The goal in the robot's frame at the last step, where registration placed both (diagnostics)."""
+        self._robot = CameraModel(
+            self.cfg.robot_camera_height_m, self.cfg.robot_camera_pitch_deg, self.cfg.robot_camera_fov_deg
+        )
 
     # -- matching ------------------------------------------------------------------------
 
@@ -347,6 +360,10 @@ class MapPolicy:
         self._fails = 0
         self.filter.reset()
         self._last = None
+        self.last_offset = None
+        if self.fix is not None:
+            ranked = sorted(self._goal_states, key=lambda t: -t[1])
+            self.fix.set_goal(goal_rgb, [self.grid.poses[i] for i, _ in ranked[:3]])
         self._plan()
 
     def _rendered_goal(self, feat: np.ndarray, place_sim: np.ndarray) -> list[tuple[int, float]]:
@@ -392,6 +409,11 @@ class MapPolicy:
             action, f = self._step(obs_rgb)
             arrival = self.arrival_probability()
             done = arrival >= self.cfg.arrive_belief - _ARRIVE_EPS
+            offset = self._goal_offset(obs_rgb)
+            self.last_offset = offset
+            if offset is not None:  # continuous poses decide the last metre where registration placed both
+                done, action = self._approach(offset, action)
+                self._last = (action, f)
             if done:
                 action = Action.STAY  # it stays: a later step must not carry the belief on
                 self._last = (action, f)
@@ -401,6 +423,53 @@ class MapPolicy:
         return PolicyDecision(
             action=action, plan=[action], latency_s=latency, confidence=float(b.max()), done=done, arrival=arrival
         )
+
+    def _goal_offset(self, obs_rgb: np.ndarray) -> GoalOffset | None:
+        """The goal in the robot's frame by registration, while the belief puts the robot near the goal."""
+        fix, cfg = self.fix, self.cfg.approach
+        if fix is None or cfg is None or not fix.goal:
+            return None
+        b = self.filter.belief
+        top = np.argsort(-b)[:2]
+        best = self.grid.poses[top[0]]
+        goals = np.array([self.grid.poses[i] for i, _ in self._goal_states])
+        if np.hypot(goals[:, 0] - best[0], goals[:, 1] - best[1]).min() > cfg.near_cells:
+            return None
+        guesses = [self.grid.poses[top[0]]] + ([self.grid.poses[top[1]]] if b[top[1]] > 0.2 * b[top[0]] else [])
+        return fix.decide(fix.offsets(obs_rgb, self._robot, guesses))
+
+    def _approach(self, o: GoalOffset, planned: Action) -> tuple[bool, Action]:
+        """Stop inside the stop radius and heading; else the first move of the shortest sequence of lattice
+        moves (up to `approach.plan_moves`) that brings the registered goal inside them; else the plan."""
+        cfg = self.cfg.approach
+        assert cfg is not None
+        odo = self.map.odometry
+        half = math.radians(odo.turn_deg) / 2 * cfg.stop_turn_frac
+        moves = [move_pose(k, odo.step_m, math.radians(odo.turn_deg)) for k in range(len(MOVES))]
+
+        def inside(p: tuple[float, float, float]) -> bool:
+            return math.hypot(p[0], p[1]) < cfg.stop_radius_m and abs(p[2]) < half
+
+        here = (o.x_m, o.y_m, o.yaw_rad)
+        if inside(here):
+            return True, Action.STAY
+        blocked_now = self._blocked[:, self.filter.best()]
+        frontier: list[tuple[tuple[float, float, float], int]] = [(here, -1)]
+        for _ in range(cfg.plan_moves):  # breadth first: the first depth with a sequence inside wins
+            nxt, found = [], []
+            for p, first in frontier:
+                for k, m in enumerate(moves):
+                    if first < 0 and blocked_now[int(MOVES[k])]:
+                        continue
+                    q = relative(m, p)  # the goal in the robot's frame after move m
+                    f = k if first < 0 else first
+                    if inside(q):
+                        found.append((math.hypot(q[0], q[1]) + abs(q[2]) * cfg.stop_radius_m / half, f))
+                    nxt.append((q, f))
+            if found:
+                return False, MOVES[min(found)[1]]
+            frontier = nxt
+        return False, planned
 
     def arrival_probability(self) -> float:
         """The belief that the robot is at the goal now (0..1): the sum over the goal

@@ -1,0 +1,216 @@
+"""Where the goal photo was taken, where the robot is beside it, and when to stop: continuous poses
+from registration against the map's keyframes.
+
+The map's lattice places the goal photo and the robot no finer than a cell (0.1 m, 30 deg in
+NavWorld), and under real pictures often a cell or a turn off. The last metre is decided here
+instead, teach-and-repeat style: the goal photo and the robot's view are both registered
+(registration.py) against the *same* keyframes, the places with depth nearest the goal. Each
+registration is a pose relative to where that keyframe's picture was really taken, so the
+robot's offset from the goal, `relative(robot, goal)`, does not depend on where the map put the
+keyframe: the map's own errors cancel.
+
+* `GoalFix` (once per goal): the goal photo registered against up to `keyframes` places near the
+  goal hypotheses, under each human camera model (which camera took the photo is unknown), the
+  best fit kept per keyframe.
+* `GoalFix.offset` (every step near the goal): the robot's view registered against the best of
+  those keyframes, started from the belief's poses; the goal in the robot's frame, with the
+  keyframe's fit.
+* `ApproachConfig`: the stop radius and heading (inside the protocol's one step and half a turn,
+  for the registration's own error), and the one-move servo: when a single lattice move would
+  bring the goal inside them, that move.
+
+It reads only the map, the goal image and the robot's views.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .place_map import PlaceMap
+from .registration import Keyframe, Registration, RegistrationConfig, compose, register, relative
+from .view_model import CameraModel
+
+
+@dataclass(frozen=True)
+class ApproachConfig:
+    """The continuous last metre: keyframes, acceptance, stop and servo (chosen on a validation seed)."""
+
+    keyframes: int = 3
+    """Keyframes the goal photo is registered against (places with depth nearest the goal hypotheses)."""
+    keyframe_radius_cells: int = 3
+    """... within this many cells of a hypothesis, at its heading or one turn either side."""
+    robot_keyframes: int = 2
+    """Of those, the best-fitting this many register the robot's view at each step near the goal."""
+    near_cells: float = 4.0
+    """The robot's view is registered only while the belief's best pose is this close to a goal hypothesis."""
+    max_cost: float = 0.004
+    """A registration fitting worse than this (robust mean residual) is no evidence."""
+    min_coverage: float = 0.3
+    """... nor one whose view holds less than this share of the keyframe's points."""
+    stop_radius_m: float = 0.15
+    """Stop when the registered goal is this close (the protocol's radius is one step, 0.2 m)."""
+    stop_turn_frac: float = 0.85
+    """... and its heading within this share of half a turn."""
+    plan_moves: int = 4
+    """The last metre's plan: the shortest sequence of up to this many lattice moves that brings the
+    registered goal inside the stop radius and heading (breadth first); longer: the map's plan."""
+    agree_m: float = 0.08
+    """Two keyframes' offsets of the robot this close agree; when they do not, the better fit (cost over
+    coverage) is kept only if it is clearly better (`prefer_ratio`)."""
+    prefer_ratio: float = 0.8
+    goal_cost_ratio: float = 1.8
+    """A keyframe the goal photo fits this many times worse than the best one is left out."""
+    map_agree_m: float = 0.2
+    """Keyframes that place the goal photo this close in the map frame (and within half a turn) agree."""
+    registration: RegistrationConfig = field(default_factory=RegistrationConfig)
+
+
+@dataclass(frozen=True)
+class GoalOffset:
+    """The goal in the robot's frame (x ahead, y left, yaw), from one keyframe."""
+
+    x_m: float
+    y_m: float
+    yaw_rad: float
+    keyframe: int
+    cost: float
+
+    @property
+    def distance_m(self) -> float:
+        return math.hypot(self.x_m, self.y_m)
+
+
+def lattice_metric(pose: np.ndarray, cell_m: float, turn_deg: float) -> tuple[float, float, float]:
+    """A map-frame lattice pose (ix, iy, ih) in metres and radians."""
+    return (float(pose[0]) * cell_m, float(pose[1]) * cell_m, float(pose[2]) * math.radians(turn_deg))
+
+
+class GoalFix:
+    """The goal photo placed against keyframes near the goal; the robot placed against the same ones."""
+
+    def __init__(self, pmap: PlaceMap, cfg: ApproachConfig | None = None) -> None:
+        if pmap.depth is None or pmap.colour is None:
+            raise ValueError("GoalFix needs a map with depth (view model)")
+        self.map, self.cfg = pmap, cfg or ApproachConfig()
+        odo = pmap.odometry
+        self.cell_m, self.turn_deg, self.nh = odo.cell_m, odo.turn_deg, odo.n_headings
+        models = pmap.info.get("camera_models") or {}
+        self.reference = CameraModel(*models[pmap.info["view_reference"]])
+        self.human_cameras = [CameraModel(*models[c]) for c in pmap.cameras if c in models]
+        self.has_depth = np.flatnonzero((pmap.depth > 0).mean(axis=1) > 0.3)
+        """Places whose depth covers enough of their picture to be keyframes."""
+        self._keyframes: dict[int, Keyframe] = {}
+        self.goal: list[tuple[int, Registration]] = []
+        """(place, the goal photo's registration against it), best fit first."""
+
+    def keyframe(self, place: int) -> Keyframe:
+        kf = self._keyframes.get(place)
+        if kf is None:
+            S = int(round(math.sqrt(self.map.depth.shape[1])))  # type: ignore[union-attr]
+            kf = Keyframe(
+                self.map.colour[place].reshape(S, S, 3),  # type: ignore[index]
+                self.map.depth[place].astype(np.float32),  # type: ignore[index]
+                self.reference,
+                self.cfg.registration,
+            )
+            self._keyframes[place] = kf
+        return kf
+
+    def metric(self, pose: np.ndarray) -> tuple[float, float, float]:
+        return lattice_metric(pose, self.cell_m, self.turn_deg)
+
+    def candidates(self, hypotheses: list[np.ndarray]) -> list[int]:
+        """Places with depth near the goal hypotheses (lattice poses, best first): nearest first, at the
+        hypothesis' heading before those a turn off."""
+        coords = self.map.coords[self.has_depth]
+        found: dict[int, float] = {}
+        for rank, h in enumerate(hypotheses):
+            d = np.hypot(coords[:, 0] - h[0], coords[:, 1] - h[1])
+            dh = np.abs(((coords[:, 2] - h[2]) + self.nh // 2) % self.nh - self.nh // 2)
+            ok = (d <= self.cfg.keyframe_radius_cells) & (dh <= 1)
+            for j in np.flatnonzero(ok):
+                score = rank * 10.0 + d[j] + 2.0 * dh[j]
+                p = int(self.has_depth[j])
+                found[p] = min(found.get(p, math.inf), score)
+        return sorted(found, key=lambda p: found[p])
+
+    def set_goal(self, goal_rgb: np.ndarray, hypotheses: list[np.ndarray]) -> None:
+        """Register the goal photo against the keyframes near `hypotheses` (map-frame lattice poses, best
+        first), and keep the largest group of keyframes that place it alike in the map frame: a keyframe
+        that puts the goal elsewhere is fitting a look-alike."""
+        cfg = self.cfg
+        fits: list[tuple[int, Registration]] = []
+        for place in self.candidates(hypotheses)[: 3 * cfg.keyframes]:
+            if len(fits) >= cfg.keyframes:
+                break
+            kf_pose = self.metric(self.map.coords[place])
+            guess = relative(kf_pose, self.metric(hypotheses[0]))
+            best: Registration | None = None
+            for cam in self.human_cameras:
+                r = register(self.keyframe(place), goal_rgb, cam, guess=guess, cfg=cfg.registration)
+                if r is not None and (best is None or r.cost < best.cost):
+                    best = r
+            if best is not None and self._accept(best):
+                fits.append((place, best))
+        in_map = [compose(self.metric(self.map.coords[p]), r.pose) for p, r in fits]
+        half = math.radians(self.turn_deg) / 2
+
+        def near(a: tuple[float, float, float], b: tuple[float, float, float]) -> bool:
+            return (
+                math.hypot(a[0] - b[0], a[1] - b[1]) < cfg.map_agree_m
+                and abs(math.remainder(a[2] - b[2], 2 * math.pi)) < half
+            )
+
+        groups = [[j for j in range(len(fits)) if near(in_map[i], in_map[j])] for i in range(len(fits))]
+        # the largest group; among equals, the one with the best fit in it
+        group = max(groups, key=lambda g: (len(g), -min(fits[j][1].cost for j in g)), default=[])
+        kept = [fits[j] for j in group]
+        floor = min((r.cost for _, r in kept), default=0.0)
+        kept = [(p, r) for p, r in kept if r.cost <= cfg.goal_cost_ratio * floor]
+        self.goal = sorted(kept, key=lambda t: t[1].cost / max(t[1].coverage, 1e-3))
+
+    def _accept(self, r: Registration) -> bool:
+        return r.cost <= self.cfg.max_cost and r.coverage >= self.cfg.min_coverage
+
+    def goal_pose(self) -> tuple[float, float, float] | None:
+        """The goal photo's pose in the map frame by its best keyframe (its lattice pose; for planning)."""
+        if not self.goal:
+            return None
+        place, r = self.goal[0]
+        return compose(self.metric(self.map.coords[place]), r.pose)
+
+    def offsets(self, obs_rgb: np.ndarray, robot: CameraModel, guesses: list[np.ndarray]) -> list[GoalOffset]:
+        """The goal in the robot's frame by each of the best keyframes the robot's view fits, started from
+        the belief's `guesses` (map-frame lattice poses, best first), best fit (cost over coverage) first."""
+        out: list[tuple[float, GoalOffset]] = []
+        for place, g in self.goal[: self.cfg.robot_keyframes]:
+            kf_pose = self.metric(self.map.coords[place])
+            best: Registration | None = None
+            for guess in guesses:
+                r = register(self.keyframe(place), obs_rgb, robot, guess=relative(kf_pose, self.metric(guess)))
+                if r is not None and (best is None or r.cost < best.cost):
+                    best = r
+            if best is None or not self._accept(best):
+                continue
+            o = relative(best.pose, g.pose)
+            out.append((best.cost / max(best.coverage, 1e-3), GoalOffset(o[0], o[1], o[2], place, best.cost)))
+        return [o for _, o in sorted(out, key=lambda t: t[0])]
+
+    def decide(self, found: list[GoalOffset], scores: list[float] | None = None) -> GoalOffset | None:
+        """One offset from the keyframes' (best first): the best where they agree or it is clearly better."""
+        if not found:
+            return None
+        if len(found) == 1:
+            return found[0]
+        a, b = found[0], found[1]
+        if math.hypot(a.x_m - b.x_m, a.y_m - b.y_m) <= self.cfg.agree_m:
+            return a
+        return a if a.cost <= self.cfg.prefer_ratio * b.cost else None
+
+
+def move_pose(action_index: int, step_m: float, turn_rad: float) -> tuple[float, float, float]:
+    """Where a lattice move takes the robot, in its own frame: FORWARD, BACKWARD, LEFT, RIGHT (MOVES' order)."""
+    return ((step_m, 0.0, 0.0), (-step_m, 0.0, 0.0), (0.0, 0.0, turn_rad), (0.0, 0.0, -turn_rad))[action_index]
