@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from ..flags import HERTZ, JPEG_QUALITY, Float, Int, output_path
+from ..flags import HERTZ, JPEG_QUALITY, Float, Int, name_list, output_path
 
 _FRACTION_01 = Float(0, 1)
 _STEP_M = Float(0, 100, lo_open=True)
@@ -29,7 +29,9 @@ def register(sub: Any) -> None:
             "(--map PATTERN=camera:NAME[:ROLE] names the camera of the trajectories PATTERN globs).\n"
             "--to lerobot: logs become a LeRobotDataset v3.0 (one episode per log episode, every camera\n"
             "as MP4 video observation.images.<camera>, or --images: JPEG bytes in the parquet;\n"
-            "observation.state = /pose x, y, yaw; action = the Action integer, -1 none, from --labels);\n"
+            "observation.state = /pose x, y, yaw; action = float32 (vx m/s, wz rad/s), the velocity of\n"
+            "the step's move held for 1 s (from --labels; STAY and no move: 0, 0); action.discrete =\n"
+            "the move's Action integer; --cameras for the policies that take one image);\n"
             "--from lerobot: a v3.0 dataset becomes one log per episode (--map KEY=camera:NAME[:ROLE],\n"
             "KEY=skip or KEY=pose, KEY a glob on feature keys). Lossy: video frames are decoded and\n"
             "re-encoded (MPEG-4 on export, JPEG on import); poses are float32.\n\n"
@@ -84,13 +86,16 @@ def register(sub: Any) -> None:
         "--step-m",
         type=_STEP_M,
         metavar="M",
-        help="--to gnm: metres per forward step for dead reckoning (default: the log's step_m, else 0.2)",
+        help="--to gnm: metres per forward step for dead reckoning (default: the log's step_m, else 0.2); "
+        "--to lerobot: for action's vx (default: the log's step_m, its robot's, its world's; else refused); "
+        "--from lerobot: to round a velocity action to moves (default: the dataset's, else 0.2)",
     )
     p.add_argument(
         "--turn-deg",
         type=_TURN_DEG,
         metavar="DEG",
-        help="--to gnm: degrees per left/right turn for dead reckoning (default: the log's turn_deg, else 30)",
+        help="--to gnm: degrees per left/right turn for dead reckoning (default: the log's turn_deg, else 30); "
+        "--to lerobot / --from lerobot: for action's wz, as --step-m (default else 30)",
     )
     p.add_argument(
         "--rate",
@@ -116,6 +121,12 @@ def register(sub: Any) -> None:
         action="store_true",
         help="--to lerobot: frames as image features holding the logged JPEG bytes unchanged (lossless, "
         "larger) instead of MP4 video",
+    )
+    p.add_argument(
+        "--cameras",
+        type=name_list,
+        metavar="NAME[,NAME]",
+        help="--to lerobot: export only these cameras, in this order (default: every camera; VQ-BeT takes one)",
     )
     p.add_argument("--no-auto", action="store_true", help="convert only the --map topics (and legnav's own)")
     p.add_argument(
@@ -162,8 +173,8 @@ def _convert_dataset(args: argparse.Namespace) -> int:
 
     if "lerobot" in (args.to_format, args.from_format):
         return _convert_lerobot(args)
-    if args.labels or args.fps or args.images:
-        raise UsageError("--labels, --fps and --images are for --to/--from lerobot")
+    if args.labels or args.fps or args.images or args.cameras:
+        raise UsageError("--labels, --fps, --images and --cameras are for --to/--from lerobot")
     if args.to_format:
         if args.map or args.rate is not None or args.kind:
             raise UsageError("--map, --rate and --kind are for --from; --to gnm takes logs as they are")
@@ -200,8 +211,6 @@ def _convert_lerobot(args: argparse.Namespace) -> int:
         f
         for f, v in (
             ("--test-fraction", args.test_fraction != 0.2),
-            ("--step-m", args.step_m),
-            ("--turn-deg", args.turn_deg),
             ("--rate", args.rate),
         )
         if v
@@ -213,17 +222,26 @@ def _convert_lerobot(args: argparse.Namespace) -> int:
         if args.map or args.kind:
             raise UsageError("--map and --kind are for --from; --to lerobot takes logs as they are")
         options = LeRobotExportOptions(
-            labels=labels, fps=args.fps, images=args.images, overwrite=args.force, progress=not args.no_progress
+            labels=labels,
+            fps=args.fps,
+            images=args.images,
+            cameras=tuple(args.cameras or ()),
+            step_m=args.step_m,
+            turn_deg=args.turn_deg,
+            overwrite=args.force,
+            progress=not args.no_progress,
         )
         print(logs_to_lerobot(args.input, args.output, options).summary())
         return 0
     if len(args.input) > 1:
         raise UsageError("--from lerobot takes one dataset folder")
-    if args.fps or args.images:
-        raise UsageError("--fps and --images are for --to lerobot (an import keeps the dataset's fps)")
+    if args.fps or args.images or args.cameras:
+        raise UsageError("--fps, --images and --cameras are for --to lerobot (an import keeps the dataset's fps)")
     imports = LeRobotImportOptions(
         maps=tuple(parse_map(m) for m in args.map),
         labels=labels[:1],
+        step_m=args.step_m,
+        turn_deg=args.turn_deg,
         kind=args.kind,
         overwrite=args.force,
         progress=not args.no_progress,

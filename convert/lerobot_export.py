@@ -4,17 +4,23 @@ Log -> LeRobot: one episode per log episode, every camera a video feature
 `observation.images.<camera>` (MPEG-4 Part 2 through OpenCV's FFmpeg, the one video
 encoder legnav's dependencies carry; the frames are decoded and re-encoded, so they
 are lossy) or, with `images=True`, an `image` feature holding the logged JPEG bytes
-unchanged. `observation.state` is the `/pose` (x, y, yaw; NaN at a step without one),
-`action` the step's action as the integer of `legnav.schemas.Action` (-1: none),
-from the log's own action and then its labels, or the sources `labels` names. Each
-episode row also carries `legnav/sidecar`, JSON with what a log needs back: step
-indices, stamps, every source's actions, the `/episode` messages and the metadata.
+unchanged. `observation.state` is the `/pose` (x, y, yaw; NaN at a step without one).
+The step's move (the log's own action and then its labels, or the sources `labels`
+names) is written twice: `action`, float32 (vx m/s, wz rad/s), the velocity command of
+the move (`MoveScale`: a walking controller holding it for 1 s), the vector LeRobot's
+policies regress; and `action.discrete`, the integer of `legnav.schemas.Action`, so
+nothing is lost on the way back. A step without a move (the last of an episode) is
+STAY, (0, 0): the robot stands. Each episode row also carries `legnav/sidecar`, JSON
+with what a log needs back: step indices, stamps, every source's actions, the move's
+scale, the `/episode` messages and the metadata. What LeRobot's trainer cannot use
+(NaN states, unlabelled steps, camera sets a policy refuses) is one warning line each.
 Everything streams: a log is read, written and dropped before the next one.
 """
 
 from __future__ import annotations
 
 import json
+import logging
 import math
 import statistics
 from collections.abc import Sequence
@@ -45,14 +51,20 @@ from .lerobot_format import (
     IMAGE_PREFIX,
     STATE,
     ACTION,
+    ACTION_DISCRETE,
+    ACTION_NAMES,
+    ACTION_UNITS,
     SIDECAR,
     SIDECAR_FORMAT,
     TASK,
-    NO_ACTION,
     DEFAULT_FEATURES,
     LeRobotResult,
+    MoveScale,
     decode_image,
+    log_move_scale,
 )
+
+_log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -63,12 +75,24 @@ class LeRobotExportOptions:
     """Frame rate of the dataset; None: the first log's step rate, rounded."""
     images: bool = False
     """Frames as `image` features (the JPEG bytes unchanged) instead of MP4 video."""
+    cameras: tuple[str, ...] = ()
+    """The cameras to export, in this order; (): every camera of the first log (the policies
+    that take one image, VQ-BeT, need one)."""
+    step_m: float | None = None
+    """Metres of one FORWARD move, for `action`'s vx; None: each log's (`log_move_scale`)."""
+    turn_deg: float | None = None
+    """Degrees of one LEFT / RIGHT move, for `action`'s wz; None: each log's."""
     overwrite: bool = False
     progress: bool = True
 
     def __post_init__(self) -> None:
         if self.fps is not None and self.fps <= 0:
             raise UsageError(f"--fps must be a positive whole number (got {self.fps})")
+        if len(set(self.cameras)) != len(self.cameras):
+            raise UsageError(f"--cameras {','.join(self.cameras)}: a camera named twice")
+        for flag, v in (("--step-m", self.step_m), ("--turn-deg", self.turn_deg)):
+            if v is not None and not (math.isfinite(v) and v > 0):
+                raise UsageError(f"{flag} must be a positive number (got {v})")
 
 
 def _next_file(chunk: int, file: int) -> tuple[int, int]:
@@ -183,8 +207,13 @@ class _Writer:
         self.episodes_file_index = 0
         self.frames = 0
         self.episodes = 0
-        self.stats = {k: _Stats() for k in (STATE, ACTION, *DEFAULT_FEATURES)}
+        self.stats = {k: _Stats() for k in (STATE, ACTION, ACTION_DISCRETE, *DEFAULT_FEATURES)}
         self.rates: list[float] = []
+        self.scales: list[MoveScale] = []
+        """Each distinct move scale of the logs, in the order first met."""
+        self.nan_states = 0
+        self.unlabelled = 0
+        """Frames before the last of their episode without a move (written as STAY)."""
 
     # schema --------------------------------------------------------------
     def start(
@@ -227,7 +256,8 @@ class _Writer:
                 }
             out[c.key] = ft
         out[STATE] = {"dtype": "float32", "shape": [3], "names": ["x", "y", "yaw"]}
-        out[ACTION] = {"dtype": "int64", "shape": [1], "names": ["action"]}
+        out[ACTION] = {"dtype": "float32", "shape": [len(ACTION_NAMES)], "names": list(ACTION_NAMES)}
+        out[ACTION_DISCRETE] = {"dtype": "int64", "shape": [1], "names": ["move"]}
         out.update({k: dict(v) for k, v in DEFAULT_FEATURES.items()})
         return out
 
@@ -241,7 +271,8 @@ class _Writer:
         ]
         cols += [
             (STATE, pa.list_(pa.float32(), 3)),
-            (ACTION, pa.int64()),
+            (ACTION, pa.list_(pa.float32(), len(ACTION_NAMES))),
+            (ACTION_DISCRETE, pa.int64()),
             ("timestamp", pa.float32()),
             ("frame_index", pa.int64()),
             ("episode_index", pa.int64()),
@@ -251,7 +282,7 @@ class _Writer:
         return pa.schema(cols)
 
     # episodes ------------------------------------------------------------
-    def add_episode(self, log: Path, steps: list[StepView], sidecar: dict[str, Any]) -> None:
+    def add_episode(self, log: Path, steps: list[StepView], sidecar: dict[str, Any], scale: MoveScale) -> None:
         import pyarrow as pa
         import pyarrow.parquet as pq
 
@@ -309,15 +340,21 @@ class _Writer:
                 )
         state = np.array([s.pose if s.pose is not None else (math.nan,) * 3 for s in steps], dtype=np.float32)
         order = self.options.labels or None
-        chosen = [s.action(order) for s in steps]
-        action = np.array([int(r.action) if r else NO_ACTION for r in chosen], dtype=np.int64)
+        chosen = [r.action if (r := s.action(order)) else None for s in steps]
+        self.unlabelled += sum(a is None for a in chosen[:-1])
+        self.nan_states += int(np.isnan(state).any(1).sum())
+        if scale not in self.scales:
+            self.scales.append(scale)
+        discrete = np.array([int(a if a is not None else Action.STAY) for a in chosen], dtype=np.int64)
+        action = np.array([scale.command(a) for a in chosen], dtype=np.float32).reshape(n, len(ACTION_NAMES))
         frame_index = np.arange(n, dtype=np.int64)
         index = frame_index + self.frames
         timestamp = (frame_index / self.fps).astype(np.float32)
         columns.update(
             {
                 STATE: list(state),
-                ACTION: action,
+                ACTION: list(action),
+                ACTION_DISCRETE: discrete,
                 "timestamp": timestamp,
                 "frame_index": frame_index,
                 "episode_index": np.full(n, ep, dtype=np.int64),
@@ -339,7 +376,8 @@ class _Writer:
         self.data_bytes += table.nbytes
         for key, values in (
             (STATE, state),
-            (ACTION, action.astype(np.float64)),
+            (ACTION, action),
+            (ACTION_DISCRETE, discrete),
             ("timestamp", timestamp),
             ("frame_index", frame_index),
             ("episode_index", columns["episode_index"]),
@@ -455,8 +493,12 @@ class _Writer:
             "legnav": {
                 "written_by": "legnav convert --to lerobot",
                 "action": {
+                    "names": list(ACTION_NAMES),
+                    "units": list(ACTION_UNITS),
+                    "meaning": "the velocity command of the step's move, held for period_s (STAY and no move: 0, 0)",
+                    "moves": [sc.to_json() for sc in self.scales],
+                    "discrete": ACTION_DISCRETE,
                     "values": {a.name.lower(): int(a) for a in Action},
-                    "none": NO_ACTION,
                     "sources": [s.name for s in self.options.labels] or "auto",
                 },
                 "cameras": {c: self.rig[c].to_json() for c in self.result.cameras},
@@ -489,6 +531,9 @@ def logs_to_lerobot(
         finally:
             writer.close()
         result.episodes, result.frames = writer.episodes, writer.frames
+        result.warnings += _training_warnings(writer)
+        for line in result.warnings:
+            _log.warning("%s", line)
         if writer.rates and max(writer.rates) - min(writer.rates) > 0.01 * max(writer.rates):
             result.notes.append(
                 f"the logs' step rates differ ({min(writer.rates):g}..{max(writer.rates):g} Hz); "
@@ -502,6 +547,16 @@ def _export_log(log: Path, writer: _Writer, result: LeRobotResult) -> None:
     if src is None:
         return
     meta, steps, cameras = src.meta, src.steps, src.cameras
+    if writer.options.cameras:
+        absent = [c for c in writer.options.cameras if c not in cameras]
+        if absent:
+            raise LogError(
+                log,
+                f"--cameras {','.join(writer.options.cameras)}: no camera {', '.join(absent)} in it "
+                f"(its cameras: {', '.join(cameras)})",
+            )
+        cameras = list(writer.options.cameras)
+    scale = log_move_scale(log, meta, writer.options.step_m, writer.options.turn_deg)
     stamps = [s.stamp_ns for s in steps]
     period = float(statistics.median(np.diff(stamps) / NS_PER_S)) if len(stamps) > 1 else None
     if period:
@@ -526,11 +581,48 @@ def _export_log(log: Path, writer: _Writer, result: LeRobotResult) -> None:
         if not kept:
             result.skipped[f"{log} episode {ep}"] = "no step with a frame of every camera"
             continue
-        writer.add_episode(log, kept, _sidecar(log, kept, src.episodes.get(ep, []), src.record))
+        writer.add_episode(log, kept, _sidecar(log, kept, src.episodes.get(ep, []), src.record, scale), scale)
+
+
+def _training_warnings(writer: _Writer) -> list[str]:
+    """One line per way LeRobot's policies cannot train on what was written."""
+    out = []
+    if writer.nan_states:
+        out.append(
+            f"{STATE} is NaN at {writer.nan_states} of {writer.frames} frames (steps without a /pose): LeRobot's "
+            "policies train on NaN there; export logs with a pose at every step"
+        )
+    if writer.unlabelled:
+        chosen = ",".join(s.name.lower() for s in writer.options.labels)
+        out.append(
+            f"{writer.unlabelled} frames before the end of their episode have no action "
+            f"({'of --labels ' + chosen if chosen else 'in the log or its labels'}): written as STAY (0, 0), "
+            "which a policy learns as standing still; label them first (legnav label)"
+        )
+    sizes = {(c.width, c.height) for c in writer.cameras}
+    if len(sizes) > 1:
+        out.append(
+            "cameras of different sizes ("
+            + ", ".join(f"{c.name} {c.width}x{c.height}" for c in writer.cameras)
+            + "): LeRobot's Diffusion policy needs one size; export one size with --cameras"
+        )
+    if len(writer.cameras) > 1:
+        out.append(
+            f"{len(writer.cameras)} cameras: ACT and Diffusion take them all, VQ-BeT takes one image "
+            "(export for it with --cameras NAME)"
+        )
+    if len(writer.scales) > 1:
+        out.append(
+            "the logs' moves differ ("
+            + "; ".join(f"{sc.step_m:g} m, {sc.turn_deg:g} deg per {sc.period_s:g} s" for sc in writer.scales)
+            + f"): {ACTION} holds each log's own velocities, so one velocity is not one move across episodes "
+            f"({ACTION_DISCRETE} is)"
+        )
+    return out
 
 
 def _sidecar(
-    log: Path, kept: Sequence[StepView], episodes: list[dict[str, Any]], record: dict[str, str]
+    log: Path, kept: Sequence[StepView], episodes: list[dict[str, Any]], record: dict[str, str], scale: MoveScale
 ) -> dict[str, Any]:
     return {
         "format": SIDECAR_FORMAT,
@@ -539,6 +631,7 @@ def _sidecar(
         "stamp_ns": [s.stamp_ns for s in kept],
         "pose": [s.pose is not None for s in kept],
         "actions_by_source": actions_by_source(kept),
+        "move": scale.to_json(),
         "episodes": episodes,
         "metadata": record,
     }

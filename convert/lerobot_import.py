@@ -4,8 +4,11 @@ LeRobot -> log: one log per episode, `/step` per frame (at the original stamps w
 the sidecar has them, else at the dataset's fps), every camera's frames as
 CompressedImage (decoded video re-encoded as JPEG; image bytes as they are),
 `/pose` from a 3-component `observation.state` named like x, y, yaw, and the
-actions: the sidecar's (own on `/action`, labels into the sidecar), else an integer
-`action` of shape (1,) as the actions of `labels` (default teleop).
+actions: the sidecar's (own on `/action`, labels into the sidecar), else
+`action.discrete` (legnav's export), else a float velocity command `action` (vx, wz;
+a dataset made elsewhere) rounded to the nearest move (`MoveScale.nearest`) with the
+command itself kept on `/cmd_vel`, else an integer `action` of shape (1,), all as the
+actions of `labels` (default teleop).
 """
 
 from __future__ import annotations
@@ -46,15 +49,21 @@ from .lerobot_format import (
     IMAGE_PREFIX,
     STATE,
     ACTION,
+    ACTION_DISCRETE,
     SIDECAR,
     SIDECAR_FORMAT,
     TASK,
     NO_ACTION,
+    DEFAULT_MOVE,
     LeRobotResult,
+    MoveScale,
     decode_image,
 )
 
 _POSE_NAMES = (("x",), ("y",), ("yaw", "theta", "heading", "psi"))
+#: Names a velocity command's forward and yaw-rate components go by in datasets.
+_VX_NAMES = ("vx", "v_x", "v", "linear_x", "linear.x", "lin_x", "linear_velocity", "forward", "x")
+_WZ_NAMES = ("wz", "w_z", "w", "omega", "angular_z", "angular.z", "ang_z", "angular_velocity", "yaw_rate", "yaw")
 
 
 @dataclass(frozen=True)
@@ -63,6 +72,11 @@ class LeRobotImportOptions:
     """`KEY=camera:NAME[:ROLE]`, `KEY=skip` or `KEY=pose`; KEY is a glob on feature keys."""
     labels: tuple[Source, ...] = ()
     """Source of the actions of a dataset without legnav's sidecar; (): teleop."""
+    step_m: float | None = None
+    """Metres of one FORWARD move, to round a velocity `action` by; None: what the dataset's
+    info.json says, else NavWorld's 0.2."""
+    turn_deg: float | None = None
+    """Degrees of one LEFT / RIGHT move, as `step_m`; None: the dataset's, else 30."""
     kind: LogKind | None = None
     overwrite: bool = False
     progress: bool = True
@@ -79,6 +93,8 @@ class _Dataset:
     roles: dict[str, Role | None]
     pose_key: str | None
     tasks: list[str]
+    scale: MoveScale | None = None
+    """The move velocity commands are rounded by, once the first episode needed one."""
 
 
 def read_info(src: Path) -> dict[str, Any]:
@@ -395,8 +411,8 @@ def _import_episode(
             )
         frames[cam] = [cv2.imencode(".jpg", f, [cv2.IMWRITE_JPEG_QUALITY, 95])[1].tobytes() for f in decoded]
     poses = _column(table, ds.pose_key, 3, data_path) if ds.pose_key else None
-    actions = _actions(ds, table, side, data_path, options, result)
-    _write_log(ds, row, staging / f"episode_{ep:06d}.mcap", n, frames, poses, actions, side, options)
+    actions, commands = _actions(ds, table, side, data_path, options, result)
+    _write_log(ds, row, staging / f"episode_{ep:06d}.mcap", n, frames, poses, actions, commands, side, options)
     return n
 
 
@@ -420,6 +436,49 @@ def _read_sidecar(row: dict[str, Any], path: Path, n: int) -> dict[str, Any] | N
     return side
 
 
+def _note(result: LeRobotResult, note: str) -> None:
+    if note not in result.notes:
+        result.notes.append(note)
+
+
+def _velocity_dims(ft: dict[str, Any]) -> tuple[int, int] | None:
+    """Where vx and wz lie in a float `action`: by its names, else (0, 1) for a [2] one."""
+    shape = list(ft.get("shape") or [])
+    if not str(ft.get("dtype")).startswith("float") or len(shape) != 1:
+        return None
+    names = ft.get("names")
+    if isinstance(names, dict) and len(names) == 1:
+        names = next(iter(names.values()))
+    if isinstance(names, list) and len(names) == shape[0]:
+        low = [str(x).strip().lower() for x in names]
+        vx = next((low.index(a) for a in _VX_NAMES if a in low), None)
+        wz = next((low.index(a) for a in _WZ_NAMES if a in low), None)
+        if vx is not None and wz is not None and vx != wz:
+            return vx, wz
+    return (0, 1) if shape == [2] else None
+
+
+def _import_scale(ds: _Dataset, options: LeRobotImportOptions, result: LeRobotResult) -> MoveScale:
+    """The move a velocity command is rounded by: --step-m / --turn-deg, else the one move
+    legnav's export recorded in info.json, else NavWorld's (said in a note)."""
+    moves = ((ds.info.get("legnav") or {}).get("action") or {}).get("moves") if isinstance(ds.info, dict) else None
+    recorded = None
+    if isinstance(moves, list) and len(moves) == 1:
+        try:
+            recorded = MoveScale.from_json(moves[0])
+        except ValueError:
+            recorded = None
+    step = options.step_m or (recorded.step_m if recorded else None)
+    turn = options.turn_deg or (recorded.turn_deg if recorded else None)
+    if step is None or turn is None:
+        _note(
+            result,
+            f"{ACTION} rounded to moves of {step or DEFAULT_MOVE[0]:g} m / {turn or DEFAULT_MOVE[1]:g} deg per "
+            "second (give --step-m / --turn-deg for another robot's)",
+        )
+    return MoveScale(step or DEFAULT_MOVE[0], turn or DEFAULT_MOVE[1], recorded.period_s if recorded else 1.0)
+
+
 def _actions(
     ds: _Dataset,
     table: Any,
@@ -427,24 +486,43 @@ def _actions(
     path: Path,
     options: LeRobotImportOptions,
     result: LeRobotResult,
-) -> dict[Source, StepActions]:
+) -> tuple[dict[Source, StepActions], np.ndarray | None]:
+    """Each source's actions of the episode, and the raw (vx, wz) commands where the dataset's
+    `action` is a velocity command rounded to moves (else None)."""
     n = table.num_rows
     out: dict[Source, StepActions] = {}
     if side is not None:
-        return parse_actions_by_source(side.get("actions_by_source") or {}, n, path, f"{SIDECAR}: ")
-    ft = ds.features.get(ACTION)
-    if ft is None or ACTION not in table.column_names:
-        return out
-    if not str(ft["dtype"]).startswith("int") or list(ft.get("shape") or []) != [1]:
-        note = (
-            f"{ACTION} ({ft['dtype']} {list(ft.get('shape') or [])}) is not a discrete navigation action; not carried"
-        )
-        if note not in result.notes:
-            result.notes.append(note)
-        return out
-    values = _column(table, ACTION, 1, path)[:, 0]
+        return parse_actions_by_source(side.get("actions_by_source") or {}, n, path, f"{SIDECAR}: "), None
     source = options.labels[0] if options.labels else Source.TELEOP
     valid = {int(a) for a in Action}
+    ft = ds.features.get(ACTION_DISCRETE)
+    if ft is not None and ACTION_DISCRETE in table.column_names:
+        values = _column(table, ACTION_DISCRETE, 1, path)[:, 0]
+        bad = [int(v) for v in values if int(v) not in valid]
+        if bad:
+            raise LogError(path, f"column {ACTION_DISCRETE}: {bad[0]} is no move (0..{max(valid)})")
+        out[source] = [(Action(int(v)), 1.0, False) for v in values]
+        return out, None
+    ft = ds.features.get(ACTION)
+    if ft is None or ACTION not in table.column_names:
+        return out, None
+    dims = _velocity_dims(ft)
+    if dims is not None:
+        raw = _column(table, ACTION, int(ft["shape"][0]), path)[:, list(dims)]
+        if not np.isfinite(raw).all():
+            raise LogError(path, f"column {ACTION}: a velocity command that is not a finite number")
+        scale = ds.scale = ds.scale or _import_scale(ds, options, result)
+        out[source] = [(scale.nearest(float(vx), float(wz)), 1.0, False) for vx, wz in raw]
+        _note(result, f"{ACTION} (vx, wz) rounded to the nearest moves, the commands kept on {topics.CMD_VEL}")
+        return out, raw
+    if not str(ft["dtype"]).startswith("int") or list(ft.get("shape") or []) != [1]:
+        _note(
+            result,
+            f"{ACTION} ({ft['dtype']} {list(ft.get('shape') or [])}) is neither a discrete navigation action nor "
+            "a velocity command (vx, wz); not carried",
+        )
+        return out, None
+    values = _column(table, ACTION, 1, path)[:, 0]
     from_column: StepActions = []
     for v in values:
         if int(v) == NO_ACTION:
@@ -454,7 +532,7 @@ def _actions(
         else:
             raise LogError(path, f"column {ACTION}: {int(v)} is no action (0..{max(valid)}, {NO_ACTION}: none)")
     out[source] = from_column
-    return out
+    return out, None
 
 
 def _write_log(
@@ -465,6 +543,7 @@ def _write_log(
     frames: dict[str, list[bytes]],
     poses: np.ndarray | None,
     actions: dict[Source, StepActions],
+    commands: np.ndarray | None,
     side: dict[str, Any] | None,
     options: LeRobotImportOptions,
 ) -> None:
@@ -514,6 +593,9 @@ def _write_log(
                 x, y, yaw = (float(v) for v in poses[i][:3])
                 log.write(topics.POSE, messages.pose_stamped(t, x, y, yaw), log_time_ns=t)
             write_step_actions(log, t, idx, i, actions, labels)
+            if commands is not None:
+                vx, wz = (float(v) for v in commands[i])
+                log.write(topics.CMD_VEL, messages.twist_stamped(t, vx, wz), log_time_ns=t)
         for e in pending:
             write_episode_log(log, e)
     write_label_sidecar(path, labels)
@@ -562,6 +644,10 @@ def _import_metadata(
     extra = dict(recorded.extra) if recorded else {}
     extra["converted_from"] = f"{ds.root} episode {row['episode_index']}"
     extra.setdefault("step_period_s", f"{1 / ds.fps:g}")
+    if side is None and ds.scale is not None:  # what one move is, as sim logs record it
+        extra.setdefault("step_m", f"{ds.scale.step_m:g}")
+        extra.setdefault("turn_deg", f"{ds.scale.turn_deg:g}")
+        extra.setdefault("action_period_s", f"{ds.scale.period_s:g}")
     tasks = [str(t) for t in row.get("tasks") or []]
     if tasks and tasks != [TASK]:
         extra.setdefault("task", "; ".join(tasks))

@@ -69,6 +69,16 @@ def pose_stamped(stamp_ns: int, x_m: float, y_m: float, yaw_rad: float, frame_id
     )
 
 
+def twist_stamped(stamp_ns: int, vx_mps: float, wz_radps: float, frame_id: str = "base_link") -> Any:
+    """A planar velocity command as geometry_msgs/TwistStamped (vx along the heading, wz about +z)."""
+    geo = "geometry_msgs/msg/"
+    lin = msg_class(geo + "Vector3")(x=float(vx_mps), y=0.0, z=0.0)
+    ang = msg_class(geo + "Vector3")(x=0.0, y=0.0, z=float(wz_radps))
+    return msg_class(topics.CMD_VEL_TYPE)(
+        header=header(stamp_ns, frame_id), twist=msg_class(geo + "Twist")(linear=lin, angular=ang)
+    )
+
+
 def yaw_of(pose_msg: Any) -> float:
     """Yaw (rad) of a geometry_msgs Pose or PoseStamped."""
     pose = getattr(pose_msg, "pose", pose_msg)

@@ -8,6 +8,9 @@ STEP = "/step"
 ACTION = "/action"
 POSE = "/pose"
 EPISODE = "/episode"
+#: A velocity command as a dataset recorded it (vx, wz of a LeRobot `action`), beside the
+#: discrete `/action` it was rounded to: the raw number, kept.
+CMD_VEL = "/cmd_vel"
 #: Labels in a `<log>.labels.mcap` sidecar: not `/action`, so a sidecar opened beside
 #: its log (Foxglove merges files by topic) keeps the labels apart from the log's own actions.
 LABEL = "/labels/action"
@@ -21,6 +24,7 @@ IMAGE_TYPE = "sensor_msgs/msg/CompressedImage"
 RAW_IMAGE_TYPE = "sensor_msgs/msg/Image"
 CAMERA_INFO_TYPE = "sensor_msgs/msg/CameraInfo"
 POSE_TYPE = "geometry_msgs/msg/PoseStamped"
+CMD_VEL_TYPE = "geometry_msgs/msg/TwistStamped"
 
 _CAMERA_NAME = re.compile(r"^[A-Za-z0-9_]+$")
 _IMAGE_TOPIC = re.compile(r"^/camera/([A-Za-z0-9_]+)/image/compressed$")
@@ -54,6 +58,7 @@ FIXED_TOPIC_TYPES: dict[str, str] = {
     LABEL: ACTION_TYPE,
     POSE: POSE_TYPE,
     EPISODE: EPISODE_TYPE,
+    CMD_VEL: CMD_VEL_TYPE,
 }
 
 
