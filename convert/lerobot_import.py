@@ -458,16 +458,23 @@ def _velocity_dims(ft: dict[str, Any]) -> tuple[int, int] | None:
     return (0, 1) if shape == [2] else None
 
 
+def _recorded_scale(ds: _Dataset) -> MoveScale | None:
+    """The one move legnav's export recorded in info.json (None: none, or several)."""
+    legnav = ds.info.get("legnav")
+    action = legnav.get("action") if isinstance(legnav, dict) else None
+    moves = action.get("moves") if isinstance(action, dict) else None
+    if isinstance(moves, list) and len(moves) == 1:
+        try:
+            return MoveScale.from_json(moves[0])
+        except ValueError:
+            return None
+    return None
+
+
 def _import_scale(ds: _Dataset, options: LeRobotImportOptions, result: LeRobotResult) -> MoveScale:
     """The move a velocity command is rounded by: --step-m / --turn-deg, else the one move
     legnav's export recorded in info.json, else NavWorld's (said in a note)."""
-    moves = ((ds.info.get("legnav") or {}).get("action") or {}).get("moves") if isinstance(ds.info, dict) else None
-    recorded = None
-    if isinstance(moves, list) and len(moves) == 1:
-        try:
-            recorded = MoveScale.from_json(moves[0])
-        except ValueError:
-            recorded = None
+    recorded = _recorded_scale(ds)
     step = options.step_m or (recorded.step_m if recorded else None)
     turn = options.turn_deg or (recorded.turn_deg if recorded else None)
     if step is None or turn is None:
@@ -502,6 +509,7 @@ def _actions(
         if bad:
             raise LogError(path, f"column {ACTION_DISCRETE}: {bad[0]} is no move (0..{max(valid)})")
         out[source] = [(Action(int(v)), 1.0, False) for v in values]
+        ds.scale = ds.scale or _recorded_scale(ds)
         return out, None
     ft = ds.features.get(ACTION)
     if ft is None or ACTION not in table.column_names:

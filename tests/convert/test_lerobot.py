@@ -18,12 +18,20 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
+from legnav.convert.lerobot_format import WORLD_MOVES, MoveScale
 from legnav.log.labels import Label, write_labels
 from legnav.log import LogReader, labels_path, read_steps
-from legnav.schemas import Action, Source, topics
-from logfactory import cli_fails, collect_rig_logs, run_cli
+from legnav.schemas import Action, Source, messages, topics
+from logfactory import cli_fails, collect_rig_logs, run_cli, write_walk_log
 
 HUMAN = ("head", "chest", "waist")
+#: NavWorld's move (the logs' world): 0.2 m, 30 deg, 1 s.
+NAV = MoveScale(0.2, 30.0)
+
+
+def _moves(steps: list) -> list[Action]:
+    """What the export writes for each step: its action (the log's, then its labels), STAY where none."""
+    return [s.action().action if s.action() else Action.STAY for s in steps]
 
 
 @pytest.fixture(scope="module")
@@ -95,7 +103,12 @@ def test_export_is_read_by_a_plain_v3_loader(logs: Path, tmp_path: Path, capsys)
         ft = info["features"][f"observation.images.{cam}"]
         assert ft["dtype"] == "video" and ft["shape"] == [64, 64, 3] and ft["names"] == ["height", "width", "channels"]
     assert info["features"]["observation.state"] == {"dtype": "float32", "shape": [3], "names": ["x", "y", "yaw"]}
-    assert {"timestamp", "frame_index", "episode_index", "index", "task_index", "action"} <= set(info["features"])
+    assert info["features"]["action"] == {"dtype": "float32", "shape": [2], "names": ["vx", "wz"]}
+    assert info["features"]["action.discrete"] == {"dtype": "int64", "shape": [1], "names": ["move"]}
+    assert {"timestamp", "frame_index", "episode_index", "index", "task_index"} <= set(info["features"])
+    moves = info["legnav"]["action"]["moves"]
+    assert [(m["step_m"], m["turn_deg"], m["period_s"]) for m in moves] == [(0.2, 30.0, 1.0)]
+    assert moves[0]["commands"]["left"] == pytest.approx([0.0, math.radians(30)])
     assert ds["tasks"][0]["task_index"] == 0
     stats = json.loads((out / "meta" / "stats.json").read_text())
     assert np.array(stats["observation.images.head"]["mean"]).shape == (3, 1, 1)
@@ -110,7 +123,10 @@ def test_export_is_read_by_a_plain_v3_loader(logs: Path, tmp_path: Path, capsys)
         assert [r["timestamp"] for r in rows] == pytest.approx([i / 1.0 for i in range(len(orig))])
         index += len(orig)
         np.testing.assert_allclose([r["observation.state"] for r in rows], [s.pose for s in orig], atol=1e-6)
-        assert [r["action"] for r in rows] == [int(s.action().action) if s.action() else -1 for s in orig]
+        assert orig[-1].action() is None  # a demo's last step takes no move: it is written as STAY
+        assert [r["action.discrete"] for r in rows] == [int(a) for a in _moves(orig)]
+        np.testing.assert_allclose([r["action"] for r in rows], [NAV.command(a) for a in _moves(orig)], rtol=1e-6)
+        assert rows[-1]["action"] == [0.0, 0.0]
         for cam in HUMAN:
             got = ep["frames"][f"observation.images.{cam}"]
             assert len(got) == len(orig)
@@ -124,7 +140,7 @@ def test_export_is_read_by_a_plain_v3_loader(logs: Path, tmp_path: Path, capsys)
 def test_labels_choose_the_action_and_images_keep_the_jpeg_bytes(logs: Path, tmp_path: Path, capsys) -> None:
     out = tmp_path / "lr"
     src = logs / "human" / "ep_000000.mcap"
-    rc, _, _ = run_cli(
+    rc, _, err = run_cli(
         [
             "convert",
             str(src),
@@ -142,12 +158,17 @@ def test_labels_choose_the_action_and_images_keep_the_jpeg_bytes(logs: Path, tmp
         capsys,
     )
     assert rc == 0
+    warned = [line for line in err.splitlines() if "have no action" in line]
+    assert len(warned) == 1 and warned[0].startswith("legnav: warning: ")
+    assert "frames before the end of their episode" in warned[0] and "of --labels idm" in warned[0]
     info = json.loads((out / "meta" / "info.json").read_text())
     assert info["fps"] == 5 and info["video_path"] is None
     assert info["features"]["observation.images.head"]["dtype"] == "image"
     rows = pq.read_table(out / "data" / "chunk-000" / "file-000.parquet").to_pylist()
     steps = read_steps(src)
-    assert [r["action"] for r in rows] == [int(Action.LEFT)] * 3 + [-1] * (len(steps) - 3)  # IDM only
+    assert [r["action.discrete"] for r in rows] == [int(Action.LEFT)] * 3 + [int(Action.STAY)] * (len(steps) - 3)
+    want = [[0.0, math.radians(30)]] * 3 + [[0.0, 0.0]] * (len(steps) - 3)
+    np.testing.assert_allclose([r["action"] for r in rows], want, rtol=1e-6)
     assert [r["timestamp"] for r in rows] == pytest.approx([i / 5 for i in range(len(steps))])
     for cam in HUMAN:
         assert [r[f"observation.images.{cam}"]["bytes"] for r in rows] == [s.frames[cam].data for s in steps]
@@ -192,12 +213,194 @@ def test_round_trip_keeps_frames_poses_actions_and_episodes(logs: Path, tmp_path
             assert all(topics.camera_info_topic(c) in r.topics() for c in cameras)
 
 
+def _parquet_rows(root: Path) -> pa.Table:
+    return pa.concat_tables([pq.read_table(f) for f in sorted((root / "data").glob("chunk-*/file-*.parquet"))])
+
+
+@pytest.mark.parametrize("images", [False, True])
+def test_info_and_stats_agree_with_the_parquet_columns(logs: Path, tmp_path: Path, capsys, images: bool) -> None:
+    """Every numeric feature of info.json is a parquet column of its dtype, shape and names, and
+    its stats.json min / max / mean / std / count are those of the column (what LeRobot normalises by)."""
+    out = tmp_path / "lr"
+    flags = ["--images"] if images else []
+    assert (
+        run_cli(["convert", str(logs / "robot"), "-o", str(out), "--to", "lerobot", "--no-progress", *flags], capsys)[0]
+        == 0
+    )
+    info = json.loads((out / "meta" / "info.json").read_text())
+    stats = json.loads((out / "meta" / "stats.json").read_text())
+    table = _parquet_rows(out)
+    numeric = {k: v for k, v in info["features"].items() if v["dtype"] not in ("video", "image")}
+    columns = set(table.column_names) - {k for k, v in info["features"].items() if v["dtype"] == "image"}
+    assert columns == set(numeric)  # no column info.json does not describe, none it describes missing
+    assert info["total_frames"] == table.num_rows
+    kinds = {"float32": pa.float32(), "int64": pa.int64()}
+    for key, ft in numeric.items():
+        typ = table.schema.field(key).type
+        (width,) = ft["shape"]
+        if width == 1:  # lerobot stores a shape (1,) feature as a scalar column
+            assert typ == kinds[ft["dtype"]], key
+        else:
+            assert pa.types.is_fixed_size_list(typ) and typ.list_size == width and typ.value_type == kinds[ft["dtype"]]
+        if ft["names"] is not None:
+            assert len(ft["names"]) == width, key
+        values = np.array(table[key].to_pylist(), dtype=np.float64).reshape(table.num_rows, width)
+        st = stats[key]
+        assert st["count"] == [table.num_rows], key
+        for name, got in (
+            ("min", values.min(0)),
+            ("max", values.max(0)),
+            ("mean", values.mean(0)),
+            ("std", values.std(0)),
+        ):
+            assert np.array(st[name]).shape == (width,), (key, name)
+            np.testing.assert_allclose(st[name], got, rtol=1e-6, atol=1e-9, err_msg=f"{key} {name}")
+    action = np.array(table["action"].to_pylist())
+    assert action.dtype == np.float64 and action.shape == (table.num_rows, 2)
+    assert set(table["action.discrete"].to_pylist()) <= {int(a) for a in Action}
+    assert np.ptp(action, 0).min() > 0  # walks turn and go forward: both dims vary, so no std is 0
+
+
+def test_round_trip_keeps_every_move_and_frame_from_the_columns_alone(logs: Path, tmp_path: Path, capsys) -> None:
+    """An export whose legnav sidecar is gone (as a tool that rewrites the episodes table leaves
+    it) still comes back with every frame and every move, from `action.discrete`."""
+    lr, back = tmp_path / "lr", tmp_path / "back"
+    assert run_cli(["convert", str(logs / "robot"), "-o", str(lr), "--to", "lerobot", "--no-progress"], capsys)[0] == 0
+    eps = next((lr / "meta" / "episodes").glob("chunk-*/file-*.parquet"))
+    pq.write_table(pq.read_table(eps).drop_columns(["legnav/sidecar"]), eps)
+    rc, stdout, _ = run_cli(["convert", str(lr), "-o", str(back), "--from", "lerobot", "--no-progress"], capsys)
+    assert rc == 0
+    srcs = sorted((logs / "robot").glob("ep_*[0-9].mcap"))
+    assert len(srcs) == 3
+    for k, src in enumerate(srcs):
+        orig, new = read_steps(src), read_steps(back / f"episode_{k:06d}.mcap")
+        assert len(new) == len(orig) > 1
+        assert [s.action().action for s in new] == _moves(orig)
+        for a, b in zip(orig, new):
+            assert np.abs(_image(b.frames["robot"].data).astype(float) - _image(a.frames["robot"].data)).mean() < 12
+        with LogReader(back / f"episode_{k:06d}.mcap") as r:
+            assert topics.CMD_VEL not in r.topics()  # moves, not commands: nothing was rounded
+            assert (r.metadata.extra["step_m"], r.metadata.extra["turn_deg"]) == ("0.2", "30")
+
+
+def test_cameras_choose_what_is_exported_and_shapes_lerobot_cannot_train_are_said(
+    logs: Path, tmp_path: Path, capsys
+) -> None:
+    everything, one = tmp_path / "all", tmp_path / "one"
+    rc, _, err = run_cli(
+        ["convert", str(logs / "human"), "-o", str(everything), "--to", "lerobot", "--no-progress"], capsys
+    )
+    assert rc == 0
+    assert [line for line in err.splitlines() if "VQ-BeT" in line] == [
+        "legnav: warning: 3 cameras: ACT and Diffusion take them all, VQ-BeT takes one image "
+        "(export for it with --cameras NAME)"
+    ]
+    assert "NaN" not in err and "have no action" not in err  # demos: a pose and a move at every step but the last
+    rc, stdout, err = run_cli(
+        ["convert", str(logs / "human"), "-o", str(one), "--to", "lerobot", "--cameras", "chest", "--no-progress"],
+        capsys,
+    )
+    assert rc == 0 and "(chest, 1 fps)" in stdout and "warning" not in err
+    info = json.loads((one / "meta" / "info.json").read_text())
+    assert [k for k in info["features"] if k.startswith("observation.images.")] == ["observation.images.chest"]
+    assert list(info["legnav"]["cameras"]) == ["chest"]
+    cli_fails(
+        ["convert", str(logs / "human"), "-o", str(tmp_path / "x"), "--to", "lerobot", "--cameras", "chest,eye"],
+        capsys,
+        "ep_000000.mcap",
+        "no camera eye",
+        "head, chest, waist",
+    )
+    cli_fails(
+        ["convert", str(logs / "human"), "-o", str(tmp_path / "x"), "--to", "gnm", "--cameras", "chest"],
+        capsys,
+        "--cameras",
+    )
+
+
+def test_a_log_of_no_known_move_is_refused_unless_the_move_is_given(tmp_path: Path, capsys) -> None:
+    log = write_walk_log(tmp_path / "walk.mcap", steps=3, cameras=("front",))  # world "test": no step_m, no turn_deg
+    out = tmp_path / "lr"
+    cli_fails(
+        ["convert", str(log), "-o", str(out), "--to", "lerobot", "--no-progress"],
+        capsys,
+        str(log),
+        "no step_m or turn_deg",
+        "'test'",
+        "--step-m and --turn-deg",
+    )
+    assert not out.exists()
+    cli_fails(
+        ["convert", str(log), "-o", str(out), "--to", "lerobot", "--step-m", "0.5", "--no-progress"],
+        capsys,
+        "no turn_deg",
+        "--turn-deg",
+    )
+    rc, _, _ = run_cli(
+        [
+            "convert",
+            str(log),
+            "-o",
+            str(out),
+            "--to",
+            "lerobot",
+            "--step-m",
+            "0.5",
+            "--turn-deg",
+            "45",
+            "--no-progress",
+        ],
+        capsys,
+    )
+    assert rc == 0
+    rows = pq.read_table(out / "data" / "chunk-000" / "file-000.parquet").to_pylist()
+    assert [r["action"] for r in rows] == [[0.5, 0.0]] * 3 + [[0.0, 0.0]]  # FORWARD x3, then the last step: STAY
+    moves = json.loads((out / "meta" / "info.json").read_text())["legnav"]["action"]["moves"]
+    assert moves[0]["origin"] == "--step-m, --turn-deg"
+
+
+def test_the_move_table_is_the_sim_worlds_and_each_command_rounds_back_to_its_move() -> None:
+    from legnav.sim.world import WORLDS
+
+    assert {name: (layout(0).step_m, layout(0).turn_deg) for name, layout in WORLDS.items()} == WORLD_MOVES
+    for scale in (NAV, MoveScale(0.2, 90.0), MoveScale(0.5, 45.0, period_s=2.0)):
+        for a in Action:
+            assert scale.nearest(*scale.command(a)) == a
+    assert NAV.command(Action.FORWARD) == (0.2, 0.0) and NAV.command(Action.RIGHT) == (0.0, -math.radians(30))
+    assert NAV.command(None) == (0.0, 0.0)
+    assert MoveScale(0.5, 45.0, period_s=2.0).command(Action.BACKWARD) == (-0.25, 0.0)
+    assert MoveScale.from_json(MoveScale(0.3, 60.0, 0.5, "x").to_json()) == MoveScale(0.3, 60.0, 0.5, "x")
+    # a move's command in units of one move: 0.09 m/s of 0.2 is nearer STAY, 0.11 nearer FORWARD
+    assert NAV.nearest(0.09, 0.0) == Action.STAY and NAV.nearest(0.11, 0.0) == Action.FORWARD
+    assert NAV.nearest(0.15, 0.4) == Action.LEFT  # 0.75 of a step, 0.76 of a turn: the turn wins
+    with pytest.raises(ValueError, match="step_m"):
+        MoveScale(0.0, 30.0)
+
+
 # -- a dataset as lerobot's own writer lays it out (LeRobotDataset.create / save_episode) --
 
 
-def _foreign(root: Path, images: bool = False, names: list[str] | None = None) -> Path:
+#: Velocity commands (vx m/s, wz rad/s) of a dataset made elsewhere, per frame of `_foreign`'s
+#: episodes, and the NavWorld move each is nearest to (in units of 0.2 m/s and 30 deg/s).
+COMMANDS = [
+    ((0.18, 0.02), Action.FORWARD),
+    ((-0.25, 0.05), Action.BACKWARD),
+    ((0.03, 0.61), Action.LEFT),
+    ((0.0, -0.4), Action.RIGHT),
+    ((0.05, -0.1), Action.STAY),
+    ((0.3, -0.3), Action.FORWARD),
+    ((0.12, 0.05), Action.FORWARD),
+    ((0.02, 0.3), Action.LEFT),
+    ((0.0, 0.0), Action.STAY),
+    ((-0.12, -0.2), Action.BACKWARD),
+]
+
+
+def _foreign(root: Path, images: bool = False, names: list[str] | None = None, action: str = "int") -> Path:
     """Two episodes (6 and 4 frames, 5 fps) of one camera `front`, 48x64, as lerobot 0.4.4
-    writes them: per-episode rows with stats columns, pandas-indexed tasks, no legnav sidecar."""
+    writes them: per-episode rows with stats columns, pandas-indexed tasks, no legnav sidecar.
+    `action`: "int" (a move per frame, i % 4), "velocity" (float32 [2] vx, wz: `COMMANDS`) or
+    "velocity3" (float32 [3] named vx, vy, wz)."""
     fps, lengths = 5, (6, 4)
     key = "observation.images.front"
     (root / "meta" / "episodes" / "chunk-000").mkdir(parents=True)
@@ -205,7 +408,11 @@ def _foreign(root: Path, images: bool = False, names: list[str] | None = None) -
     feats = {
         key: {"dtype": "image" if images else "video", "shape": [48, 64, 3], "names": ["height", "width", "channels"]},
         "observation.state": {"dtype": "float32", "shape": [3], "names": names or ["x", "y", "theta"]},
-        "action": {"dtype": "int64", "shape": [1], "names": ["action"]},
+        "action": {
+            "int": {"dtype": "int64", "shape": [1], "names": ["action"]},
+            "velocity": {"dtype": "float32", "shape": [2], "names": ["vx", "wz"]},
+            "velocity3": {"dtype": "float32", "shape": [3], "names": ["vx", "vy", "wz"]},
+        }[action],
         "timestamp": {"dtype": "float32", "shape": [1], "names": None},
         "frame_index": {"dtype": "int64", "shape": [1], "names": None},
         "episode_index": {"dtype": "int64", "shape": [1], "names": None},
@@ -244,9 +451,10 @@ def _foreign(root: Path, images: bool = False, names: list[str] | None = None) -
         for i in range(n):
             img = np.zeros((48, 64, 3), np.uint8)
             img[:, : 8 * (i + 1)] = 40 * (ep + 1)
+            vx, wz = COMMANDS[index + i][0]
             row = {
                 "observation.state": [0.1 * i, float(ep), 0.2 * i],
-                "action": i % 4,
+                "action": {"int": i % 4, "velocity": [vx, wz], "velocity3": [vx, 0.5, wz]}[action],
                 "timestamp": i / fps,
                 "frame_index": i,
                 "episode_index": ep,
@@ -288,7 +496,10 @@ def _foreign(root: Path, images: bool = False, names: list[str] | None = None) -
     schema = [(key, pa.struct([("bytes", pa.binary()), ("path", pa.string())]))] if images else []
     schema += [
         ("observation.state", pa.list_(pa.float32(), 3)),
-        ("action", pa.int64()),
+        (
+            "action",
+            {"int": pa.int64(), "velocity": pa.list_(pa.float32(), 2), "velocity3": pa.list_(pa.float32(), 3)}[action],
+        ),
         ("timestamp", pa.float32()),
         ("frame_index", pa.int64()),
         ("episode_index", pa.int64()),
@@ -302,8 +513,12 @@ def _foreign(root: Path, images: bool = False, names: list[str] | None = None) -
     return root
 
 
-def check_foreign_import(out: Path, camera: str = "front", source: Source = Source.TELEOP) -> None:
-    """What `--from lerobot` must make of `_foreign` (and of the same dataset written by lerobot itself)."""
+def check_foreign_import(
+    out: Path, camera: str = "front", source: Source = Source.TELEOP, moves: list[Action] | None = None
+) -> None:
+    """What `--from lerobot` must make of `_foreign` (and of the same dataset written by lerobot
+    itself); `moves`: the actions expected, all frames one after another (default i % 4)."""
+    index = 0
     for ep, n in enumerate((6, 4)):
         path = out / f"episode_{ep:06d}.mcap"
         steps = read_steps(path)
@@ -311,12 +526,14 @@ def check_foreign_import(out: Path, camera: str = "front", source: Source = Sour
         assert np.diff([s.stamp_ns for s in steps]).tolist() == [200_000_000] * (n - 1)
         for i, s in enumerate(steps):
             assert s.pose == pytest.approx((0.1 * i, float(ep), 0.2 * i), abs=1e-6)
-            assert s.action() is not None and (s.action().action, s.action().source) == (Action(i % 4), source)
+            want = moves[index + i] if moves else Action(i % 4)
+            assert s.action() is not None and (s.action().action, s.action().source) == (want, source)
             img = _image(s.frames[camera].data)
             assert img.shape == (48, 64, 3)
             assert abs(img[:, : 8 * (i + 1)].mean() - 40 * (ep + 1)) < 8 and img[:, 8 * (i + 1) + 4 :].mean() < 8
         with LogReader(path) as r:
             assert r.metadata.cameras() == [camera] and r.metadata.extra["task"] == f"task {ep}"
+        index += n
 
 
 @pytest.mark.parametrize("images", [False, True])
@@ -328,6 +545,61 @@ def test_a_dataset_laid_out_by_lerobot_imports(tmp_path: Path, capsys, images: b
     check_foreign_import(out)
     if images:  # PNG bytes stay PNG
         assert read_steps(out / "episode_000000.mcap")[0].frames["front"].data.startswith(b"\x89PNG")
+
+
+def _commands(path: Path) -> list[tuple[int, float, float]]:
+    """(stamp, vx, wz) of every /cmd_vel message of the log."""
+    with LogReader(path) as r:
+        return [
+            (messages.stamp_ns(m), float(m.twist.linear.x), float(m.twist.angular.z))
+            for _, m in r.decoded([topics.CMD_VEL])
+        ]
+
+
+@pytest.mark.parametrize("action", ["velocity", "velocity3"])
+def test_a_velocity_command_dataset_imports_as_the_nearest_moves_and_keeps_the_commands(
+    tmp_path: Path, capsys, action: str
+) -> None:
+    ds = _foreign(tmp_path / "own", action=action)
+    out = tmp_path / "logs"
+    rc, stdout, _ = run_cli(["convert", str(ds), "-o", str(out), "--from", "lerobot", "--no-progress"], capsys)
+    assert rc == 0 and "wrote 2 episodes, 10 frames" in stdout
+    assert "rounded to the nearest moves" in stdout and "/cmd_vel" in stdout
+    assert "moves of 0.2 m / 30 deg per second" in stdout  # no move given: NavWorld's, said
+    check_foreign_import(out, moves=[m for _, m in COMMANDS])
+    index = 0
+    for ep, n in enumerate((6, 4)):
+        path = out / f"episode_{ep:06d}.mcap"
+        got = _commands(path)
+        assert [t for t, _, _ in got] == [s.stamp_ns for s in read_steps(path)]  # one per step, at its stamp
+        np.testing.assert_allclose([g[1:] for g in got], [c for c, _ in COMMANDS[index : index + n]], rtol=1e-6)
+        with LogReader(path) as r:
+            assert (r.metadata.extra["step_m"], r.metadata.extra["turn_deg"]) == ("0.2", "30")
+        index += n
+    # another robot's move: 0.18 m/s is under half of a 1 m step, so STAY; 0.61 rad/s over half of 45 deg/s
+    big = tmp_path / "big"
+    argv = [
+        "convert",
+        str(ds),
+        "-o",
+        str(big),
+        "--from",
+        "lerobot",
+        "--step-m",
+        "1",
+        "--turn-deg",
+        "45",
+        "--no-progress",
+    ]
+    rc, stdout, _ = run_cli(argv, capsys)
+    assert rc == 0 and "moves of" not in stdout
+    steps = read_steps(big / "episode_000000.mcap")
+    assert [s.action().action for s in steps[:4]] == [Action.STAY, Action.STAY, Action.LEFT, Action.RIGHT]
+    # and the logs go back out with their own move
+    lr = tmp_path / "lr"
+    assert run_cli(["convert", str(out), "-o", str(lr), "--to", "lerobot", "--no-progress"], capsys)[0] == 0
+    rows = _parquet_rows(lr).to_pylist()
+    assert [r["action.discrete"] for r in rows] == [int(m) for _, m in COMMANDS]
 
 
 def test_map_renames_cameras_and_a_state_not_named_like_a_pose_is_no_pose(tmp_path: Path, capsys) -> None:
