@@ -763,6 +763,9 @@ assert ds.num_frames == frames and ds.num_episodes == episodes, (ds.num_frames, 
 item = ds[frames - 1]
 shapes = {k: list(v.shape) for k, v in item.items() if hasattr(v, "shape")}
 assert shapes["observation.images.head"] == [3, 64, 64] and shapes["observation.state"] == [3], shapes
+# the action a policy regresses: a float vector (vx, wz), not a scalar; the move beside it
+assert shapes["action"] == [2] and str(item["action"].dtype) == "torch.float32", shapes
+assert int(item["action.discrete"]) == 4 and item["action"].tolist() == [0.0, 0.0]  # the last frame: STAY
 assert int(item["episode_index"]) == episodes - 1 and item["task"] == "navigate to the goal"
 first = ds[0]
 assert float(first["observation.images.chest"].max()) <= 1.0
