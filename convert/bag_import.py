@@ -137,7 +137,11 @@ def plan_routes(
             routes[topic] = Route(topics.image_topic(m.camera), "compressed" if typ == COMPRESSED else "raw", m.camera)
         elif m is not None and m.target == "pose":
             routes[topic] = Route(topics.POSE, "pose")
-        elif passthrough and topics.FIXED_TOPIC_TYPES.get(topic) == typ and typ.startswith("legnav_msgs/"):
+        elif (
+            passthrough
+            and topics.FIXED_TOPIC_TYPES.get(topic) == typ
+            and (typ.startswith("legnav_msgs/") or topic == topics.CMD_VEL)
+        ):
             routes[topic] = Route(topic, "passthrough")
         elif not options.auto:
             skipped[topic] = "not mapped (--no-auto)"

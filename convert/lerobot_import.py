@@ -477,13 +477,12 @@ def _import_scale(ds: _Dataset, options: LeRobotImportOptions, result: LeRobotRe
     recorded = _recorded_scale(ds)
     step = options.step_m or (recorded.step_m if recorded else None)
     turn = options.turn_deg or (recorded.turn_deg if recorded else None)
+    given = [f for f, v in (("--step-m", options.step_m), ("--turn-deg", options.turn_deg)) if v]
     if step is None or turn is None:
-        _note(
-            result,
-            f"{ACTION} rounded to moves of {step or DEFAULT_MOVE[0]:g} m / {turn or DEFAULT_MOVE[1]:g} deg per "
-            "second (give --step-m / --turn-deg for another robot's)",
-        )
-    return MoveScale(step or DEFAULT_MOVE[0], turn or DEFAULT_MOVE[1], recorded.period_s if recorded else 1.0)
+        origin = "NavWorld's where not given: give --step-m / --turn-deg for another robot's"
+    else:
+        origin = " / ".join(given) if len(given) == 2 else " and ".join(given + ["the dataset's info.json"])
+    return MoveScale(step or DEFAULT_MOVE[0], turn or DEFAULT_MOVE[1], recorded.period_s if recorded else 1.0, origin)
 
 
 def _actions(
@@ -521,7 +520,11 @@ def _actions(
             raise LogError(path, f"column {ACTION}: a velocity command that is not a finite number")
         scale = ds.scale = ds.scale or _import_scale(ds, options, result)
         out[source] = [(scale.nearest(float(vx), float(wz)), 1.0, False) for vx, wz in raw]
-        _note(result, f"{ACTION} (vx, wz) rounded to the nearest moves, the commands kept on {topics.CMD_VEL}")
+        _note(
+            result,
+            f"{ACTION} (vx, wz) rounded to the nearest moves of {scale.step_m:g} m / {scale.turn_deg:g} deg per "
+            f"{scale.period_s:g} s ({scale.origin}), the commands kept on {topics.CMD_VEL}",
+        )
         return out, raw
     if not str(ft["dtype"]).startswith("int") or list(ft.get("shape") or []) != [1]:
         _note(

@@ -564,8 +564,8 @@ def test_a_velocity_command_dataset_imports_as_the_nearest_moves_and_keeps_the_c
     out = tmp_path / "logs"
     rc, stdout, _ = run_cli(["convert", str(ds), "-o", str(out), "--from", "lerobot", "--no-progress"], capsys)
     assert rc == 0 and "wrote 2 episodes, 10 frames" in stdout
-    assert "rounded to the nearest moves" in stdout and "/cmd_vel" in stdout
-    assert "moves of 0.2 m / 30 deg per second" in stdout  # no move given: NavWorld's, said
+    assert "action (vx, wz) rounded to the nearest moves of 0.2 m / 30 deg per 1 s (NavWorld's" in stdout
+    assert "the commands kept on /cmd_vel" in stdout  # no move given: NavWorld's, said
     check_foreign_import(out, moves=[m for _, m in COMMANDS])
     index = 0
     for ep, n in enumerate((6, 4)):
@@ -592,9 +592,14 @@ def test_a_velocity_command_dataset_imports_as_the_nearest_moves_and_keeps_the_c
         "--no-progress",
     ]
     rc, stdout, _ = run_cli(argv, capsys)
-    assert rc == 0 and "moves of" not in stdout
+    assert rc == 0 and "moves of 1 m / 45 deg per 1 s (--step-m / --turn-deg)" in stdout
     steps = read_steps(big / "episode_000000.mcap")
     assert [s.action().action for s in steps[:4]] == [Action.STAY, Action.STAY, Action.LEFT, Action.RIGHT]
+    # a ROS 2 bag carries /cmd_vel both ways
+    bag = tmp_path / "bag"
+    assert run_cli(["convert", str(out / "episode_000000.mcap"), "-o", str(bag), "--no-progress"], capsys)[0] == 0
+    assert run_cli(["convert", str(bag), "-o", str(tmp_path / "b.mcap"), "--no-progress"], capsys)[0] == 0
+    assert _commands(tmp_path / "b.mcap") == _commands(out / "episode_000000.mcap")
     # and the logs go back out with their own move
     lr = tmp_path / "lr"
     assert run_cli(["convert", str(out), "-o", str(lr), "--to", "lerobot", "--no-progress"], capsys)[0] == 0
