@@ -10,7 +10,9 @@ names) is written twice: `action`, float32 (vx m/s, wz rad/s), the velocity comm
 the move (`MoveScale`: a walking controller holding it for 1 s), the vector LeRobot's
 policies regress; and `action.discrete`, the integer of `legnav.schemas.Action`, so
 nothing is lost on the way back. A step without a move (the last of an episode) is
-STAY, (0, 0): the robot stands. Each episode row also carries `legnav/sidecar`, JSON
+STAY, (0, 0): the robot stands. A log that recorded the command itself (`/cmd_vel`, as
+`--from lerobot` keeps a foreign dataset's) gives that command where its own action is
+the one taken. Each episode row also carries `legnav/sidecar`, JSON
 with what a log needs back: step indices, stamps, every source's actions, the move's
 scale, the `/episode` messages and the metadata. What LeRobot's trainer cannot use
 (NaN states, unlabelled steps, camera sets a policy refuses) is one warning line each.
@@ -32,8 +34,9 @@ import numpy as np
 
 from ..errors import LogError, UsageError
 from ..outputs import check_output, replacing_folder
-from ..schemas import Action, CameraSpec, LogMetadata, Role, Source
+from ..schemas import OWN_SOURCES, Action, CameraSpec, LogMetadata, Role, Source, messages, topics
 from ..schemas.messages import NS_PER_S
+from ..log.reader import LogReader
 from ..log.logset import expand_logs
 from ..log.steps import StepView
 from .dataset_io import actions_by_source, progress_bar, read_export_log
@@ -214,6 +217,8 @@ class _Writer:
         self.nan_states = 0
         self.unlabelled = 0
         """Frames before the last of their episode without a move (written as STAY)."""
+        self.recorded_commands = 0
+        """Frames whose `action` is the log's recorded /cmd_vel, not the move's command."""
 
     # schema --------------------------------------------------------------
     def start(
@@ -282,7 +287,14 @@ class _Writer:
         return pa.schema(cols)
 
     # episodes ------------------------------------------------------------
-    def add_episode(self, log: Path, steps: list[StepView], sidecar: dict[str, Any], scale: MoveScale) -> None:
+    def add_episode(
+        self,
+        log: Path,
+        steps: list[StepView],
+        sidecar: dict[str, Any],
+        scale: MoveScale,
+        commands: dict[int, tuple[float, float]],
+    ) -> None:
         import pyarrow as pa
         import pyarrow.parquet as pq
 
@@ -340,13 +352,22 @@ class _Writer:
                 )
         state = np.array([s.pose if s.pose is not None else (math.nan,) * 3 for s in steps], dtype=np.float32)
         order = self.options.labels or None
-        chosen = [r.action if (r := s.action(order)) else None for s in steps]
+        records = [s.action(order) for s in steps]
+        chosen = [r.action if r else None for r in records]
         self.unlabelled += sum(a is None for a in chosen[:-1])
         self.nan_states += int(np.isnan(state).any(1).sum())
         if scale not in self.scales:
             self.scales.append(scale)
         discrete = np.array([int(a if a is not None else Action.STAY) for a in chosen], dtype=np.int64)
-        action = np.array([scale.command(a) for a in chosen], dtype=np.float32).reshape(n, len(ACTION_NAMES))
+        # the recorded command where the move taken is the log's own (a label is another guess at it)
+        raw = [
+            commands.get(s.stamp_ns) if r is not None and r.source in OWN_SOURCES else None
+            for s, r in zip(steps, records)
+        ]
+        self.recorded_commands += sum(c is not None for c in raw)
+        action = np.array(
+            [c if c is not None else scale.command(a) for c, a in zip(raw, chosen)], dtype=np.float32
+        ).reshape(n, len(ACTION_NAMES))
         frame_index = np.arange(n, dtype=np.int64)
         index = frame_index + self.frames
         timestamp = (frame_index / self.fps).astype(np.float32)
@@ -532,6 +553,10 @@ def logs_to_lerobot(
             writer.close()
         result.episodes, result.frames = writer.episodes, writer.frames
         result.warnings += _training_warnings(writer)
+        if writer.recorded_commands:
+            result.notes.append(
+                f"{ACTION} of {writer.recorded_commands} frames is the command the log recorded on {topics.CMD_VEL}"
+            )
         for line in result.warnings:
             _log.warning("%s", line)
         if writer.rates and max(writer.rates) - min(writer.rates) > 0.01 * max(writer.rates):
@@ -557,6 +582,7 @@ def _export_log(log: Path, writer: _Writer, result: LeRobotResult) -> None:
             )
         cameras = list(writer.options.cameras)
     scale = log_move_scale(log, meta, writer.options.step_m, writer.options.turn_deg)
+    commands = _recorded_commands(log)
     stamps = [s.stamp_ns for s in steps]
     period = float(statistics.median(np.diff(stamps) / NS_PER_S)) if len(stamps) > 1 else None
     if period:
@@ -581,7 +607,19 @@ def _export_log(log: Path, writer: _Writer, result: LeRobotResult) -> None:
         if not kept:
             result.skipped[f"{log} episode {ep}"] = "no step with a frame of every camera"
             continue
-        writer.add_episode(log, kept, _sidecar(log, kept, src.episodes.get(ep, []), src.record, scale), scale)
+        sidecar = _sidecar(log, kept, src.episodes.get(ep, []), src.record, scale)
+        writer.add_episode(log, kept, sidecar, scale, commands)
+
+
+def _recorded_commands(log: Path) -> dict[int, tuple[float, float]]:
+    """The log's /cmd_vel commands (vx, wz) by stamp: what a dataset recorded beside each move."""
+    with LogReader(log) as reader:
+        if topics.CMD_VEL not in reader.topics():
+            return {}
+        return {
+            messages.stamp_ns(msg): (float(msg.twist.linear.x), float(msg.twist.angular.z))
+            for _, msg in reader.decoded([topics.CMD_VEL])
+        }
 
 
 def _training_warnings(writer: _Writer) -> list[str]:

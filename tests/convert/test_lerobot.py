@@ -601,10 +601,21 @@ def test_a_velocity_command_dataset_imports_as_the_nearest_moves_and_keeps_the_c
     assert run_cli(["convert", str(bag), "-o", str(tmp_path / "b.mcap"), "--no-progress"], capsys)[0] == 0
     assert _commands(tmp_path / "b.mcap") == _commands(out / "episode_000000.mcap")
     # and the logs go back out with their own move
+    # and the logs go back out with their own move, and each frame's action the recorded command
     lr = tmp_path / "lr"
-    assert run_cli(["convert", str(out), "-o", str(lr), "--to", "lerobot", "--no-progress"], capsys)[0] == 0
+    rc, stdout, _ = run_cli(["convert", str(out), "-o", str(lr), "--to", "lerobot", "--no-progress"], capsys)
+    assert rc == 0 and "action of 10 frames is the command the log recorded on /cmd_vel" in stdout
     rows = _parquet_rows(lr).to_pylist()
     assert [r["action.discrete"] for r in rows] == [int(m) for _, m in COMMANDS]
+    np.testing.assert_allclose([r["action"] for r in rows], [c for c, _ in COMMANDS], rtol=1e-6)
+    # a label is another guess at the move: where it is the one exported, so is its own command
+    first = out / "episode_000000.mcap"
+    write_labels(first, [Label(s.index, s.stamp_ns, Action.LEFT, 0.9) for s in read_steps(first)], Source.IDM)
+    lr2 = tmp_path / "lr2"
+    argv = ["convert", str(first), "-o", str(lr2), "--to", "lerobot", "--labels", "idm", "--no-progress"]
+    rc, stdout, _ = run_cli(argv, capsys)
+    assert rc == 0 and "/cmd_vel" not in stdout
+    assert [r["action"] for r in _parquet_rows(lr2).to_pylist()] == [[0.0, pytest.approx(math.radians(30))]] * 6
 
 
 def test_map_renames_cameras_and_a_state_not_named_like_a_pose_is_no_pose(tmp_path: Path, capsys) -> None:
