@@ -608,6 +608,8 @@ def _export_log(log: Path, writer: _Writer, result: LeRobotResult) -> None:
             result.skipped[f"{log} episode {ep}"] = "no step with a frame of every camera"
             continue
         sidecar = _sidecar(log, kept, src.episodes.get(ep, []), src.record, scale)
+        if commands:
+            sidecar["cmd_vel"] = [list(commands[s.stamp_ns]) if s.stamp_ns in commands else None for s in kept]
         writer.add_episode(log, kept, sidecar, scale, commands)
 
 

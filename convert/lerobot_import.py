@@ -485,6 +485,19 @@ def _import_scale(ds: _Dataset, options: LeRobotImportOptions, result: LeRobotRe
     return MoveScale(step or DEFAULT_MOVE[0], turn or DEFAULT_MOVE[1], recorded.period_s if recorded else 1.0, origin)
 
 
+def _side_commands(side: dict[str, Any], n: int, path: Path) -> list[tuple[float, float] | None] | None:
+    """The /cmd_vel commands the exported log had (the sidecar's `cmd_vel`), None where a step had none."""
+    raw = side.get("cmd_vel")
+    if raw is None:
+        return None
+    try:
+        if not isinstance(raw, list) or len(raw) != n:
+            raise ValueError(f"{n} entries expected")
+        return [None if c is None else (float(c[0]), float(c[1])) for c in raw]
+    except (TypeError, ValueError, IndexError) as e:
+        raise LogError(path, f"{SIDECAR}: 'cmd_vel' is not a (vx, wz) or null per frame: {e}") from None
+
+
 def _actions(
     ds: _Dataset,
     table: Any,
@@ -492,13 +505,14 @@ def _actions(
     path: Path,
     options: LeRobotImportOptions,
     result: LeRobotResult,
-) -> tuple[dict[Source, StepActions], np.ndarray | None]:
+) -> tuple[dict[Source, StepActions], Sequence[tuple[float, float] | None] | None]:
     """Each source's actions of the episode, and the raw (vx, wz) commands where the dataset's
     `action` is a velocity command rounded to moves (else None)."""
     n = table.num_rows
     out: dict[Source, StepActions] = {}
     if side is not None:
-        return parse_actions_by_source(side.get("actions_by_source") or {}, n, path, f"{SIDECAR}: "), None
+        own = parse_actions_by_source(side.get("actions_by_source") or {}, n, path, f"{SIDECAR}: ")
+        return own, _side_commands(side, n, path)
     source = options.labels[0] if options.labels else Source.TELEOP
     valid = {int(a) for a in Action}
     ft = ds.features.get(ACTION_DISCRETE)
@@ -525,7 +539,7 @@ def _actions(
             f"{ACTION} (vx, wz) rounded to the nearest moves of {scale.step_m:g} m / {scale.turn_deg:g} deg per "
             f"{scale.period_s:g} s ({scale.origin}), the commands kept on {topics.CMD_VEL}",
         )
-        return out, raw
+        return out, [(float(vx), float(wz)) for vx, wz in raw]
     if not str(ft["dtype"]).startswith("int") or list(ft.get("shape") or []) != [1]:
         _note(
             result,
@@ -554,7 +568,7 @@ def _write_log(
     frames: dict[str, list[bytes]],
     poses: np.ndarray | None,
     actions: dict[Source, StepActions],
-    commands: np.ndarray | None,
+    commands: Sequence[tuple[float, float] | None] | None,
     side: dict[str, Any] | None,
     options: LeRobotImportOptions,
 ) -> None:
@@ -604,9 +618,8 @@ def _write_log(
                 x, y, yaw = (float(v) for v in poses[i][:3])
                 log.write(topics.POSE, messages.pose_stamped(t, x, y, yaw), log_time_ns=t)
             write_step_actions(log, t, idx, i, actions, labels)
-            if commands is not None:
-                vx, wz = (float(v) for v in commands[i])
-                log.write(topics.CMD_VEL, messages.twist_stamped(t, vx, wz), log_time_ns=t)
+            if commands is not None and (cmd := commands[i]) is not None:
+                log.write(topics.CMD_VEL, messages.twist_stamped(t, cmd[0], cmd[1]), log_time_ns=t)
         for e in pending:
             write_episode_log(log, e)
     write_label_sidecar(path, labels)

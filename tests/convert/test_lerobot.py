@@ -608,6 +608,9 @@ def test_a_velocity_command_dataset_imports_as_the_nearest_moves_and_keeps_the_c
     rows = _parquet_rows(lr).to_pylist()
     assert [r["action.discrete"] for r in rows] == [int(m) for _, m in COMMANDS]
     np.testing.assert_allclose([r["action"] for r in rows], [c for c, _ in COMMANDS], rtol=1e-6)
+    again = tmp_path / "again"  # the sidecar carries the commands back to /cmd_vel
+    assert run_cli(["convert", str(lr), "-o", str(again), "--from", "lerobot", "--no-progress"], capsys)[0] == 0
+    assert _commands(again / "episode_000001.mcap") == _commands(out / "episode_000001.mcap")
     # a label is another guess at the move: where it is the one exported, so is its own command
     first = out / "episode_000000.mcap"
     write_labels(first, [Label(s.index, s.stamp_ns, Action.LEFT, 0.9) for s in read_steps(first)], Source.IDM)
