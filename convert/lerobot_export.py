@@ -68,6 +68,8 @@ from .lerobot_format import (
 )
 
 _log = logging.getLogger(__name__)
+#: The crop LeRobot 0.4.4's VQ-BeT takes from each image by default (it refuses smaller frames).
+VQBET_CROP = (84, 84)
 
 
 @dataclass(frozen=True)
@@ -650,6 +652,13 @@ def _training_warnings(writer: _Writer) -> list[str]:
         out.append(
             f"{len(writer.cameras)} cameras: ACT and Diffusion take them all, VQ-BeT takes one image "
             "(export for it with --cameras NAME)"
+        )
+    small = [c for c in writer.cameras if c.height < VQBET_CROP[0] or c.width < VQBET_CROP[1]]
+    if len(writer.cameras) == 1 and small:
+        c = small[0]
+        out.append(
+            f"frames of {c.width}x{c.height} are smaller than VQ-BeT's default crop of "
+            f"{VQBET_CROP[1]}x{VQBET_CROP[0]}: train it with --policy.crop_shape=[H,W] within them"
         )
     if len(writer.scales) > 1:
         out.append(

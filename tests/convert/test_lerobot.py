@@ -300,7 +300,11 @@ def test_cameras_choose_what_is_exported_and_shapes_lerobot_cannot_train_are_sai
         ["convert", str(logs / "human"), "-o", str(one), "--to", "lerobot", "--cameras", "chest", "--no-progress"],
         capsys,
     )
-    assert rc == 0 and "(chest, 1 fps)" in stdout and "warning" not in err
+    assert rc == 0 and "(chest, 1 fps)" in stdout
+    assert err.splitlines() == [  # one camera, but of 64 px
+        "legnav: warning: frames of 64x64 are smaller than VQ-BeT's default crop of 84x84: train it with "
+        "--policy.crop_shape=[H,W] within them"
+    ]
     info = json.loads((one / "meta" / "info.json").read_text())
     assert [k for k in info["features"] if k.startswith("observation.images.")] == ["observation.images.chest"]
     assert list(info["legnav"]["cameras"]) == ["chest"]
