@@ -43,7 +43,7 @@ for policy in act diffusion vqbet; do
   extra=() root=$W/ds
   [ "$policy" = act ] && extra=(--policy.pretrained_backbone_weights=null)
   # VQ-BeT: one image, cropped within the 64 px frames (its default crop is 84 px)
-  [ "$policy" = vqbet ] && extra=(--policy.crop_shape=[56,56]) root=$W/ds_chest
+  [ "$policy" = vqbet ] && extra=('--policy.crop_shape=[56,56]') root=$W/ds_chest
   nice -n 10 "$VENV/bin/lerobot-train" --dataset.root="$root" --dataset.repo_id=local/legnav \
     --policy.type=$policy --steps=5 --batch_size=2 --policy.device=cpu --wandb.enable=false \
     --policy.push_to_hub=false --log_freq=1 --save_checkpoint=false --num_workers=0 \
