@@ -95,7 +95,8 @@ def register(sub: Any) -> None:
         type=_TURN_DEG,
         metavar="DEG",
         help="--to gnm: degrees per left/right turn for dead reckoning (default: the log's turn_deg, else 30); "
-        "--to lerobot / --from lerobot: for action's wz, as --step-m (default else 30)",
+        "--to lerobot: for action's wz (default: the log's turn_deg, its robot's, its world's; else refused); "
+        "--from lerobot: to round a velocity action to moves (default: the dataset's, else 30)",
     )
     p.add_argument(
         "--rate",
@@ -108,7 +109,8 @@ def register(sub: Any) -> None:
         metavar="SOURCE[,SOURCE]",
         help="--to lerobot: sources of the action column, the first present wins (expert, teleop, policy, "
         "gui, idm, flow; default auto: the log's own action, then GUI over IDM over FLOW); --from "
-        "lerobot: the source of a foreign dataset's integer actions (default teleop)",
+        "lerobot: the source of a foreign dataset's actions, moves or velocity commands rounded to moves "
+        "(default teleop)",
     )
     p.add_argument(
         "--fps",
