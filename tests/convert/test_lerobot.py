@@ -363,6 +363,26 @@ def test_a_log_of_no_known_move_is_refused_unless_the_move_is_given(tmp_path: Pa
     assert moves[0]["origin"] == "--step-m, --turn-deg"
 
 
+def test_a_logs_move_comes_from_its_metadata_its_robot_or_its_world() -> None:
+    from legnav.convert.lerobot_format import log_move_scale
+    from legnav.errors import LogError
+    from legnav.schemas import LogKind, LogMetadata
+
+    where = Path("x.mcap")
+    sim = LogMetadata(kind=LogKind.SIM, world="navworld", extra={"step_m": "0.25", "turn_deg": "45"})
+    assert log_move_scale(where, sim) == MoveScale(0.25, 45.0, 1.0, "metadata")  # the log's own beats its world's
+    ev = LogMetadata(kind=LogKind.EVAL, world="officeworld")  # eval logs name only the world
+    assert log_move_scale(where, ev) == MoveScale(0.2, 90.0, 1.0, "world officeworld")
+    info = json.dumps({"step_m": 0.3, "turn_deg": 15, "action_period_s": 2.0})
+    robot = LogMetadata(kind=LogKind.ROBOT, extra={"robot_info": info})
+    assert log_move_scale(where, robot) == MoveScale(0.3, 15.0, 2.0, "robot_info")
+    assert MoveScale(0.3, 15.0, 2.0).command(Action.FORWARD) == (0.15, 0.0)
+    assert log_move_scale(where, ev, step_m=0.5) == MoveScale(0.5, 90.0, 1.0, "--step-m, world officeworld")
+    human = LogMetadata(kind=LogKind.HUMAN, extra={"robot_info": "not json", "step_m": "-1"})
+    with pytest.raises(LogError, match=r"x.mcap.*no step_m or turn_deg.*'\(none\)'.*--step-m and --turn-deg"):
+        log_move_scale(where, human)
+
+
 def test_the_move_table_is_the_sim_worlds_and_each_command_rounds_back_to_its_move() -> None:
     from legnav.sim.world import WORLDS
 
