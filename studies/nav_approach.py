@@ -31,7 +31,7 @@ from legnav.learning.evaluation.evaluate import EvalConfig, run_episode, task_rn
 from legnav.learning.nav.arrival import ApproachConfig, lattice_metric
 from legnav.learning.nav.map_policy import MapPolicy, MapPolicyConfig
 from legnav.learning.nav.place_map import PlaceMap
-from legnav.learning.nav.registration import compose, relative
+from legnav.learning.nav.registration import RegistrationConfig, compose, relative
 from legnav.sim import NavEnv, make_world
 from legnav.sim.realism import parse_realism
 
@@ -96,7 +96,7 @@ def cmd_goal(a: argparse.Namespace) -> None:
     pmap = PlaceMap.load(a.map)
     assert pmap.true_poses is not None
     w = make_world(pmap.world, image_size=64)
-    pol = MapPolicy(pmap)
+    pol = MapPolicy(pmap, policy_config(a.config))
     if pol.fix is None:
         raise SystemExit(f"{a.map}: the goal study needs a map with depth")
     R, off, rot = map_alignment(pmap)
@@ -163,7 +163,10 @@ def policy_config(text: str) -> MapPolicyConfig:
     """MapPolicyConfig overrides as JSON: {"arrive_belief": 0.6, "approach": null | {ApproachConfig fields}}."""
     over = json.loads(text or "{}")
     if "approach" in over and over["approach"] is not None:
-        over["approach"] = dataclasses.replace(ApproachConfig(), **over["approach"])
+        app = dict(over["approach"])
+        if "registration" in app:
+            app["registration"] = dataclasses.replace(RegistrationConfig(), **app["registration"])
+        over["approach"] = dataclasses.replace(ApproachConfig(), **app)
     return dataclasses.replace(MapPolicyConfig(), **over)
 
 
@@ -257,7 +260,7 @@ def main() -> None:
             q.add_argument("--distance", type=int, nargs="+", default=[2, 5])
         else:
             q.add_argument("--distance", type=int, default=2)
-            q.add_argument("--config", default="{}", help="MapPolicyConfig overrides, JSON")
+        q.add_argument("--config", default="{}", help="MapPolicyConfig overrides, JSON")
     a = p.parse_args()
     {"map": cmd_map, "goal": cmd_goal, "steps": cmd_steps}[a.cmd](a)
 

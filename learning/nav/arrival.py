@@ -58,9 +58,12 @@ class ApproachConfig:
     """The last metre's plan: the shortest sequence of up to this many lattice moves that brings the
     registered goal inside the stop radius and heading (breadth first); longer: the map's plan."""
     agree_m: float = 0.08
-    """Two keyframes' offsets of the robot this close agree; when they do not, the better fit (cost over
-    coverage) is kept only if it is clearly better (`prefer_ratio`)."""
-    prefer_ratio: float = 0.8
+    """Two offsets of the goal this close agree (plus `agree_frac` of its distance, and within 0.3 rad)."""
+    agree_frac: float = 0.25
+    alone_score: float = 0.0015
+    """A single fit with nothing to check it against is taken at this score (cost over coverage) or better."""
+    robot_cost_ratio: float = 2.5
+    """The robot's fit to a keyframe this many times worse than the goal photo's is no evidence."""
     goal_cost_ratio: float = 1.8
     """A keyframe the goal photo fits this many times worse than the best one is left out."""
     map_agree_m: float = 0.2
@@ -142,19 +145,22 @@ class GoalFix:
         first), and keep the largest group of keyframes that place it alike in the map frame: a keyframe
         that puts the goal elsewhere is fitting a look-alike."""
         cfg = self.cfg
-        fits: list[tuple[int, Registration]] = []
-        for place in self.candidates(hypotheses)[: 3 * cfg.keyframes]:
-            if len(fits) >= cfg.keyframes:
-                break
+        per_camera: list[dict[int, Registration]] = [{} for _ in self.human_cameras]
+        places = [p for p in self.candidates(hypotheses)[: cfg.keyframes]]
+        for place in places:
             kf_pose = self.metric(self.map.coords[place])
             guess = relative(kf_pose, self.metric(hypotheses[0]))
-            best: Registration | None = None
-            for cam in self.human_cameras:
+            for c, cam in enumerate(self.human_cameras):
                 r = register(self.keyframe(place), goal_rgb, cam, guess=guess, cfg=cfg.registration)
-                if r is not None and (best is None or r.cost < best.cost):
-                    best = r
-            if best is not None and self._accept(best):
-                fits.append((place, best))
+                if r is not None and self._accept(r):
+                    per_camera[c][place] = r
+
+        # one camera took the photo: the one the keyframes fit best together (a wrong height fits some alike)
+        def total(fits: dict[int, Registration]) -> tuple[int, float]:
+            return (-len(fits), float(np.median([r.cost for r in fits.values()])) if fits else math.inf)
+
+        chosen = min(per_camera, key=total) if per_camera else {}
+        fits = [(p, chosen[p]) for p in places if p in chosen]
         in_map = [compose(self.metric(self.map.coords[p]), r.pose) for p, r in fits]
         half = math.radians(self.turn_deg) / 2
 
@@ -182,33 +188,53 @@ class GoalFix:
         place, r = self.goal[0]
         return compose(self.metric(self.map.coords[place]), r.pose)
 
-    def offsets(self, obs_rgb: np.ndarray, robot: CameraModel, guesses: list[np.ndarray]) -> list[GoalOffset]:
+    def offsets(
+        self, obs_rgb: np.ndarray, robot: CameraModel, guesses: list[tuple[float, float, float]]
+    ) -> list[tuple[float, GoalOffset]]:
         """The goal in the robot's frame by each of the best keyframes the robot's view fits, started from
-        the belief's `guesses` (map-frame lattice poses, best first), best fit (cost over coverage) first."""
+        `guesses` (map-frame metric poses), with each fit's score (cost over coverage), best first. A fit
+        `robot_cost_ratio` times worse than the goal photo's own against that keyframe is left out."""
+        cfg = self.cfg
         out: list[tuple[float, GoalOffset]] = []
-        for place, g in self.goal[: self.cfg.robot_keyframes]:
+        for place, g in self.goal[: cfg.robot_keyframes]:
             kf_pose = self.metric(self.map.coords[place])
             best: Registration | None = None
             for guess in guesses:
-                r = register(self.keyframe(place), obs_rgb, robot, guess=relative(kf_pose, self.metric(guess)))
+                r = register(self.keyframe(place), obs_rgb, robot, guess=relative(kf_pose, guess), cfg=cfg.registration)
                 if r is not None and (best is None or r.cost < best.cost):
                     best = r
-            if best is None or not self._accept(best):
+            if best is None or not self._accept(best) or best.cost > cfg.robot_cost_ratio * g.cost:
                 continue
             o = relative(best.pose, g.pose)
             out.append((best.cost / max(best.coverage, 1e-3), GoalOffset(o[0], o[1], o[2], place, best.cost)))
-        return [o for _, o in sorted(out, key=lambda t: t[0])]
+        return sorted(out, key=lambda t: t[0])
 
-    def decide(self, found: list[GoalOffset], scores: list[float] | None = None) -> GoalOffset | None:
-        """One offset from the keyframes' (best first): the best where they agree or it is clearly better."""
+    def decide(
+        self, found: list[tuple[float, GoalOffset]], track: tuple[float, float, float] | None = None
+    ) -> GoalOffset | None:
+        """One offset from the keyframes' (score, offset), best score first, and the last step's offset carried
+        through the move since (`track`): the one most others agree with (two keyframes, or a keyframe and the
+        track), the better score among equals. Alone, with nothing to agree or disagree with, the best fit
+        is taken only when it fits well (`alone_score`); a texture alias fits nearly as well as the truth."""
         if not found:
             return None
-        if len(found) == 1:
-            return found[0]
-        a, b = found[0], found[1]
-        if math.hypot(a.x_m - b.x_m, a.y_m - b.y_m) <= self.cfg.agree_m:
-            return a
-        return a if a.cost <= self.cfg.prefer_ratio * b.cost else None
+        cfg = self.cfg
+
+        def agree(a: tuple[float, float, float], b: tuple[float, float, float]) -> bool:
+            tol = cfg.agree_m + cfg.agree_frac * math.hypot(a[0], a[1])
+            return math.hypot(a[0] - b[0], a[1] - b[1]) <= tol and abs(math.remainder(a[2] - b[2], 2 * math.pi)) < 0.3
+
+        poses = [(o.x_m, o.y_m, o.yaw_rad) for _, o in found]
+        support = [
+            sum(agree(p, q) for j, q in enumerate(poses) if j != i) + (track is not None and agree(p, track))
+            for i, p in enumerate(poses)
+        ]
+        i = max(range(len(found)), key=lambda k: (support[k], -found[k][0]))
+        if support[i] >= 1:
+            return found[i][1]
+        if track is None and len(found) == 1 and found[0][0] <= cfg.alone_score:
+            return found[0][1]
+        return None
 
 
 def move_pose(action_index: int, step_m: float, turn_rad: float) -> tuple[float, float, float]:

@@ -183,6 +183,8 @@ class MapPolicy:
         self.fix = GoalFix(pmap, self.cfg.approach) if self.cfg.approach and pmap.depth is not None else None
         self.last_offset: GoalOffset | None = None
         """The goal in the robot's frame at the last step, where registration placed both (diagnostics)."""
+        self._track: tuple[float, float, float] | None = None
+        """The last offset accepted, carried through every move since (the next step's check)."""
         self._robot = CameraModel(
             self.cfg.robot_camera_height_m, self.cfg.robot_camera_pitch_deg, self.cfg.robot_camera_fov_deg
         )
@@ -361,6 +363,7 @@ class MapPolicy:
         self.filter.reset()
         self._last = None
         self.last_offset = None
+        self._track = None
         if self.fix is not None:
             ranked = sorted(self._goal_states, key=lambda t: -t[1])
             self.fix.set_goal(goal_rgb, [self.grid.poses[i] for i, _ in ranked[:3]])
@@ -425,18 +428,26 @@ class MapPolicy:
         )
 
     def _goal_offset(self, obs_rgb: np.ndarray) -> GoalOffset | None:
-        """The goal in the robot's frame by registration, while the belief puts the robot near the goal."""
+        """The goal in the robot's frame by registration, started from the belief's best pose where it is
+        near the goal and from the goal's own pose (the belief can be wrong while the robot is there)."""
         fix, cfg = self.fix, self.cfg.approach
         if fix is None or cfg is None or not fix.goal:
             return None
-        b = self.filter.belief
-        top = np.argsort(-b)[:2]
-        best = self.grid.poses[top[0]]
-        goals = np.array([self.grid.poses[i] for i, _ in self._goal_states])
-        if np.hypot(goals[:, 0] - best[0], goals[:, 1] - best[1]).min() > cfg.near_cells:
-            return None
-        guesses = [self.grid.poses[top[0]]] + ([self.grid.poses[top[1]]] if b[top[1]] > 0.2 * b[top[0]] else [])
-        return fix.decide(fix.offsets(obs_rgb, self._robot, guesses))
+        goal = fix.goal_pose()
+        assert goal is not None
+        best = fix.metric(self.grid.poses[self.filter.best()])
+        guesses = [goal]
+        if math.hypot(best[0] - goal[0], best[1] - goal[1]) <= cfg.near_cells * fix.cell_m:
+            same = (
+                math.hypot(best[0] - goal[0], best[1] - goal[1]) < fix.cell_m
+                and abs(math.remainder(best[2] - goal[2], 2 * math.pi)) < math.radians(fix.turn_deg) / 2
+            )
+            if not same:
+                guesses.insert(0, best)
+        found = fix.offsets(obs_rgb, self._robot, guesses)
+        o = fix.decide(found, self._track)
+        self._track = (o.x_m, o.y_m, o.yaw_rad) if o is not None else self._track
+        return o
 
     def _approach(self, o: GoalOffset, planned: Action) -> tuple[bool, Action]:
         """Stop inside the stop radius and heading; else the first move of the shortest sequence of lattice
@@ -489,6 +500,10 @@ class MapPolicy:
             if unchanged and (self._fails >= 2 or not self._into_mapped(action)):
                 self._learn_blocked(action)
             self.filter.move(action, blocked=unchanged)
+            if self._track is not None and action != Action.STAY and not unchanged:
+                odo = self.map.odometry
+                k = MOVES.index(action)
+                self._track = relative(move_pose(k, odo.step_m, math.radians(odo.turn_deg)), self._track)
         self.filter.observe(self.observed_similarity(f), self.unmapped_similarity(f))
         action = self._choose()
         self._last = (action, f)

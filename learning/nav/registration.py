@@ -50,6 +50,10 @@ class RegistrationConfig:
     """Fewer keyframe points in view than this: no registration."""
     blur_sigma_px: float = 0.8
     """Gaussian blur of the query at each level, so its colours vary smoothly with the pose."""
+    normalise_frac: float = 0.0
+    """Local contrast normalisation before alignment, its window as a share of the image size (0: off):
+    subtracting the local mean and dividing by the local spread keeps the texture and drops the slow
+    shading that another time of day or another device's exposure puts over it."""
 
 
 @dataclass(frozen=True)
@@ -87,6 +91,16 @@ def relative(base: tuple[float, float, float], pose: tuple[float, float, float])
     return (c * dx + s * dy, -s * dx + c * dy, math.remainder(pose[2] - base[2], 2 * math.pi))
 
 
+def _normalise(g: np.ndarray, frac: float) -> np.ndarray:
+    if frac <= 0:
+        return g
+    sigma = max(frac * g.shape[0], 0.5)
+    mean = cv2.GaussianBlur(g, (0, 0), sigma)
+    d = g - mean
+    spread = np.sqrt(cv2.GaussianBlur(d * d, (0, 0), sigma))
+    return (d / (spread + 0.02) * 0.1).astype(np.float32)
+
+
 def _grey(img: np.ndarray) -> np.ndarray:
     x = np.asarray(img, np.float32)
     if x.ndim == 3:
@@ -119,6 +133,7 @@ class Keyframe:
                 dl = cv2.resize(d * valid, (L, L), interpolation=cv2.INTER_AREA) / np.maximum(wsum, 1e-6)
                 dl[wsum < 0.5] = 0
             g = cv2.GaussianBlur(gl.astype(np.float32), (0, 0), self.cfg.blur_sigma_px)
+            g = _normalise(g, self.cfg.normalise_frac)
             dl = dl.reshape(-1)
             ok = (dl > 0.05) & (dl < self.cfg.max_depth_m)
             # points where the picture varies carry the pose; a flat wall only adds noise
@@ -151,6 +166,7 @@ class _Query:
         for L in cfg.levels:
             g = cv2.resize(grey, (L, L), interpolation=cv2.INTER_AREA) if grey.shape[0] != L else grey
             g = cv2.GaussianBlur(g, (0, 0), cfg.blur_sigma_px)
+            g = _normalise(g.astype(np.float32), cfg.normalise_frac)
             self.levels.append((g.astype(np.float32), camera.intrinsics(L), L))
 
 
