@@ -93,6 +93,12 @@ class AlignConfig:
     """The peak's significance must beat the best peak further than `exclusion_s`
     away by this fraction (1 - rival / peak)."""
     exclusion_s: float = 0.25
+    gyro_rate_hz: float = 1000.0
+    """Grid the gyro rates are resampled on (sub-frame: a 30 fps frame is 33 grid steps)."""
+    gyro_min_overlap_s: float = 2.0
+    """Gyro lags whose overlap is shorter than this (or a quarter of the shorter track) are not considered."""
+    gyro_min_confidence: float = 0.6
+    """Below this peak correlation of the gyros' rates the gyro alignment counts as weak."""
 
 
 @dataclass(frozen=True)
@@ -101,7 +107,7 @@ class OffsetEstimate:
 
     offset_s: float
     method: str
-    """"reference", "motion", "creation_time" or "manual"."""
+    """"reference", "gyro", "motion", "creation_time" or "manual"."""
     confidence: float
     """Peak normalised correlation (1.0 for the reference and manual offsets)."""
     margin: float = 0.0
@@ -221,13 +227,88 @@ def estimate_offset(ref: MotionSignal, other: MotionSignal, cfg: AlignConfig = A
     return OffsetEstimate(offset, "motion", peak, margin=margin, motion_offset_s=offset)
 
 
+@dataclass(frozen=True)
+class GyroSignal:
+    """A camera's angular velocity (rad/s, its own frame) at `times_s` on its video's clock."""
+
+    times_s: np.ndarray  # (N,)
+    rad_s: np.ndarray  # (N, 3)
+
+
+def _gyro_grid(g: GyroSignal, rate_hz: float) -> tuple[float, np.ndarray, np.ndarray]:
+    """(grid start, |omega| high-passed on the grid (n, 1), omega on the grid (n, 3))."""
+    t0 = float(g.times_s[0])
+    n = int(np.floor((g.times_s[-1] - t0) * rate_hz)) + 1
+    grid = t0 + np.arange(n) / rate_hz
+    vec = np.stack([np.interp(grid, g.times_s, g.rad_s[:, c]) for c in range(3)], axis=1)
+    mag = np.linalg.norm(vec, axis=1)[:, None]
+    return t0, mag - _box(mag, max(3, int(round(rate_hz)) | 1)), vec
+
+
+def estimate_gyro_offset(ref: GyroSignal, other: GyroSignal, cfg: AlignConfig = AlignConfig()) -> OffsetEstimate:
+    """Offset of `other` relative to `ref` from their gyros: the lag that best correlates the
+    magnitudes of their angular velocities (the same on every camera of one rigid body, whatever
+    its mounting), refined to a fraction of a grid step by a parabola through the peak."""
+    if len(ref.times_s) < 10 or len(other.times_s) < 10:
+        return OffsetEstimate(0.0, "gyro", 0.0)
+    rate = cfg.gyro_rate_hz
+    ta, a, _ = _gyro_grid(ref, rate)
+    tb, b, _ = _gyro_grid(other, rate)
+    min_overlap = int(max(cfg.gyro_min_overlap_s * rate, 0.25 * min(len(a), len(b))))
+    min_overlap = min(min_overlap, len(a), len(b))
+    lags, corr, overlap = correlation_by_lag(a, b, min_overlap)
+    if cfg.max_lag_s is not None:
+        corr = np.where(np.abs(lags / rate + ta - tb) <= cfg.max_lag_s, corr, -np.inf)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        score = np.arctanh(np.clip(corr, -0.999, 0.999)) * np.sqrt(overlap)
+    score[~np.isfinite(corr)] = -np.inf
+    i = int(np.argmax(score))
+    peak = float(corr[i])
+    if not np.isfinite(peak):
+        return OffsetEstimate(0.0, "gyro", 0.0)
+    frac = 0.0
+    if 0 < i < len(corr) - 1 and np.isfinite(corr[i - 1]) and np.isfinite(corr[i + 1]):
+        y0, y1, y2 = corr[i - 1], corr[i], corr[i + 1]
+        den = y0 - 2 * y1 + y2
+        if den < 0:
+            frac = float(np.clip(0.5 * (y0 - y2) / den, -0.5, 0.5))
+    away = (np.abs(lags - lags[i]) > cfg.exclusion_s * rate) & np.isfinite(score)
+    rival = float(np.max(score[away])) if np.any(away) else 0.0
+    margin = float(1.0 - max(rival, 0.0) / score[i]) if score[i] > 0 else 0.0
+    offset = float((lags[i] + frac) / rate + ta - tb)
+    return OffsetEstimate(offset, "gyro", peak, margin=margin)
+
+
+def relative_rotation(ref: GyroSignal, other: GyroSignal, offset_s: float, rate_hz: float = 200.0) -> np.ndarray:
+    """Rotation R (3x3) that takes `other`'s gyro vectors into `ref`'s frame (ref ~ R @ other),
+    over their overlap once `other` is shifted by `offset_s`: Kabsch's least-squares rotation."""
+    lo = max(float(ref.times_s[0]), float(other.times_s[0]) + offset_s)
+    hi = min(float(ref.times_s[-1]), float(other.times_s[-1]) + offset_s)
+    if hi - lo < 0.5:
+        return np.eye(3)
+    t = np.arange(lo, hi, 1.0 / rate_hz)
+    a = np.stack([np.interp(t, ref.times_s, ref.rad_s[:, c]) for c in range(3)], axis=1)
+    b = np.stack([np.interp(t - offset_s, other.times_s, other.rad_s[:, c]) for c in range(3)], axis=1)
+    u, _, vt = np.linalg.svd(b.T @ a)
+    d = np.sign(np.linalg.det(vt.T @ u.T)) or 1.0
+    return vt.T @ np.diag([1.0, 1.0, d]) @ u.T
+
+
+def rotation_angle_deg(r: np.ndarray) -> float:
+    return float(np.degrees(np.arccos(np.clip((np.trace(r) - 1.0) / 2.0, -1.0, 1.0))))
+
+
 def align(
     signals: Sequence[MotionSignal],
     *,
     creation_times_s: Sequence[float | None] | None = None,
+    gyros: Sequence[GyroSignal | None] | None = None,
     cfg: AlignConfig = AlignConfig(),
 ) -> list[OffsetEstimate]:
     """Offsets of every video to the first.
+
+    A pair of files that both carry a gyro is aligned by it; the pictures' motion decides a
+    pair without two gyros, or whose gyros do not agree on a lag.
 
     Every pair of files is correlated; a file's offset follows the chain of
     confident pairs from the reference whose weakest link is strongest (a
@@ -239,10 +320,20 @@ def align(
     if n == 0:
         return []
     created = list(creation_times_s) if creation_times_s is not None else [None] * n
+    gyro = list(gyros) if gyros is not None else [None] * n
     pair: dict[tuple[int, int], OffsetEstimate] = {}
     for i in range(n):
         for j in range(i + 1, n):
-            pair[(i, j)] = estimate_offset(signals[i], signals[j], cfg)
+            gi, gj = gyro[i], gyro[j]
+            by_gyro = estimate_gyro_offset(gi, gj, cfg) if gi is not None and gj is not None else None
+            if by_gyro is not None and not is_weak(by_gyro, cfg):
+                pair[(i, j)] = by_gyro
+                continue
+            by_motion = estimate_offset(signals[i], signals[j], cfg)
+            if by_gyro is not None and is_weak(by_motion, cfg):  # neither is confident: keep the gyro's word
+                pair[(i, j)] = by_gyro
+            else:
+                pair[(i, j)] = by_motion
 
     def edge(u: int, v: int) -> tuple[float, OffsetEstimate]:
         """(offset of v relative to u, the pair's estimate)."""
@@ -269,7 +360,7 @@ def align(
         base = out[u]
         out[v] = OffsetEstimate(
             base.offset_s + off,
-            "motion",
+            est.method,
             min(est.confidence, base.confidence),
             min(est.margin, base.margin) if u else est.margin,
             motion_offset_s=edge(0, v)[0],
@@ -294,6 +385,8 @@ def align(
 
 def is_weak(est: OffsetEstimate, cfg: AlignConfig = AlignConfig()) -> bool:
     """True when the motion evidence for this estimate was below the thresholds."""
+    if est.method == "gyro":
+        return est.confidence < cfg.gyro_min_confidence or est.margin < cfg.min_margin
     return est.method == "creation_time" or (
         est.method == "motion" and (est.confidence < cfg.min_confidence or est.margin < cfg.min_margin)
     )
