@@ -93,11 +93,14 @@ def register(sub: Any) -> None:
         "ingest",
         help="video files (GoPro or any) into one time-aligned human-demonstration log",
         description=textwrap.fill(
-            "Decode each video once, estimate each file's time offset to the first by cross-correlating "
-            "their motion signals (the cameras ride on one body), fall back to the files' creation "
-            "times when that signal is weak, and write the frames every camera covers, resized, on "
-            "/camera/<name>/image/compressed with /step at the step period. --offsets overrides the "
-            "estimate (seconds on the first file's clock at which each file starts).",
+            "Decode each video once, read its telemetry (a GoPro's gyro, accelerometer and GPS), "
+            "estimate each file's time offset to the first by cross-correlating their gyros (the "
+            "cameras ride on one body), else their pictures' motion, else the files' creation times, "
+            "and write the frames every camera covers, resized, on /camera/<name>/image/compressed, "
+            "the IMU on /camera/<name>/imu and GPS on /camera/<name>/gps/fix, with /step at the step "
+            "period. Files that cannot be one session (one video twice, camera clocks too far apart, "
+            "an offset nothing backs) are refused. --offsets overrides the estimate (seconds on the "
+            "first file's clock at which each file starts).",
             88,
         )
         + f"\n\nExample:\n  {INGEST_EXAMPLE}\n"
@@ -142,7 +145,17 @@ def register(sub: Any) -> None:
     )
     p.add_argument("--max-lag", type=SECONDS, default=None, metavar="S", help="search offsets within ±S seconds only")
     p.add_argument("--quality", type=JPEG_QUALITY, default=90, help="JPEG quality 1..100 (default 90)")
-    p.add_argument("--force", action="store_true", help="overwrite the output if it exists")
+    p.add_argument(
+        "--no-telemetry",
+        action="store_true",
+        help="ignore the files' telemetry (GoPro gyro, accelerometer, GPS): pictures only",
+    )
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="overwrite the output if it exists, and ingest files the checks refuse as one session "
+        "(one video twice, clocks too far apart, an offset nothing backs)",
+    )
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=_ingest)
@@ -200,6 +213,15 @@ def _record(args: argparse.Namespace) -> int:
     return 0
 
 
+def _telemetry_line(c: dict[str, Any]) -> str:
+    t = c["telemetry"]
+    if t is None:
+        return f"pictures only: {c['telemetry_note']}"
+    rot = c["rotation_to_first"]
+    turned = f", {rot['angle_deg']:.1f} deg from the first" if rot and c["method"] != "reference" else ""
+    return f"{t['model']}: gyro {t['gyro_rate_hz']:.0f} Hz, {t['gps_samples']} GPS fixes{turned}"
+
+
 def _ingest(args: argparse.Namespace) -> int:
     from .align import AlignConfig
     from .cameras import parse_size
@@ -218,6 +240,8 @@ def _ingest(args: argparse.Namespace) -> int:
         mounts=parse_mounts(args.mount),
         jpeg_quality=args.quality,
         overwrite=args.force,
+        force=args.force,
+        telemetry=not args.no_telemetry,
         align=AlignConfig(min_confidence=args.min_confidence, max_lag_s=args.max_lag),
         progress=not args.quiet,
     )
@@ -232,6 +256,6 @@ def _ingest(args: argparse.Namespace) -> int:
         for c in result.tracks:
             print(
                 f"  {c['name']}: offset {c['offset_s']:+.3f} s ({c['method']}, confidence {c['confidence']:.2f}), "
-                f"{c['fps']:g} fps {c['source_size']}"
+                f"{c['fps']:g} fps {c['source_size']}, " + _telemetry_line(c)
             )
     return 0

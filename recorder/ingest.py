@@ -32,7 +32,19 @@ from tqdm import tqdm
 from ..progress import progress_bar
 from ..errors import LogError, UsageError
 from ..schemas import CameraSpec, LogKind, LogMetadata, Role, messages, topics
-from .align import AlignConfig, MotionMeter, MotionSignal, OffsetEstimate, align, creation_time
+from .align import (
+    AlignConfig,
+    GyroSignal,
+    MotionMeter,
+    MotionSignal,
+    OffsetEstimate,
+    align,
+    creation_time,
+    is_weak,
+    relative_rotation,
+    rotation_angle_deg,
+)
+from .telemetry import Telemetry, quaternion_of, read_telemetry
 from ..media import not_a_video, same_files
 from ..log.writer import LogWriter
 
@@ -58,6 +70,10 @@ class IngestConfig:
     mounts: dict[str, tuple[float, float]] = field(default_factory=dict)
     jpeg_quality: int = 90
     overwrite: bool = False
+    force: bool = False
+    """Ingest what the session checks refuse (one file twice, another session, a guessed offset)."""
+    telemetry: bool = True
+    """Read each file's telemetry (GoPro gpmd): IMU and GPS topics, alignment by gyro."""
     align: AlignConfig = AlignConfig()
     progress: bool = True
     workers: int = 0
@@ -114,6 +130,16 @@ class VideoTrack:
     signal: MotionSignal
     creation_time_s: float | None
     creation_source: str
+    first_thumb: np.ndarray
+    """The first frame, grey, THUMB size: two files that start alike are one view."""
+    telemetry: Telemetry | None = None
+    telemetry_note: str = ""
+    """Why there is no telemetry ("" when there is)."""
+
+    @property
+    def gyro(self) -> GyroSignal | None:
+        t = self.telemetry
+        return None if t is None else GyroSignal(t.gyro_times_s, t.gyro_rad_s)
 
     @property
     def duration_s(self) -> float:
@@ -135,6 +161,7 @@ class IngestResult:
     frames: int
     elapsed_s: float
     video_s: float
+    imu_samples: int = 0
 
     @property
     def speed(self) -> float:
@@ -148,6 +175,7 @@ class IngestResult:
             "window_s": [round(w, 4) for w in self.window_s],
             "steps": self.steps,
             "frames": self.frames,
+            "imu_samples": self.imu_samples,
             "elapsed_s": round(self.elapsed_s, 3),
             "video_s": round(self.video_s, 3),
             "video_s_per_s": round(self.speed, 2),
@@ -187,6 +215,7 @@ def decode_video(path: Path, name: str, cfg: IngestConfig, bar: tqdm | None = No
         raise LogError(path, f"no usable frame rate in the container (reported {fps})")
     size = (int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)))
     meter = MotionMeter()
+    first: np.ndarray | None = None
     spool = tempfile.TemporaryFile(prefix=f"legnav-ingest-{name}-")
     times: list[float] = []
     spans: list[tuple[int, int]] = []
@@ -205,6 +234,8 @@ def decode_video(path: Path, name: str, cfg: IngestConfig, bar: tqdm | None = No
             if not np.isfinite(t) or t <= prev_t:  # no usable timestamps: fall back to the nominal rate
                 t = prev_t + 1.0 / fps if k else 0.0
             prev_t = t
+            if first is None:
+                first = cv2.cvtColor(cv2.resize(frame, (64, 48), interpolation=cv2.INTER_AREA), cv2.COLOR_BGR2GRAY)
             meter.add(frame, t)
             if t >= next_keep - 1e-6:
                 next_keep = (t if next_keep < -1e17 else next_keep) + keep_gap
@@ -231,7 +262,9 @@ def decode_video(path: Path, name: str, cfg: IngestConfig, bar: tqdm | None = No
         raise LogError(path, f"holds {k} decodable frame(s); need at least 2")
     signal = meter.signal()
     created, how = creation_time(path, signal.duration_s)
-    return VideoTrack(path, name, fps, size, times, spans, spool, signal, created, how)
+    telemetry, note = read_telemetry(path, float(times[-1])) if cfg.telemetry else (None, "not read (--no-telemetry)")
+    assert first is not None
+    return VideoTrack(path, name, fps, size, times, spans, spool, signal, created, how, first, telemetry, note)
 
 
 def _frame_count(path: Path) -> int:
@@ -270,7 +303,11 @@ def ingest(cfg: IngestConfig) -> IngestResult:
             if errors:
                 raise errors[0]
         bar.close()
+        if not cfg.force:
+            refuse_one_view(tracks)
         offsets = _offsets(cfg, tracks)
+        if not cfg.force and cfg.offsets_s is None:
+            refuse_other_sessions(tracks, offsets, cfg.align)
         starts = [est.offset_s + tr.times_s[0] for tr, est in zip(tracks, offsets)]
         ends = [est.offset_s + tr.times_s[-1] for tr, est in zip(tracks, offsets)]
         window = (max(starts), min(ends))
@@ -280,11 +317,12 @@ def ingest(cfg: IngestConfig) -> IngestResult:
                 f"--offsets: after alignment the videos share {max(0.0, window[1] - window[0]):.2f} s "
                 f"(less than one step): {spans}"
             )
-        for tr, est in zip(tracks, offsets):
-            _report(tr, est, cfg)
+        rotations = _rotations(tracks, offsets)
+        for tr, est, rot in zip(tracks, offsets, rotations):
+            _report(tr, est, cfg, rot)
         ref_created = tracks[0].creation_time_s
         base_ns = int(round(ref_created * 1e9)) if ref_created and ref_created > 0 else 0
-        steps, frames = _write(cfg, tracks, offsets, window, base_ns)
+        steps, frames, imu = _write(cfg, tracks, offsets, rotations, window, base_ns)
     finally:
         bar.close()
         for tr in tracks:
@@ -292,10 +330,11 @@ def ingest(cfg: IngestConfig) -> IngestResult:
     return IngestResult(
         path=cfg.output,
         offsets=offsets,
-        tracks=[_track_json(tr, est, cfg.names) for tr, est in zip(tracks, offsets)],
+        tracks=[_track_json(tr, est, cfg.names, rot) for tr, est, rot in zip(tracks, offsets, rotations)],
         window_s=window,
         steps=steps,
         frames=frames,
+        imu_samples=imu,
         elapsed_s=time.monotonic() - t0,
         video_s=sum(tr.duration_s for tr in tracks),
     )
@@ -319,11 +358,129 @@ def _offsets(cfg: IngestConfig, tracks: Sequence[VideoTrack]) -> list[OffsetEsti
     return align(
         [tr.signal for tr in tracks],
         creation_times_s=[tr.creation_time_s for tr in tracks],
+        gyros=[tr.gyro for tr in tracks],
         cfg=cfg.align,
     )
 
 
-def _report(tr: VideoTrack, est: OffsetEstimate, cfg: IngestConfig) -> None:
+#: Mean absolute difference (0..1) below which two first frames count as one picture (one frame
+#: re-encoded differs by ~0.007, frames a sixth of a second apart by ~0.07), and the
+#: contrast above which a frame can tell (two lens caps or black frames are alike by chance).
+SAME_FRAME = 0.015
+TEXTURED = 0.02
+
+
+def refuse_one_view(tracks: Sequence[VideoTrack]) -> None:
+    """UsageError when two files are one video: the same bytes, or the same first picture."""
+    for i in range(len(tracks)):
+        for j in range(i + 1, len(tracks)):
+            a, b = tracks[i], tracks[j]
+            if same_bytes(a.path, b.path):
+                why = "are byte-identical copies of one video"
+            elif (
+                a.first_thumb.shape == b.first_thumb.shape
+                and float(np.std(a.first_thumb)) / 255 > TEXTURED
+                and float(np.mean(np.abs(a.first_thumb.astype(np.float32) - b.first_thumb))) / 255 < SAME_FRAME
+            ):
+                why = "start with the same picture (one video twice)"
+            else:
+                continue
+            raise UsageError(
+                f"ingest: {a.path} and {b.path} {why}; each camera needs its own video (--force ingests them)"
+            )
+
+
+def same_bytes(a: Path, b: Path, chunk: int = 1 << 20) -> bool:
+    """True when two files hold the same bytes (sizes first, then content)."""
+    try:
+        if a.stat().st_size != b.stat().st_size:
+            return False
+        with open(a, "rb") as fa, open(b, "rb") as fb:
+            while True:
+                x, y = fa.read(chunk), fb.read(chunk)
+                if x != y:
+                    return False
+                if not x:
+                    return True
+    except OSError:
+        return False
+
+
+def refuse_other_sessions(tracks: Sequence[VideoTrack], offsets: Sequence[OffsetEstimate], cfg: AlignConfig) -> None:
+    """UsageError when the files cannot be one walk: their cameras' clocks put them further apart
+    than their lengths allow and no gyro agrees on an overlap, or an offset is a guess that the
+    clocks cannot back (no confident gyro or motion, and no camera clock)."""
+    ref = tracks[0]
+    for tr, est in zip(tracks[1:], offsets[1:]):
+        confident_gyro = est.method == "gyro" and not is_weak(est, cfg)
+        clocks = ref.creation_source == tr.creation_source == "mp4 creation_time"
+        if clocks and not confident_gyro:
+            gap = abs(float(tr.creation_time_s) - float(ref.creation_time_s))  # type: ignore[arg-type]
+            room = ref.duration_s + tr.duration_s + 2.0  # whole seconds in the header
+            if gap > room:
+                raise UsageError(
+                    f"ingest: {ref.path} and {tr.path} cannot be one session: their cameras' clocks put them "
+                    f"{_span(gap)} apart (lengths {ref.duration_s:.1f} s and {tr.duration_s:.1f} s) and "
+                    f"{'their gyros do not agree' if ref.gyro and tr.gyro else 'no gyro says otherwise'}"
+                    f"{_models(ref, tr)}; "
+                    "pass --offsets or --force"
+                )
+        if is_weak(est, cfg) and not (est.method == "creation_time" and clocks):
+            clock = "no camera clock" if clocks else tr.creation_source
+            raise UsageError(
+                f"ingest: {tr.path}: no confident offset to {ref.path} ({est.method}, correlation "
+                f"{est.confidence:.2f}, margin {est.margin:.2f}) and {clock} cannot place it within a frame; "
+                "pass --offsets or --force"
+            )
+
+
+def _span(seconds: float) -> str:
+    for unit, size in (("days", 86400.0), ("h", 3600.0), ("min", 60.0)):
+        if seconds >= 2 * size:
+            return f"{seconds / size:.0f} {unit}"
+    return f"{seconds:.1f} s"
+
+
+def _models(a: VideoTrack, b: VideoTrack) -> str:
+    if a.telemetry and b.telemetry and a.telemetry.model != b.telemetry.model:
+        return f" ({a.telemetry.model} and {b.telemetry.model})"
+    return ""
+
+
+def _rotations(tracks: Sequence[VideoTrack], offsets: Sequence[OffsetEstimate]) -> list[np.ndarray | None]:
+    """Each camera's rotation into the first camera's frame, from their aligned gyros (the rig's
+    extrinsic rotations), or None without two gyros."""
+    ref = tracks[0].gyro
+    out: list[np.ndarray | None] = []
+    for tr, est in zip(tracks, offsets):
+        g = tr.gyro
+        out.append(None if ref is None or g is None else relative_rotation(ref, g, est.offset_s))
+    return out
+
+
+def _report(tr: VideoTrack, est: OffsetEstimate, cfg: IngestConfig, rotation: np.ndarray | None) -> None:
+    t = tr.telemetry
+    if t is None:
+        log.warning("%s (%s): %s; pictures only", tr.path, tr.name, tr.telemetry_note)
+    else:
+        log.info(
+            "%s (%s): %s%s, gyro %d samples at %.0f Hz, accelerometer %.0f Hz%s",
+            tr.path,
+            tr.name,
+            t.model,
+            f" (firmware {t.firmware})" if t.firmware else "",
+            len(t.gyro_times_s),
+            t.gyro_rate_hz,
+            t.accel_rate_hz,
+            f", GPS {len(t.gps.times_s)} fixes" if t.gps is not None else ", no GPS",
+        )
+    if rotation is not None and est.method != "reference":
+        log.info(
+            "%s (%s): rotated %.1f deg from the first camera (from the gyros)",
+            tr.path,
+            tr.name,
+            rotation_angle_deg(rotation),
+        )
     if est.method == "creation_time":
         log.warning(
             "%s (%s): motion signal weak (correlation %.2f, margin %.2f); offset %.3f s from creation times (%s)",
@@ -357,7 +514,9 @@ def _report(tr: VideoTrack, est: OffsetEstimate, cfg: IngestConfig) -> None:
         )
 
 
-def _track_json(tr: VideoTrack, est: OffsetEstimate, names: Sequence[str]) -> dict[str, Any]:
+def _track_json(
+    tr: VideoTrack, est: OffsetEstimate, names: Sequence[str], rotation: np.ndarray | None = None
+) -> dict[str, Any]:
     return {
         "name": tr.name,
         "file": str(tr.path),
@@ -373,6 +532,14 @@ def _track_json(tr: VideoTrack, est: OffsetEstimate, names: Sequence[str]) -> di
         "via": [names[i] for i in est.via],
         "creation_time_s": tr.creation_time_s,
         "creation_source": tr.creation_source,
+        "telemetry": None if tr.telemetry is None else tr.telemetry.summary(),
+        "telemetry_note": tr.telemetry_note,
+        "rotation_to_first": None
+        if rotation is None
+        else {
+            "quaternion_xyzw": [round(q, 6) for q in quaternion_of(rotation)],
+            "angle_deg": round(rotation_angle_deg(rotation), 3),
+        },
     }
 
 
@@ -380,10 +547,12 @@ def _write(
     cfg: IngestConfig,
     tracks: Sequence[VideoTrack],
     offsets: Sequence[OffsetEstimate],
+    rotations: Sequence[np.ndarray | None],
     window: tuple[float, float],
     base_ns: int,
-) -> tuple[int, int]:
-    """Frames of the shared window and the steps, in time order, into the log."""
+) -> tuple[int, int, int]:
+    """Frames, IMU samples and GPS fixes of the shared window and the steps, in time order, into the log.
+    Returns (steps, frames, IMU samples)."""
     lo, hi = window
     rig = tuple(
         CameraSpec(tr.name, Role.HUMAN, *cfg.mounts.get(tr.name, (0.0, 0.0)), width=cfg.size[0], height=cfg.size[1])
@@ -394,8 +563,13 @@ def _write(
         rig=rig,
         extra={
             "recorder": "legnav ingest",
-            "alignment": json.dumps([_track_json(tr, est, cfg.names) for tr, est in zip(tracks, offsets)]),
+            "alignment": json.dumps(
+                [_track_json(tr, est, cfg.names, rot) for tr, est, rot in zip(tracks, offsets, rotations)]
+            ),
             "step_period_s": str(cfg.step_period_s),
+            "telemetry": json.dumps(
+                {tr.name: tr.telemetry.summary() if tr.telemetry else {"none": tr.telemetry_note} for tr in tracks}
+            ),
         },
     )
 
@@ -411,11 +585,35 @@ def _write(
             if lo - slack <= tc <= hi + slack:
                 yield tc, i, k
 
+    n = len(tracks)
+
+    def imu_of(i: int) -> Iterator[tuple[float, int, int]]:
+        t = tracks[i].telemetry
+        if t is None:
+            return
+        off = offsets[i].offset_s
+        for k in np.flatnonzero((t.gyro_times_s + off >= lo) & (t.gyro_times_s + off <= hi)):
+            yield float(t.gyro_times_s[k] + off), n + i, int(k)
+
+    def fixes_of(i: int) -> Iterator[tuple[float, int, int]]:
+        t = tracks[i].telemetry
+        if t is None or t.gps is None:
+            return
+        off = offsets[i].offset_s
+        for k in np.flatnonzero((t.gps.times_s + off >= lo) & (t.gps.times_s + off <= hi)):
+            yield float(t.gps.times_s[k] + off), 2 * n + i, int(k)
+
+    accels = [None if tr.telemetry is None else tr.telemetry.accel_at(tr.telemetry.gyro_times_s) for tr in tracks]
     n_steps = int(np.floor((hi - lo) / cfg.step_period_s + 1e-9)) + 1
     step_stream = ((lo + s * cfg.step_period_s, -1, s) for s in range(n_steps))
-    merged = heapq.merge(step_stream, *(frames_of(i) for i in range(len(tracks))))
-    n_frames_total = sum(1 for i in range(len(tracks)) for _ in frames_of(i))
-    frames = 0
+    merged = heapq.merge(
+        step_stream,
+        *(frames_of(i) for i in range(n)),
+        *(imu_of(i) for i in range(n)),
+        *(fixes_of(i) for i in range(n)),
+    )
+    n_frames_total = sum(1 for i in range(n) for _ in frames_of(i))
+    frames = imu = 0
     with (
         LogWriter(cfg.output, meta, overwrite=cfg.overwrite) as writer,
         progress_bar(
@@ -427,8 +625,33 @@ def _write(
             if i < 0:
                 writer.write(topics.STEP, messages.step(t_ns, k), log_time_ns=t_ns)
                 continue
+            if i >= 2 * n:
+                tr = tracks[i - 2 * n]
+                gps = tr.telemetry.gps  # type: ignore[union-attr]
+                msg = messages.navsat_fix(
+                    t_ns,
+                    tr.name,
+                    gps.lat_deg[k],
+                    gps.lon_deg[k],
+                    gps.alt_m[k],
+                    int(gps.fix[k]),  # type: ignore[union-attr]
+                )
+                writer.write(topics.fix_topic(tr.name), msg, log_time_ns=t_ns)
+                continue
+            if i >= n:
+                tr = tracks[i - n]
+                tel = tr.telemetry
+                assert tel is not None
+                acc = accels[i - n]
+                writer.write(
+                    topics.imu_topic(tr.name),
+                    messages.imu(t_ns, tr.name, tel.gyro_rad_s[k], acc[k]),  # type: ignore[index]
+                    log_time_ns=t_ns,
+                )
+                imu += 1
+                continue
             tr = tracks[i]
             writer.write_image(tr.name, t_ns, tr.jpeg(k), log_time_ns=t_ns)
             frames += 1
             bar.update(1)
-    return n_steps, frames
+    return n_steps, frames, imu

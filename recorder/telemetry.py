@@ -111,7 +111,10 @@ def read_telemetry(path: Path, video_duration_s: float) -> tuple[Telemetry | Non
     av = np.array([v for _, v in a], dtype=np.float64) if a else np.zeros((0, 3))
     cover = float(min(gt[-1], video_duration_s) - max(gt[0], 0.0))
     if video_duration_s > 0 and cover < MIN_COVER * video_duration_s:
-        return None, f"telemetry truncated (gyro covers {max(cover, 0.0):.2f} s of the video's {video_duration_s:.2f} s)"
+        return (
+            None,
+            f"telemetry truncated (gyro covers {max(cover, 0.0):.2f} s of the video's {video_duration_s:.2f} s)",
+        )
     settings = _settings(groups)
     if model in ("", "GoPro") and settings.get("MINF"):  # a clip the parser cannot name from its layout
         model = settings["MINF"]
@@ -138,9 +141,7 @@ def _retime(parsed_s: np.ndarray, groups: list[dict[str, Any]], stream: str, tim
     counts = [len(g[stream].get("Data") or []) for g in groups if g.get(stream, {}).get("Data")]
     if len(counts) != len(timing.sample_starts_s) or sum(counts) != len(parsed_s):
         return parsed_s
-    parts = [
-        t0 + dt * np.arange(n) / n for n, t0, dt in zip(counts, timing.sample_starts_s, timing.sample_durations_s)
-    ]
+    parts = [t0 + dt * np.arange(n) / n for n, t0, dt in zip(counts, timing.sample_starts_s, timing.sample_durations_s)]
     return np.concatenate(parts)
 
 

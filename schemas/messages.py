@@ -122,3 +122,40 @@ def camera_info(stamp_ns: int, frame_id: str, width: int, height: int, vertical_
         binning_y=0,
         roi=msg_class("sensor_msgs/msg/RegionOfInterest")(x_offset=0, y_offset=0, height=0, width=0, do_rectify=False),
     )
+
+
+def imu(stamp_ns: int, frame_id: str, gyro_rad_s: Any, accel_m_s2: Any) -> Any:
+    """sensor_msgs/Imu without an orientation (covariance[0] = -1, as REP 145 says), rates in
+    rad/s and accelerations in m/s^2 in the sensor's frame; unknown covariances are 0."""
+    import numpy as np
+
+    vec = msg_class("geometry_msgs/msg/Vector3")
+    unknown = np.zeros(9)
+    no_orientation = np.zeros(9)
+    no_orientation[0] = -1.0
+    return msg_class(topics.IMU_TYPE)(
+        header=header(stamp_ns, frame_id),
+        orientation=msg_class("geometry_msgs/msg/Quaternion")(x=0.0, y=0.0, z=0.0, w=1.0),
+        orientation_covariance=no_orientation,
+        angular_velocity=vec(x=float(gyro_rad_s[0]), y=float(gyro_rad_s[1]), z=float(gyro_rad_s[2])),
+        angular_velocity_covariance=unknown,
+        linear_acceleration=vec(x=float(accel_m_s2[0]), y=float(accel_m_s2[1]), z=float(accel_m_s2[2])),
+        linear_acceleration_covariance=unknown,
+    )
+
+
+def navsat_fix(stamp_ns: int, frame_id: str, lat_deg: float, lon_deg: float, alt_m: float, fix: int) -> Any:
+    """sensor_msgs/NavSatFix of a GPS sample; `fix` is GoPro's (0 none, 2 2-D, 3 3-D). The
+    covariance is unknown (GoPro gives only a dilution of precision)."""
+    import numpy as np
+
+    status = msg_class("sensor_msgs/msg/NavSatStatus")(status=0 if fix >= 2 else -1, service=1)
+    return msg_class(topics.NAVSAT_TYPE)(
+        header=header(stamp_ns, frame_id),
+        status=status,
+        latitude=float(lat_deg),
+        longitude=float(lon_deg),
+        altitude=float(alt_m),
+        position_covariance=np.zeros(9),
+        position_covariance_type=0,
+    )

@@ -21,9 +21,13 @@ IMAGE_TYPE = "sensor_msgs/msg/CompressedImage"
 RAW_IMAGE_TYPE = "sensor_msgs/msg/Image"
 CAMERA_INFO_TYPE = "sensor_msgs/msg/CameraInfo"
 POSE_TYPE = "geometry_msgs/msg/PoseStamped"
+IMU_TYPE = "sensor_msgs/msg/Imu"
+NAVSAT_TYPE = "sensor_msgs/msg/NavSatFix"
 
 _CAMERA_NAME = re.compile(r"^[A-Za-z0-9_]+$")
 _IMAGE_TOPIC = re.compile(r"^/camera/([A-Za-z0-9_]+)/image/compressed$")
+_IMU_TOPIC = re.compile(r"^/camera/([A-Za-z0-9_]+)/imu$")
+_FIX_TOPIC = re.compile(r"^/camera/([A-Za-z0-9_]+)/gps/fix$")
 
 
 def check_camera_name(name: str) -> str:
@@ -39,6 +43,28 @@ def image_topic(camera: str) -> str:
 
 def camera_info_topic(camera: str) -> str:
     return f"/camera/{check_camera_name(camera)}/camera_info"
+
+
+def imu_topic(camera: str) -> str:
+    """A camera's own IMU (a GoPro's telemetry): gyro and accelerometer in the camera's frame."""
+    return f"/camera/{check_camera_name(camera)}/imu"
+
+
+def fix_topic(camera: str) -> str:
+    """A camera's own GPS fixes."""
+    return f"/camera/{check_camera_name(camera)}/gps/fix"
+
+
+def imu_camera_of(topic: str) -> str | None:
+    """The camera name of an IMU topic, or None for any other topic."""
+    m = _IMU_TOPIC.match(topic)
+    return m.group(1) if m else None
+
+
+def fix_camera_of(topic: str) -> str | None:
+    """The camera name of a GPS fix topic, or None for any other topic."""
+    m = _FIX_TOPIC.match(topic)
+    return m.group(1) if m else None
 
 
 def camera_of(topic: str) -> str | None:
@@ -65,4 +91,8 @@ def topic_type(topic: str) -> str:
         return IMAGE_TYPE
     if topic.startswith("/camera/") and topic.endswith("/camera_info"):
         return CAMERA_INFO_TYPE
+    if imu_camera_of(topic) is not None:
+        return IMU_TYPE
+    if fix_camera_of(topic) is not None:
+        return NAVSAT_TYPE
     raise KeyError(f"no legnav message type for topic {topic!r}")
