@@ -24,6 +24,8 @@ _STORAGES = ("mcap", "sqlite3")
 COMPRESSED = "sensor_msgs/msg/CompressedImage"
 RAW = "sensor_msgs/msg/Image"
 CAMERA_INFO = "sensor_msgs/msg/CameraInfo"
+IMU = topics.IMU_TYPE
+NAVSAT = topics.NAVSAT_TYPE
 POSE_TYPES = ("geometry_msgs/msg/PoseStamped", "nav_msgs/msg/Odometry", "geometry_msgs/msg/PoseWithCovarianceStamped")
 #: Trailing topic segments that name an image stream, not a camera.
 _IMAGE_SUFFIXES = {
@@ -97,7 +99,7 @@ class Route:
 
     out_topic: str
     how: str
-    """`compressed`, `raw`, `pose`, `camera_info` or `passthrough`."""
+    """`compressed`, `raw`, `pose`, `camera_info`, `imu`, `fix` or `passthrough`."""
     camera: str = ""
 
 
@@ -169,9 +171,29 @@ def plan_routes(
             if cam:
                 routes[topic] = Route(topics.camera_info_topic(cam), "camera_info", cam)
     for topic, typ in topic_types.items():
+        if typ in (IMU, NAVSAT) and topic not in mapped and options.auto:
+            cam = _camera_beside(topic, routes)  # a camera's own IMU or GPS (a GoPro's telemetry)
+            if cam:
+                out = topics.imu_topic(cam) if typ == IMU else topics.fix_topic(cam)
+                routes[topic] = Route(out, "imu" if typ == IMU else "fix", cam)
+    for topic, typ in topic_types.items():
         if topic not in routes and topic not in skipped:
             skipped[topic] = f"{typ} has no legnav counterpart"
     return routes, skipped
+
+
+def _camera_beside(topic: str, routes: dict[str, Route]) -> str:
+    """The camera whose image topic is in `topic`'s namespace or one above it ("" for none)."""
+    parts = topic.split("/")[:-1]
+    while len(parts) > 1:
+        ns = "/".join(parts) + "/"
+        found = [r.camera for t, r in routes.items() if r.how in ("compressed", "raw") and t.startswith(ns)]
+        if len(found) == 1:
+            return found[0]
+        if found:
+            return ""
+        parts.pop()
+    return ""
 
 
 def camera_name(topic: str) -> str:
@@ -199,6 +221,12 @@ def to_legnav(route: Route, msg: Any, msgtype: str, bag: Path, jpeg_quality: int
         return _pose_stamped(stamp, frame, pose)
     if route.how == "camera_info":
         return _camera_info(stamp, frame, msg)
+    if route.how == "imu":  # a ROS 1 bag's: the rates and accelerations (ROS 2 bags copy the bytes)
+        w, a = msg.angular_velocity, msg.linear_acceleration
+        return messages.imu(stamp, frame, (w.x, w.y, w.z), (a.x, a.y, a.z))
+    if route.how == "fix":
+        fix = 3 if int(msg.status.status) >= 0 else 0
+        return messages.navsat_fix(stamp, frame, msg.latitude, msg.longitude, msg.altitude, fix)
     raise LogError(bag, f"{route.out_topic}: no conversion for a {msgtype}")
 
 

@@ -4,7 +4,8 @@ A ROS 1 `.bag` or a ROS 2 bag (sqlite3 or mcap storage) becomes a legnav log:
 CompressedImage and raw Image topics become cameras (`/camera/<name>/image/compressed`,
 JPEG bytes copied unchanged, raw images encoded once), PoseStamped, Odometry or
 PoseWithCovarianceStamped becomes `/pose`, CameraInfo beside a camera becomes its
-`camera_info`; legnav's own topics in a ROS 2 bag pass through byte for byte.
+`camera_info`, Imu and NavSatFix beside a camera its `imu` and `gps/fix`; legnav's own
+topics in a ROS 2 bag pass through byte for byte.
 Topics are detected by type; `--map TOPIC=camera:NAME[:ROLE]`, `TOPIC=pose` or
 `TOPIC=skip` decide instead. A legnav log becomes a ROS 2 bag (mcap storage by
 default): the CDR payloads are copied unchanged, so ROS 2 tools read them.
@@ -136,7 +137,7 @@ def bag_to_log(bag: Path, out: Path, options: ConvertOptions) -> ConvertResult:
         with LogWriter(tmp, meta, overwrite=True) as log, _bar(total, "convert", options) as bar:
             for conn, t_ns, raw in reader.messages(connections=connections):
                 route = routes[conn.topic]
-                if route.how == "passthrough":
+                if route.how == "passthrough" or (reader.is2 and route.how in ("imu", "fix")):
                     log.write_raw(route.out_topic, bytes(raw), log_time_ns=t_ns, typename=conn.msgtype)
                 else:
                     msg = reader.deserialize(raw, conn.msgtype)
