@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import LogError, UsageError
-from ..schemas import topics
+from ..schemas import deserialize, topics
 from ..schemas.messages import NS_PER_S
 from ._rerun import blueprint as bp
 from ._rerun import cameras as rerun_cameras, rows as rerun_rows
@@ -100,9 +100,11 @@ class ReplayPlan:
     cameras: dict[str, list[str]]
     total_messages: int
     options: ReplayOptions
+    telemetry: list[str] = field(default_factory=list)
+    """Cameras with an IMU topic: their gyro and accelerometer are plotted beside their pictures."""
 
     def blueprint(self) -> bp.Layout:
-        return bp.build_blueprint(self.cameras)
+        return bp.build_blueprint(self.cameras, self.telemetry)
 
 
 def plan_replay(paths: Sequence[str | Path], options: ReplayOptions) -> ReplayPlan:
@@ -115,6 +117,7 @@ def plan_replay(paths: Sequence[str | Path], options: ReplayOptions) -> ReplayPl
     logs = expand_logs(paths)
     roots = [Path(p) for p in paths]
     cameras: dict[str, list[str]] = {}
+    telemetry: list[str] = []
     matched: set[str] = set()
     total = 0
     empty: list[tuple[Path, str]] = []
@@ -137,6 +140,9 @@ def plan_replay(paths: Sequence[str | Path], options: ReplayOptions) -> ReplayPl
                     role = roles.get(cam, bp.OTHER)
                     if cam not in cameras.setdefault(role, []):
                         cameras[role].append(cam)
+                imu_cam = topics.imu_camera_of(t) if types[t] == topics.IMU_TYPE else None
+                if imu_cam is not None and imu_cam not in telemetry:
+                    telemetry.append(imu_cam)
             counts = reader.message_counts() or {}
             total += sum(counts.get(t, 0) for t in set(shown) | {topics.STEP})
     if len(empty) == len(logs):
@@ -153,7 +159,9 @@ def plan_replay(paths: Sequence[str | Path], options: ReplayOptions) -> ReplayPl
             f"--topics {', '.join(missing)}: no such topic in {'the log' if len(logs) == 1 else 'any of the logs'} "
             f"(topics: {', '.join(sorted({t for log in logs for t in _topics_of(log)}))})"
         )
-    return ReplayPlan(logs=logs, names=names, cameras=cameras, total_messages=total, options=options)
+    return ReplayPlan(
+        logs=logs, names=names, cameras=cameras, total_messages=total, options=options, telemetry=telemetry
+    )
 
 
 def stream_plan(plan: ReplayPlan, connect: Callable[[Recording], None]) -> ReplayStats:
@@ -265,7 +273,8 @@ def stream_log(
         # compressed frames go through rerun's own MCAP reader, on a thread beside
         # ours; so do the small topics when all of them are ones it reads for us
         bulk = [t for t in shown if log_topics.get(t) == topics.IMAGE_TYPE and streamer.camera_entity(t) is not None]
-        rest = sorted((set(shown) - set(bulk)) | {topics.STEP})
+        imus = [t for t in shown if log_topics.get(t) == topics.IMU_TYPE and topics.imu_camera_of(t)]
+        rest = sorted((set(shown) - set(bulk) - set(imus)) | {topics.STEP})
         fused = all(t not in log_topics or log_topics[t] == rerun_rows.TYPES.get(t) for t in rest)
         frames = rerun_cameras.open_frames(
             log, bulk, small=rest if fused else (), with_episodes=topics.EPISODE in shown, recover=reader.truncated
@@ -275,7 +284,37 @@ def stream_log(
             _stream_python(streamer, reader, sorted(set(shown) | {topics.STEP}), window, bar)
         else:
             _stream_with_rerun(rec, streamer, reader, frames, rest, window, stats, bar, load_labels)
+        for t in imus:
+            _stream_imu(rec, reader, t, window, bar)
     stats.logs += 1
+
+
+def _stream_imu(rec: Recording, reader: LogReader, topic: str, window: dict[str, int], bar: Any) -> None:
+    """One camera's IMU as time series on the log-time timeline its pictures are on:
+    `telemetry/<camera>/gyro/{x,y,z}` (rad/s) and `.../accel/{x,y,z}` (m/s^2)."""
+    import numpy as np
+
+    camera = topics.imu_camera_of(topic)
+    times: list[int] = []
+    rows: list[tuple[float, float, float, float, float, float]] = []
+    for m in reader.messages([topic], **window):
+        msg = deserialize(m.data, m.typename)
+        w, a = msg.angular_velocity, msg.linear_acceleration
+        times.append(m.log_time_ns)
+        rows.append((w.x, w.y, w.z, a.x, a.y, a.z))
+        if bar is not None:
+            bar.update(1)
+    if not rows:
+        return
+    import rerun as rr
+
+    sdk = rec.sdk()
+    index = [rr.TimeColumn(bp.LOG_TIME, timestamp=np.asarray(times, dtype=np.int64).astype("datetime64[ns]"))]
+    values = np.asarray(rows, dtype=np.float64)
+    for k, (what, axis) in enumerate((q, a) for q in ("gyro", "accel") for a in "xyz"):
+        rr.send_columns(
+            f"{bp.TELEMETRY}/{camera}/{what}/{axis}", indexes=index, columns=rr.Scalars.columns(scalars=values[:, k])
+        )
 
 
 def _stream_python(

@@ -38,6 +38,8 @@ ACTIONS = "actions"
 AGREEMENT = "actions/agreement"
 OUTCOME = "episode/outcome"
 EVENTS = "events"
+#: `telemetry/<camera>/{gyro,accel}/{x,y,z}`: a camera's own IMU as time series.
+TELEMETRY = "telemetry"
 
 #: Timelines: MCAP log time (timestamp), step index and episode index (sequences).
 LOG_TIME = "log_time"
@@ -197,7 +199,7 @@ def _archetype(name: str) -> str:
     return f"rerun.blueprint.archetypes.{name}"
 
 
-def build_blueprint(cameras: Mapping[str, Sequence[str]]) -> Layout:
+def build_blueprint(cameras: Mapping[str, Sequence[str]], telemetry: Sequence[str] = ()) -> Layout:
     """Layout for a role -> camera names mapping (`human`, `robot`, `other`).
 
     Left: robot camera(s) over the map. Right: the human cameras in a grid
@@ -214,6 +216,13 @@ def build_blueprint(cameras: Mapping[str, Sequence[str]]) -> Layout:
     right_parts: list[View | Container] = []
     if human:
         right_parts.append(Container(GRID, human, name="human cameras", grid_columns=2 if len(human) > 1 else 1))
+    if telemetry:  # each camera's gyro and accelerometer, beside the pictures, on their log-time timeline
+        plots = [
+            View("TimeSeries", f"{TELEMETRY}/{c}/{what}", f"{c}: {what} ({unit})")
+            for c in telemetry
+            for what, unit in (("gyro", "rad/s"), ("accel", "m/s²"))
+        ]
+        right_parts.append(Container(GRID, plots, name="camera telemetry", grid_columns=2))
     if other:
         right_parts.append(Container(GRID, other, name="other cameras", grid_columns=2 if len(other) > 1 else 1))
     upper = Container(HORIZONTAL, [left, *right_parts]) if right_parts else left
