@@ -28,7 +28,7 @@ from ..errors import LogError, UsageError
 from ..schemas import deserialize, topics
 from ..schemas.messages import NS_PER_S
 from ._rerun import blueprint as bp
-from ._rerun import cameras as rerun_cameras, rows as rerun_rows
+from ._rerun import arrow as rerun_arrow, cameras as rerun_cameras, rows as rerun_rows
 from ..log.logset import expand_logs, labels_path
 from ..log.reader import LogReader
 from ._rerun.mapping import LogStreamer, image_camera
@@ -306,15 +306,17 @@ def _stream_imu(rec: Recording, reader: LogReader, topic: str, window: dict[str,
             bar.update(1)
     if not rows:
         return
-    import rerun as rr
+    import pyarrow as pa
 
-    sdk = rec.sdk()
-    index = [rr.TimeColumn(bp.LOG_TIME, timestamp=np.asarray(times, dtype=np.int64).astype("datetime64[ns]"))]
+    timeline = {bp.LOG_TIME: pa.array(times, pa.timestamp("ns"))}
     values = np.asarray(rows, dtype=np.float64)
-    for k, (what, axis) in enumerate((q, a) for q in ("gyro", "accel") for a in "xyz"):
-        rr.send_columns(
-            f"{bp.TELEMETRY}/{camera}/{what}/{axis}", indexes=index, columns=rr.Scalars.columns(scalars=values[:, k])
+    chunks = [
+        rerun_arrow.chunk(
+            f"{bp.TELEMETRY}/{camera}/{what}/{axis}", timeline, rerun_arrow.columns("scalar", {"value": values[:, k]})
         )
+        for k, (what, axis) in enumerate((q, a) for q in ("gyro", "accel") for a in "xyz")
+    ]
+    rec.send_chunks(chunks)
 
 
 def _stream_python(

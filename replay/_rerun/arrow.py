@@ -38,6 +38,7 @@ _Components = list[tuple[str, tuple[pa.DataType, str]]]
 #: Per kind, its archetypes' components in rerun's order: (name, (Arrow value type, component type)).
 _SPEC: dict[str, list[tuple[str, _Components]]] = {
     "clear": [("Clear", [("is_recursive", (pa.bool_(), "ClearIsRecursive"))])],
+    "scalar": [("Scalars", [("scalars", (pa.float64(), "Scalar"))])],
     "state": [("StateChange", [("state", _TEXT)])],
     "text": [("TextLog", [("text", _TEXT), ("level", (pa.string(), "TextLogLevel"))])],
     "marker": [
@@ -131,6 +132,8 @@ def _values(kind: str, f: dict[str, list[Any]]) -> dict[str, Callable[[pa.ListTy
         return {
             "Clear:is_recursive": lambda t: _constant("recursive", f["recursive"], t, lambda v: pa.array(v, pa.bool_()))
         }
+    if kind == "scalar":
+        return {"Scalars:scalars": lambda t: _one_per_row(pa.array(np.asarray(f["value"], dtype=np.float64)), t)}
     if kind == "state":
         return {"StateChange:state": lambda t: _one_per_row(pa.array(f["state"], pa.string()), t)}
     if kind == "text":
