@@ -426,10 +426,10 @@ def refuse_other_sessions(tracks: Sequence[VideoTrack], offsets: Sequence[Offset
                     "pass --offsets or --force"
                 )
         if is_weak(est, cfg) and not (est.method == "creation_time" and clocks):
-            clock = "no camera clock" if clocks else tr.creation_source
+            clock = "the files' modification times" if est.method == "creation_time" else "no camera clock"
             raise UsageError(
-                f"ingest: {tr.path}: no confident offset to {ref.path} ({est.method}, correlation "
-                f"{est.confidence:.2f}, margin {est.margin:.2f}) and {clock} cannot place it within a frame; "
+                f"ingest: {tr.path}: no confident offset to {ref.path} (gyro or pictures: correlation "
+                f"{est.confidence:.2f}, margin {est.margin:.2f}), and {clock} cannot place it within a frame; "
                 "pass --offsets or --force"
             )
 

@@ -211,7 +211,7 @@ def _still_video(path: Path, seconds: float, fps: float, seed: int) -> Path:
     return _write_video(path, fps, (160, 120), 0.0, seconds, lambda t: img)
 
 
-def test_weak_signal_falls_back_to_creation_times(tmp_path: Path, caplog) -> None:
+def test_weak_signal_falls_back_to_creation_times(tmp_path: Path, caplog, capsys) -> None:
     base = 1_750_000_000.0
     starts, lengths, fps = (0.0, 2.0, -1.5), (8.0, 7.0, 9.0), (30.0, 30.0, 60.0)
     videos = []
@@ -221,7 +221,7 @@ def test_weak_signal_falls_back_to_creation_times(tmp_path: Path, caplog) -> Non
         os.utime(p, (base + t0 + duration, base + t0 + duration))  # a camera closes its file at the end
         videos.append(p)
     out = tmp_path / "still.mcap"
-    r = ingest(IngestConfig(tuple(videos), NAMES, out, progress=False))
+    r = ingest(IngestConfig(tuple(videos), NAMES, out, progress=False, force=True))
     assert [e.method for e in r.offsets] == ["reference", "creation_time", "creation_time"]
     for est, t0 in zip(r.offsets, starts):
         assert est.offset_s == pytest.approx(t0, abs=1e-3)
@@ -229,6 +229,11 @@ def test_weak_signal_falls_back_to_creation_times(tmp_path: Path, caplog) -> Non
     with LogReader(out) as log:
         first = min(m.log_time_ns for m in log.messages())
     assert first == pytest.approx((base + 2.0) * 1e9, abs=2e7)  # stamps on the cameras' clock
+    # the files' modification times cannot place a video within a frame: refused unless forced
+    out = tmp_path / "refused.mcap"
+    code, _, err = _run(capsys, "ingest", *map(str, videos), "--names", ",".join(NAMES), "-o", str(out), "--quiet")
+    assert code == 2 and "chest.mp4: no confident offset" in err and "modification times" in err, err
+    assert len(err.strip().splitlines()) == 1 and not out.exists()
 
 
 def test_manual_offsets_override(tmp_path: Path, capsys) -> None:
