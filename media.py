@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Any
 
 IMAGE_MAGIC: tuple[tuple[bytes, str], ...] = (
     (b"\x89PNG\r\n\x1a\n", "PNG"),
@@ -85,4 +86,80 @@ def same_files(paths: list[Path]) -> tuple[Path, Path] | None:
     return None
 
 
-__all__ = ["IMAGE_MAGIC", "STREAM_TEXT", "not_a_video", "same_files", "single_frame"]
+#: Mean absolute difference (0..1) below which two first frames count as one picture (one frame
+#: re-encoded differs by ~0.007, frames a sixth of a second apart by ~0.07), and the contrast
+#: above which a frame can tell (two lens caps or black frames are alike by chance).
+SAME_FRAME = 0.015
+TEXTURED = 0.02
+THUMB = (64, 48)
+
+
+def same_bytes(a: Path, b: Path, chunk: int = 1 << 20) -> bool:
+    """True when two files hold the same bytes (sizes first, then content)."""
+    try:
+        if a.stat().st_size != b.stat().st_size:
+            return False
+        with open(a, "rb") as fa, open(b, "rb") as fb:
+            while True:
+                x, y = fa.read(chunk), fb.read(chunk)
+                if x != y:
+                    return False
+                if not x:
+                    return True
+    except OSError:
+        return False
+
+
+def thumbnail(frame_bgr: Any) -> Any:
+    """A frame as the small grey picture `same_picture` compares."""
+    import cv2
+
+    return cv2.cvtColor(cv2.resize(frame_bgr, THUMB, interpolation=cv2.INTER_AREA), cv2.COLOR_BGR2GRAY)
+
+
+def first_thumbnail(path: str | Path) -> Any:
+    """The thumbnail of a video's first frame, or None when it has none."""
+    import cv2
+
+    cap = cv2.VideoCapture(str(path))
+    try:
+        ok, frame = cap.read()
+        return thumbnail(frame) if ok and frame is not None else None
+    finally:
+        cap.release()
+
+
+def same_picture(a: Any, b: Any) -> bool:
+    """Two thumbnails of one picture (a frame and its re-encoding), and not featureless."""
+    import numpy as np
+
+    if a is None or b is None or a.shape != b.shape or float(np.std(a)) / 255 <= TEXTURED:
+        return False
+    return float(np.mean(np.abs(a.astype(np.float32) - b))) / 255 < SAME_FRAME
+
+
+def one_video_twice(paths: list[Path], thumbs: list[Any] | None = None) -> str | None:
+    """Why two of `paths` are one video (the same bytes under two names, or the same first
+    picture), naming them, or None. `thumbs`: their first frames' thumbnails, when decoded already."""
+    firsts = thumbs if thumbs is not None else [first_thumbnail(p) for p in paths]
+    for i in range(len(paths)):
+        for j in range(i + 1, len(paths)):
+            a, b = paths[i], paths[j]
+            if same_bytes(a, b):
+                return f"{a} and {b} are byte-identical copies of one video"
+            if same_picture(firsts[i], firsts[j]):
+                return f"{a} and {b} start with the same picture (one video twice)"
+    return None
+
+
+__all__ = [
+    "IMAGE_MAGIC",
+    "STREAM_TEXT",
+    "not_a_video",
+    "one_video_twice",
+    "same_bytes",
+    "same_files",
+    "same_picture",
+    "single_frame",
+    "thumbnail",
+]

@@ -84,7 +84,11 @@ def register(sub: Any) -> None:
     p.add_argument(
         "--stall-timeout", type=SECONDS, default=2.0, metavar="S", help="report a camera silent this long (default 2)"
     )
-    p.add_argument("--force", action="store_true", help="overwrite the output if it exists")
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="overwrite the output if it exists, and record video files that start with the same picture",
+    )
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--quiet", action="store_true", help="no status line")
     p.set_defaults(func=_record)
@@ -194,6 +198,7 @@ def _record(args: argparse.Namespace) -> int:
         view=args.view,
         stall_timeout_s=args.stall_timeout,
         overwrite=args.force,
+        force=args.force,
         status=not args.quiet,
     )
     if cfg.output.exists() and not cfg.overwrite:

@@ -45,7 +45,7 @@ from .align import (
     rotation_angle_deg,
 )
 from .telemetry import Telemetry, quaternion_of, read_telemetry
-from ..media import not_a_video, same_files
+from ..media import not_a_video, one_video_twice, same_files, thumbnail
 from ..log.writer import LogWriter
 
 log = logging.getLogger("legnav")
@@ -131,7 +131,7 @@ class VideoTrack:
     creation_time_s: float | None
     creation_source: str
     first_thumb: np.ndarray
-    """The first frame, grey, THUMB size: two files that start alike are one view."""
+    """The first frame's thumbnail (`media.thumbnail`): two files that start alike are one view."""
     telemetry: Telemetry | None = None
     telemetry_note: str = ""
     """Why there is no telemetry ("" when there is)."""
@@ -235,7 +235,7 @@ def decode_video(path: Path, name: str, cfg: IngestConfig, bar: tqdm | None = No
                 t = prev_t + 1.0 / fps if k else 0.0
             prev_t = t
             if first is None:
-                first = cv2.cvtColor(cv2.resize(frame, (64, 48), interpolation=cv2.INTER_AREA), cv2.COLOR_BGR2GRAY)
+                first = thumbnail(frame)
             meter.add(frame, t)
             if t >= next_keep - 1e-6:
                 next_keep = (t if next_keep < -1e17 else next_keep) + keep_gap
@@ -363,47 +363,11 @@ def _offsets(cfg: IngestConfig, tracks: Sequence[VideoTrack]) -> list[OffsetEsti
     )
 
 
-#: Mean absolute difference (0..1) below which two first frames count as one picture (one frame
-#: re-encoded differs by ~0.007, frames a sixth of a second apart by ~0.07), and the
-#: contrast above which a frame can tell (two lens caps or black frames are alike by chance).
-SAME_FRAME = 0.015
-TEXTURED = 0.02
-
-
 def refuse_one_view(tracks: Sequence[VideoTrack]) -> None:
     """UsageError when two files are one video: the same bytes, or the same first picture."""
-    for i in range(len(tracks)):
-        for j in range(i + 1, len(tracks)):
-            a, b = tracks[i], tracks[j]
-            if same_bytes(a.path, b.path):
-                why = "are byte-identical copies of one video"
-            elif (
-                a.first_thumb.shape == b.first_thumb.shape
-                and float(np.std(a.first_thumb)) / 255 > TEXTURED
-                and float(np.mean(np.abs(a.first_thumb.astype(np.float32) - b.first_thumb))) / 255 < SAME_FRAME
-            ):
-                why = "start with the same picture (one video twice)"
-            else:
-                continue
-            raise UsageError(
-                f"ingest: {a.path} and {b.path} {why}; each camera needs its own video (--force ingests them)"
-            )
-
-
-def same_bytes(a: Path, b: Path, chunk: int = 1 << 20) -> bool:
-    """True when two files hold the same bytes (sizes first, then content)."""
-    try:
-        if a.stat().st_size != b.stat().st_size:
-            return False
-        with open(a, "rb") as fa, open(b, "rb") as fb:
-            while True:
-                x, y = fa.read(chunk), fb.read(chunk)
-                if x != y:
-                    return False
-                if not x:
-                    return True
-    except OSError:
-        return False
+    why = one_video_twice([tr.path for tr in tracks], [tr.first_thumb for tr in tracks])
+    if why is not None:
+        raise UsageError(f"ingest: {why}; each camera needs its own video (--force ingests them)")
 
 
 def refuse_other_sessions(tracks: Sequence[VideoTrack], offsets: Sequence[OffsetEstimate], cfg: AlignConfig) -> None:

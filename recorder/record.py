@@ -24,6 +24,7 @@ from ..schemas import CameraSpec, LogKind, LogMetadata, Role, messages, topics
 from .cameras import Camera, CameraConfig, CameraStats, open_cameras
 from ..log.signals import exit_on_signals
 from ..log.writer import LogWriter
+from ..media import not_a_video, one_video_twice, same_files
 
 log = logging.getLogger("legnav")
 
@@ -47,6 +48,8 @@ class RecordConfig:
     stall_timeout_s: float = 2.0
     """A camera without a frame for this long is reported as stalled."""
     overwrite: bool = False
+    force: bool = False
+    """Record video files the check refuses as one camera twice (the same bytes or first picture)."""
     status: bool = True
 
     def __post_init__(self) -> None:
@@ -60,6 +63,13 @@ class RecordConfig:
             raise UsageError(f"--mount {unknown[0]}: no camera of that name (cameras: {', '.join(sorted(names))})")
         if self.view is not None and self.view != "spawn" and not self.view.endswith(".rrd"):
             raise UsageError(f"--view {self.view!r}: expected 'spawn' or a path ending in .rrd")
+        # (what is not a video is refused, in its own words, when the camera opens)
+        files = [c for c in self.cameras if Path(c.source).is_file() and not_a_video(c.source) is None]
+        twice = same_files([Path(c.source) for c in files])
+        if twice is not None:
+            raise UsageError(f"--camera: {twice[1]} is given for two cameras; each camera needs its own video")
+        if not self.force and (why := one_video_twice([Path(c.source) for c in files])) is not None:
+            raise UsageError(f"--camera: {why}; each camera needs its own video (--force records them)")
 
 
 @dataclass

@@ -265,6 +265,33 @@ def test_bad_input_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str
     assert not (tmp_path / "x.mcap").exists()  # nothing was created for a bad rig
 
 
+def test_one_video_as_two_cameras_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """One file under two names, a byte-identical copy, or a re-encoding (the same first picture)."""
+    import shutil
+
+    from legnav.cli import main
+
+    v1 = _video(tmp_path / "v1.mp4", 1.0)
+    copy = tmp_path / "copy.mp4"
+    shutil.copyfile(v1, copy)
+    again = tmp_path / "again.avi"  # the same frames, other bytes
+    cap, w = cv2.VideoCapture(str(v1)), cv2.VideoWriter(str(again), cv2.VideoWriter_fourcc(*"MJPG"), 30.0, SIZE)
+    while (got := cap.read())[0]:
+        w.write(got[1])
+    cap.release()
+    w.release()
+    other = _video(tmp_path / "other.mp4", 1.0, view=1)
+    out = tmp_path / "x.mcap"
+    for second, needle in ((v1, "given for two cameras"), (copy, "byte-identical"), (again, "the same picture")):
+        code = main(["record", "--camera", f"a={v1}", "--camera", f"b={second}", "-o", str(out), "--quiet"])
+        err = capsys.readouterr().err
+        assert code == 2 and needle in err and str(second) in err and len(err.strip().splitlines()) == 1, err
+    assert not out.exists()
+    # two views of one walk are two cameras
+    code = main(["record", "--camera", f"a={v1}", "--camera", f"b={other}", "-o", str(out), "--quiet"])
+    assert code == 0 and out.exists()
+
+
 def test_help_shows_an_example() -> None:
     for cmd in ("record", "ingest"):
         r = _legnav(cmd, "--help")
