@@ -568,6 +568,7 @@ def _write(
             yield float(t.gps.times_s[k] + off), 2 * n + i, int(k)
 
     accels = [None if tr.telemetry is None else tr.telemetry.accel_at(tr.telemetry.gyro_times_s) for tr in tracks]
+    fixes = [None if tr.telemetry is None else tr.telemetry.gps for tr in tracks]
     n_steps = int(np.floor((hi - lo) / cfg.step_period_s + 1e-9)) + 1
     step_stream = ((lo + s * cfg.step_period_s, -1, s) for s in range(n_steps))
     merged = heapq.merge(
@@ -590,27 +591,16 @@ def _write(
                 writer.write(topics.STEP, messages.step(t_ns, k), log_time_ns=t_ns)
                 continue
             if i >= 2 * n:
-                tr = tracks[i - 2 * n]
-                gps = tr.telemetry.gps  # type: ignore[union-attr]
-                msg = messages.navsat_fix(
-                    t_ns,
-                    tr.name,
-                    gps.lat_deg[k],
-                    gps.lon_deg[k],
-                    gps.alt_m[k],
-                    int(gps.fix[k]),  # type: ignore[union-attr]
-                )
-                writer.write(topics.fix_topic(tr.name), msg, log_time_ns=t_ns)
+                cam, gps = tracks[i - 2 * n].name, fixes[i - 2 * n]
+                assert gps is not None
+                msg = messages.navsat_fix(t_ns, cam, gps.lat_deg[k], gps.lon_deg[k], gps.alt_m[k], int(gps.fix[k]))
+                writer.write(topics.fix_topic(cam), msg, log_time_ns=t_ns)
                 continue
             if i >= n:
-                tr = tracks[i - n]
-                tel = tr.telemetry
-                assert tel is not None
-                acc = accels[i - n]
+                cam, tel, acc = tracks[i - n].name, tracks[i - n].telemetry, accels[i - n]
+                assert tel is not None and acc is not None
                 writer.write(
-                    topics.imu_topic(tr.name),
-                    messages.imu(t_ns, tr.name, tel.gyro_rad_s[k], acc[k]),  # type: ignore[index]
-                    log_time_ns=t_ns,
+                    topics.imu_topic(cam), messages.imu(t_ns, cam, tel.gyro_rad_s[k], acc[k]), log_time_ns=t_ns
                 )
                 imu += 1
                 continue

@@ -302,8 +302,8 @@ def _stream_imu(rec: Recording, reader: LogReader, topic: str, window: dict[str,
         w, a = msg.angular_velocity, msg.linear_acceleration
         times.append(m.log_time_ns)
         rows.append((w.x, w.y, w.z, a.x, a.y, a.z))
-        if bar is not None:
-            bar.update(1)
+    if bar is not None:
+        bar.update(len(rows))
     if not rows:
         return
     import pyarrow as pa
@@ -312,7 +312,9 @@ def _stream_imu(rec: Recording, reader: LogReader, topic: str, window: dict[str,
     values = np.asarray(rows, dtype=np.float64)
     chunks = [
         rerun_arrow.chunk(
-            f"{bp.TELEMETRY}/{camera}/{what}/{axis}", timeline, rerun_arrow.columns("scalar", {"value": values[:, k]})
+            f"{bp.TELEMETRY}/{camera}/{what}/{axis}",
+            timeline,
+            rerun_arrow.columns("scalar", {"value": values[:, k].tolist()}),
         )
         for k, (what, axis) in enumerate((q, a) for q in ("gyro", "accel") for a in "xyz")
     ]
