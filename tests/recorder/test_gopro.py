@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import json
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import cv2
@@ -16,6 +18,7 @@ from mcap_ros2.decoder import DecoderFactory
 
 from legnav.cli import main
 from legnav.log import LogReader
+from legnav.recorder.align import GyroSignal, estimate_gyro_offset, relative_rotation, rotation_angle_deg
 from legnav.recorder.ingest import IngestConfig, ingest
 from legnav.recorder.telemetry import read_telemetry, track_start_s
 from legnav.schemas import messages, topics
@@ -71,6 +74,31 @@ def test_fixtures_telemetry_is_read_in_the_camera_frame_on_the_video_clock() -> 
     assert m is not None and m.model == "GoPro Max" and m.firmware.startswith("H19")
     assert m.gps is not None and len(m.gps.times_s) > 80
     assert 33.0 < float(np.median(m.gps.lat_deg)) < 33.3 and -117.4 < float(np.median(m.gps.lon_deg)) < -117.2
+
+
+def _rotation(axis: tuple[float, float, float], deg: float) -> np.ndarray:
+    k = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
+    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    t = np.radians(deg)
+    return np.eye(3) + np.sin(t) * K + (1 - np.cos(t)) * K @ K
+
+
+def test_a_rotated_shifted_camera_gives_its_offset_and_rotation_from_the_gyro() -> None:
+    """A second camera on the rig, mounted turned 35 deg and started 1.2345 s later (not a whole
+    sample): the gyro's magnitude gives the offset, Kabsch on the aligned vectors the rotation."""
+    tel, _ = read_telemetry(KARMA_A, 6.0)
+    assert tel is not None
+    ref = GyroSignal(tel.gyro_times_s, tel.gyro_rad_s)
+    r_true = _rotation((0.3, -1.0, 0.4), 35.0)
+    keep = tel.gyro_times_s >= 0.5
+    # the same motion seen in b's frame (ref = R @ b), on b's clock that starts 1.2345 s later
+    other = GyroSignal(tel.gyro_times_s[keep] - 1.2345, tel.gyro_rad_s[keep] @ r_true)
+    est = estimate_gyro_offset(ref, other)
+    assert est.method == "gyro" and est.confidence > 0.85  # (resampled at another phase: the vibration differs)
+    assert abs(est.offset_s - 1.2345) < 0.001
+    r = relative_rotation(ref, other, est.offset_s)
+    assert rotation_angle_deg(r @ r_true.T) < 1.0
+    assert abs(rotation_angle_deg(r) - 35.0) < 1.0
 
 
 def test_two_views_of_one_walk_align_by_gyro_within_a_fifth_of_a_frame(tmp_path: Path, capsys) -> None:
@@ -190,6 +218,10 @@ def test_gps_and_camera_model_reach_the_log_and_a_ros2_bag_both_ways(tmp_path: P
     assert main(["convert", str(bag), "-o", str(back)]) == 0
     with LogReader(out) as a, LogReader(back) as b:
         assert a.message_counts() == b.message_counts()
+    doctor = shutil.which("pymcap-cli", path=str(Path(sys.executable).parent)) or shutil.which("pymcap-cli")
+    if doctor:  # an independent reader of the MCAP (as Foxglove is) finds nothing wrong
+        run = subprocess.run([doctor, "doctor", str(out)], capture_output=True, text=True, timeout=120)
+        assert run.returncode == 0, run.stdout + run.stderr
 
 
 def test_replay_plots_each_cameras_telemetry(tmp_path: Path) -> None:
