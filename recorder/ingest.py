@@ -32,6 +32,7 @@ from tqdm import tqdm
 from ..progress import progress_bar
 from ..errors import LogError, UsageError
 from ..schemas import CameraSpec, LogKind, LogMetadata, Role, messages, topics
+from ..schemas.cdr import encode_imu
 from .align import (
     AlignConfig,
     GyroSignal,
@@ -599,9 +600,8 @@ def _write(
             if i >= n:
                 cam, tel, acc = tracks[i - n].name, tracks[i - n].telemetry, accels[i - n]
                 assert tel is not None and acc is not None
-                writer.write(
-                    topics.imu_topic(cam), messages.imu(t_ns, cam, tel.gyro_rad_s[k], acc[k]), log_time_ns=t_ns
-                )
+                data = encode_imu(t_ns, cam, tel.gyro_rad_s[k], acc[k])
+                writer.write_raw(topics.imu_topic(cam), data, log_time_ns=t_ns, typename=topics.IMU_TYPE)
                 imu += 1
                 continue
             tr = tracks[i]

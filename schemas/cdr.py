@@ -3,8 +3,8 @@
 rosbags builds nested message objects (10-80 µs a message). The recorder writes
 thousands of frames a second, the robot link codes every frame, command, pose
 and status, and replay touches every message of a log, so these paths code the
-few layouts they need here: a `Writer` and a `Reader` with CDR's alignment, one
-image encoder and the replay peeks. `tests/schemas/test_schemas.py`,
+few layouts they need here: a `Writer` and a `Reader` with CDR's alignment, the
+image and IMU encoders and the replay peeks. `tests/schemas/test_schemas.py`,
 `tests/robot_link/test_link_safety.py` and `tests/replay/test_replay_rerun.py` check every
 encoder byte for byte against rosbags and every decoder against its output.
 """
@@ -171,6 +171,38 @@ def encode_compressed_image(stamp_ns: int, data: bytes, frame_id: str = "", fmt:
     thousands of frames a second), equal to rosbags' `serialize_cdr`."""
     sec, nsec = divmod(stamp_ns, NS_PER_S)
     return b"".join((ENCAPSULATION, _STAMP.pack(sec, nsec), _image_middle(frame_id, fmt), _U32.pack(len(data)), data))
+
+
+#: sensor_msgs/Imu after its header, 8-aligned: orientation (xyzw) and its covariance, the angular
+#: velocity and its covariance, the linear acceleration and its covariance.
+_IMU_BODY = struct.Struct("<4d9d3d9d3d9d")
+_NO_ORIENTATION = (0.0, 0.0, 0.0, 1.0, -1.0, *([0.0] * 8))  # covariance[0] = -1: no orientation (REP 145)
+_UNKNOWN = (0.0,) * 9
+
+
+@functools.lru_cache(maxsize=256)
+def _imu_middle(frame_id: str) -> bytes:
+    """An Imu's bytes between the stamp and the orientation: constant per camera."""
+    return Writer().header(0, frame_id).align(8).bytes()[len(ENCAPSULATION) + _STAMP.size :]
+
+
+def encode_imu(stamp_ns: int, frame_id: str, gyro_rad_s: Any, accel_m_s2: Any) -> bytes:
+    """sensor_msgs/Imu without an orientation, covariances unknown (0), without a message object
+    (a GoPro's telemetry is 200-400 samples a second), equal to rosbags' `serialize_cdr` of
+    `messages.imu`."""
+    sec, nsec = divmod(int(stamp_ns), NS_PER_S)
+    body = _IMU_BODY.pack(
+        *_NO_ORIENTATION,
+        float(gyro_rad_s[0]),
+        float(gyro_rad_s[1]),
+        float(gyro_rad_s[2]),
+        *_UNKNOWN,
+        float(accel_m_s2[0]),
+        float(accel_m_s2[1]),
+        float(accel_m_s2[2]),
+        *_UNKNOWN,
+    )
+    return b"".join((ENCAPSULATION, _STAMP.pack(sec, nsec), _imu_middle(frame_id), body))
 
 
 # -- replay's peeks: the few fields it needs, read in place ----------------------

@@ -32,6 +32,10 @@ def test_peeks_give_what_rosbags_decodes() -> None:
             assert view is not None
             assert (view.stamp_ns, view.format, bytes(view.data)) == (stamp_ns(ref), ref.format, bytes(ref.data))
             assert data == cdr.encode_compressed_image(stamp, jpeg, frame, ref.format)
+            gyro, accel = (0.125, -2.5, 1e-9), (9.81, -0.0, 3.25)
+            assert serialize(messages.imu(stamp, frame, gyro, accel), topics.IMU_TYPE) == cdr.encode_imu(
+                stamp, frame, gyro, accel
+            )
 
             step = messages.step(stamp, 2**32 - 1)
             step.header.frame_id = frame
