@@ -95,7 +95,7 @@ class AlignConfig:
     exclusion_s: float = 0.25
     gyro_rate_hz: float = 1000.0
     """Grid the gyro rates are resampled on (sub-frame: a 30 fps frame is 33 grid steps)."""
-    gyro_min_overlap_s: float = 2.0
+    gyro_min_overlap_s: float = 1.0
     """Gyro lags whose overlap is shorter than this (or a quarter of the shorter track) are not considered."""
     gyro_min_confidence: float = 0.6
     """Below this peak correlation of the gyros' rates the gyro alignment counts as weak."""
