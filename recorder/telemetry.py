@@ -93,7 +93,9 @@ def read_telemetry(path: Path, video_duration_s: float) -> tuple[Telemetry | Non
     start = timing.start_s
     try:
         import telemetry_parser
-
+    except ImportError:
+        return None, "telemetry not read: the telemetry-parser package is not installed"
+    try:
         parser = telemetry_parser.Parser(str(path))
         camera, name = str(parser.camera or ""), str(parser.model or "")
         model = name if name.startswith(camera) else f"{camera} {name}".strip()

@@ -23,6 +23,8 @@ from legnav.recorder.ingest import IngestConfig, ingest
 from legnav.recorder.telemetry import read_telemetry, track_start_s
 from legnav.schemas import messages, topics
 
+pytest.importorskip("telemetry_parser", reason="telemetry-parser has wheels for CPython 3.10-3.12 only")
+
 GOPRO = Path(__file__).parent / "fixtures" / "gopro"
 KARMA_A, KARMA_B, MAX_A, MAX_SHORT = (
     GOPRO / n for n in ("karma_a.mov", "karma_b_crop.mov", "max_a.mov", "max_short_gpmd.mov")
@@ -145,6 +147,10 @@ def test_two_views_of_one_walk_align_by_gyro_within_a_fifth_of_a_frame(tmp_path:
     assert first_frame is not None and stamps[0] >= first_frame - 1e7  # the IMU of the shared window only
     telemetry = json.loads(meta["telemetry"])
     assert telemetry["head"]["firmware"] == "HD5.02.02.00.00"
+    assert main(["info", str(out), "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    rates = {t["topic"]: t["rate_hz"] for t in info["topics"]}
+    assert 390 < rates[topics.imu_topic("chest")] < 405 and 29 < rates[topics.image_topic("chest")] < 31
 
 
 def test_two_cameras_files_are_refused_as_one_session(tmp_path: Path, capsys) -> None:
