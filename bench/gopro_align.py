@@ -10,10 +10,11 @@ against the second fixture clip (the centre 640x400 of the source, cut 3.003 s l
 re-encoded) shifted the same way. Both methods get the same clips (`estimate_gyro_offset`,
 `estimate_offset` of recorder/align.py).
 
-Throughput: `legnav ingest` of the two HERO5 clips, in video-seconds per wall-clock second
-(median of --repeat runs): after (telemetry read, IMU written, aligned by gyro), after with
---no-telemetry, and before (the tree of --before-commit, exported with `git archive`, run the
-same way in a subprocess), all on this machine in one run.
+Throughput: `ingest()` of the two HERO5 clips (12 video-seconds), in video-seconds per wall-clock
+second and per CPU-second of the process (all threads; steadier than wall time on a shared
+machine), medians of --repeat runs after a warm-up: before (the tree of --before-commit, exported
+with `git archive`), after (telemetry read, IMU written, aligned by gyro) and after without
+telemetry, each in a child process, on this machine in one run.
 
     python bench/gopro_align.py
     python bench/gopro_align.py --before-commit 93dc303 --repeat 5
@@ -134,31 +135,55 @@ def accuracy() -> list[dict[str, Any]]:
     return rows
 
 
-def _ingest_once(pythonpath: str | None, out: Path, extra: list[str]) -> float:
+#: Run in a child process against one tree: `ingest()` of the two HERO5 clips, a warm-up and then
+#: REPEAT timed runs, each as (video s, wall s, process CPU s: every thread).
+_RUNNER = """
+import json, sys, tempfile, time
+from pathlib import Path
+from legnav.recorder.ingest import IngestConfig, ingest
+videos, repeat, kw = json.loads(sys.argv[1]), int(sys.argv[2]), json.loads(sys.argv[3])
+tmp = Path(tempfile.mkdtemp(prefix="legnav-bench-"))
+rows = []
+for k in range(repeat + 1):
+    c0, w0 = time.process_time(), time.perf_counter()
+    cfg = IngestConfig(tuple(Path(v) for v in videos), ("head", "chest"), tmp / f"o{k}.mcap", progress=False, **kw)
+    r = ingest(cfg)
+    if k:
+        rows.append((r.video_s, time.perf_counter() - w0, time.process_time() - c0))
+print(json.dumps(rows))
+"""
+
+
+def _ingest_runs(pythonpath: str | None, repeat: int, kw: dict[str, Any]) -> dict[str, Any]:
     env = dict(os.environ)
     if pythonpath:
         env["PYTHONPATH"] = pythonpath
-    videos = [str(GOPRO / "karma_a.mov"), str(GOPRO / "karma_b_crop.mov")]
-    cmd = [sys.executable, "-m", "legnav", "ingest", *videos, "--names", "head,chest", "-o", str(out)]
-    run = subprocess.run([*cmd, "--json", "--quiet", "--force", *extra], capture_output=True, text=True, env=env)
+    videos = json.dumps([str(GOPRO / "karma_a.mov"), str(GOPRO / "karma_b_crop.mov")])
+    run = subprocess.run(
+        [sys.executable, "-c", _RUNNER, videos, str(repeat), json.dumps(kw)], capture_output=True, text=True, env=env
+    )
     if run.returncode != 0:
-        raise SystemExit(f"ingest failed ({pythonpath or 'this tree'}): {run.stderr.strip()}")
-    return float(json.loads(run.stdout.strip().splitlines()[-1])["video_s_per_s"])
+        raise SystemExit(f"ingest failed ({pythonpath or 'this tree'}): {run.stderr.strip()[-500:]}")
+    rows = json.loads(run.stdout.strip().splitlines()[-1])
+    return {
+        "video_s_per_s_wall": round(statistics.median(v / w for v, w, _ in rows), 2),
+        "video_s_per_cpu_s": round(statistics.median(v / c for v, _, c in rows), 2),
+        "wall_runs": [round(v / w, 2) for v, w, _ in rows],
+    }
 
 
 def throughput(before_commit: str, repeat: int) -> dict[str, Any]:
+    """The same ingest in the tree of `before_commit` and in this one (with and without telemetry)."""
     with tempfile.TemporaryDirectory(prefix="legnav-bench-") as tmp:
         before = Path(tmp) / "before"
         (before / "legnav").mkdir(parents=True)
         archive = subprocess.run(["git", "-C", str(ROOT), "archive", before_commit], capture_output=True, check=True)
         subprocess.run(["tar", "-x", "-C", str(before / "legnav")], input=archive.stdout, check=True)
-        runs: dict[str, list[float]] = {"after": [], "after_no_telemetry": [], "before": []}
-        for k in range(repeat):
-            out = Path(tmp) / f"o{k}.mcap"
-            runs["after"].append(_ingest_once(None, out, []))
-            runs["after_no_telemetry"].append(_ingest_once(None, out, ["--no-telemetry"]))
-            runs["before"].append(_ingest_once(str(before), out, []))
-    return {k: {"median": round(statistics.median(v), 2), "runs": v} for k, v in runs.items()}
+        return {
+            "before": _ingest_runs(str(before), repeat, {}),
+            "after": _ingest_runs(None, repeat, {}),
+            "after_no_telemetry": _ingest_runs(None, repeat, {"telemetry": False}),
+        }
 
 
 def main() -> None:
