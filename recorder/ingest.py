@@ -528,8 +528,11 @@ def _write(
         rig=rig,
         extra={
             "recorder": "legnav ingest",
-            "alignment": json.dumps(
-                [_track_json(tr, est, cfg.names, rot) for tr, est, rot in zip(tracks, offsets, rotations)]
+            "alignment": json.dumps(  # (each camera's telemetry has its own record below)
+                [
+                    {k: v for k, v in _track_json(tr, est, cfg.names, rot).items() if not k.startswith("telemetry")}
+                    for tr, est, rot in zip(tracks, offsets, rotations)
+                ]
             ),
             "step_period_s": str(cfg.step_period_s),
             "telemetry": json.dumps(
