@@ -384,7 +384,7 @@ def align(
 
 
 def is_weak(est: OffsetEstimate, cfg: AlignConfig = AlignConfig()) -> bool:
-    """True when the motion evidence for this estimate was below the thresholds."""
+    """True when the evidence (gyro or picture motion) for this estimate was below the thresholds."""
     if est.method == "gyro":
         return est.confidence < cfg.gyro_min_confidence or est.margin < cfg.min_margin
     return est.method == "creation_time" or (

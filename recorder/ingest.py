@@ -318,7 +318,7 @@ def ingest(cfg: IngestConfig) -> IngestResult:
                 f"--offsets: after alignment the videos share {max(0.0, window[1] - window[0]):.2f} s "
                 f"(less than one step): {spans}"
             )
-        rotations = _rotations(tracks, offsets)
+        rotations = _rotations(tracks, offsets, cfg.align)
         for tr, est, rot in zip(tracks, offsets, rotations):
             _report(tr, est, cfg, rot)
         ref_created = tracks[0].creation_time_s
@@ -412,14 +412,19 @@ def _models(a: VideoTrack, b: VideoTrack) -> str:
     return ""
 
 
-def _rotations(tracks: Sequence[VideoTrack], offsets: Sequence[OffsetEstimate]) -> list[np.ndarray | None]:
+def _rotations(
+    tracks: Sequence[VideoTrack], offsets: Sequence[OffsetEstimate], cfg: AlignConfig
+) -> list[np.ndarray | None]:
     """Each camera's rotation into the first camera's frame, from their aligned gyros (the rig's
-    extrinsic rotations), or None without two gyros."""
+    extrinsic rotations), or None without two gyros or without an offset to trust."""
     ref = tracks[0].gyro
     out: list[np.ndarray | None] = []
     for tr, est in zip(tracks, offsets):
         g = tr.gyro
-        out.append(None if ref is None or g is None else relative_rotation(ref, g, est.offset_s))
+        if ref is not None and g is not None and not is_weak(est, cfg):
+            out.append(relative_rotation(ref, g, est.offset_s))
+        else:
+            out.append(None)
     return out
 
 
@@ -456,12 +461,13 @@ def _report(tr: VideoTrack, est: OffsetEstimate, cfg: IngestConfig, rotation: np
             est.offset_s,
             tr.creation_source,
         )
-    elif est.method == "motion" and (est.confidence < cfg.align.min_confidence or est.margin < cfg.align.min_margin):
+    elif est.method in ("motion", "gyro") and is_weak(est, cfg.align):
         log.warning(
-            "%s (%s): motion signal weak (correlation %.2f) and no creation time; offset %.3f s is a guess: "
+            "%s (%s): %s signal weak (correlation %.2f) and no creation time; offset %.3f s is a guess: "
             "check it or pass --offsets",
             tr.path,
             tr.name,
+            est.method,
             est.confidence,
             est.offset_s,
         )
