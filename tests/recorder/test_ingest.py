@@ -231,6 +231,7 @@ def test_weak_signal_falls_back_to_creation_times(tmp_path: Path, caplog, capsys
     assert first == pytest.approx((base + 2.0) * 1e9, abs=2e7)  # stamps on the cameras' clock
     # the files' modification times cannot place a video within a frame: refused unless forced
     out = tmp_path / "refused.mcap"
+    capsys.readouterr()  # (what went before, through another test's handler)
     code, _, err = _run(capsys, "ingest", *map(str, videos), "--names", ",".join(NAMES), "-o", str(out), "--quiet")
     assert code == 2 and "chest.mp4: no confident offset" in err and "modification times" in err, err
     assert len(err.strip().splitlines()) == 1 and not out.exists()
