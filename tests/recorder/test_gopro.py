@@ -245,3 +245,20 @@ def test_replay_plots_each_cameras_telemetry(tmp_path: Path) -> None:
     assert len(gx) == n and gx[0][0] == pytest.approx(first.angular_velocity.x)
     assert len(rrd.col("telemetry/head/accel/z", "Scalars:scalars")) > 1000
     assert len(rrd.col("cameras/human/head", "EncodedImage:blob")) > 80  # the pictures, on the same log time
+    # the layout plots them beside the pictures
+    from legnav.replay.rerun_replay import ReplayOptions, plan_replay
+
+    plan = plan_replay([out], ReplayOptions(progress=False))
+    assert sorted(plan.telemetry) == ["chest", "head"]
+    views: list[tuple[str, str]] = []
+
+    def walk(node) -> None:  # type: ignore[no-untyped-def]
+        if hasattr(node, "items"):
+            for item in node.items:
+                walk(item)
+        else:
+            views.append((node.view_class, node.origin))
+
+    walk(plan.blueprint().root)
+    assert ("TimeSeries", "telemetry/chest/gyro") in views and ("TimeSeries", "telemetry/head/accel") in views
+    assert ("2D", "cameras/human/chest") in views
