@@ -107,9 +107,13 @@ def read_telemetry(path: Path, video_duration_s: float) -> tuple[Telemetry | Non
     a = [(s["timestamp_ms"], s["accl"]) for s in imu if s.get("accl") is not None]
     if len(g) < 10:
         return None, f"telemetry track holds {len(g)} gyro samples"
-    gt = _retime(np.array([t for t, _ in g]) / 1000.0, groups, "Gyroscope", timing) - start
+    gt = payload_times(np.array([t for t, _ in g]) / 1000.0, groups, "Gyroscope", timing) - start
     gv = np.radians(np.array([v for _, v in g], dtype=np.float64))
-    at = _retime(np.array([t for t, _ in a]) / 1000.0, groups, "Accelerometer", timing) - start if a else np.zeros(0)
+    at = (
+        payload_times(np.array([t for t, _ in a]) / 1000.0, groups, "Accelerometer", timing) - start
+        if a
+        else np.zeros(0)
+    )
     av = np.array([v for _, v in a], dtype=np.float64) if a else np.zeros((0, 3))
     cover = float(min(gt[-1], video_duration_s) - max(gt[0], 0.0))
     if video_duration_s > 0 and cover < MIN_COVER * video_duration_s:
@@ -134,7 +138,7 @@ def read_telemetry(path: Path, video_duration_s: float) -> tuple[Telemetry | Non
     ), ""
 
 
-def _retime(parsed_s: np.ndarray, groups: list[dict[str, Any]], stream: str, timing: TrackTiming) -> np.ndarray:
+def payload_times(parsed_s: np.ndarray, groups: list[dict[str, Any]], stream: str, timing: TrackTiming) -> np.ndarray:
     """Sample times spread evenly over each payload's own interval in the sample table.
 
     The parser spreads samples at one rate over the whole track, so two clips cut from one
@@ -143,7 +147,14 @@ def _retime(parsed_s: np.ndarray, groups: list[dict[str, Any]], stream: str, tim
     counts = [len(g[stream].get("Data") or []) for g in groups if g.get(stream, {}).get("Data")]
     if len(counts) != len(timing.sample_starts_s) or sum(counts) != len(parsed_s):
         return parsed_s
-    parts = [t0 + dt * np.arange(n) / n for n, t0, dt in zip(counts, timing.sample_starts_s, timing.sample_durations_s)]
+    durations = timing.sample_durations_s.copy()
+    if len(counts) > 1:
+        # The last payload is cut short when recording stops, but the sample table may still give it
+        # a whole payload's length: its samples keep the rate of the others.
+        rate = float(np.median(np.asarray(counts[:-1]) / durations[:-1]))
+        if rate > 0:
+            durations[-1] = min(durations[-1], counts[-1] / rate)
+    parts = [t0 + dt * np.arange(n) / n for n, t0, dt in zip(counts, timing.sample_starts_s, durations)]
     return np.concatenate(parts)
 
 

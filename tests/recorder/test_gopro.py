@@ -20,7 +20,7 @@ from legnav.cli import main
 from legnav.log import LogReader
 from legnav.recorder.align import GyroSignal, estimate_gyro_offset, relative_rotation, rotation_angle_deg
 from legnav.recorder.ingest import IngestConfig, ingest
-from legnav.recorder.telemetry import read_telemetry, track_start_s
+from legnav.recorder.telemetry import TrackTiming, payload_times, read_telemetry, track_start_s
 from legnav.schemas import messages, topics
 
 pytest.importorskip("telemetry_parser", reason="telemetry-parser has wheels for CPython 3.10-3.12 only")
@@ -76,6 +76,17 @@ def test_fixtures_telemetry_is_read_in_the_camera_frame_on_the_video_clock() -> 
     assert m is not None and m.model == "GoPro Max" and m.firmware.startswith("H19")
     assert m.gps is not None and len(m.gps.times_s) > 80
     assert 33.0 < float(np.median(m.gps.lat_deg)) < 33.3 and -117.4 < float(np.median(m.gps.lon_deg)) < -117.2
+
+
+def test_samples_are_spread_over_their_own_payload_and_the_last_keeps_the_rate() -> None:
+    """A HERO5's last payload holds 28 gyro samples, but its sample-table entry a whole 1.001 s."""
+    groups = [{"Gyroscope": {"Data": [0] * n}} for n in (392, 399, 28)]
+    timing = TrackTiming(0.0, np.array([0.0, 1.001, 2.002]), np.array([1.001, 1.001, 1.001]))
+    parsed = np.linspace(0.0, 3.0, 819)  # the parser's: one rate over the whole track
+    t = payload_times(parsed, groups, "Gyroscope", timing)
+    assert t[392] == pytest.approx(1.001) and t[391] == pytest.approx(1.001 * 391 / 392)
+    assert t[-1] - t[392 + 399] == pytest.approx(27 / 399 * 1.001, rel=0.02)  # ~68 ms, not ~1 s
+    assert np.array_equal(payload_times(parsed[:-1], groups, "Gyroscope", timing), parsed[:-1])  # no match: as parsed
 
 
 def _rotation(axis: tuple[float, float, float], deg: float) -> np.ndarray:
