@@ -52,6 +52,9 @@ def _fill_bag(writer, store, *, ros1: bool) -> dict[str, list[bytes]]:
     c_info = add("/front/camera_info", "sensor_msgs/msg/CameraInfo")
     c_odom = add("/odom", "nav_msgs/msg/Odometry")
     c_other = add("/chatter", "std_msgs/msg/String")
+    c_imu = add("/front/imu", "sensor_msgs/msg/Imu")  # the front camera's own (beside its image topic)
+    c_fix = add("/front/gps/fix", "sensor_msgs/msg/NavSatFix")
+    c_robot_imu = add("/imu/data", "sensor_msgs/msg/Imu")  # beside no camera
     jpegs = []
     geo = "geometry_msgs/msg/"
     for i in range(N):
@@ -94,6 +97,28 @@ def _fill_bag(writer, store, *, ros1: bool) -> dict[str, list[bytes]]:
         )
         writer.write(c_odom, t + 3, ser(odom, "nav_msgs/msg/Odometry"))
         writer.write(c_other, t + 4, ser(T["std_msgs/msg/String"](data="hi"), "std_msgs/msg/String"))
+        vec = T[geo + "Vector3"]
+        imu = T["sensor_msgs/msg/Imu"](
+            header=header(i),
+            orientation=T[geo + "Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
+            orientation_covariance=np.r_[-1.0, np.zeros(8)],
+            angular_velocity=vec(x=0.1 * i, y=-0.2, z=0.3),
+            angular_velocity_covariance=np.zeros(9),
+            linear_acceleration=vec(x=0.0, y=0.0, z=9.81),
+            linear_acceleration_covariance=np.zeros(9),
+        )
+        writer.write(c_imu, t + 5, ser(imu, "sensor_msgs/msg/Imu"))
+        writer.write(c_robot_imu, t + 5, ser(imu, "sensor_msgs/msg/Imu"))
+        fix = T["sensor_msgs/msg/NavSatFix"](
+            header=header(i),
+            status=T["sensor_msgs/msg/NavSatStatus"](status=0, service=1),
+            latitude=33.1 + 1e-5 * i,
+            longitude=-117.3,
+            altitude=-23.0,
+            position_covariance=np.zeros(9),
+            position_covariance_type=0,
+        )
+        writer.write(c_fix, t + 6, ser(fix, "sensor_msgs/msg/NavSatFix"))
     return {JPEG_TOPIC: jpegs}
 
 
@@ -126,8 +151,9 @@ def test_bag_to_log_and_back(tmp_path: Path, kind: str) -> None:
     log = tmp_path / "run.mcap"
     result = convert(bag, log, ConvertOptions(progress=False))
     usb, front = topics.image_topic("usb_cam"), topics.image_topic("front")
-    assert result.counts == {usb: N, front: N, topics.POSE: N, topics.camera_info_topic("front"): N}
-    assert "/chatter" in result.skipped
+    imu, fix = topics.imu_topic("front"), topics.fix_topic("front")
+    assert result.counts == {usb: N, front: N, topics.POSE: N, topics.camera_info_topic("front"): N, imu: N, fix: N}
+    assert "/chatter" in result.skipped and "/imu/data" in result.skipped  # an IMU beside no camera
 
     with LogReader(log) as reader:
         meta = reader.metadata
@@ -137,10 +163,15 @@ def test_bag_to_log_and_back(tmp_path: Path, kind: str) -> None:
         raw = [msg for _, msg in reader.decoded([front])]
         poses = [msg.pose.position.x for _, msg in reader.decoded([topics.POSE])]
         infos = [msg for _, msg in reader.decoded([topics.camera_info_topic("front")])]
+        rates = [msg.angular_velocity.x for _, msg in reader.decoded([imu])]
+        lats = [msg.latitude for _, msg in reader.decoded([fix])]
     assert frames == written[JPEG_TOPIC]  # JPEG bytes pass through unchanged
     assert all(bytes(m.data[:3]) == b"\xff\xd8\xff" and m.format == "jpeg" for m in raw)
     assert poses == pytest.approx([0.5 * i for i in range(N)])
     assert infos[0].width == 10 and list(infos[0].k) == list(np.eye(3).reshape(-1))
+    assert rates == pytest.approx([0.1 * i for i in range(N)]) and lats == pytest.approx(
+        [33.1 + 1e-5 * i for i in range(N)]
+    )
 
     out = tmp_path / "back_bag"
     back = convert(log, out, ConvertOptions(progress=False))
