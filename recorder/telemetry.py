@@ -101,7 +101,9 @@ def read_telemetry(path: Path, video_duration_s: float) -> tuple[Telemetry | Non
         model = name if name.startswith(camera) else f"{camera} {name}".strip()
         imu = parser.normalized_imu()
         groups = parser.telemetry()
-    except Exception as e:  # the parser raises plain exceptions for damaged payloads
+    except (KeyboardInterrupt, SystemExit):
+        raise
+    except BaseException as e:  # damaged payloads: plain exceptions, or a Rust panic (pyo3's is a BaseException)
         return None, f"telemetry track unreadable ({str(e).splitlines()[0][:80] if str(e) else type(e).__name__})"
     g = [(s["timestamp_ms"], s["gyro"]) for s in imu if s.get("gyro") is not None]
     a = [(s["timestamp_ms"], s["accl"]) for s in imu if s.get("accl") is not None]

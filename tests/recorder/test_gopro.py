@@ -211,6 +211,16 @@ def test_truncated_telemetry_and_none_ingest_pictures_only(tmp_path: Path, capsy
     w.release()
     assert main(["ingest", str(plain), "--names", "head", "-o", str(tmp_path / "p.mcap"), "--quiet"]) == 0
     assert "pictures only: no telemetry track (gpmd)" in capsys.readouterr().out
+    # a damaged track: every payload's bytes after its DEVC key overwritten
+    data = bytearray(MAX_A.read_bytes())
+    at = [i for i in range(len(data) - 4) if data[i : i + 4] == b"DEVC"]
+    assert len(at) >= 6
+    for i in at:
+        data[i + 8 : i + 400] = bytes(np.random.default_rng(i).integers(0, 256, 392, dtype=np.uint8))
+    damaged = tmp_path / "damaged.mov"
+    damaged.write_bytes(bytes(data))
+    assert main(["ingest", str(damaged), "--names", "head", "-o", str(tmp_path / "d.mcap"), "--quiet"]) == 0
+    assert "pictures only: telemetry track holds 0 gyro samples" in capsys.readouterr().out
 
 
 def test_gps_and_camera_model_reach_the_log_and_a_ros2_bag_both_ways(tmp_path: Path) -> None:
