@@ -24,6 +24,7 @@ It reads only the map, the goal image and the robot's views.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -43,7 +44,7 @@ class ApproachConfig:
     keyframe_radius_cells: int = 3
     """... within this many cells of a hypothesis, at its heading or one turn either side."""
     robot_keyframes: int = 2
-    """Of those, the best-fitting this many register the robot's view at each step near the goal."""
+    """Of those, the best-fitting this many are the robot's keyframes where it faces the goal's way."""
     near_cells: float = 4.0
     """The robot's view is registered only while the belief's best pose is this close to a goal hypothesis."""
     max_cost: float = 0.004
@@ -53,7 +54,8 @@ class ApproachConfig:
     stop_radius_m: float = 0.15
     """Stop when the registered goal is this close (the protocol's radius is one step, 0.2 m)."""
     stop_turn_frac: float = 0.85
-    """... and its heading within this share of half a turn."""
+    """... and its heading within this share of half a turn, by a fit against a goal keyframe that another
+    fit agrees with (`GoalOffset.support`)."""
     plan_moves: int = 4
     """The last metre's plan: the shortest sequence of up to this many lattice moves that brings the
     registered goal inside the stop radius and heading (breadth first); longer: the map's plan."""
@@ -64,6 +66,8 @@ class ApproachConfig:
     """A single fit with nothing to check it against is taken at this score (cost over coverage) or better."""
     robot_cost_ratio: float = 2.5
     """The robot's fit to a keyframe this many times worse than the goal photo's is no evidence."""
+    goal_from_keyframe: bool = False
+    """Also start the goal photo's registration from each keyframe's own pose (twice the time)."""
     goal_cost_ratio: float = 1.8
     """A keyframe the goal photo fits this many times worse than the best one is left out."""
     map_agree_m: float = 0.2
@@ -80,6 +84,11 @@ class GoalOffset:
     yaw_rad: float
     keyframe: int
     cost: float
+    support: int = 0
+    """How many other fits (another keyframe, the last step's offset carried through the move) agree."""
+    direct: bool = True
+    """Against a keyframe the goal photo was registered against too (the map's error cancels); else through
+    the map frame, from a keyframe elsewhere: good enough to move by, never to stop on."""
 
     @property
     def distance_m(self) -> float:
@@ -149,11 +158,19 @@ class GoalFix:
         places = [p for p in self.candidates(hypotheses)[: cfg.keyframes]]
         for place in places:
             kf_pose = self.metric(self.map.coords[place])
-            guess = relative(kf_pose, self.metric(hypotheses[0]))
+            # from the goal hypothesis and, where asked, from the keyframe's own pose (a person stood there)
+            starts = [relative(kf_pose, self.metric(hypotheses[0]))] + (
+                [(0.0, 0.0, 0.0)] if cfg.goal_from_keyframe else []
+            )
             for c, cam in enumerate(self.human_cameras):
-                r = register(self.keyframe(place), goal_rgb, cam, guess=guess, cfg=cfg.registration)
-                if r is not None and self._accept(r):
-                    per_camera[c][place] = r
+                for guess in starts:
+                    r = register(self.keyframe(place), goal_rgb, cam, guess=guess, cfg=cfg.registration)
+                    if (
+                        r is not None
+                        and self._accept(r)
+                        and (place not in per_camera[c] or r.cost < per_camera[c][place].cost)
+                    ):
+                        per_camera[c][place] = r
 
         # one camera took the photo: the one the keyframes fit best together (a wrong height fits some alike)
         def total(fits: dict[int, Registration]) -> tuple[int, float]:
@@ -188,26 +205,63 @@ class GoalFix:
         place, r = self.goal[0]
         return compose(self.metric(self.map.coords[place]), r.pose)
 
+    def keyframes_at(self, pose: tuple[float, float, float], k: int) -> list[int]:
+        """The `k` places with depth nearest a map-frame metric pose, at its heading or a turn off (nearest and
+        same heading first), within `keyframe_radius_cells`."""
+        coords = self.map.coords[self.has_depth]
+        h = pose[2] / math.radians(self.turn_deg)
+        d = np.hypot(coords[:, 0] * self.cell_m - pose[0], coords[:, 1] * self.cell_m - pose[1]) / self.cell_m
+        dh = np.abs(np.remainder(coords[:, 2] - h + self.nh / 2, self.nh) - self.nh / 2)
+        ok = np.flatnonzero((d <= self.cfg.keyframe_radius_cells) & (dh <= 1.0))
+        order = ok[np.argsort(d[ok] + 2.0 * dh[ok])]
+        return [int(self.has_depth[j]) for j in order[:k]]
+
     def offsets(
         self, obs_rgb: np.ndarray, robot: CameraModel, guesses: list[tuple[float, float, float]]
     ) -> list[tuple[float, GoalOffset]]:
-        """The goal in the robot's frame by each of the best keyframes the robot's view fits, started from
-        `guesses` (map-frame metric poses), with each fit's score (cost over coverage), best first. A fit
-        `robot_cost_ratio` times worse than the goal photo's own against that keyframe is left out."""
+        """The goal in the robot's frame by registration of the robot's view, started from `guesses`
+        (map-frame metric poses, best first), with each fit's score (cost over coverage), best first.
+
+        The goal keyframes are tried from every guess that faces the goal's way (within a turn): against
+        them the goal photo was registered too, so the map's own error cancels (`GoalOffset.direct`). A guess
+        that faces elsewhere is registered against the place nearest it instead, and the goal comes through
+        the map frame: good enough to move by, not to stop on. A fit `robot_cost_ratio` times worse than the
+        goal photo's is left out, and so is one that lands far from its keyframe (it fitted a look-alike)."""
         cfg = self.cfg
+        goal_map = self.goal_pose()
+        if goal_map is None:
+            return []
+        turn = math.radians(self.turn_deg)
+        ref_cost = min(r.cost for _, r in self.goal)
+        facing = [g for g in guesses if abs(math.remainder(g[2] - goal_map[2], 2 * math.pi)) < 1.5 * turn]
+        away = [g for g in guesses if g not in facing]
         out: list[tuple[float, GoalOffset]] = []
-        for place, g in self.goal[: cfg.robot_keyframes]:
+        for place, gfit in self.goal[: cfg.robot_keyframes] if facing else []:
             kf_pose = self.metric(self.map.coords[place])
             best: Registration | None = None
-            for guess in guesses:
+            for guess in facing[:2]:
                 r = register(self.keyframe(place), obs_rgb, robot, guess=relative(kf_pose, guess), cfg=cfg.registration)
                 if r is not None and (best is None or r.cost < best.cost):
                     best = r
-            if best is None or not self._accept(best) or best.cost > cfg.robot_cost_ratio * g.cost:
-                continue
-            o = relative(best.pose, g.pose)
-            out.append((best.cost / max(best.coverage, 1e-3), GoalOffset(o[0], o[1], o[2], place, best.cost)))
+            if best is not None and self._fits(best, ref_cost):
+                o = relative(best.pose, gfit.pose)
+                out.append((best.cost / max(best.coverage, 1e-3), GoalOffset(o[0], o[1], o[2], place, best.cost, True)))
+        if away and not out:
+            guess = away[0]
+            for place in self.keyframes_at(guess, 1):
+                kf_pose = self.metric(self.map.coords[place])
+                r = register(self.keyframe(place), obs_rgb, robot, guess=relative(kf_pose, guess), cfg=cfg.registration)
+                if r is not None and self._fits(r, ref_cost):
+                    o = relative(compose(kf_pose, r.pose), goal_map)
+                    out.append((r.cost / max(r.coverage, 1e-3), GoalOffset(o[0], o[1], o[2], place, r.cost, False)))
         return sorted(out, key=lambda t: t[0])
+
+    def _fits(self, r: Registration, ref_cost: float) -> bool:
+        return (
+            self._accept(r)
+            and r.cost <= self.cfg.robot_cost_ratio * ref_cost
+            and math.hypot(r.dx_m, r.dy_m) <= (self.cfg.keyframe_radius_cells + 1) * self.cell_m
+        )
 
     def decide(
         self, found: list[tuple[float, GoalOffset]], track: tuple[float, float, float] | None = None
@@ -230,11 +284,14 @@ class GoalFix:
             for i, p in enumerate(poses)
         ]
         i = max(range(len(found)), key=lambda k: (support[k], -found[k][0]))
-        if support[i] >= 1:
-            return found[i][1]
-        if track is None and len(found) == 1 and found[0][0] <= cfg.alone_score:
-            return found[0][1]
+        if support[i] >= 1 or (track is None and len(found) == 1 and found[0][0] <= cfg.alone_score):
+            return dataclasses.replace(found[i][1], support=int(support[i]))
         return None
+
+
+def invert(p: tuple[float, float, float]) -> tuple[float, float, float]:
+    """The inverse of a relative pose: where the origin is, seen from `p`."""
+    return relative(p, (0.0, 0.0, 0.0))
 
 
 def move_pose(action_index: int, step_m: float, turn_rad: float) -> tuple[float, float, float]:

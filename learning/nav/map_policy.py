@@ -35,8 +35,8 @@ from threadpoolctl import ThreadpoolController
 from ...errors import UsageError
 from ...schemas import Action
 from ..decision import PolicyDecision, check_image
-from .arrival import ApproachConfig, GoalFix, GoalOffset, move_pose
-from .registration import relative
+from .arrival import ApproachConfig, GoalFix, GoalOffset, invert, move_pose
+from .registration import compose, relative
 from .features import features_from_spec
 from .goal_match import ActionRegistration, GoalLocaliser, GoalMatchConfig, action_warps
 from .localise import BeliefFilter, FilterConfig, MapGrid
@@ -428,25 +428,32 @@ class MapPolicy:
         )
 
     def _goal_offset(self, obs_rgb: np.ndarray) -> GoalOffset | None:
-        """The goal in the robot's frame by registration, started from the belief's best pose where it is
-        near the goal and from the goal's own pose (the belief can be wrong while the robot is there)."""
+        """The goal in the robot's frame by registration, started from the last offset carried through the
+        move since, from the belief's best pose where it is near the goal, and from the goal's own pose (the
+        belief can be wrong while the robot is there)."""
         fix, cfg = self.fix, self.cfg.approach
         if fix is None or cfg is None or not fix.goal:
             return None
         goal = fix.goal_pose()
         assert goal is not None
+        guesses: list[tuple[float, float, float]] = []
+        if self._track is not None:
+            guesses.append(compose(goal, invert(self._track)))
         best = fix.metric(self.grid.poses[self.filter.best()])
-        guesses = [goal]
         if math.hypot(best[0] - goal[0], best[1] - goal[1]) <= cfg.near_cells * fix.cell_m:
-            same = (
-                math.hypot(best[0] - goal[0], best[1] - goal[1]) < fix.cell_m
-                and abs(math.remainder(best[2] - goal[2], 2 * math.pi)) < math.radians(fix.turn_deg) / 2
-            )
-            if not same:
-                guesses.insert(0, best)
-        found = fix.offsets(obs_rgb, self._robot, guesses)
+            guesses.append(best)
+        guesses.append(goal)
+        distinct: list[tuple[float, float, float]] = []
+        for g in guesses:  # one registration per distinct guess
+            if all(
+                math.hypot(g[0] - q[0], g[1] - q[1]) > fix.cell_m or abs(math.remainder(g[2] - q[2], 2 * math.pi)) > 0.2
+                for q in distinct
+            ):
+                distinct.append(g)
+        found = fix.offsets(obs_rgb, self._robot, distinct)
         o = fix.decide(found, self._track)
-        self._track = (o.x_m, o.y_m, o.yaw_rad) if o is not None else self._track
+        if o is not None:
+            self._track = (o.x_m, o.y_m, o.yaw_rad)
         return o
 
     def _approach(self, o: GoalOffset, planned: Action) -> tuple[bool, Action]:
@@ -463,7 +470,7 @@ class MapPolicy:
 
         here = (o.x_m, o.y_m, o.yaw_rad)
         if inside(here):
-            return True, Action.STAY
+            return (True, Action.STAY) if o.direct and o.support >= 1 else (False, planned)
         blocked_now = self._blocked[:, self.filter.best()]
         frontier: list[tuple[tuple[float, float, float], int]] = [(here, -1)]
         for _ in range(cfg.plan_moves):  # breadth first: the first depth with a sequence inside wins
