@@ -81,7 +81,8 @@ def _add_eval_options(p: argparse.ArgumentParser) -> None:
     p.description = (
         (p.description or "") + "\n\nWithout a sub-command, evaluate a navigation policy in the sim: start and goal "
         "at exactly optimal distance d, the goal image from a human camera, robot-camera observations, "
-        "ceil(1.5 d) steps, success when the state equals the goal. Every episode is recorded as an "
+        "ceil(1.5 d) steps, success when the state equals the goal (under a realism: stopped within one step and "
+        "half a turn of where the goal photo was taken, docs/REALISM.md). Every episode is recorded as an "
         "eval log (`legnav replay DIR`); DIR/report.md and report.json give success rates with 95 % "
         "intervals, DIR/strips/ the Figure-7 strips.\n\nexample:\n  legnav eval --world navworld --fdn fdn.pt "
         "--policy upn.pt --distance 2,5,10 --episodes 100 --seed 1000 -o eval/"

@@ -297,3 +297,42 @@ def invert(p: tuple[float, float, float]) -> tuple[float, float, float]:
 def move_pose(action_index: int, step_m: float, turn_rad: float) -> tuple[float, float, float]:
     """Where a lattice move takes the robot, in its own frame: FORWARD, BACKWARD, LEFT, RIGHT (MOVES' order)."""
     return ((step_m, 0.0, 0.0), (-step_m, 0.0, 0.0), (0.0, 0.0, turn_rad), (0.0, 0.0, -turn_rad))[action_index]
+
+
+def approach_move(
+    goal: tuple[float, float, float],
+    *,
+    step_m: float,
+    turn_rad: float,
+    cfg: ApproachConfig,
+    blocked: set[int] = frozenset(),  # type: ignore[assignment]
+) -> tuple[bool, int | None]:
+    """The last metre's decision from the goal in the robot's frame: (inside the stop radius and heading,
+    the index into MOVES of the first move of the shortest sequence of up to `cfg.plan_moves` lattice
+    moves that brings the goal inside them, None where none does). A move in `blocked` (found blocked
+    here) does not start a sequence. Breadth first: among the sequences of the shortest length, the one
+    that ends nearest the goal."""
+    half = turn_rad / 2 * cfg.stop_turn_frac
+
+    def inside(p: tuple[float, float, float]) -> bool:
+        return math.hypot(p[0], p[1]) < cfg.stop_radius_m and abs(p[2]) < half
+
+    if inside(goal):
+        return True, None
+    moves = [move_pose(k, step_m, turn_rad) for k in range(4)]
+    frontier: list[tuple[tuple[float, float, float], int]] = [(goal, -1)]
+    for _ in range(cfg.plan_moves):
+        nxt, found = [], []
+        for p, first in frontier:
+            for k, m in enumerate(moves):
+                if first < 0 and k in blocked:
+                    continue
+                q = relative(m, p)  # the goal in the robot's frame after move m
+                f = k if first < 0 else first
+                if inside(q):
+                    found.append((math.hypot(q[0], q[1]) + abs(q[2]) * cfg.stop_radius_m / half, f))
+                nxt.append((q, f))
+        if found:
+            return False, min(found)[1]
+        frontier = nxt
+    return False, None

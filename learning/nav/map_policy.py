@@ -35,7 +35,7 @@ from threadpoolctl import ThreadpoolController
 from ...errors import UsageError
 from ...schemas import Action
 from ..decision import PolicyDecision, check_image
-from .arrival import ApproachConfig, GoalFix, GoalOffset, invert, move_pose
+from .arrival import ApproachConfig, GoalFix, GoalOffset, approach_move, invert, move_pose
 from .registration import compose, relative
 from .features import features_from_spec
 from .goal_match import ActionRegistration, GoalLocaliser, GoalMatchConfig, action_warps
@@ -457,37 +457,19 @@ class MapPolicy:
         return o
 
     def _approach(self, o: GoalOffset, planned: Action) -> tuple[bool, Action]:
-        """Stop inside the stop radius and heading; else the first move of the shortest sequence of lattice
-        moves (up to `approach.plan_moves`) that brings the registered goal inside them; else the plan."""
+        """Stop where the registered goal is inside the stop radius and heading (by a fit against a goal
+        keyframe that another agrees with); else the first move of the shortest lattice-move sequence that
+        brings it inside (arrival.approach_move); else the map's plan."""
         cfg = self.cfg.approach
         assert cfg is not None
         odo = self.map.odometry
-        half = math.radians(odo.turn_deg) / 2 * cfg.stop_turn_frac
-        moves = [move_pose(k, odo.step_m, math.radians(odo.turn_deg)) for k in range(len(MOVES))]
-
-        def inside(p: tuple[float, float, float]) -> bool:
-            return math.hypot(p[0], p[1]) < cfg.stop_radius_m and abs(p[2]) < half
-
-        here = (o.x_m, o.y_m, o.yaw_rad)
-        if inside(here):
+        blocked = {k for k, a in enumerate(MOVES) if self._blocked[int(a), self.filter.best()]}
+        inside, move = approach_move(
+            (o.x_m, o.y_m, o.yaw_rad), step_m=odo.step_m, turn_rad=math.radians(odo.turn_deg), cfg=cfg, blocked=blocked
+        )
+        if inside:
             return (True, Action.STAY) if o.direct and o.support >= 1 else (False, planned)
-        blocked_now = self._blocked[:, self.filter.best()]
-        frontier: list[tuple[tuple[float, float, float], int]] = [(here, -1)]
-        for _ in range(cfg.plan_moves):  # breadth first: the first depth with a sequence inside wins
-            nxt, found = [], []
-            for p, first in frontier:
-                for k, m in enumerate(moves):
-                    if first < 0 and blocked_now[int(MOVES[k])]:
-                        continue
-                    q = relative(m, p)  # the goal in the robot's frame after move m
-                    f = k if first < 0 else first
-                    if inside(q):
-                        found.append((math.hypot(q[0], q[1]) + abs(q[2]) * cfg.stop_radius_m / half, f))
-                    nxt.append((q, f))
-            if found:
-                return False, MOVES[min(found)[1]]
-            frontier = nxt
-        return False, planned
+        return False, MOVES[move] if move is not None else planned
 
     def arrival_probability(self) -> float:
         """The belief that the robot is at the goal now (0..1): the sum over the goal
