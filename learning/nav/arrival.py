@@ -45,6 +45,8 @@ class ApproachConfig:
     """... within this many cells of a hypothesis, at its heading or one turn either side."""
     robot_keyframes: int = 2
     """Of those, the best-fitting this many are the robot's keyframes where it faces the goal's way."""
+    registrations: int = 5
+    """Registrations of the robot's view per step at most (~30 ms each on one core)."""
     near_cells: float = 4.0
     """The robot's view is registered only while the belief's best pose is this close to a goal hypothesis."""
     max_cost: float = 0.004
@@ -235,20 +237,26 @@ class GoalFix:
         ref_cost = min(r.cost for _, r in self.goal)
         facing = [g for g in guesses if abs(math.remainder(g[2] - goal_map[2], 2 * math.pi)) < 1.5 * turn]
         away = [g for g in guesses if g not in facing]
+        budget = cfg.registrations
         out: list[tuple[float, GoalOffset]] = []
         for place, gfit in self.goal[: cfg.robot_keyframes] if facing else []:
             kf_pose = self.metric(self.map.coords[place])
             best: Registration | None = None
             for guess in facing[:2]:
+                if budget <= 0:
+                    break
+                budget -= 1
                 r = register(self.keyframe(place), obs_rgb, robot, guess=relative(kf_pose, guess), cfg=cfg.registration)
                 if r is not None and (best is None or r.cost < best.cost):
                     best = r
             if best is not None and self._fits(best, ref_cost):
                 o = relative(best.pose, gfit.pose)
                 out.append((best.cost / max(best.coverage, 1e-3), GoalOffset(o[0], o[1], o[2], place, best.cost, True)))
-        if away and not out:
-            guess = away[0]
+        for guess in away if not out else []:
             for place in self.keyframes_at(guess, 1):
+                if budget <= 0:
+                    break
+                budget -= 1
                 kf_pose = self.metric(self.map.coords[place])
                 r = register(self.keyframe(place), obs_rgb, robot, guess=relative(kf_pose, guess), cfg=cfg.registration)
                 if r is not None and self._fits(r, ref_cost):

@@ -443,6 +443,9 @@ class MapPolicy:
         if math.hypot(best[0] - goal[0], best[1] - goal[1]) <= cfg.near_cells * fix.cell_m:
             guesses.append(best)
         guesses.append(goal)
+        if self._track is None:  # no offset to carry: the robot may stand at the goal facing elsewhere
+            turn = math.radians(fix.turn_deg)
+            guesses += [(goal[0], goal[1], goal[2] + k * turn) for k in (1, -1, 2, -2)]
         distinct: list[tuple[float, float, float]] = []
         for g in guesses:  # one registration per distinct guess
             if all(
