@@ -116,14 +116,16 @@ class Keyframe:
     ) -> None:
         """`colour` (S, S, 3) or (S*S, 3) and `depth` (S*S,) distance along the optical axis (0: none)."""
         self.cfg = cfg or RegistrationConfig()
-        d = np.asarray(depth, np.float32).reshape(-1)
-        S = int(round(math.sqrt(d.size)))
+        flat = np.asarray(depth, np.float32).reshape(-1)
+        S = int(round(math.sqrt(flat.size)))
         grey = _grey(np.asarray(colour).reshape(S, S, -1))
-        d = d.reshape(S, S)
+        d: np.ndarray = flat.reshape(S, S)
         self.camera, self.size = camera, S
         self.levels: list[tuple[np.ndarray, np.ndarray]] = []
         """Per level: (N, 3) points in the keyframe body's frame and their (N,) smoothed grey values."""
         for L in self.cfg.levels:
+            gl: np.ndarray
+            dl: np.ndarray
             if L == S:
                 gl, dl = grey, d
             else:
