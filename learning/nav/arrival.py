@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .odometry import Odometry
 from .place_map import PlaceMap
 from .registration import Keyframe, Registration, RegistrationConfig, compose, register, relative
 from .view_model import CameraModel
@@ -45,7 +46,7 @@ class ApproachConfig:
     """... within this many cells of a hypothesis, at its heading or one turn either side."""
     robot_keyframes: int = 2
     """Of those, the best-fitting this many are the robot's keyframes where it faces the goal's way."""
-    registrations: int = 5
+    registrations: int = 4
     """Registrations of the robot's view per step at most (~30 ms each on one core)."""
     near_cells: float = 4.0
     """The robot's view is registered only while the belief's best pose is this close to a goal hypothesis."""
@@ -67,6 +68,8 @@ class ApproachConfig:
     alone_score: float = 0.0015
     """A single fit with nothing to check it against is taken at this score (cost over coverage) or better."""
     robot_cost_ratio: float = 2.5
+    min_ref_cost: float = 0.001
+    """... where the goal photo's own fit is better than this (a place's own view: 0), this instead."""
     """The robot's fit to a keyframe this many times worse than the goal photo's is no evidence."""
     goal_from_keyframe: bool = False
     """Also start the goal photo's registration from each keyframe's own pose (twice the time)."""
@@ -91,6 +94,9 @@ class GoalOffset:
     direct: bool = True
     """Against a keyframe the goal photo was registered against too (the map's error cancels); else through
     the map frame, from a keyframe elsewhere: good enough to move by, never to stop on."""
+    yaw_map: float = 0.0
+    """The robot's heading in the map frame: which lattice move a FORWARD is (the controller snaps each step
+    to the cell grid, so off the axes a step is not straight ahead)."""
 
     @property
     def distance_m(self) -> float:
@@ -151,11 +157,15 @@ class GoalFix:
                 found[p] = min(found.get(p, math.inf), score)
         return sorted(found, key=lambda p: found[p])
 
-    def set_goal(self, goal_rgb: np.ndarray, hypotheses: list[np.ndarray]) -> None:
+    def set_goal(self, goal_rgb: np.ndarray, hypotheses: list[np.ndarray], *, same_place: int | None = None) -> None:
         """Register the goal photo against the keyframes near `hypotheses` (map-frame lattice poses, best
         first), and keep the largest group of keyframes that place it alike in the map frame: a keyframe
-        that puts the goal elsewhere is fitting a look-alike."""
+        that puts the goal elsewhere is fitting a look-alike. `same_place`: the goal photo is that place's
+        own view (the same picture, re-encoded), so it was taken at that keyframe: nothing to register."""
         cfg = self.cfg
+        if same_place is not None and same_place in set(self.has_depth.tolist()):
+            self.goal = [(same_place, Registration(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0))]
+            return
         per_camera: list[dict[int, Registration]] = [{} for _ in self.human_cameras]
         places = [p for p in self.candidates(hypotheses)[: cfg.keyframes]]
         for place in places:
@@ -234,7 +244,7 @@ class GoalFix:
         if goal_map is None:
             return []
         turn = math.radians(self.turn_deg)
-        ref_cost = min(r.cost for _, r in self.goal)
+        ref_cost = max(min(r.cost for _, r in self.goal), cfg.min_ref_cost)
         facing = [g for g in guesses if abs(math.remainder(g[2] - goal_map[2], 2 * math.pi)) < 1.5 * turn]
         away = [g for g in guesses if g not in facing]
         budget = cfg.registrations
@@ -251,7 +261,12 @@ class GoalFix:
                     best = r
             if best is not None and self._fits(best, ref_cost):
                 o = relative(best.pose, gfit.pose)
-                out.append((best.cost / max(best.coverage, 1e-3), GoalOffset(o[0], o[1], o[2], place, best.cost, True)))
+                out.append(
+                    (
+                        best.cost / max(best.coverage, 1e-3),
+                        GoalOffset(o[0], o[1], o[2], place, best.cost, True, yaw_map=kf_pose[2] + best.dyaw_rad),
+                    )
+                )
         for guess in away if not out else []:
             for place in self.keyframes_at(guess, 1):
                 if budget <= 0:
@@ -261,7 +276,12 @@ class GoalFix:
                 r = register(self.keyframe(place), obs_rgb, robot, guess=relative(kf_pose, guess), cfg=cfg.registration)
                 if r is not None and self._fits(r, ref_cost):
                     o = relative(compose(kf_pose, r.pose), goal_map)
-                    out.append((r.cost / max(r.coverage, 1e-3), GoalOffset(o[0], o[1], o[2], place, r.cost, False)))
+                    out.append(
+                        (
+                            r.cost / max(r.coverage, 1e-3),
+                            GoalOffset(o[0], o[1], o[2], place, r.cost, False, yaw_map=kf_pose[2] + r.dyaw_rad),
+                        )
+                    )
         return sorted(out, key=lambda t: t[0])
 
     def _fits(self, r: Registration, ref_cost: float) -> bool:
@@ -310,36 +330,51 @@ def move_pose(action_index: int, step_m: float, turn_rad: float) -> tuple[float,
 def approach_move(
     goal: tuple[float, float, float],
     *,
-    step_m: float,
-    turn_rad: float,
+    odometry: Odometry,
     cfg: ApproachConfig,
+    yaw_map: float = 0.0,
     blocked: set[int] = frozenset(),  # type: ignore[assignment]
 ) -> tuple[bool, int | None]:
     """The last metre's decision from the goal in the robot's frame: (inside the stop radius and heading,
     the index into MOVES of the first move of the shortest sequence of up to `cfg.plan_moves` lattice
-    moves that brings the goal inside them, None where none does). A move in `blocked` (found blocked
-    here) does not start a sequence. Breadth first: among the sequences of the shortest length, the one
-    that ends nearest the goal."""
-    half = turn_rad / 2 * cfg.stop_turn_frac
+    moves that brings the goal inside them, None where none does). The robot's kinematics are the
+    odometry's: a turn is `turn_deg`, a step the cell displacement of its lattice heading (from `yaw_map`,
+    its heading in the map frame), not always straight ahead. A move in `blocked` (found blocked here)
+    does not start a sequence. Breadth first: among the sequences of the shortest length, the one that
+    ends nearest the goal."""
+    turn = math.radians(odometry.turn_deg)
+    n = odometry.n_headings
+    table = odometry.displacement * odometry.cell_m  # (n, 2) metres per FORWARD, in the map frame
+    half = turn / 2 * cfg.stop_turn_frac
 
     def inside(p: tuple[float, float, float]) -> bool:
         return math.hypot(p[0], p[1]) < cfg.stop_radius_m and abs(p[2]) < half
 
+    def moved(k: int, yaw: float) -> tuple[tuple[float, float, float], float]:
+        """Move k in the robot's own frame, and its map-frame heading after it."""
+        if k >= 2:
+            d = turn if k == 2 else -turn
+            return (0.0, 0.0, d), yaw + d
+        dx, dy = table[int(round(yaw / turn)) % n]
+        c, s = math.cos(yaw), math.sin(yaw)
+        sign = 1.0 if k == 0 else -1.0
+        return (sign * (c * dx + s * dy), sign * (-s * dx + c * dy), 0.0), yaw
+
     if inside(goal):
         return True, None
-    moves = [move_pose(k, step_m, turn_rad) for k in range(4)]
-    frontier: list[tuple[tuple[float, float, float], int]] = [(goal, -1)]
+    frontier: list[tuple[tuple[float, float, float], float, int]] = [(goal, yaw_map, -1)]
     for _ in range(cfg.plan_moves):
         nxt, found = [], []
-        for p, first in frontier:
-            for k, m in enumerate(moves):
+        for p, yaw, first in frontier:
+            for k in range(4):
                 if first < 0 and k in blocked:
                     continue
-                q = relative(m, p)  # the goal in the robot's frame after move m
+                m, yaw2 = moved(k, yaw)
+                q = relative(m, p)  # the goal in the robot's frame after move k
                 f = k if first < 0 else first
                 if inside(q):
                     found.append((math.hypot(q[0], q[1]) + abs(q[2]) * cfg.stop_radius_m / half, f))
-                nxt.append((q, f))
+                nxt.append((q, yaw2, f))
         if found:
             return False, min(found)[1]
         frontier = nxt

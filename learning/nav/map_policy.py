@@ -366,7 +366,8 @@ class MapPolicy:
         self._track = None
         if self.fix is not None:
             ranked = sorted(self._goal_states, key=lambda t: -t[1])
-            self.fix.set_goal(goal_rgb, [self.grid.poses[i] for i, _ in ranked[:3]])
+            same = int(order[0]) if sim[order[0]] >= self.cfg.exact else None  # the goal is a place's own view
+            self.fix.set_goal(goal_rgb, [self.grid.poses[i] for i, _ in ranked[:3]], same_place=same)
         self._plan()
 
     def _rendered_goal(self, feat: np.ndarray, place_sim: np.ndarray) -> list[tuple[int, float]]:
@@ -415,7 +416,7 @@ class MapPolicy:
             offset = self._goal_offset(obs_rgb)
             self.last_offset = offset
             if offset is not None:  # continuous poses decide the last metre where registration placed both
-                done, action = self._approach(offset, action)
+                done, action = self._approach(offset, action, done)
                 self._last = (action, f)
             if done:
                 action = Action.STAY  # it stays: a later step must not carry the belief on
@@ -459,19 +460,25 @@ class MapPolicy:
             self._track = (o.x_m, o.y_m, o.yaw_rad)
         return o
 
-    def _approach(self, o: GoalOffset, planned: Action) -> tuple[bool, Action]:
-        """Stop where the registered goal is inside the stop radius and heading (by a fit against a goal
-        keyframe that another agrees with); else the first move of the shortest lattice-move sequence that
-        brings it inside (arrival.approach_move); else the map's plan."""
+    def _approach(self, o: GoalOffset, planned: Action, believed: bool) -> tuple[bool, Action]:
+        """The last metre by the registered goal `o`, beside the lattice belief's own arrival (`believed`).
+
+        A fit that another agrees with (`o.support`) decides: stop inside the stop radius and heading (only
+        by a goal keyframe, `o.direct`), else the first move of the shortest lattice-move sequence that
+        brings the goal inside (arrival.approach_move), else the map's plan. A fit alone may move the robot
+        but never overrules the belief's arrival either way."""
         cfg = self.cfg.approach
         assert cfg is not None
         odo = self.map.odometry
         blocked = {k for k, a in enumerate(MOVES) if self._blocked[int(a), self.filter.best()]}
         inside, move = approach_move(
-            (o.x_m, o.y_m, o.yaw_rad), step_m=odo.step_m, turn_rad=math.radians(odo.turn_deg), cfg=cfg, blocked=blocked
+            (o.x_m, o.y_m, o.yaw_rad), odometry=odo, cfg=cfg, yaw_map=o.yaw_map, blocked=blocked
         )
+        sure = o.support >= 1
         if inside:
-            return (True, Action.STAY) if o.direct and o.support >= 1 else (False, planned)
+            return (True, Action.STAY) if (o.direct and sure) or believed else (False, planned)
+        if believed and not sure:
+            return True, Action.STAY
         return False, MOVES[move] if move is not None else planned
 
     def arrival_probability(self) -> float:

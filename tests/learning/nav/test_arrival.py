@@ -11,7 +11,7 @@ import pytest
 
 from legnav.learning.nav.arrival import ApproachConfig, GoalFix, GoalOffset, approach_move
 from legnav.learning.nav.mapping.stereo import stereo_depth
-from legnav.learning.nav.odometry import MOVES
+from legnav.learning.nav.odometry import MOVES, Odometry
 from legnav.learning.nav.place_map import PlaceMap
 from legnav.learning.nav.view_model import CameraModel
 from legnav.schemas import Action
@@ -19,7 +19,7 @@ from legnav.sim import NavEnv, State, make_world
 from legnav.sim.realism import Offset
 
 CFG = ApproachConfig()
-STEP, TURN = 0.2, math.radians(30)
+TURN = math.radians(30)
 RIG = {
     "waist": CameraModel(0.75, 5.0, 75.0),
     "chest": CameraModel(1.25, 15.0, 75.0),
@@ -28,24 +28,31 @@ RIG = {
 ROBOT = CameraModel(0.9, 10.0, 75.0)
 
 
-def _move(goal: tuple[float, float, float]) -> Action | None:
-    inside, k = approach_move(goal, step_m=STEP, turn_rad=TURN, cfg=CFG)
+ODO = Odometry.for_world("navworld")
+
+
+def _move(goal: tuple[float, float, float], yaw_map: float = 0.0) -> Action | None:
+    inside, k = approach_move(goal, odometry=ODO, cfg=CFG, yaw_map=yaw_map)
     assert not inside
     return MOVES[k] if k is not None else None
 
 
 def test_the_stop_decision_and_the_move_that_gets_there() -> None:
-    assert approach_move((0.05, -0.04, 0.1), step_m=STEP, turn_rad=TURN, cfg=CFG) == (True, None)
-    assert approach_move((0.16, 0.0, 0.0), step_m=STEP, turn_rad=TURN, cfg=CFG)[0] is False  # outside 0.15 m
-    assert approach_move((0.0, 0.0, 0.25), step_m=STEP, turn_rad=TURN, cfg=CFG)[0] is False  # 14 deg: past 0.85 x 15
+    assert approach_move((0.05, -0.04, 0.1), odometry=ODO, cfg=CFG) == (True, None)
+    assert approach_move((0.16, 0.0, 0.0), odometry=ODO, cfg=CFG)[0] is False  # outside 0.15 m
+    assert approach_move((0.0, 0.0, 0.25), odometry=ODO, cfg=CFG)[0] is False  # 14 deg: past 0.85 x 15
     assert _move((0.21, 0.02, 0.0)) == Action.FORWARD
     assert _move((-0.19, 0.0, 0.05)) == Action.BACKWARD
     assert _move((0.0, 0.03, TURN)) == Action.LEFT  # the goal faces a turn to the left: LEFT
     assert _move((0.0, 0.0, -TURN)) == Action.RIGHT
     assert _move((0.42, 0.0, 0.0)) == Action.FORWARD  # two steps ahead: the shortest sequence starts forward
     assert _move((5.0, 3.0, 0.0)) is None  # beyond plan_moves: the map's plan goes on
-    inside, k = approach_move((0.21, 0.0, 0.0), step_m=STEP, turn_rad=TURN, cfg=CFG, blocked={0})
+    inside, k = approach_move((0.21, 0.0, 0.0), odometry=ODO, cfg=CFG, blocked={0})
     assert not inside and k != 0  # a move found blocked here does not start the sequence
+    # facing 30 deg in the map frame a step moves (2, 1) cells, 26.6 deg: 3.4 deg right of straight ahead,
+    # so a goal 0.22 m ahead and 1.3 cm to the right is one FORWARD
+    assert _move((0.22, -0.013, 0.0), yaw_map=TURN) == Action.FORWARD
+    assert approach_move((0.224, 0.0, 0.0), odometry=ODO, cfg=CFG, yaw_map=TURN)[1] == 0
 
 
 def _offset(x: float, y: float, yaw: float, place: int, cost: float = 1e-3) -> tuple[float, GoalOffset]:
@@ -139,7 +146,7 @@ def test_the_goal_photo_and_the_robot_meet_on_the_same_keyframes(world) -> None:
             if best is None:
                 seen[name] = None
                 continue
-            seen[name] = approach_move((best.x_m, best.y_m, best.yaw_rad), step_m=STEP, turn_rad=TURN, cfg=CFG)
+            seen[name] = approach_move((best.x_m, best.y_m, best.yaw_rad), odometry=ODO, cfg=CFG, yaw_map=best.yaw_map)
         outcomes.append(seen)
     good = [o for o in outcomes if isinstance(o, dict)]
     assert len(good) >= 3, outcomes
