@@ -322,9 +322,16 @@ def _label_idm(demos: Path, fdn_path: Path, idm_path: Path, marker: Path, cfg: E
 
 
 def _ours(reports: dict[str, Any], name: str, d: int) -> str:
+    """Stopped at the goal [95 % interval] (reached beside it), the policy's own arrival being the verdict
+    (docs/REALISM.md); a summary without the stopped verdict: reached."""
     s = (reports.get(name) or {}).get(str(d))
     if not s:
         return "–"
+    if "stopped_rate" in s:
+        lo, hi = s["stopped_ci95"]
+        return (
+            f"{100 * s['stopped_rate']:.1f} % [{100 * lo:.0f}–{100 * hi:.0f}] (reached {100 * s['success_rate']:.1f} %)"
+        )
     lo, hi = s["ci95"]
     return f"{100 * s['success_rate']:.1f} % [{100 * lo:.0f}–{100 * hi:.0f}]"
 
@@ -345,7 +352,9 @@ def write_tables(root: Path, world: str, reports: dict[str, Any], stages: Stages
         "Ours (UPN) = cycle FDN + UPN on all demonstrations (the paper's headline rows use 100). "
         "Ours (map) = a place map of the same human demonstrations, labelled by a pixel IDM trained on the same "
         "robot walks, driven by the map policy (learning/nav/); no expert action or pose is used. "
-        "Cells: paper / ours [95 % Wilson interval]; – where a chain was not run.",
+        "Cells: paper (reached, the paper's protocol) / ours: stopped at the goal, the policy's own arrival "
+        f"({'the goal state' if cfg.realism.is_exact else 'within one step and half a turn of the goal photo'}) "
+        "[95 % Wilson interval] (reached beside it); – where a chain was not run.",
         "",
     ]
     L += [

@@ -85,6 +85,10 @@ def test_tables_put_the_papers_numbers_beside_ours(tmp_path: Path) -> None:
     assert f"| navworld, ours (map) | {PAPER['I']['navworld'][2]:.2f} % / 80.0 %" in md
     assert f"{PAPER['II']['navworld'][300]:.2f} % / 35.0 %" in md and "54.55 % / 70.0 %" in md
     assert "| fdn_cycle |" in md
+    # a summary with the policy's own arrival shows it first, reached beside it
+    reports["map_500"]["5"] |= {"stopped_rate": 0.45, "stopped_ci95": [0.35, 0.55]}
+    md = write_tables(tmp_path, "navworld", reports, stages, cfg).read_text()
+    assert f"{PAPER['I']['navworld'][5]:.2f} % / 45.0 % [35–55] (reached 60.0 %)" in md
     data = json.loads((tmp_path / "tables.json").read_text())
     assert data["ours"]["UPN"]["4"]["success_rate"] == 0.65
 
