@@ -59,6 +59,8 @@ class ApproachConfig:
     stop_turn_frac: float = 0.85
     """... and its heading within this share of half a turn, by a fit against a goal keyframe that another
     fit agrees with (`GoalOffset.support`)."""
+    carry_steps: int = 2
+    """Steps the last accepted offset is carried through the moves without a new fit, to move by."""
     plan_moves: int = 4
     """The last metre's plan: the shortest sequence of up to this many lattice moves that brings the
     registered goal inside the stop radius and heading (breadth first); longer: the map's plan."""
@@ -157,15 +159,11 @@ class GoalFix:
                 found[p] = min(found.get(p, math.inf), score)
         return sorted(found, key=lambda p: found[p])
 
-    def set_goal(self, goal_rgb: np.ndarray, hypotheses: list[np.ndarray], *, same_place: int | None = None) -> None:
+    def set_goal(self, goal_rgb: np.ndarray, hypotheses: list[np.ndarray]) -> None:
         """Register the goal photo against the keyframes near `hypotheses` (map-frame lattice poses, best
         first), and keep the largest group of keyframes that place it alike in the map frame: a keyframe
-        that puts the goal elsewhere is fitting a look-alike. `same_place`: the goal photo is that place's
-        own view (the same picture, re-encoded), so it was taken at that keyframe: nothing to register."""
+        that puts the goal elsewhere is fitting a look-alike."""
         cfg = self.cfg
-        if same_place is not None and same_place in set(self.has_depth.tolist()):
-            self.goal = [(same_place, Registration(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0))]
-            return
         per_camera: list[dict[int, Registration]] = [{} for _ in self.human_cameras]
         places = [p for p in self.candidates(hypotheses)[: cfg.keyframes]]
         for place in places:

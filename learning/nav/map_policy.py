@@ -185,6 +185,8 @@ class MapPolicy:
         """The goal in the robot's frame at the last step, where registration placed both (diagnostics)."""
         self._track: tuple[float, float, float] | None = None
         """The last offset accepted, carried through every move since (the next step's check)."""
+        self._track_age = 0
+        """Steps since the carried offset was last confirmed by a fit."""
         self._robot = CameraModel(
             self.cfg.robot_camera_height_m, self.cfg.robot_camera_pitch_deg, self.cfg.robot_camera_fov_deg
         )
@@ -363,11 +365,15 @@ class MapPolicy:
         self.filter.reset()
         self._last = None
         self.last_offset = None
-        self._track = None
+        self._track, self._track_age = None, 0
         if self.fix is not None:
             ranked = sorted(self._goal_states, key=lambda t: -t[1])
-            same = int(order[0]) if sim[order[0]] >= self.cfg.exact else None  # the goal is a place's own view
-            self.fix.set_goal(goal_rgb, [self.grid.poses[i] for i, _ in ranked[:3]], same_place=same)
+            # a goal that is a place's own picture (the same view, re-encoded) is at that place's cell: the lattice
+            # plan goes to it exactly, and the last metre has nothing to add
+            if sim[order[0]] < self.cfg.exact:
+                self.fix.set_goal(goal_rgb, [self.grid.poses[i] for i, _ in ranked[:3]])
+            else:
+                self.fix.goal = []
         self._plan()
 
     def _rendered_goal(self, feat: np.ndarray, place_sim: np.ndarray) -> list[tuple[int, float]]:
@@ -457,8 +463,21 @@ class MapPolicy:
         found = fix.offsets(obs_rgb, self._robot, distinct)
         o = fix.decide(found, self._track)
         if o is not None:
-            self._track = (o.x_m, o.y_m, o.yaw_rad)
-        return o
+            self._track, self._track_age = (o.x_m, o.y_m, o.yaw_rad), 0
+            return o
+        if self._track is not None and self._track_age < cfg.carry_steps:
+            # no fit to believe this step: the last one carried through the moves since, to move by (never to
+            # stop on), so that the plan and the last metre do not take turns and undo each other's moves
+            self._track_age += 1
+            x, y, yaw = self._track
+            return GoalOffset(x, y, yaw, -1, 0.0, support=0, direct=False, yaw_map=self._track_yaw_map())
+        self._track = None
+        return None
+
+    def _track_yaw_map(self) -> float:
+        """The robot's map-frame heading by the carried offset: the goal's heading less the offset's."""
+        goal = self.fix.goal_pose() if self.fix is not None else None
+        return 0.0 if goal is None or self._track is None else goal[2] - self._track[2]
 
     def _approach(self, o: GoalOffset, planned: Action, believed: bool) -> tuple[bool, Action]:
         """The last metre by the registered goal `o`, beside the lattice belief's own arrival (`believed`).
