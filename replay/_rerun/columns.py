@@ -104,6 +104,11 @@ def _box(f: dict[str, list[Any]]) -> Any:
     )
 
 
+def _scalar(f: dict[str, list[Any]]) -> Any:
+    """One value per row: a telemetry axis over time (gyro, accelerometer)."""
+    return _rr().Scalars.columns(scalars=np.asarray(f["value"], dtype=np.float64))
+
+
 BUILDERS: dict[str, Callable[[dict[str, list[Any]]], Any]] = {
     "box": _box,
     "clear": _clear,
@@ -112,6 +117,7 @@ BUILDERS: dict[str, Callable[[dict[str, list[Any]]], Any]] = {
     "text": _text,
     "marker": _marker,
     "strip": _strip,
+    "scalar": _scalar,
 }
 
 

@@ -36,6 +36,7 @@ _ROWS = {
         "radius": [0.02, 0.02, 0.03, 0.02, 0.02],
     },
     "box": {"half_size": [(2.3, 0.3)], "center": [(2.0, -1.5)], "color": [(90, 90, 90)], "radius": [0.01]},
+    "scalar": {"value": [0.25, -9.81, 1e-6, 0.0, 3.5]},  # a gyro or accelerometer axis
 }
 
 
