@@ -47,6 +47,9 @@ class ApproachConfig:
     robot_keyframes: int = 2
     """Of those, the best-fitting this many are the robot's keyframes where it faces the goal's way."""
     registrations: int = 4
+    facing_deg: float = 50.0
+    """A guess faces the goal's way within 1.5 turns and this angle (two thirds of a 75 deg view: a view
+    turned further shares too little of the goal keyframe's picture to register against it)."""
     """Registrations of the robot's view per step at most (~30 ms each on one core)."""
     near_cells: float = 4.0
     """The robot's view is registered only while the belief's best pose is this close to a goal hypothesis."""
@@ -243,7 +246,8 @@ class GoalFix:
             return []
         turn = math.radians(self.turn_deg)
         ref_cost = max(min(r.cost for _, r in self.goal), cfg.min_ref_cost)
-        facing = [g for g in guesses if abs(math.remainder(g[2] - goal_map[2], 2 * math.pi)) < 1.5 * turn]
+        window = min(1.5 * turn, math.radians(cfg.facing_deg))
+        facing = [g for g in guesses if abs(math.remainder(g[2] - goal_map[2], 2 * math.pi)) < window]
         away = [g for g in guesses if g not in facing]
         budget = cfg.registrations
         out: list[tuple[float, GoalOffset]] = []
