@@ -17,6 +17,10 @@
   utility that lets the hypotheses near the goal decide (`plan_tau`).
 * It says it has arrived (`PolicyDecision.done`, action STAY) when its belief that the
   robot is at the goal reaches `arrive_belief`; every decision carries that belief (`arrival`).
+* Where the map has depth, the last metre is decided in continuous poses (arrival.py): the goal
+  photo and the robot's view registered against the same keyframes; a fit that another agrees
+  with stops the robot inside the stop radius, or moves it by the shortest lattice-move sequence
+  there, and overrules the belief's arrival either way.
 
 It reads nothing from the simulator: the map file, the goal image and the robot's
 own images and actions are its whole input.
@@ -424,6 +428,8 @@ class MapPolicy:
             if offset is not None:  # continuous poses decide the last metre where registration placed both
                 done, action = self._approach(offset, action, done)
                 self._last = (action, f)
+                if done:  # the arrival it reports stays the policy's own: at least the threshold it stopped at
+                    arrival = max(arrival, self.cfg.arrive_belief)
             if done:
                 action = Action.STAY  # it stays: a later step must not carry the belief on
                 self._last = (action, f)
