@@ -76,6 +76,9 @@ class ApproachConfig:
     min_ref_cost: float = 0.001
     """... where the goal photo's own fit is better than this (a place's own view: 0), this instead."""
     """The robot's fit to a keyframe this many times worse than the goal photo's is no evidence."""
+    regions: int = 1
+    """Goal hypotheses far apart (look-alike places) whose keyframes the goal photo is registered against;
+    the region that fits best wins."""
     goal_from_keyframe: bool = False
     """Also start the goal photo's registration from each keyframe's own pose (twice the time)."""
     goal_cost_ratio: float = 1.8
@@ -165,14 +168,35 @@ class GoalFix:
     def set_goal(self, goal_rgb: np.ndarray, hypotheses: list[np.ndarray]) -> None:
         """Register the goal photo against the keyframes near `hypotheses` (map-frame lattice poses, best
         first), and keep the largest group of keyframes that place it alike in the map frame: a keyframe
-        that puts the goal elsewhere is fitting a look-alike."""
+        that puts the goal elsewhere is fitting a look-alike. With `regions` above 1, the same near each of
+        that many hypotheses far apart (a look-alike place elsewhere), and the region that fits best wins."""
+        cfg = self.cfg
+        regions: list[np.ndarray] = []
+        for h in hypotheses:
+            if len(regions) < cfg.regions and all(
+                math.hypot(float(h[0] - r[0]), float(h[1] - r[1])) > 2 * cfg.keyframe_radius_cells for r in regions
+            ):
+                regions.append(h)
+        best: list[tuple[int, Registration]] = []
+        best_score = math.inf
+        for h in regions:
+            kept = self._fit_region(goal_rgb, h)
+            if not kept:
+                continue
+            score = float(np.median([r.cost / max(r.coverage, 1e-3) for _, r in kept]))
+            if score < best_score:
+                best, best_score = kept, score
+        self.goal = best
+
+    def _fit_region(self, goal_rgb: np.ndarray, hypothesis: np.ndarray) -> list[tuple[int, Registration]]:
+        """The goal photo against the keyframes near one hypothesis: the largest agreeing group, best first."""
         cfg = self.cfg
         per_camera: list[dict[int, Registration]] = [{} for _ in self.human_cameras]
-        places = [p for p in self.candidates(hypotheses)[: cfg.keyframes]]
+        places = [p for p in self.candidates([hypothesis])[: cfg.keyframes]]
         for place in places:
             kf_pose = self.metric(self.map.coords[place])
             # from the goal hypothesis and, where asked, from the keyframe's own pose (a person stood there)
-            starts = [relative(kf_pose, self.metric(hypotheses[0]))] + (
+            starts = [relative(kf_pose, self.metric(hypothesis))] + (
                 [(0.0, 0.0, 0.0)] if cfg.goal_from_keyframe else []
             )
             for c, cam in enumerate(self.human_cameras):
@@ -206,7 +230,7 @@ class GoalFix:
         kept = [fits[j] for j in group]
         floor = min((r.cost for _, r in kept), default=0.0)
         kept = [(p, r) for p, r in kept if r.cost <= cfg.goal_cost_ratio * floor]
-        self.goal = sorted(kept, key=lambda t: t[1].cost / max(t[1].coverage, 1e-3))
+        return sorted(kept, key=lambda t: t[1].cost / max(t[1].coverage, 1e-3))
 
     def _accept(self, r: Registration) -> bool:
         return r.cost <= self.cfg.max_cost and r.coverage >= self.cfg.min_coverage
