@@ -180,7 +180,8 @@ class GoalFix:
         best: list[tuple[int, Registration]] = []
         best_score = math.inf
         for h in regions:
-            kept = self._fit_region(goal_rgb, h)
+            # one region: keyframes near every hypothesis, the best's first (near only its own otherwise)
+            kept = self._fit_region(goal_rgb, h, hypotheses if cfg.regions == 1 else [h])
             if not kept:
                 continue
             score = float(np.median([r.cost / max(r.coverage, 1e-3) for _, r in kept]))
@@ -188,11 +189,14 @@ class GoalFix:
                 best, best_score = kept, score
         self.goal = best
 
-    def _fit_region(self, goal_rgb: np.ndarray, hypothesis: np.ndarray) -> list[tuple[int, Registration]]:
-        """The goal photo against the keyframes near one hypothesis: the largest agreeing group, best first."""
+    def _fit_region(
+        self, goal_rgb: np.ndarray, hypothesis: np.ndarray, around: list[np.ndarray]
+    ) -> list[tuple[int, Registration]]:
+        """The goal photo against the keyframes near the poses `around` (started from `hypothesis`): the
+        largest agreeing group, best first."""
         cfg = self.cfg
         per_camera: list[dict[int, Registration]] = [{} for _ in self.human_cameras]
-        places = [p for p in self.candidates([hypothesis])[: cfg.keyframes]]
+        places = [p for p in self.candidates(around)[: cfg.keyframes]]
         for place in places:
             kf_pose = self.metric(self.map.coords[place])
             # from the goal hypothesis and, where asked, from the keyframe's own pose (a person stood there)
