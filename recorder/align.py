@@ -193,6 +193,28 @@ def correlation_by_lag(
     return lags, corr, n
 
 
+def _correlation_peak(
+    lags: np.ndarray, corr: np.ndarray, score: np.ndarray, exclusion: float
+) -> tuple[float, float, float] | None:
+    """The best-scoring lag refined to a fraction of a step by a parabola through its neighbours, its
+    correlation, and its margin over the best rival lag further than `exclusion` (in lags) from it; None
+    where no lag scores."""
+    i = int(np.argmax(score))
+    peak = float(corr[i])
+    if not np.isfinite(peak):
+        return None
+    frac = 0.0
+    if 0 < i < len(corr) - 1 and np.isfinite(corr[i - 1]) and np.isfinite(corr[i + 1]):
+        y0, y1, y2 = corr[i - 1], corr[i], corr[i + 1]
+        den = y0 - 2 * y1 + y2
+        if den < 0:
+            frac = float(np.clip(0.5 * (y0 - y2) / den, -0.5, 0.5))
+    away = (np.abs(lags - lags[i]) > exclusion) & np.isfinite(score)
+    rival = float(np.max(score[away])) if np.any(away) else 0.0
+    margin = float(1.0 - max(rival, 0.0) / score[i]) if score[i] > 0 else 0.0
+    return float(lags[i] + frac), peak, margin
+
+
 def estimate_offset(ref: MotionSignal, other: MotionSignal, cfg: AlignConfig = AlignConfig()) -> OffsetEstimate:
     """Offset of `other` relative to `ref` from their motion signals alone."""
     a = rate_grid(ref, cfg.rate_hz, cfg.highpass_s)
@@ -207,21 +229,11 @@ def estimate_offset(ref: MotionSignal, other: MotionSignal, cfg: AlignConfig = A
     with np.errstate(invalid="ignore", divide="ignore"):
         score = np.arctanh(np.clip(corr, -0.999, 0.999)) * np.sqrt(overlap)
     score[~np.isfinite(corr)] = -np.inf
-    i = int(np.argmax(score))
-    peak = float(corr[i])
-    if not np.isfinite(peak):
+    found = _correlation_peak(lags, corr, score, cfg.exclusion_s * cfg.rate_hz)
+    if found is None:
         return OffsetEstimate(0.0, "motion", 0.0)
-    # Sub-sample peak by a parabola through the neighbours.
-    frac = 0.0
-    if 0 < i < len(corr) - 1 and np.isfinite(corr[i - 1]) and np.isfinite(corr[i + 1]):
-        y0, y1, y2 = corr[i - 1], corr[i], corr[i + 1]
-        den = y0 - 2 * y1 + y2
-        if den < 0:
-            frac = float(np.clip(0.5 * (y0 - y2) / den, -0.5, 0.5))
-    away = (np.abs(lags - lags[i]) > cfg.exclusion_s * cfg.rate_hz) & np.isfinite(score)
-    rival = float(np.max(score[away])) if np.any(away) else 0.0
-    margin = float(1.0 - max(rival, 0.0) / score[i]) if score[i] > 0 else 0.0
-    lag_s = (lags[i] + frac) / cfg.rate_hz
+    lag, peak, margin = found
+    lag_s = lag / cfg.rate_hz
     # Grids start at each file's first frame; offsets are between file clocks.
     offset = float(lag_s + ref.times_s[0] - other.times_s[0])
     return OffsetEstimate(offset, "motion", peak, margin=margin, motion_offset_s=offset)
@@ -262,20 +274,11 @@ def estimate_gyro_offset(ref: GyroSignal, other: GyroSignal, cfg: AlignConfig = 
     with np.errstate(invalid="ignore", divide="ignore"):
         score = np.arctanh(np.clip(corr, -0.999, 0.999)) * np.sqrt(overlap)
     score[~np.isfinite(corr)] = -np.inf
-    i = int(np.argmax(score))
-    peak = float(corr[i])
-    if not np.isfinite(peak):
+    found = _correlation_peak(lags, corr, score, cfg.exclusion_s * rate)
+    if found is None:
         return OffsetEstimate(0.0, "gyro", 0.0)
-    frac = 0.0
-    if 0 < i < len(corr) - 1 and np.isfinite(corr[i - 1]) and np.isfinite(corr[i + 1]):
-        y0, y1, y2 = corr[i - 1], corr[i], corr[i + 1]
-        den = y0 - 2 * y1 + y2
-        if den < 0:
-            frac = float(np.clip(0.5 * (y0 - y2) / den, -0.5, 0.5))
-    away = (np.abs(lags - lags[i]) > cfg.exclusion_s * rate) & np.isfinite(score)
-    rival = float(np.max(score[away])) if np.any(away) else 0.0
-    margin = float(1.0 - max(rival, 0.0) / score[i]) if score[i] > 0 else 0.0
-    offset = float((lags[i] + frac) / rate + ta - tb)
+    lag, peak, margin = found
+    offset = float(lag / rate + ta - tb)
     return OffsetEstimate(offset, "gyro", peak, margin=margin)
 
 
@@ -416,14 +419,15 @@ def mp4_creation_time(path: Path) -> float | None:
     return float(created - MP4_EPOCH_TO_UNIX_S) if created else None
 
 
-def _find_box(f: IO[bytes], start: int, end: int, kind: bytes) -> tuple[int, int] | None:
-    """(payload start, payload end) of the first box `kind` in [start, end)."""
+def mp4_boxes(f: IO[bytes], start: int, end: int) -> list[tuple[bytes, int, int]]:
+    """(type, payload start, payload end) of each box in [start, end)."""
+    out = []
     pos = start
     while pos + 8 <= end:
         f.seek(pos)
         head = f.read(8)
         if len(head) < 8:
-            return None
+            break
         size, typ = struct.unpack(">I", head[:4])[0], head[4:]
         header = 8
         if size == 1:
@@ -432,11 +436,15 @@ def _find_box(f: IO[bytes], start: int, end: int, kind: bytes) -> tuple[int, int
         elif size == 0:
             size = end - pos
         if size < header:
-            return None
-        if typ == kind:
-            return pos + header, min(pos + size, end)
+            break
+        out.append((typ, pos + header, min(pos + size, end)))
         pos += size
-    return None
+    return out
+
+
+def _find_box(f: IO[bytes], start: int, end: int, kind: bytes) -> tuple[int, int] | None:
+    """(payload start, payload end) of the first box `kind` in [start, end)."""
+    return next(((s, e) for typ, s, e in mp4_boxes(f, start, end) if typ == kind), None)
 
 
 def creation_time(path: Path, duration_s: float) -> tuple[float | None, str]:

@@ -22,6 +22,8 @@ from typing import IO, Any
 
 import numpy as np
 
+from .align import mp4_boxes as _boxes
+
 #: Telemetry that ends this much of the video early is called truncated and not used.
 MIN_COVER = 0.9
 #: GPMF settings kept in the log's metadata (the rest is per-sample or binary).
@@ -208,29 +210,6 @@ def _gps(groups: list[dict[str, Any]], start_s: float) -> GpsFixes | None:
 
 
 # -- the container: edit lists, firmware -------------------------------------------------
-
-
-def _boxes(f: IO[bytes], start: int, end: int) -> list[tuple[bytes, int, int]]:
-    """(type, payload start, payload end) of each box in [start, end)."""
-    out = []
-    pos = start
-    while pos + 8 <= end:
-        f.seek(pos)
-        head = f.read(8)
-        if len(head) < 8:
-            break
-        size, typ = struct.unpack(">I", head[:4])[0], head[4:]
-        header = 8
-        if size == 1:
-            size = struct.unpack(">Q", f.read(8))[0]
-            header = 16
-        elif size == 0:
-            size = end - pos
-        if size < header:
-            break
-        out.append((typ, pos + header, min(pos + size, end)))
-        pos += size
-    return out
 
 
 def _child(f: IO[bytes], box: tuple[bytes, int, int], *path: bytes) -> tuple[bytes, int, int] | None:
