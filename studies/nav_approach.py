@@ -28,7 +28,7 @@ import time
 import numpy as np
 
 from legnav.learning.evaluation.evaluate import EvalConfig, run_episode, task_rng
-from legnav.learning.nav.arrival import ApproachConfig, lattice_metric
+from legnav.learning.nav.arrival import ApproachConfig
 from legnav.learning.nav.map_policy import MapPolicy, MapPolicyConfig
 from legnav.learning.nav.place_map import PlaceMap
 from legnav.learning.nav.registration import RegistrationConfig, compose, relative
@@ -53,7 +53,7 @@ def _rigid(src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def place_metric(pmap: PlaceMap) -> np.ndarray:
     odo = pmap.odometry
-    return np.array([lattice_metric(c, odo.cell_m, odo.turn_deg) for c in pmap.coords])
+    return np.array([odo.metric(c) for c in pmap.coords])
 
 
 def map_alignment(pmap: PlaceMap) -> tuple[np.ndarray, np.ndarray, float]:
@@ -113,7 +113,7 @@ def cmd_goal(a: argparse.Namespace) -> None:
             ms.append(1e3 * (time.perf_counter() - t0))
             truth = env.goal_pose
             top = pol.grid.poses[max(pol._goal_states, key=lambda x: x[1])[0]]
-            gm = lattice_metric(top, pmap.odometry.cell_m, pmap.odometry.turn_deg)
+            gm = pmap.odometry.metric(top)
             gw = R @ np.array(gm[:2]) + off
             lat_errs.append(
                 (

@@ -9,15 +9,14 @@ registration is a pose relative to where that keyframe's picture was really take
 robot's offset from the goal, `relative(robot, goal)`, does not depend on where the map put the
 keyframe: the map's own errors cancel.
 
-* `GoalFix` (once per goal): the goal photo registered against up to `keyframes` places near the
-  goal hypotheses, under each human camera model (which camera took the photo is unknown), the
-  best fit kept per keyframe.
-* `GoalFix.offset` (every step near the goal): the robot's view registered against the best of
-  those keyframes, started from the belief's poses; the goal in the robot's frame, with the
-  keyframe's fit.
-* `ApproachConfig`: the stop radius and heading (inside the protocol's one step and half a turn,
-  for the registration's own error), and the one-move servo: when a single lattice move would
-  bring the goal inside them, that move.
+* `GoalFix.set_goal` (once per goal): the goal photo registered against up to `keyframes` places near
+  the goal hypotheses, under the human camera model the keyframes fit best together, the largest group
+  that agrees in the map frame kept.
+* `GoalFix.offsets` and `GoalFix.decide` (every step): the robot's view registered against those
+  keyframes (or, facing elsewhere, the place nearest a guess); the offset another fit agrees with.
+* `approach_move`: stop inside the stop radius and heading (inside the protocol's one step and half a
+  turn, for the registration's own error), else the first move of the shortest lattice-move sequence
+  that gets there.
 
 It reads only the map, the goal image and the robot's views.
 """
@@ -47,12 +46,12 @@ class ApproachConfig:
     robot_keyframes: int = 2
     """Of those, the best-fitting this many are the robot's keyframes where it faces the goal's way."""
     registrations: int = 4
+    """Registrations of the robot's view per step at most (~30 ms each on one core)."""
     facing_deg: float = 50.0
     """A guess faces the goal's way within 1.5 turns and this angle (two thirds of a 75 deg view: a view
     turned further shares too little of the goal keyframe's picture to register against it)."""
-    """Registrations of the robot's view per step at most (~30 ms each on one core)."""
     near_cells: float = 4.0
-    """The robot's view is registered only while the belief's best pose is this close to a goal hypothesis."""
+    """The belief's best pose is a guess for the robot's registration while it is this close to the goal."""
     max_cost: float = 0.004
     """A registration fitting worse than this (robust mean residual) is no evidence."""
     min_coverage: float = 0.3
@@ -73,9 +72,9 @@ class ApproachConfig:
     alone_score: float = 0.0015
     """A single fit with nothing to check it against is taken at this score (cost over coverage) or better."""
     robot_cost_ratio: float = 2.5
-    min_ref_cost: float = 0.001
-    """... where the goal photo's own fit is better than this (a place's own view: 0), this instead."""
     """The robot's fit to a keyframe this many times worse than the goal photo's is no evidence."""
+    min_ref_cost: float = 0.001
+    """... where the goal photo's own fit is better than this, this instead."""
     regions: int = 1
     """Goal hypotheses far apart (look-alike places) whose keyframes the goal photo is registered against;
     the region that fits best wins."""
@@ -111,11 +110,6 @@ class GoalOffset:
         return math.hypot(self.x_m, self.y_m)
 
 
-def lattice_metric(pose: np.ndarray, cell_m: float, turn_deg: float) -> tuple[float, float, float]:
-    """A map-frame lattice pose (ix, iy, ih) in metres and radians."""
-    return (float(pose[0]) * cell_m, float(pose[1]) * cell_m, float(pose[2]) * math.radians(turn_deg))
-
-
 class GoalFix:
     """The goal photo placed against keyframes near the goal; the robot placed against the same ones."""
 
@@ -123,7 +117,7 @@ class GoalFix:
         if pmap.depth is None or pmap.colour is None:
             raise ValueError("GoalFix needs a map with depth (view model)")
         self.map, self.cfg = pmap, cfg or ApproachConfig()
-        odo = pmap.odometry
+        self.odo = odo = pmap.odometry
         self.cell_m, self.turn_deg, self.nh = odo.cell_m, odo.turn_deg, odo.n_headings
         models = pmap.info.get("camera_models") or {}
         self.reference = CameraModel(*models[pmap.info["view_reference"]])
@@ -148,7 +142,7 @@ class GoalFix:
         return kf
 
     def metric(self, pose: np.ndarray) -> tuple[float, float, float]:
-        return lattice_metric(pose, self.cell_m, self.turn_deg)
+        return self.odo.metric(pose)
 
     def candidates(self, hypotheses: list[np.ndarray]) -> list[int]:
         """Places with depth near the goal hypotheses (lattice poses, best first): nearest first, at the

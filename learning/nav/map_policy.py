@@ -476,14 +476,10 @@ class MapPolicy:
             # stop on), so that the plan and the last metre do not take turns and undo each other's moves
             self._track_age += 1
             x, y, yaw = self._track
-            return GoalOffset(x, y, yaw, -1, 0.0, support=0, direct=False, yaw_map=self._track_yaw_map())
+            # the robot's map-frame heading by the carried offset: the goal's heading less the offset's
+            return GoalOffset(x, y, yaw, -1, 0.0, support=0, direct=False, yaw_map=goal[2] - yaw)
         self._track = None
         return None
-
-    def _track_yaw_map(self) -> float:
-        """The robot's map-frame heading by the carried offset: the goal's heading less the offset's."""
-        goal = self.fix.goal_pose() if self.fix is not None else None
-        return 0.0 if goal is None or self._track is None else goal[2] - self._track[2]
 
     def _approach(self, o: GoalOffset, planned: Action, believed: bool) -> tuple[bool, Action]:
         """The last metre by the registered goal `o`, beside the lattice belief's own arrival (`believed`).

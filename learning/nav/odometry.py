@@ -69,6 +69,11 @@ class Odometry:
         dx, dy = self._forward_cells[h % n]
         return ((x + dx, y + dy, h), (x - dx, y - dy, h), (x, y, (h + 1) % n), (x, y, (h - 1) % n))
 
+    def metric(self, pose: np.ndarray) -> tuple[float, float, float]:
+        """A lattice pose (ix, iy, ih) in metres and radians (x_m, y_m, yaw_rad)."""
+        x, y, h = (int(v) for v in pose)
+        return x * self.cell_m, y * self.cell_m, h * math.radians(self.turn_deg)
+
     def apply(self, poses: np.ndarray, action: Action | int) -> np.ndarray:
         """(N, 3) poses after `action` (vectorised); STAY keeps them."""
         p = np.array(poses, dtype=np.int64, copy=True).reshape(-1, 3)

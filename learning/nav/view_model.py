@@ -94,10 +94,6 @@ class ViewModel:
         self._rays = rays(self.size, reference)
         self._points: OrderedDict[tuple[int, ...], np.ndarray] = OrderedDict()
 
-    def _metric(self, pose: np.ndarray) -> tuple[float, float, float]:
-        x, y, h = (int(v) for v in pose)
-        return x * self.odo.cell_m, y * self.odo.cell_m, h * math.radians(self.odo.turn_deg)
-
     def points(self, place: int) -> np.ndarray:
         """(S*S, 3) the place's reference pixels in the map frame (metres). The last
         `POINTS_CACHED` asked for are kept (the places near a pose are asked for again for the
@@ -107,7 +103,7 @@ class ViewModel:
         if cached is not None:
             self._points.move_to_end(key)
             return cached
-        C, R = self.reference.pose(*self._metric(self.coords[place]))
+        C, R = self.reference.pose(*self.odo.metric(self.coords[place]))
         d = self.depth[place].astype(np.float32)
         ray = np.empty(self._rays.shape)
         for j in range(3):  # d[:, None] * rays, a column at a time (the same bits, faster)
@@ -133,7 +129,7 @@ class ViewModel:
         point first, and its (out_size, out_size) bool mask of covered pixels."""
         S = self.size
         X, col = cloud
-        C, R = camera.pose(*self._metric(pose))
+        C, R = camera.pose(*self.odo.metric(pose))
         fu, fv, z = _project(X, C, R, camera.intrinsics(S))
         u, v = np.round(fu).astype(np.int64), np.round(fv).astype(np.int64)
         sel = np.flatnonzero((z > 0.05) & (u >= 0) & (u < S) & (v >= 0) & (v < S))
